@@ -10,13 +10,13 @@ Cases (one row each; ratio = OpenSim time / histact time, > 1: histact is faster
 
 * ``tool``: the whole InverseDynamicsTool, files in and out, coordinates low-pass filtered at
   ``--lowpass`` Hz. histact: read the coordinates, GRF and .xml, then
-  :func:`pipeline.inverse_dynamics.generalized_forces_for_trial`, then write the .sto.
+  :func:`histact.algorithms.inverse_dynamics.generalized_forces_for_trial`, then write the .sto.
   OpenSim: ``InverseDynamicsTool.run()`` (it reads the same files, builds the system with the
   external loads, filters, splines, solves in C++, writes its .sto), its time range set to the
   motion's so that it solves the same frames and not the padding.
 * ``solver``: the generalized forces alone, for given q, q̇, q̈ and the same loads. histact:
-  :func:`pipeline.inverse_dynamics.external_body_wrenches` and
-  :func:`pipeline.inverse_dynamics.inverse_dynamics` for the whole trial. OpenSim:
+  :func:`histact.algorithms.inverse_dynamics.external_body_wrenches` and
+  :func:`histact.algorithms.inverse_dynamics.inverse_dynamics` for the whole trial. OpenSim:
   ``InverseDynamicsSolver.solve(state, udot)`` frame by frame from Python (``setQ``, ``setU``,
   solve), so its time includes the bindings' per-call overhead.
 
@@ -37,25 +37,24 @@ from pathlib import Path
 import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
 
 from common import comparison_row, median_time, print_rows, write_results  # noqa: E402
 
-from pipeline.inverse_dynamics import (  # noqa: E402
+from histact.algorithms.inverse_dynamics import (  # noqa: E402
     external_body_wrenches,
     generalized_forces_for_trial,
     inverse_dynamics,
 )
-from pipeline.io.external_loads import (  # noqa: E402
+from histact.io.external_loads import (  # noqa: E402
     ExternalForce,
     ExternalLoads,
     read_external_loads,
     write_external_loads,
 )
-from pipeline.io.sto import read_sto, write_sto  # noqa: E402
-from pipeline.model import load_model  # noqa: E402
-from pipeline.paths import MODELS_DIR  # noqa: E402
-from pipeline.tables import TimeSeriesTable  # noqa: E402
+from histact.io.sto import read_sto, write_sto  # noqa: E402
+from histact.model import load_model  # noqa: E402
+from histact.resources import MODELS_DIR  # noqa: E402
+from histact.tables import TimeSeriesTable  # noqa: E402
 
 MODEL_PATH = MODELS_DIR / "default.osim"
 RATE_HZ = 100.0
@@ -157,7 +156,7 @@ def tool_case(osim, model, folder, time, coordinates, grf, xml, lowpass, repeats
     osim_model = osim.Model(str(MODEL_PATH))
     ours = histact_tool(model, coordinates, grf, xml, folder / "histact_id.sto", lowpass)
     theirs = read_sto(opensim_tool(osim, osim_model, coordinates, xml, folder, lowpass, time))
-    # OpenSim's samples: its resampled grid (see pipeline.motion), within 1e-6 s of ours.
+    # OpenSim's samples: its resampled grid (see histact.algorithms.motion), within 1e-6 s of ours.
     nearest = np.abs(theirs.time[None, :] - ours.time[:, None]).argmin(axis=1)
     if np.abs(theirs.time[nearest] - ours.time).max() > 1e-6:
         raise RuntimeError("OpenSim's output times are not the motion's")

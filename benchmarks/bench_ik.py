@@ -25,7 +25,7 @@ The check before timing, in every case: histact's objective (OpenSim's IK object
 mean squared marker error) is not above OpenSim's in any frame (histact has found at least as
 good a fit); in the last case the angles must also agree. The figures are recorded.
 
-histact: :func:`pipeline.inverse_kinematics.inverse_kinematics` on the marker table (one
+histact: :func:`histact.algorithms.inverse_kinematics.inverse_kinematics` on the marker table (one
 call: setup, the whole-trial solve, marker errors). OpenSim: what ``InverseKinematicsTool``
 does per trial: build an ``InverseKinematicsSolver`` on a ``MarkersReference`` (the same
 markers and weights, already in memory) with the case's accuracy, ``assemble`` the first
@@ -43,7 +43,6 @@ from __future__ import annotations
 
 import argparse
 import math
-import sys
 import tempfile
 from pathlib import Path
 
@@ -51,14 +50,13 @@ import numpy as np
 import opensim as osim
 
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
 
 from common import comparison_row, median_time, print_rows, write_results  # noqa: E402
 
-from pipeline.inverse_kinematics import inverse_kinematics  # noqa: E402
-from pipeline.model.kinematics import marker_positions  # noqa: E402
-from pipeline.model.osim import load_model  # noqa: E402
-from pipeline.tables import MarkerTable  # noqa: E402
+from histact.algorithms.inverse_kinematics import inverse_kinematics  # noqa: E402
+from histact.model.kinematics import marker_positions  # noqa: E402
+from histact.model.osim import load_model  # noqa: E402
+from histact.tables import MarkerTable  # noqa: E402
 
 DEFAULT_MODEL = ROOT / "configs" / "models" / "default.osim"
 RATE = 100.0

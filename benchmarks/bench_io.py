@@ -19,13 +19,12 @@ from pathlib import Path
 import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
 
 from common import comparison_row, median_time, print_rows, write_results  # noqa: E402
 
-from pipeline.io.sto import read_sto, write_sto  # noqa: E402
-from pipeline.io.trc import read_trc, write_trc  # noqa: E402
-from pipeline.tables import MarkerTable, TimeSeriesTable  # noqa: E402
+from histact.io.sto import read_sto, write_sto  # noqa: E402
+from histact.io.trc import read_trc, write_trc  # noqa: E402
+from histact.tables import MarkerTable, TimeSeriesTable  # noqa: E402
 
 
 def opensim_matrix(table) -> np.ndarray:

@@ -13,7 +13,7 @@ Cases (``--frames`` frames each, default 1000):
   frames.
 
 histact: one call per quantity on the frames × coordinates array
-(:func:`pipeline.model.marker_positions`, :func:`pipeline.model.paths.muscle_paths`, which
+(:func:`histact.model.marker_positions`, :func:`histact.model.paths.muscle_paths`, which
 returns the moment arms about every coordinate, exactly 0 where a muscle crosses nothing).
 OpenSim: for each frame ``Coordinate.setValue`` for every coordinate (no assembly),
 ``Model.realizePosition``, then ``Marker.getLocationInGround`` for every marker,
@@ -42,14 +42,13 @@ import numpy as np
 import opensim as osim
 
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
 
 from common import comparison_row, median_time, print_rows, write_results  # noqa: E402
 
-from pipeline.io.sto import read_sto  # noqa: E402
-from pipeline.model import coordinates_from_table, load_model, marker_positions  # noqa: E402
-from pipeline.model.paths import muscle_paths  # noqa: E402
-from pipeline.paths import MODELS_DIR  # noqa: E402
+from histact.io.sto import read_sto  # noqa: E402
+from histact.model import coordinates_from_table, load_model, marker_positions  # noqa: E402
+from histact.model.paths import muscle_paths  # noqa: E402
+from histact.resources import MODELS_DIR  # noqa: E402
 
 SHARED = Path(os.environ.get("HISTACT_SHARED", ROOT.parent / "shared"))
 REFERENCE = SHARED / "reference"

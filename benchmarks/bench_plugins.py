@@ -4,8 +4,9 @@ Issue 6 asks that a plug-in cost under 1% of the static optimization of the same
 (Kosterina et al. 2013 report their plug-in took "approximately 10% of time used by CMC").
 Two references, on arm26 with arm26_motion.mot: OpenSim 4.6's StaticOptimization, run
 through its AnalyzeTool in this process (the plug-ins run on the muscle table read back from
-that run, ``pipeline.history.read_opensim_so``), and histact's own static optimization of the
-same trial (``pipeline.static_optimization.static_optimization_for_trial``, coordinates file
+that run, ``histact.history.read_opensim_so``), and histact's own static optimization of the
+same trial (``histact.algorithms.static_optimization.static_optimization_for_trial``, coordinates
+file
 to activations, no reserves, as OpenSim without a reserve file).
 
     .venv/bin/python benchmarks/bench_plugins.py [--repeats 5] [--final-time 1.0]
@@ -29,16 +30,15 @@ from pathlib import Path
 import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
 
 from common import comparison_row, median_time, print_rows, write_results  # noqa: E402
 
-from pipeline.history import read_opensim_so  # noqa: E402
-from pipeline.io.sto import read_sto  # noqa: E402
-from pipeline.model import load_model  # noqa: E402
-from pipeline.muscle_table import MuscleTable  # noqa: E402
-from pipeline.static_optimization import static_optimization_for_trial  # noqa: E402
-from plugins import get_plugin  # noqa: E402
+from histact.algorithms.static_optimization import static_optimization_for_trial  # noqa: E402
+from histact.history import read_opensim_so  # noqa: E402
+from histact.io.sto import read_sto  # noqa: E402
+from histact.model import load_model  # noqa: E402
+from histact.muscle_table import MuscleTable  # noqa: E402
+from histact.plugins import get_plugin  # noqa: E402
 
 SHARED = Path(os.environ.get("HISTACT_SHARED", ROOT.parent / "shared"))
 PLUGINS = ("kosterina2013", "mcgowan2010")

@@ -6,7 +6,7 @@ coordinates, 54 Thelen2003 muscles) doing repeated squats (2 s per squat, knees 
 CoordinateActuator on every free coordinate (optimal force 1 where muscles cross, 1000 where
 none does), uniform cost, exponent 2. OpenSim: ``AnalyzeTool`` with a ``StaticOptimization``
 analysis (IPOPT, convergence 1e-4, as shipped), timed around ``AnalyzeTool.run()`` (the model
-is loaded before the clock starts). histact: :func:`pipeline.static_optimization.
+is loaded before the clock starts). histact: :func:`histact.algorithms.static_optimization.
 static_optimization_for_trial` on the in-memory tables (inverse dynamics, paths, rigid-tendon
 forces and the batched solve: everything from coordinates to activations).
 
@@ -27,7 +27,6 @@ from __future__ import annotations
 
 import argparse
 import os
-import sys
 import tempfile
 import time
 from pathlib import Path
@@ -36,23 +35,22 @@ import numpy as np
 import opensim as osim
 
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
 
 from common import comparison_row, median_time, print_rows, write_results  # noqa: E402
 
-from pipeline.io.external_loads import (  # noqa: E402
-    read_external_loads,
-)
-from pipeline.io.sto import read_sto  # noqa: E402
-from pipeline.model import load_model  # noqa: E402
-from pipeline.model.paths import muscle_paths  # noqa: E402
-from pipeline.paths import MODELS_DIR  # noqa: E402
-from pipeline.static_optimization import (  # noqa: E402
+from histact.algorithms.static_optimization import (  # noqa: E402
     free_coordinates,
     read_reserves,
     static_optimization_for_trial,
 )
-from subjects.model_trials import squat_files  # noqa: E402
+from histact.io.external_loads import (  # noqa: E402
+    read_external_loads,
+)
+from histact.io.sto import read_sto  # noqa: E402
+from histact.model import load_model  # noqa: E402
+from histact.model.paths import muscle_paths  # noqa: E402
+from histact.resources import MODELS_DIR  # noqa: E402
+from histact.subjects.model_trials import squat_files  # noqa: E402
 
 MODEL = MODELS_DIR / "default.osim"
 AGREEMENT_RMSE = 0.01
@@ -124,7 +122,7 @@ def time_opensim(directory, ik, loads, reserves, end, tag, repeats):
 
 def sparse_qp_rows(model, coordinates, grf_table, loads, reserves, repeats) -> list[dict]:
     """Time the batched solver and, where installed, OSQP and Clarabel on one QP."""
-    import pipeline.static_optimization as so
+    import histact.algorithms.static_optimization as so
 
     captured = {}
     original = so.solve_batched_qp

@@ -19,8 +19,8 @@ from typing import Any
 
 import numpy as np
 
-import pipeline
-from pipeline.io.atomic import atomic_write
+import histact
+from histact.io.atomic import atomic_write
 
 RESULTS_DIR = Path(__file__).resolve().parent / "results"
 COLUMNS = (
@@ -80,7 +80,7 @@ def write_results(stage: str, rows: Sequence[dict], **extra: Any) -> Path:
         "date": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
         "machine": {"platform": platform.platform(), "cpu_count": os.cpu_count()},
         "versions": {
-            "histact": pipeline.__version__,
+            "histact": histact.__version__,
             "opensim": opensim_version,
             "numpy": np.__version__,
             "python": platform.python_version(),

@@ -14,7 +14,7 @@ performed movements". The steps here, per channel:
 4. normalize: ``(e − min) / (max − min)`` with min and max of the envelope over every trial given
    together (the MVIC trials and the movements of one subject).
 
-Which analog channels are EMG comes from the muscle map (:mod:`pipeline.emg_bounds`): the
+Which analog channels are EMG comes from the muscle map (:mod:`histact.emg_bounds`): the
 channels whose labels map to a model muscle, or an explicit list.
 """
 
@@ -27,9 +27,9 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.signal import butter, sosfiltfilt
 
-from pipeline.emg_bounds import MuscleMap
-from pipeline.errors import HistactError
-from pipeline.tables import TimeSeriesTable
+from histact.emg_bounds import MuscleMap
+from histact.errors import HistactError
+from histact.tables import TimeSeriesTable
 
 PathLike = str | os.PathLike[str]
 

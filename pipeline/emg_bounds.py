@@ -21,8 +21,9 @@ from pathlib import Path
 
 import numpy as np
 
-from pipeline.errors import HistactError
-from pipeline.tables import TimeSeriesTable
+from histact.errors import HistactError
+from histact.resources import DEFAULT_MUSCLE_MAP
+from histact.tables import TimeSeriesTable
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -32,7 +33,6 @@ else:  # pragma: no cover - Python 3.10
 PathLike = str | os.PathLike[str]
 
 #: The muscle map shipped with histact.
-DEFAULT_MUSCLE_MAP = Path(__file__).resolve().parents[1] / "configs" / "muscle_map.toml"
 #: EMG times within this of the trial's ends count as covering it (s).
 TIME_TOLERANCE = 1e-6
 

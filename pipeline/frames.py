@@ -30,7 +30,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from pipeline.errors import HistactError
+from histact.errors import HistactError
 
 
 @dataclass(frozen=True)

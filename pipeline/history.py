@@ -1,7 +1,7 @@
 """Run a history plug-in on a trial's muscle table, from histact's or OpenSim's results.
 
 * :func:`read_histact_so` reads histact's static-optimization output directory (layout in
-  :mod:`pipeline.muscle_table`).
+  :mod:`histact.muscle_table`).
 * :func:`read_opensim_so` reads OpenSim's ``StaticOptimization`` activation/force files plus
   ``MuscleAnalysis`` outputs, so existing OpenSim results work unchanged.
 * :func:`run_history` runs a plug-in (:mod:`plugins`); :func:`write_history` writes its
@@ -65,19 +65,19 @@ from typing import Any
 
 import numpy as np
 
-from pipeline import __version__
-from pipeline.errors import HistactError
-from pipeline.io.atomic import staged_directory
-from pipeline.io.sto import read_sto, write_sto
-from pipeline.muscle_table import (
+from histact import __version__
+from histact.errors import HistactError
+from histact.io.atomic import staged_directory
+from histact.io.sto import read_sto, write_sto
+from histact.muscle_table import (
     MuscleTable,
     check_finite,
     check_same_times,
     muscle_difference,
     read_muscle_table,
 )
-from pipeline.tables import TimeSeriesTable
-from plugins.base import HistoryPlugin, HistoryResult, ParameterValues, get_plugin
+from histact.plugins.base import HistoryPlugin, HistoryResult, ParameterValues, get_plugin
+from histact.tables import TimeSeriesTable
 
 PathLike = str | os.PathLike[str]
 
@@ -115,7 +115,7 @@ class TrialInput:
 
 
 def read_histact_so(directory: PathLike) -> TrialInput:
-    """histact's static-optimization output directory (see :mod:`pipeline.muscle_table`)."""
+    """histact's static-optimization output directory (see :mod:`histact.muscle_table`)."""
     table = read_muscle_table(directory)
     directory = Path(directory).resolve()
     files = {
@@ -326,7 +326,7 @@ def run_history(
     table: MuscleTable,
     params: ParameterValues | Mapping[str, Any] | Iterable[str] | None = None,
 ) -> HistoryResult:
-    """Run ``plugin`` (a :class:`plugins.base.HistoryPlugin` or its name) on ``table`` with
+    """Run ``plugin`` (a :class:`histact.plugins.base.HistoryPlugin` or its name) on ``table`` with
     ``params`` (a mapping, ``key=value`` strings, or resolved values; defaults if None)."""
     if not isinstance(plugin, HistoryPlugin):
         plugin = get_plugin(str(plugin))
@@ -350,7 +350,8 @@ class HistoryOutput:
 
 
 def history_tables(result: HistoryResult) -> dict[str, TimeSeriesTable]:
-    """The output .sto tables of a :class:`plugins.base.HistoryResult`, a column per muscle."""
+    """The output .sto tables of a :class:`histact.plugins.base.HistoryResult`, a column per
+    muscle."""
     tables = {}
     for name, values in result.tables().items():
         header = {

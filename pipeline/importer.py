@@ -5,7 +5,7 @@ Writes, in DIR:
 - ``markers.trc``: the markers, in metres, NaN where the C3D marks a sample invalid;
 - ``grf.mot``: per plate n, ``n_ground_force_v{x,y,z}`` (N), ``n_ground_force_p{x,y,z}`` (the
   centre of pressure, m) and ``n_ground_torque_{x,y,z}`` (the free moment, N·m), at the analog
-  rate (:func:`pipeline.io.c3d.plate_wrench_table`);
+  rate (:func:`histact.io.c3d.plate_wrench_table`);
 - ``grf.xml``: OpenSim ExternalLoads reading grf.mot, one ExternalForce ``plate<n>`` per plate,
   force and point expressed in ground. Which body each plate pushes on changes from step to
   step, so ``applied_to_body`` is the placeholder :data:`PLACEHOLDER_BODY` (OpenSim refuses it
@@ -30,13 +30,13 @@ from typing import Any
 
 import numpy as np
 
-from pipeline import __version__
-from pipeline.io.atomic import atomic_write, staged_directory
-from pipeline.io.c3d import C3DTrial, plate_wrench_table
-from pipeline.io.external_loads import ExternalForce, ExternalLoads, write_external_loads
-from pipeline.io.sto import write_sto
-from pipeline.io.trc import write_trc
-from pipeline.tables import MarkerTable, TimeSeriesTable
+from histact import __version__
+from histact.io.atomic import atomic_write, staged_directory
+from histact.io.c3d import C3DTrial, plate_wrench_table
+from histact.io.external_loads import ExternalForce, ExternalLoads, write_external_loads
+from histact.io.sto import write_sto
+from histact.io.trc import write_trc
+from histact.tables import MarkerTable, TimeSeriesTable
 
 #: ``applied_to_body`` written until bodies are assigned (OpenSim fails loudly on it).
 PLACEHOLDER_BODY = "PLACEHOLDER_BODY_assign_before_use"
@@ -193,7 +193,7 @@ def _record(
 
 def write_imported_trial(out: str | os.PathLike[str], imported: ImportedTrial) -> list[Path]:
     """Write the five files into ``out`` all together, or none of them
-    (:func:`pipeline.io.atomic.staged_directory`)."""
+    (:func:`histact.io.atomic.staged_directory`)."""
     out = Path(out)
     writers = {
         MARKERS_FILE: lambda path: write_trc(path, imported.markers, units="m"),

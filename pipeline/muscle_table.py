@@ -36,7 +36,7 @@ optimization; the plug-ins use only the product ``cos_alpha·f_lv`` (the force o
 activation adds along the tendon) to turn a force change into an activation change.
 
 The readers of whole output directories (histact's, and OpenSim's StaticOptimization plus
-MuscleAnalysis) are in :mod:`pipeline.history`; this module holds the table and the
+MuscleAnalysis) are in :mod:`histact.history`; this module holds the table and the
 ``muscle_states.sto`` layout.
 """
 
@@ -48,9 +48,9 @@ from pathlib import Path
 
 import numpy as np
 
-from pipeline.errors import HistactError
-from pipeline.io.sto import read_sto, write_sto
-from pipeline.tables import TimeSeriesTable
+from histact.errors import HistactError
+from histact.io.sto import read_sto, write_sto
+from histact.tables import TimeSeriesTable
 
 PathLike = str | os.PathLike[str]
 

@@ -3,13 +3,13 @@
 :func:`run_study` reads a :class:`StudyConfig` (TOML, ``configs/study_default.toml``) and runs,
 per subject (section numbers of Kosterina et al. 2013, seed 001):
 
-1. **subjects**: synthetic ones (:func:`subjects.synthetic.generate_subjects`, into
+1. **subjects**: synthetic ones (:func:`histact.subjects.synthetic.generate_subjects`, into
    ``DIR/raw``) or a folder ``<folder>/<subject>/<trial>.c3d``;
 2. **import** every trial (the movements and the MVIC trials): ``DIR/<subject>/<trial>/``
    ``markers.trc``, ``grf.mot``, ``grf.xml``, ``analog.sto``, ``trial.json``
-   (:mod:`pipeline.importer`);
+   (:mod:`histact.importer`);
 3. **emg** (section 2.2): one subject's trials normalized together, ``emg.sto`` per trial and
-   ``DIR/<subject>/emg.json`` (:func:`pipeline.emg.process_trials`);
+   ``DIR/<subject>/emg.json`` (:func:`histact.emg.process_trials`);
 4. **scale** from the first of ``scale.static_trials`` that imported: the session's static
    (standing calibration) trial ``static_01`` when there is one (the synthetic subjects have
    it), averaged over ``scale.time_ranges.static_01`` (default 0.2–1.8 s of its 2 s), else the
@@ -19,7 +19,7 @@ per subject (section numbers of Kosterina et al. 2013, seed 001):
    not analysed and not part of the EMG normalization. The subject's mass (and height,
    recorded only) comes from the session's ``subjects.json``, a trial's ``.truth.json`` or
    the config. Writes ``DIR/<subject>/model/<subject>.osim`` and ``<subject>_scale.json``
-   (:func:`pipeline.scale.scale_subject`); which trial and window were used is in
+   (:func:`histact.algorithms.scale.scale_subject`); which trial and window were used is in
    ``study.json`` (``subjects.<id>.scale``) and the report's notes;
 
 then per movement trial, each trial an independent task:
@@ -31,9 +31,12 @@ then per movement trial, each trial an independent task:
    volume-weighted cost): ``so/activation.sto``, ``force.sto``, ``muscle_states.sto``,
    ``reserves.sto``, ``so_report.json``;
 8. **history** (section 2.4, a plug-in): ``history/activation_mod.sto``, ... ``plugin.json``;
-9. **compare** (section 2.5): RMSE(EMG − A) and RMSE(EMG − A_mod) (:mod:`pipeline.compare`);
+9. **compare** (section 2.5): RMSE(EMG − A) and RMSE(EMG − A_mod)
+(:mod:`histact.evaluation.compare`);
 
-and finally the **report** (:mod:`pipeline.report`) in ``DIR/report/`` and ``DIR/study.json``
+
+and finally the **report** (:mod:`histact.evaluation.report`) in ``DIR/report/`` and
+``DIR/study.json``
 (the config with every default filled in, the environment, each trial's status, stage, error
 message and timings).
 
@@ -65,9 +68,10 @@ from typing import Any
 
 import numpy as np
 
-from pipeline import __version__
-from pipeline.errors import HistactError
-from pipeline.io.atomic import atomic_write
+from histact import __version__
+from histact.errors import HistactError
+from histact.io.atomic import atomic_write
+from histact.resources import DEFAULT_STUDY_CONFIG
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -75,8 +79,7 @@ else:  # pragma: no cover - Python 3.10
     import tomli as tomllib
 
 PathLike = str | os.PathLike[str]
-PROJECT_ROOT = Path(__file__).resolve().parents[1]
-DEFAULT_CONFIG = PROJECT_ROOT / "configs" / "study_default.toml"
+DEFAULT_CONFIG = DEFAULT_STUDY_CONFIG
 EXECUTORS = ("process", "thread", "serial", "dask")
 SUBJECT_SOURCES = ("synthetic", "folder")
 STUDY_FILE = "study.json"
@@ -131,7 +134,7 @@ class TrialSettings:
 
 @dataclass(frozen=True)
 class ImportSettings:
-    """``histact import`` options: ``frame`` model|lab, ``rotation`` (pipeline.frames),
+    """``histact import`` options: ``frame`` model|lab, ``rotation`` (histact.frames),
     ``unloaded_below_n`` (N)."""
 
     frame: str = "model"
@@ -545,12 +548,12 @@ def prepare_subject(spec: SubjectSpec, config: StudyConfig, out: str) -> dict[st
 
     Returns ``{"subject", "trials": {name: record}, "model", "notes", "timings_s"}``; a trial
     that failed here has ``status = failed``; subject-level failures fail every movement."""
-    from pipeline.emg import EmgSettings as ProcessingSettings
-    from pipeline.emg import process_trials
-    from pipeline.emg_bounds import DEFAULT_MUSCLE_MAP, load_muscle_map
-    from pipeline.importer import import_trial, write_imported_trial
-    from pipeline.io.c3d import read_c3d
-    from pipeline.io.sto import write_sto
+    from histact.emg import EmgSettings as ProcessingSettings
+    from histact.emg import process_trials
+    from histact.emg_bounds import DEFAULT_MUSCLE_MAP, load_muscle_map
+    from histact.importer import import_trial, write_imported_trial
+    from histact.io.c3d import read_c3d
+    from histact.io.sto import write_sto
 
     subject_dir = Path(out) / spec.id
     trials: dict[str, dict[str, Any]] = {}
@@ -669,14 +672,14 @@ def prepare_subject(spec: SubjectSpec, config: StudyConfig, out: str) -> dict[st
 
 
 def _scale(spec: SubjectSpec, config: StudyConfig, imported, subject_dir: Path):
-    from pipeline.model.osim import load_model, to_xml_string
-    from pipeline.scale import (
+    from histact.algorithms.scale import (
         default_setup,
         merge_marker_set,
         read_scale_setup,
         resolve_model_path,
         scale_subject,
     )
+    from histact.model.osim import load_model, to_xml_string
 
     static = next((n for n in config.scale.static_trials if n in imported), None)
     if static is None:
@@ -767,7 +770,7 @@ def process_trial(subject: str, trial: str, model_file: str, config: StudyConfig
     """IK, ID, SO (EMG-bounded), history and compare for one imported trial (a task).
 
     Returns the trial record: status, timings, outputs and, when it succeeded, ``rows`` (the
-    :class:`pipeline.compare.ComparisonRow` s) and ``series`` (for the figures)."""
+    :class:`histact.evaluation.compare.ComparisonRow` s) and ``series`` (for the figures)."""
     stages = _Stages()
     try:
         return _process_trial(subject, trial, model_file, config, Path(out), stages)
@@ -776,20 +779,20 @@ def process_trial(subject: str, trial: str, model_file: str, config: StudyConfig
 
 
 def _process_trial(subject, trial, model_file, config: StudyConfig, out: Path, stages: _Stages):
-    from pipeline.compare import compare_trial, muscle_pairs
-    from pipeline.emg_bounds import DEFAULT_MUSCLE_MAP, emg_activation_bounds, load_muscle_map
-    from pipeline.history import read_histact_so, run_history, write_history
-    from pipeline.inverse_dynamics import generalized_forces_for_trial
-    from pipeline.inverse_kinematics import IKTasks, inverse_kinematics, read_ik_tasks
-    from pipeline.io.external_loads import write_external_loads
-    from pipeline.io.sto import read_sto, write_sto
-    from pipeline.io.trc import read_trc
-    from pipeline.model.osim import load_model
-    from pipeline.static_optimization import (
+    from histact.algorithms.inverse_dynamics import generalized_forces_for_trial
+    from histact.algorithms.inverse_kinematics import IKTasks, inverse_kinematics, read_ik_tasks
+    from histact.algorithms.static_optimization import (
         read_reserves,
         static_optimization,
         write_static_optimization,
     )
+    from histact.emg_bounds import DEFAULT_MUSCLE_MAP, emg_activation_bounds, load_muscle_map
+    from histact.evaluation.compare import compare_trial, muscle_pairs
+    from histact.history import read_histact_so, run_history, write_history
+    from histact.io.external_loads import write_external_loads
+    from histact.io.sto import read_sto, write_sto
+    from histact.io.trc import read_trc
+    from histact.model.osim import load_model
 
     trial_dir = out / subject / trial
     with stages("ik"):
@@ -923,7 +926,7 @@ def _process_trial(subject, trial, model_file, config: StudyConfig, out: Path, s
         )
 
     with stages("compare"):
-        from pipeline.compare import PAPER_PAIRS, movement_of
+        from histact.evaluation.compare import PAPER_PAIRS, movement_of
 
         movement = movement_of(trial)
         papers = config.compare.pairs.get(movement) or PAPER_PAIRS.get(movement)
@@ -1129,7 +1132,7 @@ class StudyResult:
 
 def _subjects(config: StudyConfig, out: Path, progress) -> tuple[list[SubjectSpec], dict]:
     if config.subjects.source == "synthetic":
-        from subjects.synthetic import generate_subjects
+        from histact.subjects.synthetic import generate_subjects
 
         raw = out / RAW_DIR
         generate_subjects(raw, n_subjects=config.subjects.n, seed=config.subjects.seed)
@@ -1171,12 +1174,12 @@ def run_study(
     Raises :class:`HistactError` only for what stops the whole study before it starts (a bad
     config, model, muscle map or plug-in, no subjects); everything per subject or trial is
     caught and recorded."""
-    from pipeline.compare import summarize
-    from pipeline.emg_bounds import DEFAULT_MUSCLE_MAP, load_muscle_map
-    from pipeline.model.osim import load_model
-    from pipeline.report import write_report
-    from pipeline.scale import resolve_model_path
-    from plugins.base import get_plugin
+    from histact.algorithms.scale import resolve_model_path
+    from histact.emg_bounds import DEFAULT_MUSCLE_MAP, load_muscle_map
+    from histact.evaluation.compare import summarize
+    from histact.evaluation.report import write_report
+    from histact.model.osim import load_model
+    from histact.plugins.base import get_plugin
 
     progress = progress or (lambda message: None)
     started = clock.perf_counter()

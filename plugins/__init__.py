@@ -1,14 +1,15 @@
 """History plug-ins (force depression and enhancement) and their API.
 
-``plugins.base`` holds the interface (:class:`~plugins.base.HistoryPlugin`,
-:class:`~plugins.base.Parameter`, :class:`~plugins.base.HistoryResult`) and the registry
-(:func:`~plugins.base.available_plugins`, :func:`~plugins.base.get_plugin`; third parties use
-the entry-point group ``histact.plugins``). Built-ins: :mod:`plugins.kosterina2013` and
-:mod:`plugins.mcgowan2010` (whose :func:`~plugins.mcgowan2010.force_depression` also serves
-forward simulations).
+``histact.plugins.base`` holds the interface (:class:`~histact.plugins.base.HistoryPlugin`,
+:class:`~histact.plugins.base.Parameter`, :class:`~histact.plugins.base.HistoryResult`) and
+the registry (:func:`~histact.plugins.base.available_plugins`,
+:func:`~histact.plugins.base.get_plugin`; third parties use the entry-point group
+``histact.plugins``). Built-ins: :mod:`histact.plugins.kosterina2013` and
+:mod:`histact.plugins.mcgowan2010` (the force-depression law it applies lives in the core,
+:mod:`histact.muscle.depression`, where forward simulations use it too).
 """
 
-from plugins.base import (
+from histact.plugins.base import (
     ENTRY_POINT_GROUP,
     HistoryPlugin,
     HistoryResult,

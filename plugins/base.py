@@ -4,13 +4,13 @@ In the spirit of OpenSim's Analysis plug-ins (a named object that sees a whole t
 kept as small as a scikit-learn estimator: a plug-in is a :class:`HistoryPlugin` with a
 ``name``, a ``version``, a ``citation``, a tuple of typed :class:`Parameter` specs (defaults,
 units, descriptions, ranges; some may be overridden per muscle) and a pure function
-``run(table, params) -> HistoryResult`` from a trial's :class:`~pipeline.muscle_table.MuscleTable`
+``run(table, params) -> HistoryResult`` from a trial's :class:`~histact.muscle_table.MuscleTable`
 to frames × muscles output tables.
 
-Registration: the built-ins (:mod:`plugins.kosterina2013`, :mod:`plugins.mcgowan2010`) by name;
-third-party packages through the entry-point group ``histact.plugins``: an entry point named
-like the plug-in whose object is a :class:`HistoryPlugin` (or a callable returning one), e.g.
-in a package's ``pyproject.toml``::
+Registration: the built-ins (:mod:`histact.plugins.kosterina2013`,
+:mod:`histact.plugins.mcgowan2010`) by name; third-party packages through the entry-point
+group ``histact.plugins``: an entry point named like the plug-in whose object is a
+:class:`HistoryPlugin` (or a callable returning one), e.g. in a package's ``pyproject.toml``::
 
     [project.entry-points."histact.plugins"]
     my_model = "my_package.history:PLUGIN"
@@ -18,7 +18,7 @@ in a package's ``pyproject.toml``::
 Parameter values come as ``name=value`` (the value for every muscle) and, for parameters
 declared ``per_muscle``, ``name.<muscle>=value`` (that muscle only), e.g. ``K_hist=10`` and
 ``K_hist.med_gas_r=5``. Unknown names, ill-typed values and values out of range raise
-:class:`~pipeline.errors.HistactError` naming the parameter.
+:class:`~histact.errors.HistactError` naming the parameter.
 """
 
 from __future__ import annotations
@@ -33,11 +33,12 @@ from typing import Any
 
 import numpy as np
 
-from pipeline.errors import HistactError
-from pipeline.muscle_table import MuscleTable
+from histact.errors import HistactError
+from histact.muscle.depression import work_increments  # noqa: F401 (part of the plug-in API)
+from histact.muscle_table import MuscleTable
 
 ENTRY_POINT_GROUP = "histact.plugins"
-_BUILTIN_MODULES = ("plugins.kosterina2013", "plugins.mcgowan2010")
+_BUILTIN_MODULES = ("histact.plugins.kosterina2013", "histact.plugins.mcgowan2010")
 _TRUE = ("true", "yes", "on", "1")
 _FALSE = ("false", "no", "off", "0")
 
@@ -442,24 +443,6 @@ def work_power(table: MuscleTable, params: ParameterValues) -> np.ndarray:
     else:
         force = table.activation * table.f_lv * table.cos_alpha
     return force * velocity
-
-
-def work_increments(time: np.ndarray, power: np.ndarray, rule: str) -> np.ndarray:
-    """Work of each interval (t_{k-1}, t_k], assigned to frame k; frame 0 gets 0.
-
-    ``rectangle``: P_k·(t_k − t_{k−1}), the right-endpoint sum of seed 001 Eq. (6), which uses
-    only the current and past samples; ``trapezoid``: ½(P_k + P_{k−1})·(t_k − t_{k−1}).
-    ``np.cumsum`` of the result along frames is the running work W(t_k).
-    """
-    steps = np.diff(time)[:, None]
-    increments = np.zeros_like(power)
-    if rule == "rectangle":
-        increments[1:] = power[1:] * steps
-    elif rule == "trapezoid":
-        increments[1:] = 0.5 * (power[1:] + power[:-1]) * steps
-    else:
-        raise ValueError(f"unknown integration rule {rule!r}")
-    return increments
 
 
 @dataclass(frozen=True, eq=False)

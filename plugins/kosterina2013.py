@@ -54,8 +54,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from pipeline.muscle_table import MuscleTable
-from plugins.base import (
+from histact.muscle_table import MuscleTable
+from histact.plugins.base import (
     BALANCE,
     INTEGRATION,
     WORK_FORCE,

@@ -8,10 +8,10 @@ from pathlib import Path
 
 import numpy as np
 
-from pipeline.io.external_loads import ExternalForce, ExternalLoads, write_external_loads
-from pipeline.io.sto import write_sto
-from pipeline.model import Model, station_positions
-from pipeline.tables import TimeSeriesTable
+from histact.io.external_loads import ExternalForce, ExternalLoads, write_external_loads
+from histact.io.sto import write_sto
+from histact.model import Model, station_positions
+from histact.tables import TimeSeriesTable
 
 
 def squat_files(model: Model, directory: Path, time, *, period: float = 2.0, prefix="squat"):

@@ -55,7 +55,7 @@ from typing import Any
 
 import numpy as np
 
-from pipeline import __version__
+from histact import __version__
 
 GRAVITY = 9.80665  # m/s²
 POINT_RATE_HZ = 100.0
@@ -622,7 +622,7 @@ def synthesize(
 
     name = TRIAL_FILES[movement]
     truth = {
-        "generator": {"module": "subjects.synthetic", "histact_version": __version__},
+        "generator": {"module": "histact.subjects.synthetic", "histact_version": __version__},
         "seed": seed,
         "trial_index": trial_index,
         "name": name,
@@ -768,7 +768,7 @@ def write_trial_c3d(path: str | os.PathLike[str], trial: SyntheticTrial) -> None
     c3d.add_parameter("SUBJECTS", "NAMES", [trial.truth["subject"]["id"]])
     c3d.add_parameter("SUBJECTS", "MARKER_SETS", ["PlugInGait"])
     c3d.add_parameter("MANUFACTURER", "COMPANY", ["histact"])
-    c3d.add_parameter("MANUFACTURER", "SOFTWARE", ["histact subjects.synthetic"])
+    c3d.add_parameter("MANUFACTURER", "SOFTWARE", ["histact histact.subjects.synthetic"])
     c3d.add_parameter("MANUFACTURER", "VERSION_LABEL", [__version__])
 
     points = np.ones((4, len(MARKERS), len(trial.point_time)))
@@ -790,7 +790,7 @@ def write_trial_c3d(path: str | os.PathLike[str], trial: SyntheticTrial) -> None
 
 
 def _write_json(path: Path, record: dict[str, Any]) -> None:
-    from pipeline.io.atomic import atomic_write
+    from histact.io.atomic import atomic_write
 
     with atomic_write(path, "w", encoding="utf-8", newline="\n") as handle:
         handle.write(json.dumps(record, indent=2, allow_nan=False) + "\n")
@@ -811,7 +811,7 @@ def generate_subjects(
     ]
     written: list[Path] = []
     manifest: dict[str, Any] = {
-        "generator": {"module": "subjects.synthetic", "histact_version": __version__},
+        "generator": {"module": "histact.subjects.synthetic", "histact_version": __version__},
         "seed": seed,
         "subjects": {},
     }

@@ -4,8 +4,8 @@ from pathlib import Path
 
 import pytest
 
-from pipeline.errors import HistactError
-from pipeline.io.atomic import atomic_write, file_record, staged_directory, write_together
+from histact.errors import HistactError
+from histact.io.atomic import atomic_write, file_record, staged_directory, write_together
 
 
 def test_a_failed_write_leaves_the_old_file_and_no_temporary(tmp_path):

@@ -1,8 +1,8 @@
 import subprocess
 import sys
 
-from pipeline import __version__
-from pipeline.cli import main
+from histact import __version__
+from histact.cli import main
 
 
 def test_version_flag_prints_the_package_version(capsys):
@@ -15,7 +15,7 @@ def test_version_flag_prints_the_package_version(capsys):
 
 def test_console_entry_point_runs_as_a_module():
     done = subprocess.run(
-        [sys.executable, "-m", "pipeline.cli", "--help"], capture_output=True, text=True
+        [sys.executable, "-m", "histact", "--help"], capture_output=True, text=True
     )
     assert done.returncode == 0
     assert "histact" in done.stdout

@@ -1,4 +1,5 @@
-"""pipeline.compare: RMSE of EMG − A and EMG − A_mod, and mean ± std over trials, on numbers
+"""histact.evaluation.compare: RMSE of EMG − A and EMG − A_mod, and mean ± std over trials, on
+numbers
 small enough to check by hand."""
 
 from __future__ import annotations
@@ -8,7 +9,9 @@ import math
 import numpy as np
 import pytest
 
-from pipeline.compare import (
+from histact.emg_bounds import load_muscle_map
+from histact.errors import HistactError
+from histact.evaluation.compare import (
     BOTH_SIDES,
     PAPER_PAIRS,
     ComparisonRow,
@@ -21,8 +24,6 @@ from pipeline.compare import (
     rmse,
     summarize,
 )
-from pipeline.emg_bounds import load_muscle_map
-from pipeline.errors import HistactError
 
 
 def test_rmse_by_hand():

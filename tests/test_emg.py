@@ -7,13 +7,19 @@ import json
 import numpy as np
 import pytest
 
-from pipeline.cli import main
-from pipeline.emg import EmgSettings, envelope, process_trials
-from pipeline.emg_bounds import load_muscle_map
-from pipeline.errors import HistactError
-from pipeline.io.sto import read_sto, write_sto
-from pipeline.tables import TimeSeriesTable
-from subjects.synthetic import ANALOG_RATE_HZ, EMG_CHANNELS, MOVEMENTS, make_subject, synthesize
+from histact.cli import main
+from histact.emg import EmgSettings, envelope, process_trials
+from histact.emg_bounds import load_muscle_map
+from histact.errors import HistactError
+from histact.io.sto import read_sto, write_sto
+from histact.subjects.synthetic import (
+    ANALOG_RATE_HZ,
+    EMG_CHANNELS,
+    MOVEMENTS,
+    make_subject,
+    synthesize,
+)
+from histact.tables import TimeSeriesTable
 
 RATE = 1000.0
 

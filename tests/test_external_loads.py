@@ -6,8 +6,8 @@ from pathlib import Path
 
 import pytest
 
-from pipeline.errors import HistactError
-from pipeline.io.external_loads import (
+from histact.errors import HistactError
+from histact.io.external_loads import (
     ExternalForce,
     ExternalLoads,
     read_external_loads,

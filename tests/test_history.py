@@ -7,17 +7,17 @@ import json
 import numpy as np
 import pytest
 
-from pipeline.cli import main
-from pipeline.errors import HistactError
-from pipeline.history import read_histact_so, run_history
-from pipeline.io.sto import read_sto, write_sto
-from pipeline.muscle_table import (
+from histact.cli import main
+from histact.errors import HistactError
+from histact.history import read_histact_so, run_history
+from histact.io.sto import read_sto, write_sto
+from histact.muscle_table import (
     STATE_QUANTITIES,
     MuscleTable,
     read_muscle_table,
     write_muscle_table,
 )
-from pipeline.tables import TimeSeriesTable
+from histact.tables import TimeSeriesTable
 
 MUSCLES = ("rect_fem_r", "vas_int_r", "med_gas_r")
 

@@ -16,11 +16,11 @@ import shutil
 import numpy as np
 import pytest
 
-from pipeline.cli import main
-from pipeline.errors import HistactError
-from pipeline.history import read_opensim_so
-from pipeline.io.sto import read_sto, write_sto
-from pipeline.tables import TimeSeriesTable
+from histact.cli import main
+from histact.errors import HistactError
+from histact.history import read_opensim_so
+from histact.io.sto import read_sto, write_sto
+from histact.tables import TimeSeriesTable
 
 FINAL_TIME = 0.3
 ARM26_MUSCLES = ("TRIlong", "TRIlat", "TRImed", "BIClong", "BICshort", "BRA")
@@ -439,6 +439,6 @@ def test_plugin_on_opensim_results_equals_the_plugin_on_histact_results(
 
 
 def read_histact_so_table(directory):
-    from pipeline.history import read_histact_so
+    from histact.history import read_histact_so
 
     return read_histact_so(directory).table

@@ -11,10 +11,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from pipeline import importer
-from pipeline.cli import main
-from pipeline.io.sto import read_sto
-from pipeline.io.trc import read_trc
+from histact import importer
+from histact.cli import main
+from histact.io.sto import read_sto
+from histact.io.trc import read_trc
 
 MM = 1e-3
 
@@ -123,7 +123,7 @@ def test_analog_equals_opensim_reference(imported_lab, c3d_path):
 
 def test_trial_record(imported_lab, c3d_path):
     record = json.loads((imported_lab / "trial.json").read_text())
-    from pipeline import __version__
+    from histact import __version__
 
     assert record["histact_version"] == __version__
     assert record["source"]["path"] == str(c3d_path.resolve())
@@ -230,7 +230,7 @@ def test_console_script_reports_a_truncated_file(c3d_path, tmp_path):
     path = _bad_inputs(c3d_path, tmp_path / "inputs")["truncated"]
     out = tmp_path / "out"
     done = subprocess.run(
-        [sys.executable, "-m", "pipeline.cli", "import", str(path), "--out", str(out)],
+        [sys.executable, "-m", "histact", "import", str(path), "--out", str(out)],
         capture_output=True,
         text=True,
     )

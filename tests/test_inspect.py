@@ -9,11 +9,11 @@ import sys
 import numpy as np
 import pytest
 
-from pipeline.cli import main
-from pipeline.commands import inspect as inspect_command
-from pipeline.io.sto import read_sto
-from pipeline.io.trc import read_trc
-from pipeline.tables import TimeSeriesTable
+from histact.cli import inspect as inspect_command
+from histact.cli import main
+from histact.io.sto import read_sto
+from histact.io.trc import read_trc
+from histact.tables import TimeSeriesTable
 
 SHORT_ROW_STO = "bad\nversion=1\nnRows=2\nnColumns=3\nendheader\ntime\ta\tb\n0\t1\t2\n0.1\t3\n"
 
@@ -143,7 +143,7 @@ def test_malformed_sto_through_a_subprocess(tmp_path):
     path.write_text(SHORT_ROW_STO)
     out_csv = tmp_path / "out.csv"
     done = subprocess.run(
-        [sys.executable, "-m", "pipeline.cli", "inspect", str(path), "--csv", str(out_csv)],
+        [sys.executable, "-m", "histact", "inspect", str(path), "--csv", str(out_csv)],
         capture_output=True,
         text=True,
         check=False,

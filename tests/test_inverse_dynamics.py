@@ -1,4 +1,4 @@
-"""pipeline.inverse_dynamics against OpenSim 4.6's InverseDynamicsSolver, frame by frame.
+"""histact.algorithms.inverse_dynamics against OpenSim 4.6's InverseDynamicsSolver, frame by frame.
 
 The same .osim file, the same coordinates, speeds and accelerations (an analytic motion: sums
 of sines inside each coordinate's range) and the same external loads (ExternalForce objects
@@ -17,8 +17,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from pipeline.errors import HistactError
-from pipeline.inverse_dynamics import (
+from histact.algorithms.inverse_dynamics import (
     assign_plates_to_feet,
     complete_motion,
     coordinates_for_trial,
@@ -31,11 +30,12 @@ from pipeline.inverse_dynamics import (
     inverse_dynamics,
     project_to_independent,
 )
-from pipeline.io.external_loads import ExternalForce, ExternalLoads, write_external_loads
-from pipeline.io.sto import read_sto, write_sto
-from pipeline.model import load_model, station_positions
-from pipeline.paths import MODELS_DIR
-from pipeline.tables import TimeSeriesTable
+from histact.errors import HistactError
+from histact.io.external_loads import ExternalForce, ExternalLoads, write_external_loads
+from histact.io.sto import read_sto, write_sto
+from histact.model import load_model, station_positions
+from histact.resources import MODELS_DIR
+from histact.tables import TimeSeriesTable
 
 osim = pytest.importorskip("opensim")
 osim.Logger.setLevelString("error")
@@ -430,8 +430,8 @@ def test_ball_and_free_joints_give_simbodys_mobility_forces(tmp_path):
     assert np.abs(tool_like - theirs).max() > 1e-3 * np.abs(theirs).max()
 
     # A coupler on a ball rotation cannot be folded with C = ∂q/∂q_ind: said, not guessed.
-    from pipeline.model import functions
-    from pipeline.model.model import CoordinateCoupler
+    from histact.model import functions
+    from histact.model.model import CoordinateCoupler
 
     ball = model.joints[1].coordinates
     coupled = dataclasses.replace(
@@ -592,7 +592,7 @@ def test_auto_assignment_switches_feet_between_steps(reference_dir):
     q = np.tile(model.default_values, (time.size, 1))
     q[:, model.coordinate_index("hip_flexion_r")] = 0.3
     q[:, model.coordinate_index("hip_flexion_l")] = -0.3
-    from pipeline.model import body_transforms
+    from histact.model import body_transforms
 
     _, origins = body_transforms(model, q[:1])
     heel_r = origins[0, model.body_index("calcn_r")]
@@ -648,7 +648,7 @@ def test_auto_assignment_moves_between_feet_within_one_contact(reference_dir):
     model = load_model(reference_dir / "models" / "gait10dof18musc.osim")
     time = np.linspace(0.0, 1.0, 11)
     q = np.tile(model.default_values, (time.size, 1))
-    from pipeline.model import body_transforms
+    from histact.model import body_transforms
 
     _, origins = body_transforms(model, q[:1])
     heel_r = origins[0, model.body_index("calcn_r")] * [1, 0, 1]
@@ -726,7 +726,7 @@ def opensim_id_tool(model_path, coordinates, loads_xml, out_dir, lowpass_hz):
 
 
 def run_cli(*args):
-    from pipeline.cli import main
+    from histact.cli import main
 
     return main(["id", *(str(a) for a in args)])
 
@@ -734,7 +734,7 @@ def run_cli(*args):
 def errors_against(ours, theirs):
     """Per OpenSim label: max |ours − OpenSim| / peak |OpenSim|, at OpenSim's frames nearest
     ours in time. With a filter OpenSim evaluates at its resampled, padded grid (see
-    pipeline.motion), whose samples lie within 1e-6 s of the file's."""
+    histact.algorithms.motion), whose samples lie within 1e-6 s of the file's."""
     nearest = np.abs(theirs.time[None, :] - ours.time[:, None]).argmin(axis=1)
     assert np.abs(theirs.time[nearest] - ours.time).max() < 1e-6
     assert sorted(ours.labels) == sorted(theirs.labels)

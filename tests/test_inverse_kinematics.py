@@ -21,14 +21,14 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from pipeline.cli import main
-from pipeline.errors import HistactError
-from pipeline.inverse_kinematics import CoordinateTask, inverse_kinematics, read_ik_tasks
-from pipeline.io.sto import read_sto, write_sto
-from pipeline.io.trc import read_trc, write_trc
-from pipeline.model.kinematics import marker_positions
-from pipeline.model.osim import load_model
-from pipeline.tables import MarkerTable, TimeSeriesTable
+from histact.algorithms.inverse_kinematics import CoordinateTask, inverse_kinematics, read_ik_tasks
+from histact.cli import main
+from histact.errors import HistactError
+from histact.io.sto import read_sto, write_sto
+from histact.io.trc import read_trc, write_trc
+from histact.model.kinematics import marker_positions
+from histact.model.osim import load_model
+from histact.tables import MarkerTable, TimeSeriesTable
 
 osim = pytest.importorskip("opensim")
 osim.Logger.setLevelString("error")

@@ -14,9 +14,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from pipeline.errors import HistactError
-from pipeline.frames import VICON, rotation_from_matrix
-from pipeline.io.c3d import read_c3d
+from histact.errors import HistactError
+from histact.frames import VICON, rotation_from_matrix
+from histact.io.c3d import read_c3d
 
 MM = 1e-3
 

@@ -1,4 +1,4 @@
-"""pipeline.io.sto: OpenSim .sto/.mot reading and writing, checked against OpenSim 4.6."""
+"""histact.io.sto: OpenSim .sto/.mot reading and writing, checked against OpenSim 4.6."""
 
 from __future__ import annotations
 
@@ -10,9 +10,9 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
-from pipeline.errors import HistactError
-from pipeline.io.sto import read_sto, write_sto
-from pipeline.tables import TimeSeriesTable
+from histact.errors import HistactError
+from histact.io.sto import read_sto, write_sto
+from histact.tables import TimeSeriesTable
 
 
 def write_text(path, text: str, newline: str = "\n"):

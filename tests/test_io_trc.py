@@ -1,4 +1,4 @@
-"""pipeline.io.trc: .trc marker files in metres, checked against OpenSim 4.6's TRCFileAdapter."""
+"""histact.io.trc: .trc marker files in metres, checked against OpenSim 4.6's TRCFileAdapter."""
 
 from __future__ import annotations
 
@@ -10,9 +10,9 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
-from pipeline.errors import HistactError
-from pipeline.io.trc import read_trc, write_trc
-from pipeline.tables import MarkerTable
+from histact.errors import HistactError
+from histact.io.trc import read_trc, write_trc
+from histact.tables import MarkerTable
 
 SMALL = (
     "PathFileType\t4\t(X/Y/Z)\tsmall.trc\n"

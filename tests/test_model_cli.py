@@ -7,11 +7,11 @@ import json
 import numpy as np
 import pytest
 
-from pipeline.cli import main
-from pipeline.io.sto import read_sto, write_sto
-from pipeline.io.trc import read_trc
-from pipeline.model import load_model
-from pipeline.tables import TimeSeriesTable
+from histact.cli import main
+from histact.io.sto import read_sto, write_sto
+from histact.io.trc import read_trc
+from histact.model import load_model
+from histact.tables import TimeSeriesTable
 
 osim = pytest.importorskip("opensim")
 osim.Logger.setLevelString("error")
@@ -183,8 +183,8 @@ def test_in_degrees_yes_reads_an_old_simm_motion_as_opensims_storage_does(
 
 
 def test_default_names_the_default_model_in_every_stage(tmp_path):
-    from pipeline.cli import build_parser
-    from pipeline.paths import DEFAULT_MODEL
+    from histact.cli import build_parser
+    from histact.resources import DEFAULT_MODEL
 
     parser = build_parser()
     for argv in (

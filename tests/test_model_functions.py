@@ -1,4 +1,4 @@
-"""pipeline.model.functions against OpenSim 4.6's own function objects."""
+"""histact.model.functions against OpenSim 4.6's own function objects."""
 
 from __future__ import annotations
 
@@ -7,8 +7,8 @@ import xml.etree.ElementTree as ET
 import numpy as np
 import pytest
 
-from pipeline.model import functions as fn
-from pipeline.model.osim import _Reader, parse_function
+from histact.model import functions as fn
+from histact.model.osim import _Reader, parse_function
 
 osim = pytest.importorskip("opensim")
 

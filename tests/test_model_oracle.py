@@ -1,4 +1,4 @@
-"""Kinematics of pipeline.model against OpenSim 4.6 on the same .osim files.
+"""Kinematics of histact.model against OpenSim 4.6 on the same .osim files.
 
 Also holds the helpers the other ``test_model_*`` modules import: the OpenSim oracle
 (:func:`opensim_kinematics`) and :func:`build_synthetic_model`, a small model OpenSim itself
@@ -11,8 +11,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from pipeline.io.sto import read_sto
-from pipeline.model import (
+from histact.io.sto import read_sto
+from histact.model import (
     body_transforms,
     complete_coordinates,
     coordinates_from_table,
@@ -21,8 +21,8 @@ from pipeline.model import (
     point_jacobians,
     station_positions,
 )
-from pipeline.model.model import COUPLED, ROTATIONAL, TRANSLATIONAL
-from pipeline.tables import TimeSeriesTable
+from histact.model.model import COUPLED, ROTATIONAL, TRANSLATIONAL
+from histact.tables import TimeSeriesTable
 
 osim = pytest.importorskip("opensim")
 osim.Logger.setLevelString("error")
@@ -368,7 +368,7 @@ def test_coordinates_from_a_mot_file_follow_opensims_degree_conversion(reference
 
 def test_only_rotational_coordinates_are_converted_from_degrees(synthetic_path, tmp_path):
     """As OpenSim's convertDegreesToRadians: translational and coupled columns stay as given."""
-    from pipeline.io.sto import write_sto
+    from histact.io.sto import write_sto
 
     model = load_model(synthetic_path)
     assert model.coordinate("c_scaled").motion_type == COUPLED

@@ -1,4 +1,4 @@
-"""pipeline.model.osim: reading and writing .osim files, checked against OpenSim 4.6."""
+"""histact.model.osim: reading and writing .osim files, checked against OpenSim 4.6."""
 
 from __future__ import annotations
 
@@ -11,15 +11,15 @@ import numpy as np
 import pytest
 from test_model_oracle import build_synthetic_model, opensim_kinematics, random_poses
 
-from pipeline.errors import HistactError
-from pipeline.model import load_model, marker_positions, recompile, write_osim
-from pipeline.model.model import (
+from histact.errors import HistactError
+from histact.model import load_model, marker_positions, recompile, write_osim
+from histact.model.model import (
     MUSCLE_PARAMETER_TYPES,
     DeGrooteFregly2016Parameters,
     Millard2012Parameters,
     Thelen2003Parameters,
 )
-from pipeline.model.osim import to_xml_string
+from histact.model.osim import to_xml_string
 
 osim = pytest.importorskip("opensim")
 osim.Logger.setLevelString("error")

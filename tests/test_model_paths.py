@@ -1,4 +1,4 @@
-"""Muscle paths (pipeline.model.paths) and ``histact analyze muscles`` against OpenSim 4.6.
+"""Muscle paths (histact.model.paths) and ``histact analyze muscles`` against OpenSim 4.6.
 
 The oracle is OpenSim on the same .osim file: ``Muscle.getLength``, ``getLengtheningSpeed``
 after ``realizeVelocity`` and ``computeMomentArm`` (OpenSim's MomentArmSolver), for 200
@@ -24,19 +24,19 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from pipeline.cli import main
-from pipeline.errors import HistactError
-from pipeline.io.sto import read_sto, write_sto
-from pipeline.model import complete_coordinates, load_model, station_positions
-from pipeline.model.paths import (
+from histact.cli import main
+from histact.errors import HistactError
+from histact.io.sto import read_sto, write_sto
+from histact.model import complete_coordinates, load_model, station_positions
+from histact.model.paths import (
     complete_speeds,
     crossed_coordinates,
     muscle_paths,
     path_lengths,
     spline_speeds,
 )
-from pipeline.paths import MODELS_DIR
-from pipeline.tables import TimeSeriesTable
+from histact.resources import MODELS_DIR
+from histact.tables import TimeSeriesTable
 
 osim = pytest.importorskip("opensim")
 osim.Logger.setLevelString("error")

@@ -1,18 +1,19 @@
-"""pipeline.motion against OpenSim 4.6's own Storage filtering and GCVSplineSet splines."""
+"""histact.algorithms.motion against OpenSim 4.6's own Storage filtering and GCVSplineSet
+splines."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
-from pipeline.io.sto import read_sto, write_sto
-from pipeline.motion import (
+from histact.algorithms.motion import (
     natural_spline,
     opensim_lowpass_iir,
     opensim_pad,
     smooth_coordinates,
 )
-from pipeline.tables import TimeSeriesTable
+from histact.io.sto import read_sto, write_sto
+from histact.tables import TimeSeriesTable
 
 osim = pytest.importorskip("opensim")
 osim.Logger.setLevelString("error")
@@ -72,7 +73,7 @@ def test_pad_resample_and_lowpass_equal_opensim_storage(reference_dir, tmp_path)
     motion = smooth_coordinates(table.time, table.data, lowpass_hz=6.0)
     assert motion.resampled and motion.padding == table.time.size // 2
     # Rebuild the filtered, padded series the way smooth_coordinates does.
-    from pipeline.motion import _uniform_resample
+    from histact.algorithms.motion import _uniform_resample
 
     time, values, interval, resampled = _uniform_resample(
         opensim_pad(table.time, motion.padding), opensim_pad(table.data, motion.padding)

@@ -13,14 +13,14 @@ import numpy as np
 import opensim as osim
 import pytest
 
-from pipeline.errors import HistactError
-from pipeline.model import load_model
-from pipeline.muscle_force import (
+from histact.algorithms.muscle_force import (
     active_force_length_curve,
     fiber_force_length_curve,
     force_velocity_curve,
     rigid_tendon_forces,
 )
+from histact.errors import HistactError
+from histact.model import load_model
 
 RELATIVE = 1e-9
 
@@ -162,7 +162,7 @@ def test_curves_equal_opensim_curve_objects():
         x = np.linspace(-1.5, 1.5, 401)
         expected = np.array([velocity.calcValue(v) for v in x])
         assert np.max(np.abs(ours_curve(x) - expected)) <= 1e-12
-    from pipeline.model.model import FiberForceLengthCurve
+    from histact.model.model import FiberForceLengthCurve
 
     for passive, parameters in (
         (osim.FiberForceLengthCurve(), FiberForceLengthCurve()),
@@ -178,7 +178,7 @@ def test_curves_equal_opensim_curve_objects():
 
 
 def _dataclass_active(curve):
-    from pipeline.model.model import ActiveForceLengthCurve
+    from histact.model.model import ActiveForceLengthCurve
 
     return ActiveForceLengthCurve(
         curve.get_min_norm_active_fiber_length(),
@@ -190,7 +190,7 @@ def _dataclass_active(curve):
 
 
 def _dataclass_velocity(curve):
-    from pipeline.model.model import ForceVelocityCurve
+    from histact.model.model import ForceVelocityCurve
 
     return ForceVelocityCurve(
         curve.get_concentric_slope_at_vmax(),

@@ -10,7 +10,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from pipeline.muscle import simulate, thelen2003
+from histact.muscle import simulate, thelen2003
 
 osim = pytest.importorskip("opensim", reason="OpenSim 4.6 is the oracle for Thelen2003Muscle")
 osim.Logger.setLevelString("error")
@@ -144,9 +144,9 @@ def test_default_model_thelen_properties_match_opensim_state_by_state():
     """The default model's quadriceps (KshapeActive 0.5, KshapePassive 4, Af 0.3, Flen 1.8,
     FmaxTendonStrain 0.033: not OpenSim's defaults) read from the .osim file into our unit,
     against OpenSim's Thelen2003Muscle given the same properties."""
-    from pipeline.model.osim import load_model
-    from pipeline.muscle.variants import thelen2003_from_osim
-    from pipeline.paths import MODELS_DIR
+    from histact.model.osim import load_model
+    from histact.muscle.variants import thelen2003_from_osim
+    from histact.resources import MODELS_DIR
 
     source = {m.name: m for m in load_model(MODELS_DIR / "default.osim").muscles}["vas_int_r"]
     p = source.parameters
@@ -190,8 +190,8 @@ def test_default_model_thelen_properties_match_opensim_state_by_state():
 def test_knee_extension_reference_torque_matches_opensim_on_the_default_model():
     """McGowan 2010's knee-extension row: its isometric reference (quadriceps fully active at
     60° flexion, hip 90°) is OpenSim's equilibrium tendon force times its knee moment arm."""
-    from pipeline.muscle.validation import KNEE_PROTOCOL, KNEE_QUADRICEPS, mcgowan_knee_extension
-    from pipeline.paths import MODELS_DIR
+    from histact.muscle.validation import KNEE_PROTOCOL, KNEE_QUADRICEPS, mcgowan_knee_extension
+    from histact.resources import MODELS_DIR
 
     knee = mcgowan_knee_extension(speeds=(240.0,))
     model = osim.Model(str(MODELS_DIR / "default.osim"))

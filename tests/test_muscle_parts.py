@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from pipeline.muscle.parts import (
+from histact.muscle.parts import (
     AplysiaPassiveForceLength,
     CubicForceLength,
     DampedSeriesPart,
@@ -28,7 +28,7 @@ from pipeline.muscle.parts import (
     ThresholdActivationDynamics,
     VanIngenSchenauForceVelocity,
 )
-from pipeline.muscle.variants import (
+from histact.muscle.variants import (
     APLYSIA_TABLE_1,
     VAN_INGEN_SCHENAU_TABLE_1,
     aplysia_i1i3,
@@ -219,8 +219,8 @@ def test_mcgowan_part_defaults_and_validation():
 
 
 def test_thelen_unit_from_the_default_model_carries_the_file_properties():
-    from pipeline.model.osim import load_model
-    from pipeline.paths import MODELS_DIR
+    from histact.model.osim import load_model
+    from histact.resources import MODELS_DIR
 
     muscle = {m.name: m for m in load_model(MODELS_DIR / "default.osim").muscles}["rect_fem_r"]
     unit = thelen2003_from_osim(muscle)

@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from pipeline.errors import HistactError
-from pipeline.muscle import (
+from histact.errors import HistactError
+from histact.muscle import (
     aplysia_i1i3,
     inverse_activation,
     mcgowan2010_cat_soleus,
@@ -15,8 +15,8 @@ from pipeline.muscle import (
     thelen2003,
     van_ingen_schenau_1988,
 )
-from pipeline.muscle.parts import McGowanForceDepression
-from pipeline.muscle.variants import APLYSIA_TABLE_1
+from histact.muscle.parts import McGowanForceDepression
+from histact.muscle.variants import APLYSIA_TABLE_1
 
 
 def smooth_inputs(duration=0.4, step=1e-3):

@@ -10,11 +10,11 @@ import textwrap
 import numpy as np
 import pytest
 
-from pipeline.cli import main
-from pipeline.errors import HistactError
-from pipeline.muscle_table import MuscleTable, write_muscle_table
-from plugins import ENTRY_POINT_GROUP, available_plugins, get_plugin
-from plugins.base import HistoryPlugin, Parameter
+from histact.cli import main
+from histact.errors import HistactError
+from histact.muscle_table import MuscleTable, write_muscle_table
+from histact.plugins import ENTRY_POINT_GROUP, available_plugins, get_plugin
+from histact.plugins.base import HistoryPlugin, Parameter
 
 
 def small_table(n=11, muscles=("med_gas_r", "soleus_r")) -> MuscleTable:
@@ -136,7 +136,7 @@ def install_distribution(root, module_name: str, entry_points: str, module_sourc
 
 THIRD_PARTY = """
     import numpy as np
-    from plugins.base import HistoryPlugin, HistoryResult, Parameter, correct_activation
+    from histact.plugins.base import HistoryPlugin, HistoryResult, Parameter, correct_activation
 
     def run(table, params):
         dF = np.full(table.activation.shape, -params["offset"]) * (table.activation > 0)

@@ -7,9 +7,9 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from pipeline.muscle_table import MuscleTable
-from plugins import get_plugin
-from plugins.kosterina2013 import running_work
+from histact.muscle_table import MuscleTable
+from histact.plugins import get_plugin
+from histact.plugins.kosterina2013 import running_work
 
 PLUGIN = get_plugin("kosterina2013")
 

@@ -5,10 +5,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from pipeline.errors import HistactError
-from pipeline.muscle_table import MuscleTable
-from plugins import get_plugin
-from plugins.mcgowan2010 import (
+from histact.errors import HistactError
+from histact.muscle_table import MuscleTable
+from histact.plugins import get_plugin
+from histact.plugins.mcgowan2010 import (
     DepressionState,
     force_depression,
     force_depression_series,

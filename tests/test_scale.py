@@ -23,12 +23,12 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from pipeline.cli import main
-from pipeline.errors import HistactError
-from pipeline.io.sto import read_sto
-from pipeline.io.trc import read_trc
-from pipeline.model.osim import load_model, to_xml_string
-from pipeline.scale import read_scale_setup, scale_model, scale_subject
+from histact.algorithms.scale import read_scale_setup, scale_model, scale_subject
+from histact.cli import main
+from histact.errors import HistactError
+from histact.io.sto import read_sto
+from histact.io.trc import read_trc
+from histact.model.osim import load_model, to_xml_string
 
 osim = pytest.importorskip("opensim")
 osim.Logger.setLevelString("error")

@@ -1,4 +1,4 @@
-"""pipeline.static_optimization against OpenSim 4.6's StaticOptimization (the oracle).
+"""histact.algorithms.static_optimization against OpenSim 4.6's StaticOptimization (the oracle).
 
 OpenSim runs in the test: an AnalyzeTool with a StaticOptimization analysis (uniform cost,
 exponent 2, use_muscle_physiology, convergence 1e-4) on the same .osim, the same coordinates
@@ -26,19 +26,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from pipeline.emg_bounds import DEFAULT_MUSCLE_MAP, emg_activation_bounds, load_muscle_map
-from pipeline.errors import HistactError
-from pipeline.history import read_histact_so
-from pipeline.io.external_loads import (
-    read_external_loads,
-    write_external_loads,
-)
-from pipeline.io.sto import read_sto, write_sto
-from pipeline.model import load_model
-from pipeline.model.model import CoordinateActuator
-from pipeline.model.paths import muscle_paths
-from pipeline.paths import MODELS_DIR
-from pipeline.static_optimization import (
+from histact.algorithms.static_optimization import (
     PointActuator,
     TorqueActuator,
     actuator_generalized_forces,
@@ -47,8 +35,20 @@ from pipeline.static_optimization import (
     static_optimization,
     static_optimization_for_trial,
 )
-from pipeline.tables import TimeSeriesTable
-from subjects.model_trials import squat_files
+from histact.emg_bounds import DEFAULT_MUSCLE_MAP, emg_activation_bounds, load_muscle_map
+from histact.errors import HistactError
+from histact.history import read_histact_so
+from histact.io.external_loads import (
+    read_external_loads,
+    write_external_loads,
+)
+from histact.io.sto import read_sto, write_sto
+from histact.model import load_model
+from histact.model.model import CoordinateActuator
+from histact.model.paths import muscle_paths
+from histact.resources import MODELS_DIR
+from histact.subjects.model_trials import squat_files
+from histact.tables import TimeSeriesTable
 
 osim = pytest.importorskip("opensim")
 osim.Logger.setLevelString("error")
@@ -130,7 +130,7 @@ def opensim_activations(table, times, muscles) -> np.ndarray:
 
 
 def squat_trial(model, directory: Path, frames=41, duration=2.0):
-    """One squat of ``duration`` s in ``frames`` frames (``subjects.model_trials``)."""
+    """One squat of ``duration`` s in ``frames`` frames (``histact.subjects.model_trials``)."""
     return squat_files(model, directory, np.linspace(0.0, duration, frames), period=duration)
 
 
@@ -367,7 +367,7 @@ def test_exponent_three_meets_the_moments_and_spreads_activation(tmp_path):
 
 
 def so_command(argv):
-    from pipeline.commands import static_optimization as command
+    from histact.cli import static_optimization as command
 
     parser = argparse.ArgumentParser()
     command.register(parser.add_subparsers())
@@ -413,7 +413,7 @@ def test_command_writes_what_the_history_plugins_read(squat, tmp_path):
     assert max(report["per_frame"]["residual_relative"]) <= MOMENT_TOLERANCE
     reserves = read_sto(out / "reserves.sto")
     assert "lumbar_extension_reserve" in reserves.labels
-    from pipeline.cli import COMMANDS
+    from histact.cli import COMMANDS
 
     assert "static_optimization" in COMMANDS
 

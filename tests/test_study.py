@@ -21,9 +21,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from pipeline.cli import main
-from pipeline.errors import HistactError
-from pipeline.study import (
+from histact.cli import main
+from histact.errors import HistactError
+from histact.study import (
     DEFAULT_CONFIG,
     StudyConfig,
     SubjectSpec,
@@ -32,7 +32,7 @@ from pipeline.study import (
     read_config,
     run_study,
 )
-from subjects.synthetic import MOVEMENTS, Timing, make_subject, synthesize, write_trial_c3d
+from histact.subjects.synthetic import MOVEMENTS, Timing, make_subject, synthesize, write_trial_c3d
 
 # Short trials (about 2 s) so that a study of one subject runs in seconds.
 SHORT_TIMING = {
@@ -164,7 +164,7 @@ def test_study_runs_end_to_end_and_records_the_corrupted_trial(study):
 def test_rmse_recomputed_from_the_written_files(study):
     """results.csv against an independent computation from emg.sto, so/activation.sto and
     history/activation_mod.sto; and RMSE(EMG − A) within the EMG band of SO."""
-    from pipeline.io.sto import read_sto
+    from histact.io.sto import read_sto
 
     _, out = study
     results = _read_csv(out / "report" / "results.csv")
@@ -249,7 +249,7 @@ def test_exit_code_1_when_every_trial_fails(session, tmp_path, capsys):
 
 def test_default_config_file_states_the_defaults():
     """configs/study_default.toml spells out every default of StudyConfig."""
-    from plugins.base import get_plugin
+    from histact.plugins.base import get_plugin
 
     from_file = read_config(DEFAULT_CONFIG).record()
     defaults = StudyConfig().record()
@@ -280,8 +280,8 @@ def test_config_errors_name_the_problem():
 
 
 def test_report_is_written_all_or_none(tmp_path):
-    from pipeline.compare import ComparisonRow, MusclePair, TrialSeries, summarize
-    from pipeline.report import write_report
+    from histact.evaluation.compare import ComparisonRow, MusclePair, TrialSeries, summarize
+    from histact.evaluation.report import write_report
 
     rows = [ComparisonRow("S01", "heel_raise_01", "heel_raise", "Sol", "r", "soleus_r", "R_Sol",
                           3, 0.1, 0.05)]  # fmt: skip
@@ -334,7 +334,7 @@ def test_compare_command_reproduces_the_study_rows(study, tmp_path):
 
 
 def test_find_subjects_takes_the_mass_from_truth_files_or_the_config(tmp_path):
-    from pipeline.study import find_subjects
+    from histact.study import find_subjects
 
     (tmp_path / "S01").mkdir()
     (tmp_path / "S01" / "heel_raise_01.c3d").write_bytes(b"")
@@ -373,7 +373,7 @@ def test_study_scales_from_the_static_trial(session, tmp_path):
     mass."""
     import opensim as osim
 
-    from pipeline.io.trc import read_trc
+    from histact.io.trc import read_trc
 
     osim.Logger.setLevelString("error")
     static = ["static_01", "heel_raise_01", "squat_01"]

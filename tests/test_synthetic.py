@@ -11,11 +11,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from pipeline.cli import main
-from pipeline.io.c3d import read_c3d
-from pipeline.io.sto import read_sto
-from pipeline.io.trc import read_trc
-from subjects.synthetic import (
+from histact.cli import main
+from histact.io.c3d import read_c3d
+from histact.io.sto import read_sto
+from histact.io.trc import read_trc
+from histact.subjects.synthetic import (
     ANALOG_RATE_HZ,
     EMG_CHANNELS,
     GRAVITY,

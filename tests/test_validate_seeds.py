@@ -9,9 +9,9 @@ import json
 
 import pytest
 
-from pipeline.cli import main
-from pipeline.muscle import validation
-from pipeline.muscle.validation import (
+from histact.cli import main
+from histact.muscle import validation
+from histact.muscle.validation import (
     CSV_COLUMNS,
     SEED_APLYSIA,
     SEED_MCGOWAN,
@@ -181,7 +181,7 @@ def test_aplysia_time_constants(aplysia):
 
 
 def test_validate_seeds_writes_table_figures_and_parameters(reports, tmp_path, monkeypatch, capsys):
-    monkeypatch.setattr("pipeline.commands.validate.run_checks", lambda only: reports)
+    monkeypatch.setattr("histact.cli.validate.run_checks", lambda only: reports)
     out = tmp_path / "out"
     assert main(["validate", "seeds", "--out", str(out)]) == 0
     printed = capsys.readouterr().out
@@ -239,14 +239,14 @@ def test_write_report_is_all_or_none(reports, tmp_path, monkeypatch):
 def test_validate_seeds_exit_code_1_when_a_check_fails(reports, tmp_path, monkeypatch, capsys):
     broken = dataclasses.replace(reports[0], checks=list(reports[0].checks))
     broken.checks[0] = dataclasses.replace(broken.checks[0], passed=False)
-    monkeypatch.setattr("pipeline.commands.validate.run_checks", lambda only: [broken])
+    monkeypatch.setattr("histact.cli.validate.run_checks", lambda only: [broken])
     assert main(["validate", "seeds", "--out", str(tmp_path)]) == 1
     assert "FAIL" in capsys.readouterr().out
     assert "false" in (tmp_path / "validation.csv").read_text()
 
 
 def test_validate_seeds_refuses_a_file_as_output_directory(reports, tmp_path, monkeypatch, capsys):
-    monkeypatch.setattr("pipeline.commands.validate.run_checks", lambda only: reports[:1])
+    monkeypatch.setattr("histact.cli.validate.run_checks", lambda only: reports[:1])
     target = tmp_path / "taken"
     target.write_text("not a directory")
     assert main(["validate", "seeds", "--out", str(target)]) == 2

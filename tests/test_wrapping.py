@@ -1,4 +1,4 @@
-"""Wrap-object geometry (pipeline.model.wrapping) against OpenSim 4.6 as the oracle.
+"""Wrap-object geometry (histact.model.wrapping) against OpenSim 4.6 as the oracle.
 
 Every comparison builds a small model with the opensim API, poses it, and takes the path length
 from ``GeometryPath.getLength``; the path points and wrap frames are read from OpenSim's own
@@ -13,8 +13,8 @@ import numpy as np
 import opensim as osim
 import pytest
 
-from pipeline.errors import HistactError
-from pipeline.model import wrapping as wr
+from histact.errors import HistactError
+from histact.model import wrapping as wr
 
 WRAP_ROTATION = (0.3, -0.2, 0.5)
 WRAP_TRANSLATION = (0.01, 0.02, -0.03)

@@ -38,8 +38,8 @@ PROJECT_ROOT = Path(__file__).resolve().parents[2]
 if str(PROJECT_ROOT) not in sys.path:  # running the file directly, not as a module
     sys.path.insert(0, str(PROJECT_ROOT))
 
-from pipeline.errors import HistactError  # noqa: E402
-from pipeline.io.atomic import atomic_write  # noqa: E402
+from histact.errors import HistactError  # noqa: E402
+from histact.io.atomic import atomic_write  # noqa: E402
 
 MODEL_NAME = "histact_default"
 # The date the model definition below was fixed. It is a constant, not today's date, so that

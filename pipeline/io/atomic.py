@@ -11,7 +11,7 @@ from collections.abc import Callable, Iterator, Mapping
 from pathlib import Path
 from typing import IO
 
-from pipeline.errors import HistactError
+from histact.errors import HistactError
 
 
 def _current_umask() -> int:

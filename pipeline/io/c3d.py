@@ -29,7 +29,7 @@
 
 Everything is converted to SI (m, N, N·m) from POINT:UNITS and FORCE_PLATFORM:UNITS, except the
 analog table, which stays in the file's units. ``frame="model"`` rotates every position and
-vector by a :class:`pipeline.frames.LabToModel` (default ``"vicon"``); ``frame="lab"`` keeps the
+vector by a :class:`histact.frames.LabToModel` (default ``"vicon"``); ``frame="lab"`` keeps the
 lab frame (what OpenSim's reference files hold).
 
 ezc3d accepts a file cut short in its data section and silently returns the frames it found;
@@ -46,9 +46,9 @@ from typing import Any
 
 import numpy as np
 
-from pipeline.errors import HistactError
-from pipeline.frames import DEFAULT_ROTATION, LAB, LabToModel, get_rotation
-from pipeline.tables import MarkerTable, TimeSeriesTable
+from histact.errors import HistactError
+from histact.frames import DEFAULT_ROTATION, LAB, LabToModel, get_rotation
+from histact.tables import MarkerTable, TimeSeriesTable
 
 #: Default threshold (N): a plate whose vertical force is at or below it is unloaded.
 UNLOADED_BELOW_NEWTONS = 20.0
@@ -150,7 +150,7 @@ def read_c3d(
 ) -> C3DTrial:
     """Read a C3D file's markers, analog channels and force plates (see the module docstring).
 
-    ``frame`` is ``"model"`` (rotate by ``rotation``, a name from :mod:`pipeline.frames` or a
+    ``frame`` is ``"model"`` (rotate by ``rotation``, a name from :mod:`histact.frames` or a
     :class:`LabToModel`) or ``"lab"`` (identity). ``unloaded_below_newtons`` (N, ≥ 0) is the
     vertical force at or below which a plate counts as unloaded (centre of pressure and free
     moment zero). Raises :class:`HistactError` naming the file for anything that is not a

@@ -40,8 +40,8 @@ import xml.etree.ElementTree as ET
 from dataclasses import dataclass
 from pathlib import Path
 
-from pipeline.errors import HistactError
-from pipeline.io.atomic import atomic_write
+from histact.errors import HistactError
+from histact.io.atomic import atomic_write
 
 DOCUMENT_VERSION = "40000"
 

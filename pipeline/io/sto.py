@@ -33,9 +33,9 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from pipeline.errors import HistactError
-from pipeline.io.atomic import atomic_write
-from pipeline.tables import TimeSeriesTable
+from histact.errors import HistactError
+from histact.io.atomic import atomic_write
+from histact.tables import TimeSeriesTable
 
 PathLike = str | os.PathLike[str]
 

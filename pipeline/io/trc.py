@@ -24,16 +24,16 @@ from pathlib import Path
 
 import numpy as np
 
-from pipeline.errors import HistactError
-from pipeline.io.atomic import atomic_write
-from pipeline.io.sto import (
+from histact.errors import HistactError
+from histact.io.atomic import atomic_write
+from histact.io.sto import (
     count_cells,
     format_number,
     format_rows,
     parse_numeric_rows,
     read_text_lines,
 )
-from pipeline.tables import MarkerTable
+from histact.tables import MarkerTable
 
 PathLike = str | os.PathLike[str]
 

@@ -1,16 +1,16 @@
 """The musculoskeletal model engine: OpenSim 4.x models, compiled once, evaluated on whole
 trials.
 
-* :func:`load_model` / :func:`write_osim` (:mod:`pipeline.model.osim`): read and write .osim;
-* :class:`Model` and its records (:mod:`pipeline.model.model`): immutable plain data;
-* :mod:`pipeline.model.functions`: OpenSim's spline and other functions, vectorised;
-* :func:`body_transforms`, :func:`marker_positions` (:mod:`pipeline.model.kinematics`):
+* :func:`load_model` / :func:`write_osim` (:mod:`histact.model.osim`): read and write .osim;
+* :class:`Model` and its records (:mod:`histact.model.model`): immutable plain data;
+* :mod:`histact.model.functions`: OpenSim's spline and other functions, vectorised;
+* :func:`body_transforms`, :func:`marker_positions` (:mod:`histact.model.kinematics`):
   frames × ... arrays from frames × coordinates;
-* :func:`muscle_paths`, :func:`path_lengths` (:mod:`pipeline.model.paths`): muscle-tendon
+* :func:`muscle_paths`, :func:`path_lengths` (:mod:`histact.model.paths`): muscle-tendon
   lengths, lengthening speeds and moment arms, as OpenSim's GeometryPath computes them.
 """
 
-from pipeline.model.kinematics import (
+from histact.model.kinematics import (
     body_transforms,
     complete_coordinates,
     coordinates_from_table,
@@ -18,9 +18,9 @@ from pipeline.model.kinematics import (
     point_jacobians,
     station_positions,
 )
-from pipeline.model.model import Model
-from pipeline.model.osim import load_model, model_from_string, recompile, write_osim
-from pipeline.model.paths import MusclePaths, muscle_paths, path_lengths
+from histact.model.model import Model
+from histact.model.osim import load_model, model_from_string, recompile, write_osim
+from histact.model.paths import MusclePaths, muscle_paths, path_lengths
 
 __all__ = [
     "Model",

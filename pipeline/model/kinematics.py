@@ -1,4 +1,4 @@
-"""Forward kinematics of a :class:`~pipeline.model.model.Model` on whole trials.
+"""Forward kinematics of a :class:`~histact.model.model.Model` on whole trials.
 
 Every function takes coordinate values ``Q`` shaped frames × coordinates (model order,
 radians / metres) and works on all frames at once: the only Python loops run over joints and
@@ -6,7 +6,7 @@ their axes, never over frames.
 
 The joint maths is Simbody's ``MobilizedBody::FunctionBased``, which OpenSim's CustomJoint
 uses (and the equivalent fixed mobilizers for the other joint types; see
-:class:`~pipeline.model.model.Joint`). For body ``b`` with parent ``p``::
+:class:`~histact.model.model.Joint`). For body ``b`` with parent ``p``::
 
     R_Gb = R_Gp · R_pF · R_FM(q) · R_cMᵀ
     p_Gb = p_Gp + R_Gp · (t_pF + R_pF · (p_FM(q) − R_FM(q) · R_cMᵀ · t_cM))
@@ -22,10 +22,10 @@ from functools import lru_cache
 
 import numpy as np
 
-from pipeline.errors import HistactError
-from pipeline.model import functions as fn
-from pipeline.model.model import ROTATIONAL, Model
-from pipeline.tables import MarkerTable, TimeSeriesTable
+from histact.errors import HistactError
+from histact.model import functions as fn
+from histact.model.model import ROTATIONAL, Model
+from histact.tables import MarkerTable, TimeSeriesTable
 
 
 @dataclass(frozen=True, eq=False)
@@ -254,7 +254,7 @@ def coordinates_from_table(model: Model, table: TimeSeriesTable, source=None) ->
     Rotational coordinates are converted from degrees when ``table.in_degrees`` (translational
     and coupled ones are not, as in OpenSim's ``convertDegreesToRadians``). A coordinate the
     table does not hold keeps its ``default_value`` (dependent ones are computed from their
-    couplers). Raises :class:`~pipeline.errors.HistactError` (naming ``source``) when the table
+    couplers). Raises :class:`~histact.errors.HistactError` (naming ``source``) when the table
     holds no coordinate of the model at all.
     """
     try:
@@ -423,7 +423,7 @@ def point_jacobians(model: Model, Q, bodies, locations, independent: bool = Fals
 
 
 def marker_table(model: Model, Q, time) -> MarkerTable:
-    """The model's markers along a motion as a :class:`~pipeline.tables.MarkerTable` (m).
+    """The model's markers along a motion as a :class:`~histact.tables.MarkerTable` (m).
 
     ``time`` (frames,) in s; the rate is (frames − 1) / duration (1 Hz for a single frame).
     """

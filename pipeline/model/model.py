@@ -1,7 +1,7 @@
 """The compiled, immutable musculoskeletal model (the "model" of a Pinocchio-style split).
 
-:func:`pipeline.model.osim.load_model` builds a :class:`Model` from an OpenSim 4.x ``.osim``
-file; :mod:`pipeline.model.kinematics` computes with it on whole trials. Everything here is
+:func:`histact.model.osim.load_model` builds a :class:`Model` from an OpenSim 4.x ``.osim``
+file; :mod:`histact.model.kinematics` computes with it on whole trials. Everything here is
 plain data: frozen dataclasses whose arrays are read-only, in SI units (m, kg, rad, N).
 
 Conventions the algorithms rely on:
@@ -28,7 +28,7 @@ from functools import cached_property
 
 import numpy as np
 
-from pipeline.model.functions import Function
+from histact.model.functions import Function
 
 ROTATIONAL = "rotational"
 TRANSLATIONAL = "translational"
@@ -88,7 +88,7 @@ class OffsetFrame:
 @dataclass(frozen=True, eq=False)
 class WrapObject:
     """A wrap surface fixed to a body (OpenSim ``WrapCylinder``, ``WrapSphere``,
-    ``WrapEllipsoid``), as plain data; :mod:`pipeline.model.wrapping` does the geometry.
+    ``WrapEllipsoid``), as plain data; :mod:`histact.model.wrapping` does the geometry.
 
     ``translation`` and ``xyz_body_rotation`` place the surface in its body (the rotation is a
     body-fixed X-Y-Z sequence; ``rotation`` is that matrix, surface axes in body

@@ -1,12 +1,12 @@
 """Read and write OpenSim 4.x ``.osim`` model files.
 
 :func:`load_model` reads an ``OpenSimDocument`` with ``Version >= 40000`` (OpenSim 4.0 and
-later; OpenSim 4.6 writes 40600) into an immutable :class:`~pipeline.model.model.Model`.
+later; OpenSim 4.6 writes 40600) into an immutable :class:`~histact.model.model.Model`.
 :func:`write_osim` writes a model back in the OpenSim 4.6 layout, so that OpenSim loads it and
 places every body and marker where this package does.
 
 What the reader supports (anything else that could change a result is a
-:class:`~pipeline.errors.HistactError` naming the element):
+:class:`~histact.errors.HistactError` naming the element):
 
 * ``Ground``, ``Body`` (mass, mass centre, inertia), ``PhysicalOffsetFrame`` (owned by joints,
   bodies, ground or the model);
@@ -42,10 +42,10 @@ from pathlib import Path
 
 import numpy as np
 
-from pipeline.errors import HistactError
-from pipeline.io.atomic import atomic_write
-from pipeline.model import functions as fn
-from pipeline.model.model import (
+from histact.errors import HistactError
+from histact.io.atomic import atomic_write
+from histact.model import functions as fn
+from histact.model.model import (
     COUPLED,
     IDENTITY3,
     MUSCLE_PARAMETER_TYPES,
@@ -209,7 +209,7 @@ def _function_element(container: ET.Element) -> ET.Element | None:
 
 
 def parse_function(reader: _Reader, element: ET.Element) -> fn.Function:
-    """One OpenSim function element to a :mod:`pipeline.model.functions` object."""
+    """One OpenSim function element to a :mod:`histact.model.functions` object."""
     kind = fn.FUNCTION_KINDS.get(element.tag)
     if kind is None:
         raise reader.error(
@@ -372,7 +372,7 @@ def _component_frames(reader: _Reader, element: ET.Element, owner: str) -> list[
 def load_model(path: str | os.PathLike[str]) -> Model:
     """Read an OpenSim 4.x ``.osim`` file (``OpenSimDocument Version >= 40000``).
 
-    Raises :class:`~pipeline.errors.HistactError` naming the file for malformed XML, a file
+    Raises :class:`~histact.errors.HistactError` naming the file for malformed XML, a file
     from OpenSim 3 or older (re-save it with OpenSim 4), and any element it does not support
     that could change a result.
     """

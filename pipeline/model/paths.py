@@ -8,7 +8,7 @@ What each part reproduces:
   its coordinate lies in ``[min − 1e-5, max + 1e-5]`` (``ConditionalPathPoint::isActive``), a
   ``MovingPathPoint`` at ``(x(q_x), y(q_y), z(q_z))`` in its frame, each coordinate clamped to
   its range first (``MovingPathPoint::getLocation``); then the wrap objects
-  (``GeometryPath::applyWrapObjects``, :func:`pipeline.model.wrapping.compute_wrapped_path`).
+  (``GeometryPath::applyWrapObjects``, :func:`histact.model.wrapping.compute_wrapped_path`).
 * the length: the sum of the straight segments plus the wrap arcs
   (``GeometryPath::calcLengthAfterPathComputation``).
 * the lengthening speed: ``GeometryPath::computeLengtheningSpeed``, the sum over consecutive
@@ -41,7 +41,7 @@ exactly the unit-tension computation above (and OpenSim's), checked against cent
 differences of the length in tests/test_model_paths.py.
 
 Everything works on all frames at once: the Python loops run over muscles with wraps (one
-:func:`~pipeline.model.wrapping.compute_wrapped_path` call each), over bodies and over the few
+:func:`~histact.model.wrapping.compute_wrapped_path` call each), over bodies and over the few
 MovingPathPoints, never over frames.
 """
 
@@ -53,15 +53,15 @@ from functools import lru_cache
 
 import numpy as np
 
-from pipeline.errors import HistactError
-from pipeline.model import functions as fn
-from pipeline.model.kinematics import (
+from histact.errors import HistactError
+from histact.model import functions as fn
+from histact.model.kinematics import (
     body_transforms,
     complete_coordinates,
     coupler_chain_jacobian,
 )
-from pipeline.model.model import ConditionalPathPoint, Model, MovingPathPoint
-from pipeline.model.wrapping import PathWrapSpec, compute_wrapped_path
+from histact.model.model import ConditionalPathPoint, Model, MovingPathPoint
+from histact.model.wrapping import PathWrapSpec, compute_wrapped_path
 
 __all__ = [
     "MusclePaths",
@@ -412,7 +412,7 @@ def path_lengths(model: Model, Q, muscles: Sequence[str] | None = None) -> np.nd
     """Muscle-tendon lengths (frames × muscles, m) as OpenSim's ``GeometryPath::getLength``.
 
     ``Q``: frames × coordinates (model order, rad / m; or only the independent ones, see
-    :func:`~pipeline.model.kinematics.complete_coordinates`). ``muscles``: names, default all
+    :func:`~histact.model.kinematics.complete_coordinates`). ``muscles``: names, default all
     in model order. No Jacobians are formed: the fast path for lengths only.
     """
     Q = complete_coordinates(model, Q)
@@ -425,7 +425,7 @@ def path_lengths(model: Model, Q, muscles: Sequence[str] | None = None) -> np.nd
 def complete_speeds(model: Model, Q, Qdot) -> np.ndarray:
     """Full frames × coordinates speeds: dependent coordinates' speeds from the couplers
     (``q̇_d = s·g'(q_i)·q̇_i``) where ``Qdot`` leaves them NaN or holds only the independent
-    coordinates (as :func:`~pipeline.model.kinematics.complete_coordinates` does for values)."""
+    coordinates (as :func:`~histact.model.kinematics.complete_coordinates` does for values)."""
     Q = complete_coordinates(model, Q)
     speeds = np.atleast_2d(np.asarray(Qdot, dtype=float))
     n_all, independent = len(model.coordinates), ~model.dependent

@@ -65,7 +65,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from pipeline.errors import HistactError
+from histact.errors import HistactError
 
 __all__ = [
     "INSIDE_RADIUS",
@@ -1584,7 +1584,7 @@ class WrapSurface:
     (``dimensions``: the three radii); OpenSim's class names (``WrapCylinder``, ...) are accepted
     too. ``quadrant`` as OpenSim, ``active`` as the wrap object's ``active`` property (an
     inactive wrap object never wraps). Any object with these attributes can stand in for it
-    (e.g. :class:`pipeline.model.model.WrapObject`).
+    (e.g. :class:`histact.model.model.WrapObject`).
     """
 
     kind: str

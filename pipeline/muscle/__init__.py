@@ -1,23 +1,23 @@
 """Hill-type muscle-tendon units of the seeds: named parts, forward simulation, inverse activation.
 
-- :mod:`pipeline.muscle.parts`: force-length, force-velocity, passive, series, activation
+- :mod:`histact.muscle.parts`: force-length, force-velocity, passive, series, activation
   dynamics, force-frequency and history parts, each with its published parameters;
-- :mod:`pipeline.muscle.model`: :class:`MuscleTendonUnit`, the composition;
-- :mod:`pipeline.muscle.variants`: Thelen 2003 (OpenSim; also from an .osim model's muscle),
+- :mod:`histact.muscle.model`: :class:`MuscleTendonUnit`, the composition;
+- :mod:`histact.muscle.variants`: Thelen 2003 (OpenSim; also from an .osim model's muscle),
   McGowan 2010 cat soleus, van Ingen Schenau 1988 rat EDL, Sandercock & Heckman 1997 cat
   soleus, Aplysia I1/I3;
-- :mod:`pipeline.muscle.simulation`: RK4 and ``solve_ivp`` forward simulation, inverse activation;
-- :mod:`pipeline.muscle.validation`: the checks of ``histact validate seeds``.
+- :mod:`histact.muscle.simulation`: RK4 and ``solve_ivp`` forward simulation, inverse activation;
+- :mod:`histact.muscle.validation`: the checks of ``histact validate seeds``.
 """
 
-from pipeline.muscle.model import MuscleTendonUnit, Snapshot
-from pipeline.muscle.simulation import (
+from histact.muscle.model import MuscleTendonUnit, Snapshot
+from histact.muscle.simulation import (
     InverseActivationResult,
     SimulationResult,
     inverse_activation,
     simulate,
 )
-from pipeline.muscle.variants import (
+from histact.muscle.variants import (
     aplysia_i1i3,
     mcgowan2010_cat_soleus,
     sandercock_heckman_1997,

@@ -1,4 +1,4 @@
-"""A muscle-tendon unit as a composition of named parts (see :mod:`pipeline.muscle.parts`).
+"""A muscle-tendon unit as a composition of named parts (see :mod:`histact.muscle.parts`).
 
 Topology (Zajac 1989; each seed's Fig. 1 or 2): a contractile element (CE) in series with a
 series element (SE), optionally followed by a damped series part (van Ingen Schenau 1988);
@@ -22,7 +22,7 @@ from typing import Any
 
 import numpy as np
 
-from pipeline.muscle.parts import DampedSeriesPart, McGowanForceDepression, SigmoidForceFrequency
+from histact.muscle.parts import DampedSeriesPart, McGowanForceDepression, SigmoidForceFrequency
 
 # Smallest force-length value divided by: keeps the force-velocity inversion finite where a
 # curve reaches zero (OpenSim raises instead; here the CE then moves at the extrapolated speed).

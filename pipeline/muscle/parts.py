@@ -24,7 +24,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from plugins.mcgowan2010 import DepressionState, force_depression
+from histact.muscle.depression import DepressionState, force_depression
 
 
 def _hill_shortening(f, a_relative, b):
@@ -681,7 +681,7 @@ class SigmoidForceFrequency:
 class McGowanForceDepression:
     """Shortening-induced force depression of McGowan et al. 2010 (seed 000, Eqs. 1-6).
 
-    A named part around :func:`plugins.mcgowan2010.force_depression` (the project's one
+    A named part around :func:`histact.muscle.depression.force_depression` (the project's one
     implementation of the seed's equations; see that module for each equation and its quote):
     ``W_net`` accumulates the work ``F·(-v)·dt`` while active (Eqs. 2-3),
     ``ΔF_static = c·W_net`` with c = 9.43 N/J (Eq. 1), a transient ``ΔF_trans`` starts when

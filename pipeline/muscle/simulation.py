@@ -27,8 +27,8 @@ import numpy as np
 from scipy.integrate import solve_ivp
 from scipy.interpolate import CubicSpline
 
-from pipeline.errors import HistactError
-from pipeline.muscle.model import MuscleTendonUnit, Snapshot
+from histact.errors import HistactError
+from histact.muscle.model import MuscleTendonUnit, Snapshot
 
 INTERPOLATIONS = ("linear", "cubic", "hold")
 METHODS = ("rk4", "solve_ivp")

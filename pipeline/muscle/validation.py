@@ -19,11 +19,11 @@ from typing import Any
 import numpy as np
 from scipy.signal import butter, filtfilt
 
-from pipeline.errors import HistactError
-from pipeline.io.atomic import staged_directory
-from pipeline.muscle.parts import McGowanForceDepression
-from pipeline.muscle.simulation import inverse_activation, simulate
-from pipeline.muscle.variants import (
+from histact.errors import HistactError
+from histact.io.atomic import staged_directory
+from histact.muscle.parts import McGowanForceDepression
+from histact.muscle.simulation import inverse_activation, simulate
+from histact.muscle.variants import (
     APLYSIA_TABLE_1,
     SANDERCOCK_TRANSITION_FORCES,
     VAN_INGEN_SCHENAU_MEAN_OPTIMAL_LENGTH,
@@ -35,7 +35,7 @@ from pipeline.muscle.variants import (
     thelen2003_from_osim,
     van_ingen_schenau_1988,
 )
-from pipeline.paths import MODELS_DIR
+from histact.resources import DEFAULT_MODEL
 
 CSV_COLUMNS = ("seed", "check", "expected", "obtained", "pass")
 STEP = 1e-3  # s: every seed samples and integrates at 1 kHz
@@ -184,18 +184,18 @@ def mcgowan_knee_extension(
     """Seed 000 Results 3.2 on the project's default model: quadriceps fully active, the knee
     extended from 100° to 60° flexion at constant speed (each of ``speeds``) and held, against
     an isometric contraction at 60°. Hip and ankle fixed; knee torque = Σ F_mtu·r_knee, with
-    muscle-tendon lengths and knee moment arms from :func:`pipeline.model.paths.muscle_paths`
+    muscle-tendon lengths and knee moment arms from :func:`histact.model.paths.muscle_paths`
     (as OpenSim computes them) and each muscle's Thelen2003 properties from the .osim file.
 
     Two depression coefficients: ``"scaled"``, c = 9.43 N/J × 36 mm / l_opt
     (:meth:`McGowanForceDepression.scaled_to`), the row's figure; ``"unscaled"``, c = 9.43 N/J
     as printed, reported beside it.
     """
-    from pipeline.model.osim import load_model
-    from pipeline.model.paths import muscle_paths
+    from histact.model.osim import load_model
+    from histact.model.paths import muscle_paths
 
     p = KNEE_PROTOCOL
-    path = Path(model_path) if model_path is not None else MODELS_DIR / "default.osim"
+    path = Path(model_path) if model_path is not None else DEFAULT_MODEL
     model = load_model(path)
     muscles = {m.name: m for m in model.muscles}
     missing = [name for name in KNEE_QUADRICEPS if name not in muscles]
@@ -479,7 +479,8 @@ def mcgowan2010_checks() -> SeedReport:
     unscaled = knee.reduction_percent["unscaled"][knee.speeds_deg_s.index(_knee_speed())]
     notes = [
         "McGowan 2010: curves are OpenSim's Thelen2003 (the seed names a Zajac-type model "
-        "without its curves); the transient's tau = 0.2 s is plugins.mcgowan2010's assumption; "
+        "without its curves); the transient's tau = 0.2 s is the mcgowan2010 plug-in's "
+        "assumption; "
         "W_i uses the muscle-tendon force and velocity (the ergometer's work, as in Herzog et "
         "al. 2000), see McGowanForceDepression.work_on.",
         "McGowan 2010 knee extension: the default model (gait2354) has two quadriceps, "
@@ -1062,7 +1063,7 @@ def write_report(reports: Sequence[SeedReport], out_dir: str | Path) -> list[Pat
     ``validation_notes.txt`` into ``out_dir``, all or none. Returns the paths.
 
     Everything is built in memory, then written through
-    :func:`pipeline.io.atomic.staged_directory`.
+    :func:`histact.io.atomic.staged_directory`.
     """
     out = Path(out_dir)
     table = io.StringIO()

@@ -1,6 +1,6 @@
 """The seeds' muscle models, assembled from named parts with their published parameters.
 
-Each constructor returns a :class:`~pipeline.muscle.model.MuscleTendonUnit`. Published numbers
+Each constructor returns a :class:`~histact.muscle.model.MuscleTendonUnit`. Published numbers
 are module-level constants named after their table or equation; numbers the seed texts do not
 print (curve shapes, fitted constants whose figures are missing) are keyword arguments whose
 defaults are marked "assumed" in the docstrings and recorded with every result.
@@ -12,9 +12,9 @@ import dataclasses
 import math
 from dataclasses import dataclass
 
-from pipeline.errors import HistactError
-from pipeline.muscle.model import MuscleTendonUnit
-from pipeline.muscle.parts import (
+from histact.errors import HistactError
+from histact.muscle.model import MuscleTendonUnit
+from histact.muscle.parts import (
     AplysiaPassiveForceLength,
     CubicForceLength,
     DampedSeriesPart,
@@ -102,7 +102,7 @@ def thelen2003_from_osim(
 ) -> MuscleTendonUnit:
     """:func:`thelen2003` with the properties of a ``Thelen2003Muscle`` of an .osim model.
 
-    ``muscle``: a :class:`pipeline.model.model.Muscle` from :func:`pipeline.model.osim.load_model`
+    ``muscle``: a :class:`histact.model.model.Muscle` from :func:`histact.model.osim.load_model`
     (F0, l_opt, l_ts, pennation, v_max and every ``Thelen2003Muscle`` property as the file
     gives them, OpenSim 4.6 defaults otherwise).
     """
@@ -173,7 +173,7 @@ def mcgowan2010_cat_soleus(history: McGowanForceDepression | None = None) -> Mus
         unit,
         "McGowan, Neptune & Herzog 2010 (seed 000) Methods 2.3.1 cat soleus (l_opt 36 mm, "
         "l_ts 74 mm, v_max 3.3 l_opt/s, F_max 22.4 N) with OpenSim Thelen2003 curves; force "
-        "depression Eqs. 1-6 (plugins.mcgowan2010)",
+        "depression Eqs. 1-6 (histact.plugins.mcgowan2010)",
     )
 
 

@@ -1,7 +1,7 @@
 """``histact plugins list [--json]``: the history plug-ins and their parameters.
 
 Lists the built-in plug-ins and those registered by installed packages through the
-entry-point group ``histact.plugins`` (see :mod:`plugins.base`).
+entry-point group ``histact.plugins`` (see :mod:`histact.plugins.base`).
 """
 
 from __future__ import annotations
@@ -11,7 +11,7 @@ import json
 import sys
 from typing import Any
 
-from plugins.base import ENTRY_POINT_GROUP, HistoryPlugin, Parameter, available_plugins
+from histact.plugins.base import ENTRY_POINT_GROUP, HistoryPlugin, Parameter, available_plugins
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:

@@ -17,13 +17,14 @@ loads, on whole trials at once (OpenSim's ``InverseDynamicsSolver`` and
   file itself, each plate applied, frame by frame while loaded, to the foot nearest its
   centre of pressure.
 * :func:`generalized_forces_for_trial`: the InverseDynamicsTool: coordinate table → smoothed
-  motion (:func:`pipeline.motion.smooth_coordinates`) → external loads → generalized forces,
+  motion (:func:`histact.algorithms.motion.smooth_coordinates`) → external loads → generalized
+  forces,
   labelled ``<coordinate>_moment`` / ``<coordinate>_force`` as OpenSim labels them, with the
   floating-base (pelvis) residuals reported.
 
 Conventions. A body wrench is 6 numbers ``(Mx, My, Mz, Fx, Fy, Fz)`` in ground: the force
 and the moment about the **body origin** (Simbody's ``SpatialVec`` of applied body forces).
-Joint maths follows :mod:`pipeline.model.kinematics` (Simbody ``MobilizedBody::FunctionBased``,
+Joint maths follows :mod:`histact.model.kinematics` (Simbody ``MobilizedBody::FunctionBased``,
 as OpenSim's CustomJoint): ``R_FM = R(θ1, a1)·R(θ2, a2)·R(θ3, a3)``, ``p_FM = Σ s_j·a_j`` in the
 parent frame F, each θ or s a function of one coordinate.
 
@@ -75,10 +76,11 @@ from typing import Any, Literal
 import numpy as np
 from scipy.interpolate import CubicSpline
 
-from pipeline.errors import HistactError
-from pipeline.io.c3d import UNLOADED_BELOW_NEWTONS
-from pipeline.io.external_loads import ExternalForce, ExternalLoads
-from pipeline.model.kinematics import (
+from histact.algorithms.motion import CoordinateMotion, smooth_coordinates
+from histact.errors import HistactError
+from histact.io.c3d import UNLOADED_BELOW_NEWTONS
+from histact.io.external_loads import ExternalForce, ExternalLoads
+from histact.model.kinematics import (
     _axis_rotation,
     _compile,
     _cross,
@@ -91,10 +93,9 @@ from pipeline.model.kinematics import (
     match_coordinate_columns,
     station_positions,
 )
-from pipeline.model.model import ROTATIONAL, TRANSLATIONAL, Model
-from pipeline.model.paths import ANGULAR_VELOCITY_JOINTS
-from pipeline.motion import CoordinateMotion, smooth_coordinates
-from pipeline.tables import TimeSeriesTable
+from histact.model.model import ROTATIONAL, TRANSLATIONAL, Model
+from histact.model.paths import ANGULAR_VELOCITY_JOINTS
+from histact.tables import TimeSeriesTable
 
 #: Times within this of the data's ends count as covered (s).
 TIME_TOLERANCE = 1e-6
@@ -966,7 +967,7 @@ class InverseDynamicsResult:
 def coordinates_for_trial(model: Model, table: TimeSeriesTable, source=None) -> np.ndarray:
     """Coordinates (frames × coordinates, SI) from a .mot/.sto table meant for this model.
 
-    Stricter than :func:`pipeline.model.kinematics.coordinates_from_table`: every independent
+    Stricter than :func:`histact.model.kinematics.coordinates_from_table`: every independent
     coordinate of the model must have a column, otherwise the file is for another model and a
     HistactError names what is missing (and which columns are not the model's). Other columns
     are ignored, as OpenSim's tools ignore them (``arm26_motion.mot`` carries marker

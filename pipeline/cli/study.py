@@ -1,6 +1,6 @@
 """``histact study [CONFIG.toml] --out DIR``: subjects through the whole pipeline to a report.
 
-The CLI side of :mod:`pipeline.study`: reads the config, applies the command-line overrides,
+The CLI side of :mod:`histact.study`: reads the config, applies the command-line overrides,
 runs the study and prints one line per subject and trial as they finish.
 """
 
@@ -10,8 +10,8 @@ import argparse
 import sys
 from pathlib import Path
 
-from pipeline.errors import HistactError
-from pipeline.study import DEFAULT_CONFIG, EXECUTORS, read_config, run_study
+from histact.errors import HistactError
+from histact.study import DEFAULT_CONFIG, EXECUTORS, read_config, run_study
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:

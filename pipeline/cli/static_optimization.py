@@ -4,7 +4,7 @@
 [--emg emg.sto --emg-band 0.10 --muscle-map MAP.toml] [--cost volume|uniform] [--exponent 2]
 [--reserves auto|FILE.xml] [--passive exclude|include] [--lowpass HZ] [--time A B] --out DIR``
 writes ``DIR/activation.sto``, ``DIR/force.sto``, ``DIR/muscle_states.sto`` (the layout of
-:mod:`pipeline.muscle_table`, read by ``histact history --so DIR``), ``DIR/reserves.sto`` and
+:mod:`histact.muscle_table`, read by ``histact history --so DIR``), ``DIR/reserves.sto`` and
 ``DIR/so_report.json``, all or nothing.
 """
 
@@ -16,13 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
-from pipeline.commands.inverse_dynamics import read_loads_options
-from pipeline.emg_bounds import DEFAULT_MUSCLE_MAP, emg_activation_bounds, load_muscle_map
-from pipeline.io.atomic import file_record
-from pipeline.io.sto import read_sto
-from pipeline.model.osim import load_model
-from pipeline.paths import model_argument
-from pipeline.static_optimization import (
+from histact.algorithms.static_optimization import (
     AUTO_RESERVE_FORCE,
     COSTS,
     RESERVE_FLAG,
@@ -31,6 +25,12 @@ from pipeline.static_optimization import (
     static_optimization_for_trial,
     write_static_optimization,
 )
+from histact.cli.inverse_dynamics import read_loads_options
+from histact.emg_bounds import DEFAULT_MUSCLE_MAP, emg_activation_bounds, load_muscle_map
+from histact.io.atomic import file_record
+from histact.io.sto import read_sto
+from histact.model.osim import load_model
+from histact.resources import model_argument
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:

@@ -1,5 +1,5 @@
 """``histact ik``: joint coordinates from marker trajectories, as OpenSim's
-InverseKinematicsTool computes them (:mod:`pipeline.inverse_kinematics`).
+InverseKinematicsTool computes them (:mod:`histact.algorithms.inverse_kinematics`).
 
 ``histact ik --model M.osim --markers X.trc --out ik.mot [--weights FILE] [--time A B]``
 writes three files, all or none:
@@ -21,14 +21,19 @@ from pathlib import Path
 
 import numpy as np
 
-from pipeline import __version__
-from pipeline.errors import HistactError
-from pipeline.inverse_kinematics import CONVERGED, IKTasks, inverse_kinematics, read_ik_tasks
-from pipeline.io.atomic import file_record, write_together
-from pipeline.io.sto import read_sto, write_sto
-from pipeline.io.trc import read_trc
-from pipeline.model.osim import load_model
-from pipeline.paths import model_argument
+from histact import __version__
+from histact.algorithms.inverse_kinematics import (
+    CONVERGED,
+    IKTasks,
+    inverse_kinematics,
+    read_ik_tasks,
+)
+from histact.errors import HistactError
+from histact.io.atomic import file_record, write_together
+from histact.io.sto import read_sto, write_sto
+from histact.io.trc import read_trc
+from histact.model.osim import load_model
+from histact.resources import model_argument
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:

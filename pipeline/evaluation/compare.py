@@ -29,7 +29,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from pipeline.errors import HistactError
+from histact.errors import HistactError
 
 #: The muscles the paper compares per movement (seed 001, section 3 and Figs. 2, 4).
 PAPER_PAIRS: dict[str, tuple[str, ...]] = {

@@ -6,7 +6,7 @@
 * ``muscles``: ``histact analyze muscles --model M.osim --coordinates q.mot --out DIR``, as
   OpenSim's MuscleAnalysis: ``DIR/length.sto``, ``DIR/lengthening_speed.sto`` and
   ``DIR/moment_arm_<coordinate>.sto`` for every coordinate some muscle crosses, plus
-  ``DIR/muscles.json`` (:mod:`pipeline.model.paths`).
+  ``DIR/muscles.json`` (:mod:`histact.model.paths`).
 
 Coordinates come from a .mot/.sto file whose columns are named by coordinate
 (``knee_angle_r``) or by OpenSim 4 state path (``/jointset/knee_r/knee_angle_r/value``);
@@ -25,16 +25,16 @@ from pathlib import Path
 
 import numpy as np
 
-from pipeline import __version__
-from pipeline.errors import HistactError
-from pipeline.io.atomic import atomic_write, file_record, staged_directory
-from pipeline.io.sto import read_sto, write_sto
-from pipeline.io.trc import write_trc
-from pipeline.model.kinematics import coordinates_from_table, marker_table, match_coordinate_columns
-from pipeline.model.osim import load_model
-from pipeline.model.paths import SPLINE_DEGREES, muscle_paths, spline_speeds
-from pipeline.paths import model_argument
-from pipeline.tables import TimeSeriesTable
+from histact import __version__
+from histact.errors import HistactError
+from histact.io.atomic import atomic_write, file_record, staged_directory
+from histact.io.sto import read_sto, write_sto
+from histact.io.trc import write_trc
+from histact.model.kinematics import coordinates_from_table, marker_table, match_coordinate_columns
+from histact.model.osim import load_model
+from histact.model.paths import SPLINE_DEGREES, muscle_paths, spline_speeds
+from histact.resources import model_argument
+from histact.tables import TimeSeriesTable
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:

@@ -9,15 +9,16 @@ Per frame the problem is OpenSim's (``StaticOptimizationTarget``)::
                 lo_i <= a_i <= hi_i,   lo_j <= x_j <= hi_j
 
 with ``a`` the muscle activations, ``x`` the reserve controls, ``r`` the moment arms
-(:func:`pipeline.model.paths.muscle_paths`), ``C`` the rigid-tendon capacity
-``calcInextensibleTendonActiveFiberForce(s, 1)`` (:mod:`pipeline.muscle_force`), ``o`` the
+(:func:`histact.model.paths.muscle_paths`), ``C`` the rigid-tendon capacity
+``calcInextensibleTendonActiveFiberForce(s, 1)`` (:mod:`histact.algorithms.muscle_force`), ``o`` the
 reserves' optimal forces (force = control·optimal_force, and the cost is the control's, as
 OpenSim's), ``g_kj`` reserve j's generalized force on coordinate k per unit force: 1 on its
 own coordinate for a CoordinateActuator, ``Jᵀ·w`` for the unit wrench ``w`` of a
 PointActuator or TorqueActuator (residual actuators on the pelvis, usually), which changes
 with the pose (:func:`actuator_generalized_forces`), and ``τ`` the inverse-dynamics
 generalized forces
-(:func:`pipeline.inverse_dynamics.generalized_forces_for_trial`, projected onto the independent
+(:func:`histact.algorithms.inverse_dynamics.generalized_forces_for_trial`, projected onto the
+independent
 coordinates where couplers exist). Free coordinates are the independent, unlocked, unprescribed
 ones (:func:`free_coordinates`). OpenSim constrains the accelerations instead
 (``targetAcceleration − actualAcceleration``), which is the same feasible set because the mass
@@ -29,8 +30,8 @@ OpenSim's to RMSE 0.001 (``tests/test_static_optimization.py``).
 Passive fiber force: OpenSim's SO overrides each muscle's whole tension with ``a·C``, so the
 passive fiber force takes no part in it. ``passive="exclude"`` (default) does the same, and the
 muscle table then records ``passive_force = 0`` so that the contract of
-:mod:`pipeline.muscle_table`, ``force = (A·f_lv + passive_force)·cos_alpha``, holds exactly
-(the same convention :func:`pipeline.history.read_opensim_so` uses for OpenSim's results).
+:mod:`histact.muscle_table`, ``force = (A·f_lv + passive_force)·cos_alpha``, holds exactly
+(the same convention :func:`histact.history.read_opensim_so` uses for OpenSim's results).
 ``passive="include"`` subtracts the rigid-tendon passive force's generalized forces from τ
 first and records it in ``passive_force`` (expressed so that the same identity holds).
 
@@ -71,23 +72,23 @@ from typing import Any, Literal
 
 import numpy as np
 
-from pipeline import __version__
-from pipeline.emg_bounds import EmgBounds
-from pipeline.errors import HistactError
-from pipeline.inverse_dynamics import (
+from histact import __version__
+from histact.algorithms.inverse_dynamics import (
     InverseDynamicsResult,
     generalized_forces_for_trial,
     project_to_independent,
 )
-from pipeline.io.atomic import staged_directory
-from pipeline.io.external_loads import ExternalLoads
-from pipeline.io.sto import write_sto
-from pipeline.model.kinematics import body_transforms, complete_coordinates, coupler_chain_jacobian
-from pipeline.model.model import CoordinateActuator, Model
-from pipeline.model.paths import muscle_paths
-from pipeline.muscle_force import rigid_tendon_forces
-from pipeline.muscle_table import MuscleTable, muscle_states_table
-from pipeline.tables import TimeSeriesTable
+from histact.algorithms.muscle_force import rigid_tendon_forces
+from histact.emg_bounds import EmgBounds
+from histact.errors import HistactError
+from histact.io.atomic import staged_directory
+from histact.io.external_loads import ExternalLoads
+from histact.io.sto import write_sto
+from histact.model.kinematics import body_transforms, complete_coordinates, coupler_chain_jacobian
+from histact.model.model import CoordinateActuator, Model
+from histact.model.paths import muscle_paths
+from histact.muscle_table import MuscleTable, muscle_states_table
+from histact.tables import TimeSeriesTable
 
 PathLike = str | os.PathLike[str]
 
@@ -336,7 +337,7 @@ def actuator_generalized_forces(model: Model, q, actuators: Sequence[Reserve]) -
 
     The column of an actuator is ``Jᵀ·w`` for its unit wrench ``w`` (OpenSim 4.6
     ``computeForce``; the generalized forces Simbody's ``applyForceToPoint``/``applyTorque``
-    produce), with the Jacobians of :func:`pipeline.model.kinematics.body_transforms`:
+    produce), with the Jacobians of :func:`histact.model.kinematics.body_transforms`:
 
     * CoordinateActuator on coordinate k: the unit vector e_k.
     * PointActuator: ``(Jv_b + Jw_b × (x − p_b))ᵀ·d``, the velocity Jacobian of the station
@@ -375,7 +376,7 @@ def _reserve_columns(model: Model, q, reserves: Sequence[Reserve], coordinates) 
     """The reserves' columns of the SO constraint matrix: generalized forces per unit control
     (``optimal_force·Jᵀw``, force = control·optimal_force as in OpenSim), frames × free
     ``coordinates`` × reserves, projected onto the independent coordinates as the ID target
-    is (``Cᵀ·τ``, :func:`pipeline.inverse_dynamics.project_to_independent`)."""
+    is (``Cᵀ·τ``, :func:`histact.algorithms.inverse_dynamics.project_to_independent`)."""
     columns = actuator_generalized_forces(model, q, reserves)
     names = model.coordinate_names
     if model.couplers:
@@ -543,7 +544,7 @@ def solve_batched_qp(
 class StaticOptimizationResult:
     """Static optimization along a trial.
 
-    ``table``: the :class:`pipeline.muscle_table.MuscleTable` (activations, forces, states);
+    ``table``: the :class:`histact.muscle_table.MuscleTable` (activations, forces, states);
     ``reserves``: the reserve actuators; ``reserve_forces`` frames × reserves (N·m or N:
     control·optimal_force, the columns of OpenSim's StaticOptimization_force.sto);
     ``coordinates``: the free coordinates balanced; ``target`` frames × coordinates: the
@@ -834,7 +835,7 @@ def static_optimization(
     violation = np.abs(total - target).max(axis=1)
     relative_violation = violation / np.maximum(np.abs(target).max(axis=1), 1.0)
 
-    # The muscle table (contract of pipeline.muscle_table).
+    # The muscle table (contract of histact.muscle_table).
     if passive == "include":
         with np.errstate(divide="ignore", invalid="ignore"):
             passive_recorded = np.where(
@@ -999,7 +1000,7 @@ OUTPUT_FILES = (
 
 
 def output_tables(result: StaticOptimizationResult) -> dict[str, TimeSeriesTable]:
-    """The .sto tables of an output directory (see :mod:`pipeline.muscle_table`).
+    """The .sto tables of an output directory (see :mod:`histact.muscle_table`).
 
     ``muscle_states.sto`` also holds ``<muscle>:passive_fiber_force``, the rigid-tendon
     passive fiber force whether or not it was part of the balance (readers ignore it).

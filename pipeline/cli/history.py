@@ -14,9 +14,9 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from pipeline.errors import HistactError
-from pipeline.history import read_histact_so, read_opensim_so, run_history, write_history
-from plugins.base import get_plugin
+from histact.errors import HistactError
+from histact.history import read_histact_so, read_opensim_so, run_history, write_history
+from histact.plugins.base import get_plugin
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:

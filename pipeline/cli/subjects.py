@@ -5,8 +5,8 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from pipeline.errors import HistactError
-from subjects.synthetic import COHORT_SIZE, MOVEMENTS, TRIAL_FILES, generate_subjects
+from histact.errors import HistactError
+from histact.subjects.synthetic import COHORT_SIZE, MOVEMENTS, TRIAL_FILES, generate_subjects
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:

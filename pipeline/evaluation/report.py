@@ -34,9 +34,9 @@ from typing import Any
 
 import numpy as np
 
-from pipeline import __version__
-from pipeline.compare import BOTH_SIDES, ComparisonRow, SummaryRow, TrialSeries
-from pipeline.io.atomic import staged_directory
+from histact import __version__
+from histact.evaluation.compare import BOTH_SIDES, ComparisonRow, SummaryRow, TrialSeries
+from histact.io.atomic import staged_directory
 
 PathLike = str | os.PathLike[str]
 

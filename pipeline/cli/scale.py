@@ -20,12 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
-from pipeline.errors import HistactError
-from pipeline.io.atomic import write_together
-from pipeline.io.sto import write_sto
-from pipeline.io.trc import read_trc
-from pipeline.model.osim import load_model, to_xml_string
-from pipeline.scale import (
+from histact.algorithms.scale import (
     DEFAULT_MODEL,
     default_setup,
     merge_marker_set,
@@ -33,7 +28,12 @@ from pipeline.scale import (
     resolve_model_path,
     scale_subject,
 )
-from pipeline.tables import TimeSeriesTable
+from histact.errors import HistactError
+from histact.io.atomic import write_together
+from histact.io.sto import write_sto
+from histact.io.trc import read_trc
+from histact.model.osim import load_model, to_xml_string
+from histact.tables import TimeSeriesTable
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:

@@ -58,33 +58,32 @@ from pathlib import Path
 
 import numpy as np
 
-from pipeline import inverse_kinematics as ik
-from pipeline.errors import HistactError
-from pipeline.io.sto import read_sto
-from pipeline.model import functions as fn
-from pipeline.model.kinematics import (
+from histact.algorithms import inverse_kinematics as ik
+from histact.errors import HistactError
+from histact.io.sto import read_sto
+from histact.model import functions as fn
+from histact.model.kinematics import (
     body_transforms,
     complete_coordinates,
     marker_positions,
 )
-from pipeline.model.model import (
+from histact.model.model import (
     ConditionalPathPoint,
     Model,
     MovingPathPoint,
     PathPoint,
     _frozen_array,
 )
-from pipeline.model.osim import model_from_string, recompile, to_xml_string
-from pipeline.model.paths import path_lengths
-from pipeline.paths import MODELS_DIR
-from pipeline.tables import MarkerTable
+from histact.model.osim import model_from_string, recompile, to_xml_string
+from histact.model.paths import path_lengths
+from histact.resources import DEFAULT_MODEL, DEFAULT_SCALE_SETUP
+from histact.tables import MarkerTable
 
 try:
     import tomllib
 except ModuleNotFoundError:  # Python 3.10
     import tomli as tomllib
 
-DEFAULT_MODEL = MODELS_DIR / "default.osim"
 AXES = "XYZ"
 SCALING_STEPS = ("measurements", "manualScale")
 COORDINATE_VALUE_TYPES = ("default_value", "manual_value", "from_file")
@@ -186,7 +185,7 @@ class ScaleSetup:
 
 def default_setup() -> ScaleSetup:
     """The setup the default model ships with (configs/scale_plugin_gait.toml)."""
-    return read_scale_setup(MODELS_DIR.parent / "scale_plugin_gait.toml")
+    return read_scale_setup(DEFAULT_SCALE_SETUP)
 
 
 def read_scale_setup(path: str | os.PathLike[str]) -> ScaleSetup:
@@ -873,7 +872,7 @@ def _scale_point(point, s: np.ndarray):
 
 def muscle_tendon_lengths(model: Model, Q: np.ndarray) -> np.ndarray:
     """Every muscle's path length at the poses ``Q`` (frames × muscles), by
-    :func:`pipeline.model.paths.path_lengths`."""
+    :func:`histact.model.paths.path_lengths`."""
     return np.asarray(path_lengths(model, Q), dtype=float)
 
 
@@ -1125,7 +1124,7 @@ def place_markers(
     )
     pose = solution.Q[0]
     solver = {
-        "solver": "pipeline.inverse_kinematics.inverse_kinematics",
+        "solver": "histact.algorithms.inverse_kinematics.inverse_kinematics",
         "objective": float(solution.objective[0]),
         "status": str(solution.status[0]),
         "iterations": int(solution.iterations[0]),

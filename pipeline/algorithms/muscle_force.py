@@ -51,8 +51,8 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from pipeline.errors import HistactError
-from pipeline.model.model import (
+from histact.errors import HistactError
+from histact.model.model import (
     ActiveForceLengthCurve,
     DeGrooteFregly2016Parameters,
     FiberForceLengthCurve,

@@ -19,13 +19,13 @@ from pathlib import Path
 
 import numpy as np
 
-from pipeline.errors import HistactError
-from pipeline.io.atomic import atomic_write
-from pipeline.io.c3d import plate_wrench_table, read_c3d
-from pipeline.io.external_loads import read_external_loads
-from pipeline.io.sto import format_rows, read_sto
-from pipeline.io.trc import read_trc
-from pipeline.tables import MarkerTable, TimeSeriesTable
+from histact.errors import HistactError
+from histact.io.atomic import atomic_write
+from histact.io.c3d import plate_wrench_table, read_c3d
+from histact.io.external_loads import read_external_loads
+from histact.io.sto import format_rows, read_sto
+from histact.io.trc import read_trc
+from histact.tables import MarkerTable, TimeSeriesTable
 
 # Time steps that differ by less than this fraction of their median count as one rate.
 UNIFORM_STEP_TOLERANCE = 1e-4

@@ -19,14 +19,14 @@ from pathlib import Path
 
 import numpy as np
 
-from pipeline import __version__
-from pipeline.errors import HistactError
-from pipeline.inverse_dynamics import generalized_forces_for_trial
-from pipeline.io.atomic import atomic_write, file_record, write_together
-from pipeline.io.external_loads import read_external_loads, write_external_loads
-from pipeline.io.sto import read_sto, write_sto
-from pipeline.model.osim import load_model
-from pipeline.paths import model_argument
+from histact import __version__
+from histact.algorithms.inverse_dynamics import generalized_forces_for_trial
+from histact.errors import HistactError
+from histact.io.atomic import atomic_write, file_record, write_together
+from histact.io.external_loads import read_external_loads, write_external_loads
+from histact.io.sto import read_sto, write_sto
+from histact.model.osim import load_model
+from histact.resources import model_argument
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:

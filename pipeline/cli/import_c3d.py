@@ -1,4 +1,4 @@
-"""``histact import TRIAL.c3d --out DIR``: the CLI side of :mod:`pipeline.importer`."""
+"""``histact import TRIAL.c3d --out DIR``: the CLI side of :mod:`histact.importer`."""
 
 from __future__ import annotations
 
@@ -6,9 +6,9 @@ import argparse
 import sys
 from pathlib import Path
 
-from pipeline.frames import DEFAULT_ROTATION, ROTATIONS
-from pipeline.importer import PLACEHOLDER_BODY, import_trial, write_imported_trial
-from pipeline.io.c3d import UNLOADED_BELOW_NEWTONS, read_c3d
+from histact.frames import DEFAULT_ROTATION, ROTATIONS
+from histact.importer import PLACEHOLDER_BODY, import_trial, write_imported_trial
+from histact.io.c3d import UNLOADED_BELOW_NEWTONS, read_c3d
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:

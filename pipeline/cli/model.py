@@ -13,9 +13,9 @@ import math
 from collections import Counter
 from pathlib import Path
 
-from pipeline.model.model import ROTATIONAL, Model
-from pipeline.model.osim import load_model, write_osim
-from pipeline.paths import DEFAULT_MODEL  # what ``--model default`` names
+from histact.model.model import ROTATIONAL, Model
+from histact.model.osim import load_model, write_osim
+from histact.resources import DEFAULT_MODEL  # what ``--model default`` names
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:

@@ -16,7 +16,7 @@ held at their default value, coupled (dependent) coordinates follow their
 ``CoordinateCouplerConstraint`` (OpenSim's default ``constraint_weight`` = Infinity).
 
 How it is solved: a box-constrained Levenberg-Marquardt on the weighted residuals (Gauss-Newton
-steps with the analytic marker Jacobians of :func:`pipeline.model.kinematics.point_jacobians`),
+steps with the analytic marker Jacobians of :func:`histact.model.kinematics.point_jacobians`),
 vectorised over frames: every array is frames × ..., and one kinematics call per iteration
 serves all the frames still iterating. Where it predicts the objective better, the
 Gauss-Newton model is augmented by a secant estimate of the second-order term (NL2SOL,
@@ -62,9 +62,10 @@ from pathlib import Path
 
 import numpy as np
 
-from pipeline.errors import HistactError
-from pipeline.model.functions import LinearFunction
-from pipeline.model.kinematics import (
+from histact.algorithms.motion import natural_spline
+from histact.errors import HistactError
+from histact.model.functions import LinearFunction
+from histact.model.kinematics import (
     complete_coordinates,
     coordinates_from_table,
     coupler_chain_jacobian,
@@ -72,9 +73,8 @@ from pipeline.model.kinematics import (
     match_coordinate_columns,
     point_jacobians,
 )
-from pipeline.model.model import ROTATIONAL, TRANSLATIONAL, Model
-from pipeline.motion import natural_spline
-from pipeline.tables import MarkerTable, TimeSeriesTable
+from histact.model.model import ROTATIONAL, TRANSLATIONAL, Model
+from histact.tables import MarkerTable, TimeSeriesTable
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -892,7 +892,7 @@ def _task_targets(
     radians (``convertDegreesToRadians``; here only where the header says ``inDegrees=yes``:
     OpenSim 4.6 converts even when it says ``no``, measured),
     then ``GCVSplineSet(5, ...)`` with error variance 0, the natural quintic spline through
-    the samples (:func:`pipeline.motion.natural_spline`), evaluated at the marker frames'
+    the samples (:func:`histact.algorithms.motion.natural_spline`), evaluated at the marker frames'
     times. A file of fewer than :data:`MIN_SPLINE_SAMPLES` rows (which OpenSim's spline
     refuses) is interpolated linearly, a single row held as a constant pose. Frames outside
     the file's time range are refused, where OpenSim would extrapolate the spline."""

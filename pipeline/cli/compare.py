@@ -1,4 +1,5 @@
-"""``histact compare``: RMSE of EMG − A and EMG − A_mod for one trial (:mod:`pipeline.compare`).
+"""``histact compare``: RMSE of EMG − A and EMG − A_mod for one trial
+(:mod:`histact.evaluation.compare`).
 
 ::
 
@@ -17,12 +18,12 @@ import csv
 import io
 from pathlib import Path
 
-from pipeline.compare import PAPER_PAIRS, SIDES, compare_trial, muscle_pairs
-from pipeline.emg_bounds import DEFAULT_MUSCLE_MAP, load_muscle_map
-from pipeline.errors import HistactError
-from pipeline.io.atomic import atomic_write
-from pipeline.io.sto import read_sto
-from pipeline.muscle_table import check_same_times
+from histact.emg_bounds import DEFAULT_MUSCLE_MAP, load_muscle_map
+from histact.errors import HistactError
+from histact.evaluation.compare import PAPER_PAIRS, SIDES, compare_trial, muscle_pairs
+from histact.io.atomic import atomic_write
+from histact.io.sto import read_sto
+from histact.muscle_table import check_same_times
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:

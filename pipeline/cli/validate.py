@@ -1,10 +1,10 @@
 """``histact validate seeds [--out DIR]``: recompute each seed paper's checkable results.
 
-Runs the checks of :mod:`pipeline.muscle.validation` (McGowan 2010, van Ingen Schenau 1988,
+Runs the checks of :mod:`histact.muscle.validation` (McGowan 2010, van Ingen Schenau 1988,
 Sandercock & Heckman 1997, the Aplysia I1/I3 model), prints the table and writes
 ``DIR/validation.csv`` (columns seed, check, expected, obtained, pass), the figures (PNG),
 ``validation_parameters.json`` and ``validation_notes.txt``, all or none and only after every
-check has run (:func:`pipeline.muscle.validation.write_report`). Exit code 0 if every check
+check has run (:func:`histact.muscle.validation.write_report`). Exit code 0 if every check
 passes, 1 if any fails, 2 on a usage or file error.
 """
 
@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import argparse
 
-from pipeline.muscle.validation import SEED_CHECKS, format_table, run_checks, write_report
+from histact.muscle.validation import SEED_CHECKS, format_table, run_checks, write_report
 
 DEFAULT_OUT = "seed_validation"
 

@@ -1,6 +1,6 @@
 """The ``histact`` command line: one subcommand per pipeline stage.
 
-Each subcommand lives in :mod:`pipeline.commands` as a module with ``register(subparsers)``;
+Each subcommand lives in :mod:`histact.cli` as a module with ``register(subparsers)``;
 it parses arguments, reads files, calls the library function and writes files atomically.
 """
 
@@ -12,10 +12,10 @@ import traceback
 from collections.abc import Sequence
 from importlib import import_module
 
-from pipeline import __version__
-from pipeline.errors import HistactError
+from histact import __version__
+from histact.errors import HistactError
 
-# Modules under pipeline.commands, in the order `histact --help` lists them.
+# Modules under histact.cli, in the order `histact --help` lists them.
 COMMANDS: tuple[str, ...] = (
     "subjects",
     "import_c3d",
@@ -49,7 +49,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     subparsers = parser.add_subparsers(dest="command", metavar="COMMAND")
     for name in COMMANDS:
-        import_module(f"pipeline.commands.{name}").register(subparsers)
+        import_module(f"histact.cli.{name}").register(subparsers)
     return parser
 
 

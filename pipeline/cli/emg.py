@@ -13,12 +13,12 @@ import argparse
 import json
 from pathlib import Path
 
-from pipeline import __version__
-from pipeline.emg import DEFAULT_CUTOFF_HZ, DEFAULT_ORDER, EmgSettings, process_trials
-from pipeline.emg_bounds import DEFAULT_MUSCLE_MAP, load_muscle_map
-from pipeline.errors import HistactError
-from pipeline.io.atomic import write_together
-from pipeline.io.sto import read_sto, write_sto
+from histact import __version__
+from histact.emg import DEFAULT_CUTOFF_HZ, DEFAULT_ORDER, EmgSettings, process_trials
+from histact.emg_bounds import DEFAULT_MUSCLE_MAP, load_muscle_map
+from histact.errors import HistactError
+from histact.io.atomic import write_together
+from histact.io.sto import read_sto, write_sto
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:

@@ -1,1 +1,0 @@
-"""CLI subcommands: each module defines ``register(subparsers)`` and sets ``handler``."""
