@@ -22,42 +22,20 @@ from __future__ import annotations
 
 import os
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 from scipy.signal import butter, sosfiltfilt
 
 from histact.emg_bounds import MuscleMap
 from histact.errors import HistactError
+from histact.stages.emg import EmgSettings
 from histact.tables import TimeSeriesTable
 
 PathLike = str | os.PathLike[str]
 
-#: The paper's filter (seed 001, section 2.2).
-DEFAULT_CUTOFF_HZ = 3.0
-DEFAULT_ORDER = 2
 #: Below this range (max − min) a channel cannot be normalized: it carries no signal.
 MIN_RANGE = 1e-12
-
-
-@dataclass(frozen=True)
-class EmgSettings:
-    """Every parameter of the processing, recorded with its output."""
-
-    cutoff_hz: float = DEFAULT_CUTOFF_HZ
-    order: int = DEFAULT_ORDER
-    remove_offset: bool = True
-    channels: tuple[str, ...] = field(default_factory=tuple)
-
-    def __post_init__(self) -> None:
-        if not (np.isfinite(self.cutoff_hz) and self.cutoff_hz > 0):
-            raise HistactError(
-                None, f"the EMG cutoff must be a positive frequency, not {self.cutoff_hz!r} Hz"
-            )
-        if int(self.order) != self.order or self.order < 1:
-            raise HistactError(
-                None, f"the filter order must be a positive integer, not {self.order!r}"
-            )
 
 
 def sampling_rate(table: TimeSeriesTable, source: PathLike | None = None) -> float:

@@ -23,7 +23,7 @@ import numpy as np
 
 from histact.errors import HistactError
 from histact.resources import DEFAULT_MUSCLE_MAP
-from histact.tables import TimeSeriesTable
+from histact.tables import TIME_TOLERANCE, TimeSeriesTable
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -31,10 +31,6 @@ else:  # pragma: no cover - Python 3.10
     import tomli as tomllib
 
 PathLike = str | os.PathLike[str]
-
-#: The muscle map shipped with histact.
-#: EMG times within this of the trial's ends count as covering it (s).
-TIME_TOLERANCE = 1e-6
 
 
 def fold(label: str) -> str:

@@ -4,9 +4,10 @@
   :mod:`histact.muscle_table`).
 * :func:`read_opensim_so` reads OpenSim's ``StaticOptimization`` activation/force files plus
   ``MuscleAnalysis`` outputs, so existing OpenSim results work unchanged.
-* :func:`run_history` runs a plug-in (:mod:`plugins`); :func:`write_history` writes its
-  outputs (``activation_mod.sto``, ``dF_mod.sto``, ``work.sto``, ``force_total.sto``, a plug-in's
-  extra tables, and ``plugin.json``), all or nothing.
+* :func:`run_history` runs a plug-in (:mod:`histact.plugins`); :func:`history_tables` and
+  :func:`history_record` are what the history stage (:mod:`histact.stages.history`) writes:
+  ``activation_mod.sto``, ``dF_mod.sto``, ``work.sto``, ``force_total.sto``, a plug-in's extra
+  tables, and ``plugin.json``, all or nothing.
 
 Reconstructing the muscle table from OpenSim 4.x output
 -------------------------------------------------------
@@ -56,10 +57,9 @@ pennation angle in radians with ``inDegrees=no`` (checked on arm26); a file that
 
 from __future__ import annotations
 
-import json
 import os
 from collections.abc import Iterable, Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -67,8 +67,7 @@ import numpy as np
 
 from histact import __version__
 from histact.errors import HistactError
-from histact.io.atomic import staged_directory
-from histact.io.sto import read_sto, write_sto
+from histact.io.sto import read_sto
 from histact.muscle_table import (
     MuscleTable,
     check_finite,
@@ -341,14 +340,6 @@ def run_history(
     return result
 
 
-@dataclass(frozen=True)
-class HistoryOutput:
-    """What :func:`write_history` wrote."""
-
-    directory: Path
-    files: tuple[str, ...] = field(default_factory=tuple)
-
-
 def history_tables(result: HistoryResult) -> dict[str, TimeSeriesTable]:
     """The output .sto tables of a :class:`histact.plugins.base.HistoryResult`, a column per
     muscle."""
@@ -390,27 +381,3 @@ def history_record(
         "outputs": [f"{name}.sto" for name in result.tables()] + ["plugin.json"],
         "units": {name: OUTPUT_UNITS.get(name, "N") for name in result.tables()},
     }
-
-
-def write_history(
-    out_dir: PathLike,
-    result: HistoryResult,
-    trial: TrialInput | None = None,
-    requested: Iterable[str] = (),
-) -> HistoryOutput:
-    """Write every output of ``result`` into ``out_dir``, all or nothing.
-
-    Everything is built in memory, written into a temporary directory beside ``out_dir`` and
-    then renamed into place (the whole directory when ``out_dir`` does not exist yet, else
-    file by file, each rename atomic); on failure the temporary directory is removed and
-    ``out_dir`` is left as it was.
-    """
-    out_dir = Path(out_dir)
-    tables = history_tables(result)
-    record = json.dumps(history_record(result, trial, requested), indent=2, sort_keys=False)
-    with staged_directory(out_dir) as staging:
-        for name, table in tables.items():
-            write_sto(staging / f"{name}.sto", table)
-        (staging / "plugin.json").write_text(record + "\n", encoding="utf-8")
-        names = tuple(sorted(p.name for p in staging.iterdir()))
-    return HistoryOutput(directory=out_dir, files=names)

@@ -21,8 +21,6 @@ output file behind.
 
 from __future__ import annotations
 
-import hashlib
-import json
 import os
 from dataclasses import dataclass
 from pathlib import Path
@@ -31,11 +29,12 @@ from typing import Any
 import numpy as np
 
 from histact import __version__
-from histact.io.atomic import atomic_write, staged_directory
+from histact.io.atomic import staged_directory
 from histact.io.c3d import C3DTrial, plate_wrench_table
 from histact.io.external_loads import ExternalForce, ExternalLoads, write_external_loads
 from histact.io.sto import write_sto
 from histact.io.trc import write_trc
+from histact.provenance import file_record, write_json
 from histact.tables import MarkerTable, TimeSeriesTable
 
 #: ``applied_to_body`` written until bodies are assigned (OpenSim fails loudly on it).
@@ -124,25 +123,13 @@ def _unique(labels: tuple[str, ...]) -> tuple[str, ...]:
     return tuple(result)
 
 
-def _source_record(path: Path) -> dict[str, Any]:
-    digest = hashlib.sha256()
-    with open(path, "rb") as handle:
-        for block in iter(lambda: handle.read(1 << 20), b""):
-            digest.update(block)
-    return {
-        "path": str(path.resolve()),
-        "size_bytes": path.stat().st_size,
-        "sha256": digest.hexdigest(),
-    }
-
-
 def _record(
     trial: C3DTrial, markers: MarkerTable, grf: TimeSeriesTable, analog: TimeSeriesTable
 ) -> dict[str, Any]:
     missing = np.isnan(markers.positions).any(axis=2)
     return {
         "histact_version": __version__,
-        "source": _source_record(trial.source),
+        "source": file_record(trial.source),
         "frame": trial.frame,
         "rotation": trial.rotation.to_dict(),
         "parameters": trial.parameters(),
@@ -200,15 +187,9 @@ def write_imported_trial(out: str | os.PathLike[str], imported: ImportedTrial) -
         GRF_FILE: lambda path: write_sto(path, imported.grf, version=1),
         LOADS_FILE: lambda path: write_external_loads(path, imported.loads),
         ANALOG_FILE: lambda path: write_sto(path, imported.analog, version=3),
-        TRIAL_FILE: lambda path: _write_json(path, imported.record),
+        TRIAL_FILE: lambda path: write_json(path, imported.record),
     }
     with staged_directory(out) as staging:
         for name, write in writers.items():
             write(staging / name)
     return [out / name for name in OUTPUT_FILES]
-
-
-def _write_json(path: Path, record: dict[str, Any]) -> None:
-    text = json.dumps(record, indent=2, allow_nan=False) + "\n"
-    with atomic_write(path, "w", encoding="utf-8", newline="\n") as handle:
-        handle.write(text)

@@ -139,6 +139,17 @@ class MuscleTable:
             raise KeyError(name)
         return getattr(self, name)
 
+    def to_dataframe(self):
+        """A long :class:`pandas.DataFrame`: one row per frame and muscle, a column per
+        quantity (``time``, ``muscle``, ``activation``, ``force``, ...; SI units)."""
+        import pandas as pd
+
+        n, m = len(self.time), len(self.muscles)
+        columns = {"time": np.repeat(self.time, m), "muscle": np.tile(self.muscles, n)}
+        for name in QUANTITY_UNITS:
+            columns[name] = self.quantity(name).reshape(-1)
+        return pd.DataFrame(columns)
+
     def select(self, muscles: tuple[str, ...] | list[str]) -> MuscleTable:
         """The same trial restricted to (and ordered as) ``muscles``."""
         missing = [m for m in muscles if m not in self.muscles]

@@ -56,6 +56,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import logging
 import os
 import platform
 import sys
@@ -70,8 +71,16 @@ import numpy as np
 
 from histact import __version__
 from histact.errors import HistactError
-from histact.io.atomic import atomic_write
+from histact.provenance import nan_free, write_json
 from histact.resources import DEFAULT_STUDY_CONFIG
+from histact.settings import SettingError, Settings, setting
+from histact.stages.compare import CompareSettings
+from histact.stages.emg import EmgSettings
+from histact.stages.history import HistorySettings
+from histact.stages.id import IDSettings
+from histact.stages.ik import IKSettings
+from histact.stages.import_trial import ImportSettings
+from histact.stages.so import SOSettings
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -83,88 +92,112 @@ DEFAULT_CONFIG = DEFAULT_STUDY_CONFIG
 EXECUTORS = ("process", "thread", "serial", "dask")
 SUBJECT_SOURCES = ("synthetic", "folder")
 STUDY_FILE = "study.json"
+LOG_FILE = "study.log"
 REPORT_DIR = "report"
 RAW_DIR = "raw"
 MODEL_DIR = "model"
 OK, FAILED = "ok", "failed"
 #: Thread-count variables of OpenBLAS, MKL and OpenMP, set to 1 for worker processes.
 THREAD_VARIABLES = ("OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "OMP_NUM_THREADS")
+log = logging.getLogger(__name__)
 
 
 # =============================================================================================
-# Configuration
+# Configuration: the study's own sections, and the stages' Settings
 # =============================================================================================
 
 
 @dataclass(frozen=True)
-class ModelSettings:
-    """``path``: ``default`` (configs/models/default.osim) or an .osim; ``scale_setup``:
-    ``default`` (configs/scale_plugin_gait.toml) or a ScaleTool .xml / histact .toml;
-    ``muscle_map``: ``default`` (configs/muscle_map.toml) or a map .toml."""
+class ModelConfig(Settings):
+    """The generic model and what goes with it."""
 
-    path: str = "default"
-    scale_setup: str = "default"
-    muscle_map: str = "default"
+    section = "model"
 
-
-@dataclass(frozen=True)
-class SubjectSettings:
-    """``source``: ``synthetic`` (``n`` subjects from ``seed``) or ``folder``
-    (``<folder>/<subject>/<trial>.c3d``). ``only``: subject ids to keep (empty: all).
-    ``mass_kg`` / ``height_m``: per subject id, for folders without subjects.json or
-    .truth.json."""
-
-    source: str = "synthetic"
-    n: int = 7
-    seed: int = 0
-    folder: str = ""
-    only: tuple[str, ...] = ()
-    mass_kg: dict[str, float] = field(default_factory=dict)
-    height_m: dict[str, float] = field(default_factory=dict)
-
-
-@dataclass(frozen=True)
-class TrialSettings:
-    """Trial names (C3D file stems): the movements analysed and the MVIC trials that only feed
-    the EMG normalization."""
-
-    movements: tuple[str, ...] = ("heel_raise_01", "squat_01")
-    mvic: tuple[str, ...] = ("mvic_plantarflexion", "mvic_dorsiflexion", "mvic_knee_extension")
-
-
-@dataclass(frozen=True)
-class ImportSettings:
-    """``histact import`` options: ``frame`` model|lab, ``rotation`` (histact.frames),
-    ``unloaded_below_n`` (N)."""
-
-    frame: str = "model"
-    rotation: str = "vicon"
-    unloaded_below_n: float = 20.0
-
-
-@dataclass(frozen=True)
-class EmgSettings:
-    """Section 2.2 filter (``cutoff_hz``, ``order``, zero phase, ``remove_offset``) and section
-    2.3 bounds: activation within EMG ± ``band`` when ``bounds``."""
-
-    cutoff_hz: float = 3.0
-    order: int = 2
-    remove_offset: bool = True
-    band: float = 0.10
-    bounds: bool = True
-
-
-@dataclass(frozen=True)
-class ScaleSettings:
-    """Scale from the first of ``static_trials`` that imported, averaged over its window (s):
-    ``time_ranges[trial]`` when given (``[]``: the whole trial), else ``time_range`` (the
-    quiet standing before a movement trial's first movement)."""
-
-    static_trials: tuple[str, ...] = ("static_01", "heel_raise_01", "squat_01")
-    time_range: tuple[float, ...] = (0.0, 0.8)
-    time_ranges: dict[str, tuple[float, ...]] = field(
-        default_factory=lambda: {"static_01": (0.2, 1.8)}
+    path: str = setting(
+        "default", "the generic model: 'default' (histact's default model) or an .osim file"
     )
+    scale_setup: str = setting(
+        "default",
+        "'default' (the default model's Plug-in-Gait setup) or a ScaleTool .xml / histact .toml",
+    )
+    muscle_map: str = setting(
+        "default", "'default' (the default model's map) or a muscle map .toml"
+    )
+
+
+@dataclass(frozen=True)
+class SubjectsConfig(Settings):
+    """Where the subjects come from: ``synthetic`` (``n`` subjects from ``seed``) or
+    ``folder`` (``<folder>/<subject>/<trial>.c3d``)."""
+
+    section = "subjects"
+
+    source: str = setting("synthetic", "synthetic or folder", choices=SUBJECT_SOURCES)
+    n: int = setting(7, "synthetic subjects to make (the cohort of seed 001)", minimum=1)
+    seed: int = setting(0, "random seed of the synthetic subjects", minimum=0)
+    folder: str = setting("", "the session folder, <folder>/<subject>/<trial>.c3d")
+    only: tuple[str, ...] = setting((), "subject ids to keep (none given: all)")
+    mass_kg: dict[str, float] = setting(
+        {}, "mass per subject id, for folders without subjects.json or .truth.json", unit="kg"
+    )
+    height_m: dict[str, float] = setting({}, "height per subject id (recorded only)", unit="m")
+
+    def check(self) -> None:
+        if self.source == "folder" and not self.folder:
+            raise SettingError(self.key("folder"), "is needed with subjects.source = 'folder'")
+
+
+@dataclass(frozen=True)
+class TrialsConfig(Settings):
+    """Trial names (C3D file stems): the movements analysed and the MVIC trials that only
+    feed the EMG normalization."""
+
+    section = "trials"
+
+    movements: tuple[str, ...] = setting(
+        ("heel_raise_01", "squat_01"), "analysed: ik -> id -> so -> history -> compare"
+    )
+    mvic: tuple[str, ...] = setting(
+        ("mvic_plantarflexion", "mvic_dorsiflexion", "mvic_knee_extension"),
+        "MVIC trials: EMG normalization only",
+    )
+
+    def check(self) -> None:
+        if not self.movements:
+            raise SettingError(self.key("movements"), "is empty: nothing to analyse")
+
+
+@dataclass(frozen=True)
+class StudyScaleConfig(Settings):
+    """Which trial and window the model is scaled from: the first of ``static_trials`` that
+    imported, averaged over ``time_ranges[trial]`` when given (``[]``: the whole trial), else
+    ``time_range`` (the quiet standing before a movement trial's first movement). The scale
+    setup itself is ``model.scale_setup``."""
+
+    section = "scale"
+
+    static_trials: tuple[str, ...] = setting(
+        ("static_01", "heel_raise_01", "squat_01"), "trials to scale from, in order of preference"
+    )
+    time_range: tuple[float, float] = setting(
+        (0.0, 0.8), "window of a trial without an entry in time_ranges", unit="s"
+    )
+    time_ranges: dict[str, tuple[float, ...]] = setting(
+        {"static_01": (0.2, 1.8)}, "window per trial ([] = the whole trial)", unit="s"
+    )
+
+    def check(self) -> None:
+        if not self.static_trials:
+            raise SettingError(self.key("static_trials"), "is empty")
+        if self.time_range[0] > self.time_range[1]:
+            raise SettingError(self.key("time_range"), "must be [start, end] with start <= end")
+        for trial, window in self.time_ranges.items():
+            if len(window) not in (0, 2) or (window and window[0] > window[1]):
+                raise SettingError(
+                    f"{self.key('time_ranges')}.{trial}",
+                    "must be [start, end] seconds with start <= end, or [] for the whole "
+                    f"trial, not {list(window)!r}",
+                )
 
     def window(self, trial: str) -> tuple[float, float] | None:
         """The time range (s) to scale from in ``trial``; ``None``: the whole trial."""
@@ -173,177 +206,97 @@ class ScaleSettings:
 
 
 @dataclass(frozen=True)
-class IKSettings:
-    """``histact ik`` options; ``weights``: an IK task file ("" = every marker weighs 1)."""
+class RunConfig(Settings):
+    """How the tasks run."""
 
-    weights: str = ""
-    max_iterations: int = 100
-    step_tolerance: float = 1e-6
+    section = "run"
 
-
-@dataclass(frozen=True)
-class IDSettings:
-    """``histact id`` options: ``lowpass_hz`` for the coordinates (negative: no filter);
-    loads are always ``auto`` (each plate on the foot nearest its centre of pressure)."""
-
-    lowpass_hz: float = 6.0
-
-
-@dataclass(frozen=True)
-class SOSettings:
-    """``histact so`` options: ``cost`` volume|uniform (section 2.3: Σ V_i·A_i²),
-    ``exponent``, ``reserves`` (auto or a ForceSet .xml), ``passive`` exclude|include,
-    ``specific_tension`` (Pa, for the volumes)."""
-
-    cost: str = "volume"
-    exponent: float = 2.0
-    reserves: str = "auto"
-    passive: str = "exclude"
-    specific_tension: float = 0.25e6
-
-
-@dataclass(frozen=True)
-class HistorySettings:
-    """The history plug-in and its parameters (``histact plugins list``)."""
-
-    plugin: str = "kosterina2013"
-    params: dict[str, Any] = field(default_factory=dict)
-
-
-@dataclass(frozen=True)
-class CompareSettings:
-    """Paper muscles compared per movement (section 3) and the sides."""
-
-    pairs: dict[str, tuple[str, ...]] = field(
-        default_factory=lambda: {"heel_raise": ("MedGas", "Sol"), "squat": ("TibAnt", "RecFem")}
+    executor: str = setting(
+        "process", "process, thread, serial or dask (histact study --dask)", choices=EXECUTORS
     )
-    sides: tuple[str, ...] = ("r", "l")
+    workers: int = setting(0, "parallel workers (0: one per CPU, at most one per task)", minimum=0)
+    dask_address: str = setting("", "a Dask scheduler's address ('': a LocalCluster)")
+    dask_processes: bool = setting(
+        True, "LocalCluster workers as processes (false: threads of this process)"
+    )
 
 
-@dataclass(frozen=True)
-class RunSettings:
-    """``executor`` process|thread|serial|dask; ``workers`` (0: the number of CPUs);
-    ``dask_address`` ("" : a LocalCluster); ``dask_processes`` (LocalCluster workers as
-    processes, or threads of this process)."""
-
-    executor: str = "process"
-    workers: int = 0
-    dask_address: str = ""
-    dask_processes: bool = True
-
-
-SECTIONS: dict[str, type] = {
-    "model": ModelSettings,
-    "subjects": SubjectSettings,
-    "trials": TrialSettings,
+#: The study config's sections, in the order of the file: the study's own and the stages'.
+SECTIONS: dict[str, type[Settings]] = {
+    "model": ModelConfig,
+    "subjects": SubjectsConfig,
+    "trials": TrialsConfig,
     "import": ImportSettings,
     "emg": EmgSettings,
-    "scale": ScaleSettings,
+    "scale": StudyScaleConfig,
     "ik": IKSettings,
     "id": IDSettings,
     "so": SOSettings,
     "history": HistorySettings,
     "compare": CompareSettings,
-    "run": RunSettings,
+    "run": RunConfig,
 }
+#: Settings that hold file paths, resolved against the config file's folder.
+PATH_FIELDS = {("model", "path"), ("model", "scale_setup"), ("model", "muscle_map"),
+               ("subjects", "folder"), ("ik", "weights"), ("so", "reserves")}  # fmt: skip
+
+
+def _attribute(name: str) -> str:
+    return "import_" if name == "import" else name
 
 
 @dataclass(frozen=True)
 class StudyConfig:
-    """A study: every parameter named and defaulted; :meth:`record` is what study.json holds.
-    Relative paths in the file are relative to its folder (``base``)."""
+    """A study: one Settings per section (:data:`SECTIONS`), every parameter named and
+    defaulted in exactly one place; :meth:`record` is what study.json holds. Relative paths
+    in the file are relative to its folder (``base``)."""
 
     name: str = "study"
     base: str = ""
     source: str = ""
-    model: ModelSettings = field(default_factory=ModelSettings)
-    subjects: SubjectSettings = field(default_factory=SubjectSettings)
-    trials: TrialSettings = field(default_factory=TrialSettings)
+    model: ModelConfig = field(default_factory=ModelConfig)
+    subjects: SubjectsConfig = field(default_factory=SubjectsConfig)
+    trials: TrialsConfig = field(default_factory=TrialsConfig)
     import_: ImportSettings = field(default_factory=ImportSettings)
     emg: EmgSettings = field(default_factory=EmgSettings)
-    scale: ScaleSettings = field(default_factory=ScaleSettings)
+    scale: StudyScaleConfig = field(default_factory=StudyScaleConfig)
     ik: IKSettings = field(default_factory=IKSettings)
     id: IDSettings = field(default_factory=IDSettings)
     so: SOSettings = field(default_factory=SOSettings)
     history: HistorySettings = field(default_factory=HistorySettings)
     compare: CompareSettings = field(default_factory=CompareSettings)
-    run: RunSettings = field(default_factory=RunSettings)
+    run: RunConfig = field(default_factory=RunConfig)
 
-    def section(self, name: str):
-        return getattr(self, "import_" if name == "import" else name)
+    def section(self, name: str) -> Settings:
+        return getattr(self, _attribute(name))
 
     def replace(self, section: str, **changes) -> StudyConfig:
         """A copy with fields of one section changed (e.g. ``replace("subjects", n=2)``)."""
         updated = dataclasses.replace(self.section(section), **changes)
-        key = "import_" if section == "import" else section
-        return dataclasses.replace(self, **{key: updated})
+        return dataclasses.replace(self, **{_attribute(section): updated})
 
     def resolve(self, value: str) -> str:
-        """A path of the config: ``default`` stays; relative paths are taken from ``base``."""
-        if not value or value == "default" or Path(value).is_absolute():
+        """A path of the config: ``default`` and ``""`` stay; relative paths are taken from
+        ``base``."""
+        if not value or value in ("default", "auto", "none") or Path(value).is_absolute():
             return value
         return str(Path(self.base or ".") / value)
+
+    def resolved(self, section: str) -> Settings:
+        """The section's settings with its file paths resolved (what the stage receives)."""
+        settings = self.section(section)
+        changes = {
+            key: self.resolve(getattr(settings, key))
+            for where, key in PATH_FIELDS
+            if where == section
+        }
+        return dataclasses.replace(settings, **changes) if changes else settings
 
     def record(self) -> dict[str, Any]:
         record: dict[str, Any] = {"name": self.name, "config_file": self.source}
         for name in SECTIONS:
-            record[name] = _plain(dataclasses.asdict(self.section(name)))
+            record[name] = self.section(name).to_dict()
         return record
-
-
-def _plain(value):
-    if isinstance(value, dict):
-        return {str(k): _plain(v) for k, v in value.items()}
-    if isinstance(value, list | tuple):
-        return [_plain(v) for v in value]
-    return value
-
-
-def _check_value(source, where: str, default, value):
-    """``value`` converted to the type of ``default`` (tuples from lists, floats from ints)."""
-    if isinstance(default, bool):
-        if not isinstance(value, bool):
-            raise HistactError(source, f"{where} must be true or false, not {value!r}")
-        return value
-    if isinstance(default, float):
-        if isinstance(value, bool) or not isinstance(value, int | float):
-            raise HistactError(source, f"{where} must be a number, not {value!r}")
-        return float(value)
-    if isinstance(default, int):
-        if isinstance(value, bool) or not isinstance(value, int):
-            raise HistactError(source, f"{where} must be an integer, not {value!r}")
-        return value
-    if isinstance(default, str):
-        if not isinstance(value, str):
-            raise HistactError(source, f"{where} must be a string, not {value!r}")
-        return value
-    if isinstance(default, tuple):
-        if not isinstance(value, list):
-            raise HistactError(source, f"{where} must be a list, not {value!r}")
-        return tuple(value)
-    if isinstance(default, dict):
-        if not isinstance(value, dict):
-            raise HistactError(source, f"{where} must be a table, not {value!r}")
-        return {k: tuple(v) if isinstance(v, list) else v for k, v in value.items()}
-    return value
-
-
-def _section(cls: type, table: Mapping[str, Any], source, name: str):
-    if not isinstance(table, Mapping):
-        raise HistactError(source, f"[{name}] must be a table")
-    defaults = cls()
-    known = {f.name for f in dataclasses.fields(cls)}
-    unknown = sorted(set(table) - known)
-    if unknown:
-        raise HistactError(
-            source,
-            f"unknown key(s) in [{name}]: {', '.join(unknown)} (known: {', '.join(sorted(known))})",
-        )
-    values = {
-        key: _check_value(source, f"{name}.{key}", getattr(defaults, key), value)
-        for key, value in table.items()
-    }
-    return cls(**values)
 
 
 def config_from_dict(data: Mapping[str, Any], source: PathLike | None = None) -> StudyConfig:
@@ -356,14 +309,12 @@ def config_from_dict(data: Mapping[str, Any], source: PathLike | None = None) ->
     if data.get("schema", 1) != 1:
         raise HistactError(where, f"schema {data.get('schema')!r} is not supported (1)")
     sections = {
-        ("import_" if name == "import" else name): _section(cls, data.get(name, {}), where, name)
+        _attribute(name): cls.from_mapping(data.get(name, {}), where)
         for name, cls in SECTIONS.items()
     }
     name = data.get("name", Path(source_text).stem if source_text else "study")
     base = str(Path(source_text).resolve().parent) if source_text else ""
-    config = StudyConfig(name=str(name), base=base, source=source_text, **sections)
-    check_config(config)
-    return config
+    return StudyConfig(name=str(name), base=base, source=source_text, **sections)
 
 
 def read_config(path: PathLike = DEFAULT_CONFIG) -> StudyConfig:
@@ -379,40 +330,10 @@ def read_config(path: PathLike = DEFAULT_CONFIG) -> StudyConfig:
 
 
 def check_config(config: StudyConfig) -> None:
-    """Refuse values no stage could use, before anything runs."""
-    where = config.source or None
-    subjects = config.subjects
-    if subjects.source not in SUBJECT_SOURCES:
-        raise HistactError(where, f"subjects.source must be one of {', '.join(SUBJECT_SOURCES)}")
-    if subjects.source == "synthetic" and subjects.n < 1:
-        raise HistactError(where, "subjects.n must be at least 1")
-    if subjects.source == "folder" and not subjects.folder:
-        raise HistactError(where, "subjects.folder is needed with subjects.source = 'folder'")
-    if not config.trials.movements:
-        raise HistactError(where, "trials.movements is empty: nothing to analyse")
-    if len(config.scale.time_range) != 2 or config.scale.time_range[0] > config.scale.time_range[1]:
-        raise HistactError(where, "scale.time_range must be [start, end] seconds, start <= end")
-    for trial, window in config.scale.time_ranges.items():
-        numbers = isinstance(window, tuple) and all(
-            isinstance(v, int | float) and not isinstance(v, bool) for v in window
-        )
-        if not numbers or len(window) not in (0, 2) or (window and window[0] > window[1]):
-            raise HistactError(
-                where,
-                f"scale.time_ranges.{trial} must be [start, end] seconds with start <= end, "
-                f"or [] for the whole trial, not {window!r}",
-            )
-    if not config.scale.static_trials:
-        raise HistactError(where, "scale.static_trials is empty")
-    if config.run.executor not in EXECUTORS:
-        raise HistactError(where, f"run.executor must be one of {', '.join(EXECUTORS)}")
-    if config.run.workers < 0:
-        raise HistactError(where, "run.workers must be >= 0 (0: the number of CPUs)")
-    if not 0 <= config.emg.band <= 1:
-        raise HistactError(where, f"emg.band must be within [0, 1], not {config.emg.band}")
+    """Checks across sections, before anything runs (each section checked itself already)."""
     for movement, papers in config.compare.pairs.items():
-        if not isinstance(papers, tuple) or not all(isinstance(p, str) for p in papers):
-            raise HistactError(where, f"compare.pairs.{movement} must be a list of muscle names")
+        if not papers:
+            raise HistactError(config.source or None, f"compare.pairs.{movement} is empty")
 
 
 # =============================================================================================
@@ -521,45 +442,30 @@ def _failure(subject: str, trial: str, stage: str, error: BaseException, timings
     }
 
 
-def _write_json(path: Path, record: Mapping[str, Any]) -> None:
-    text = json.dumps(record, indent=2, allow_nan=False, default=_json_default) + "\n"
-    with atomic_write(path, "w", encoding="utf-8", newline="\n") as handle:
-        handle.write(text)
-
-
-def _json_default(value):
-    if isinstance(value, np.ndarray):
-        return value.tolist()
-    if isinstance(value, np.generic):
-        return value.item()
-    if isinstance(value, Path):
-        return str(value)
-    raise TypeError(f"cannot write {type(value).__name__} as JSON")
-
-
 # =============================================================================================
 # Subject preparation: import, EMG, scaling
 # =============================================================================================
 
 
+def _muscle_map(config: StudyConfig) -> str | None:
+    path = config.resolve(config.model.muscle_map)
+    return None if path == "default" else path
+
+
 def prepare_subject(spec: SubjectSpec, config: StudyConfig, out: str) -> dict[str, Any]:
     """Import every trial of a subject (movements, MVIC and static trials), normalize the EMG of
-    the movement and MVIC trials and scale the model (a task).
+    the movement and MVIC trials and scale the model (a task): the stages' ``run`` and
+    ``write``, as ``histact import``, ``histact emg`` and ``histact scale`` do.
 
     Returns ``{"subject", "trials": {name: record}, "model", "notes", "timings_s"}``; a trial
     that failed here has ``status = failed``; subject-level failures fail every movement."""
-    from histact.emg import EmgSettings as ProcessingSettings
-    from histact.emg import process_trials
-    from histact.emg_bounds import DEFAULT_MUSCLE_MAP, load_muscle_map
-    from histact.importer import import_trial, write_imported_trial
-    from histact.io.c3d import read_c3d
-    from histact.io.sto import write_sto
+    from histact.stages import emg, import_trial
 
     subject_dir = Path(out) / spec.id
     trials: dict[str, dict[str, Any]] = {}
     notes: list[str] = []
     timings: dict[str, float] = {}
-    imported = {}
+    imported: dict[str, Any] = {}
     analysed = (*config.trials.mvic, *config.trials.movements)
     # Static trials that are only static (not movements): imported for scaling, nothing else.
     static_only = [t for t in config.scale.static_trials if t not in analysed]
@@ -576,21 +482,15 @@ def prepare_subject(spec: SubjectSpec, config: StudyConfig, out: str) -> dict[st
     for name in order:
         started = clock.perf_counter()
         try:
-            trial = read_c3d(
-                spec.trials[name],
-                frame=config.import_.frame,
-                rotation=config.import_.rotation,
-                unloaded_below_newtons=config.import_.unloaded_below_n,
-            )
-            result = import_trial(trial)
-            write_imported_trial(subject_dir / name, result)
+            result = import_trial.run(spec.trials[name], config.import_)
+            result.write(subject_dir / name)
             imported[name] = result
             trials[name] = {
                 "subject": spec.id,
                 "trial": name,
                 "status": OK,
                 "source": spec.trials[name],
-                "warnings": list(trial.warnings),
+                "warnings": list(result.warnings),
                 "timings_s": {"import": round(clock.perf_counter() - started, 4)},
             }
         except Exception as error:
@@ -612,43 +512,17 @@ def prepare_subject(spec: SubjectSpec, config: StudyConfig, out: str) -> dict[st
     # EMG (section 2.2), normalized over every movement and MVIC trial that imported; a static
     # trial (quiet standing, EMG at baseline) is left out, so the normalization is the one of
     # the movement and MVIC trials alone, with or without a static trial in the session.
-    emg_trials = {name: result for name, result in imported.items() if name in analysed}
     started = clock.perf_counter()
     try:
-        missing = [n for n in (*config.trials.mvic, *config.trials.movements) if n not in imported]
+        missing = [n for n in analysed if n not in imported]
         if missing:
             notes.append(
                 f"EMG normalized without {', '.join(missing)} (not imported): min and max come "
                 "from the other trials"
             )
-        map_path = config.resolve(config.model.muscle_map)
-        muscle_map = load_muscle_map(DEFAULT_MUSCLE_MAP if map_path == "default" else map_path)
-        settings = ProcessingSettings(
-            cutoff_hz=config.emg.cutoff_hz,
-            order=config.emg.order,
-            remove_offset=config.emg.remove_offset,
-        )
-        processed = process_trials(
-            {name: result.analog for name, result in emg_trials.items()},
-            muscle_map,
-            settings,
-            sources={name: spec.trials[name] for name in emg_trials},
-        )
-        for name, table in processed.trials.items():
-            write_sto(subject_dir / name / "emg.sto", table)
-        _write_json(
-            subject_dir / "emg.json",
-            {
-                "histact_version": __version__,
-                "settings": dataclasses.asdict(config.emg),
-                "muscle_map": muscle_map.source,
-                "channels": {
-                    c: muscle_map.muscle_for_channel(c) for c in processed.normalization.channels
-                },
-                "normalization": processed.normalization.record(),
-                "trials": sorted(processed.trials),
-            },
-        )
+        files = {n: subject_dir / n / "analog.sto" for n in imported if n in analysed}
+        processed = emg.run(emg.EmgInputs(files, _muscle_map(config)), config.emg)
+        processed.write(subject_dir)
     except Exception as error:
         fail_movements("emg", error)
         record["timings_s"] = timings
@@ -672,14 +546,8 @@ def prepare_subject(spec: SubjectSpec, config: StudyConfig, out: str) -> dict[st
 
 
 def _scale(spec: SubjectSpec, config: StudyConfig, imported, subject_dir: Path):
-    from histact.algorithms.scale import (
-        default_setup,
-        merge_marker_set,
-        read_scale_setup,
-        resolve_model_path,
-        scale_subject,
-    )
-    from histact.model.osim import load_model, to_xml_string
+    """The scale stage on the subject's static trial (or a movement's quiet standing)."""
+    from histact.stages import scale
 
     static = next((n for n in config.scale.static_trials if n in imported), None)
     if static is None:
@@ -694,15 +562,9 @@ def _scale(spec: SubjectSpec, config: StudyConfig, imported, subject_dir: Path):
             f"the mass of {spec.id} is unknown (no subjects.json or .truth.json; set "
             f"subjects.mass_kg.{spec.id} in the config)",
         )
-    setup_path = config.resolve(config.model.scale_setup)
-    setup = default_setup() if setup_path == "default" else read_scale_setup(setup_path)
-    model_path = resolve_model_path(config.resolve(config.model.path))
     markers = imported[static].markers
     window = config.scale.window(static)
-    if window is None:  # the whole trial
-        first, last = float(markers.time[0]), float(markers.time[-1])
-    else:
-        first, last = window
+    first, last = window or (float(markers.time[0]), float(markers.time[-1]))
     if static in config.trials.movements:
         kind = "quiet standing before the first movement"
         why = "no static trial imported: the quiet standing before the first movement"
@@ -710,30 +572,21 @@ def _scale(spec: SubjectSpec, config: StudyConfig, imported, subject_dir: Path):
         kind = "static trial"
         why = "the session's static (standing calibration) trial"
     skipped = config.scale.static_trials[: config.scale.static_trials.index(static)]
-    setup = dataclasses.replace(
-        setup,
+    setup = config.resolve(config.model.scale_setup)
+    settings = scale.ScaleSettings(
+        setup="" if setup == "default" else setup,
+        mass_kg=float(spec.mass_kg),
+        height_m=spec.height_m,
+        time_range=(first, last),
         name=spec.id,
-        model=str(model_path),
-        mass=float(spec.mass_kg),
-        height=spec.height_m,
-        marker_file=str(subject_dir / static / "markers.trc"),
-        placer_marker_file=str(subject_dir / static / "markers.trc"),
-        time_range=window,
-        placer_time_range=window,
     )
-    model = load_model(model_path)
-    if setup.marker_set_file:
-        model = merge_marker_set(model, setup.marker_set_file)
-    result = scale_subject(model, markers, setup, static_source=subject_dir / static)
-    result = dataclasses.replace(
-        result,
-        inputs={"model": str(model_path), "static": str(subject_dir / static / "markers.trc")},
+    model_path = config.resolve(config.model.path)
+    result = scale.run(
+        scale.ScaleInputs(model_path, subject_dir / static / "markers.trc"), settings
     )
-    model_dir = subject_dir / MODEL_DIR
-    model_file = model_dir / f"{spec.id}.osim"
     rms = None
-    if result.placement is not None:
-        rms = float(np.sqrt(np.mean(result.placement.marker_errors**2)))
+    if result.solution.placement is not None:
+        rms = float(np.sqrt(np.mean(result.solution.placement.marker_errors**2)))
     static_record = {
         "trial": static,
         "kind": kind,
@@ -743,11 +596,9 @@ def _scale(spec: SubjectSpec, config: StudyConfig, imported, subject_dir: Path):
         "why": why,
         "marker_placer_rms_m": rms,
     }
-    record = result.record()
-    record["static_trial"] = static_record
-    _write_json(model_dir / f"{spec.id}_scale.json", record)
-    with atomic_write(model_file, "w", encoding="utf-8") as handle:
-        handle.write(to_xml_string(result.model))
+    model_file = subject_dir / MODEL_DIR / f"{spec.id}.osim"
+    result = dataclasses.replace(result, extra={"static_trial": static_record})
+    result.write(model_file.parent, model_file.name)
     notes = [
         f"scaled from {static} {first:g}–{last:g} s ({kind}"
         + (f"; {', '.join(skipped)} not imported" if skipped else "")
@@ -758,7 +609,7 @@ def _scale(spec: SubjectSpec, config: StudyConfig, imported, subject_dir: Path):
             f"; marker placer: generic markers {1000 * rms:.1f} mm RMS from the measured ones "
             "in the fitted pose, then moved onto them"
         )
-    return str(model_file), notes + list(result.notes), static_record
+    return str(model_file), notes + list(result.solution.notes), static_record
 
 
 # =============================================================================================
@@ -779,210 +630,98 @@ def process_trial(subject: str, trial: str, model_file: str, config: StudyConfig
 
 
 def _process_trial(subject, trial, model_file, config: StudyConfig, out: Path, stages: _Stages):
-    from histact.algorithms.inverse_dynamics import generalized_forces_for_trial
-    from histact.algorithms.inverse_kinematics import IKTasks, inverse_kinematics, read_ik_tasks
-    from histact.algorithms.static_optimization import (
-        read_reserves,
-        static_optimization,
-        write_static_optimization,
-    )
-    from histact.emg_bounds import DEFAULT_MUSCLE_MAP, emg_activation_bounds, load_muscle_map
-    from histact.evaluation.compare import compare_trial, muscle_pairs
-    from histact.history import read_histact_so, run_history, write_history
-    from histact.io.external_loads import write_external_loads
-    from histact.io.sto import read_sto, write_sto
-    from histact.io.trc import read_trc
+    """The stages' ``run`` and ``write``, as the commands ``histact ik``, ``id``, ``so``,
+    ``history`` and ``compare`` call them, on the files of the trial's folder."""
     from histact.model.osim import load_model
+    from histact.stages import compare, history, ik, so
+    from histact.stages import id as inverse_dynamics
 
     trial_dir = out / subject / trial
+    muscle_map = _muscle_map(config)
     with stages("ik"):
         model = load_model(model_file)
-        markers = read_trc(trial_dir / "markers.trc")
-        weights_path = config.resolve(config.ik.weights)
-        tasks = read_ik_tasks(weights_path) if weights_path else IKTasks({})
-        kinematics = inverse_kinematics(
-            model,
-            markers,
-            weights=tasks.marker_weights,
-            coordinate_tasks=tasks.coordinate_tasks,
-            max_iterations=config.ik.max_iterations,
-            step_tolerance=config.ik.step_tolerance,
-            source=trial_dir / "markers.trc",
+        kinematics = ik.run(
+            ik.IKInputs(model, trial_dir / "markers.trc", model_path=model_file),
+            config.resolved("ik"),
         )
-        coordinates = kinematics.coordinates_table()
-        write_sto(trial_dir / "ik.mot", coordinates)
-        write_sto(trial_dir / "ik_marker_errors.sto", kinematics.marker_errors_table())
-        _write_json(
-            trial_dir / "ik.mot.json",
-            {
-                "command": "ik (histact study)",
-                "histact_version": __version__,
-                "model": model_file,
-                "markers": str(trial_dir / "markers.trc"),
-                "parameters": kinematics.parameters,
-                "markers_tracked": list(kinematics.marker_names),
-                "marker_error_rms_m": {
-                    "mean": float(np.mean(kinematics.marker_error_rms)),
-                    "max": float(np.max(kinematics.marker_error_rms)),
-                },
-                "frames_not_converged": int(np.sum(kinematics.status != "converged")),
-            },
-        )
-
-    with stages("so"):  # its inputs first: a bad EMG file fails the so stage
-        map_path = config.resolve(config.model.muscle_map)
-        muscle_map = load_muscle_map(DEFAULT_MUSCLE_MAP if map_path == "default" else map_path)
-        emg_path = trial_dir / "emg.sto"
-        emg = read_sto(emg_path)
-    lowpass = config.id.lowpass_hz if config.id.lowpass_hz > 0 else None
+        kinematics.write(trial_dir)
+    coordinates, grf = trial_dir / "ik.mot", trial_dir / "grf.mot"
 
     with stages("id"):
-        dynamics = generalized_forces_for_trial(
-            model,
-            coordinates,
-            read_sto(trial_dir / "grf.mot"),
-            "auto",
-            lowpass_hz=lowpass,
-            coordinates_source=trial_dir / "ik.mot",
-            grf_source=trial_dir / "grf.mot",
+        dynamics = inverse_dynamics.run(
+            inverse_dynamics.IDInputs(model, coordinates, grf, "auto", model_path=model_file),
+            config.id,
         )
-        write_sto(trial_dir / "id.sto", dynamics.table())
-        if dynamics.assignment is not None:
-            write_sto(trial_dir / "id_loads.mot", dynamics.assignment.table)
-            write_external_loads(
-                trial_dir / "id_loads.xml",
-                dataclasses.replace(dynamics.assignment.loads, datafile="id_loads.mot"),
-            )
-        _write_json(
-            trial_dir / "id.sto.json",
-            {
-                "command": "id (histact study)",
-                "histact_version": __version__,
-                "model": model_file,
-                "coordinates": str(trial_dir / "ik.mot"),
-                "grf": str(trial_dir / "grf.mot"),
-                "loads": "auto",
-                "parameters": dynamics.parameters,
-                "residuals": dynamics.residual_summary(),
-                "plate_assignment": None
-                if dynamics.assignment is None
-                else dynamics.assignment.record(),
-            },
-        )
+        dynamics.write(trial_dir)
 
+    emg_file = trial_dir / "emg.sto"
     with stages("so"):
-        motion = dynamics.motion
-        bounds = None
-        if config.emg.bounds:
-            bounds = emg_activation_bounds(
-                emg,
-                motion.time,
-                muscle_map,
-                model.muscle_names,
-                band=config.emg.band,
-                emg_source=emg_path,
-                model_name=model.name,
-            )
-        reserves = config.so.reserves
-        if reserves != "auto":
-            reserves = read_reserves(config.resolve(reserves), model)
-        optimization = static_optimization(
-            model,
-            motion.time,
-            motion.q,
-            motion.qdot,
-            dynamics.forces,
-            reserves=reserves,
-            cost=config.so.cost,
-            exponent=config.so.exponent,
-            emg=bounds,
-            passive=config.so.passive,
-            specific_tension=config.so.specific_tension,
-            source=os.fspath(trial_dir / "ik.mot"),
+        bounded = config.so.emg_bounds
+        optimization = so.run(
+            so.SOInputs(
+                model,
+                coordinates,
+                grf,
+                "auto",
+                emg=emg_file if bounded else None,
+                muscle_map=muscle_map,
+                model_path=model_file,
+            ),
+            config.resolved("so"),
+            config.id,
         )
-        optimization.report.setdefault("parameters", {})["inverse_dynamics"] = dynamics.parameters
-        inputs = {
-            "command": "so (histact study)",
-            "model": model_file,
-            "coordinates": str(trial_dir / "ik.mot"),
-            "grf": str(trial_dir / "grf.mot"),
-            "loads": "auto",
-            "emg": str(emg_path) if config.emg.bounds else None,
-            "emg_band": config.emg.band if config.emg.bounds else None,
-            "lowpass_hz": lowpass,
-        }
-        write_static_optimization(trial_dir / "so", optimization, inputs)
-    so_report = optimization.report
+        optimization.write(trial_dir / "so")
 
     with stages("history"):
-        so_input = read_histact_so(trial_dir / "so")
-        params = dict(config.history.params)
-        history = run_history(config.history.plugin, so_input.table, params)
-        write_history(
-            trial_dir / "history",
-            history,
-            so_input,
-            requested=[f"{k}={v}" for k, v in params.items()],
-        )
+        corrected = history.run(history.HistoryInputs(so=trial_dir / "so"), config.history)
+        corrected.write(trial_dir / "history")
 
     with stages("compare"):
-        from histact.evaluation.compare import PAPER_PAIRS, movement_of
-
-        movement = movement_of(trial)
-        papers = config.compare.pairs.get(movement) or PAPER_PAIRS.get(movement)
-        if not papers:
-            papers = tuple(dict.fromkeys(key.rsplit("_", 1)[0] for key in muscle_map.muscles))
-        pairs = muscle_pairs(
-            muscle_map.muscles,
-            {label: muscle_map.muscle_for_channel(label) for label in emg.labels},
-            papers,
-            config.compare.sides,
-            source=emg_path,
+        comparison = compare.run(
+            compare.CompareInputs(
+                emg=emg_file,
+                activation=trial_dir / "so",
+                activation_mod=trial_dir / "history",
+                subject=subject,
+                trial=trial,
+                muscle_map=muscle_map,
+            ),
+            config.compare,
         )
-        rows, series = compare_trial(
-            so_input.table.time,
-            so_input.table.muscles,
-            so_input.table.activation,
-            history.activation_mod,
-            emg.time,
-            emg.labels,
-            emg.data,
-            pairs,
-            subject=subject,
-            trial=trial,
-            movement=movement,
-            emg_source=emg_path,
-        )
-        if tuple(history.muscles) != tuple(so_input.table.muscles):
-            raise HistactError(trial_dir / "history", "muscles differ from so/activation.sto")
-    flagged = so_report.get("flagged_frames", [])
-    without_muscles = set(so_report.get("coordinates_without_muscles", []))
+    rows, series = list(comparison.rows), comparison.series
+    solution, id_solution = optimization.solution, dynamics.solution
+    report = solution.report
+    flagged = report.get("flagged_frames", [])
+    without_muscles = set(report.get("coordinates_without_muscles", []))
     peaks = {  # CoordinateActuators by coordinate; point/torque actuators by name
         getattr(reserve, "coordinate", reserve.name): float(
-            np.max(np.abs(optimization.reserve_forces[:, j]))
+            np.max(np.abs(solution.reserve_forces[:, j]))
         )
-        for j, reserve in enumerate(optimization.reserves)
+        for j, reserve in enumerate(solution.reserves)
         if getattr(reserve, "coordinate", None) not in without_muscles
-        and optimization.reserve_forces.size
+        and solution.reserve_forces.size
     }
     largest = dict(sorted(peaks.items(), key=lambda item: -item[1])[:3])
+    compared = [p.muscle for p in series.pairs]
+    clip = corrected.solution.clip_fraction
     return {
         "subject": subject,
         "trial": trial,
-        "movement": movement,
+        "movement": comparison.movement,
         "status": OK,
-        "frames": int(so_input.table.time.size),
+        "frames": int(solution.table.time.size),
         "timings_s": stages.timings,
-        "ik_marker_error_rms_max_m": float(np.max(kinematics.marker_error_rms)),
+        "ik_marker_error_rms_max_m": float(np.max(kinematics.solution.marker_error_rms)),
         "id_residuals": {
-            k: v for k, v in dynamics.residual_summary().items() if k.startswith("residual_")
+            k: v for k, v in id_solution.residual_summary().items() if k.startswith("residual_")
         },
         "so_flagged_frames": len(flagged),
         "so_flag_reasons": sorted({r for f in flagged for r in f.get("reasons", [])}),
         "so_largest_reserves_on_muscle_coordinates": largest,
-        "history_clip_fraction": {m: history.clip_fraction[m] for m in [p.muscle for p in pairs]},
+        "history_clip_fraction": {m: clip[m] for m in compared},
         "rmse": {
-            p.label: {"A": r.rmse_A, "A_mod": r.rmse_Amod} for p, r in zip(pairs, rows, strict=True)
+            p.label: {"A": r.rmse_A, "A_mod": r.rmse_Amod}
+            for p, r in zip(series.pairs, rows, strict=True)
         },
         "outputs": str(trial_dir),
         "rows": rows,
@@ -1175,13 +914,11 @@ def run_study(
     config, model, muscle map or plug-in, no subjects); everything per subject or trial is
     caught and recorded."""
     from histact.algorithms.scale import resolve_model_path
-    from histact.emg_bounds import DEFAULT_MUSCLE_MAP, load_muscle_map
-    from histact.evaluation.compare import summarize
-    from histact.evaluation.report import write_report
+    from histact.emg_bounds import load_muscle_map
     from histact.model.osim import load_model
     from histact.plugins.base import get_plugin
+    from histact.resources import DEFAULT_MUSCLE_MAP
 
-    progress = progress or (lambda message: None)
     started = clock.perf_counter()
     out = Path(out)
     check_config(config)
@@ -1195,11 +932,38 @@ def run_study(
     if out.exists() and not out.is_dir():
         raise HistactError(out, "exists and is not a directory")
     out.mkdir(parents=True, exist_ok=True)
+    log_file = _log_to(out / LOG_FILE)
+    try:
+        return _run_study(config, out, started, resolved_params, progress)
+    finally:
+        logging.getLogger("histact").removeHandler(log_file)
+        log_file.close()
+
+
+def _log_to(path: Path) -> logging.Handler:
+    """Every message of this run (debug included) into ``path`` (``study.log``)."""
+    handler = logging.FileHandler(path, mode="w", encoding="utf-8")
+    handler.setLevel(logging.DEBUG)
+    handler.setFormatter(logging.Formatter("%(asctime)s %(levelname)s %(name)s: %(message)s"))
+    logger = logging.getLogger("histact")
+    logger.setLevel(logging.DEBUG)
+    logger.addHandler(handler)
+    return handler
+
+
+def _run_study(config, out: Path, started: float, resolved_params, progress) -> StudyResult:
+    from histact.stages import report
+
+    def report_progress(message: str) -> None:
+        log.info(message)
+        if progress is not None:
+            progress(message)
+
     timings: dict[str, float] = {}
 
-    subjects, subjects_info = _subjects(config, out, progress)
+    subjects, subjects_info = _subjects(config, out, report_progress)
     timings["subjects"] = round(clock.perf_counter() - started, 3)
-    progress(f"{len(subjects)} subject(s): {', '.join(s.id for s in subjects)}")
+    report_progress(f"{len(subjects)} subject(s): {', '.join(s.id for s in subjects)}")
 
     n_tasks = len(subjects) * len(config.trials.movements)
     workers = config.run.workers or min(os.cpu_count() or 1, max(n_tasks, 1))
@@ -1209,7 +973,7 @@ def run_study(
         config.run.executor, workers, config.run.dask_address, config.run.dask_processes
     )
     with runner:
-        progress(f"running on {runner.description}")
+        report_progress(f"running on {runner.description}")
         phase = clock.perf_counter()
         calls = [(spec, config, str(out)) for spec in subjects]
         for (spec, *_), result, error in runner.map_unordered(prepare_subject, calls):
@@ -1220,8 +984,8 @@ def run_study(
                     result["trials"][name] = _failure(spec.id, name, "prepare", error)
             prepared[spec.id] = result
             ok = [n for n, t in result["trials"].items() if t["status"] == OK]
-            progress(f"{spec.id}: imported/prepared {len(ok)} trial(s); model "
-                     f"{'scaled' if result['model'] else 'NOT scaled'}")  # fmt: skip
+            scaled = "scaled" if result["model"] else "NOT scaled"
+            report_progress(f"{spec.id}: imported/prepared {len(ok)} trial(s); model {scaled}")
         timings["prepare_subjects"] = round(clock.perf_counter() - phase, 3)
 
         phase = clock.perf_counter()
@@ -1234,7 +998,7 @@ def run_study(
                     calls.append((spec.id, name, subject["model"], config, str(out)))
                 elif trial:
                     records[(spec.id, name)] = trial
-        progress(f"{len(calls)} trial(s) to run")
+        report_progress(f"{len(calls)} trial(s) to run")
         for (subject, name, *_), result, error in runner.map_unordered(process_trial, calls):
             if error is not None:
                 result = _failure(subject, name, "worker", error)
@@ -1243,9 +1007,9 @@ def run_study(
             records[(subject, name)] = result
             if result["status"] == OK:
                 seconds = sum(result["timings_s"].values())
-                progress(f"{subject} {name}: ok ({seconds:.1f} s)")
+                report_progress(f"{subject} {name}: ok ({seconds:.1f} s)")
             else:
-                progress(f"{subject} {name}: FAILED at {result['stage']}: {result['error']}")
+                report_progress(f"{subject} {name}: FAILED at {result['stage']}: {result['error']}")
         timings["trials"] = round(clock.perf_counter() - phase, 3)
 
     ordered = [
@@ -1255,7 +1019,6 @@ def run_study(
         if (spec.id, name) in records
     ]
     rows = [row for record in ordered if record["status"] == OK for row in record["rows"]]
-    summary = summarize(rows)
     examples = {}
     for record in ordered:
         if record["status"] == OK and record["movement"] not in examples:
@@ -1276,11 +1039,11 @@ def run_study(
         for subject in prepared.values()
         for note in subject["notes"]
     ]
-    if config.emg.bounds:
+    if config.so.emg_bounds:
         notes.append(
             f"static optimization bounded every mapped muscle's activation to EMG ± "
-            f"{config.emg.band:g} (seed 001 section 2.3), so RMSE(EMG − A) is at most about "
-            f"{config.emg.band:g} wherever the band is feasible"
+            f"{config.so.emg_band:g} (Kosterina et al. 2013, section 2.3), so RMSE(EMG − A) is "
+            f"at most about {config.so.emg_band:g} wherever the band is feasible"
         )
     for record in ordered:
         if record["status"] == OK and record["so_flagged_frames"]:
@@ -1303,17 +1066,19 @@ def run_study(
 
     phase = clock.perf_counter()
     timings_total = {**timings, "total_before_report": round(clock.perf_counter() - started, 3)}
-    report_files = write_report(
-        out / REPORT_DIR,
-        rows=rows,
-        summary=summary,
-        examples=examples,
-        failures=failures + mvic_failures,
-        parameters=parameters,
-        notes=notes,
-        timings=timings_total,
-        title=f"histact study {config.name}: EMG vs A and A_mod",
+    reporting = report.run(
+        report.ReportInputs(
+            rows=tuple(rows),
+            examples=examples,
+            failures=tuple(failures + mvic_failures),
+            parameters=parameters,
+            notes=tuple(notes),
+            timings=timings_total,
+        ),
+        report.ReportSettings(title=f"histact study {config.name}: EMG vs A and A_mod"),
     )
+    summary = list(reporting.summary)
+    report_files = reporting.write(out / REPORT_DIR)
     timings["report"] = round(clock.perf_counter() - phase, 3)
     timings["total"] = round(clock.perf_counter() - started, 3)
 
@@ -1353,26 +1118,15 @@ def run_study(
             "succeeded": sum(1 for r in ordered if r["status"] == OK),
             "failed": sum(1 for r in ordered if r["status"] != OK),
         },
-        "summary": [_nan_free(s.as_dict()) for s in summary],
+        "summary": [nan_free(s.as_dict()) for s in summary],
         "report": {"directory": str(out / REPORT_DIR), "files": list(report_files)},
         "timings_s": timings,
         "exit_code_rule": "0 if at least one movement trial succeeded (failures are warnings), "
         "1 if none did",
     }
-    _write_json(out / STUDY_FILE, _nan_free(record))
+    write_json(out / STUDY_FILE, nan_free(record))
     result = StudyResult(out, tuple(ordered), tuple(rows), tuple(summary), report_files, record)
     return result
-
-
-def _nan_free(value):
-    """JSON has no NaN: NaN and infinities become null."""
-    if isinstance(value, dict):
-        return {k: _nan_free(v) for k, v in value.items()}
-    if isinstance(value, list | tuple):
-        return [_nan_free(v) for v in value]
-    if isinstance(value, float) and not np.isfinite(value):
-        return None
-    return value
 
 
 __all__ = [

@@ -9,6 +9,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+#: Times within this of each other are the same instant (s): a data file "covers" a trial when
+#: its first and last samples are within this of the trial's ends.
+TIME_TOLERANCE = 1e-6
+
 
 @dataclass(frozen=True)
 class TimeSeriesTable:
@@ -38,6 +42,14 @@ class TimeSeriesTable:
         """One series by its label."""
         return self.data[:, self.labels.index(label)]
 
+    def to_dataframe(self):
+        """A :class:`pandas.DataFrame`: a column per label, indexed by ``time`` (s)."""
+        import pandas as pd
+
+        return pd.DataFrame(
+            self.data, index=pd.Index(self.time, name="time"), columns=list(self.labels)
+        )
+
 
 @dataclass(frozen=True)
 class MarkerTable:
@@ -63,3 +75,15 @@ class MarkerTable:
     def marker(self, label: str) -> np.ndarray:
         """One marker's trajectory, frames × 3."""
         return self.positions[:, self.labels.index(label), :]
+
+    def to_dataframe(self):
+        """A :class:`pandas.DataFrame` indexed by ``time`` (s), columns (marker, x|y|z) in
+        metres."""
+        import pandas as pd
+
+        columns = pd.MultiIndex.from_product([list(self.labels), ["x", "y", "z"]])
+        return pd.DataFrame(
+            self.positions.reshape(len(self.time), -1),
+            index=pd.Index(self.time, name="time"),
+            columns=columns,
+        )

@@ -136,12 +136,13 @@ def test_cli_writes_each_trial_and_the_normalization_record(subject_trials, tmp_
     assert main(["emg", *inputs, "--out", str(out)]) == 0
     record = json.loads((out / "emg.json").read_text())
     assert record["settings"]["cutoff_hz"] == 3.0 and record["settings"]["order"] == 2
-    assert record["channels"]["R_Sol"] == "soleus_r"
+    assert record["stage"] == "emg" and record["results"]["channels"]["R_Sol"] == "soleus_r"
+    assert record["inputs"]["trials"]["heel_raise"]["path"].endswith("heel_raise/analog.sto")
     heel = read_sto(out / "heel_raise" / "emg.sto")
     assert heel.labels == EMG_CHANNELS
     assert heel.data.shape == (analog["heel_raise"].time.size, len(EMG_CHANNELS))
     assert heel.time[1] - heel.time[0] == pytest.approx(1 / ANALOG_RATE_HZ)
-    assert record["normalization"]["R_Sol"]["max_trial"] == "mvic_plantarflexion"
+    assert record["results"]["normalization"]["R_Sol"]["max_trial"] == "mvic_plantarflexion"
 
 
 def test_cli_bad_trial_exits_2_and_writes_nothing(tmp_path, capsys):

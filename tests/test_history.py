@@ -101,7 +101,7 @@ def test_history_cli_writes_every_output(so_dir, tmp_path, capsys):
         ]
     )
     assert code == 0
-    assert "kosterina2013 1.0: 201 frames × 3 muscles" in capsys.readouterr().out
+    assert "kosterina2013 1.0: 201 frames × 3 muscles" in capsys.readouterr().err
     assert sorted(p.name for p in out.iterdir()) == [
         "activation_mod.sto",
         "dF_mod.sto",
@@ -119,8 +119,11 @@ def test_history_cli_writes_every_output(so_dir, tmp_path, capsys):
         np.testing.assert_array_equal(written.data, values)  # bit for bit
     assert expected.dF_mod[:, 0].max() > 1.0  # the trial does exercise the plug-in
     record = json.loads((out / "plugin.json").read_text())
-    assert record["plugin"] == "kosterina2013" and record["version"] == "1.0"
-    assert record["parameters"] == {
+    assert (
+        record["parameters"]["plugin"] == "kosterina2013"
+        and record["parameters"]["version"] == "1.0"
+    )
+    assert record["parameters"]["values"] == {
         "K_hist": 20.0,
         "c": 0.8,
         "work_length": "fiber",
@@ -128,10 +131,14 @@ def test_history_cli_writes_every_output(so_dir, tmp_path, capsys):
         "integration": "rectangle",
         "K_hist.med_gas_r": 5.0,
     }
-    assert record["requested"] == ["K_hist=20", "K_hist.med_gas_r=5", "c=0.8"]
-    assert set(record["clip_fraction"]) == set(MUSCLES) == set(record["clip_count"])
+    assert record["parameters"]["requested"] == ["K_hist=20", "K_hist.med_gas_r=5", "c=0.8"]
+    assert (
+        set(record["results"]["clip_fraction"])
+        == set(MUSCLES)
+        == set(record["results"]["clip_count"])
+    )
     assert record["inputs"]["files"]["activation"] == str((so_dir / "activation.sto").resolve())
-    assert record["frames"] == 201 and record["muscles"] == list(MUSCLES)
+    assert record["results"]["frames"] == 201 and record["results"]["muscles"] == list(MUSCLES)
     assert read_sto(out / "work.sto").header["units"] == "J"
 
 
@@ -154,7 +161,7 @@ def test_mcgowan_writes_its_extra_tables(so_dir, tmp_path):
         == 0
     )
     record = json.loads((out / "plugin.json").read_text())
-    assert record["parameters"]["c_fd"] == 13.3
+    assert record["parameters"]["values"]["c_fd"] == 13.3
     static, transient = (read_sto(out / f"dF_{k}.sto").data for k in ("static", "transient"))
     np.testing.assert_allclose(read_sto(out / "dF_mod.sto").data, static + transient, rtol=1e-12)
     assert static.min() < -0.1 and np.all(static <= 0)
@@ -181,9 +188,9 @@ def test_clip_counts_are_recorded(so_dir, tmp_path):
     record = json.loads((out / "plugin.json").read_text())
     activation_mod = read_sto(out / "activation_mod.sto").data
     counts = ((activation_mod == 0.0) | (activation_mod == 1.0)).sum(axis=0)
-    assert record["clip_count"] == dict(zip(MUSCLES, counts.tolist(), strict=True))
-    assert max(record["clip_count"].values()) > 10
-    assert record["clip_fraction"]["rect_fem_r"] == pytest.approx(counts[0] / 201)
+    assert record["results"]["clip_count"] == dict(zip(MUSCLES, counts.tolist(), strict=True))
+    assert max(record["results"]["clip_count"].values()) > 10
+    assert record["results"]["clip_fraction"]["rect_fem_r"] == pytest.approx(counts[0] / 201)
 
 
 def test_existing_output_directory_is_updated_in_place(so_dir, tmp_path):

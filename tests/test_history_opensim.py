@@ -390,7 +390,7 @@ def test_failed_muscle_analysis_frames_are_refused_or_repaired(opensim_runs, tmp
     # turn the biceps' shortening (W < 0, depression) into net lengthening (W > 0).
     work = read_sto(out / "work.sto").data[:, biceps]
     assert work[-1] < 0 and np.all(np.diff(work) <= 0)
-    assert record["clip_count"]["BIClong"] == 0
+    assert record["results"]["clip_count"]["BIClong"] == 0
 
 
 def test_plugin_on_opensim_results_equals_the_plugin_on_histact_results(

@@ -127,7 +127,7 @@ def test_trial_record(imported_lab, c3d_path):
 
     assert record["histact_version"] == __version__
     assert record["source"]["path"] == str(c3d_path.resolve())
-    assert record["source"]["size_bytes"] == c3d_path.stat().st_size
+    assert record["source"]["bytes"] == c3d_path.stat().st_size
     assert len(record["source"]["sha256"]) == 64
     assert record["frame"] == "lab"
     assert record["rotation"]["name"] == "lab"
@@ -263,8 +263,7 @@ def test_help_names_the_outputs_and_the_placeholder(capsys):
     text = " ".join(capsys.readouterr().out.split())
     for words in ("markers.trc", "grf.mot", "grf.xml", "analog.sto", "trial.json", "--frame"):
         assert words in text
-    assert importer.PLACEHOLDER_BODY in text
-    assert "--loads auto" in text
+    assert "--loads auto" in text and "(default: 20 N)" in text
 
 
 def test_inspect_knows_c3d_and_external_loads(c3d_path, imported_lab, tmp_path, capsys):

@@ -779,7 +779,7 @@ def test_auto_loads_on_walking_data_reproduce_the_xml(reference_dir, tmp_path):
     assert run_cli(*common, "--loads", loads, "--out", tmp_path / "xml.sto") == 0
     assert run_cli(*common, "--loads", "auto", "--out", tmp_path / "auto.sto") == 0
     record = json.loads((tmp_path / "auto.sto.json").read_text(encoding="utf-8"))
-    stances = {(s["plate"], s["body"]) for s in record["plate_assignment"]["stances"]}
+    stances = {(s["plate"], s["body"]) for s in record["results"]["plate_assignment"]["stances"]}
     assert stances == {("ground", "calcn_r"), ("1_ground", "calcn_l")}
     by_xml, by_auto = read_sto(tmp_path / "xml.sto"), read_sto(tmp_path / "auto.sto")
     peak = np.abs(by_xml.data).max(axis=0)

@@ -827,7 +827,9 @@ def test_from_file_coordinate_tasks_match_opensims_tool(request, tmp_path, case_
     ]
     out = tmp_path / "histact" / "ik.mot"
     arguments = ["ik", "--model", str(case["path"]), "--markers", str(trc), "--out", str(out)]
-    assert main([*arguments, "--weights", str(setup), "--coordinates", str(coordinate_file)]) == 0
+    assert (
+        main([*arguments, "--weights", str(setup), "--coordinate-file", str(coordinate_file)]) == 0
+    )
     ours = read_sto(out)
     assert ours.labels == theirs.labels
     rotational = np.array(model.rotational)
@@ -885,7 +887,7 @@ def test_from_file_coordinate_file_problems_are_clear_errors(default_case, tmp_p
                 time=file_time, labels=(label,), data=np.zeros((11, 1)), in_degrees=True
             ),
         )
-        assert main([*arguments, "--coordinates", str(coordinate_file)]) == 2
+        assert main([*arguments, "--coordinate-file", str(coordinate_file)]) == 2
         message = capsys.readouterr().err
         assert str(coordinate_file) in message and expected in message, message
     assert not out.parent.exists() or not any(out.parent.iterdir())

@@ -185,7 +185,9 @@ def test_third_party_plugin_registers_through_a_real_entry_point(tmp_path, monke
         )
         assert code == 0
         record = json.loads((out / "plugin.json").read_text())
-        assert record["plugin"] == "constant_offset" and record["parameters"] == {"offset": 5.0}
+        assert record["parameters"]["plugin"] == "constant_offset" and record["parameters"][
+            "values"
+        ] == {"offset": 5.0}
     finally:
         sys.modules.pop("histact_offset_plugin", None)
 

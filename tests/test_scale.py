@@ -204,7 +204,7 @@ def test_neither_tool_writes_into_the_working_directory(run):
 
 
 def test_body_scale_factors_match_opensim_within_half_a_percent(run):
-    histact = run.record["scale_factors"]
+    histact = run.record["results"]["scale_factors"]
     body_set = run.opensim.getBodySet()
     bodies = [body_set.get(i).getName() for i in range(body_set.getSize())]
     assert len(bodies) == 12
@@ -240,7 +240,7 @@ def test_masses_sum_to_the_subject_mass_in_the_generic_distribution(run):
     generic_total = sum(mass for mass, _, _ in generic.values())
     opensim, histact = _bodies(run.opensim), _bodies(run.histact)
     assert sum(mass for mass, _, _ in histact.values()) == pytest.approx(SUBJECT_MASS, rel=1e-12)
-    assert run.record["total_mass_kg"] == pytest.approx(SUBJECT_MASS, rel=1e-12)
+    assert run.record["results"]["total_mass_kg"] == pytest.approx(SUBJECT_MASS, rel=1e-12)
     for name, (mass, centre, inertia) in histact.items():
         assert mass / SUBJECT_MASS == pytest.approx(generic[name][0] / generic_total, rel=1e-12)
         assert mass == pytest.approx(opensim[name][0], rel=1e-12), name
@@ -310,7 +310,7 @@ def _opensim_placer_solve(run, start: dict[str, float] | None, accuracy: float):
     for row in reversed(range(table.getNumRows())):
         table.removeRowAtIndex(row)
     table.appendRow(TIME_RANGE[0], average)
-    marker_weights = run.record["marker_placer"]["marker_weights"]
+    marker_weights = run.record["results"]["marker_placer"]["marker_weights"]
     weights = osim.SetMarkerWeights()
     for name, weight in marker_weights.items():
         weights.cloneAndAppend(osim.MarkerWeight(name, weight))
@@ -351,7 +351,7 @@ def test_histacts_static_pose_is_a_minimum_opensims_placer_stops_short_of(run):
 
     _, opensim_objective = _opensim_placer_solve(run, None, 1e-12)
 
-    histact_pose = run.record["marker_placer"]["static_pose"]
+    histact_pose = run.record["results"]["marker_placer"]["static_pose"]
     restarted, histact_objective = _opensim_placer_solve(run, histact_pose, 1e-12)
     assert histact_objective <= opensim_objective
     assert max(abs(restarted[name] - value) for name, value in histact_pose.items()) < 1e-9
@@ -362,7 +362,7 @@ def test_markers_move_as_opensim_moves_them_in_the_same_pose(run):
     histact's static pose with OpenSim's own frame averaging (MarkerData::averageFrames)."""
     model = osim.Model(str(run.opensim_scaled_only))
     state = model.initSystem()
-    for name, value in run.record["marker_placer"]["static_pose"].items():
+    for name, value in run.record["results"]["marker_placer"]["static_pose"].items():
         model.getCoordinateSet().get(name).setValue(state, value, False)
     model.realizePosition(state)
     data = osim.MarkerData(str(run.trc))
@@ -389,11 +389,14 @@ def test_the_toml_setup_and_the_opensim_setup_give_the_same_model(run, tmp_path)
     assert main(["scale", *static, "--setup", str(SETUP_XML), "--out", str(xml_out)]) == 0
     toml = json.loads((tmp_path / "toml_scale.json").read_text(encoding="utf-8"))
     xml = json.loads((tmp_path / "xml_scale.json").read_text(encoding="utf-8"))
-    assert toml["scale_factors"] == xml["scale_factors"]
-    assert toml["marker_placer"]["static_pose"] == xml["marker_placer"]["static_pose"]
+    assert toml["results"]["scale_factors"] == xml["results"]["scale_factors"]
+    assert (
+        toml["results"]["marker_placer"]["static_pose"]
+        == xml["results"]["marker_placer"]["static_pose"]
+    )
     written = read_sto(pose)  # --pose: the static pose as OpenSim's placer writes it, degrees
     assert written.in_degrees and written.data.shape == (1, 23)
-    for name, value in toml["marker_placer"]["static_pose"].items():
+    for name, value in toml["results"]["marker_placer"]["static_pose"].items():
         column = written.labels.index(name)
         translational = name in ("pelvis_tx", "pelvis_ty", "pelvis_tz")
         expected = value if translational else np.rad2deg(value)
@@ -455,11 +458,11 @@ def test_manual_scales_marker_set_and_volume_masses_as_opensim(run, tmp_path):
     argv = ["scale", "--static", str(run.trc), "--mass", str(SUBJECT_MASS), "--setup", str(setup)]
     assert main([*argv, "--out", str(out)]) == 0
     record = json.loads((tmp_path / "histact_scale.json").read_text(encoding="utf-8"))
-    assert record["marker_placer"] is None
+    assert record["results"]["marker_placer"] is None
 
     factors = _opensim_scale_factors(tmp_path / "opensim_scale_factors.xml")
     assert np.allclose(factors["torso"], (1.1, 0.9, 1.05))
-    for body, value in record["scale_factors"].items():
+    for body, value in record["results"]["scale_factors"].items():
         np.testing.assert_allclose(value, factors[body], rtol=1e-5, err_msg=body)
     opensim_model = osim.Model(str(tmp_path / "opensim_scaled_only.osim"))
     histact_model = osim.Model(str(out))

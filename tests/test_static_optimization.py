@@ -406,7 +406,7 @@ def test_command_writes_what_the_history_plugins_read(squat, tmp_path):
         atol=1e-9,
     )
     assert np.all(table.passive_force == 0)
-    report = json.loads((out / "so_report.json").read_text())
+    report = json.loads((out / "so_report.json").read_text())["results"]
     assert (
         report["frames"] == table.n_frames and len(report["per_frame"]["status"]) == table.n_frames
     )
@@ -415,7 +415,7 @@ def test_command_writes_what_the_history_plugins_read(squat, tmp_path):
     assert "lumbar_extension_reserve" in reserves.labels
     from histact.cli import COMMANDS
 
-    assert "static_optimization" in COMMANDS
+    assert "so" in {name for name, _, _ in COMMANDS}
 
 
 # --------------------------------------------------------------------------- bad input
@@ -856,7 +856,7 @@ def test_walking_with_opensims_own_reserve_file(reference_dir, tmp_path):
     assert error.max() <= 0.03, error.max(axis=0)
     assert error[2:-2].max() <= 0.01, error[2:-2].max(axis=0)
 
-    report = json.loads((out / "so_report.json").read_text())
+    report = json.loads((out / "so_report.json").read_text())["results"]
     assert max(report["per_frame"]["residual_relative"]) <= MOMENT_TOLERANCE
     assert set(report["per_frame"]["status"]) == {"optimal"}
     described = {r["name"]: r for r in report["reserves"]}

@@ -76,8 +76,11 @@ def _config_file(path: Path, session: Path, movements, executor="thread", static
                 "[scale]",
                 f"static_trials = {json.dumps(static)}",
                 "time_range = [0.0, 0.4]  # the short trials stand still for 0.5 s",
-                "[emg]",
-                f"band = {BAND}",
+                "[id]",
+                "lowpass_hz = 6.0",
+                "[so]",
+                'cost = "volume"',
+                f"emg_band = {BAND}",
                 "[run]",
                 f'executor = "{executor}"',
                 "workers = 2",
@@ -119,7 +122,8 @@ def test_study_runs_end_to_end_and_records_the_corrupted_trial(study):
     assert record["counts"] == {"trials": 3, "succeeded": 2, "failed": 1}
     # Every parameter is recorded, defaults included.
     config = record["config"]
-    assert config["so"]["cost"] == "volume" and config["emg"]["band"] == BAND
+    assert config["so"]["cost"] == "volume" and config["so"]["emg_band"] == BAND
+    assert config["so"]["exponent"] == 2.0 and config["emg"]["cutoff_hz"] == 3.0  # defaults
     assert config["history"]["resolved_params"]["K_hist"] == 10.0
     assert config["scale"]["time_range"] == [0.0, 0.4]
     # The EMG normalization went on without the corrupted trial, and says so.
@@ -248,25 +252,40 @@ def test_exit_code_1_when_every_trial_fails(session, tmp_path, capsys):
 
 
 def test_default_config_file_states_the_defaults():
-    """configs/study_default.toml spells out every default of StudyConfig."""
+    """configs/study_default.toml spells out every key of every section; its values are the
+    Settings' defaults except the paper's choices where a stage's default is OpenSim's."""
+    import tomllib
+
     from histact.plugins.base import get_plugin
 
+    text = tomllib.loads(DEFAULT_CONFIG.read_text(encoding="utf-8"))
     from_file = read_config(DEFAULT_CONFIG).record()
     defaults = StudyConfig().record()
+    papers = {("id", "lowpass_hz"): 6.0, ("so", "cost"): "volume"}
     for section in defaults:
-        if section not in ("name", "config_file"):
-            written, default = dict(from_file[section]), dict(defaults[section])
-            if section == "history":  # the file spells out K_hist = 10: the plug-in default
-                resolve = get_plugin(default["plugin"]).resolve
-                assert resolve(written.pop("params")) == resolve(default.pop("params"))
-            assert written == default, section
+        if section in ("name", "config_file"):
+            continue
+        written, default = dict(from_file[section]), dict(defaults[section])
+        spelled = set(text.get(section, {}))
+        if section == "subjects":  # folder-only keys are shown commented out
+            spelled |= {"folder", "mass_kg", "height_m"}
+        assert spelled == set(default), section
+        if section == "history":  # the file spells out K_hist = 10: the plug-in default
+            resolve = get_plugin(default["plugin"]).resolve
+            assert resolve(written.pop("params")) == resolve(default.pop("params"))
+        for (where, key), value in papers.items():
+            if where == section:
+                assert written.pop(key) == value and default.pop(key) != value
+        assert written == default, section
 
 
 def test_config_errors_name_the_problem():
     with pytest.raises(HistactError, match=r"unknown key\(s\) in \[so\]: costs"):
         config_from_dict({"so": {"costs": "volume"}})
-    with pytest.raises(HistactError, match=r"emg\.band must be a number"):
-        config_from_dict({"emg": {"band": "ten"}})
+    with pytest.raises(HistactError, match=r"so\.emg_band must be a number"):
+        config_from_dict({"so": {"emg_band": "ten"}})
+    with pytest.raises(HistactError, match=r"unknown key\(s\) in \[emg\]: band"):
+        config_from_dict({"emg": {"band": 0.1}})
     with pytest.raises(HistactError, match=r"run\.executor must be one of"):
         config_from_dict({"run": {"executor": "cloud"}})
     with pytest.raises(HistactError, match="unknown section"):
@@ -306,6 +325,33 @@ def test_report_is_written_all_or_none(tmp_path):
     assert (target / "results.csv").read_text(encoding="utf-8") == before
     assert sorted(p.name for p in tmp_path.iterdir()) == ["report"]
     shutil.rmtree(target)
+
+
+def test_the_commands_write_what_the_study_writes(study, tmp_path):
+    """histact ik, id and so on a trial's files give the study's files and provenance records,
+    byte for byte (the study and the commands call the same stage run and write)."""
+    _, out = study
+    trial = out / "S01" / "heel_raise_01"
+    model = out / "S01" / "model" / "S01.osim"
+    mine = tmp_path / "commands"
+    assert main(["ik", "--model", str(model), "--markers", str(trial / "markers.trc"),
+                 "--out", str(mine / "ik.mot")]) == 0  # fmt: skip
+    for name in ("ik.mot", "ik_marker_errors.sto", "ik.mot.json"):
+        assert (mine / name).read_bytes() == (trial / name).read_bytes(), name
+    common = ["--model", str(model), "--coordinates", str(trial / "ik.mot"),
+              "--grf", str(trial / "grf.mot"), "--lowpass", "6"]  # fmt: skip
+    assert main(["id", *common, "--out", str(mine / "id.sto")]) == 0
+    for name in ("id.sto", "id.sto.json", "id_loads.xml", "id_loads.mot"):
+        assert (mine / name).read_bytes() == (trial / name).read_bytes(), name
+    so = ["so", *common, "--emg", str(trial / "emg.sto"), "--cost", "volume", "--emg-band",
+          str(BAND), "--out", str(mine / "so")]  # fmt: skip
+    assert main(so) == 0
+    for name in ("activation.sto", "force.sto", "muscle_states.sto", "reserves.sto",
+                 "so_report.json"):  # fmt: skip
+        assert (mine / "so" / name).read_bytes() == (trial / "so" / name).read_bytes(), name
+    record = json.loads((trial / "so" / "so_report.json").read_text(encoding="utf-8"))
+    assert record["stage"] == "so" and record["settings"]["so"]["cost"] == "volume"
+    assert record["inputs"]["emg"]["path"] == str((trial / "emg.sto").resolve())
 
 
 def test_compare_command_reproduces_the_study_rows(study, tmp_path):
@@ -403,11 +449,13 @@ def test_study_scales_from_the_static_trial(session, tmp_path):
     assert (static_dir / "markers.trc").is_file()
     assert not (static_dir / "emg.sto").exists() and not (static_dir / "ik.mot").exists()
     emg = json.loads((out / "S01" / "emg.json").read_text(encoding="utf-8"))
-    assert "static_01" not in emg["trials"] and "heel_raise_01" in emg["trials"]
+    normalized = emg["parameters"]["normalized_over"]
+    assert "static_01" not in normalized and "heel_raise_01" in normalized
     assert {r["trial"] for r in _read_csv(out / "report" / "results.csv")} == {"heel_raise_01"}
     record = json.loads((out / "S01" / "model" / "S01_scale.json").read_text(encoding="utf-8"))
-    assert record["inputs"]["static"] == str(static_dir / "markers.trc")
-    assert record["marker_placer"]["time_range"] == [0.2, 1.8]
+    assert record["inputs"]["static"]["path"] == str(static_dir / "markers.trc")
+    assert record["results"]["marker_placer"]["time_range"] == [0.2, 1.8]
+    record = record["results"]
 
     # OpenSim: the placed markers coincide with the static trial's mean markers in the pose.
     markers = read_trc(static_dir / "markers.trc")
@@ -455,7 +503,7 @@ def test_scaling_falls_back_to_the_quiet_standing_of_a_movement(session, tmp_pat
     spec = dataclasses.replace(spec, trials=good)
     assert prepare_subject(spec, config, str(tmp_path / "good"))["scale"]["trial"] == "static_01"
     normalization = [
-        json.loads((tmp_path / run / "S01" / "emg.json").read_text())["normalization"]
+        json.loads((tmp_path / run / "S01" / "emg.json").read_text())["results"]["normalization"]
         for run in ("bad", "good")
     ]
     assert normalization[0] == normalization[1]

@@ -95,10 +95,7 @@ from histact.model.kinematics import (
 )
 from histact.model.model import ROTATIONAL, TRANSLATIONAL, Model
 from histact.model.paths import ANGULAR_VELOCITY_JOINTS
-from histact.tables import TimeSeriesTable
-
-#: Times within this of the data's ends count as covered (s).
-TIME_TOLERANCE = 1e-6
+from histact.tables import TIME_TOLERANCE, TimeSeriesTable
 
 # ---------------------------------------------------------------------------------------------
 # Names

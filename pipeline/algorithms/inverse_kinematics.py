@@ -74,6 +74,7 @@ from histact.model.kinematics import (
     point_jacobians,
 )
 from histact.model.model import ROTATIONAL, TRANSLATIONAL, Model
+from histact.stages.ik import IKSettings
 from histact.tables import MarkerTable, TimeSeriesTable
 
 if sys.version_info >= (3, 11):
@@ -1080,8 +1081,8 @@ def inverse_kinematics(
     coordinate_tasks: Sequence[CoordinateTask] = (),
     time_range: tuple[float, float] | None = None,
     coordinate_values: TimeSeriesTable | None = None,
-    max_iterations: int = 100,
-    step_tolerance: float = 1e-5,
+    max_iterations: int = IKSettings.max_iterations,
+    step_tolerance: float = IKSettings.step_tolerance,
     max_step: float = 0.2,
     keyframe_stride: int = 32,
     check_units: bool = True,
@@ -1106,8 +1107,8 @@ def inverse_kinematics(
 
     Solver parameters: ``max_iterations`` per frame and solve (a coarse-to-fine pass stops
     at PASS_ITERATIONS and hands its unconverged frames on), ``step_tolerance`` (rad or m: a
-    frame has converged when no coordinate moves more in a step; at the default 1e-5 the
-    angles were within 1e-3° of the exact minimum on noisy trials), ``max_step`` (the longest
+    frame has converged when no coordinate moves more in a step; the defaults of both are
+    :class:`~histact.stages.ik.IKSettings`'s), ``max_step`` (the longest
     rotation step, rad, a trust limit far from the solution), ``keyframe_stride`` (frames between
     the key frames solved first; rounded down to a power of two). ``check_units`` refuses a
     marker cloud 3× larger or smaller than the model's. ``source`` / ``weights_source`` /

@@ -60,7 +60,6 @@ coordinate carries more than ``reserve_flag`` (N·m or N) are flagged ``reserve`
 
 from __future__ import annotations
 
-import json
 import math
 import os
 import time as clock
@@ -81,9 +80,7 @@ from histact.algorithms.inverse_dynamics import (
 from histact.algorithms.muscle_force import rigid_tendon_forces
 from histact.emg_bounds import EmgBounds
 from histact.errors import HistactError
-from histact.io.atomic import staged_directory
 from histact.io.external_loads import ExternalLoads
-from histact.io.sto import write_sto
 from histact.model.kinematics import body_transforms, complete_coordinates, coupler_chain_jacobian
 from histact.model.model import CoordinateActuator, Model
 from histact.model.paths import muscle_paths
@@ -1036,25 +1033,6 @@ def output_tables(result: StaticOptimizationResult) -> dict[str, TimeSeriesTable
     }
 
 
-def write_static_optimization(
-    out_dir: PathLike, result: StaticOptimizationResult, inputs: dict | None = None
-) -> tuple[str, ...]:
-    """Write the output directory, all or nothing (staged beside it, then renamed)."""
-    out_dir = Path(out_dir)
-    tables = output_tables(result)
-    report = dict(result.report)
-    if inputs:
-        report["inputs"] = inputs
-    report["outputs"] = list(OUTPUT_FILES)
-    text = json.dumps(report, indent=2, allow_nan=False) + "\n"
-    with staged_directory(out_dir) as staging:
-        for name, table in tables.items():
-            write_sto(staging / name, table)
-        (staging / "so_report.json").write_text(text, encoding="utf-8")
-        names = tuple(sorted(p.name for p in staging.iterdir()))
-    return names
-
-
 __all__ = [
     "RESERVE_TYPES",
     "PointActuator",
@@ -1071,5 +1049,4 @@ __all__ = [
     "solve_batched_qp",
     "static_optimization",
     "static_optimization_for_trial",
-    "write_static_optimization",
 ]

@@ -1,12 +1,22 @@
 """The ``histact`` command line: one subcommand per pipeline stage.
 
-Each subcommand lives in :mod:`histact.cli` as a module with ``register(subparsers)``;
-it parses arguments, reads files, calls the library function and writes files atomically.
+Each subcommand is a module of :mod:`histact.cli` with ``register(subparsers)``; it parses
+arguments, builds the stage's inputs and Settings (options generated from the Settings, see
+:mod:`histact.settings`), calls the stage's ``run`` and ``Result.write``. Only the module of the
+command being run is imported: ``histact --help`` and ``histact --version`` load neither SciPy
+nor Matplotlib.
+
+Global options, accepted before or after the subcommand: ``--debug`` (the traceback of a
+failure), ``-v``/``--verbose`` (debug messages), ``-q``/``--quiet`` (warnings and errors only).
+Messages go through the standard :mod:`logging` module (logger ``histact``) to standard error;
+a command's own product (``inspect``, ``model info``, ``plugins list``) goes to standard output.
 """
 
 from __future__ import annotations
 
 import argparse
+import logging
+import os
 import sys
 import traceback
 from collections.abc import Sequence
@@ -15,27 +25,58 @@ from importlib import import_module
 from histact import __version__
 from histact.errors import HistactError
 
-# Modules under histact.cli, in the order `histact --help` lists them.
-COMMANDS: tuple[str, ...] = (
-    "subjects",
-    "import_c3d",
-    "inspect",
-    "model",
-    "analyze",
-    "scale",
-    "inverse_kinematics",
-    "inverse_dynamics",
-    "emg",
-    "static_optimization",
-    "plugins",
-    "history",
-    "compare",
-    "study",
-    "validate",
+#: (command, module under histact.cli, one-line help), in the order ``histact --help`` lists.
+COMMANDS: tuple[tuple[str, str, str], ...] = (
+    ("subjects", "subjects", "make synthetic subjects (C3D trials with their ground truth)"),
+    ("import", "import_c3d", "turn a C3D trial into OpenSim files (.trc, .mot, .xml, .sto)"),
+    ("inspect", "inspect", "summarize a .c3d, .trc, .sto, .mot or ExternalLoads .xml file"),
+    ("model", "model", "what an OpenSim model holds; write it back as OpenSim 4 .osim"),
+    ("analyze", "analyze", "analyses of a model along a motion (markers, muscles)"),
+    ("scale", "scale", "scale a generic model to a subject from a static trial (ScaleTool)"),
+    ("ik", "inverse_kinematics", "inverse kinematics: joint coordinates from markers"),
+    ("id", "inverse_dynamics", "inverse dynamics: joint moments from coordinates and GRF"),
+    ("emg", "emg", "rectify, low-pass and normalize one subject's EMG"),
+    ("so", "static_optimization", "static optimization: muscle activations and forces"),
+    ("plugins", "plugins", "the history plug-ins and their parameters"),
+    ("history", "history", "correct static-optimization activations for muscle history"),
+    ("compare", "compare", "RMSE of normalized EMG - A and EMG - A_mod for one trial"),
+    ("study", "study", "a whole study: subjects through every stage to a report"),
+    ("validate", "validate", "check the seed papers' muscle models against what they report"),
 )
+MODULES = {name: module for name, module, _ in COMMANDS}
+LOGGER = "histact"
 
 
-def build_parser() -> argparse.ArgumentParser:
+def _common_options(parser: argparse.ArgumentParser, *, top: bool) -> None:
+    """--debug, -v, -q; on subcommands they default to SUPPRESS so that a flag given before
+    the subcommand is not reset by the subcommand's parser."""
+    default = {} if top else {"default": argparse.SUPPRESS}
+    parser.add_argument(
+        "--debug", action="store_true", help="show the full traceback when something fails",
+        **default,
+    )  # fmt: skip
+    group = parser.add_mutually_exclusive_group()
+    group.add_argument(
+        "-v", "--verbose", action="store_true", help="also print debug messages", **default
+    )
+    group.add_argument(
+        "-q", "--quiet", action="store_true", help="print only warnings and errors", **default
+    )
+
+
+def _command_of(argv: Sequence[str]) -> str | None:
+    """The subcommand named in ``argv`` (the first argument that is not an option)."""
+    for token in argv:
+        if token == "--":
+            return None
+        if not token.startswith("-"):
+            return token if token in MODULES else None
+    return None
+
+
+def build_parser(argv: Sequence[str] | None = None) -> argparse.ArgumentParser:
+    """The parser; only the module of the command named in ``argv`` is imported (all of them
+    when ``argv`` is None, e.g. for documentation and tests)."""
     parser = argparse.ArgumentParser(
         prog="histact",
         description=(
@@ -44,34 +85,90 @@ def build_parser() -> argparse.ArgumentParser:
         ),
     )
     parser.add_argument("--version", action="version", version=f"histact {__version__}")
-    parser.add_argument(
-        "--debug", action="store_true", help="show the full traceback when something fails"
-    )
+    _common_options(parser, top=True)
     subparsers = parser.add_subparsers(dest="command", metavar="COMMAND")
-    for name in COMMANDS:
-        import_module(f"histact.cli.{name}").register(subparsers)
+    wanted = set(MODULES) if argv is None else {_command_of(argv)}
+    for name, module, summary in COMMANDS:
+        if name in wanted:
+            import_module(f"histact.cli.{module}").register(subparsers)
+            _common_options(subparsers.choices[name], top=False)
+        else:
+            subparsers.add_parser(name, help=summary, add_help=False)
     return parser
 
 
+class _Console(logging.StreamHandler):
+    """A handler writing to whatever ``sys.stderr`` is when a message comes (tests and
+    notebooks replace it)."""
+
+    def __init__(self) -> None:
+        super().__init__(sys.stderr)
+
+    @property
+    def stream(self):
+        return sys.stderr
+
+    @stream.setter
+    def stream(self, value) -> None:
+        pass
+
+
+class _Format(logging.Formatter):
+    def format(self, record: logging.LogRecord) -> str:
+        text = super().format(record)
+        if record.levelno >= logging.ERROR:
+            return f"error: {text}"
+        if record.levelno >= logging.WARNING:
+            return f"warning: {text}"
+        return text
+
+
+def configure_logging(verbose: bool = False, quiet: bool = False) -> logging.Handler:
+    """The ``histact`` logger's console handler: INFO (DEBUG with ``verbose``, WARNING with
+    ``quiet``) to standard error, warnings prefixed ``warning:``."""
+    logger = logging.getLogger(LOGGER)
+    for handler in list(logger.handlers):
+        if getattr(handler, "_histact_console", False):
+            logger.removeHandler(handler)
+    handler = _Console()
+    handler._histact_console = True
+    handler.setFormatter(_Format("%(message)s"))
+    level = logging.DEBUG if verbose else (logging.WARNING if quiet else logging.INFO)
+    handler.setLevel(level)
+    logger.addHandler(handler)
+    logger.setLevel(logging.DEBUG)  # each handler (console, a study's log file) filters
+    logger.propagate = False
+    return handler
+
+
 def main(argv: Sequence[str] | None = None) -> int:
-    parser = build_parser()
+    """Run ``histact`` with ``argv`` (default: the process's arguments); the exit code."""
+    argv = list(sys.argv[1:] if argv is None else argv)
+    parser = build_parser(argv)
     args = parser.parse_args(argv)
+    debug = getattr(args, "debug", False)
+    configure_logging(getattr(args, "verbose", False), getattr(args, "quiet", False))
     if not getattr(args, "handler", None):
         parser.print_help()
         return 2
     try:
         result = args.handler(args)
     except HistactError as error:
-        if args.debug:
+        if debug:
             traceback.print_exc()
         where = f"{error.source}: " if error.source else ""
         print(f"error: {where}{error.message}", file=sys.stderr)
         return 2
     except FileNotFoundError as error:
-        if args.debug:
+        if debug:
             traceback.print_exc()
         print(f"error: {error.filename}: no such file", file=sys.stderr)
         return 2
+    except BrokenPipeError:
+        # The reader went away (histact plugins list | head): stop quietly.
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+        return 0
     except KeyboardInterrupt:
         print("error: interrupted", file=sys.stderr)
         return 130

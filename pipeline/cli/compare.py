@@ -1,5 +1,5 @@
 """``histact compare``: RMSE of EMG − A and EMG − A_mod for one trial
-(:mod:`histact.evaluation.compare`).
+(:mod:`histact.stages.compare`).
 
 ::
 
@@ -14,16 +14,14 @@ interpolated onto the activations' times. Writes one CSV row per muscle and side
 from __future__ import annotations
 
 import argparse
-import csv
-import io
+import logging
 from pathlib import Path
 
-from histact.emg_bounds import DEFAULT_MUSCLE_MAP, load_muscle_map
-from histact.errors import HistactError
-from histact.evaluation.compare import PAPER_PAIRS, SIDES, compare_trial, muscle_pairs
-from histact.io.atomic import atomic_write
-from histact.io.sto import read_sto
-from histact.muscle_table import check_same_times
+from histact.cli.common import muscle_map_option, out_file
+from histact.settings import add_arguments, from_arguments
+from histact.stages.compare import PAPER_PAIRS, CompareSettings
+
+log = logging.getLogger(__name__)
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -37,82 +35,66 @@ def register(subparsers: argparse._SubParsersAction) -> None:
             "square of the difference is taken over the trial, per muscle and side."
         ),
         epilog=(
-            "Muscles: --muscles (paper names of the muscle map: MedGas, Sol, TibAnt, RecFem) "
-            "or --movement (heel_raise: MedGas Sol; squat: TibAnt RecFem, as the paper). "
-            "Columns: subject, trial, movement, muscle, side, model_muscle, emg_channel, "
-            "frames, rmse_A, rmse_Amod, delta (= rmse_A - rmse_Amod). EMG that does not cover "
-            "the trial, or activation files whose times differ, is an error (exit code 2)."
+            "Muscles: --muscles (paper names of the muscle map, e.g. MedGas Sol TibAnt RecFem) "
+            "or --movement (heel_raise: MedGas Sol; squat: TibAnt RecFem, as the paper; any "
+            "other movement compares every muscle of the map). Columns: subject, trial, "
+            "movement, muscle, side, model_muscle, emg_channel, frames, rmse_A, rmse_Amod, "
+            "delta (= rmse_A - rmse_Amod). EMG that does not cover the trial, or activation "
+            "files whose times differ, is an error (exit code 2)."
         ),
     )
-    parser.add_argument("--emg", type=Path, required=True, metavar="emg.sto")
     parser.add_argument(
-        "--so", type=Path, required=True, metavar="DIR", help="holds activation.sto"
+        "--emg", type=Path, required=True, metavar="emg.sto", help="normalized EMG (histact emg)"
     )
     parser.add_argument(
-        "--history", type=Path, required=True, metavar="DIR", help="holds activation_mod.sto"
+        "--so",
+        type=Path,
+        required=True,
+        metavar="DIR",
+        help="static-optimization output directory holding activation.sto (or the file)",
+    )
+    parser.add_argument(
+        "--history",
+        type=Path,
+        required=True,
+        metavar="DIR",
+        help="history output directory holding activation_mod.sto (or the file)",
     )
     group = parser.add_mutually_exclusive_group(required=True)
-    group.add_argument("--movement", choices=sorted(PAPER_PAIRS), help="the paper's muscles")
+    group.add_argument(
+        "--movement",
+        metavar="NAME",
+        help=f"the movement, selecting its muscles ({', '.join(sorted(PAPER_PAIRS))} as the paper)",
+    )
     group.add_argument("--muscles", nargs="+", metavar="NAME", help="paper muscle names")
-    parser.add_argument("--sides", nargs="+", default=list(SIDES), metavar="SIDE")
-    parser.add_argument("--muscle-map", type=Path, default=DEFAULT_MUSCLE_MAP, metavar="MAP.toml")
-    parser.add_argument("--subject", default="", help="subject id for the rows")
-    parser.add_argument("--trial", default="", help="trial name for the rows")
-    parser.add_argument("--out", type=Path, required=True, metavar="FILE.csv")
+    muscle_map_option(parser)
+    parser.add_argument("--subject", default="", help="subject id for the rows (default: '')")
+    parser.add_argument("--trial", default="", help="trial name for the rows (default: '')")
+    out_file(parser, "FILE.csv", "the CSV to write")
+    add_arguments(parser, CompareSettings)
     parser.set_defaults(handler=run)
 
 
 def run(args: argparse.Namespace) -> int:
-    muscle_map = load_muscle_map(args.muscle_map)
-    emg = read_sto(args.emg)
-    activation_path = args.so / "activation.sto"
-    modified_path = args.history / "activation_mod.sto"
-    for path in (activation_path, modified_path):
-        if not path.is_file():
-            raise HistactError(path, "no such file")
-    activation = read_sto(activation_path)
-    modified = read_sto(modified_path)
-    check_same_times(modified_path, modified.time, activation_path, activation.time)
-    papers = args.muscles or PAPER_PAIRS[args.movement]
-    pairs = muscle_pairs(
-        muscle_map.muscles,
-        {label: muscle_map.muscle_for_channel(label) for label in emg.labels},
-        papers,
-        args.sides,
-        source=args.emg,
-    )
-    missing = [p.muscle for p in pairs if p.muscle not in modified.labels]
-    if missing:
-        raise HistactError(modified_path, f"has no column(s) {', '.join(missing)}")
-    modified_columns = [modified.labels.index(m) for m in activation.labels if m in modified.labels]
-    muscles = tuple(m for m in activation.labels if m in modified.labels)
-    activation_columns = [activation.labels.index(m) for m in muscles]
-    rows, _ = compare_trial(
-        activation.time,
-        muscles,
-        activation.data[:, activation_columns],
-        modified.data[:, modified_columns],
-        emg.time,
-        emg.labels,
-        emg.data,
-        pairs,
+    from histact.stages import compare
+
+    inputs = compare.CompareInputs(
+        emg=args.emg,
+        activation=args.so,
+        activation_mod=args.history,
+        movement=args.movement or "",
+        muscles=tuple(args.muscles or ()),
         subject=args.subject,
         trial=args.trial,
-        movement=args.movement or "",
-        emg_source=args.emg,
+        muscle_map=args.muscle_map,
     )
-    buffer = io.StringIO()
-    writer = csv.writer(buffer, lineterminator="\n")
-    columns = list(rows[0].as_dict())
-    writer.writerow(columns)
-    for row in rows:
-        writer.writerow([row.as_dict()[c] for c in columns])
-    with atomic_write(args.out, "w", encoding="utf-8", newline="") as handle:
-        handle.write(buffer.getvalue())
-    for row in rows:
-        print(
+    result = compare.run(inputs, from_arguments(args, CompareSettings))
+    out = Path(args.out)
+    result.write(out.parent, out.name)
+    for row in result.rows:
+        log.info(
             f"{row.paper}_{row.side} ({row.muscle}, EMG {row.channel}): RMSE A "
             f"{row.rmse_A:.4f}, A_mod {row.rmse_Amod:.4f}"
         )
-    print(f"wrote {args.out} ({len(rows)} rows)")
+    log.info(f"wrote {out} ({len(result.rows)} rows)")
     return 0

@@ -1,24 +1,24 @@
-"""``histact emg TRIAL [TRIAL ...] --out DIR``: one subject's raw EMG to normalized envelopes.
+"""``histact emg TRIAL [TRIAL ...] --out DIR``: one subject's raw EMG to normalized envelopes
+(:mod:`histact.stages.emg`).
 
 Each TRIAL is a trial directory written by ``histact import`` (its ``analog.sto``) or an analog
 .sto file. The trials are normalized together (seed 001, section 2.2: min and max per muscle
 over the MVIC and movement trials), so give all of one subject's trials in one call. Writes
-``DIR/<trial>/emg.sto`` (a column per EMG channel, 0..1, at the analog rate) and
-``DIR/emg.json`` (settings, channels, min and max per channel and the trial each came from).
+``DIR/<trial>/emg.sto`` and ``DIR/emg.json``.
 """
 
 from __future__ import annotations
 
 import argparse
-import json
+import logging
 from pathlib import Path
 
-from histact import __version__
-from histact.emg import DEFAULT_CUTOFF_HZ, DEFAULT_ORDER, EmgSettings, process_trials
-from histact.emg_bounds import DEFAULT_MUSCLE_MAP, load_muscle_map
+from histact.cli.common import muscle_map_option, out_directory
 from histact.errors import HistactError
-from histact.io.atomic import write_together
-from histact.io.sto import read_sto, write_sto
+from histact.settings import add_arguments, from_arguments
+from histact.stages.emg import EmgSettings
+
+log = logging.getLogger(__name__)
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -42,39 +42,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument(
         "trials", nargs="+", type=Path, metavar="TRIAL", help="trial directory or analog .sto"
     )
-    parser.add_argument("--out", type=Path, required=True, metavar="DIR", help="output directory")
-    parser.add_argument(
-        "--cutoff",
-        type=float,
-        default=DEFAULT_CUTOFF_HZ,
-        metavar="HZ",
-        help=f"low-pass cutoff (default {DEFAULT_CUTOFF_HZ:g} Hz, the paper's)",
-    )
-    parser.add_argument(
-        "--order",
-        type=int,
-        default=DEFAULT_ORDER,
-        help=f"Butterworth order of each pass (default {DEFAULT_ORDER})",
-    )
-    parser.add_argument(
-        "--keep-offset",
-        action="store_true",
-        help="do not subtract each channel's mean before rectifying",
-    )
-    parser.add_argument(
-        "--channels",
-        nargs="+",
-        default=(),
-        metavar="LABEL",
-        help="EMG channel labels (default: the channels the muscle map recognises)",
-    )
-    parser.add_argument(
-        "--muscle-map",
-        type=Path,
-        default=DEFAULT_MUSCLE_MAP,
-        metavar="FILE",
-        help="muscle map .toml (default: configs/muscle_map.toml)",
-    )
+    out_directory(parser)
+    muscle_map_option(parser)
+    add_arguments(parser, EmgSettings)
     parser.set_defaults(handler=run)
 
 
@@ -91,45 +61,16 @@ def trial_name(trial: Path) -> str:
 
 
 def run(args: argparse.Namespace) -> int:
-    settings = EmgSettings(
-        cutoff_hz=args.cutoff,
-        order=args.order,
-        remove_offset=not args.keep_offset,
-        channels=tuple(args.channels),
-    )
-    muscle_map = load_muscle_map(args.muscle_map)
+    from histact.stages import emg
+
     files = {}
     for trial in args.trials:
         name = trial_name(trial)
         if name in files:
             raise HistactError(trial, f"two trials are named {name!r}; give each trial once")
         files[name] = analog_file(trial)
-    analog = {name: read_sto(path) for name, path in files.items()}
-    processed = process_trials(analog, muscle_map, settings, sources=files)
-
-    record = {
-        "histact_version": __version__,
-        "settings": {
-            "cutoff_hz": settings.cutoff_hz,
-            "order": settings.order,
-            "zero_phase": True,
-            "remove_offset": settings.remove_offset,
-            "muscle_map": str(args.muscle_map),
-        },
-        "channels": {
-            channel: muscle_map.muscle_for_channel(channel)
-            for channel in processed.normalization.channels
-        },
-        "normalization": processed.normalization.record(),
-        "trials": {name: str(path) for name, path in files.items()},
-    }
-    text = json.dumps(record, indent=2) + "\n"
-    writers = {
-        args.out / name / "emg.sto": (lambda path, table=table: write_sto(path, table))
-        for name, table in processed.trials.items()
-    }
-    writers[args.out / "emg.json"] = lambda path: path.write_text(text, encoding="utf-8")
-    write_together(writers)
-    channels = ", ".join(processed.normalization.channels)
-    print(f"wrote {len(processed.trials)} trial(s) of EMG ({channels}) under {args.out}")
+    result = emg.run(emg.EmgInputs(files, args.muscle_map), from_arguments(args, EmgSettings))
+    result.write(args.out)
+    channels = ", ".join(result.processed.normalization.channels)
+    log.info(f"wrote {len(result.trials)} trial(s) of EMG ({channels}) under {args.out}")
     return 0

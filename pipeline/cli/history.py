@@ -12,11 +12,13 @@ On OpenSim's StaticOptimization + MuscleAnalysis output, unchanged::
 from __future__ import annotations
 
 import argparse
+import logging
 from pathlib import Path
 
-from histact.errors import HistactError
-from histact.history import read_histact_so, read_opensim_so, run_history, write_history
-from histact.plugins.base import get_plugin
+from histact.settings import add_arguments, from_arguments
+from histact.stages.history import HistorySettings
+
+log = logging.getLogger(__name__)
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -67,43 +69,37 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         help="interpolate, instead of refusing, frames where OpenSim's MuscleAnalysis fiber "
         "equilibrium failed (|fiber velocity| > 10 m/s); the repair is noted in plugin.json",
     )
-    parser.add_argument(
-        "--plugin", required=True, metavar="NAME", help="plug-in name, e.g. kosterina2013"
-    )
+    add_arguments(parser, HistorySettings)
     parser.add_argument(
         "--param",
         action="append",
         default=[],
         metavar="KEY=VALUE",
-        help="a plug-in parameter (repeatable); unset parameters take their defaults",
+        help="a plug-in parameter (repeatable); unset parameters take their defaults "
+        "(histact plugins list shows them)",
     )
     parser.add_argument("--out", type=Path, required=True, metavar="DIR", help="output directory")
     parser.set_defaults(handler=run)
 
 
 def run(args: argparse.Namespace) -> int:
-    plugin = get_plugin(args.plugin)
-    params = plugin.resolve(args.param)  # bad parameters fail before any file is read
-    if args.so is not None:
-        if args.muscle_analysis is not None or args.repair_muscle_analysis:
-            option = "--muscle-analysis" if args.muscle_analysis else "--repair-muscle-analysis"
-            raise HistactError(option, "only goes with --opensim-so")
-        trial = read_histact_so(args.so)
-    else:
-        if args.muscle_analysis is None:
-            raise HistactError(
-                "--opensim-so",
-                "needs --muscle-analysis DIR (the MuscleAnalysis outputs of the same OpenSim run)",
-            )
-        trial = read_opensim_so(
-            args.opensim_so, args.muscle_analysis, repair=args.repair_muscle_analysis
-        )
-    result = run_history(plugin, trial.table, params)
-    output = write_history(args.out, result, trial, requested=args.param)
-    clipped = {m: f for m, f in result.clip_fraction.items() if f > 0}
+    from histact.stages import history
+
+    settings = history.settings_with(args.param, from_arguments(args, HistorySettings))
+    inputs = history.HistoryInputs(
+        so=args.so,
+        opensim_so=args.opensim_so,
+        muscle_analysis=args.muscle_analysis,
+        repair=args.repair_muscle_analysis,
+    )
+    result = history.run(inputs, settings)
+    written = result.write(args.out)
+    solution = result.solution
+    clipped = {m: f for m, f in solution.clip_fraction.items() if f > 0}
     summary = ", ".join(f"{m} {100 * f:.1f}%" for m, f in clipped.items()) or "none"
-    print(
-        f"{plugin.name} {plugin.version}: {len(result.time)} frames × {len(result.muscles)} "
-        f"muscles -> {output.directory} ({', '.join(output.files)}); clipped A_mod: {summary}"
+    log.info(
+        f"{solution.plugin} {solution.version}: {len(solution.time)} frames × "
+        f"{len(solution.muscles)} muscles -> {args.out} ({', '.join(p.name for p in written)}); "
+        f"clipped A_mod: {summary}"
     )
     return 0

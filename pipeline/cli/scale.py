@@ -1,4 +1,5 @@
-"""``histact scale``: a generic model scaled to a subject from a static trial (OpenSim ScaleTool).
+"""``histact scale``: a generic model scaled to a subject from a static trial (OpenSim
+ScaleTool; :mod:`histact.stages.scale`).
 
 ::
 
@@ -6,34 +7,21 @@
                   [--setup FILE.xml|FILE.toml] --out SCALED.osim [--pose POSE.mot]
 
 Writes SCALED.osim and, beside it, SCALED_scale.json (every parameter, the input files, the
-scale factors, each measurement's distances, the static pose and marker errors). Everything
-is computed before anything is written.
+scale factors, each measurement's distances, the static pose and marker errors). With an
+OpenSim ScaleTool setup, --static and --mass may be left out: the setup names them.
 """
 
 from __future__ import annotations
 
 import argparse
-import dataclasses
-import json
-import math
+import logging
 from pathlib import Path
 
-import numpy as np
+from histact.cli.common import model_path
+from histact.settings import add_arguments, from_arguments
+from histact.stages.scale import ScaleSettings
 
-from histact.algorithms.scale import (
-    DEFAULT_MODEL,
-    default_setup,
-    merge_marker_set,
-    read_scale_setup,
-    resolve_model_path,
-    scale_subject,
-)
-from histact.errors import HistactError
-from histact.io.atomic import write_together
-from histact.io.sto import write_sto
-from histact.io.trc import read_trc
-from histact.model.osim import load_model, to_xml_string
-from histact.tables import TimeSeriesTable
+log = logging.getLogger(__name__)
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -70,35 +58,18 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument(
         "--static",
         type=Path,
-        required=True,
+        default=None,
         metavar="STATIC.trc",
         help="the static trial (.trc): marker distances for the measurements and the pose "
-        "for the marker placer",
-    )
-    parser.add_argument(
-        "--mass", type=float, required=True, metavar="KG", help="the subject's mass in kg"
-    )
-    parser.add_argument(
-        "--height",
-        type=float,
-        default=None,
-        metavar="M",
-        help="the subject's height in m (recorded only, as in OpenSim)",
+        "for the marker placer (default: the setup's marker_file)",
     )
     parser.add_argument(
         "--model",
+        type=model_path,
         default=None,
         metavar="default|FILE.osim",
-        help="the generic model: 'default' (configs/models/default.osim) or an .osim file; "
-        "default: the setup's model",
-    )
-    parser.add_argument(
-        "--setup",
-        type=Path,
-        default=None,
-        metavar="FILE",
-        help="scale setup: OpenSim ScaleTool .xml or histact .toml (default: "
-        "configs/scale_plugin_gait.toml, for the default model)",
+        help="the generic model: 'default' (histact's default model) or an .osim file "
+        "(default: the setup's model)",
     )
     parser.add_argument(
         "--out", type=Path, required=True, metavar="SCALED.osim", help="the scaled model to write"
@@ -108,113 +79,38 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         type=Path,
         default=None,
         metavar="POSE.mot",
-        help="also write the static pose the marker placer solved (.mot, degrees)",
+        help="also write the static pose the marker placer solved (.mot, degrees; default: "
+        "not written)",
     )
+    add_arguments(parser, ScaleSettings)
     parser.set_defaults(handler=run)
 
 
-def record_path(out: Path) -> Path:
-    """Where the JSON record of a scale run goes: ``<out stem>_scale.json`` beside ``out``."""
-    return out.with_name(out.stem + "_scale.json")
-
-
 def run(args: argparse.Namespace) -> int:
-    if not (math.isfinite(args.mass) and args.mass > 0):
-        raise HistactError(
-            "--mass", f"the subject mass must be a positive number of kg, not {args.mass:g}"
-        )
-    if args.height is not None and not (math.isfinite(args.height) and args.height > 0):
-        raise HistactError(
-            "--height", f"the height must be a positive number of m, not {args.height:g}"
-        )
-    if args.setup is not None:
-        setup = read_scale_setup(args.setup)
-    elif args.model is None or resolve_model_path(args.model) == DEFAULT_MODEL:
-        setup = default_setup()
-    else:
-        raise HistactError(
-            "--setup",
-            f"needed for a model other than the default one ({args.model}): the default setup "
-            "measures the default model's Plug-in-Gait markers",
-        )
-    model_path = resolve_model_path(args.model if args.model is not None else setup.model)
-    static_path = args.static
-    setup = dataclasses.replace(
-        setup,
-        model=str(model_path),
-        mass=float(args.mass),
-        height=args.height if args.height is not None else setup.height,
-        marker_file=str(static_path),
-        placer_marker_file=str(static_path),
-    )
-    model = load_model(model_path)
-    if setup.marker_set_file:
-        model = merge_marker_set(model, setup.marker_set_file)
-    static = read_trc(static_path)
-    result = scale_subject(model, static, setup, static_source=static_path)
-    result = dataclasses.replace(
-        result,
-        inputs={
-            "model": str(model_path),
-            "static": str(static_path),
-            "setup": str(args.setup) if args.setup is not None else str(setup.source),
-            "out": str(args.out),
-        },
-    )
+    import numpy as np
 
-    # Everything is computed before anything is written.
-    model_text = to_xml_string(result.model)
-    record_text = json.dumps(result.record(), indent=2, default=_json_default) + "\n"
-    pose_table = None
-    if args.pose is not None:
-        if result.placement is None:
-            raise HistactError("--pose", "the setup does not run the marker placer: no pose")
-        pose_table = _pose_table(result, float(static.time[0]))
-    writers = {
-        args.out: lambda path: path.write_text(model_text, encoding="utf-8"),
-        record_path(args.out): lambda path: path.write_text(record_text, encoding="utf-8"),
-    }
-    if pose_table is not None:
-        writers[args.pose] = lambda path: write_sto(path, pose_table)
-    write_together(writers)  # the model, its record and the pose: all or none
+    from histact.stages import scale
 
-    total = sum(body.mass for body in result.model.bodies[1:])
-    print(f"scaled {model_path.name} -> {args.out} ({total:.4g} kg)")
-    for name, factors in result.factors.items():
+    out = Path(args.out)
+    settings = from_arguments(args, ScaleSettings)
+    result = scale.run(scale.ScaleInputs(args.model, args.static), settings)
+    pose = None if args.pose is None else str(Path(args.pose).resolve())
+    result.write(out.parent, out.name, pose=pose)
+    solution = result.solution
+    total = sum(body.mass for body in solution.model.bodies[1:])
+    log.info(f"scaled {Path(solution.setup.model).name} -> {out} ({total:.4g} kg)")
+    for name, factors in solution.factors.items():
         if name != "ground" and not np.allclose(factors, 1.0):
-            print(f"  {name}: " + " ".join(f"{v:.4f}" for v in factors))
-    for note in result.notes:
-        print(f"  note: {note}")
-    if result.placement is not None:
-        errors = result.placement.marker_errors
+            log.info(f"  {name}: " + " ".join(f"{v:.4f}" for v in factors))
+    for note in solution.notes:
+        log.info(f"  note: {note}")
+    if solution.placement is not None:
+        errors = solution.placement.marker_errors
         worst = int(np.argmax(errors))
-        print(
-            f"  markers placed: {len(result.placement.moved_markers)} moved; static pose marker "
-            f"error RMS {1000 * np.sqrt(np.mean(errors**2)):.2f} mm, max "
-            f"{1000 * errors[worst]:.2f} mm ({result.placement.fitted_markers[worst]})"
+        log.info(
+            f"  markers placed: {len(solution.placement.moved_markers)} moved; static pose "
+            f"marker error RMS {1000 * np.sqrt(np.mean(errors**2)):.2f} mm, max "
+            f"{1000 * errors[worst]:.2f} mm ({solution.placement.fitted_markers[worst]})"
         )
-    print(f"  record: {record_path(args.out)}")
+    log.info(f"  record: {out.with_name(scale.record_name(out.name))}")
     return 0
-
-
-def _pose_table(result, time: float) -> TimeSeriesTable:
-    model = result.model
-    values = np.array(result.placement.coordinates, dtype=float)
-    values[model.rotational] = np.rad2deg(values[model.rotational])
-    return TimeSeriesTable(
-        time=np.array([result.placement.time_range[0] if result.placement.time_range else time]),
-        labels=model.coordinate_names,
-        data=values[None, :],
-        name="static pose",
-        in_degrees=True,
-    )
-
-
-def _json_default(value):
-    if isinstance(value, np.ndarray):
-        return value.tolist()
-    if isinstance(value, np.generic):
-        return value.item()
-    if isinstance(value, Path):
-        return str(value)
-    raise TypeError(f"cannot write {type(value).__name__} as JSON")

@@ -7,11 +7,14 @@ runs the study and prints one line per subject and trial as they finish.
 from __future__ import annotations
 
 import argparse
-import sys
+import logging
 from pathlib import Path
 
 from histact.errors import HistactError
-from histact.study import DEFAULT_CONFIG, EXECUTORS, read_config, run_study
+from histact.resources import DEFAULT_STUDY_CONFIG as DEFAULT_CONFIG
+
+log = logging.getLogger(__name__)
+EXECUTORS = ("process", "thread", "serial", "dask")  # histact.study.EXECUTORS
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -82,6 +85,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from histact.study import read_config, run_study
+
     config = read_config(args.config)
     if args.subjects is not None:
         if args.subjects < 1:
@@ -100,24 +105,23 @@ def run(args: argparse.Namespace) -> int:
             raise HistactError("--workers", f"must be >= 0, not {args.workers}")
         config = config.replace("run", workers=args.workers)
 
-    result = run_study(config, args.out, progress=lambda line: print(line, flush=True))
+    result = run_study(config, args.out)
     ok, failed = result.succeeded, result.failed
-    print(
+    log.info(
         f"study {config.name}: {len(ok)} of {len(result.trials)} trial(s) succeeded; report in "
         f"{args.out / 'report'} ({len(result.report_files)} files), record {args.out}/study.json"
     )
     for row in result.summary:
         if row.side == "both":
-            print(
+            log.info(
                 f"  {row.movement} {row.paper}: RMSE A {row.rmse_A_mean:.4f}, A_mod "
                 f"{row.rmse_Amod_mean:.4f} (n = {row.n}, A_mod closer in {row.n_improved})"
             )
     if failed and ok:
-        print(
-            f"warning: {len(failed)} trial(s) failed (see {args.out}/report/failed.csv): "
-            + "; ".join(f"{t['subject']} {t['trial']} at {t['stage']}" for t in failed),
-            file=sys.stderr,
+        log.warning(
+            f"{len(failed)} trial(s) failed (see {args.out}/report/failed.csv): "
+            + "; ".join(f"{t['subject']} {t['trial']} at {t['stage']}" for t in failed)
         )
     elif not ok:
-        print("error: no trial succeeded (see study.json)", file=sys.stderr)
+        log.error("no trial succeeded (see study.json)")
     return result.exit_code

@@ -30,6 +30,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from histact.errors import HistactError
+from histact.tables import TIME_TOLERANCE
 
 #: The muscles the paper compares per movement (seed 001, section 3 and Figs. 2, 4).
 PAPER_PAIRS: dict[str, tuple[str, ...]] = {
@@ -40,8 +41,6 @@ PAPER_PAIRS: dict[str, tuple[str, ...]] = {
 SIDES: tuple[str, ...] = ("r", "l")
 #: Pooled side label in summaries.
 BOTH_SIDES = "both"
-#: EMG times within this of the trial's ends count as covering it (s).
-TIME_TOLERANCE = 1e-6
 
 
 def movement_of(trial: str) -> str:

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import contextlib
-import hashlib
 import os
 import shutil
 import tempfile
@@ -43,11 +42,10 @@ def atomic_write(path: str | os.PathLike[str], mode: str = "w", **open_kwargs) -
 
 
 def file_record(path: str | os.PathLike[str] | None) -> dict | None:
-    """How a result records an input file: its path, size and SHA-256 (None stays None)."""
-    if path is None:
-        return None
-    data = Path(path).read_bytes()
-    return {"path": str(path), "bytes": len(data), "sha256": hashlib.sha256(data).hexdigest()}
+    """:func:`histact.provenance.file_record` (kept here for callers of this module)."""
+    from histact.provenance import file_record as record
+
+    return record(path)
 
 
 def _name_the_target(error: HistactError, staging: Path, target_dir: Path) -> HistactError:

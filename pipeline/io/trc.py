@@ -160,7 +160,10 @@ def read_trc(path: PathLike) -> MarkerTable:
     if missing_time.size:
         raise HistactError(path, f"line {data_numbers[int(missing_time[0])]}: Time is missing")
 
-    positions = table[:, 2:].reshape(len(time), num_markers, 3) / UNITS_PER_METRE[units]
+    # C order, as every array histact makes in memory: reductions over frames then sum in the
+    # same order whether the markers came from a file or from a C3D import.
+    positions = np.ascontiguousarray(table[:, 2:].reshape(len(time), num_markers, 3))
+    positions /= UNITS_PER_METRE[units]
     # A marker with any missing coordinate is missing as a whole (as in TRCFileAdapter).
     positions[np.isnan(positions).any(axis=2)] = np.nan
     return MarkerTable(

@@ -1,0 +1,119 @@
+"""EMG processing: one subject's raw analog EMG to normalized envelopes (Kosterina et al. 2013,
+section 2.2; :mod:`histact.emg`).
+
+Writes ``<trial>/emg.sto`` per trial (a column per EMG channel, 0..1, at the analog rate) and
+``emg.json`` (the provenance record: settings, channels and their muscles, the minimum and
+maximum of each channel and the trial each came from).
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from histact.settings import Settings, setting
+from histact.stages.base import json_writer, load_input, table_writer, write_files
+
+PathLike = str | os.PathLike[str]
+RECORD_FILE = "emg.json"
+EMG_FILE = "emg.sto"
+
+
+@dataclass(frozen=True)
+class EmgSettings(Settings):
+    """The processing of seed 001 section 2.2: offset removed, rectified, zero-phase
+    Butterworth low-pass, normalized 0..1 per channel over the trials given together."""
+
+    section = "emg"
+
+    cutoff_hz: float = setting(
+        3.0, "low-pass cut-off (the paper's 3 Hz)", unit="Hz", above=0.0, option="--cutoff"
+    )
+    order: int = setting(2, "Butterworth order of each pass (forward, backward)", minimum=1)
+    remove_offset: bool = setting(True, "subtract each channel's mean before rectifying")
+    channels: tuple[str, ...] = setting(
+        (),
+        "EMG channel labels (none given: the channels the muscle map recognises)",
+        metavar="LABEL",
+    )
+
+
+@dataclass(frozen=True)
+class EmgInputs:
+    """``trials``: {trial name: analog .sto path or table} of one subject (MVIC and movement
+    trials, normalized together); ``muscle_map``: a .toml path, a MuscleMap or None (the
+    default map)."""
+
+    trials: dict[str, Any]
+    muscle_map: Any = None
+
+
+@dataclass(frozen=True)
+class EmgResult:
+    """The processed EMG (:class:`histact.emg.ProcessedEmg` as ``processed``), the map, the
+    settings and the input records."""
+
+    processed: Any
+    muscle_map: Any
+    settings: EmgSettings
+    inputs: dict[str, Any]
+
+    @property
+    def trials(self) -> dict:
+        """{trial name: normalized EMG table}."""
+        return self.processed.trials
+
+    def record(self) -> dict[str, Any]:
+        from histact.provenance import stage_record
+
+        normalization = self.processed.normalization
+        return stage_record(
+            "emg",
+            inputs=self.inputs,
+            settings=self.settings,
+            parameters={"zero_phase": True, "normalized_over": sorted(self.processed.trials)},
+            results={
+                "channels": {
+                    c: self.muscle_map.muscle_for_channel(c) for c in normalization.channels
+                },
+                "normalization": normalization.record(),
+            },
+            outputs={name: f"{name}/{EMG_FILE}" for name in self.processed.trials},
+        )
+
+    def write(self, directory: PathLike, trials: tuple[str, ...] | None = None) -> list[Path]:
+        """``<trial>/emg.sto`` for each trial (or those named) and ``emg.json``, all or none."""
+        names = self.processed.trials if trials is None else trials
+        files = {f"{name}/{EMG_FILE}": table_writer(self.processed.trials[name]) for name in names}
+        files[RECORD_FILE] = json_writer(self.record())
+        return write_files(directory, files)
+
+
+def run(inputs: EmgInputs, settings: EmgSettings = EmgSettings()) -> EmgResult:
+    """Process and normalize the trials together (:func:`histact.emg.process_trials`)."""
+    from histact.emg import process_trials
+    from histact.emg_bounds import load_muscle_map
+    from histact.io.sto import read_sto
+    from histact.provenance import input_record
+    from histact.resources import DEFAULT_MUSCLE_MAP
+
+    muscle_map, map_path = load_input(
+        inputs.muscle_map if inputs.muscle_map is not None else DEFAULT_MUSCLE_MAP,
+        load_muscle_map,
+    )
+    analog, sources = {}, {}
+    for name, value in inputs.trials.items():
+        analog[name], sources[name] = load_input(value, read_sto)
+    processed = process_trials(
+        analog, muscle_map, settings, sources={k: v for k, v in sources.items() if v}
+    )
+    records = {
+        "muscle_map": input_record(muscle_map, map_path),
+        "trials": {name: input_record(analog[name], sources[name]) for name in analog},
+    }
+    return EmgResult(processed, muscle_map, settings, records)
+
+
+__all__ = ["EmgInputs", "EmgResult", "EmgSettings", "run"]

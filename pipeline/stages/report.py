@@ -1,0 +1,74 @@
+"""Report: a study's comparisons as a directory a user can open (:mod:`histact.evaluation.
+report`): ``results.csv`` (a row per trial, muscle and side), ``summary.csv`` (mean ± std per
+movement, muscle and side), ``failed.csv``, figures and ``report.md``.
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from histact.settings import Settings, setting
+
+PathLike = str | os.PathLike[str]
+
+
+@dataclass(frozen=True)
+class ReportSettings(Settings):
+    """What the report shows besides the results."""
+
+    section = "report"
+
+    title: str = setting("histact study report", "the report's title", option="")
+
+
+@dataclass(frozen=True)
+class ReportInputs:
+    """The comparison ``rows`` (:class:`~histact.evaluation.compare.ComparisonRow`), the
+    movements' example series ({movement: TrialSeries}), failed trials (records with subject,
+    trial, stage, error), the study's parameters, notes and timings."""
+
+    rows: tuple = ()
+    examples: dict[str, Any] = field(default_factory=dict)
+    failures: tuple = ()
+    parameters: dict[str, Any] = field(default_factory=dict)
+    notes: tuple[str, ...] = ()
+    timings: dict[str, float] = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
+class ReportResult:
+    """The summary rows (mean ± std over trials) and what the report is made of."""
+
+    inputs: ReportInputs
+    summary: tuple
+    settings: ReportSettings
+
+    def write(self, directory: PathLike) -> tuple[str, ...]:
+        """The report directory, all or none (the whole directory is replaced); its file
+        names."""
+        from histact.evaluation.report import write_report
+
+        return write_report(
+            Path(directory),
+            rows=list(self.inputs.rows),
+            summary=list(self.summary),
+            examples=self.inputs.examples,
+            failures=list(self.inputs.failures),
+            parameters=self.inputs.parameters,
+            notes=list(self.inputs.notes),
+            timings=self.inputs.timings,
+            title=self.settings.title,
+        )
+
+
+def run(inputs: ReportInputs, settings: ReportSettings = ReportSettings()) -> ReportResult:
+    """Summarize the rows over trials (:func:`histact.evaluation.compare.summarize`)."""
+    from histact.evaluation.compare import summarize
+
+    return ReportResult(inputs, tuple(summarize(inputs.rows)), settings)
+
+
+__all__ = ["ReportInputs", "ReportResult", "ReportSettings", "run"]

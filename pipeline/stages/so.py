@@ -1,0 +1,214 @@
+"""Static optimization: muscle activations and forces, the whole trial at once
+(:mod:`histact.algorithms.static_optimization`), after inverse dynamics of the same motion.
+
+Writes, in its directory, ``activation.sto``, ``force.sto``, ``muscle_states.sto`` (the layout
+of :mod:`histact.muscle_table`, read by the history stage), ``reserves.sto`` and
+``so_report.json`` (the provenance record with the solver's report), all or none.
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from histact.settings import SettingError, Settings, setting
+from histact.stages.base import json_writer, load_input, table_writer, write_files
+from histact.stages.id import AUTO, IDInputs, IDSettings, loads_records, read_coordinates
+from histact.stages.id import read_loads as _read_loads
+
+PathLike = str | os.PathLike[str]
+COSTS = ("uniform", "volume")
+RESERVE_WORDS = ("auto", "none")
+REPORT_FILE = "so_report.json"
+
+
+@dataclass(frozen=True)
+class SOSettings(Settings):
+    """Static optimization parameters (OpenSim's StaticOptimization, plus EMG bounds and the
+    volume-weighted cost of Kosterina et al. 2013)."""
+
+    section = "so"
+
+    cost: str = setting(
+        "uniform",
+        "muscle weights w of the cost sum w*a^p: 'uniform' (w = 1, OpenSim's) or 'volume' "
+        "(w = F_max*l_opt/sigma divided by its mean, Kosterina et al. 2013)",
+        choices=COSTS,
+    )
+    exponent: float = setting(2.0, "cost exponent p", above=1.0)
+    reserves: str = setting(
+        "auto",
+        "reserve actuators: 'auto' (an unbounded CoordinateActuator of optimal force 1 on "
+        "every free coordinate), 'none' (the model's own actuators only, as OpenSim without a "
+        "reserve file) or an OpenSim ForceSet .xml of CoordinateActuators, PointActuators and "
+        "TorqueActuators",
+        metavar="auto|none|FILE.xml",
+    )
+    passive: str = setting(
+        "exclude",
+        "passive fiber force in the moment balance: 'exclude' (as OpenSim) or 'include'",
+        choices=("exclude", "include"),
+    )
+    specific_tension: float = setting(
+        0.25e6,
+        "specific tension sigma for the muscle volumes so_report.json lists (the volume "
+        "weights are relative, so it does not change the result)",
+        unit="Pa",
+        above=0.0,
+    )
+    emg_band: float = setting(
+        0.10,
+        "half-width of the EMG band: with EMG, each mapped muscle's activation stays within "
+        "its normalized EMG +- this (Kosterina et al. 2013)",
+        minimum=0.0,
+        maximum=1.0,
+    )
+    emg_bounds: bool = setting(
+        True, "bound the mapped muscles' activations by the EMG, when EMG is given"
+    )
+
+    def check(self) -> None:
+        if self.reserves not in RESERVE_WORDS and not self.reserves.lower().endswith(".xml"):
+            raise SettingError(
+                self.key("reserves"), f"must be auto, none or a .xml file, not {self.reserves!r}"
+            )
+
+
+@dataclass(frozen=True)
+class SOInputs:
+    """As :class:`~histact.stages.id.IDInputs`, plus ``emg`` (normalized EMG: a .sto path or
+    table, or None) and ``muscle_map`` (its map: a .toml path, a MuscleMap, or None for the
+    default map)."""
+
+    model: Any
+    coordinates: Any
+    grf: Any = None
+    loads: Any = None
+    emg: Any = None
+    muscle_map: Any = None
+    in_degrees: bool | None = None
+    model_path: PathLike | None = None
+
+
+@dataclass(frozen=True)
+class SOResult:
+    """The solved trial (:class:`~histact.algorithms.static_optimization.
+    StaticOptimizationResult` as ``solution``), the inverse dynamics it ran on, the settings
+    and the input records."""
+
+    solution: Any
+    dynamics: Any
+    settings: SOSettings
+    id_settings: IDSettings
+    inputs: dict[str, Any]
+
+    @property
+    def table(self):
+        """The muscle table (A, F, fiber states) the history stage reads."""
+        return self.solution.table
+
+    def record(self) -> dict[str, Any]:
+        from histact.algorithms.static_optimization import OUTPUT_FILES
+        from histact.provenance import stage_record
+
+        report = dict(self.solution.report)
+        parameters = report.pop("parameters", {})
+        return stage_record(
+            "so",
+            inputs=self.inputs,
+            settings={"so": self.settings.to_dict(), "id": self.id_settings.to_dict()},
+            parameters=parameters,
+            results=report,
+            outputs={name: name for name in OUTPUT_FILES},
+        )
+
+    def write(self, directory: PathLike) -> list[Path]:
+        """The output directory's five files, all or none."""
+        from histact.algorithms.static_optimization import output_tables
+
+        files = {name: table_writer(table) for name, table in output_tables(self.solution).items()}
+        record = self.record()
+        record["results"].pop("timing", None)  # no timings in a provenance record
+        files[REPORT_FILE] = json_writer(record)
+        return write_files(directory, files)
+
+
+def resolve_reserves(value: str, model, source=None):
+    """``auto``, ``()`` for ``none``, or the reserves of a ForceSet file."""
+    from histact.algorithms.static_optimization import read_reserves
+
+    if value == "auto":
+        return "auto"
+    if value == "none":
+        return ()
+    return read_reserves(value, model)
+
+
+def run(
+    inputs: SOInputs, settings: SOSettings = SOSettings(), id_settings: IDSettings = IDSettings()
+) -> SOResult:
+    """Inverse dynamics (``id_settings``) then static optimization (``settings``) of a trial."""
+    from histact.algorithms.static_optimization import static_optimization_for_trial
+    from histact.emg_bounds import emg_activation_bounds, load_muscle_map
+    from histact.io.sto import read_sto
+    from histact.model.osim import load_model
+    from histact.provenance import input_record
+    from histact.resources import DEFAULT_MUSCLE_MAP
+
+    model, model_path = load_input(inputs.model, load_model)
+    model_path = inputs.model_path or model_path
+    coordinates, coordinates_path = read_coordinates(inputs)
+    loads, grf, grf_path, loads_path = _read_loads(
+        IDInputs(model, coordinates, inputs.grf, inputs.loads)
+    )
+    reserves = resolve_reserves(settings.reserves, model)
+    emg, emg_path = load_input(inputs.emg, read_sto)
+    muscle_map = map_path = None
+    bounds = None
+    if emg is not None and settings.emg_bounds:
+        muscle_map, map_path = load_input(
+            inputs.muscle_map if inputs.muscle_map is not None else DEFAULT_MUSCLE_MAP,
+            load_muscle_map,
+        )
+
+        def bounds(time):
+            return emg_activation_bounds(
+                emg,
+                time,
+                muscle_map,
+                model.muscle_names,
+                band=settings.emg_band,
+                emg_source=emg_path,
+                model_name=model.name,
+            )
+
+    solution, dynamics = static_optimization_for_trial(
+        model,
+        coordinates,
+        grf,
+        loads,
+        lowpass_hz=id_settings.lowpass_hz,
+        time_range=id_settings.time_range,
+        emg_bounds=bounds,
+        coordinates_source=coordinates_path,
+        grf_source=grf_path,
+        loads_source=loads_path,
+        reserves=reserves,
+        cost=settings.cost,
+        exponent=settings.exponent,
+        passive=settings.passive,
+        specific_tension=settings.specific_tension,
+    )
+    records = loads_records(model, model_path, coordinates, coordinates_path, grf, grf_path)
+    records["loads"] = AUTO if loads == AUTO else input_record(loads, loads_path)
+    records["reserves"] = (
+        settings.reserves if settings.reserves in RESERVE_WORDS else input_record(settings.reserves)
+    )
+    records["emg"] = input_record(emg, emg_path)
+    records["muscle_map"] = None if bounds is None else input_record(muscle_map, map_path)
+    return SOResult(solution, dynamics, settings, id_settings, records)
+
+
+__all__ = ["SOInputs", "SOResult", "SOSettings", "resolve_reserves", "run"]
