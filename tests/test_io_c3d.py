@@ -221,7 +221,7 @@ def _rewrite_plates(source: Path, target: Path, types, calibration=None) -> Path
 def test_unsupported_plate_types_name_the_plate(c3d_dir, tmp_path):
     source = c3d_dir / "walking5.c3d"
     kistler = _rewrite_plates(source, tmp_path / "type3.c3d", [2, 3])
-    with pytest.raises(HistactError, match="force plate 2 is of type 3"):
+    with pytest.raises(HistactError, match=r"force plate 2 is of type 3 \(8 channels\)"):
         read_c3d(kistler)
     uncalibrated = _rewrite_plates(source, tmp_path / "type4.c3d", [4, 2])
     with pytest.raises(HistactError, match=r"force plate 1 is of type 4 but .*CAL_MATRIX"):

@@ -9,8 +9,12 @@
 - analog: every channel, scaled by ezc3d (``(raw - OFFSET) · SCALE · GEN_SCALE``) but otherwise
   raw (no filtering, no unit change), at the analog rate, time ``sample / analog rate`` from 0;
   the ANALOG:UNITS of each channel are kept beside the table;
-- force plates: ``ezc3d.Modules::ForcePlatforms`` (types 2 and 4) at the analog rate, as
-  C3DFileAdapter's ``forces`` table. ezc3d returns, in the lab frame,
+- force plates: ``ezc3d.Modules::ForcePlatforms`` (types 1, 2, 3 and 4) at the analog rate,
+  as C3DFileAdapter's ``forces`` table. A type-4 plate's channels may be in any unit (Vicon
+  records volts): FORCE_PLATFORM:CAL_MATRIX turns them into N and N·(POINT:UNITS); the
+  channels of types 1–3 must be forces, moments and lengths, in any unit ANALOG:UNITS names
+  (N, kN, lbf; N·mm, N·m; mm, m), converted to SI (see :func:`_plate`); a type 1–3 plate in
+  volts is an error that says it needs a calibration matrix. ezc3d returns, in the lab frame,
 
   * ``force``: the ground reaction force (the force the plate exerts on the subject);
   * ``moment``: the moment of that force about the plate's *centre*, the mean of its four
@@ -54,14 +58,16 @@ from histact.tables import MarkerTable, TimeSeriesTable
 UNLOADED_BELOW_NEWTONS = 20.0
 
 #: Plate types read (C3D FORCE_PLATFORM:TYPE); 4 only with FORCE_PLATFORM:CAL_MATRIX.
-SUPPORTED_PLATE_TYPES = (2, 4)
+SUPPORTED_PLATE_TYPES = (1, 2, 3, 4)
 
 _C3D_BLOCK_BYTES = 512
 _C3D_PARAMETER_KEY = 0x50  # byte 2 of every C3D file
 
 # Length units C3D files use for POINT:UNITS, in metres.
 _LENGTH_TO_METRES = {"mm": 1e-3, "cm": 1e-2, "dm": 1e-1, "m": 1.0}
-_FORCE_TO_NEWTONS = {"n": 1.0, "kn": 1e3}
+_FORCE_TO_NEWTONS = {"n": 1.0, "kn": 1e3, "lbf": 4.4482216152605}
+# Channel units that are voltages: only a calibration matrix (type 4) turns them into forces.
+_VOLTAGE_UNITS = ("v", "mv", "uv", "µv", "μv", "volt", "volts")
 # Points that are model outputs, not markers (OpenSim's C3DFileAdapter leaves these out).
 _NON_MARKER_POINT_GROUPS = ("ANGLES", "FORCES", "MOMENTS", "POWERS", "SCALARS")
 
@@ -90,6 +96,7 @@ class ForcePlate:
     free_moment: np.ndarray = field(repr=False)
     loaded: np.ndarray = field(repr=False)
     source_units: dict[str, str] = field(default_factory=dict)
+    channel_units: tuple[str, ...] = ()
 
     def summary(self) -> dict[str, Any]:
         """The plate's description (no per-frame data), for trial.json."""
@@ -104,6 +111,10 @@ class ForcePlate:
             if self.calibration_matrix is None
             else self.calibration_matrix.tolist(),
             "source_units": dict(self.source_units),
+            "channel_units": list(self.channel_units),
+            "calibrated_by": "FORCE_PLATFORM:CAL_MATRIX"
+            if self.type == 4
+            else "ANALOG:SCALE (channels in force, moment and length units)",
             "loaded_fraction": float(np.mean(self.loaded)) if self.loaded.size else 0.0,
         }
 
@@ -194,6 +205,7 @@ def read_c3d(
                 analog_units,
                 used_rotation,
                 unloaded_below_newtons,
+                notes,
             )
             for index in plate_numbers
         )
@@ -428,9 +440,19 @@ def _analog(c3d, analog_rate: float) -> tuple[TimeSeriesTable, tuple[str, ...]]:
 
 # --- force plates --------------------------------------------------------------------------
 
+# What each of a plate's channels measures, by FORCE_PLATFORM:TYPE (C3D User Guide, "Force
+# platforms"): type 1 Fx Fy Fz, the centre of pressure (x, y) and Tz; types 2 and 4 Fx Fy Fz Mx
+# My Mz; type 3 (Kistler) eight forces fx12 fx34 fy14 fy23 fz1 fz2 fz3 fz4.
+_CHANNEL_ROLES = {
+    1: ("force", "force", "force", "length", "length", "moment"),
+    2: ("force",) * 3 + ("moment",) * 3,
+    3: ("force",) * 8,
+    4: ("force",) * 3 + ("moment",) * 3,
+}
+
 
 def _supported_plates(source: Path, parameters) -> list[int]:
-    """Indices of the plates to read; a clear error for any plate of another type."""
+    """Indices of the plates to read; a clear error for any plate histact cannot read."""
     used = _number_values(parameters, "FORCE_PLATFORM", "USED")
     n_plates = int(used[0]) if used.size else 0
     if n_plates == 0:
@@ -442,29 +464,118 @@ def _supported_plates(source: Path, parameters) -> list[int]:
         )
     calibration = _parameter(parameters, "FORCE_PLATFORM", "CAL_MATRIX")
     calibration = np.zeros(0) if calibration is None else np.asarray(calibration, dtype=float)
+    channels = _number_values(parameters, "FORCE_PLATFORM", "CHANNEL")
+    channels = channels.reshape(channels.shape[0], -1) if channels.size else channels
     for index in range(n_plates):
-        plate_type = int(types[index])
+        number, plate_type = index + 1, int(types[index])
         if plate_type not in SUPPORTED_PLATE_TYPES:
             raise HistactError(
                 source,
-                f"force plate {index + 1} is of type {plate_type}; histact reads types 2 and 4 "
-                "(type 4 with FORCE_PLATFORM:CAL_MATRIX)",
+                f"force plate {number} is of type {plate_type}; histact reads types 1, 2, 3 "
+                "and 4 (type 4 with FORCE_PLATFORM:CAL_MATRIX)",
+            )
+        needed = len(_CHANNEL_ROLES[plate_type])
+        if channels.ndim != 2 or channels.shape[0] < needed or channels.shape[1] <= index:
+            raise HistactError(
+                source,
+                f"force plate {number} is of type {plate_type} ({needed} channels) but "
+                "FORCE_PLATFORM:CHANNEL does not list its channels",
             )
         if plate_type == 4 and not (
             calibration.ndim == 3
             and calibration.shape[:2] == (6, 6)
             and calibration.shape[2] > index
+            and np.any(calibration[:, :, index] != 0)
         ):
             raise HistactError(
                 source,
-                f"force plate {index + 1} is of type 4 but FORCE_PLATFORM:CAL_MATRIX has no "
-                "6 × 6 matrix for it",
+                f"force plate {number} is of type 4 but FORCE_PLATFORM:CAL_MATRIX has no "
+                "6 × 6 matrix for it (a type-4 plate's channels are turned into forces and "
+                "moments by its calibration matrix)",
             )
     return list(range(n_plates))
 
 
 def _unit_key(unit: str) -> str:
-    return "".join(ch for ch in unit.lower() if ch not in " .·*")
+    return "".join(ch for ch in unit.lower() if ch not in " .·*-")
+
+
+def _moment_factor(unit: str) -> float | None:
+    """N·m per unit of a moment unit spelled force-then-length (``Nmm``, ``N.m``, ``kN·m``)."""
+    key = _unit_key(unit)
+    for force, newtons in _FORCE_TO_NEWTONS.items():
+        length = key[len(force) :]
+        if key.startswith(force) and length in _LENGTH_TO_METRES:
+            return newtons * _LENGTH_TO_METRES[length]
+    return None
+
+
+def _channel_factor(role: str, unit: str) -> float | None:
+    """SI units per unit of a channel of ``role`` declared in ``unit``; None if not one."""
+    key = _unit_key(unit)
+    if role == "force":
+        return _FORCE_TO_NEWTONS.get(key)
+    if role == "length":
+        return _LENGTH_TO_METRES.get(key)
+    return _moment_factor(unit)
+
+
+def _channel_factors(
+    source: Path,
+    number: int,
+    plate_type: int,
+    channels: tuple[str, ...],
+    units: tuple[str, ...],
+    assumed: dict[str, float],
+    notes: list[str],
+) -> dict[str, float]:
+    """SI factor of each role (force, length, moment) of a type 1–3 plate's channels, from
+    their ANALOG:UNITS; a blank unit is what ezc3d assumes (``assumed``)."""
+    roles = _CHANNEL_ROLES[plate_type]
+    factors: dict[str, float] = {}
+    blank = []
+    for channel, unit, role in zip(channels, units, roles, strict=True):
+        if not unit.strip():
+            blank.append(channel)
+            factor = assumed[role]
+        else:
+            factor = _channel_factor(role, unit)
+        if factor is None:
+            if _unit_key(unit) in _VOLTAGE_UNITS:
+                raise HistactError(
+                    source,
+                    f"force plate {number} is of type {plate_type}, whose channels must be "
+                    f"calibrated forces and moments, but channel {channel!r} is in {unit!r}: "
+                    "a plate recorded in volts needs its calibration matrix (type 4 with "
+                    "FORCE_PLATFORM:CAL_MATRIX)",
+                )
+            raise HistactError(
+                source,
+                f"force plate {number}: channel {channel!r} is in {unit!r}, not a {role} unit "
+                "histact knows",
+            )
+        if role in factors and not np.isclose(factors[role], factor, rtol=1e-12, atol=0):
+            raise HistactError(
+                source,
+                f"force plate {number}: its {role} channels are in different units "
+                f"({', '.join(sorted(set(units)))})",
+            )
+        factors.setdefault(role, factor)
+    if blank:
+        notes.append(
+            f"force plate {number}: channel(s) {', '.join(blank)} declare no unit; read as "
+            "ezc3d assumes (force in FORCE_PLATFORM:UNITS, moments in it times POINT:UNITS)"
+        )
+    return factors
+
+
+def _plate_axes(corners: np.ndarray) -> np.ndarray:
+    """The plate's axes in the lab (columns x, y, z), as ezc3d builds them from the corners:
+    ``x = c0 − c1``, ``z = x × (c0 − c3)``, ``y = z × x``."""
+    x = corners[0] - corners[1]
+    z = np.cross(x, corners[0] - corners[3])
+    y = np.cross(z, x)
+    return np.column_stack([axis / np.linalg.norm(axis) for axis in (x, y, z)])
 
 
 def _plate(
@@ -475,8 +586,26 @@ def _plate(
     analog_units: tuple[str, ...],
     rotation: LabToModel,
     unloaded_below_newtons: float,
+    notes: list[str],
 ) -> ForcePlate:
+    """One plate from ezc3d's platform data, in SI.
+
+    ezc3d (``Modules::ForcePlatform``) gives, in the lab and in the file's units, for types 2
+    and 4 ``F = R·f`` and ``M = R·(m + f × o)`` (``f``, ``m`` the channels, times CAL_MATRIX
+    for type 4; ``o`` FORCE_PLATFORM:ORIGIN; ``R`` the plate axes), its CoP and free moment;
+    for type 3 the same from the eight Kistler forces; for type 1 F, the CoP and Tz from the
+    channels. It takes the channels to be in FORCE_PLATFORM:UNITS (N) and that times
+    POINT:UNITS. Here every channel's own ANALOG:UNITS is honoured (types 1–3): with force
+    and moment channels in the units ezc3d takes, its data are used as they are; otherwise,
+    by linearity, ``F_SI = s_f·F``, ``M_SI = s_m·M + (s_f·ℓ − s_m)·F × R·o`` (``s_f``, ``s_m``,
+    ``ℓ`` the SI factors of the force and moment channels and of POINT:UNITS) and the CoP and
+    free moment follow from the wrench (``r = n × M / (n·F)``, ``T = (M − r × F)·n n``, n the
+    plate normal). A type-4 plate's channels may be in any unit (volts): its CAL_MATRIX turns
+    them into N and N·(POINT:UNITS). For type 1 the moment about the centre is
+    ``(CoP − centre) × F + Tz``: ezc3d 1.7 returns its negative for that type only.
+    """
     number = index + 1
+    plate_type = int(_number_values(parameters, "FORCE_PLATFORM", "TYPE").ravel()[index])
     position_unit = str(platform["unit_position"])
     force_unit = str(platform["unit_force"])
     metres = _length_factor(source, position_unit, f"force plate {number} position unit")
@@ -487,36 +616,57 @@ def _plate(
             source, f"force plate {number}: FORCE_PLATFORM:UNITS is {force_unit!r}, not N"
         ) from None
 
+    roles = _CHANNEL_ROLES[plate_type]
     channel_numbers = _number_values(parameters, "FORCE_PLATFORM", "CHANNEL").astype(int)
-    channel_numbers = channel_numbers.reshape(channel_numbers.shape[0], -1)[:6, index]
+    channel_numbers = channel_numbers.reshape(channel_numbers.shape[0], -1)[: len(roles), index]
     analog_labels = _labels(parameters, "ANALOG", len(analog_units))
     channels = tuple(
         analog_labels[n - 1] if 0 < n <= len(analog_labels) else f"channel {n}"
         for n in channel_numbers
     )
-    # ezc3d takes moments to be in (force unit)·(POINT unit); refuse files that say otherwise.
-    expected_moment = _unit_key(force_unit + position_unit)
-    for offset, n in enumerate(channel_numbers[3:6], start=3):
-        unit = analog_units[n - 1] if 0 < n <= len(analog_units) else ""
-        if unit and _unit_key(unit) != expected_moment:
-            raise HistactError(
-                source,
-                f"force plate {number}: moment channel {channels[offset]!r} is in {unit!r}, but "
-                f"positions are in {position_unit!r}: the units do not match",
-            )
+    units = tuple(
+        analog_units[n - 1] if 0 < n <= len(analog_units) else "" for n in channel_numbers
+    )
+    assumed = {"force": newtons, "length": metres, "moment": newtons * metres}
+    if plate_type == 4:
+        factors = assumed  # CAL_MATRIX maps the channels, whatever their unit, to N and N·mm
+    else:
+        factors = _channel_factors(source, number, plate_type, channels, units, assumed, notes)
+        factors = {**assumed, **factors}
+    s_force, s_moment = factors["force"], factors["moment"]
 
-    # ezc3d arrays are 3 × samples in the lab frame.
-    force = platform["force"].T * newtons
-    moment = platform["moment"].T * newtons * metres
-    centre_of_pressure = platform["center_of_pressure"].T * metres
-    free_moment = platform["Tz"].T * newtons * metres
-    corners = platform["corners"].T * metres  # 4 × 3
-    centre = corners.mean(axis=0)
+    # ezc3d arrays are 3 × samples in the lab frame, in the file's units.
+    force_e = platform["force"].T
+    moment_e = platform["moment"].T
+    cop_e = platform["center_of_pressure"].T
+    free_e = platform["Tz"].T
+    corners_e = platform["corners"].T  # 4 × 3
+    centre_e = corners_e.mean(axis=0)
+    corners = corners_e * metres
+    centre = centre_e * metres
+    axes = _plate_axes(corners_e)
+    force = force_e * s_force
+    if plate_type == 1:
+        centre_of_pressure = centre + (cop_e - centre_e) * factors["length"]
+        free_moment = free_e * s_moment
+        moment = np.cross(centre_of_pressure - centre, force) + free_moment
+    else:
+        mismatch = s_force * metres - s_moment
+        moment = moment_e * s_moment
+        if mismatch != 0.0:
+            lever = axes @ np.asarray(platform["origin"], dtype=float)
+            moment = moment + mismatch * np.cross(force_e, lever)
+            normal = axes[:, 2]
+            with np.errstate(divide="ignore", invalid="ignore"):
+                arm = np.cross(normal, moment) / (force @ normal)[:, None]
+            centre_of_pressure = centre + arm
+            free_moment = ((moment - np.cross(arm, force)) @ normal)[:, None] * normal
+        else:
+            centre_of_pressure = cop_e * metres
+            free_moment = free_e * s_moment
 
-    # Upward plate normal: C3D plate axes have z into the plate; ezc3d builds them from the
-    # corners as x = c0 - c1, y = c0 - c3, z = x × y.
-    down = np.cross(corners[0] - corners[1], corners[0] - corners[3])
-    up = -down / np.linalg.norm(down)
+    # Upward plate normal: C3D plate axes have z into the plate.
+    up = -axes[:, 2]
     vertical = force @ up
     loaded = vertical > unloaded_below_newtons
     unknown = np.isnan(vertical)
@@ -524,7 +674,6 @@ def _plate(
     centre_of_pressure = np.where(loaded[:, None], centre_of_pressure, fill)
     free_moment = np.where(loaded[:, None], free_moment, fill)
 
-    plate_type = int(_number_values(parameters, "FORCE_PLATFORM", "TYPE").ravel()[index])
     calibration = None
     if plate_type == 4:
         calibration = np.asarray(platform["cal_matrix"], dtype=float)
@@ -542,6 +691,7 @@ def _plate(
         free_moment=rotation.apply(free_moment),
         loaded=loaded,
         source_units={"position": position_unit, "force": force_unit},
+        channel_units=units,
     )
 
 
