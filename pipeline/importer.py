@@ -11,8 +11,10 @@ Writes, in DIR:
   step, so ``applied_to_body`` is the placeholder :data:`PLACEHOLDER_BODY` (OpenSim refuses it
   until it is replaced); a later inverse-dynamics option assigns bodies from foot markers;
 - ``analog.sto``: every analog channel, raw, in the C3D's units, at the analog rate;
-- ``trial.json``: rates, units, labels, plates, the rotation, the parameters, the source file
-  (path, size, SHA-256) and the histact version.
+- ``trial.json``: rates, units, labels, plates, the subject's body mass and height where the
+  C3D states them (Vicon's PROCESSING:Bodymass and Height; :func:`imported_subject_data` reads
+  them back), the rotation, the parameters, the source file (path, size, SHA-256) and the
+  histact version.
 
 Everything is computed before anything is written; the files are written into a hidden staging
 directory beside DIR and moved into DIR only once all are complete, so a failure leaves no
@@ -31,8 +33,9 @@ from typing import Any
 import numpy as np
 
 from histact import __version__
+from histact.errors import HistactError
 from histact.io.atomic import atomic_write, staged_directory
-from histact.io.c3d import C3DTrial, plate_wrench_table
+from histact.io.c3d import C3DTrial, SubjectData, plate_wrench_table
 from histact.io.external_loads import ExternalForce, ExternalLoads, write_external_loads
 from histact.io.sto import write_sto
 from histact.io.trc import write_trc
@@ -187,8 +190,23 @@ def _record(
             "applied_to_body": PLACEHOLDER_BODY,
         },
         "plates": [plate.summary() for plate in trial.plates],
+        "subject": trial.subject.record(),
         "warnings": list(trial.warnings),
     }
+
+
+def imported_subject_data(trial_dir: str | os.PathLike[str]) -> SubjectData:
+    """The body mass (kg) and height (m) that ``histact import`` read from the C3D and
+    recorded in ``trial_dir/trial.json`` (None where the C3D did not state them)."""
+    path = Path(trial_dir) / TRIAL_FILE
+    try:
+        record = json.loads(path.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise HistactError(path, "no such file (an imported trial's record)") from None
+    except (json.JSONDecodeError, UnicodeDecodeError) as error:
+        raise HistactError(path, f"is not valid JSON ({error})") from None
+    subject = record.get("subject") or {}
+    return SubjectData(mass_kg=subject.get("mass_kg"), height_m=subject.get("height_m"))
 
 
 def write_imported_trial(out: str | os.PathLike[str], imported: ImportedTrial) -> list[Path]:

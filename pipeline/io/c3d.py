@@ -70,6 +70,8 @@ _FORCE_TO_NEWTONS = {"n": 1.0, "kn": 1e3, "lbf": 4.4482216152605}
 _VOLTAGE_UNITS = ("v", "mv", "uv", "µv", "μv", "volt", "volts")
 # Points that are model outputs, not markers (OpenSim's C3DFileAdapter leaves these out).
 _NON_MARKER_POINT_GROUPS = ("ANGLES", "FORCES", "MOMENTS", "POWERS", "SCALARS")
+# Vicon's group of subject measurements (Bodymass in kg, Height in mm).
+_PROCESSING_GROUP = "PROCESSING"
 
 
 @dataclass(frozen=True)
@@ -120,6 +122,55 @@ class ForcePlate:
 
 
 @dataclass(frozen=True)
+class SubjectData:
+    """The subject's body mass (kg) and height (m) as the C3D states them, None where absent.
+
+    Vicon Nexus writes them as PROCESSING:Bodymass (kg) and PROCESSING:Height (mm), the
+    Plug-in Gait subject measurements; a zero or negative value (Nexus's "not entered") is
+    taken as absent."""
+
+    mass_kg: float | None = None
+    height_m: float | None = None
+
+    def record(self) -> dict[str, Any]:
+        """For trial.json."""
+        return {
+            "mass_kg": self.mass_kg,
+            "height_m": self.height_m,
+            "source": "C3D PROCESSING:Bodymass (kg) and PROCESSING:Height (mm)",
+        }
+
+
+def subject_data(parameters) -> SubjectData:
+    """:class:`SubjectData` from ezc3d's parameters (group and names matched ignoring case)."""
+    group = next((g for g in parameters if str(g).upper() == _PROCESSING_GROUP), None)
+    if group is None:
+        return SubjectData()
+
+    def value(name: str, factor: float) -> float | None:
+        key = next((k for k in parameters[group] if str(k).upper() == name), None)
+        if key is None:
+            return None
+        try:
+            numbers = np.asarray(parameters[group][key]["value"], dtype=float).ravel()
+        except (TypeError, ValueError):
+            return None
+        if numbers.size == 0 or not np.isfinite(numbers[0]) or numbers[0] <= 0:
+            return None
+        return float(numbers[0]) * factor
+
+    return SubjectData(mass_kg=value("BODYMASS", 1.0), height_m=value("HEIGHT", 1e-3))
+
+
+def read_subject_data(path: str | os.PathLike[str]) -> SubjectData:
+    """The body mass and height a C3D file states (:class:`SubjectData`), without reading its
+    force plates; a HistactError naming the file for anything that is not a readable C3D."""
+    source = Path(path)
+    _check_c3d_signature(source)
+    return subject_data(_open_ezc3d(source, extract_forceplat_data=False)["parameters"])
+
+
+@dataclass(frozen=True)
 class C3DTrial:
     """Everything :func:`read_c3d` reads from one C3D file."""
 
@@ -137,6 +188,7 @@ class C3DTrial:
     non_marker_points: tuple[str, ...]
     unloaded_below_newtons: float
     warnings: tuple[str, ...] = ()
+    subject: SubjectData = SubjectData()
 
     @property
     def plate_time(self) -> np.ndarray:
@@ -224,6 +276,7 @@ def read_c3d(
         non_marker_points=non_markers,
         unloaded_below_newtons=float(unloaded_below_newtons),
         warnings=tuple(notes),
+        subject=subject_data(parameters),
     )
 
 
