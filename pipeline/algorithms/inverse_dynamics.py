@@ -603,7 +603,9 @@ def external_body_wrenches(
 # --loads auto
 # ---------------------------------------------------------------------------------------------
 
-_FORCE_COLUMN = re.compile(r"^(?P<base>.*)force_vx$")
+# ``<a>force_<b>vx``: ``<a>`` a prefix ending in ``_`` or empty (``1_ground_``, ``r_ground_``,
+# ``ground_``), ``<b>`` an optional plate or side tag (``r_``, ``1_``: ``ground_force_r_vx``).
+_FORCE_COLUMN = re.compile(r"^(?P<base>.*)force_(?P<tag>(?:[A-Za-z0-9]+_)?)vx$")
 
 
 @dataclass(frozen=True)
@@ -665,27 +667,32 @@ class PlateAssignment:
 
 
 def find_plates(grf: TimeSeriesTable) -> tuple[Plate, ...]:
-    """The plates of a ground-reaction table: every ``<base>force_vx`` column with its
-    ``force_vy``/``force_vz`` companions; the point ``<base>force_p*`` and torque
-    ``<base>torque_*`` columns where present (``histact import`` and OpenSim's layouts)."""
+    """The plates of a ground-reaction table: every ``<base>force_<tag>vx`` column with its
+    ``vy``/``vz`` companions; the point ``<base>force_<tag>p*`` and torque
+    ``<base>torque_<tag>*`` columns where present. ``<tag>`` is empty in ``histact import``'s
+    layout (``1_ground_force_vx``, ``1_ground_torque_x``) and in OpenSim's example GRF files
+    (``ground_force_vx``, ``1_ground_force_vx``, ``r_ground_force_vx``, ``ground_torque_x``),
+    and a plate or side (``r_``, ``l_``, ``1_``) in OpenSim Moco's and the Rajagopal model's
+    (``ground_force_r_vx``, ``ground_force_r_px``, ``ground_torque_r_x``)."""
     labels = set(grf.labels)
     plates = []
     for label in grf.labels:
         match = _FORCE_COLUMN.match(label)
         if not match:
             continue
-        base = match["base"]
-        if not {f"{base}force_vy", f"{base}force_vz"} <= labels:
+        force, torque = f"{match['base']}force_{match['tag']}", f"{match['base']}torque_"
+        torque += match["tag"]
+        if not {f"{force}vy", f"{force}vz"} <= labels:
             continue
-        has_point = {f"{base}force_p{a}" for a in "xyz"} <= labels
-        has_torque = {f"{base}torque_{a}" for a in "xyz"} <= labels
-        name = base.rstrip("_") or "plate"
+        has_point = {f"{force}p{a}" for a in "xyz"} <= labels
+        has_torque = {f"{torque}{a}" for a in "xyz"} <= labels
+        name = "_".join(part.strip("_") for part in match.groups() if part.strip("_"))
         plates.append(
             Plate(
-                name=name,
-                force_identifier=f"{base}force_v",
-                point_identifier=f"{base}force_p" if has_point else "",
-                torque_identifier=f"{base}torque_" if has_torque else "",
+                name=name or "plate",
+                force_identifier=f"{force}v",
+                point_identifier=f"{force}p" if has_point else "",
+                torque_identifier=torque if has_torque else "",
             )
         )
     return tuple(plates)
@@ -768,7 +775,11 @@ def assign_plates_to_feet(
     source = grf_source if grf_source is not None else (grf.name or None)
     plates = find_plates(grf)
     if not plates:
-        raise HistactError(source, "no force plate columns (<n>_ground_force_vx, ...) found")
+        raise HistactError(
+            source,
+            "no force plate columns found (<n>_ground_force_vx, ground_force_vx, "
+            "ground_force_r_vx, ...)",
+        )
     if foot_bodies is None:
         foot_bodies = tuple(name for name in model.body_names if name.startswith("calcn"))
     foot_bodies = tuple(foot_bodies)
