@@ -48,6 +48,8 @@ class EmgSettings:
     order: int = DEFAULT_ORDER
     remove_offset: bool = True
     channels: tuple[str, ...] = field(default_factory=tuple)
+    #: The side of channels without a side word (r, l, right, left); None: the map's own.
+    side: str | None = None
 
     def __post_init__(self) -> None:
         if not (np.isfinite(self.cutoff_hz) and self.cutoff_hz > 0):
@@ -75,10 +77,21 @@ def sampling_rate(table: TimeSeriesTable, source: PathLike | None = None) -> flo
 
 
 def emg_channels(
-    table: TimeSeriesTable, muscle_map: MuscleMap, source: PathLike | None = None
+    table: TimeSeriesTable,
+    muscle_map: MuscleMap,
+    source: PathLike | None = None,
+    *,
+    model_muscles=(),
+    side: str | None = None,
 ) -> tuple[str, ...]:
-    """The columns of ``table`` whose labels map to a model muscle through ``muscle_map``."""
-    channels = tuple(label for label in table.labels if muscle_map.muscle_for_channel(label))
+    """The columns of ``table`` whose labels map to a model muscle through ``muscle_map``
+    (:meth:`~histact.emg_bounds.MuscleMap.muscle_for_channel`: also labels that are names of
+    ``model_muscles``, and side-less labels on ``side``)."""
+    channels = tuple(
+        label
+        for label in table.labels
+        if muscle_map.muscle_for_channel(label, model_muscles=model_muscles, side=side)
+    )
     if not channels:
         raise HistactError(
             source,
@@ -184,17 +197,24 @@ def process_trials(
     muscle_map: MuscleMap,
     settings: EmgSettings = EmgSettings(),
     sources: Mapping[str, PathLike] | None = None,
+    *,
+    model_muscles=(),
 ) -> ProcessedEmg:
     """Steps 1–4 for one subject's trials ({trial name: analog table}), normalized together.
 
     The EMG channels are ``settings.channels`` or, when that is empty, those of the first trial
-    that map to a muscle; every trial must have all of them."""
+    that map to a muscle (names of ``model_muscles`` included; side-less ones on
+    ``settings.side``); every trial must have all of them."""
     if not analog:
         raise HistactError(None, "no analog trials given")
     sources = dict(sources or {})
     names = list(analog)
     channels = settings.channels or emg_channels(
-        analog[names[0]], muscle_map, sources.get(names[0])
+        analog[names[0]],
+        muscle_map,
+        sources.get(names[0]),
+        model_muscles=model_muscles,
+        side=settings.side,
     )
     envelopes = {
         name: envelope(analog[name], channels, settings, sources.get(name)) for name in names

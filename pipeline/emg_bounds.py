@@ -8,15 +8,27 @@ Which muscle an EMG channel belongs to comes from a muscle map (``configs/muscle
 ``[paper]`` maps the paper's names with a side suffix (``TibAnt_r``) to model muscles,
 ``[channel_aliases]`` lists the channel names of each paper muscle, and ``[sides]`` the side
 words and the model's side suffixes. A channel label is folded to lower case with spaces,
-``_``, ``-`` and ``.`` deleted, and matches an alias with a side word before or after it
-(``R_TA``, ``TA_R``, ``Right TA``, ``L.Soleus``, ``TibAnt_r``), as the map file describes.
+``_``, ``-`` and ``.`` deleted, and (:meth:`MuscleMap.muscle_for_channel`)
+
+1. is a model muscle when it is one's name (identity: ``soleus_r``, ``Soleus R``), among the
+   map's muscles and those of the model where the caller gives them;
+2. matches an alias with a side word before or after it (``R_TA``, ``TA_R``, ``Right TA``,
+   ``L.Soleus``, ``TibAnt_r``), as the map file describes;
+3. without a side word (``TA``, ``Soleus``), matches an alias on the side the map states
+   (top-level ``side = "right"``) or the caller passes (``side=``); without one it maps to
+   nothing.
+
+Sides are named ``r``/``l`` or ``right``/``left`` (any case): a ``[sides.<name>]`` table may
+omit ``words`` and ``model_suffix`` for those names (``["r", "right"]`` and ``_r``, ``["l",
+"left"]`` and ``_l``); :func:`resolve_sides` turns sides given by a user (``r``, ``right``,
+``L``) into the labels of the map's paper muscles (``r`` for ``TibAnt_r``).
 """
 
 from __future__ import annotations
 
 import os
 import sys
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -37,6 +49,14 @@ PathLike = str | os.PathLike[str]
 TIME_TOLERANCE = 1e-6
 
 
+#: Side names known without a [sides] entry: their words and model suffix.
+KNOWN_SIDES: dict[str, tuple[tuple[str, ...], str]] = {
+    "right": (("r", "right"), "_r"),
+    "left": (("l", "left"), "_l"),
+}
+_SIDE_NAMES = {"r": "right", "right": "right", "l": "left", "left": "left"}
+
+
 def fold(label: str) -> str:
     """Lower case, with spaces, ``_``, ``-`` and ``.`` deleted (the map's matching rule)."""
     return "".join(c for c in label.lower() if c not in " _-.")
@@ -51,23 +71,52 @@ class MuscleMap:
     aliases: dict[str, tuple[str, ...]]
     sides: dict[str, tuple[tuple[str, ...], str]]
     source: str = ""
+    side: str | None = None  # the side of channels without a side word (a key of ``sides``)
 
-    def muscle_for_channel(self, label: str) -> str | None:
-        """The model muscle a channel label belongs to, or None when it matches no alias.
+    def side_named(self, side: str) -> str:
+        """The key of ``sides`` a user's side means: the key itself, one of its words, its
+        model suffix, or r/l/right/left (any case). HistactError when none."""
+        wanted = fold(side)
+        for key, (words, suffix) in self.sides.items():
+            names = {fold(key), fold(suffix), *(fold(w) for w in words)}
+            if wanted in names or _SIDE_NAMES.get(fold(key)) == _SIDE_NAMES.get(wanted, "?"):
+                return key
+        known = ", ".join(f"{k} ({'/'.join(w)})" for k, (w, _) in self.sides.items())
+        raise HistactError(
+            self.source or None, f"side {side!r} is not a side of the muscle map: {known}"
+        )
 
-        Raises :class:`HistactError` when the label matches aliases of two muscles."""
+    def muscle_for_channel(
+        self, label: str, *, model_muscles=(), side: str | None = None
+    ) -> str | None:
+        """The model muscle a channel label belongs to, or None when it matches none (see the
+        module docstring: identity with the map's muscles and ``model_muscles``, an alias with
+        a side word, an alias alone on ``side`` or the map's own side).
+
+        Raises :class:`HistactError` when the label matches two muscles, or ``side`` is not a
+        side of the map."""
         folded = fold(label)
         found: set[tuple[str, str]] = set()
+        for muscle in (*self.muscles.values(), *model_muscles):
+            if folded == fold(muscle):
+                found.add((muscle, muscle))
+        side = side if side is not None else self.side
+        sideless_suffix = self.sides[self.side_named(side)][1] if side is not None else None
         for paper, aliases in self.aliases.items():
             for alias in aliases:
                 name = fold(alias)
-                for words, suffix in self.sides.values():
-                    for word in words:
-                        side = fold(word)
-                        if folded in (name + side, side + name):
-                            key = paper + suffix
-                            if key in self.muscles:
-                                found.add((key, self.muscles[key]))
+                matches = [
+                    suffix
+                    for words, suffix in self.sides.values()
+                    for word in words
+                    if folded in (name + fold(word), fold(word) + name)
+                ]
+                if folded == name and sideless_suffix is not None:
+                    matches.append(sideless_suffix)
+                for suffix in matches:
+                    key = paper + suffix
+                    if key in self.muscles:
+                        found.add((key, self.muscles[key]))
         muscles = {muscle for _, muscle in found}
         if len(muscles) > 1:
             raise HistactError(
@@ -99,10 +148,32 @@ def load_muscle_map(path: PathLike = DEFAULT_MUSCLE_MAP) -> MuscleMap:
         aliases[str(paper)] = (str(paper), *names)
     sides = {}
     for side, entry in data["sides"].items():
-        if not isinstance(entry, dict) or "words" not in entry or "model_suffix" not in entry:
-            raise HistactError(path, f"[sides.{side}] needs words and model_suffix")
-        sides[str(side)] = (tuple(str(w) for w in entry["words"]), str(entry["model_suffix"]))
-    return MuscleMap(muscles=muscles, aliases=aliases, sides=sides, source=os.fspath(path))
+        known = KNOWN_SIDES.get(_SIDE_NAMES.get(fold(str(side)), ""))
+        if not isinstance(entry, dict) or (
+            known is None and ("words" not in entry or "model_suffix" not in entry)
+        ):
+            raise HistactError(
+                path,
+                f"[sides.{side}] needs words and model_suffix (they may be left out only for "
+                "sides named r, l, right or left)",
+            )
+        words = entry.get("words", known[0] if known else ())
+        suffix = entry.get("model_suffix", known[1] if known else "")
+        sides[str(side)] = (tuple(str(w) for w in words), str(suffix))
+    muscle_map = MuscleMap(muscles=muscles, aliases=aliases, sides=sides, source=os.fspath(path))
+    side = data.get("side")
+    if side is not None:
+        if not isinstance(side, str):
+            raise HistactError(path, "side must be a side name (r, l, right, left)")
+        muscle_map = replace(muscle_map, side=muscle_map.side_named(side))
+    return muscle_map
+
+
+def resolve_sides(muscle_map: MuscleMap, sides) -> tuple[str, ...]:
+    """The labels of the map's paper muscles (``r`` in ``TibAnt_r``: the model suffix without
+    its leading ``_``) for sides a user names as the map's side keys, their words, their
+    suffixes, or r/l/right/left (``("right", "L")`` -> ``("r", "l")``)."""
+    return tuple(muscle_map.sides[muscle_map.side_named(s)][1].lstrip("_") for s in sides)
 
 
 @dataclass(frozen=True, eq=False)
@@ -130,6 +201,7 @@ def emg_activation_bounds(
     band: float = 0.10,
     emg_source: PathLike | None = None,
     model_name: str = "",
+    side: str | None = None,
 ) -> EmgBounds:
     """Bounds ``[max(0, e − band), min(1, e + band)]`` at ``time`` for every muscle that an
     EMG channel maps to, the EMG (normalized to [0, 1]) interpolated linearly in time.
@@ -137,6 +209,8 @@ def emg_activation_bounds(
     Errors (:class:`HistactError`): a muscle of the map that the model does not have (the map
     is for another model), no channel that maps to a muscle, two channels for one muscle, EMG
     that does not cover the trial's time span, non-finite EMG inside it, a negative band.
+    Channels named after model muscles map to them; ``side`` (default: the map's) is the side
+    of channels without a side word (:meth:`MuscleMap.muscle_for_channel`).
     """
     source = None if emg_source is None else os.fspath(emg_source)
     if not np.isfinite(band) or band < 0:
@@ -156,7 +230,7 @@ def emg_activation_bounds(
     channels: dict[str, str] = {}
     unmapped = []
     for label in emg.labels:
-        muscle = muscle_map.muscle_for_channel(label)
+        muscle = muscle_map.muscle_for_channel(label, model_muscles=model_muscles, side=side)
         if muscle is None:
             unmapped.append(label)
         elif muscle in channels:

@@ -926,6 +926,7 @@ def _process_trial(subject, trial, model_file, config: StudyConfig, out: Path, s
         )
 
     with stages("compare"):
+        from histact.emg_bounds import resolve_sides
         from histact.evaluation.compare import PAPER_PAIRS, movement_of
 
         movement = movement_of(trial)
@@ -936,7 +937,7 @@ def _process_trial(subject, trial, model_file, config: StudyConfig, out: Path, s
             muscle_map.muscles,
             {label: muscle_map.muscle_for_channel(label) for label in emg.labels},
             papers,
-            config.compare.sides,
+            resolve_sides(muscle_map, config.compare.sides),
             source=emg_path,
         )
         rows, series = compare_trial(

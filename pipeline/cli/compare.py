@@ -18,7 +18,7 @@ import csv
 import io
 from pathlib import Path
 
-from histact.emg_bounds import DEFAULT_MUSCLE_MAP, load_muscle_map
+from histact.emg_bounds import DEFAULT_MUSCLE_MAP, load_muscle_map, resolve_sides
 from histact.errors import HistactError
 from histact.evaluation.compare import PAPER_PAIRS, SIDES, compare_trial, muscle_pairs
 from histact.io.atomic import atomic_write
@@ -54,7 +54,13 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     group = parser.add_mutually_exclusive_group(required=True)
     group.add_argument("--movement", choices=sorted(PAPER_PAIRS), help="the paper's muscles")
     group.add_argument("--muscles", nargs="+", metavar="NAME", help="paper muscle names")
-    parser.add_argument("--sides", nargs="+", default=list(SIDES), metavar="SIDE")
+    parser.add_argument(
+        "--sides",
+        nargs="+",
+        default=list(SIDES),
+        metavar="SIDE",
+        help="sides to compare: r, l, right, left or the muscle map's side names (default: r l)",
+    )
     parser.add_argument("--muscle-map", type=Path, default=DEFAULT_MUSCLE_MAP, metavar="MAP.toml")
     parser.add_argument("--subject", default="", help="subject id for the rows")
     parser.add_argument("--trial", default="", help="trial name for the rows")
@@ -78,7 +84,7 @@ def run(args: argparse.Namespace) -> int:
         muscle_map.muscles,
         {label: muscle_map.muscle_for_channel(label) for label in emg.labels},
         papers,
-        args.sides,
+        resolve_sides(muscle_map, args.sides),
         source=args.emg,
     )
     missing = [p.muscle for p in pairs if p.muscle not in modified.labels]
