@@ -27,20 +27,15 @@ omit ``words`` and ``model_suffix`` for those names (``["r", "right"]`` and ``_r
 from __future__ import annotations
 
 import os
-import sys
 from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
 
 from histact.errors import HistactError
+from histact.io.toml_file import read_toml
 from histact.resources import DEFAULT_MUSCLE_MAP
 from histact.tables import TimeSeriesTable
-
-if sys.version_info >= (3, 11):
-    import tomllib
-else:  # pragma: no cover - Python 3.10
-    import tomli as tomllib
 
 PathLike = str | os.PathLike[str]
 
@@ -129,12 +124,7 @@ class MuscleMap:
 def load_muscle_map(path: PathLike = DEFAULT_MUSCLE_MAP) -> MuscleMap:
     """Read a muscle map .toml (layout: ``configs/muscle_map.toml``)."""
     path = Path(path)
-    if not path.is_file():
-        raise HistactError(path, "no such file (a muscle map .toml)")
-    try:
-        data = tomllib.loads(path.read_text(encoding="utf-8"))
-    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as error:
-        raise HistactError(path, f"is not valid TOML ({error})") from None
+    data = read_toml(path, "a muscle map .toml")
     for table in ("paper", "channel_aliases", "sides"):
         if not isinstance(data.get(table), dict) or not data[table]:
             raise HistactError(path, f"has no [{table}] table")

@@ -9,7 +9,9 @@ Writes, in DIR:
 - ``grf.xml``: OpenSim ExternalLoads reading grf.mot, one ExternalForce ``plate<n>`` per plate,
   force and point expressed in ground. Which body each plate pushes on changes from step to
   step, so ``applied_to_body`` is the placeholder :data:`PLACEHOLDER_BODY` (OpenSim refuses it
-  until it is replaced); a later inverse-dynamics option assigns bodies from foot markers;
+  until it is replaced; ``histact id --loads grf.xml`` assigns each such plate, frame by frame,
+  to the nearest foot, as ``--loads auto`` does), and one ExternalForce per measured load
+  (:mod:`histact.measured_loads`, ``--measured-loads SPEC.toml``) on its own body;
 - ``analog.sto``: every analog channel, raw, in the C3D's units, at the analog rate;
 - ``trial.json``: rates, units, labels, plates, the subject's body mass and height where the
   C3D states them (Vicon's PROCESSING:Bodymass and Height; :func:`imported_subject_data` reads
@@ -26,6 +28,7 @@ from __future__ import annotations
 import hashlib
 import json
 import os
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -36,13 +39,17 @@ from histact import __version__
 from histact.errors import HistactError
 from histact.io.atomic import atomic_write, staged_directory
 from histact.io.c3d import C3DTrial, SubjectData, plate_wrench_table
-from histact.io.external_loads import ExternalForce, ExternalLoads, write_external_loads
+from histact.io.external_loads import (
+    PLACEHOLDER_BODY,
+    ExternalForce,
+    ExternalLoads,
+    write_external_loads,
+)
 from histact.io.sto import write_sto
 from histact.io.trc import write_trc
+from histact.measured_loads import MeasuredLoad, measured_load_data
 from histact.tables import MarkerTable, TimeSeriesTable
 
-#: ``applied_to_body`` written until bodies are assigned (OpenSim fails loudly on it).
-PLACEHOLDER_BODY = "PLACEHOLDER_BODY_assign_before_use"
 MARKERS_FILE = "markers.trc"
 GRF_FILE = "grf.mot"
 LOADS_FILE = "grf.xml"
@@ -63,8 +70,11 @@ class ImportedTrial:
     record: dict[str, Any]
 
 
-def import_trial(trial: C3DTrial) -> ImportedTrial:
-    """Turn a read C3D trial into the OpenSim tables and the trial record (no file I/O)."""
+def import_trial(trial: C3DTrial, *, measured_loads: Sequence[MeasuredLoad] = ()) -> ImportedTrial:
+    """Turn a read C3D trial into the OpenSim tables and the trial record (no file I/O).
+
+    ``measured_loads`` (:mod:`histact.measured_loads`): non-plate loads from analog channels,
+    written as columns of grf.mot and ExternalForces of grf.xml on their own bodies."""
     markers = MarkerTable(
         time=trial.markers.time,
         frame_numbers=trial.markers.frame_numbers,
@@ -80,7 +90,15 @@ def import_trial(trial: C3DTrial) -> ImportedTrial:
         },
     )
     grf = plate_wrench_table(trial)
-    grf = TimeSeriesTable(time=grf.time, labels=grf.labels, data=grf.data, name="grf")
+    extra_labels, extra_data = measured_load_data(
+        measured_loads, trial.analog.labels, trial.analog.data, trial.rotation, trial.source
+    )
+    grf = TimeSeriesTable(
+        time=grf.time,
+        labels=grf.labels + extra_labels,
+        data=np.hstack([grf.data, extra_data]),
+        name="grf",
+    )
     loads = ExternalLoads(
         name="grf",
         datafile=GRF_FILE,
@@ -93,7 +111,8 @@ def import_trial(trial: C3DTrial) -> ImportedTrial:
                 torque_identifier=f"{plate.number}_ground_torque_",
             )
             for plate in trial.plates
-        ),
+        )
+        + tuple(load.external_force() for load in measured_loads),
     )
     analog_labels = _unique(trial.analog.labels)
     analog = TimeSeriesTable(
@@ -108,6 +127,7 @@ def import_trial(trial: C3DTrial) -> ImportedTrial:
         },
     )
     record = _record(trial, markers, grf, analog)
+    record["measured_loads"] = [load.record() for load in measured_loads]
     return ImportedTrial(trial, markers, grf, loads, analog, record)
 
 

@@ -79,7 +79,7 @@ from scipy.interpolate import CubicSpline
 from histact.algorithms.motion import CoordinateMotion, smooth_coordinates
 from histact.errors import HistactError
 from histact.io.c3d import UNLOADED_BELOW_NEWTONS
-from histact.io.external_loads import ExternalForce, ExternalLoads
+from histact.io.external_loads import PLACEHOLDER_BODY, ExternalForce, ExternalLoads
 from histact.model.kinematics import (
     _axis_rotation,
     _compile,
@@ -749,6 +749,8 @@ def assign_plates_to_feet(
     threshold_n: float = UNLOADED_BELOW_NEWTONS,
     datafile: str = "",
     grf_source=None,
+    plates: tuple[Plate, ...] | None = None,
+    keep: tuple[ExternalForce, ...] = (),
 ) -> PlateAssignment:
     """ExternalLoads built from a ground-reaction table itself (``--loads auto``).
 
@@ -768,12 +770,15 @@ def assign_plates_to_feet(
 
     The result's table has, per plate and foot, the columns ``<plate>_on_<foot>_force_v*``,
     ``_force_p*``, ``_torque_*``, and its ExternalLoads one ExternalForce per pair, expressed
-    in ground: written out, they reproduce the assignment in OpenSim.
+    in ground: written out, they reproduce the assignment in OpenSim. ``plates``: the plates
+    to assign (default: every plate :func:`find_plates` sees in ``grf``); ``keep``:
+    ExternalForces on their own bodies (measured loads) applied as they are, their columns
+    copied from ``grf`` into the table.
     """
     q = complete_coordinates(model, q)
     time = np.asarray(time, dtype=float).reshape(-1)
     source = grf_source if grf_source is not None else (grf.name or None)
-    plates = find_plates(grf)
+    plates = find_plates(grf) if plates is None else tuple(plates)
     if not plates:
         raise HistactError(
             source,
@@ -881,6 +886,17 @@ def assign_plates_to_feet(
                     torque_identifier=f"{prefix}torque_",
                 )
             )
+    for force in keep:
+        for identifier, what in (
+            (force.force_identifier, "force"),
+            (force.point_identifier, "point"),
+            (force.torque_identifier, "torque"),
+        ):
+            if identifier:
+                indices = _columns(grf, force, identifier, what, source)
+                labels += [grf.labels[i] for i in indices]
+                columns.append(grf.data[:, indices])
+        forces.append(force)
     table = TimeSeriesTable(
         time=np.asarray(grf.time, dtype=float).copy(),
         labels=tuple(labels),
@@ -917,6 +933,38 @@ def _horizontal_distance(cop, points, segment_ends: int, up) -> np.ndarray:
     for j in range(segment_ends, points.shape[1]):
         best = np.minimum(best, np.linalg.norm(cop - points[:, j], axis=1))
     return best
+
+
+def _assign_placeholders(model, q, time, grf, loads: ExternalLoads, grf_source):
+    """``loads`` as ``histact import`` writes them: its plates (on :data:`PLACEHOLDER_BODY`)
+    assigned to the feet (:func:`assign_plates_to_feet`), its other forces (measured loads on
+    their bodies) kept."""
+    plates, keep = [], []
+    for force in loads.forces:
+        if not force.applies_force:
+            continue
+        if force.applied_to_body != PLACEHOLDER_BODY:
+            keep.append(force)
+            continue
+        if "ground" not in (force.force_expressed_in_body, force.point_expressed_in_body) or (
+            force.force_expressed_in_body != force.point_expressed_in_body
+        ):
+            raise HistactError(
+                None,
+                f"ExternalForce {force.name!r} on {PLACEHOLDER_BODY}: a plate to assign must "
+                "have its force and point expressed in ground",
+            )
+        plates.append(
+            Plate(
+                name=force.name,
+                force_identifier=force.force_identifier,
+                point_identifier=force.point_identifier,
+                torque_identifier=force.torque_identifier,
+            )
+        )
+    return assign_plates_to_feet(
+        model, q, time, grf, grf_source=grf_source, plates=tuple(plates), keep=tuple(keep)
+    )
 
 
 # ---------------------------------------------------------------------------------------------
@@ -1090,6 +1138,9 @@ def generalized_forces_for_trial(
                 raise ValueError(f"loads must be an ExternalLoads, 'auto' or None, not {loads!r}")
             assignment = assign_plates_to_feet(model, q_samples, time, grf, grf_source=grf_source)
             used_loads, load_table = assignment.loads, assignment.table
+        elif any(force.applied_to_body == PLACEHOLDER_BODY for force in loads.forces):
+            assignment = _assign_placeholders(model, q_samples, time, grf, loads, grf_source)
+            used_loads, load_table = assignment.loads, assignment.table
         else:
             used_loads, load_table = loads, grf
         wrenches = external_body_wrenches(
@@ -1101,6 +1152,10 @@ def generalized_forces_for_trial(
             loads_source=loads_source,
             grf_source=grf_source,
         )
+    if assignment is not None:
+        loads_parameter = "auto" if isinstance(loads, str) else "file, plates assigned to feet"
+    else:
+        loads_parameter = "file" if used_loads else "none"
     tau, transmitted = _newton_euler(model, motion.q, motion.qdot, motion.qddot, wrenches, None)
     roots = _floating_roots(model)
     labels = force_labels(model)
@@ -1108,7 +1163,7 @@ def generalized_forces_for_trial(
     parameters = {
         "lowpass_hz": lowpass_hz,
         "time_range": None if time_range is None else [float(v) for v in time_range],
-        "loads": "auto" if assignment is not None else ("file" if used_loads else "none"),
+        "loads": loads_parameter,
         "gravity": [float(v) for v in model.gravity],
         "coordinates_motion": motion.parameters(),
         "load_interpolation": "natural cubic interpolating spline (OpenSim ExternalForce)",

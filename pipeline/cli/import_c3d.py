@@ -9,6 +9,7 @@ from pathlib import Path
 from histact.frames import DEFAULT_ROTATION, ROTATIONS
 from histact.importer import PLACEHOLDER_BODY, import_trial, write_imported_trial
 from histact.io.c3d import UNLOADED_BELOW_NEWTONS, read_c3d
+from histact.measured_loads import read_measured_loads
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -26,8 +27,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         ),
         epilog=(
             f"grf.xml names the body each plate acts on as {PLACEHOLDER_BODY!r}: replace it "
-            "(e.g. calcn_r / calcn_l) before running OpenSim inverse dynamics; automatic "
-            "assignment from the feet arrives with the inverse-dynamics stage (--loads auto). "
+            "(e.g. calcn_r / calcn_l) before running OpenSim inverse dynamics; histact id and "
+            "so assign such plates to the feet (--loads auto, or --loads DIR/grf.xml, which "
+            "also applies the measured loads). "
             "While a plate is unloaded (upward vertical force at or below --unloaded-below), "
             "its centre of pressure and free moment are written as 0. A missing, truncated or "
             "non-C3D file writes nothing and exits with code 2."
@@ -59,6 +61,15 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         help="vertical force (N) at or below which a plate counts as unloaded "
         "(default %(default)s)",
     )
+    parser.add_argument(
+        "--measured-loads",
+        type=Path,
+        metavar="SPEC.toml",
+        help="non-plate loads from analog channels (a strap's load cell, a hand-held weight): "
+        "[[load]] entries with name, channels, scale, offset, direction, frame (body|lab), "
+        "body and point; written as <name>_load_v*/_load_p* columns of grf.mot and "
+        "ExternalForces of grf.xml (see histact.measured_loads)",
+    )
     parser.set_defaults(handler=run)
 
 
@@ -69,7 +80,8 @@ def run(args: argparse.Namespace) -> int:
         rotation=args.rotation,
         unloaded_below_newtons=args.unloaded_below,
     )
-    imported = import_trial(trial)
+    measured = () if args.measured_loads is None else read_measured_loads(args.measured_loads)
+    imported = import_trial(trial, measured_loads=measured)
     written = write_imported_trial(args.out, imported)
     for note in trial.warnings:
         print(f"warning: {args.trial}: {note}", file=sys.stderr)

@@ -56,6 +56,11 @@ _DEFAULTS = {
 _REQUIRED = ("applied_to_body", "force_identifier")
 
 
+#: ``applied_to_body`` that ``histact import`` writes for a plate until a body is assigned
+#: (OpenSim fails loudly on it; histact's inverse dynamics assigns such plates to the feet).
+PLACEHOLDER_BODY = "PLACEHOLDER_BODY_assign_before_use"
+
+
 @dataclass(frozen=True)
 class ExternalForce:
     """One OpenSim ``ExternalForce``: a force (and point, torque) from data-file columns."""
