@@ -448,7 +448,10 @@ def _check_body(model: Model, body: str, force: ExternalForce, role: str, source
         return model.body_index(body)
     hint = ""
     if body.startswith("PLACEHOLDER"):
-        hint = " (the import leaves the body to assign: edit the .xml or use --loads auto)"
+        hint = (
+            " (the import leaves the body to assign: edit the .xml, or let histact id/so "
+            "assign it: --loads auto, or --loads with this .xml)"
+        )
     raise HistactError(
         source,
         f"ExternalForce {force.name!r}: {role} {body!r} is not a body of model {model.name!r}"
