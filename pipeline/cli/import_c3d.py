@@ -19,25 +19,36 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "import",
         help="turn a C3D trial into OpenSim files (markers.trc, grf.mot, grf.xml, analog.sto)",
         description=(
-            "Read a C3D file (markers, force plates, analog channels) with ezc3d, as OpenSim "
-            "4's C3DFileAdapter does, and write DIR/markers.trc (metres), DIR/grf.mot (per "
-            "plate n: n_ground_force_v*, the force in N; n_ground_force_p*, the centre of "
-            "pressure in m; n_ground_torque_*, the free moment in N·m; at the analog rate), "
-            "DIR/grf.xml (OpenSim ExternalLoads for grf.mot), DIR/analog.sto (every analog "
-            "channel, raw, in the C3D's units) and DIR/trial.json (rates, units, labels, "
-            "plates, rotation, parameters, source file, histact version)."
+            "Read a C3D file (markers, force plates of types 1-4 in any unit the file declares, "
+            "analog channels) with ezc3d, as OpenSim 4's C3DFileAdapter does, and write "
+            "DIR/markers.trc (metres), DIR/grf.mot (per plate n: n_ground_force_v*, the force "
+            "in N; n_ground_force_p*, the centre of pressure in m; n_ground_torque_*, the free "
+            "moment in N·m; at the analog rate), DIR/grf.xml (OpenSim ExternalLoads for "
+            "grf.mot), DIR/analog.sto (every analog channel, raw, in the C3D's units) and "
+            "DIR/trial.json (rates, units, labels, plates, rotation, subject mass and height "
+            "when the C3D states them, parameters, source file, histact version)."
         ),
         epilog=(
-            "Which foot each plate pushes on changes during a trial: 'histact id --loads auto' "
-            "(and 'histact so', 'histact study') assign each plate to the foot nearest its "
-            "centre of pressure, frame by frame, and write the ExternalLoads they used. While "
-            "a plate is unloaded (upward vertical force at or below --unloaded-below), its "
-            "centre of pressure and free moment are written as 0. A missing, truncated or "
-            "non-C3D file writes nothing and exits with code 2."
+            "Which foot each plate pushes on changes during a trial: 'histact id' and 'histact "
+            "so' (and 'histact study') assign each plate to the foot nearest its centre of "
+            "pressure, frame by frame (--loads auto, or --loads DIR/grf.xml, which also applies "
+            "the measured loads), and write the ExternalLoads they used. While a plate is "
+            "unloaded (upward vertical force at or below --unloaded-below), its centre of "
+            "pressure and free moment are written as 0. A missing, truncated or non-C3D file "
+            "writes nothing and exits with code 2."
         ),
     )
     parser.add_argument("trial", type=Path, metavar="TRIAL.c3d", help="the C3D file to import")
     out_directory(parser, "directory for the output files")
+    parser.add_argument(
+        "--measured-loads",
+        type=Path,
+        metavar="SPEC.toml",
+        help="non-plate loads from analog channels (a strap's load cell, a hand-held weight): "
+        "[[load]] entries with name, channels, scale, offset, direction, frame (body|lab), "
+        "body and point; written as <name>_load_v*/_load_p* columns of grf.mot and "
+        "ExternalForces of grf.xml (see histact.measured_loads; default: none)",
+    )
     add_arguments(parser, ImportSettings)
     parser.set_defaults(handler=run)
 
@@ -45,7 +56,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 def run(args: argparse.Namespace) -> int:
     from histact.stages import import_trial
 
-    result = import_trial.run(args.trial, from_arguments(args, ImportSettings))
+    settings = from_arguments(args, ImportSettings)
+    result = import_trial.run(args.trial, settings, measured_loads=args.measured_loads)
     written = result.write(args.out)
     trial = result.imported.trial
     for note in result.warnings:

@@ -33,7 +33,11 @@ class CompareSettings(Settings):
         "TibAnt, RecFem); a movement without an entry compares every muscle of the map",
         option="",
     )
-    sides: tuple[str, ...] = setting(("r", "l"), "the sides compared", metavar="SIDE")
+    sides: tuple[str, ...] = setting(
+        ("r", "l"),
+        "the sides compared: r, l, right, left or the muscle map's side names",
+        metavar="SIDE",
+    )
 
 
 @dataclass(frozen=True)
@@ -108,7 +112,7 @@ def _activations(value, file_name: str, source_name: str):
 
 def run(inputs: CompareInputs, settings: CompareSettings = CompareSettings()) -> CompareResult:
     """RMSE of EMG − A and EMG − A_mod for the trial's compared muscles."""
-    from histact.emg_bounds import load_muscle_map
+    from histact.emg_bounds import load_muscle_map, resolve_sides
     from histact.errors import HistactError
     from histact.evaluation.compare import compare_trial, movement_of, muscle_pairs
     from histact.io.sto import read_sto
@@ -133,7 +137,7 @@ def run(inputs: CompareInputs, settings: CompareSettings = CompareSettings()) ->
         muscle_map.muscles,
         {label: muscle_map.muscle_for_channel(label) for label in emg.labels},
         papers,
-        settings.sides,
+        resolve_sides(muscle_map, settings.sides),
         source=emg_path,
     )
     missing = [p.muscle for p in pairs if p.muscle not in mod_muscles]

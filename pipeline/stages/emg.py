@@ -38,6 +38,12 @@ class EmgSettings(Settings):
         "EMG channel labels (none given: the channels the muscle map recognises)",
         metavar="LABEL",
     )
+    side: str | None = setting(
+        None,
+        "the side of EMG channels whose labels name no side",
+        choices=("r", "l", "right", "left"),
+        none="the muscle map's side, if it states one",
+    )
 
 
 @dataclass(frozen=True)

@@ -81,10 +81,15 @@ class ImportResult:
         return write_imported_trial(directory, self.imported)
 
 
-def run(c3d: PathLike, settings: ImportSettings = ImportSettings()) -> ImportResult:
-    """Read ``c3d`` and build the OpenSim tables and the record (nothing written)."""
+def run(
+    c3d: PathLike, settings: ImportSettings = ImportSettings(), measured_loads: Any = None
+) -> ImportResult:
+    """Read ``c3d`` and build the OpenSim tables and the record (nothing written).
+    ``measured_loads``: non-plate loads from analog channels, a spec .toml path or
+    :class:`~histact.measured_loads.MeasuredLoad` s (:mod:`histact.measured_loads`)."""
     from histact.importer import import_trial
     from histact.io.c3d import read_c3d
+    from histact.measured_loads import read_measured_loads
 
     trial = read_c3d(
         c3d,
@@ -92,7 +97,9 @@ def run(c3d: PathLike, settings: ImportSettings = ImportSettings()) -> ImportRes
         rotation=settings.rotation,
         unloaded_below_newtons=settings.unloaded_below_n,
     )
-    imported = import_trial(trial)
+    if isinstance(measured_loads, str | os.PathLike):
+        measured_loads = read_measured_loads(measured_loads)
+    imported = import_trial(trial, measured_loads=tuple(measured_loads or ()))
     imported.record["settings"] = settings.to_dict()
     return ImportResult(imported, settings)
 
