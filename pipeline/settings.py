@@ -175,9 +175,10 @@ class Settings:
                 f"(known: {', '.join(sorted(known))})",
             )
         values = {}
+        fields = {f.name: f for f in dataclasses.fields(cls)}
         for key, value in table.items():
-            kind = kinds(cls)[key]
-            if kind.optional and kind.base is not str and value == NONE_WORD:
+            choices = spec_of(fields[key]).choices
+            if kinds(cls)[key].optional and value == NONE_WORD and NONE_WORD not in choices:
                 value = None
             values[key] = value
         try:
