@@ -17,6 +17,7 @@ from histact.model.model import (
     MUSCLE_PARAMETER_TYPES,
     DeGrooteFregly2016Parameters,
     Millard2012Parameters,
+    Schutte1993Parameters,
     Thelen2003Parameters,
 )
 from histact.model.osim import to_xml_string
@@ -53,13 +54,14 @@ def append(parent: ET.Element, xml: str) -> None:
 # ---------------------------------------------------------------------------------------- errors
 
 
-def test_a_file_older_than_opensim_4_asks_to_be_resaved(tmp_path):
+def test_a_file_older_than_opensim_3_asks_to_be_resaved(tmp_path):
+    """OpenSim 3.x documents (30000 and later) are upgraded on load; older ones are not."""
     path = tmp_path / "old.osim"
-    path.write_text('<OpenSimDocument Version="30000"><Model name="m"/></OpenSimDocument>')
+    path.write_text('<OpenSimDocument Version="20302"><Model name="m"/></OpenSimDocument>')
     with pytest.raises(HistactError) as caught:
         load_model(path)
     assert caught.value.source == str(path)
-    assert "30000" in caught.value.message and "OpenSim 4" in caught.value.message
+    assert "20302" in caught.value.message and "OpenSim 3" in caught.value.message
     assert "save it again" in caught.value.message
 
 
@@ -89,10 +91,11 @@ def test_an_unsupported_joint_is_named(arm26_text, tmp_path):
         load_model(edited(arm26_text, tmp_path, edit))
 
 
-def _add_weld_constraint(model):
+def _add_constant_distance_constraint(model):
     append(
         model.find("ConstraintSet/objects"),
-        '<WeldConstraint name="w"><isEnforced>true</isEnforced></WeldConstraint>',
+        '<ConstantDistanceConstraint name="w"><isEnforced>true</isEnforced>'
+        "</ConstantDistanceConstraint>",
     )
 
 
@@ -128,7 +131,10 @@ def _prescribe(model):
 @pytest.mark.parametrize(
     ("edit", "expected"),
     [
-        (_add_weld_constraint, "unsupported constraint <WeldConstraint> (w)"),
+        (
+            _add_constant_distance_constraint,
+            "unsupported constraint <ConstantDistanceConstraint> (w)",
+        ),
         (_add_point_actuator, "unsupported force <PointActuator> (push)"),
         (_use_gcv_spline, "unsupported function <GCVSpline>"),
         (_lose_a_frame, "marker r_acromion: frame '/bodyset/nowhere' not found"),
@@ -241,6 +247,8 @@ def test_left_out_properties_take_opensims_defaults(tmp_path):
     )
     model = load_model(path)
     for muscle in model.muscles:
+        if not hasattr(osim, muscle.kind):  # Schutte1993Muscle_Deprecated: not in Python
+            continue
         default = getattr(osim, muscle.kind)()
         for field in ("max_isometric_force", "optimal_fiber_length", "tendon_slack_length",
                       "pennation_angle_at_optimal", "max_contraction_velocity", "min_control",
@@ -248,7 +256,12 @@ def test_left_out_properties_take_opensims_defaults(tmp_path):
             assert getattr(muscle, field) == _opensim_value(default, field), (muscle.kind, field)
         _assert_parameters_equal(muscle.parameters, default)
     kinds = {type(m.parameters) for m in model.muscles}
-    assert kinds == {Thelen2003Parameters, Millard2012Parameters, DeGrooteFregly2016Parameters}
+    assert kinds == {
+        Thelen2003Parameters,
+        Millard2012Parameters,
+        DeGrooteFregly2016Parameters,
+        Schutte1993Parameters,
+    }
 
 
 def test_the_model_is_immutable(reference_dir):

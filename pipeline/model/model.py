@@ -218,6 +218,31 @@ class CoordinateCoupler:
 
 
 @dataclass(frozen=True, eq=False)
+class LoopConstraint:
+    """A constraint that closes a kinematic loop: OpenSim ``PointConstraint`` (``kind``; a
+    point of ``frame1`` held on a point of ``frame2``, Simbody ``Constraint::Ball``) or
+    ``WeldConstraint`` (``frame1`` held on ``frame2``, Simbody ``Constraint::Weld``).
+
+    ``location1``/``location2`` are the points in their frames as written (the frame origins
+    for a weld); ``body1``/``body2`` the bodies the frames are fixed to, ``point1``/``point2``
+    those points in body coordinates. The loaded pose is not assembled: kinematics uses the
+    coordinate values it is given, and :mod:`histact.model.paths` uses the constraint, as
+    OpenSim's ``MomentArmSolver`` does, to couple the coordinate speeds of a moment arm.
+    """
+
+    name: str
+    kind: str
+    frame1: str
+    frame2: str
+    location1: np.ndarray
+    location2: np.ndarray
+    body1: int
+    body2: int
+    point1: np.ndarray
+    point2: np.ndarray
+
+
+@dataclass(frozen=True, eq=False)
 class Marker:
     """A model marker: ``location`` in ``frame``; see the module docstring for the frame
     fields. ``location_in_body`` is the same point in body coordinates."""
@@ -409,12 +434,36 @@ class DeGrooteFregly2016Parameters:
     activation_dynamics_smoothing: float = 0.1
 
 
-MuscleParameters = Thelen2003Parameters | Millard2012Parameters | DeGrooteFregly2016Parameters
+@dataclass(frozen=True)
+class Schutte1993Parameters:
+    """The properties of an OpenSim ``Schutte1993Muscle_Deprecated`` (an
+    ``ActivationFiberLengthMuscle_Deprecated``) beyond the common ones: its activation and
+    damping constants and its four curves as written (``None``: left out of the file, OpenSim's
+    built-in default curve). Kept so that the model reads and writes back; histact computes the
+    paths of such muscles but not their forces (see :mod:`histact.algorithms.muscle_force`)."""
+
+    time_scale: float = 0.1
+    activation1: float = 7.6671
+    activation2: float = 1.459854
+    damping: float = 0.1
+    tendon_force_length_curve: Function | None = None
+    active_force_length_curve: Function | None = None
+    passive_force_length_curve: Function | None = None
+    force_velocity_curve: Function | None = None
+
+
+MuscleParameters = (
+    Thelen2003Parameters
+    | Millard2012Parameters
+    | DeGrooteFregly2016Parameters
+    | Schutte1993Parameters
+)
 
 MUSCLE_PARAMETER_TYPES: dict[str, type] = {
     "Thelen2003Muscle": Thelen2003Parameters,
     "Millard2012EquilibriumMuscle": Millard2012Parameters,
     "DeGrooteFregly2016Muscle": DeGrooteFregly2016Parameters,
+    "Schutte1993Muscle_Deprecated": Schutte1993Parameters,
 }
 
 
@@ -481,6 +530,7 @@ class Model:
     joints: tuple[Joint, ...]
     coordinates: tuple[Coordinate, ...]
     couplers: tuple[CoordinateCoupler, ...] = ()
+    constraints: tuple[LoopConstraint, ...] = ()
     markers: tuple[Marker, ...] = ()
     muscles: tuple[Muscle, ...] = ()
     actuators: tuple[CoordinateActuator, ...] = ()

@@ -44,7 +44,9 @@ import numpy as np
 
 from histact.errors import HistactError
 from histact.io.atomic import atomic_write
+from histact.io.opensim_xml import REQUIRED, Document, apply_defaults, parse_file, parse_string
 from histact.model import functions as fn
+from histact.model import upgrade
 from histact.model.model import (
     COUPLED,
     IDENTITY3,
@@ -62,6 +64,7 @@ from histact.model.model import (
     ForceVelocityCurve,
     GeometryPath,
     Joint,
+    LoopConstraint,
     Marker,
     Mesh,
     Model,
@@ -76,7 +79,7 @@ from histact.model.model import (
     _frozen_array,
 )
 
-MINIMUM_VERSION = 40000
+MINIMUM_VERSION = upgrade.OPENSIM3_VERSION
 WRITTEN_VERSION = 40600
 
 SUPPORTED_JOINTS = (
@@ -111,13 +114,19 @@ FIXED_JOINT_MOTION = {
 
 
 class _Reader:
-    """Parsing context: the file (for error messages) and what was left out."""
+    """Parsing context: the document (typed reads, error messages naming the file and the
+    element path) and what was left out."""
 
-    def __init__(self, path: str):
-        self.path = path
+    def __init__(self, document: Document | str):
+        if isinstance(document, str):
+            document = Document(ET.Element("OpenSimDocument"), document)
+        self.document = document
+        self.path = document.source
         self.ignored: list[str] = []
 
-    def error(self, message: str) -> HistactError:
+    def error(self, message: str, element: ET.Element | None = None) -> HistactError:
+        if element is not None:
+            return self.document.error(element, message)
         return HistactError(self.path, message)
 
     def ignore(self, note: str, warn: bool = False) -> None:
@@ -127,45 +136,19 @@ class _Reader:
                 warnings.warn(f"{self.path}: {note}", stacklevel=3)
 
     def text(self, element: ET.Element, tag: str, default: str | None = None) -> str:
-        child = element.find(tag)
-        if child is None:
-            if default is None:
-                raise self.error(f"{_describe(element)} has no <{tag}>")
-            return default
-        return (child.text or "").strip()
+        return self.document.text(element, tag, REQUIRED if default is None else default)
 
     def floats(self, element: ET.Element, tag: str, count: int | None = None, default=None):
-        child = element.find(tag)
-        if child is None or not (child.text or "").strip():
-            if default is None:
-                raise self.error(f"{_describe(element)} has no <{tag}>")
-            return np.array(default, dtype=float)
-        try:
-            values = np.array([float(v) for v in child.text.replace(",", " ").split()])
-        except ValueError as exc:
-            raise self.error(f"<{tag}> of {_describe(element)} is not numeric: {exc}") from None
-        if count is not None and values.size != count:
-            raise self.error(
-                f"<{tag}> of {_describe(element)} has {values.size} numbers, expected {count}"
-            )
-        return values
+        values = self.document.doubles(
+            element, tag, count, REQUIRED if default is None else default
+        )
+        return np.array(values, dtype=float)
 
     def number(self, element: ET.Element, tag: str, default: float | None = None) -> float:
-        child = element.find(tag)
-        if child is None or not (child.text or "").strip():
-            if default is None:
-                raise self.error(f"{_describe(element)} has no <{tag}>")
-            return float(default)
-        return float(self.floats(element, tag, 1)[0])
+        return self.document.double(element, tag, REQUIRED if default is None else default)
 
     def flag(self, element: ET.Element, tag: str, default: bool) -> bool:
-        child = element.find(tag)
-        if child is None or not (child.text or "").strip():
-            return default
-        value = child.text.strip().lower()
-        if value not in ("true", "false", "1", "0"):
-            raise self.error(f"<{tag}> of {_describe(element)} is not true/false: {value!r}")
-        return value in ("true", "1")
+        return self.document.boolean(element, tag, default)
 
 
 def _describe(element: ET.Element) -> str:
@@ -173,11 +156,7 @@ def _describe(element: ET.Element) -> str:
     return f"<{element.tag} name={name!r}>" if name is not None else f"<{element.tag}>"
 
 
-def _objects(set_element: ET.Element | None) -> list[ET.Element]:
-    if set_element is None:
-        return []
-    objects = set_element.find("objects")
-    return [] if objects is None else list(objects)
+_objects = Document.objects
 
 
 def rotation_body_xyz(angles) -> np.ndarray:
@@ -345,6 +324,17 @@ def _offset_frame_def(reader: _Reader, element: ET.Element, owner: str) -> _Fram
     )
 
 
+def _owned_frames(reader: _Reader, element: ET.Element, owner: str) -> list[_FrameDef]:
+    """The PhysicalOffsetFrames in the ``<frames>`` of a joint or constraint."""
+    holder = element.find("frames")
+    found = []
+    for frame in [] if holder is None else list(holder):
+        if frame.tag != "PhysicalOffsetFrame":
+            raise reader.error(f"unsupported frame <{frame.tag}> in {owner}", frame)
+        found.append(_offset_frame_def(reader, frame, owner))
+    return found
+
+
 def _check_children(reader: _Reader, element: ET.Element, known: set[str], what: str) -> None:
     """Raise for any child element that is neither known nor purely visual."""
     for child in element:
@@ -370,32 +360,23 @@ def _component_frames(reader: _Reader, element: ET.Element, owner: str) -> list[
 
 
 def load_model(path: str | os.PathLike[str]) -> Model:
-    """Read an OpenSim 4.x ``.osim`` file (``OpenSimDocument Version >= 40000``).
+    """Read an OpenSim ``.osim`` file: OpenSim 4.x (``Version >= 40000``), or 3.x
+    (``Version >= 30000``), which is upgraded as OpenSim 4.6 upgrades it on load
+    (:mod:`histact.model.upgrade`).
 
     Raises :class:`~histact.errors.HistactError` naming the file for malformed XML, a file
-    from OpenSim 3 or older (re-save it with OpenSim 4), and any element it does not support
-    that could change a result.
+    from before OpenSim 3, and any element it does not support that could change a result.
     """
     path = os.fspath(path)
     if Path(path).is_dir():
         raise HistactError(path, "is a directory, not an .osim file")
-    try:
-        root = ET.parse(path).getroot()
-    except FileNotFoundError:
-        raise
-    except ET.ParseError as exc:
-        raise HistactError(path, f"not a readable XML file ({exc})") from None
-    return _read_document(root, path)
+    return _read_document(parse_file(path))
 
 
 def model_from_string(text: str, source: str = "<string>") -> Model:
     """Like :func:`load_model`, from the text of an .osim file (``source`` names it in
     error messages)."""
-    try:
-        root = ET.fromstring(text)
-    except ET.ParseError as exc:
-        raise HistactError(source, f"not a readable XML file ({exc})") from None
-    return _read_document(root, source)
+    return _read_document(parse_string(text, source))
 
 
 def recompile(model: Model) -> Model:
@@ -406,24 +387,30 @@ def recompile(model: Model) -> Model:
     return model_from_string(to_xml_string(model), model.source or "<model>")
 
 
-def _read_document(root: ET.Element, path: str) -> Model:
-    reader = _Reader(path)
+def _read_document(document: Document) -> Model:
+    reader = _Reader(document)
+    root = document.root
     if root.tag != "OpenSimDocument":
         raise reader.error(f"not an OpenSim model: the root element is <{root.tag}>")
-    try:
-        version = int(root.get("Version", "0"))
-    except ValueError:
+    version = document.version or 0
+    if version < upgrade.OPENSIM3_VERSION:
         raise reader.error(
-            f"OpenSimDocument Version {root.get('Version')!r} is not a number"
-        ) from None
-    if version < MINIMUM_VERSION:
-        raise reader.error(
-            f"OpenSimDocument Version {version} is older than OpenSim 4 ({MINIMUM_VERSION}); "
-            "open the model in OpenSim 4 and save it again (File > Save Model As)"
+            f"OpenSimDocument Version {version} is older than OpenSim 3 "
+            f"({upgrade.OPENSIM3_VERSION}); open the model in OpenSim 4 and save it again "
+            "(File > Save Model As)"
         )
     model_element = root.find("Model")
     if model_element is None:
         raise reader.error("the OpenSimDocument holds no <Model>")
+    classes = apply_defaults(document, model_element)
+    if classes:
+        reader.ignore(
+            "<defaults> applied as OpenSim does (properties an object leaves out take the "
+            f"default object's value): {', '.join(classes)}"
+        )
+    if version < upgrade.OPENSIM4_VERSION:
+        for note in upgrade.upgrade_model(model_element, version):
+            reader.ignore(note)
     return _read_model(reader, model_element, version)
 
 
@@ -489,12 +476,10 @@ def _read_model(reader: _Reader, element: ET.Element, version: int) -> Model:
                 f"unsupported joint type <{joint.tag}> ({joint.get('name')}); supported: "
                 + ", ".join(SUPPORTED_JOINTS)
             )
-        joint_path = f"/jointset/{joint.get('name', '')}"
-        frames_element = joint.find("frames")
-        for frame in [] if frames_element is None else list(frames_element):
-            if frame.tag != "PhysicalOffsetFrame":
-                raise reader.error(f"unsupported frame <{frame.tag}> in joint {joint_path}")
-            frame_defs.append(_offset_frame_def(reader, frame, joint_path))
+        frame_defs += _owned_frames(reader, joint, f"/jointset/{joint.get('name', '')}")
+    for constraint in _objects(element.find("ConstraintSet")):
+        owner = f"/constraintset/{constraint.get('name', '')}"
+        frame_defs += _owned_frames(reader, constraint, owner)
     frames = _Frames(reader, body_paths, frame_defs)
 
     joints_raw = [_read_joint(reader, joint, frames) for joint in joint_elements]
@@ -576,7 +561,9 @@ def _read_model(reader: _Reader, element: ET.Element, version: int) -> Model:
             )
         )
 
-    couplers = _read_constraints(reader, element.find("ConstraintSet"), coordinate_name)
+    couplers, loops = _read_constraints(
+        reader, element.find("ConstraintSet"), coordinate_name, frame_fields
+    )
     _check_couplers(reader, couplers, coordinate_names)
 
     markers = []
@@ -633,6 +620,7 @@ def _read_model(reader: _Reader, element: ET.Element, version: int) -> Model:
         joints=tuple(joints),
         coordinates=tuple(coordinates),
         couplers=tuple(couplers),
+        constraints=tuple(loops),
         markers=tuple(markers),
         muscles=tuple(muscles),
         actuators=tuple(actuators),
@@ -998,32 +986,37 @@ def _read_body(
     )
 
 
-def _read_constraints(reader: _Reader, element: ET.Element | None, coordinate_name):
-    couplers = []
+#: Constraints that close a kinematic loop, read into :class:`LoopConstraint`.
+LOOP_CONSTRAINTS = ("PointConstraint", "WeldConstraint")
+COUPLER_CHILDREN = {
+    "isEnforced",
+    "coupled_coordinates_function",
+    "independent_coordinate_names",
+    "dependent_coordinate_name",
+    "scale_factor",
+    "components",
+}
+
+
+def _read_constraints(reader: _Reader, element: ET.Element | None, coordinate_name, frame_fields):
+    """The enforced constraints: CoordinateCouplerConstraints and loop constraints."""
+    couplers, loops = [], []
     for constraint in _objects(element):
         name = constraint.get("name", "")
         enforced = reader.flag(constraint, "isEnforced", True)
         if not enforced:
             reader.ignore(f"constraint {constraint.tag} {name} ignored: isEnforced is false")
             continue
+        if constraint.tag in LOOP_CONSTRAINTS:
+            loops.append(_read_loop(reader, constraint, frame_fields))
+            continue
         if constraint.tag != "CoordinateCouplerConstraint":
             raise reader.error(
-                f"unsupported constraint <{constraint.tag}> ({name}); only "
-                "CoordinateCouplerConstraint is supported"
+                f"unsupported constraint <{constraint.tag}> ({name}); supported: "
+                + ", ".join(("CoordinateCouplerConstraint", *LOOP_CONSTRAINTS)),
+                constraint,
             )
-        _check_children(
-            reader,
-            constraint,
-            {
-                "isEnforced",
-                "coupled_coordinates_function",
-                "independent_coordinate_names",
-                "dependent_coordinate_name",
-                "scale_factor",
-                "components",
-            },
-            f"constraint {name}",
-        )
+        _check_children(reader, constraint, COUPLER_CHILDREN, f"constraint {name}")
         independent = reader.text(constraint, "independent_coordinate_names", "").split()
         if len(independent) != 1:
             raise reader.error(
@@ -1046,7 +1039,54 @@ def _read_constraints(reader: _Reader, element: ET.Element | None, coordinate_na
                 scale_factor=reader.number(constraint, "scale_factor", 1.0),
             )
         )
-    return couplers
+    if loops:
+        reader.ignore(
+            "loop constraints ("
+            + ", ".join(f"{c.kind} {c.name}" for c in loops)
+            + ") couple the coordinates of moment arms as OpenSim's MomentArmSolver does; "
+            "poses are not assembled, and inverse kinematics, inverse dynamics and static "
+            "optimization do not enforce them",
+            True,
+        )
+    return couplers, loops
+
+
+def _read_loop(reader: _Reader, constraint: ET.Element, frame_fields) -> LoopConstraint:
+    kind, name = constraint.tag, constraint.get("name", "")
+    owner = f"/constraintset/{name}"
+    what = f"{kind} {name}"
+    if kind == "PointConstraint":
+        sockets = ("body_1", "body_2")
+        locations = [
+            reader.floats(constraint, f"location_body_{n}", 3, [0, 0, 0]) for n in ("1", "2")
+        ]
+        known = {"socket_body_1", "socket_body_2", "location_body_1", "location_body_2"}
+    else:
+        sockets = ("frame1", "frame2")
+        locations = [np.zeros(3), np.zeros(3)]
+        known = {"socket_frame1", "socket_frame2", "frames"}
+    _check_children(reader, constraint, {"isEnforced", "components", *known}, what)
+    placed = [
+        frame_fields(owner, reader.document.socket(constraint, socket), what) for socket in sockets
+    ]
+    points = [
+        p["frame_rotation"] @ location + p["frame_translation"]
+        for p, location in zip(placed, locations, strict=True)
+    ]
+    if placed[0]["body"] == placed[1]["body"]:
+        raise reader.error(f"{what} joins body {placed[0]['body']} to itself", constraint)
+    return LoopConstraint(
+        name=name,
+        kind=kind,
+        frame1=placed[0]["frame"],
+        frame2=placed[1]["frame"],
+        location1=_frozen_array(locations[0]),
+        location2=_frozen_array(locations[1]),
+        body1=placed[0]["body"],
+        body2=placed[1]["body"],
+        point1=_frozen_array(points[0]),
+        point2=_frozen_array(points[1]),
+    )
 
 
 def _check_couplers(reader: _Reader, couplers, coordinate_names) -> None:
@@ -1065,6 +1105,12 @@ def _check_couplers(reader: _Reader, couplers, coordinate_names) -> None:
             seen.add(node)
 
 
+SCHUTTE_CURVES = (
+    "tendon_force_length_curve",
+    "active_force_length_curve",
+    "passive_force_length_curve",
+    "force_velocity_curve",
+)
 MUSCLE_COMMON = {
     "max_isometric_force",
     "optimal_fiber_length",
@@ -1097,14 +1143,50 @@ def _read_dataclass_fields(reader: _Reader, element: ET.Element, cls, what: str)
             values[item.name] = reader.flag(element, item.name, bool(item.default))
         elif item.type in ("str",):
             values[item.name] = text
-        elif text == "":
-            continue  # an optional curve property left empty
+        elif text == "" or "Function" in str(item.type):
+            continue  # an optional curve property left empty, or a function (read apart)
         else:
-            try:
-                values[item.name] = float(text)
-            except ValueError:
-                raise reader.error(f"<{item.name}> of {what} is not a number: {text!r}") from None
+            values[item.name] = reader.number(element, item.name)
     return values
+
+
+#: Forces that are neither muscles nor actuators, listed and ignored (what kind each is).
+PASSIVE_FORCES = {
+    **dict.fromkeys(
+        (
+            "HuntCrossleyForce",
+            "ElasticFoundationForce",
+            "SmoothSphereHalfSpaceForce",
+            "MeyerFregly2016Force",
+            "EspositoMiller2018Force",
+            "ExponentialContactForce",
+        ),
+        "contact force",
+    ),
+    **dict.fromkeys(
+        (
+            "PointToPointSpring",
+            "BushingForce",
+            "FunctionBasedBushingForce",
+            "SpringGeneralizedForce",
+            "CoordinateLimitForce",
+            "PathSpring",
+            "Ligament",
+            "Blankevoort1991Ligament",
+            "ClutchedPathSpring",
+        ),
+        "spring",
+    ),
+    **dict.fromkeys(
+        (
+            "ExpressionBasedCoordinateForce",
+            "ExpressionBasedPointToPointForce",
+            "ExpressionBasedBushingForce",
+        ),
+        "expression-based force",
+    ),
+    "PrescribedForce": "prescribed force",
+}
 
 
 def _read_forces(reader: _Reader, element: ET.Element | None, frame_fields, coordinate_name):
@@ -1145,6 +1227,12 @@ def _read_forces(reader: _Reader, element: ET.Element | None, frame_fields, coor
             )
         elif not applies:
             reader.ignore(f"force {force.tag} {name} ignored: appliesForce is false")
+        elif force.tag in PASSIVE_FORCES:
+            reader.ignore(
+                f"{PASSIVE_FORCES[force.tag]} {force.tag} {name} ignored: it does not change "
+                "kinematics or muscle paths, and static optimization here balances the "
+                "joint moments with muscles and actuators only (OpenSim's includes it)"
+            )
         else:
             raise reader.error(
                 f"unsupported force <{force.tag}> ({name}); supported: "
@@ -1161,6 +1249,9 @@ def _read_muscle(reader: _Reader, force: ET.Element, frame_fields, coordinate_na
     known = {"appliesForce", "GeometryPath", "path", "components", *MUSCLE_COMMON}
     known |= {f.name for f in fields(parameter_type)}
     known |= set(CURVE_TYPES) if kind == "Millard2012EquilibriumMuscle" else set()
+    if kind == "Schutte1993Muscle_Deprecated":
+        # its curves are written <SimmSpline name="..."> (or <name><SimmSpline>)
+        known |= set(fn.FUNCTION_KINDS) | UNSUPPORTED_FUNCTIONS
     _check_children(reader, force, known, what)
     path_element = force.find("GeometryPath")
     if path_element is None:
@@ -1168,6 +1259,9 @@ def _read_muscle(reader: _Reader, force: ET.Element, frame_fields, coordinate_na
     if path_element is None:
         raise reader.error(f"{what} has no <GeometryPath>")
     parameters = _read_dataclass_fields(reader, force, parameter_type, what)
+    if kind == "Schutte1993Muscle_Deprecated":
+        for curve in SCHUTTE_CURVES:
+            parameters[curve] = _named_function(reader, force, curve)
     if kind == "Millard2012EquilibriumMuscle":
         for tag, (attribute, curve_type) in CURVE_TYPES.items():
             curve = force.find(tag)
@@ -1444,7 +1538,9 @@ def _write_point(parent: ET.Element, point, coordinate_paths: dict[str, str]) ->
 def _write_parameters(element: ET.Element, parameters) -> None:
     for item in fields(parameters):
         value = getattr(parameters, item.name)
-        if hasattr(value, "__dataclass_fields__"):
+        if isinstance(value, fn.Function):  # a Schutte1993 curve: <SimmSpline name="...">
+            element.append(function_element(value, item.name))
+        elif hasattr(value, "__dataclass_fields__"):
             curve = _sub(element, type(value).__name__)
             _write_parameters(curve, value)
         elif value is None:
@@ -1543,6 +1639,23 @@ def to_xml_string(model: Model) -> str:
         _sub(item, "independent_coordinate_names", coupler.independent)
         _sub(item, "dependent_coordinate_name", coupler.dependent)
         _sub(item, "scale_factor", _fmt(coupler.scale_factor))
+    for loop in model.constraints:
+        item = _sub(constraints, loop.kind, name=loop.name)
+        _sub(item, "isEnforced", "true")
+        owner = f"/constraintset/{loop.name}"
+        if loop.kind == "PointConstraint":
+            _sub(item, "socket_body_1", loop.frame1)
+            _sub(item, "socket_body_2", loop.frame2)
+            _sub(item, "location_body_1", _vec(loop.location1))
+            _sub(item, "location_body_2", _vec(loop.location2))
+        else:
+            _sub(item, "socket_frame1", _socket_path(owner, loop.frame1))
+            _sub(item, "socket_frame2", _socket_path(owner, loop.frame2))
+            owned = [f for f in model.frames if f.owner == owner]
+            if owned:
+                holder = _sub(item, "frames")
+                for frame in owned:
+                    _write_frame(holder, frame)
 
     forces = _set(element, "ForceSet", "forceset")
     for muscle in model.muscles:

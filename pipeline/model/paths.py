@@ -47,6 +47,7 @@ MovingPathPoints, never over frames.
 
 from __future__ import annotations
 
+import itertools
 from collections.abc import Sequence
 from dataclasses import dataclass
 from functools import lru_cache
@@ -169,8 +170,28 @@ def _subtree_masks(model: Model) -> np.ndarray:
     return inside
 
 
+def _loop_coordinates(model: Model, loop) -> list[str]:
+    """The coordinates of the joints between a loop constraint's two bodies and their common
+    ancestor (the coordinates the constraint couples)."""
+
+    def chain(body: int) -> list[int]:
+        bodies = [body]
+        while bodies[-1] > 0:
+            bodies.append(int(model.parents[bodies[-1]]))
+        return bodies
+
+    one, two = chain(loop.body1), chain(loop.body2)
+    shared = set(one) & set(two)
+    names: list[str] = []
+    for body in one + two:
+        if body not in shared:
+            names += model.joints[body - 1].coordinates
+    return names
+
+
 def _coupler_components(model: Model) -> list[set[int]]:
-    """Coordinates linked by coupler constraints, as sets of indices (two or more each)."""
+    """Coordinates linked by coupler or loop constraints, as sets of indices (two or more
+    each)."""
     group = list(range(len(model.coordinates)))
 
     def root(i: int) -> int:
@@ -178,10 +199,17 @@ def _coupler_components(model: Model) -> list[set[int]]:
             i = group[i]
         return i
 
+    def join(a: int, b: int) -> None:
+        a, b = root(a), root(b)
+        if a != b:
+            group[a] = b
+
     for coupler in model.couplers:
-        a = root(model.coordinate_index(coupler.dependent))
-        b = root(model.coordinate_index(coupler.independent))
-        group[a] = b
+        join(model.coordinate_index(coupler.dependent), model.coordinate_index(coupler.independent))
+    for loop in model.constraints:  # every coordinate of the loop's two branches
+        members = [model.coordinate_index(c) for c in _loop_coordinates(model, loop)]
+        for a, b in itertools.pairwise(members):
+            join(a, b)
     components: dict[int, set[int]] = {}
     for i in range(len(group)):
         components.setdefault(root(i), set()).add(i)
@@ -481,7 +509,11 @@ def muscle_paths(
     arms = None
     if moment_arms:
         arms = _moment_arms(model, Q, R, p, Jw, Jv, paths, compiled.moved_by)
-        arms[:, ~crossed] = 0.0
+        # Where the unit tension is a closed force system, OpenSim's moment arm about an
+        # uncrossed coordinate is 0 (here: rounding), so it is set to exactly 0; where a later
+        # wrap pass moved a tangent point (see _open_force_systems) it is not, and is kept.
+        closed = ~_open_force_systems(paths, len(chosen))
+        arms[(closed[:, :, None] & ~crossed[None])] = 0.0
     return MusclePaths(
         muscles=tuple(compiled.muscles[m].name for m in chosen),
         coordinates=model.coordinate_names,
@@ -575,6 +607,8 @@ def _moment_arms(model, Q, R, p, Jw, Jv, paths: _Paths, moved_by) -> np.ndarray:
         generalized[:, j, x_coordinate] += np.einsum(
             "fi,fi->f", slope_in_ground, node_force[:, node]
         )
+    if model.constraints:
+        return _project_on_constraints(model, Q, R, p, Jw, Jv, generalized)
     if model.couplers:
         generalized = _couple(model, Q, generalized)
     for columns, rates in _angular_velocity_joints(model, Q):
@@ -622,6 +656,73 @@ def coordinate_rates(model: Model, Q, U) -> np.ndarray:
     for columns, matrix in _angular_velocity_joints(model, Q):
         rates[:, columns] = np.linalg.solve(matrix, rates[:, columns, None])[..., 0]
     return rates
+
+
+def _open_force_systems(paths: _Paths, n_muscles: int) -> np.ndarray:
+    """frames × muscles: True where some path node's current location (where the unit tension
+    acts) differs from its cached ground position (which gives the directions): a tangent point
+    that a later wrap pass moved. The forces of a segment then do not act along the line
+    between their points, the unit tension has a net moment, and OpenSim's moment arm about a
+    coordinate the muscle does not span (a hip or pelvis coordinate for a gastrocnemius over
+    two wrap cylinders, in Rajagopal2016) is not zero."""
+    moved = np.any(np.nan_to_num(paths.current - paths.cached) != 0.0, axis=2)
+    open_ = np.zeros((moved.shape[0], n_muscles), dtype=bool)
+    for j in range(n_muscles):
+        open_[:, j] = moved[:, paths.node_muscle == j].any(axis=1)
+    return open_
+
+
+def _constraint_jacobian(model: Model, Q, R, p, Jw, Jv) -> np.ndarray:
+    """frames × rows × coordinates: the velocity constraint Jacobian of the model's enforced
+    constraints (Simbody's ``V`` in ``V·u = 0``): one row per CoordinateCouplerConstraint
+    (``u_d − s·g'(q_i)·u_i``), three per PointConstraint (``Constraint::Ball``: the velocity
+    of its point on body 2 relative to body 1), six per WeldConstraint (``Constraint::Weld``:
+    the angular velocities' difference, then the same as a Ball for the frame origins)."""
+    rows = []
+    n = len(model.coordinates)
+    for coupler in model.couplers:
+        i = model.coordinate_index(coupler.independent)
+        d = model.coordinate_index(coupler.dependent)
+        row = np.zeros((Q.shape[0], 1, n))
+        row[:, 0, d] = 1.0
+        row[:, 0, i] = -coupler.scale_factor * np.asarray(
+            coupler.function.derivative(Q[:, i]), dtype=float
+        )
+        rows.append(row)
+    for loop in model.constraints:
+        # Simbody's Ball and Weld: the velocity of the point on body 2 relative to the
+        # material point of body 1 that coincides with it (so that, away from an assembled
+        # pose, the rotation of body 1 enters: v₂ − v₁ − ω₁ × (p₂ − p₁)).
+        point2 = p[:, loop.body2] + np.einsum("fij,j->fi", R[:, loop.body2], loop.point2)
+        velocity = []
+        for body in (loop.body1, loop.body2):
+            lever = point2 - p[:, body]  # v = v_origin + ω × r  ⇒  J = Jv − [r]× Jw
+            velocity.append(Jv[:, body] - np.cross(lever[:, :, None], Jw[:, body], axis=1))
+        if loop.kind == "WeldConstraint":
+            rows.append(Jw[:, loop.body2] - Jw[:, loop.body1])
+        rows.append(velocity[1] - velocity[0])
+    return np.concatenate(rows, axis=1)
+
+
+def _project_on_constraints(model: Model, Q, R, p, Jw, Jv, generalized) -> np.ndarray:
+    """``MomentArmSolver::computeCouplingVector`` with loop constraints: the speeds ``e_k``
+    projected onto the constraint manifold (``System::projectU``: the least-squares change
+    that makes ``V·u = 0``, ``u = (I − V⁺V)·e_k``), scaled so that ``u_k = 1``; the moment
+    arm about ``k`` is that coupling vector times the generalised forces."""
+    if any(joint.kind in ANGULAR_VELOCITY_JOINTS for joint in model.joints):
+        raise HistactError(
+            model.source,
+            "moment arms of a model with loop constraints and Ball or Free joints are not "
+            "supported",
+        )
+    V = _constraint_jacobian(model, Q, R, p, Jw, Jv)
+    n = len(model.coordinates)
+    scale = np.maximum(np.abs(V).max(axis=2, keepdims=True), 1e-300)
+    V = V / scale  # row scaling changes neither the null space nor the projection
+    projector = np.eye(n) - np.linalg.pinv(V, rcond=1e-10) @ V
+    with np.errstate(invalid="ignore", divide="ignore"):
+        coupling = projector / np.diagonal(projector, axis1=1, axis2=2)[:, None, :]
+    return np.einsum("fmc,fck->fmk", generalized, coupling)
 
 
 def _couple(model: Model, Q, generalized: np.ndarray) -> np.ndarray:
