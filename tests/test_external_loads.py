@@ -149,7 +149,7 @@ def test_pre_4_file_with_is_disabled_and_defaults(tmp_path):
 @pytest.mark.parametrize(
     ("text", "message"),
     [
-        ("<OpenSimDocument><ExternalLoads><objects>", "not well-formed XML"),
+        ("<OpenSimDocument><ExternalLoads><objects>", "not a readable XML file"),
         ("<Model name='m'/>", "root element <Model>"),
         ("<OpenSimDocument Version='40000'/>", "no <ExternalLoads>"),
         (

@@ -55,7 +55,6 @@ import itertools
 import math
 import os
 import sys
-import xml.etree.ElementTree as ET
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field, replace
 from pathlib import Path
@@ -64,6 +63,7 @@ import numpy as np
 
 from histact.algorithms.motion import natural_spline
 from histact.errors import HistactError
+from histact.io import opensim_xml
 from histact.model.functions import LinearFunction
 from histact.model.kinematics import (
     complete_coordinates,
@@ -171,17 +171,6 @@ def _check_value_type(source, name: str, value_type: str) -> str:
     return value_type
 
 
-def _parse_bool(source, name: str, text: str | None, default: bool = True) -> bool:
-    if text is None:
-        return default
-    text = text.strip().lower()
-    if text in ("true", "1", "yes"):
-        return True
-    if text in ("false", "0", "no"):
-        return False
-    raise HistactError(source, f"task {name!r}: apply {text!r} is not true or false")
-
-
 def read_ik_tasks(path: PathLike) -> IKTasks:
     """Read IK weights: an OpenSim IK task file (``.xml``) or the project's TOML (``.toml``).
 
@@ -208,13 +197,8 @@ def read_ik_tasks(path: PathLike) -> IKTasks:
 
 
 def _read_tasks_xml(path: Path) -> IKTasks:
-    try:
-        root = ET.parse(path).getroot()
-    except FileNotFoundError:
-        raise
-    except ET.ParseError as error:
-        raise HistactError(path, f"not a readable XML file ({error})") from None
-    task_set = root if root.tag == "IKTaskSet" else root.find(".//IKTaskSet")
+    document = opensim_xml.parse_file(path)
+    task_set = document.find_object("IKTaskSet")
     if task_set is None:
         raise HistactError(path, "no <IKTaskSet> element: not an OpenSim IK task or setup file")
     referenced = task_set.get("file")
@@ -233,8 +217,9 @@ def _read_tasks_xml(path: Path) -> IKTasks:
         if (element.tag, name) in seen:
             raise HistactError(path, f"<{element.tag} name={name!r}> appears twice")
         seen.add((element.tag, name))
-        apply = _parse_bool(path, name, element.findtext("apply"))
-        weight = _check_weight(path, name, (element.findtext("weight") or "1").strip())
+        # IKTask's apply is a deprecated PropertyBool (only 'true' is true in OpenSim)
+        apply = document.legacy_boolean(element, "apply", True)
+        weight = _check_weight(path, name, document.double(element, "weight", 1.0))
         if not apply:
             not_applied.append(name)
             continue
@@ -242,15 +227,9 @@ def _read_tasks_xml(path: Path) -> IKTasks:
             marker_weights[name] = weight
             continue
         value_type = _check_value_type(
-            path, name, element.findtext("value_type") or "default_value"
+            path, name, document.text(element, "value_type", "") or "default_value"
         )
-        value_text = (element.findtext("value") or "0").strip()
-        try:
-            value = float(value_text)
-        except ValueError:
-            raise HistactError(
-                path, f"coordinate task {name!r}: value {value_text!r} is not a number"
-            ) from None
+        value = document.double(element, "value", 0.0)
         coordinate_tasks.append(CoordinateTask(name, weight, value_type, value))
     return IKTasks(marker_weights, tuple(coordinate_tasks), tuple(not_applied), str(path))
 

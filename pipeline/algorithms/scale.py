@@ -60,6 +60,7 @@ import numpy as np
 
 from histact.algorithms import inverse_kinematics as ik
 from histact.errors import HistactError
+from histact.io import opensim_xml
 from histact.io.sto import read_sto
 from histact.model import functions as fn
 from histact.model.kinematics import (
@@ -76,6 +77,7 @@ from histact.model.model import (
 )
 from histact.model.osim import model_from_string, recompile, to_xml_string
 from histact.model.paths import path_lengths
+from histact.model.upgrade import upgrade_markers
 from histact.resources import DEFAULT_MODEL, DEFAULT_SCALE_SETUP
 from histact.tables import MarkerTable
 
@@ -381,173 +383,114 @@ def _read_toml_setup(path: Path) -> ScaleSetup:
 # ------------------------------------------------------------------------------ XML setups
 
 
-def _text(element: ET.Element | None, tag: str, default: str | None = None) -> str | None:
-    if element is None:
-        return default
-    child = element.find(tag)
-    if child is None or child.text is None:
-        return default
-    return child.text.strip()
-
-
-def _xml_bool(source, text: str | None, default: bool, what: str) -> bool:
-    if text is None:
-        return default
-    if text.lower() in ("true", "1"):
-        return True
-    if text.lower() in ("false", "0"):
-        return False
-    raise HistactError(source, f"{what}: {text!r} is not true or false")
-
-
-def _parse_xml(path: Path) -> ET.Element:
-    """The root element of an XML file (a missing file raises FileNotFoundError)."""
-    try:
-        return ET.parse(path).getroot()
-    except ET.ParseError as error:
-        raise HistactError(path, f"not a readable XML file ({error})") from None
-
-
-def _xml_numbers(source, text: str | None, what: str) -> list[float] | None:
-    if text is None:
-        return None
-    try:
-        return [float(v) for v in text.split()]
-    except ValueError:
-        raise HistactError(source, f"{what}: {text!r} is not a list of numbers") from None
-
-
-def _property_object(
-    source: Path, parent: ET.Element | None, tag: str
-) -> tuple[ET.Element | None, Path]:
-    """An object property, inline or in the file its ``file`` attribute names (OpenSim's
-    ``<MeasurementSet file="...">``), with the path of the file it was read from."""
-    if parent is None:
-        return None, source
-    element = parent.find(tag)
-    if element is None:
-        return None, source
-    external = element.get("file")
-    if external and external != "Unassigned":
-        other = Path(external)
-        other = other if other.is_absolute() else source.parent / other
-        root = _parse_xml(other)
-        found = root if root.tag == tag else root.find(f".//{tag}")
-        if found is None:
-            raise HistactError(other, f"holds no <{tag}>")
-        return found, other
-    return element, source
-
-
-def _objects(element: ET.Element | None) -> list[ET.Element]:
-    if element is None:
-        return []
-    holder = element.find("objects")
-    return [] if holder is None else list(holder)
-
-
-def _xml_range(source, text: str | None, what: str) -> tuple[float, float] | None:
-    values = _xml_numbers(source, text, what)
-    if values is None:
+def _xml_range(document: opensim_xml.Document, element, what: str) -> tuple[float, float]:
+    if element is None or not document.text(element, "time_range", ""):
         return (-1.0, -1.0)  # OpenSim's default time_range
+    values = document.doubles(element, "time_range")
     if len(values) != 2:
-        raise HistactError(source, f"{what}: needs two numbers (start end)")
+        raise HistactError(document.source, f"{what}: needs two numbers (start end)")
     return float(values[0]), float(values[1])
 
 
+def _optional(document: opensim_xml.Document, element, tag: str) -> float | None:
+    if element is None:
+        return None
+    return document.double(element, tag, None)
+
+
 def _read_xml_setup(path: Path) -> ScaleSetup:
-    root = _parse_xml(path)
+    document = opensim_xml.parse_file(path)
+    root = document.root
     tool = root if root.tag == "ScaleTool" else root.find("ScaleTool")
     if tool is None:
         raise HistactError(path, "holds no <ScaleTool> (not an OpenSim ScaleTool setup)")
     base = path.parent
-    maker = tool.find("GenericModelMaker")
-    scaler = tool.find("ModelScaler")
-    placer = tool.find("MarkerPlacer")
+    child = document.child
+    maker = child(tool, "GenericModelMaker")
+    scaler = child(tool, "ModelScaler")
+    placer = child(tool, "MarkerPlacer")
+
+    def text(element, tag):
+        return None if element is None else document.text(element, tag, None)
 
     measurements = []
-    measurement_set, measurement_file = _property_object(path, scaler, "MeasurementSet")
-    for element in _objects(measurement_set):
+    measurement_set, measured = document.referenced(child(scaler, "MeasurementSet"))
+    for element in measured.objects(measurement_set):
         name = element.get("name", "")
         what = f"Measurement {name}"
         pairs = []
-        for pair in _objects(element.find("MarkerPairSet")):
-            names = (_text(pair, "markers") or "").split()
+        for pair in measured.objects(element.find("MarkerPairSet")):
+            names = measured.strings(pair, "markers")
             if len(names) != 2:
-                raise HistactError(measurement_file, f"{what}: a MarkerPair needs two markers")
+                raise HistactError(measured.source, f"{what}: a MarkerPair needs two markers")
             pairs.append((names[0], names[1]))
         body_scales = []
-        for scale in _objects(element.find("BodyScaleSet")):
-            letters = (_text(scale, "axes") or "").split()
+        for scale in measured.objects(element.find("BodyScaleSet")):
+            letters = measured.strings(scale, "axes")
             body_scales.append(
-                BodyScale(
-                    scale.get("name", ""), _axes_from_letters(measurement_file, letters, what)
-                )
+                BodyScale(scale.get("name", ""), _axes_from_letters(measured.source, letters, what))
             )
-        apply = _xml_bool(measurement_file, _text(element, "apply"), True, f"{what} apply")
+        apply = measured.legacy_boolean(element, "apply", True)
         measurements.append(Measurement(name, tuple(pairs), tuple(body_scales), apply))
 
     manual = []
-    scale_set, scale_file = _property_object(path, scaler, "ScaleSet")
-    for element in _objects(scale_set):
-        factors = _xml_numbers(scale_file, _text(element, "scales"), "Scale scales")
-        segment = _text(element, "segment") or element.get("name", "")
+    scale_set, scaled = document.referenced(child(scaler, "ScaleSet"))
+    for element in scaled.objects(scale_set):
+        segment = scaled.text(element, "segment", "") or element.get("name", "")
+        factors = scaled.doubles(element, "scales", None, None)
         if factors is None or len(factors) != 3:
-            raise HistactError(scale_file, f"Scale {segment}: scales needs three numbers")
-        apply = _xml_bool(scale_file, _text(element, "apply"), True, f"Scale {segment} apply")
+            raise HistactError(scaled.source, f"Scale {segment}: scales needs three numbers")
+        apply = scaled.legacy_boolean(element, "apply", True)
         manual.append(ManualScale(segment, tuple(factors), apply))
 
     marker_tasks, coordinate_tasks = [], []
-    task_set, task_file = _property_object(path, placer, "IKTaskSet")
-    for element in _objects(task_set):
+    task_set, tasks = document.referenced(child(placer, "IKTaskSet"))
+    for element in tasks.objects(task_set):
         name = element.get("name", "")
-        apply = _xml_bool(task_file, _text(element, "apply"), True, f"{element.tag} {name} apply")
-        weight = _xml_numbers(task_file, _text(element, "weight"), f"{name} weight")
-        weight_value = weight[0] if weight else (1.0 if element.tag == "IKMarkerTask" else 0.0)
+        apply = tasks.legacy_boolean(element, "apply", True)
+        default_weight = 1.0 if element.tag == "IKMarkerTask" else 0.0
+        weight_value = tasks.double(element, "weight", default_weight)
         if element.tag == "IKMarkerTask":
             marker_tasks.append(MarkerTask(name, weight_value, apply))
         elif element.tag == "IKCoordinateTask":
-            value_type = (_text(element, "value_type") or "default_value").lower()
+            value_type = (tasks.text(element, "value_type", "") or "default_value").lower()
             if value_type not in COORDINATE_VALUE_TYPES:
                 raise HistactError(
-                    task_file,
+                    tasks.source,
                     f"IKCoordinateTask {name}: value_type {value_type!r} is not one of "
                     + ", ".join(COORDINATE_VALUE_TYPES),
                 )
-            value = _xml_numbers(task_file, _text(element, "value"), f"{name} value") or [0.0]
-            coordinate_tasks.append(CoordinateTask(name, weight_value, value_type, value[0], apply))
+            value = tasks.double(element, "value", 0.0)
+            coordinate_tasks.append(CoordinateTask(name, weight_value, value_type, value, apply))
         else:
-            raise HistactError(task_file, f"unsupported IK task <{element.tag}> ({name})")
+            raise HistactError(tasks.source, f"unsupported IK task <{element.tag}> ({name})")
 
-    mass = _xml_numbers(path, _text(tool, "mass"), "mass")
-    height = _xml_numbers(path, _text(tool, "height"), "height")
-    order = tuple((_text(scaler, "scaling_order") or "").split()) if scaler is not None else ()
-    movement = _xml_numbers(path, _text(placer, "max_marker_movement"), "max_marker_movement")
+    mass = _optional(document, tool, "mass")
+    height = _optional(document, tool, "height")
+    order = tuple(document.strings(scaler, "scaling_order")) if scaler is not None else ()
+    movement = _optional(document, placer, "max_marker_movement")
     setup = ScaleSetup(
         source=str(path),
         name=tool.get("name"),
-        model=_resolve(base, _text(maker, "model_file")) or "default",
-        marker_set_file=_resolve(base, _text(maker, "marker_set_file")),
-        mass=mass[0] if mass and mass[0] > 0 else None,
-        height=height[0] / 1000.0 if height and height[0] > 0 else None,  # the file says mm
-        apply_scaler=scaler is not None
-        and _xml_bool(path, _text(scaler, "apply"), True, "ModelScaler apply"),
+        model=_resolve(base, text(maker, "model_file")) or "default",
+        marker_set_file=_resolve(base, text(maker, "marker_set_file")),
+        mass=mass if mass is not None and mass > 0 else None,
+        height=height / 1000.0 if height is not None and height > 0 else None,  # the file: mm
+        apply_scaler=scaler is not None and document.legacy_boolean(scaler, "apply", True),
         scaling_order=order,
         measurements=tuple(measurements),
         manual_scales=tuple(manual),
-        preserve_mass_distribution=_xml_bool(
-            path, _text(scaler, "preserve_mass_distribution"), False, "preserve_mass_distribution"
-        ),
-        marker_file=_resolve(base, _text(scaler, "marker_file")),
-        time_range=_xml_range(path, _text(scaler, "time_range"), "ModelScaler time_range"),
-        apply_placer=placer is not None
-        and _xml_bool(path, _text(placer, "apply"), True, "MarkerPlacer apply"),
-        placer_marker_file=_resolve(base, _text(placer, "marker_file")),
-        placer_time_range=_xml_range(path, _text(placer, "time_range"), "MarkerPlacer time_range"),
+        preserve_mass_distribution=scaler is not None
+        and document.legacy_boolean(scaler, "preserve_mass_distribution", False),
+        marker_file=_resolve(base, text(scaler, "marker_file")),
+        time_range=_xml_range(document, scaler, "ModelScaler time_range"),
+        apply_placer=placer is not None and document.legacy_boolean(placer, "apply", True),
+        placer_marker_file=_resolve(base, text(placer, "marker_file")),
+        placer_time_range=_xml_range(document, placer, "MarkerPlacer time_range"),
         marker_tasks=tuple(marker_tasks),
         coordinate_tasks=tuple(coordinate_tasks),
-        coordinate_file=_resolve(base, _text(placer, "coordinate_file")),
-        max_marker_movement=movement[0] if movement else -1.0,
+        coordinate_file=_resolve(base, text(placer, "coordinate_file")),
+        max_marker_movement=movement if movement is not None else -1.0,
     )
     _check_setup(path, setup)
     return setup
@@ -1224,13 +1167,15 @@ def resolve_model_path(value: str | os.PathLike[str] | None) -> Path:
 def merge_marker_set(model: Model, marker_set_file: str | os.PathLike[str]) -> Model:
     """``Model::updateMarkerSet``: markers of an OpenSim MarkerSet file replace the model's
     markers of the same name and the others are appended (GenericModelMaker's
-    ``marker_set_file``)."""
+    ``marker_set_file``). A marker set in the 2.x/3.x form (``<body>`` instead of
+    ``socket_parent_frame``, as OpenSim's own example setups have) is upgraded as OpenSim 4.6
+    upgrades it (:func:`histact.model.upgrade.upgrade_markers`)."""
     path = Path(marker_set_file)
-    root = _parse_xml(path)
-    marker_set = root if root.tag == "MarkerSet" else root.find(".//MarkerSet")
+    marker_set = opensim_xml.parse_file(path).find_object("MarkerSet")
     if marker_set is None:
         raise HistactError(path, "holds no <MarkerSet>")
-    new = [element for element in _objects(marker_set) if element.tag == "Marker"]
+    upgrade_markers(marker_set)
+    new = [e for e in opensim_xml.Document.objects(marker_set) if e.tag == "Marker"]
     document = ET.fromstring(to_xml_string(model))
     objects = document.find("Model/MarkerSet/objects")
     names = {element.get("name") for element in new}

@@ -81,6 +81,7 @@ from histact.algorithms.inverse_dynamics import (
 from histact.algorithms.muscle_force import rigid_tendon_forces
 from histact.emg_bounds import EmgBounds
 from histact.errors import HistactError
+from histact.io import opensim_xml
 from histact.io.atomic import staged_directory
 from histact.io.external_loads import ExternalLoads
 from histact.io.sto import write_sto
@@ -157,42 +158,30 @@ RESERVE_TYPES = ("CoordinateActuator", "PointActuator", "TorqueActuator")
 
 
 class _ActuatorElement:
-    """Typed access to the properties of one actuator element of a ForceSet file."""
+    """Typed access to the properties of one actuator element of a ForceSet file (through
+    :mod:`histact.io.opensim_xml`, which reads each property as OpenSim does)."""
 
-    def __init__(self, path: Path, element: ET.Element):
-        self.path, self.element = path, element
+    def __init__(self, document: opensim_xml.Document, element: ET.Element):
+        self.document, self.path, self.element = document, Path(document.source), element
         self.label = f"{element.tag} {element.get('name', '')!r}"
 
     def error(self, message: str) -> HistactError:
         return HistactError(self.path, f"{self.label}: {message}")
 
     def text(self, tag: str) -> str | None:
-        child = self.element.find(tag)
-        return None if child is None or child.text is None else child.text.strip() or None
+        return self.document.text(self.element, tag, "") or None
 
     def number(self, tag: str, default: float) -> float:
-        value = self.text(tag)
-        try:
-            return default if value is None else float(value)
-        except ValueError:
-            raise self.error(f"<{tag}> {value!r} is not a number") from None
+        return self.document.double(self.element, tag, default)
 
     def flag(self, tag: str, default: bool) -> bool:
-        value = self.text(tag)
-        if value is None:
-            return default
-        if value.lower() not in ("true", "false", "1", "0"):
-            raise self.error(f"<{tag}> {value!r} is not true or false")
-        return value.lower() in ("true", "1")
+        return self.document.boolean(self.element, tag, default)
 
     def vector(self, tag: str, default: tuple[float, float, float], unit: bool = False):
         value = self.text(tag)
         if value is None:
             return default
-        try:
-            numbers = tuple(float(x) for x in value.split())
-        except ValueError:
-            numbers = ()
+        numbers = tuple(self.document.doubles(self.element, tag))
         if len(numbers) != 3 or not all(math.isfinite(x) for x in numbers):
             raise self.error(f"<{tag}> {value!r} is not three numbers")
         if unit and not any(numbers):
@@ -214,9 +203,9 @@ class _ActuatorElement:
         return name
 
 
-def _read_actuator(path: Path, element: ET.Element, model: Model) -> Reserve | None:
+def _read_actuator(document, element: ET.Element, model: Model) -> Reserve | None:
     """One actuator of a ForceSet file; None when it is disabled or applies no force."""
-    item = _ActuatorElement(path, element)
+    item = _ActuatorElement(document, element)
     optimal = item.number("optimal_force", 1.0)
     low = item.number("min_control", -np.inf)
     high = item.number("max_control", np.inf)
@@ -272,10 +261,8 @@ def read_reserves(path: PathLike, model: Model) -> tuple[Reserve, ...]:
     path = Path(path)
     if not path.is_file():
         raise HistactError(path, "no such file (an OpenSim ForceSet of reserve actuators)")
-    try:
-        root = ET.parse(path).getroot()
-    except ET.ParseError as error:
-        raise HistactError(path, f"is not valid XML ({error})") from None
+    document = opensim_xml.parse_file(path)
+    root = document.root
     force_set = root if root.tag == "ForceSet" else root.find("ForceSet")
     if force_set is None:
         raise HistactError(path, "holds no <ForceSet>")
@@ -298,7 +285,7 @@ def read_reserves(path: PathLike, model: Model) -> tuple[Reserve, ...]:
                 f"document version {version} predates OpenSim's PointActuator/TorqueActuator "
                 "properties (10905): resave the file with OpenSim 4",
             )
-    actuators = [a for e in elements if (a := _read_actuator(path, e, model)) is not None]
+    actuators = [a for e in elements if (a := _read_actuator(document, e, model)) is not None]
     if not actuators:
         raise HistactError(path, "holds no enabled actuator")
     return tuple(actuators)

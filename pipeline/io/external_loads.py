@@ -41,6 +41,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from histact.errors import HistactError
+from histact.io import opensim_xml
 from histact.io.atomic import atomic_write
 
 DOCUMENT_VERSION = "40000"
@@ -96,11 +97,8 @@ def read_external_loads(path: str | os.PathLike[str]) -> ExternalLoads:
     source = Path(path)
     if not source.is_file():
         raise HistactError(source, "no such file")
-    try:
-        root = ET.parse(source).getroot()
-    except ET.ParseError as error:
-        raise HistactError(source, f"is not well-formed XML ({error})") from None
-
+    document = opensim_xml.parse_file(source)
+    root = document.root
     if root.tag == "ExternalLoads":
         loads_element = root
     elif root.tag == "OpenSimDocument":
@@ -121,7 +119,7 @@ def read_external_loads(path: str | os.PathLike[str]) -> ExternalLoads:
                 source, f"<objects> holds {', '.join(others)}; only ExternalForce is read"
             )
     forces = tuple(
-        _read_force(source, element, number)
+        _read_force(document, element, number)
         for number, element in enumerate(force_elements, start=1)
     )
     names = [force.name for force in forces]
@@ -130,52 +128,33 @@ def read_external_loads(path: str | os.PathLike[str]) -> ExternalLoads:
         raise HistactError(source, f"ExternalForce names repeat: {', '.join(duplicates)}")
     return ExternalLoads(
         forces=forces,
-        datafile=_text(loads_element, "datafile", ""),
+        datafile=document.text(loads_element, "datafile", ""),
         name=loads_element.get("name", "externalloads"),
     )
 
 
-def _text(element: ET.Element, tag: str, default: str | None) -> str | None:
-    child = element.find(tag)
-    if child is None:
-        return default
-    return (child.text or "").strip()
-
-
-def _read_force(source: Path, element: ET.Element, number: int) -> ExternalForce:
+def _read_force(document: opensim_xml.Document, element: ET.Element, number: int):
     name = element.get("name")
     label = f"ExternalForce {name!r}" if name else f"ExternalForce number {number}"
     if not name:
-        raise HistactError(source, f"{label} has no name attribute")
+        raise HistactError(document.source, f"{label} has no name attribute")
     values: dict[str, str] = {}
     for tag in _REQUIRED:
-        value = _text(element, tag, None)
+        value = document.text(element, tag, None)
         if not value:
-            raise HistactError(source, f"{label} has no <{tag}>")
+            raise HistactError(document.source, f"{label} has no <{tag}>")
         values[tag] = value
     for tag, default in _DEFAULTS.items():
-        value = _text(element, tag, default)
+        value = document.text(element, tag, default)
         # An empty frame or source name means OpenSim's default; an empty identifier means
         # "no such columns" (no point: the body origin; no torque: zero).
         values[tag] = value if value or tag.endswith("_identifier") else default
-    applies = _text(element, "appliesForce", None)
-    disabled = _text(element, "isDisabled", None)
-    if applies is not None:
-        applies_force = _boolean(source, label, "appliesForce", applies)
-    elif disabled is not None:
-        applies_force = not _boolean(source, label, "isDisabled", disabled)
+    # Property<bool> appliesForce; before 4.0 the opposite flag isDisabled.
+    if element.find("appliesForce") is not None:
+        applies_force = document.boolean(element, "appliesForce", True)
     else:
-        applies_force = True
+        applies_force = not document.boolean(element, "isDisabled", False)
     return ExternalForce(name=name, applies_force=applies_force, **values)
-
-
-def _boolean(source: Path, label: str, tag: str, text: str) -> bool:
-    lowered = text.strip().lower()
-    if lowered in ("true", "1"):
-        return True
-    if lowered in ("false", "0"):
-        return False
-    raise HistactError(source, f"{label}: <{tag}> is {text!r}, not true or false")
 
 
 def external_loads_xml(loads: ExternalLoads) -> str:

@@ -188,6 +188,10 @@ class Document:
         """A :class:`HistactError` naming the file and the element's path."""
         return HistactError(self.source, f"{self.where(element)}: {message}")
 
+    def _bad(self, element: ET.Element, predicate: str) -> HistactError:
+        """An error whose message is a predicate of the element (``<mass> 'x' is not …``)."""
+        return HistactError(self.source, f"{self.where(element)} {predicate}")
+
     # -- elements ------------------------------------------------------------------------------
     @staticmethod
     def child(element: ET.Element | None, tag: str) -> ET.Element | None:
@@ -233,8 +237,8 @@ class Document:
         if not text:
             if default is REQUIRED:
                 if child is None:
-                    raise self.error(element, f"has no <{tag}> ({what})")
-                raise self.error(child, f"is empty ({what} expected)")
+                    raise self._bad(element, f"has no <{tag}> ({what})")
+                raise self._bad(child, f"is empty ({what} expected)")
             return None, element if child is None else child
         return text, child
 
@@ -243,7 +247,7 @@ class Document:
         child = element.find(tag)
         if child is None:
             if default is REQUIRED:
-                raise self.error(element, f"has no <{tag}>")
+                raise self._bad(element, f"has no <{tag}>")
             return default
         return _stripped(child) or ""
 
@@ -254,7 +258,7 @@ class Document:
             return default
         value = _to_bool(text)
         if value is None:
-            raise self.error(child, f"{text!r} is not true or false")
+            raise self._bad(child, f"{text!r} is not true or false")
         return value
 
     def legacy_boolean(self, element: ET.Element, tag: str, default=REQUIRED) -> bool:
@@ -269,7 +273,7 @@ class Document:
             return True
         if lowered in ("false", "0"):
             return False
-        raise self.error(
+        raise self._bad(
             child,
             f"{text!r} is not true or false (OpenSim reads anything but 'true' as false here)",
         )
@@ -280,7 +284,7 @@ class Document:
         if text is None:
             return default
         if not _INTEGER.fullmatch(text):
-            raise self.error(child, f"{text!r} is not an integer")
+            raise self._bad(child, f"{text!r} is not an integer")
         return int(text)
 
     def double(self, element: ET.Element, tag: str, default=REQUIRED) -> float:
@@ -290,7 +294,7 @@ class Document:
             return float(default)
         values = self._numbers(child, text)
         if len(values) != 1:
-            raise self.error(child, f"{text!r} is not one number")
+            raise self._bad(child, f"{text!r} is not one number")
         return values[0]
 
     def doubles(self, element: ET.Element, tag: str, count: int | None = None, default=REQUIRED):
@@ -301,7 +305,7 @@ class Document:
             return [float(v) for v in default]
         values = self._numbers(child, text)
         if count is not None and len(values) != count:
-            raise self.error(child, f"has {len(values)} numbers, expected {count}")
+            raise self._bad(child, f"has {len(values)} numbers, expected {count}")
         return values
 
     def strings(self, element: ET.Element, tag: str, default=()) -> list[str]:
@@ -309,7 +313,7 @@ class Document:
         child = element.find(tag)
         if child is None:
             if default is REQUIRED:
-                raise self.error(element, f"has no <{tag}>")
+                raise self._bad(element, f"has no <{tag}>")
             return list(default)
         return (_stripped(child) or "").split()
 
@@ -321,7 +325,7 @@ class Document:
             if child is not None and _stripped(child):
                 return _stripped(child)
         if default is REQUIRED:
-            raise self.error(element, f"has no <socket_{name}>")
+            raise self._bad(element, f"has no <socket_{name}>")
         return default
 
     def _numbers(self, child: ET.Element, text: str) -> list[float]:
@@ -329,7 +333,7 @@ class Document:
         for token in text.replace(",", " ").split():
             value = _to_double(token)
             if value is None:
-                raise self.error(child, f"{token!r} is not a number")
+                raise self._bad(child, f"{token!r} is not a number")
             values.append(value)
         return values
 
