@@ -72,6 +72,15 @@ THELEN_FV_TOLERANCE = 1e-6
 THELEN_FV_MAX_ITERATIONS = 100
 
 PENNATION_CONVENTIONS = ("opensim", "geometric")
+#: Muscle classes whose paths histact computes but whose forces it refuses, and why.
+REFUSED_MUSCLES = {
+    "Schutte1993Muscle_Deprecated": (
+        "its forces are not computed here: a deprecated OpenSim 3 muscle (its own spline "
+        "force-length and force-velocity curves, damping and activation constants) that "
+        "OpenSim 4 keeps only for old models; replace it by a Thelen2003Muscle or "
+        "Millard2012EquilibriumMuscle (its lengths and moment arms are computed as OpenSim does)"
+    ),
+}
 SUPPORTED_MUSCLES = (
     "Thelen2003Muscle",
     "Millard2012EquilibriumMuscle",
@@ -614,6 +623,10 @@ def rigid_tendon_forces(
     }
     kinds = {m.kind for m in muscles}
     unsupported = sorted(kinds - set(SUPPORTED_MUSCLES))
+    refused = [kind for kind in unsupported if kind in REFUSED_MUSCLES]
+    if refused:
+        names = ", ".join(m.name for m in muscles if m.kind == refused[0])
+        raise HistactError(source, f"{refused[0]} ({names}): {REFUSED_MUSCLES[refused[0]]}")
     if unsupported:
         raise HistactError(
             source,
