@@ -177,3 +177,35 @@ def test_schutte1993_muscles_have_paths_but_their_forces_are_refused(reference_d
     zeros = np.full((1, len(schutte)), 0.1)
     with pytest.raises(HistactError, match=r"Schutte1993Muscle_Deprecated .*DELT1.*deprecated"):
         rigid_tendon_forces(schutte, zeros, 0 * zeros)
+
+
+@pytest.mark.parametrize(
+    "name", ["CoupledCoordinatesMPPsMomentArmTest", "PushUpToesOnGroundWithMuscles"]
+)
+def test_upgraded_3x_models_write_back_as_models_opensim_reads_alike(reference_dir, tmp_path, name):
+    """The 3.x model, upgraded and written in the 4.6 layout (loop constraints, Schutte1993
+    curves, joint frames): OpenSim loads it and computes the same lengths; the properties the
+    upgrade changes are OpenSim's (a Thelen2003Muscle's 3.x min_control of 0 is 0.01)."""
+    from histact.model import path_lengths, write_osim
+
+    original = reference_dir / "models" / "v3" / f"{name}.osim"
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        model = load_model(original)
+    written = tmp_path / "written.osim"
+    write_osim(model, written)
+    for path in (original, written):
+        theirs = osim.Model(str(path))
+        state = theirs.initSystem()
+        coordinates = [theirs.getCoordinateSet().get(c) for c in model.coordinate_names]
+        q = model.default_values + 0.1
+        for coordinate, value in zip(coordinates, q, strict=True):
+            coordinate.setLocked(state, False)
+            coordinate.setValue(state, float(value), False)
+        theirs.realizePosition(state)
+        lengths = [theirs.getMuscles().get(m).getLength(state) for m in model.muscle_names]
+        np.testing.assert_allclose(lengths, path_lengths(model, q[None])[0], rtol=0, atol=1e-12)
+        assert theirs.getConstraintSet().getSize() == len(model.couplers) + len(model.constraints)
+        for muscle in model.muscles:
+            control = theirs.getForceSet().get(muscle.name).getPropertyByName("min_control")
+            assert float(control.toString()) == muscle.min_control

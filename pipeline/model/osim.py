@@ -1,33 +1,43 @@
-"""Read and write OpenSim 4.x ``.osim`` model files.
+"""Read and write OpenSim ``.osim`` model files.
 
 :func:`load_model` reads an ``OpenSimDocument`` with ``Version >= 40000`` (OpenSim 4.0 and
-later; OpenSim 4.6 writes 40600) into an immutable :class:`~histact.model.model.Model`.
-:func:`write_osim` writes a model back in the OpenSim 4.6 layout, so that OpenSim loads it and
-places every body and marker where this package does.
+later; OpenSim 4.6 writes 40600), or an OpenSim 3.x one (``Version >= 30000``), which it first
+upgrades as OpenSim 4.6 does on load (:mod:`histact.model.upgrade`), into an immutable
+:class:`~histact.model.model.Model`. The XML goes through :mod:`histact.io.opensim_xml` (element
+names with ``::`` kept, every property read as OpenSim's property of its type reads it, a
+``<defaults>`` block applied as OpenSim applies it). :func:`write_osim` writes a model back in
+the OpenSim 4.6 layout, so that OpenSim loads it and places every body and marker where this
+package does.
 
 What the reader supports (anything else that could change a result is a
 :class:`~histact.errors.HistactError` naming the element):
 
 * ``Ground``, ``Body`` (mass, mass centre, inertia), ``PhysicalOffsetFrame`` (owned by joints,
-  bodies, ground or the model);
+  constraints, bodies, ground or the model);
 * joints ``CustomJoint`` (SpatialTransform with six TransformAxis), ``PinJoint``,
   ``SliderJoint``, ``UniversalJoint``, ``GimbalJoint``, ``BallJoint``, ``PlanarJoint``,
   ``FreeJoint``, ``WeldJoint``; ``Coordinate`` (default, range, clamped, locked);
 * functions ``Constant``, ``LinearFunction``, ``PolynomialFunction``, ``SimmSpline``,
   ``NaturalCubicSpline`` (read by OpenSim 4 as a SimmSpline), ``MultiplierFunction``,
   ``PiecewiseLinearFunction``;
-* ``CoordinateCouplerConstraint`` with one independent coordinate;
+* ``CoordinateCouplerConstraint`` with one independent coordinate; ``PointConstraint`` and
+  ``WeldConstraint`` (:class:`~histact.model.model.LoopConstraint`: they couple the
+  coordinates of moment arms, as OpenSim's MomentArmSolver does; poses are not assembled);
 * ``Marker``; muscles ``Thelen2003Muscle``, ``Millard2012EquilibriumMuscle``,
-  ``DeGrooteFregly2016Muscle`` with their ``GeometryPath`` (``PathPoint``,
-  ``ConditionalPathPoint``, ``MovingPathPoint``, ``PathWrap``); ``CoordinateActuator``;
+  ``DeGrooteFregly2016Muscle`` and ``Schutte1993Muscle_Deprecated`` (its path and properties;
+  its forces are refused by :mod:`histact.algorithms.muscle_force`) with their
+  ``GeometryPath`` (``PathPoint``, ``ConditionalPathPoint``, ``MovingPathPoint``,
+  ``PathWrap``); ``CoordinateActuator``;
 * wrap objects ``WrapCylinder``, ``WrapSphere``, ``WrapEllipsoid`` (others are an error only if
   a path uses them).
 
-Ignored because they cannot change what this package computes: visual geometry
-(``FrameGeometry``, ``Appearance``, and ``attached_geometry`` other than ``Mesh``, which is kept
-for writing), object groups, model credits, disabled forces and constraints, and the contents of
-``ControllerSet``, ``ProbeSet`` and ``ContactGeometrySet`` (a warning says so when they are not
-empty). Each ignored item is listed in ``Model.ignored``.
+Listed in ``Model.ignored`` and left out: visual geometry (``FrameGeometry``, ``Appearance``,
+and ``attached_geometry`` other than ``Mesh``, which is kept for writing), object groups, model
+credits, disabled forces and constraints, the contents of ``ControllerSet``, ``ProbeSet`` and
+``ContactGeometrySet`` (a warning says so when they are not empty), and the forces that are
+neither muscles nor actuators (:data:`PASSIVE_FORCES`: contact forces, springs and ligaments,
+expression-based forces, prescribed forces), which change no kinematics or path and which the
+static optimization here does not include (OpenSim's adds them to the dynamics).
 """
 
 from __future__ import annotations

@@ -30,7 +30,16 @@ What each part reproduces:
   ``CoordinateCouplerConstraint`` ``q_d = s·g(q_i)``, ``c`` is the constraint's tangent
   ``t`` (``t_i = 1``, ``t_d = s·g'(q_i)``, chains multiplied) divided by ``t_k``, so the
   moment arm about an independent coordinate is the total derivative ``−dL/dq_i`` along the
-  constraint and about a dependent one that divided by ``t_d``.
+  constraint and about a dependent one that divided by ``t_d``. With loop constraints
+  (``PointConstraint``, ``WeldConstraint``) ``c`` is ``System::projectU``'s least-squares
+  projection of ``e_k`` onto the constraints' velocity manifold, ``(I − V⁺V)·e_k``, scaled to
+  ``c_k = 1`` (:func:`_project_on_constraints`; equal to OpenSim's to 3e-10 m on the PushUp
+  model at assembled poses, 1e-10 being projectU's tolerance).
+* about a coordinate the muscle does not span the moment arm is 0, except where a later wrap
+  pass moved a tangent point of an earlier one: the segment directions (cached positions) then
+  no longer join the points the forces act at (current locations), the unit tension has a net
+  moment, and OpenSim reports it (up to 0.3 mm for Rajagopal2016's gastrocnemius about the hip
+  and pelvis coordinates); it is reproduced (:func:`_open_force_systems`).
 
 Why this is ``−∂L/∂q`` despite the wraps: the tangent points are where the path length is
 stationary on the surface, so to first order they may be held fixed on the wrap object's body
@@ -293,7 +302,10 @@ def crossed_coordinates(model: Model) -> np.ndarray:
 
     A coordinate is crossed when its joint has path bodies (path points' or wrap objects'
     bodies) on both sides, when it moves a MovingPathPoint of the path, or when it is coupled
-    (CoordinateCouplerConstraint) to a crossed coordinate. Elsewhere OpenSim's moment arm is 0.
+    (CoordinateCouplerConstraint) or in the same loop (PointConstraint, WeldConstraint) as a
+    crossed coordinate. Elsewhere OpenSim's moment arm is 0, except in the frames where a later
+    wrap pass moves a tangent point of an earlier one (see the module docstring), where
+    :func:`muscle_paths` keeps the small moment arms OpenSim reports.
     """
     return _compile(model).crossed
 

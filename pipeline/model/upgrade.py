@@ -28,6 +28,8 @@ element tree, so that the 4.x reader of :mod:`histact.model.osim` then reads the
 * the values it moves into new elements (inertia, joint and weld offset frames) are written
   with 6 significant digits, as OpenSim's conversion writes them (a C++ stream's default
   precision: an ``orientation_in_parent`` of 3.14159265 becomes 3.14159);
+* a ``Thelen2003Muscle``'s ``min_control`` of 0 is dropped (OpenSim 4.6 reads it as its
+  default, 0.01: 4.x refuses a minimum control below the minimum activation);
 * visual-only 3.x elements (``VisibleObject``, ``DisplayGeometry``, ``GeometrySet``) are
   dropped.
 
@@ -264,6 +266,13 @@ def upgrade_model(model: ET.Element, version: int) -> list[str]:
         upgrade_markers(marker_set)
     for force in Document.objects(model.find("ForceSet")):
         _rename(force, "isDisabled", "appliesForce", _negate)
+        if force.tag == "Thelen2003Muscle":
+            # OpenSim 3's min_control of 0 is below OpenSim 4's minimum_activation (0.01),
+            # which 4.x refuses: OpenSim 4.6 reads a 3.x 0 as its default, 0.01 (other values
+            # are kept, as it keeps them; measured with OpenSim 4.6)
+            for control in force.findall("min_control"):
+                if _is_zero(control.text or "x"):
+                    force.remove(control)
     for tag in PATH_POINTS:
         for point in model.iter(tag):
             _socket_from_body(point)
