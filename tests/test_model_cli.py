@@ -34,7 +34,7 @@ def test_model_info_of_a_bad_file_is_one_error_line(tmp_path, capsys):
     path.write_text('<OpenSimDocument Version="20302"><Model name="m"/></OpenSimDocument>')
     assert main(["model", "info", str(path)]) == 2
     err = capsys.readouterr().err
-    assert err.startswith(f"error: {path}: OpenSimDocument Version 20302 is older than OpenSim 4")
+    assert err.startswith(f"error: {path}: OpenSimDocument Version 20302 is older than OpenSim 3")
     assert "Traceback" not in err and err.count("\n") == 1
 
 

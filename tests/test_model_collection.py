@@ -27,6 +27,7 @@ import warnings
 import numpy as np
 import pytest
 
+from histact.io.opensim_xml import parse_file
 from histact.model import complete_coordinates, load_model
 from histact.model.paths import muscle_paths
 
@@ -53,6 +54,18 @@ def test_every_reference_model_is_covered(reference_dir):
         for path in (reference_dir / "models").rglob("*.osim")
     }
     assert found == set(MODELS)
+
+
+def restore_opensim_defaults(path) -> None:
+    """Undo what loading ``path`` did to OpenSim's process-wide default objects: OpenSim
+    registers every object of a ``<defaults>`` block as the default of its class for the rest
+    of the process (``Object::registerType``), so that a later file's PointActuator without
+    ``force_is_global`` would read Rajagopal2016's ``true``. Fresh instances are registered
+    again."""
+    block = parse_file(path).root.find("Model/defaults")
+    for element in [] if block is None else list(block):
+        if hasattr(osim, element.tag):
+            osim.OpenSimObject.registerType(getattr(osim, element.tag)())
 
 
 def _poses(model, opensim_model, state, coordinates, name):
@@ -82,6 +95,7 @@ def compared(request, reference_dir):
         warnings.simplefilter("ignore")  # the loop-constraint note
         model = load_model(path)
     opensim_model = osim.Model(str(path))
+    restore_opensim_defaults(path)
     state = opensim_model.initSystem()
     coordinate_set = opensim_model.getCoordinateSet()
     assert [coordinate_set.get(i).getName() for i in range(coordinate_set.getSize())] == list(

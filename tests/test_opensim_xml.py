@@ -17,6 +17,8 @@ from histact.model import load_model, marker_positions
 osim = pytest.importorskip("opensim")
 osim.Logger.setLevelString("off")
 
+from test_model_collection import restore_opensim_defaults  # noqa: E402  (needs opensim)
+
 
 def _element(body: str):
     document = parse_string(f"<Thing name='t'>{body}</Thing>", "t.xml")
@@ -140,6 +142,7 @@ def test_defaults_block_fills_what_objects_leave_out_as_opensim_does(tmp_path):
         warnings.simplefilter("ignore")
         ours = load_model(path)
     theirs = osim.Model(str(path))
+    restore_opensim_defaults(path)
     actuator = osim.CoordinateActuator.safeDownCast(theirs.getForceSet().get("motor"))
     muscle = osim.Thelen2003Muscle.safeDownCast(theirs.getForceSet().get("m"))
     assert ours.actuators[0].optimal_force == actuator.getOptimalForce() == 300.0

@@ -376,6 +376,10 @@ def apply_defaults(document: Document, container: ET.Element) -> list[str]:
     Here each element of such a class gets a copy of every property element of the default that
     it lacks (by tag; by tag and name where the default holds several of a tag). Returns the
     classes that had a default.
+
+    OpenSim's registration is process-wide: every file OpenSim reads later in the same process
+    inherits those defaults too (a PointActuator without ``force_is_global`` read after
+    Rajagopal2016.osim has it true). Here a document's defaults apply to that document only.
     """
     block = container.find("defaults")
     if block is None:
