@@ -25,6 +25,7 @@ import numpy as np
 from histact.errors import HistactError
 from histact.model import functions as fn
 from histact.model.model import ROTATIONAL, Model
+from histact.model.rotations import axis_angle
 from histact.tables import MarkerTable, TimeSeriesTable
 
 
@@ -57,17 +58,9 @@ class _CompiledJoint:
 
 
 def _axis_rotation(axis: np.ndarray, angle) -> np.ndarray:
-    """Rotation by ``angle`` about the unit ``axis`` (Rodrigues): 3 × 3, or 3 × 3 × frames
-    for an array of angles (frames last, see :func:`_mm`)."""
-    cos, sin = np.cos(angle), np.sin(angle)
-    cross = np.array([[0.0, -axis[2], axis[1]], [axis[2], 0.0, -axis[0]], [-axis[1], axis[0], 0.0]])
-    if np.ndim(angle) == 0:
-        return cos * np.eye(3) + sin * cross + (1.0 - cos) * np.outer(axis, axis)
-    return (
-        np.eye(3)[:, :, None] * cos
-        + cross[:, :, None] * sin
-        + np.outer(axis, axis)[:, :, None] * (1.0 - cos)
-    )
+    """Rotation by ``angle`` about the unit ``axis``: 3 × 3, or 3 × 3 × frames for an array of
+    angles (frames last, see :func:`_mm`; :func:`histact.model.rotations.axis_angle`)."""
+    return axis_angle(axis, angle, frames_last=True)
 
 
 # Inside body_transforms the frame axis is last (3 × 3 × frames): products of many small

@@ -88,6 +88,7 @@ from histact.model.model import (
     WrapObject,
     _frozen_array,
 )
+from histact.model.rotations import body_fixed_xyz
 
 MINIMUM_VERSION = upgrade.OPENSIM3_VERSION
 WRITTEN_VERSION = 40600
@@ -170,13 +171,9 @@ _objects = Document.objects
 
 
 def rotation_body_xyz(angles) -> np.ndarray:
-    """Body-fixed X-Y-Z rotation ``Rx(a0)·Ry(a1)·Rz(a2)`` (SimTK ``BodyRotationSequence``),
-    used by OpenSim for frame ``orientation`` and wrap-object ``xyz_body_rotation``."""
-    a, b, c = (float(v) for v in angles)
-    rx = np.array([[1, 0, 0], [0, math.cos(a), -math.sin(a)], [0, math.sin(a), math.cos(a)]])
-    ry = np.array([[math.cos(b), 0, math.sin(b)], [0, 1, 0], [-math.sin(b), 0, math.cos(b)]])
-    rz = np.array([[math.cos(c), -math.sin(c), 0], [math.sin(c), math.cos(c), 0], [0, 0, 1]])
-    return rx @ ry @ rz
+    """Body-fixed X-Y-Z rotation (:func:`histact.model.rotations.body_fixed_xyz`), used by
+    OpenSim for frame ``orientation`` and wrap-object ``xyz_body_rotation``."""
+    return body_fixed_xyz(angles)
 
 
 # =============================================================================================

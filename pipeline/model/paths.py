@@ -71,6 +71,7 @@ from histact.model.kinematics import (
     coupler_chain_jacobian,
 )
 from histact.model.model import ConditionalPathPoint, Model, MovingPathPoint
+from histact.model.rotations import axis_angle
 from histact.model.wrapping import PathWrapSpec, compute_wrapped_path
 
 __all__ = [
@@ -650,15 +651,8 @@ def _angular_velocity_joints(model: Model, Q):
         for axis, column in zip(joint.axes[:3], columns, strict=True):
             axes.append(rotation @ axis.axis)
             angle = axis.function(Q[:, column])
-            rotation = rotation @ _rotation_about(axis.axis, angle)
+            rotation = rotation @ axis_angle(axis.axis, angle)
         yield columns, np.stack(axes, axis=2)
-
-
-def _rotation_about(axis: np.ndarray, angle: np.ndarray) -> np.ndarray:
-    """Rodrigues: frames × 3 × 3 rotations by ``angle`` (frames) about the unit ``axis``."""
-    cross = np.array([[0.0, -axis[2], axis[1]], [axis[2], 0.0, -axis[0]], [-axis[1], axis[0], 0.0]])
-    cos, sin = np.cos(angle)[:, None, None], np.sin(angle)[:, None, None]
-    return np.eye(3) * cos + cross * sin + np.outer(axis, axis) * (1.0 - cos)
 
 
 def coordinate_rates(model: Model, Q, U) -> np.ndarray:

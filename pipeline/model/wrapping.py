@@ -66,6 +66,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from histact.errors import HistactError
+from histact.model.rotations import body_fixed_xyz
 
 __all__ = [
     "INSIDE_RADIUS",
@@ -178,17 +179,9 @@ def parse_wrap_method(method: str) -> str:
 
 
 def body_fixed_xyz_rotation(angles: Sequence[float]) -> np.ndarray:
-    """Rotation matrix of a wrap object in its body from ``xyz_body_rotation`` (radians).
-
-    SimTK ``Rotation::setRotationToBodyFixedXYZ``: R = Rx(a) Ry(b) Rz(c); a vector in the wrap
-    frame maps to the body frame as ``R @ v`` (plus the ``translation``).
-    """
-    a, b, c = (float(v) for v in angles)
-    ca, sa, cb, sb, cc, sc = np.cos(a), np.sin(a), np.cos(b), np.sin(b), np.cos(c), np.sin(c)
-    rx = np.array([[1.0, 0.0, 0.0], [0.0, ca, -sa], [0.0, sa, ca]])
-    ry = np.array([[cb, 0.0, sb], [0.0, 1.0, 0.0], [-sb, 0.0, cb]])
-    rz = np.array([[cc, -sc, 0.0], [sc, cc, 0.0], [0.0, 0.0, 1.0]])
-    return rx @ ry @ rz
+    """Rotation matrix of a wrap object in its body from ``xyz_body_rotation`` (radians):
+    :func:`histact.model.rotations.body_fixed_xyz`."""
+    return body_fixed_xyz(angles)
 
 
 # --------------------------------------------------------------------------------------------
