@@ -17,6 +17,22 @@ over the N frames t_k of the trial (the same for A_mod). Over subjects (:func:`s
 mean and sample standard deviation (n − 1 in the denominator; NaN for a single value) per
 movement, muscle and side, and pooled over both sides (``side = "both"``).
 
+Windows and diagnostics (issue 13). Given the trial's :class:`~histact.evaluation.windows.
+TrialWindows`, ``rmse_A``/``rmse_Amod`` are taken over the movement window (onset to end from
+the kinematics) and the whole-trial figures are kept as ``rmse_A_trial``/``rmse_Amod_trial``;
+each cycle's RMSEs are kept on the row (:func:`cycle_records`). Every row also carries, over
+the same window:
+
+* ``sign_agreement``: the share of frames, among those where A_mod ≠ A and EMG ≠ A, on which
+  ``sign(EMG − A) = sign(A_mod − A)``. Near 1 the correction always moves towards the EMG: when
+  A was bounded by that same EMG (design ``paper``) this is fixed in advance, not found;
+* ``on_bound``: the share of frames on which the compared A sits on its lower or upper bound
+  in the solve that produced it (the bounds of the comparison design);
+* ``delay_s``: the EMG-to-activation delay d maximising the correlation of ``EMG(t − d)``
+  with A over the window, searched on a 1 ms grid within :data:`DELAY_BOUNDS_S` (the EMG at its
+  own rate, linearly interpolated; a value on a bound means the bound, not the delay);
+* ``rmse_A_aligned``/``rmse_Amod_aligned``: the RMSEs against ``EMG(t − d)``.
+
 Pure functions of arrays; reading and writing files is the study's and the report's business.
 """
 
@@ -25,11 +41,15 @@ from __future__ import annotations
 import math
 import re
 from collections.abc import Iterable, Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from histact.errors import HistactError
+
+if TYPE_CHECKING:
+    from histact.evaluation.windows import TrialWindows
 
 #: The muscles the paper compares per movement (seed 001, section 3 and Figs. 2, 4).
 PAPER_PAIRS: dict[str, tuple[str, ...]] = {
@@ -42,6 +62,15 @@ SIDES: tuple[str, ...] = ("r", "l")
 BOTH_SIDES = "both"
 #: EMG times within this of the trial's ends count as covering it (s).
 TIME_TOLERANCE = 1e-6
+#: Range searched for the EMG-to-activation delay (s): electromechanical delays of surface EMG
+#: are positive and rarely above 100 ms; a delay found on a bound is reported as such.
+DELAY_BOUNDS_S: tuple[float, float] = (0.0, 0.15)
+#: Grid step of the delay search (s): the analog EMG's own sampling interval at 1 kHz.
+DELAY_STEP_S = 0.001
+#: |A_mod − A| below this counts as no correction (sign agreement ignores the frame).
+NO_CORRECTION = 1e-12
+#: An activation within this of a bound is on it.
+BOUND_TOLERANCE = 1e-9
 
 
 def movement_of(trial: str) -> str:
@@ -132,7 +161,8 @@ def muscle_pairs(
 
 @dataclass(frozen=True)
 class ComparisonRow:
-    """One trial and muscle: RMSE(EMG − A) and RMSE(EMG − A_mod) over ``frames`` frames."""
+    """One trial and muscle: RMSE(EMG − A) and RMSE(EMG − A_mod) over ``frames`` frames of
+    ``window`` (``trial`` or ``movement``), with the diagnostics of the module docstring."""
 
     subject: str
     trial: str
@@ -144,6 +174,20 @@ class ComparisonRow:
     frames: int
     rmse_A: float
     rmse_Amod: float
+    design: str = ""
+    window: str = "trial"
+    window_start_s: float = math.nan
+    window_end_s: float = math.nan
+    rmse_A_trial: float = math.nan
+    rmse_Amod_trial: float = math.nan
+    sign_agreement: float = math.nan
+    on_bound: float = math.nan
+    delay_s: float = math.nan
+    rmse_A_aligned: float = math.nan
+    rmse_Amod_aligned: float = math.nan
+    cycle_rmse_A: tuple[float, ...] = field(default=(), compare=False)
+    cycle_rmse_Amod: tuple[float, ...] = field(default=(), compare=False)
+    cycle_spans_s: tuple[tuple[float, float], ...] = field(default=(), compare=False)
 
     @property
     def delta(self) -> float:
@@ -159,11 +203,103 @@ class ComparisonRow:
             "side": self.side,
             "model_muscle": self.muscle,
             "emg_channel": self.channel,
+            "design": self.design,
+            "window": self.window,
+            "window_start_s": self.window_start_s,
+            "window_end_s": self.window_end_s,
             "frames": self.frames,
             "rmse_A": self.rmse_A,
             "rmse_Amod": self.rmse_Amod,
             "delta": self.delta,
+            "rmse_A_trial": self.rmse_A_trial,
+            "rmse_Amod_trial": self.rmse_Amod_trial,
+            "sign_agreement": self.sign_agreement,
+            "on_bound": self.on_bound,
+            "delay_s": self.delay_s,
+            "rmse_A_aligned": self.rmse_A_aligned,
+            "rmse_Amod_aligned": self.rmse_Amod_aligned,
+            "n_cycles": len(self.cycle_rmse_A),
         }
+
+
+def cycle_records(rows: Iterable[ComparisonRow]) -> list[dict]:
+    """One record per row and cycle: the per-cycle RMSEs kept on the rows (``cycles.csv``)."""
+    return [
+        {
+            "subject": row.subject,
+            "trial": row.trial,
+            "movement": row.movement,
+            "muscle": row.paper,
+            "side": row.side,
+            "design": row.design,
+            "cycle": k + 1,
+            "start_s": span[0],
+            "end_s": span[1],
+            "rmse_A": a,
+            "rmse_Amod": m,
+            "delta": a - m,
+        }
+        for row in rows
+        for k, (span, a, m) in enumerate(
+            zip(row.cycle_spans_s, row.cycle_rmse_A, row.cycle_rmse_Amod, strict=True)
+        )
+    ]
+
+
+def sign_agreement(emg, activation, activation_mod) -> float:
+    """Share of frames with ``sign(EMG − A) = sign(A_mod − A)`` among those where both
+    differences are non-zero (NaN when there is none): near 1 = the correction always moves
+    A towards the EMG."""
+    emg, a, a_mod = (np.asarray(x, dtype=float) for x in (emg, activation, activation_mod))
+    correction = a_mod - a
+    residual = emg - a
+    use = (np.abs(correction) > NO_CORRECTION) & (residual != 0)
+    if not use.any():
+        return math.nan
+    return float(np.mean(np.sign(residual[use]) == np.sign(correction[use])))
+
+
+def on_bound_fraction(activation, lower, upper, tolerance: float = BOUND_TOLERANCE) -> float:
+    """Share of frames on which the activation is on its lower or upper bound."""
+    a = np.asarray(activation, dtype=float)
+    if a.size == 0:
+        return math.nan
+    low = a <= np.asarray(lower) + tolerance
+    high = a >= np.asarray(upper) - tolerance
+    return float(np.mean(low | high))
+
+
+def shifted_emg(time, emg_time, emg, delays) -> np.ndarray:
+    """``EMG(t − d)`` for each delay d (delays × frames): the EMG at its own rate, linearly
+    interpolated (held at its first and last values outside its span)."""
+    time = np.asarray(time, dtype=float)
+    delays = np.atleast_1d(np.asarray(delays, dtype=float))
+    return np.interp(time[None, :] - delays[:, None], emg_time, emg)
+
+
+def estimate_delay(
+    time,
+    activation,
+    emg_time,
+    emg,
+    bounds: tuple[float, float] = DELAY_BOUNDS_S,
+    step: float = DELAY_STEP_S,
+) -> float:
+    """The delay d in ``bounds`` (s, grid of ``step``) that maximises the correlation of
+    ``EMG(t − d)`` with the activation at ``time`` (NaN when the activation is constant)."""
+    low, high = float(bounds[0]), float(bounds[1])
+    if not high >= low:
+        raise ValueError(f"delay bounds must be (low, high) with low <= high, not {bounds}")
+    delays = low + step * np.arange(round((high - low) / step) + 1)
+    shifted = shifted_emg(time, emg_time, emg, delays)
+    a = np.asarray(activation, dtype=float) - np.mean(activation)
+    s = shifted - shifted.mean(axis=1, keepdims=True)
+    norms = np.linalg.norm(s, axis=1) * np.linalg.norm(a)
+    if not np.linalg.norm(a) > 0:
+        return math.nan
+    with np.errstate(invalid="ignore", divide="ignore"):
+        correlation = np.where(norms > 0, (s @ a) / norms, -np.inf)
+    return float(delays[int(np.argmax(correlation))])
 
 
 @dataclass(frozen=True, eq=False)
@@ -193,11 +329,22 @@ def compare_trial(
     trial: str = "",
     movement: str | None = None,
     emg_source=None,
+    windows: TrialWindows | None = None,
+    window: str = "movement",
+    lower=None,
+    upper=None,
+    design: str = "",
+    delay_bounds: tuple[float, float] = DELAY_BOUNDS_S,
 ) -> tuple[list[ComparisonRow], TrialSeries]:
     """RMSE of EMG − A and EMG − A_mod for each pair, on the activation time grid ``time``.
 
-    ``activation``, ``activation_mod``: frames × ``muscles`` (same grid); ``emg``: samples ×
-    ``emg_labels`` at ``emg_time`` (normalized 0..1), interpolated linearly onto ``time``.
+    ``activation``, ``activation_mod``: frames × ``muscles`` (same grid), or frames × ``pairs``
+    when ``muscles`` lists the pairs' muscles in pair order (one column per compared muscle, as
+    a design with one solve per compared muscle gives); ``emg``: samples × ``emg_labels`` at
+    ``emg_time`` (normalized 0..1), interpolated linearly onto ``time``. ``windows``: the
+    trial's windows (the RMSE over ``window`` of them, ``movement`` or ``trial``; without
+    windows, the whole trial). ``lower``/``upper``: frames × pairs, the bounds the compared A
+    had (for ``on_bound``; without them it is NaN). See the module docstring.
     """
     time = np.asarray(time, dtype=float)
     activation = np.asarray(activation, dtype=float)
@@ -215,27 +362,65 @@ def compare_trial(
         if pair.muscle not in muscles:
             raise HistactError(None, f"the activations have no muscle {pair.muscle}")
         columns.append(list(emg_labels).index(pair.channel))
+    emg_time = np.asarray(emg_time, dtype=float)
     emg_on_grid = resample(emg_time, emg[:, columns], time, emg_source).reshape(
         time.size, len(pairs)
     )
-    index = [list(muscles).index(pair.muscle) for pair in pairs]
+    if list(muscles) == [pair.muscle for pair in pairs]:
+        index = list(range(len(pairs)))
+    else:
+        index = [list(muscles).index(pair.muscle) for pair in pairs]
     a, a_mod = activation[:, index], activation_mod[:, index]
     movement = movement_of(trial) if movement is None else movement
-    rows = [
-        ComparisonRow(
-            subject=subject,
-            trial=trial,
-            movement=movement,
-            paper=pair.paper,
-            side=pair.side,
-            muscle=pair.muscle,
-            channel=pair.channel,
-            frames=int(time.size),
-            rmse_A=rmse(emg_on_grid[:, j], a[:, j]),
-            rmse_Amod=rmse(emg_on_grid[:, j], a_mod[:, j]),
+    if windows is None:
+        window, mask = "trial", np.ones(time.size, dtype=bool)
+        cycles: tuple[tuple[int, int], ...] = ()
+    else:
+        mask = windows.mask(window)
+        cycles = windows.cycles
+    span = time[mask]
+    rows = []
+    for j, pair in enumerate(pairs):
+        e, aj, mj = emg_on_grid[:, j], a[:, j], a_mod[:, j]
+        delay = estimate_delay(span, aj[mask], emg_time, emg[:, columns[j]], delay_bounds)
+        if math.isnan(delay):
+            aligned_A = aligned_Amod = math.nan
+        else:
+            aligned = shifted_emg(span, emg_time, emg[:, columns[j]], delay)[0]
+            aligned_A, aligned_Amod = rmse(aligned, aj[mask]), rmse(aligned, mj[mask])
+        bound = (
+            on_bound_fraction(aj[mask], np.asarray(lower)[mask, j], np.asarray(upper)[mask, j])
+            if lower is not None and upper is not None
+            else math.nan
         )
-        for j, pair in enumerate(pairs)
-    ]
+        rows.append(
+            ComparisonRow(
+                subject=subject,
+                trial=trial,
+                movement=movement,
+                paper=pair.paper,
+                side=pair.side,
+                muscle=pair.muscle,
+                channel=pair.channel,
+                frames=int(mask.sum()),
+                rmse_A=rmse(e[mask], aj[mask]),
+                rmse_Amod=rmse(e[mask], mj[mask]),
+                design=design,
+                window=window,
+                window_start_s=float(span[0]),
+                window_end_s=float(span[-1]),
+                rmse_A_trial=rmse(e, aj),
+                rmse_Amod_trial=rmse(e, mj),
+                sign_agreement=sign_agreement(e[mask], aj[mask], mj[mask]),
+                on_bound=bound,
+                delay_s=delay,
+                rmse_A_aligned=aligned_A,
+                rmse_Amod_aligned=aligned_Amod,
+                cycle_rmse_A=tuple(rmse(e[f : g + 1], aj[f : g + 1]) for f, g in cycles),
+                cycle_rmse_Amod=tuple(rmse(e[f : g + 1], mj[f : g + 1]) for f, g in cycles),
+                cycle_spans_s=tuple((float(time[f]), float(time[g])) for f, g in cycles),
+            )
+        )
     series = TrialSeries(subject, trial, time, tuple(pairs), emg_on_grid, a, a_mod)
     return rows, series
 

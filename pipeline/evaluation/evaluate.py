@@ -1,0 +1,455 @@
+"""One trial under a comparison design: windows, static optimization per design, the history
+plug-in, the comparison with its diagnostics, and the data K_hist is identified from.
+
+:func:`evaluate_trial` works on arrays (what the study has in memory after ID);
+:func:`load_trial` rebuilds those arrays from a study's trial folder (``ik.mot``, ``grf.mot``,
+``emg.sto``: inverse dynamics is re-run with the same low-pass, which is deterministic) and
+:func:`write_trial_evaluation` writes ``<trial>/evaluation/<design>/`` (``rows.csv``,
+``cycles.csv``, ``k_units.npz``, ``evaluation.json``) for :mod:`histact.evaluation.k_fit` and
+:mod:`histact.evaluation.statistics` to pool.
+
+The K_hist data (:class:`KUnit`, one per compared muscle and cycle): the EMG, A and the
+regressor ``x = W·A/(F_lv·cos α)`` of Kosterina et al. 2013 (seed 001) Eqs. (4)–(5) and (7):
+``A_mod(K) = clip(A − c·K·x, 0, 1)``, W the plug-in's work (which does not depend on K). Only
+the product c·K enters, so only c·K is identifiable from activations.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from histact.emg_bounds import EmgBounds
+from histact.errors import HistactError
+from histact.evaluation.compare import (
+    ComparisonRow,
+    MusclePair,
+    TrialSeries,
+    compare_trial,
+    cycle_records,
+    shifted_emg,
+)
+from histact.evaluation.designs import (
+    DEFAULT_COMPARE_SETTINGS,
+    CompareSettings,
+    compared_columns,
+    design_bounds,
+    history_of_solves,
+    solve_design,
+)
+from histact.evaluation.windows import TrialWindows, detect_windows, rotational_columns
+
+PathLike = str | os.PathLike[str]
+EVALUATION_DIR = "evaluation"
+ROWS_FILE = "rows.csv"
+CYCLES_FILE = "cycles.csv"
+UNITS_FILE = "k_units.npz"
+RECORD_FILE = "evaluation.json"
+
+
+@dataclass(frozen=True, eq=False)
+class KUnit:
+    """One compared muscle over one cycle (or the movement window when no cycles were found):
+    ``emg`` (delay-aligned when ``aligned``), ``activation`` A and ``x = W·A/(F_lv·cos α)``
+    at the window's frames."""
+
+    subject: str
+    trial: str
+    movement: str
+    paper: str
+    side: str
+    muscle: str
+    cycle: int
+    emg: np.ndarray
+    activation: np.ndarray
+    x: np.ndarray
+    aligned: bool = True
+
+
+@dataclass(frozen=True, eq=False)
+class TrialEvaluation:
+    """A trial under one design: the comparison rows, the series, the K units, a record."""
+
+    rows: list[ComparisonRow]
+    series: TrialSeries
+    units: list[KUnit]
+    record: dict[str, Any] = field(default_factory=dict)
+
+
+def _muscle(model, name: str):
+    return model.muscles[model.muscle_names.index(name)]
+
+
+def history_regressor(table, work, muscle: str) -> np.ndarray:
+    """``x = W·A/(F_lv·cos α)`` of one muscle (0 where ``F_lv·cos α`` is not positive)."""
+    i = table.muscles.index(muscle)
+    capacity = table.f_lv[:, i] * table.cos_alpha[:, i]
+    numerator = work[:, i] * table.activation[:, i]
+    out = np.zeros_like(numerator)
+    np.divide(numerator, capacity, out=out, where=np.isfinite(capacity) & (capacity > 0))
+    return out
+
+
+def evaluate_trial(
+    model,
+    time,
+    q,
+    qdot,
+    generalized_forces,
+    bounds: EmgBounds,
+    emg,
+    pairs: Sequence[MusclePair],
+    *,
+    settings: CompareSettings = DEFAULT_COMPARE_SETTINGS,
+    plugin: str = "kosterina2013",
+    params: Mapping[str, Any] | None = None,
+    so_options: Mapping[str, Any] | None = None,
+    other: EmgBounds | None = None,
+    subject: str = "",
+    trial: str = "",
+    movement: str | None = None,
+    coordinate_names: Sequence[str] | None = None,
+    emg_source=None,
+    align_units: bool = True,
+) -> TrialEvaluation:
+    """A trial under ``settings.design``; ``emg`` is the normalized EMG table
+    (:class:`histact.tables.TimeSeriesTable`), ``bounds`` its activation bounds at ``time``,
+    ``q``/``qdot``/``generalized_forces`` the inverse dynamics' motion and forces (model
+    coordinate order unless ``coordinate_names`` is given)."""
+    settings.check()
+    time = np.asarray(time, dtype=float)
+    q = np.asarray(q, dtype=float)
+    names = tuple(coordinate_names or model.coordinate_names)
+    notes: list[str] = []
+    windows: TrialWindows | None
+    try:
+        windows = detect_windows(
+            time, q[:, rotational_columns(model, names)], settings.windows, source=trial or None
+        )
+    except HistactError as error:
+        windows = None
+        notes.append(f"no movement window ({error.message}): RMSE over the whole trial")
+    compared = tuple(pair.muscle for pair in pairs)
+    model_lower = [_muscle(model, m).min_control for m in bounds.muscles]
+    model_upper = [_muscle(model, m).max_control for m in bounds.muscles]
+    chosen = design_bounds(
+        settings.design,
+        bounds,
+        compared,
+        model_lower,
+        model_upper,
+        windows=windows,
+        split=settings.split,
+        other=other,
+    )
+    notes.extend(chosen.notes)
+    solution = solve_design(
+        model,
+        time,
+        q,
+        qdot,
+        generalized_forces,
+        chosen,
+        source=trial or None,
+        **dict(so_options or {}),
+    )
+    histories = history_of_solves(solution, plugin, params)
+    activation = solution.compared_activation()
+    activation_mod = compared_columns(solution, [h.activation_mod for h in histories])
+    lower, upper = chosen.compared_bounds()
+    rows, series = compare_trial(
+        time,
+        compared,
+        activation,
+        activation_mod,
+        emg.time,
+        emg.labels,
+        emg.data,
+        pairs,
+        subject=subject,
+        trial=trial,
+        movement=movement,
+        emg_source=emg_source,
+        windows=windows,
+        window=settings.window,
+        lower=lower,
+        upper=upper,
+        design=settings.design,
+        delay_bounds=settings.delay_bounds_s,
+    )
+    units = []
+    spans = windows.cycles if windows is not None else ((0, time.size - 1),)
+    labels = list(emg.labels)
+    for j, (pair, row) in enumerate(zip(pairs, rows, strict=True)):
+        s = chosen.solve_of[j]
+        x = history_regressor(solution.tables[s], histories[s].work, pair.muscle)
+        channel = np.asarray(emg.data, dtype=float)[:, labels.index(pair.channel)]
+        aligned = align_units and np.isfinite(row.delay_s)
+        delay = row.delay_s if aligned else 0.0
+        reference = shifted_emg(time, emg.time, channel, delay)[0]
+        for k, (first, last) in enumerate(spans):
+            frames = slice(first, last + 1)
+            units.append(
+                KUnit(
+                    subject=subject,
+                    trial=trial,
+                    movement=row.movement,
+                    paper=pair.paper,
+                    side=pair.side,
+                    muscle=pair.muscle,
+                    cycle=k + 1,
+                    emg=reference[frames],
+                    activation=activation[frames, j],
+                    x=x[frames],
+                    aligned=bool(aligned),
+                )
+            )
+    peak_ratio = {}
+    for j, pair in enumerate(pairs):
+        s = chosen.solve_of[j]
+        i = solution.tables[s].muscles.index(pair.muscle)
+        force = np.abs(solution.tables[s].force[:, i])
+        dF = np.abs(histories[s].dF_mod[:, i])
+        with np.errstate(divide="ignore", invalid="ignore"):
+            ratio = np.where(
+                force > 1e-6 * _muscle(model, pair.muscle).max_isometric_force, dF / force, 0.0
+            )
+        peak_ratio[pair.label] = {
+            "peak_dF_over_F": float(np.max(ratio)) if ratio.size else 0.0,
+            "peak_dF_over_F0": float(np.max(dF) / _muscle(model, pair.muscle).max_isometric_force),
+        }
+    record = {
+        "subject": subject,
+        "trial": trial,
+        "design": settings.design,
+        "settings": settings.record(),
+        "plugin": plugin,
+        "params": dict(params or {}),
+        "windows": None if windows is None else windows.record(),
+        "solves": len(chosen.solves),
+        "status": list(solution.status),
+        "notes": notes,
+        "history_peaks": peak_ratio,
+        "k_units_aligned": bool(align_units),
+        "only_cK_identifiable": (
+            "A_mod = A - c*K_hist*W*A/(F_lv*cos(alpha)): activations identify only c*K_hist"
+        ),
+    }
+    return TrialEvaluation(rows, series, units, record)
+
+
+@dataclass(frozen=True, eq=False)
+class TrialInputs:
+    """What :func:`evaluate_trial` needs, read from a study's trial folder."""
+
+    model: Any
+    time: np.ndarray
+    q: np.ndarray
+    qdot: np.ndarray
+    forces: np.ndarray
+    emg: Any
+    bounds: EmgBounds
+    pairs: list[MusclePair]
+    emg_source: str
+
+
+def load_trial(
+    trial_dir: PathLike,
+    model_file: PathLike,
+    *,
+    papers: Sequence[str],
+    sides: Sequence[str] = ("r", "l"),
+    band: float = 0.10,
+    lowpass_hz: float | None = 6.0,
+    muscle_map: PathLike | None = None,
+) -> TrialInputs:
+    """Rebuild a study trial's ID motion, forces, EMG and bounds from its folder (``ik.mot``,
+    ``grf.mot``, ``emg.sto``; the model the study scaled, ``model_file``)."""
+    from histact.algorithms.inverse_dynamics import generalized_forces_for_trial
+    from histact.emg_bounds import DEFAULT_MUSCLE_MAP, emg_activation_bounds, load_muscle_map
+    from histact.evaluation.compare import muscle_pairs
+    from histact.io.sto import read_sto
+    from histact.model.osim import load_model
+
+    trial_dir = Path(trial_dir)
+    model = load_model(model_file)
+    the_map = load_muscle_map(DEFAULT_MUSCLE_MAP if muscle_map is None else muscle_map)
+    emg_path = trial_dir / "emg.sto"
+    emg = read_sto(emg_path)
+    dynamics = generalized_forces_for_trial(
+        model,
+        read_sto(trial_dir / "ik.mot"),
+        read_sto(trial_dir / "grf.mot"),
+        "auto",
+        lowpass_hz=lowpass_hz,
+        coordinates_source=trial_dir / "ik.mot",
+        grf_source=trial_dir / "grf.mot",
+    )
+    motion = dynamics.motion
+    bounds = emg_activation_bounds(
+        emg,
+        motion.time,
+        the_map,
+        model.muscle_names,
+        band=band,
+        emg_source=emg_path,
+        model_name=model.name,
+    )
+    pairs = muscle_pairs(
+        the_map.muscles,
+        {label: the_map.muscle_for_channel(label) for label in emg.labels},
+        papers,
+        sides,
+        source=emg_path,
+    )
+    return TrialInputs(
+        model,
+        motion.time,
+        motion.q,
+        motion.qdot,
+        dynamics.forces,
+        emg,
+        bounds,
+        pairs,
+        os.fspath(emg_path),
+    )
+
+
+def units_arrays(units: Sequence[KUnit]) -> dict[str, np.ndarray]:
+    """The units as flat arrays (one row per frame) for ``k_units.npz``."""
+    keys = ("subject", "trial", "movement", "paper", "side", "muscle")
+    out: dict[str, np.ndarray] = {
+        key: np.array([getattr(u, key) for u in units for _ in range(u.x.size)], dtype=str)
+        for key in keys
+    }
+    out["cycle"] = np.array([u.cycle for u in units for _ in range(u.x.size)], dtype=int)
+    for key in ("emg", "activation", "x"):
+        out[key] = np.concatenate([getattr(u, key) for u in units]) if units else np.zeros(0)
+    out["aligned"] = np.array([u.aligned for u in units for _ in range(u.x.size)], dtype=bool)
+    return out
+
+
+def units_from_arrays(arrays: Mapping[str, np.ndarray]) -> list[KUnit]:
+    """Inverse of :func:`units_arrays`."""
+    keys = ("subject", "trial", "movement", "paper", "side", "muscle", "cycle")
+    identity = np.array(
+        ["\x1f".join(str(arrays[k][i]) for k in keys) for i in range(len(arrays["x"]))]
+    )
+    units = []
+    _, first = np.unique(identity, return_index=True)
+    for start in np.sort(first):
+        rows = np.flatnonzero(identity == identity[start])
+        i = rows[0]
+        units.append(
+            KUnit(
+                *(str(arrays[k][i]) for k in keys[:-1]),
+                cycle=int(arrays["cycle"][i]),
+                emg=np.asarray(arrays["emg"][rows], dtype=float),
+                activation=np.asarray(arrays["activation"][rows], dtype=float),
+                x=np.asarray(arrays["x"][rows], dtype=float),
+                aligned=bool(arrays["aligned"][i]),
+            )
+        )
+    return units
+
+
+def write_trial_evaluation(directory: PathLike, evaluation: TrialEvaluation) -> Path:
+    """Write ``rows.csv``, ``cycles.csv``, ``k_units.npz`` and ``evaluation.json`` into
+    ``directory`` (all or none)."""
+    from histact.evaluation.report import _write_csv
+    from histact.io.atomic import write_together
+
+    directory = Path(directory)
+    rows = [r.as_dict() for r in evaluation.rows]
+    cycles = cycle_records(evaluation.rows)
+    arrays = units_arrays(evaluation.units)
+
+    def npz(path: Path) -> None:
+        with open(path, "wb") as handle:
+            np.savez_compressed(handle, **arrays)
+
+    def record(path: Path) -> None:
+        path.write_text(json.dumps(evaluation.record, indent=2, default=float) + "\n")
+
+    write_together(
+        {
+            directory / ROWS_FILE: lambda p: _write_csv(p, list(rows[0]) if rows else [], rows),
+            directory / CYCLES_FILE: lambda p: _write_csv(
+                p, list(cycles[0]) if cycles else ["cycle"], cycles
+            ),
+            directory / UNITS_FILE: npz,
+            directory / RECORD_FILE: record,
+        }
+    )
+    return directory
+
+
+def read_units(directory: PathLike) -> list[KUnit]:
+    """The K units a :func:`write_trial_evaluation` directory holds."""
+    path = Path(directory) / UNITS_FILE
+    if not path.is_file():
+        raise HistactError(path, "no such file (histact evaluation K units)")
+    with np.load(path) as data:
+        return units_from_arrays({k: data[k] for k in data.files})
+
+
+def read_rows(directory: PathLike) -> list[ComparisonRow]:
+    """The comparison rows of a :func:`write_trial_evaluation` directory (cycle RMSEs from
+    ``cycles.csv``)."""
+    import csv
+
+    directory = Path(directory)
+    path = directory / ROWS_FILE
+    if not path.is_file():
+        raise HistactError(path, "no such file (histact evaluation rows)")
+    cycles: dict[tuple[str, ...], list[dict]] = {}
+    cycle_path = directory / CYCLES_FILE
+    if cycle_path.is_file():
+        with open(cycle_path, encoding="utf-8", newline="") as handle:
+            for record in csv.DictReader(handle):
+                key = (record["subject"], record["trial"], record["muscle"], record["side"])
+                cycles.setdefault(key, []).append(record)
+    rows = []
+    with open(path, encoding="utf-8", newline="") as handle:
+        for r in csv.DictReader(handle):
+            mine = cycles.get((r["subject"], r["trial"], r["muscle"], r["side"]), [])
+
+            def number(key: str, record=r) -> float:
+                value = record.get(key, "")
+                return float(value) if value not in ("", None) else float("nan")
+
+            rows.append(
+                ComparisonRow(
+                    subject=r["subject"],
+                    trial=r["trial"],
+                    movement=r["movement"],
+                    paper=r["muscle"],
+                    side=r["side"],
+                    muscle=r["model_muscle"],
+                    channel=r["emg_channel"],
+                    frames=int(r["frames"]),
+                    rmse_A=number("rmse_A"),
+                    rmse_Amod=number("rmse_Amod"),
+                    design=r["design"],
+                    window=r["window"],
+                    window_start_s=number("window_start_s"),
+                    window_end_s=number("window_end_s"),
+                    rmse_A_trial=number("rmse_A_trial"),
+                    rmse_Amod_trial=number("rmse_Amod_trial"),
+                    sign_agreement=number("sign_agreement"),
+                    on_bound=number("on_bound"),
+                    delay_s=number("delay_s"),
+                    rmse_A_aligned=number("rmse_A_aligned"),
+                    rmse_Amod_aligned=number("rmse_Amod_aligned"),
+                    cycle_rmse_A=tuple(float(c["rmse_A"]) for c in mine),
+                    cycle_rmse_Amod=tuple(float(c["rmse_Amod"]) for c in mine),
+                    cycle_spans_s=tuple((float(c["start_s"]), float(c["end_s"])) for c in mine),
+                )
+            )
+    return rows
