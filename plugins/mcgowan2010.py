@@ -28,27 +28,32 @@ The model (per muscle; ``W_net > 0`` means net work done *by* the muscle, i.e. s
 * Eqs. (4)–(5), transient: "ΔFtrans was set to zero until initiated by an increase in
   contraction velocity (dv/dt > 0), at which point it was calculated as (4) where A is the
   difference between the current force (including ΔFstatic) and the force at the time when
-  ΔFtrans was initiated". Implemented as: a frame k *triggers* when the muscle is active at
-  k and k−1, was shortening at k−1 (``l̇_{k−1} < 0``) and the velocity rose
-  (``l̇_k > l̇_{k−1}``): shortening slows or stops — with the lengthening-positive velocity
-  (OpenSim's sign, shortening < 0) the end of a shortening is exactly "an increase in
-  contraction velocity", and the paper ties the transient to "when active shortening stops"
-  (lengthening that speeds up does not trigger it). At the first frame of a run of triggers
-  the reference force ``F_ref`` is the depressed force F' of the frame before; the amplitude
-  is ``A(t) = max(0, (F(t) − ΔF_static(t)) − F_ref)`` and the seed gives no rate law, so we
-  choose a single exponential with a time constant::
+  ΔFtrans was initiated", and "when active shortening stops, there is a period over which the
+  force returns exponentially to a steady state value". Implemented as: the transient starts
+  at the **end of an active shortening episode**, the first frame k, active at k and k−1,
+  with ``l̇_k ≥ −shortening_speed`` after ``l̇_{k−1} < −shortening_speed`` (with the
+  lengthening-positive velocity, the rise of l̇ through the end of shortening is the seed's
+  "increase in contraction velocity"; ``shortening_speed`` = 1 mm/s keeps jitter about zero
+  from starting episodes). It fires once per episode, so a smooth deceleration, during
+  which the velocity rises on every frame, no longer restarts it frame after frame (which had
+  held the force at its reference: −276 N on a demo soleus against −20 N of static
+  depression, issue 13). At the trigger the reference force ``F_ref`` is the depressed force
+  F' of the frame before; the amplitude is ``A(t) = max(0, (F(t) − ΔF_static(t)) − F_ref)``
+  and the decay runs from the trigger time t_0::
 
-      ΔF_trans(t) = A(t)·exp(−(t − t_last)/tau_transient)
+      ΔF_trans(t) = A(t)·exp(−(t − t_0)/tau),
+      tau = tau_transient·(1 + tau_work_gain·ΔF_static(t_0)/F(t_0))
 
-  with ``t_last`` the latest trigger frame. So at a trigger F' = min(F − ΔF_static, F_ref)
-  (force continuous across the end of shortening) and afterwards F' recovers towards
-  ``F − ΔF_static`` with time constant ``tau_transient``. Source of the form: the recovery
-  after active shortening is exponential (McGowan et al. 2010, citing Corr & Herzog 2005,
-  J Appl Physiol 99:252–260, whose recovery rate k also falls as W_net grows; we keep k
-  constant, k = 1/tau_transient). The default ``tau_transient = 0.2 s`` is our assumption of
-  the order of the force-redevelopment times after shortening in cat soleus; it is NOT a value
-  fitted or quoted from those papers (their numbers are not in the seed) and should be set
-  from data. The transient is reset when the muscle becomes inactive.
+  so F' is continuous at the end of shortening and then recovers towards ``F − ΔF_static``.
+  The rate k = 1/tau falls as W_net grows (ΔF_static = c_fd·W_net), as the seed states after
+  Corr & Herzog (2005, J Appl Physiol 99:252–260) ("an exponential force recovery rate (k)
+  that is also a function of Wnet"; Results 3.1: "a decrease in the rate of force recovery
+  ... with increasing length change" and "an increase in rate of force recovery with
+  increasing shortening velocity"). The seed gives no formula or numbers for k: the linear
+  form, ``tau_transient = 0.2 s`` and ``tau_work_gain = 5`` are our assumptions (of the order
+  of the force-redevelopment times after shortening in cat soleus), NOT values fitted or
+  quoted from those papers, and should be set from data. The transient is reset when the
+  muscle becomes inactive; a new episode's end starts a new transient.
 * Eq. (6): "The resulting muscle force (F′) is expressed as the muscle force without force
   depression (F) minus the sum of the static and transient force depression":
   ``F' = F − ΔF_static − ΔF_trans``.
@@ -71,7 +76,9 @@ from __future__ import annotations
 from histact.muscle.depression import (
     DEFAULT_ACTIVATION_THRESHOLD,
     DEFAULT_C_FD,
+    DEFAULT_SHORTENING_SPEED,
     DEFAULT_TAU_TRANSIENT,
+    DEFAULT_TAU_WORK_GAIN,
     Depression,
     DepressionSeries,
     DepressionState,
@@ -143,11 +150,32 @@ TAU_TRANSIENT = Parameter(
     minimum=1e-6,
 )
 
+TAU_WORK_GAIN = Parameter(
+    "tau_work_gain",
+    float,
+    DEFAULT_TAU_WORK_GAIN,
+    "1",
+    "growth of the transient's time constant with the static depression at its start: "
+    "tau = tau_transient*(1 + gain*dF_static/F) (assumed form and value, not from the paper)",
+    minimum=0.0,
+)
+SHORTENING_SPEED = Parameter(
+    "shortening_speed",
+    float,
+    DEFAULT_SHORTENING_SPEED,
+    "m/s",
+    "a frame is shortening while the lengthening velocity is below -shortening_speed; the "
+    "transient starts where an active shortening episode ends",
+    minimum=0.0,
+)
+
 PARAMETERS = (
     C_FD,
     ACTIVATION_THRESHOLD,
     TRANSIENT,
     TAU_TRANSIENT,
+    TAU_WORK_GAIN,
+    SHORTENING_SPEED,
     BALANCE,
     WORK_LENGTH,
     WORK_FORCE,
@@ -177,6 +205,8 @@ def run(table: MuscleTable, params: ParameterValues) -> HistoryResult:
         tau_transient=params["tau_transient"],
         transient=params["transient"],
         integration=params["integration"],
+        shortening_speed=params["shortening_speed"],
+        tau_work_gain=params["tau_work_gain"],
     )
     dF_mod = 0.0 - series.total  # "0.0 -" writes zeros as 0.0, not -0.0
     correction = correct_activation(table, dF_mod, params["c"])

@@ -129,9 +129,16 @@ def test_transient_recovers_with_the_stated_time_constant():
     amplitude = (hill[stop] - series.static[stop]) - depressed[stop - 1]  # Eq. (5)
     assert series.transient[stop] == pytest.approx(amplitude, rel=1e-12)
     later = np.arange(stop, time.size)
-    expected = amplitude * np.exp(-(time[later] - time[stop]) / tau)
+    # The time constant grows with the static depression at the trigger (gain 5).
+    slowed = tau * (1 + 5.0 * series.static[stop] / hill[stop])
+    expected = amplitude * np.exp(-(time[later] - time[stop]) / slowed)
     np.testing.assert_allclose(series.transient[later], expected, rtol=1e-10)
     slope = np.polyfit(time[later], np.log(series.transient[later]), 1)[0]
+    assert slope == pytest.approx(-1.0 / slowed, rel=1e-9)
+    constant = force_depression_series(
+        time, np.ones_like(time), velocity, hill, tau_transient=tau, tau_work_gain=0.0
+    )
+    slope = np.polyfit(time[later], np.log(constant.transient[later]), 1)[0]
     assert slope == pytest.approx(-1.0 / tau, rel=1e-9)
     # After the transient, the force settles at the statically depressed level.
     assert depressed[-1] == pytest.approx(22.4 - series.static[-1], abs=1e-6)
@@ -140,14 +147,50 @@ def test_transient_recovers_with_the_stated_time_constant():
     assert np.all(without.transient == 0.0)
 
 
+def test_a_smooth_deceleration_starts_one_transient_at_the_end_of_shortening():
+    """Issue 13: with the old trigger (any rise of a shortening velocity) every frame of a
+    smooth deceleration restarted the transient and held the force at its reference."""
+    n = 600
+    time = DT * np.arange(n)
+    # Shortening at 20 mm/s that slows smoothly to rest over 0.2 s, then isometric.
+    velocity = -0.02 * np.clip((300 - np.arange(n)) / 200.0, 0, 1) ** 2
+    velocity[:100] = -0.02
+    hill = 22.4 + 400 * velocity  # force-velocity: lower force while shortening faster
+    series = force_depression_series(time, np.ones(n), velocity, hill, tau_transient=0.05)
+    end = int(np.flatnonzero(velocity < -1e-3)[-1]) + 1  # first frame not shortening
+    assert np.all(series.transient[:end] == 0.0) and series.transient[end] > 0.0
+    depressed = hill - series.total
+    # From the end of shortening the force recovers towards the statically depressed level
+    # (it was held at the reference by the old rule), and by 1 s it is there.
+    assert np.all(np.diff(depressed[end:]) > 0)
+    assert depressed[-1] == pytest.approx(22.4 - series.static[-1], abs=1e-3)
+
+
+def test_longer_shortening_recovers_more_slowly():
+    """Seed 000 Results 3.1: "a decrease in the rate of force recovery ... with increasing
+    length change" (the rate depends on W_net)."""
+    taus = []
+    for frames in (50, 100, 200):
+        time, velocity = shortening_then_isometric(speed=0.008, shortening_frames=frames)
+        hill = np.where(velocity < 0, 14.0, 22.4)
+        series = force_depression_series(time, np.ones_like(time), velocity, hill)
+        stop = frames + 1
+        later = np.arange(stop, stop + 100)
+        taus.append(-1.0 / np.polyfit(time[later], np.log(series.transient[later]), 1)[0])
+    assert taus[0] < taus[1] < taus[2]
+
+
 def test_step_function_equals_the_whole_trial_computation():
     """force_depression (one step, for forward simulation) and force_depression_series give
     the same numbers on an irregular multi-muscle trial that switches on and off."""
     rng = np.random.default_rng(7)
     n, muscles = 400, 3
     time = np.cumsum(rng.uniform(0.002, 0.006, n))
-    velocity = 0.02 * np.sin(np.linspace(0, 9, n))[:, None] + 0.004 * rng.standard_normal(
-        (n, muscles)
+    # Mostly net shortening (W_net > 0), so the transient runs; noise ends many episodes.
+    velocity = (
+        0.02 * np.sin(np.linspace(0, 9, n))[:, None]
+        - 0.006
+        + 0.004 * rng.standard_normal((n, muscles))
     )
     activation = np.clip(
         0.5 + 0.6 * np.sin(np.linspace(0, 5, n))[:, None] + 0.1 * rng.standard_normal((n, muscles)),

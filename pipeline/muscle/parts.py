@@ -24,7 +24,12 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from histact.muscle.depression import DepressionState, force_depression
+from histact.muscle.depression import (
+    DEFAULT_SHORTENING_SPEED,
+    DEFAULT_TAU_WORK_GAIN,
+    DepressionState,
+    force_depression,
+)
 
 
 def _hill_shortening(f, a_relative, b):
@@ -692,10 +697,12 @@ class McGowanForceDepression:
     ``work_on``: whose force and velocity make W_i, ``"mtu"`` (the unit's force and
     lengthening velocity: the ergometer's work, on which Herzog et al. 2000 regressed c) or
     ``"fiber"`` (the fibre's). The seed says only "muscle force and velocity". With a compliant
-    tendon the fibre keeps shortening, ever more slowly, while force recovers after a ramp;
-    the plug-in's trigger (any rise of a shortening velocity) then fires at nearly every frame
-    and holds the force at its reference, so ``"mtu"`` is the default for forward simulation.
-    ``tau_transient`` (0.2 s) is the plug-in's assumption, not a published value.
+    tendon the fibre keeps shortening, ever more slowly, while force recovers after a ramp, so
+    its shortening episode ends later than the unit's; ``"mtu"`` is the default for forward
+    simulation. The transient starts at the end of an active shortening episode (velocity back
+    above ``-shortening_speed``) and recovers with ``tau_transient·(1 + tau_work_gain·
+    ΔF_static/F)``; ``tau_transient`` (0.2 s) and ``tau_work_gain`` (5) are the plug-in's
+    assumptions, not published values.
     """
 
     c_fd: float = 9.43  # N/J
@@ -703,6 +710,8 @@ class McGowanForceDepression:
     tau_transient: float = 0.2  # s
     transient: bool = True
     work_on: str = "mtu"
+    shortening_speed: float = DEFAULT_SHORTENING_SPEED  # m/s
+    tau_work_gain: float = DEFAULT_TAU_WORK_GAIN
 
     def __post_init__(self) -> None:
         if self.work_on not in ("mtu", "fiber"):
@@ -731,7 +740,9 @@ class McGowanForceDepression:
     def initial_state(self) -> DepressionState:
         return DepressionState()
 
-    def step(self, state, time, activation, lengthening_velocity, force, work_force):
+    def step(
+        self, state, time, activation, lengthening_velocity, force, work_force, force_scale=None
+    ):
         """One step: returns ``(depression, new_state)``; ``depression.total`` in newtons.
 
         ``force`` is the contractile force without depression (N); ``work_force`` (N) and
@@ -748,4 +759,7 @@ class McGowanForceDepression:
             activation_threshold=self.activation_threshold,
             tau_transient=self.tau_transient,
             transient=self.transient,
+            shortening_speed=self.shortening_speed,
+            tau_work_gain=self.tau_work_gain,
+            force_scale=force_scale,
         )

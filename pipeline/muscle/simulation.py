@@ -290,7 +290,13 @@ def _history_step(model, history_state, t, snap, mtu_velocity):
     else:
         work_force, velocity = snap.fiber_force, snap.fiber_velocity
     return history.step(
-        history_state, t, snap.activation, velocity, snap.force_without_depression, work_force
+        history_state,
+        t,
+        snap.activation,
+        velocity,
+        snap.force_without_depression,
+        work_force,
+        force_scale=model.max_isometric_force,
     )
 
 

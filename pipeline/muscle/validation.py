@@ -409,6 +409,17 @@ def mcgowan2010_checks() -> SeedReport:
     final_work = result.net_work[-1, :-1]
     ratio = depression / (c * final_work)
 
+    # Results 3.1: the recovery after the ramp slows as the length change grows and quickens
+    # as the speed grows. Recovery time: from the ramp's end until the force has made up
+    # 1 − 1/e of its way to the steady force.
+    recovery = np.empty(len(trials) - 1)
+    for i, (distance, speed) in enumerate(trials[:-1]):
+        start = int(np.searchsorted(time, MCGOWAN_HOLD_BEFORE + distance / speed))
+        made_up = (force[start:, i] - force[start, i]) / (steady_force[i] - force[start, i])
+        recovery[i] = time[start + int(np.argmax(made_up >= 1.0 - np.exp(-1.0)))] - time[start]
+    recovery_by_distance = recovery[distance_idx]
+    recovery_by_speed = recovery[speed_idx]
+
     def mm(values):
         return ", ".join(f"{v:.3f}" for v in values)
 
@@ -441,6 +452,21 @@ def mcgowan2010_checks() -> SeedReport:
             f"{mm(1e3 * final_work[distance_idx])} mJ (2-10 mm)",
             deviation <= 1e-9,
             {"max_deviation": deviation},
+        ),
+        Check(
+            SEED_MCGOWAN,
+            "force recovery after shortening slows with length change, quickens with speed",
+            "1-1/e recovery time strictly rising over 2-10 mm at 4 mm/s and strictly falling "
+            "over 4-256 mm/s for 8 mm (seed Results 3.1; rate k depends on W_net)",
+            f"{mm(1e3 * recovery_by_distance)} ms at 2-10 mm; "
+            f"{mm(1e3 * recovery_by_speed)} ms at 4-256 mm/s",
+            bool(
+                np.all(np.diff(recovery_by_distance) > 0) and np.all(np.diff(recovery_by_speed) < 0)
+            ),
+            {
+                "recovery_s_by_distance": recovery_by_distance.tolist(),
+                "recovery_s_by_speed": recovery_by_speed.tolist(),
+            },
         ),
         Check(
             SEED_MCGOWAN,
@@ -479,8 +505,9 @@ def mcgowan2010_checks() -> SeedReport:
     unscaled = knee.reduction_percent["unscaled"][knee.speeds_deg_s.index(_knee_speed())]
     notes = [
         "McGowan 2010: curves are OpenSim's Thelen2003 (the seed names a Zajac-type model "
-        "without its curves); the transient's tau = 0.2 s is the mcgowan2010 plug-in's "
-        "assumption; "
+        "without its curves); the transient starts at the end of each active shortening and "
+        "recovers with tau = 0.2 s x (1 + 5 dF_static/F_max), form and numbers the mcgowan2010 "
+        "plug-in's assumption (the seed says only that the rate depends on W_net); "
         "W_i uses the muscle-tendon force and velocity (the ergometer's work, as in Herzog et "
         "al. 2000), see McGowanForceDepression.work_on.",
         "McGowan 2010 knee extension: the default model (gait2354) has two quadriceps, "
