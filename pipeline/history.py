@@ -389,6 +389,7 @@ def history_record(
         "inputs": trial.describe() if trial is not None else None,
         "outputs": [f"{name}.sto" for name in result.tables()] + ["plugin.json"],
         "units": {name: OUTPUT_UNITS.get(name, "N") for name in result.tables()},
+        "warnings": list(result.warnings),
     }
 
 

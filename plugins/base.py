@@ -215,6 +215,7 @@ class HistoryResult:
     params: Mapping[str, Any]
     work_convention: str = ""
     extras: Mapping[str, np.ndarray] = field(default_factory=dict)
+    warnings: tuple[str, ...] = ()
 
     def __post_init__(self) -> None:
         shape = (len(self.time), len(self.muscles))
@@ -484,3 +485,29 @@ def correct_activation(table: MuscleTable, dF_mod: np.ndarray, c: float) -> Acti
     # Unclipped frames use Eq. 7 as written, so c = 1 returns F* exactly (no round-off).
     force_total = np.where(clipped, table.force + added + dF_mod, table.force + (1.0 - c) * dF_mod)
     return ActivationCorrection(activation_mod, force_total, clipped)
+
+
+#: Largest force modification the reference study cites as physiological: "force enhancement
+#: and force depression reaches up to 30% of maximum isometric force (Lee and Herzog, 2003;
+#: Ruiter et al., 1998)" (seed 001, section 2.4).
+PHYSIOLOGICAL_MODIFICATION = 0.30
+
+
+def modification_warnings(
+    table: MuscleTable, dF_mod: np.ndarray, limit: float = PHYSIOLOGICAL_MODIFICATION
+) -> tuple[str, ...]:
+    """One warning per muscle whose ``|dF_mod|/F`` passes ``limit`` on some frame (F the
+    table's force F*; frames where F* ≤ 0 are skipped)."""
+    force = np.asarray(table.force, dtype=float)
+    ratio = np.zeros_like(force)
+    np.divide(np.abs(dF_mod), force, out=ratio, where=force > 0)
+    warnings = []
+    for j, muscle in enumerate(table.muscles):
+        over = ratio[:, j] > limit
+        if over.any():
+            warnings.append(
+                f"{muscle}: |dF_mod|/F reaches {ratio[:, j].max():.2f} (on {over.mean():.0%} of "
+                f"frames), beyond the {limit:.0%} of maximum isometric force the reference "
+                "study cites as the physiological range of force enhancement/depression"
+            )
+    return tuple(warnings)

@@ -43,9 +43,19 @@ Interpretations where the paper leaves a choice (each a parameter where reasonab
   F_passive(l) depend, i.e. the fiber. Default ``work_length=fiber``;
   ``work_length=muscle_tendon`` uses the muscle-tendon length.
 * The force is not corrected for its own modification inside W (F ≈ F*, as the paper).
-* W accumulates over the whole trial from its first frame, enhancement and depression alike:
+* The work window (``work_window``, issue 13). ``cumulative`` (default, the paper's): W
+  accumulates over the whole trial from its first frame, enhancement and depression alike:
   "the same function for FE and FD have been incorporated here" and "the hypothesis that
-  shortening following stretch eliminates initial FE was neglected".
+  shortening following stretch eliminates initial FE was neglected". Over long or cyclic
+  trials this never forgets (dF/F reached 0.88 in a walking trial's rectus femoris), so:
+  ``active`` restarts W at zero whenever the muscle falls inactive (A ≤
+  ``activation_threshold``), as seed 000's W_net ("set to zero when the muscle is
+  inactive"); ``moving`` keeps only the work of the last ``work_window_s`` seconds,
+  ``W(t_k) = Σ_{t_j ∈ (t_k − L, t_k]} F_j·l̇_j·Δt_j``. The choice is recorded in the
+  parameters.
+* Where |dF_mod|/F* passes 30 % (the range the paper cites: "force enhancement and force
+  depression reaches up to 30% of maximum isometric force") the result carries a warning
+  (:func:`histact.plugins.base.modification_warnings`) that the report repeats.
 * An inactive muscle (A = 0) has dF_mod = 0: "We scaled the force modification to muscle
   activation A in order to eliminate the history effect when the muscle is destimulated".
 """
@@ -54,6 +64,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from histact.muscle.depression import DEFAULT_ACTIVATION_THRESHOLD, active_cumsum
 from histact.muscle_table import MuscleTable
 from histact.plugins.base import (
     BALANCE,
@@ -65,6 +76,7 @@ from histact.plugins.base import (
     Parameter,
     ParameterValues,
     correct_activation,
+    modification_warnings,
     register,
     work_increments,
     work_power,
@@ -77,8 +89,8 @@ CITATION = (
     "J Electromyogr Kinesiol 23:759-765. doi:10.1016/j.jelekin.2013.02.008 (Eqs. 2-7)"
 )
 WORK_CONVENTION = (
-    "W = cumulative sum of F*dl/dt*dt from the first frame (J); > 0: net work done on the "
-    "muscle (net lengthening)"
+    "W = sum of F*dl/dt*dt over the work window (work_window: from the first frame by "
+    "default) (J); > 0: net work done on the muscle (net lengthening)"
 )
 
 K_HIST = Parameter(
@@ -91,13 +103,64 @@ K_HIST = Parameter(
     per_muscle=True,
 )
 
-PARAMETERS = (K_HIST, BALANCE, WORK_LENGTH, WORK_FORCE, INTEGRATION)
+WORK_WINDOWS = ("cumulative", "active", "moving")
+WORK_WINDOW = Parameter(
+    "work_window",
+    str,
+    "cumulative",
+    "",
+    "which work W remembers: 'cumulative' from the trial's first frame (the paper's), "
+    "'active' restarted whenever A <= activation_threshold (seed 000's W_net), 'moving' the "
+    "last work_window_s seconds",
+    choices=WORK_WINDOWS,
+)
+WORK_WINDOW_S = Parameter(
+    "work_window_s",
+    float,
+    1.0,
+    "s",
+    "length of the moving work window (work_window=moving only)",
+    minimum=1e-6,
+)
+ACTIVATION_THRESHOLD = Parameter(
+    "activation_threshold",
+    float,
+    DEFAULT_ACTIVATION_THRESHOLD,
+    "1",
+    "the muscle is inactive while A <= activation_threshold (work_window=active only)",
+    minimum=0.0,
+    maximum=1.0,
+)
+
+PARAMETERS = (
+    K_HIST,
+    BALANCE,
+    WORK_LENGTH,
+    WORK_FORCE,
+    INTEGRATION,
+    WORK_WINDOW,
+    WORK_WINDOW_S,
+    ACTIVATION_THRESHOLD,
+)
 
 
 def running_work(table: MuscleTable, params: ParameterValues) -> np.ndarray:
-    """Eq. (6): W(t_k) for every frame and muscle (J, > 0 = net work done on the muscle)."""
+    """Eq. (6): W(t_k) for every frame and muscle (J, > 0 = net work done on the muscle),
+    over the work window of ``params["work_window"]`` (module docstring)."""
     power = work_power(table, params)
-    return np.cumsum(work_increments(table.time, power, params["integration"]), axis=0)
+    increments = work_increments(table.time, power, params["integration"])
+    window = params["work_window"]
+    if window == "active":
+        return active_cumsum(increments, table.activation > params["activation_threshold"])
+    cumulative = np.cumsum(increments, axis=0)
+    if window == "cumulative":
+        return cumulative
+    # moving: W(t_k) = C(t_k) − C(t_j), t_j the last frame at or before t_k − L.
+    time = np.asarray(table.time, dtype=float)
+    # (1 ns slack: a frame exactly L earlier is outside despite rounding of t_k − L)
+    earlier = np.searchsorted(time, time - params["work_window_s"] + 1e-9, side="right") - 1
+    base = np.where(earlier[:, None] >= 0, cumulative[np.maximum(earlier, 0)], 0.0)
+    return cumulative - base
 
 
 def run(table: MuscleTable, params: ParameterValues) -> HistoryResult:
@@ -118,6 +181,7 @@ def run(table: MuscleTable, params: ParameterValues) -> HistoryResult:
         clip_fraction=correction.clip_fraction(table.muscles),
         params=params.as_dict(),
         work_convention=WORK_CONVENTION,
+        warnings=modification_warnings(table, dF_mod),
     )
 
 

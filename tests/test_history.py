@@ -126,8 +126,12 @@ def test_history_cli_writes_every_output(so_dir, tmp_path, capsys):
         "work_length": "fiber",
         "work_force": "total",
         "integration": "rectangle",
+        "work_window": "cumulative",
+        "work_window_s": 1.0,
+        "activation_threshold": 0.05,
         "K_hist.med_gas_r": 5.0,
     }
+    assert record["warnings"] == []
     assert record["requested"] == ["K_hist=20", "K_hist.med_gas_r=5", "c=0.8"]
     assert set(record["clip_fraction"]) == set(MUSCLES) == set(record["clip_count"])
     assert record["inputs"]["files"]["activation"] == str((so_dir / "activation.sto").resolve())

@@ -230,8 +230,42 @@ def test_k_hist_per_muscle_override_and_recorded_parameters(cycles):
         "work_length": "fiber",
         "work_force": "total",
         "integration": "rectangle",
+        "work_window": "cumulative",
+        "work_window_s": 1.0,
+        "activation_threshold": 0.05,
         "K_hist.med_gas_r": 5.0,
     }
+
+
+def test_work_windows_cumulative_reset_when_inactive_and_moving():
+    """Issue 13: W from the first frame (the paper's), restarted when the muscle falls inactive
+    (seed 000's W_net), or over the last work_window_s seconds."""
+    time = np.arange(0, 3.0 + 1e-9, 0.01)
+    activation = np.where((time > 1.0) & (time < 1.5), 0.0, 0.5)
+    table = make_table(
+        time, ("m",), activation=activation[:, None], force=100.0, fiber_velocity=0.02
+    )
+    power_step = 100.0 * 0.02 * 0.01  # F·l̇·Δt of every frame (rectangle)
+    cumulative = PLUGIN.run(table).work[:, 0]
+    np.testing.assert_allclose(cumulative, power_step * np.arange(time.size), rtol=1e-12)
+    active = PLUGIN.run(table, PLUGIN.resolve(["work_window=active"])).work[:, 0]
+    off = activation <= 0.05
+    assert np.all(active[off] == 0.0)
+    restart = int(np.flatnonzero(off)[-1]) + 1
+    np.testing.assert_allclose(active[restart:], power_step * np.arange(1, time.size - restart + 1))
+    moving = PLUGIN.run(table, PLUGIN.resolve(["work_window=moving", "work_window_s=0.5"]))
+    # Frames (t − 0.5, t]: 50 frames of work once half a second has passed.
+    np.testing.assert_allclose(moving.work[60:, 0], 50 * power_step, rtol=1e-9)
+    np.testing.assert_allclose(moving.work[:50, 0], cumulative[:50], rtol=1e-12)
+
+
+def test_modifications_beyond_the_physiological_range_are_warned():
+    time = np.arange(0, 2.0 + 1e-9, 0.01)
+    table = make_table(time, ("m",), activation=0.5, force=100.0, fiber_velocity=0.05)
+    # W reaches 100·0.05·2 = 10 J, so dF/F = K·W·A/F = 10·10·0.5/100 = 0.5 > 0.3.
+    result = PLUGIN.run(table)
+    assert len(result.warnings) == 1 and "beyond the 30%" in result.warnings[0]
+    assert not PLUGIN.run(table, PLUGIN.resolve(["K_hist=1"])).warnings
 
 
 def test_trapezoid_is_exact_for_power_linear_in_time_and_rectangle_is_its_right_sum():

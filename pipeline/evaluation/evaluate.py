@@ -236,6 +236,7 @@ def evaluate_trial(
         "status": list(solution.status),
         "notes": notes,
         "history_peaks": peak_ratio,
+        "history_warnings": sorted({w for h in histories for w in h.warnings}),
         "k_units_aligned": bool(align_units),
         "only_cK_identifiable": (
             "A_mod = A - c*K_hist*W*A/(F_lv*cos(alpha)): activations identify only c*K_hist"
