@@ -30,6 +30,7 @@ COMMANDS: tuple[str, ...] = (
     "plugins",
     "history",
     "compare",
+    "fit_k",
     "study",
     "validate",
 )

@@ -1,0 +1,95 @@
+"""``histact fit-k``: a finished study under the comparison designs, subject-level statistics
+and K_hist identified from the EMG (:mod:`histact.evaluation.study_evaluation`).
+
+::
+
+    histact fit-k STUDY_DIR [--design leave-one-out] [--also paper unbounded]
+                  [--workers N] [--bootstrap N] [--truth-k K] [--out DIR]
+
+Evaluates every trial of ``STUDY_DIR/study.json`` that succeeded (resumable: a trial already
+evaluated with the same settings is kept), then writes ``stats.csv``, ``evaluation.csv``,
+``k_fit.csv``, ``figures/k_fit.png`` and ``evaluation.md`` to ``STUDY_DIR/report`` (or
+``--out``). Only c·K_hist is identifiable from activations; the report says so.
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from histact.evaluation.designs import DEFAULT_DESIGN, DESIGNS, SPLIT_SOURCES, CompareSettings
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    parser = subparsers.add_parser(
+        "fit-k",
+        help="comparison designs, subject-level statistics and K_hist from a finished study",
+        description=(
+            "Re-run static optimization of every trial of a finished study under a comparison "
+            "design (paper: bounds from the compared muscle's own EMG, circular; unbounded; "
+            "leave-one-out: every muscle bounded by its EMG except the compared one; split: "
+            "bounds from the other half of the cycles), compare EMG with A and A_mod over the "
+            "movement window with diagnostics, test RMSE(EMG - A) - RMSE(EMG - A_mod) at the "
+            "subject level and identify c*K_hist from RMSE(EMG - A_mod(K)) over a K grid."
+        ),
+        epilog=(
+            "Outputs in STUDY_DIR/report (or --out): stats.csv (movement, muscle, design, "
+            "n_subjects, mean_diff, ci_low, ci_high, p_wilcoxon, p_ttest, p_holm, "
+            "sign_agreement), evaluation.csv, k_fit.csv (movement, muscle, k_hat, ci_low, "
+            "ci_high, k_regression, n, ...), figures/k_fit.png, evaluation.md; per trial "
+            "<trial>/evaluation/<design>/. Only c*K_hist is identifiable from activations."
+        ),
+    )
+    parser.add_argument("study", type=Path, metavar="STUDY_DIR", help="holds study.json")
+    parser.add_argument("--design", choices=DESIGNS, default=DEFAULT_DESIGN)
+    parser.add_argument(
+        "--also",
+        nargs="+",
+        choices=DESIGNS,
+        default=[],
+        metavar="DESIGN",
+        help="further designs to evaluate and tabulate (K is fitted on --design)",
+    )
+    parser.add_argument("--split", choices=SPLIT_SOURCES, default=CompareSettings.split)
+    parser.add_argument("--workers", type=int, default=1, metavar="N")
+    parser.add_argument(
+        "--bootstrap", type=int, default=None, metavar="N", help="bootstrap resamples of the K fit"
+    )
+    parser.add_argument(
+        "--truth-k",
+        type=float,
+        default=None,
+        metavar="K",
+        help="mark a known c*K on the figure (synthetic truth)",
+    )
+    parser.add_argument("--out", type=Path, default=None, metavar="DIR")
+    parser.set_defaults(handler=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    from histact.evaluation.study_evaluation import evaluate_study, write_study_evaluation
+
+    designs = list(dict.fromkeys([args.design, *args.also]))
+    failed = 0
+    for design in designs:
+        settings = CompareSettings(design=design, split=args.split)
+        results = evaluate_study(args.study, settings, workers=args.workers, progress=print)
+        failed += sum(r["status"] == "failed" for r in results)
+        for r in results:
+            if r["status"] == "failed":
+                print(f"warning: {r['subject']} {r['trial']} ({design}): {r['error']}")
+    summary = write_study_evaluation(
+        args.study,
+        designs,
+        fit_design=args.design,
+        out=args.out,
+        bootstrap=args.bootstrap,
+        truth_k=args.truth_k,
+    )
+    for fit in summary.get("k_fit", []):
+        print(
+            f"  {fit['movement']} {fit['muscle']}: c*K = {fit['k_hat']:.3g} 1/m "
+            f"[{fit['ci_low']:.3g}, {fit['ci_high']:.3g}], regression {fit['k_regression']:.3g}"
+        )
+    print("only c*K_hist is identifiable from activations")
+    return 0

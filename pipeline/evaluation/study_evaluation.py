@@ -1,0 +1,275 @@
+"""A finished ``histact study`` under the comparison designs: per trial, then per study.
+
+:func:`evaluate_study` runs :func:`histact.evaluation.evaluate.evaluate_trial` on every trial
+that succeeded in ``DIR/study.json`` (the study's own settings: EMG band, ID low-pass, SO cost,
+history plug-in and parameters, compared muscles), writing ``<trial>/evaluation/<design>/``;
+a trial whose ``evaluation.json`` already records the same settings is skipped (resumable),
+trials run on a process pool. :func:`write_study_evaluation` pools the trials into
+``DIR/report/``: ``stats.csv`` (:mod:`histact.evaluation.statistics`), ``evaluation.csv``
+(every row), ``k_fit.csv`` and ``figures/k_fit.png`` (:mod:`histact.evaluation.k_fit`) and
+``evaluation.md``, which states the design, the paper design's circularity where it was run,
+that only c·K is identifiable, and the plug-in's warnings.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from collections.abc import Callable, Sequence
+from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
+from typing import Any
+
+from histact.errors import HistactError
+from histact.evaluation.designs import (
+    DEFAULT_COMPARE_SETTINGS,
+    PAPER_WARNING,
+    SPLIT_NOTE,
+    CompareSettings,
+)
+from histact.evaluation.evaluate import (
+    EVALUATION_DIR,
+    RECORD_FILE,
+    evaluate_trial,
+    load_trial,
+    read_rows,
+    read_units,
+    write_trial_evaluation,
+)
+
+PathLike = str | os.PathLike[str]
+STUDY_FILE = "study.json"
+REPORT_DIR = "report"
+DEFAULT_PAIRS = {"heel_raise": ("MedGas", "Sol"), "squat": ("TibAnt", "RecFem")}
+
+
+def read_study(study_dir: PathLike) -> dict[str, Any]:
+    path = Path(study_dir) / STUDY_FILE
+    if not path.is_file():
+        raise HistactError(path, "no such file (the record histact study writes)")
+    return json.loads(path.read_text(encoding="utf-8"))
+
+
+def _papers(config: dict, movement: str) -> tuple[str, ...]:
+    pairs = config.get("compare", {}).get("pairs", {}) or {}
+    return tuple(pairs.get(movement) or DEFAULT_PAIRS.get(movement) or ())
+
+
+def trial_tasks(study_dir: PathLike, settings: CompareSettings) -> list[dict[str, Any]]:
+    """One task per trial that succeeded: what :func:`evaluate_study_trial` needs (paths and
+    the study's settings, all plain data)."""
+    study = read_study(study_dir)
+    config = study["config"]
+    lowpass = config.get("id", {}).get("lowpass_hz", 6.0)
+    so = config.get("so", {})
+    muscle_map = config.get("model", {}).get("muscle_map", "default")
+    tasks = []
+    for trial in study.get("trials", []):
+        if trial.get("status") != "ok":
+            continue
+        subject = trial["subject"]
+        tasks.append(
+            {
+                "subject": subject,
+                "trial": trial["trial"],
+                "movement": trial["movement"],
+                "trial_dir": trial["outputs"],
+                "model": study["subjects"][subject]["model"],
+                "papers": _papers(config, trial["movement"]),
+                "sides": tuple(config.get("compare", {}).get("sides", ("r", "l"))),
+                "band": config.get("emg", {}).get("band", 0.10),
+                "lowpass_hz": lowpass if lowpass and lowpass > 0 else None,
+                "muscle_map": None if muscle_map == "default" else muscle_map,
+                "so_options": {
+                    "cost": so.get("cost", "volume"),
+                    "exponent": so.get("exponent", 2.0),
+                    "passive": so.get("passive", "exclude"),
+                    "specific_tension": so.get("specific_tension", 0.25e6),
+                },
+                "plugin": config.get("history", {}).get("plugin", "kosterina2013"),
+                "params": dict(config.get("history", {}).get("params", {})),
+                "settings": settings,
+            }
+        )
+    if not tasks:
+        raise HistactError(Path(study_dir) / STUDY_FILE, "records no trial that succeeded")
+    return tasks
+
+
+def evaluation_dir(trial_dir: PathLike, design: str) -> Path:
+    return Path(trial_dir) / EVALUATION_DIR / design
+
+
+def evaluate_study_trial(task: dict[str, Any]) -> dict[str, Any]:
+    """Evaluate one trial task and write its folder; returns a small status record."""
+    settings: CompareSettings = task["settings"]
+    out = evaluation_dir(task["trial_dir"], settings.design)
+    record_path = out / RECORD_FILE
+    if record_path.is_file():
+        done = json.loads(record_path.read_text(encoding="utf-8"))
+        if done.get("settings") == settings.record() and done.get("params") == task["params"]:
+            return {"trial": task["trial"], "subject": task["subject"], "status": "kept"}
+    try:
+        if settings.design == "split" and settings.split == "realisation":
+            raise HistactError(None, "split by realisation needs the second EMG (not in a study)")
+        inputs = load_trial(
+            task["trial_dir"],
+            task["model"],
+            papers=task["papers"],
+            sides=task["sides"],
+            band=task["band"],
+            lowpass_hz=task["lowpass_hz"],
+            muscle_map=task["muscle_map"],
+        )
+        evaluation = evaluate_trial(
+            inputs.model,
+            inputs.time,
+            inputs.q,
+            inputs.qdot,
+            inputs.forces,
+            inputs.bounds,
+            inputs.emg,
+            inputs.pairs,
+            settings=settings,
+            plugin=task["plugin"],
+            params=task["params"],
+            so_options=task["so_options"],
+            subject=task["subject"],
+            trial=task["trial"],
+            movement=task["movement"],
+            emg_source=inputs.emg_source,
+        )
+        write_trial_evaluation(out, evaluation)
+    except HistactError as error:
+        return {
+            "trial": task["trial"],
+            "subject": task["subject"],
+            "status": "failed",
+            "error": f"{error.source or ''}: {error.message}",
+        }
+    return {"trial": task["trial"], "subject": task["subject"], "status": "ok"}
+
+
+def evaluate_study(
+    study_dir: PathLike,
+    settings: CompareSettings = DEFAULT_COMPARE_SETTINGS,
+    *,
+    workers: int = 1,
+    progress: Callable[[str], None] | None = None,
+) -> list[dict[str, Any]]:
+    """Every trial of a study under ``settings`` (see the module docstring)."""
+    settings.check()
+    tasks = trial_tasks(study_dir, settings)
+    results = []
+    if workers > 1 and len(tasks) > 1:
+        with ProcessPoolExecutor(max_workers=min(workers, len(tasks))) as pool:
+            for result in pool.map(evaluate_study_trial, tasks):
+                results.append(result)
+                if progress:
+                    progress(f"{result['subject']} {result['trial']}: {result['status']}")
+    else:
+        for task in tasks:
+            result = evaluate_study_trial(task)
+            results.append(result)
+            if progress:
+                progress(f"{result['subject']} {result['trial']}: {result['status']}")
+    return results
+
+
+def collect(study_dir: PathLike, design: str):
+    """Rows, K units and records of every evaluated trial of ``design``."""
+    rows, units, records = [], [], []
+    for task in trial_tasks(study_dir, CompareSettings(design=design)):
+        folder = evaluation_dir(task["trial_dir"], design)
+        if not (folder / RECORD_FILE).is_file():
+            continue
+        rows.extend(read_rows(folder))
+        units.extend(read_units(folder))
+        records.append(json.loads((folder / RECORD_FILE).read_text(encoding="utf-8")))
+    return rows, units, records
+
+
+def write_study_evaluation(
+    study_dir: PathLike,
+    designs: Sequence[str],
+    *,
+    fit_design: str | None = None,
+    out: PathLike | None = None,
+    bootstrap: int | None = None,
+    truth_k: float | None = None,
+) -> dict[str, Any]:
+    """Pool the evaluated trials of ``designs`` into ``out`` (default ``DIR/report``)."""
+    from histact.evaluation.k_fit import (
+        BOOTSTRAP_SAMPLES,
+        IDENTIFIABILITY,
+        fit_groups,
+        k_fit_figure,
+        write_k_fit_csv,
+    )
+    from histact.evaluation.report import _write_csv
+    from histact.evaluation.statistics import subject_statistics, write_stats_csv
+    from histact.io.atomic import write_together
+
+    out = Path(out) if out is not None else Path(study_dir) / REPORT_DIR
+    all_rows, warnings, notes = [], set(), []
+    by_design = {}
+    for design in designs:
+        rows, units, records = collect(study_dir, design)
+        if not rows:
+            continue
+        all_rows.extend(rows)
+        by_design[design] = (rows, units)
+        for record in records:
+            warnings.update(record.get("history_warnings", []))
+    if not all_rows:
+        raise HistactError(study_dir, f"no evaluated trial for design(s) {', '.join(designs)}")
+    stats = subject_statistics(all_rows)
+    write_stats_csv(out / "stats.csv", stats)
+    records = [r.as_dict() for r in all_rows]
+    write_together({out / "evaluation.csv": lambda p: _write_csv(p, list(records[0]), records)})
+    summary: dict[str, Any] = {"stats": [s.as_dict() for s in stats], "designs": list(by_design)}
+    lines = ["# Comparison designs and K_hist", ""]
+    if "paper" in by_design:
+        lines += [f"**Warning**: {PAPER_WARNING}.", ""]
+    if "split" in by_design:
+        lines += [f"Note: {SPLIT_NOTE}.", ""]
+    lines += [
+        "| movement | muscle | design | n subjects | mean RMSE(A) − RMSE(A_mod) | 95% CI | "
+        "p Wilcoxon | p t-test | p Holm | sign agreement |",
+        "|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    for s in stats:
+        lines.append(
+            f"| {s.movement} | {s.muscle} | {s.design} | {s.n_subjects} | {s.mean_diff:.2e} | "
+            f"[{s.ci_low:.2e}, {s.ci_high:.2e}] | {s.p_wilcoxon:.3g} | {s.p_ttest:.3g} | "
+            f"{s.p_holm:.3g} | {s.sign_agreement:.2f} |"
+        )
+    fit_design = fit_design or (designs[0] if designs else None)
+    if fit_design in by_design and by_design[fit_design][1]:
+        fits = fit_groups(by_design[fit_design][1], samples=bootstrap or BOOTSTRAP_SAMPLES)
+        write_k_fit_csv(out / "k_fit.csv", fits)
+        (out / "figures").mkdir(parents=True, exist_ok=True)
+        k_fit_figure(out / "figures" / "k_fit.png", fits, truth=truth_k)
+        summary["k_fit"] = [f.as_dict() for f in fits]
+        lines += [
+            "",
+            f"## K_hist from EMG (design {fit_design})",
+            "",
+            IDENTIFIABILITY,
+            "",
+            "| movement | muscle | c·K̂ (1/m) | 95% CI | regression c·K | units |",
+            "|---|---|---|---|---|---|",
+        ]
+        for f in fits:
+            lines.append(
+                f"| {f.movement} | {f.muscle} | {f.k_hat:.3g} | [{f.ci_low:.3g}, "
+                f"{f.ci_high:.3g}] | {f.k_regression:.3g} | {f.n} |"
+            )
+        lines += ["", "![RMSE vs K](figures/k_fit.png)"]
+    if warnings:
+        lines += ["", "## History plug-in warnings", ""] + [f"- {w}" for w in sorted(warnings)]
+    lines += notes
+    text = "\n".join(lines) + "\n"
+    write_together({out / "evaluation.md": lambda p: p.write_text(text, encoding="utf-8")})
+    summary["warnings"] = sorted(warnings)
+    return summary
