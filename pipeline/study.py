@@ -70,6 +70,7 @@ import numpy as np
 
 from histact import __version__
 from histact.errors import HistactError
+from histact.evaluation.designs import DEFAULT_DESIGN, DESIGNS
 from histact.io.atomic import atomic_write
 from histact.resources import DEFAULT_STUDY_CONFIG
 
@@ -204,20 +205,25 @@ class SOSettings:
 
 @dataclass(frozen=True)
 class HistorySettings:
-    """The history plug-in and its parameters (``histact plugins list``)."""
+    """The history plug-in and its parameters (``histact plugins list``); ``fit``: identify
+    c·K_hist from the EMG under ``compare.design`` (:mod:`histact.evaluation.k_fit`)."""
 
     plugin: str = "kosterina2013"
     params: dict[str, Any] = field(default_factory=dict)
+    fit: bool = False
 
 
 @dataclass(frozen=True)
 class CompareSettings:
-    """Paper muscles compared per movement (section 3) and the sides."""
+    """Paper muscles compared per movement (section 3) and the sides; ``design``: the
+    comparison design the study is evaluated under after its trials
+    (:mod:`histact.evaluation.designs`; ``""``: none, only the paper's own comparison)."""
 
     pairs: dict[str, tuple[str, ...]] = field(
         default_factory=lambda: {"heel_raise": ("MedGas", "Sol"), "squat": ("TibAnt", "RecFem")}
     )
     sides: tuple[str, ...] = ("r", "l")
+    design: str = DEFAULT_DESIGN
 
 
 @dataclass(frozen=True)
@@ -413,6 +419,12 @@ def check_config(config: StudyConfig) -> None:
     for movement, papers in config.compare.pairs.items():
         if not isinstance(papers, tuple) or not all(isinstance(p, str) for p in papers):
             raise HistactError(where, f"compare.pairs.{movement} must be a list of muscle names")
+    if config.compare.design and config.compare.design not in DESIGNS:
+        raise HistactError(
+            where,
+            f'compare.design must be one of {", ".join(DESIGNS)} or "", not '
+            f"{config.compare.design!r}",
+        )
 
 
 # =============================================================================================
@@ -1360,8 +1372,31 @@ def run_study(
         "1 if none did",
     }
     _write_json(out / STUDY_FILE, _nan_free(record))
+    if config.compare.design and any(r["status"] == OK for r in ordered):
+        record["evaluation"] = _evaluate(out, config, progress)
+        _write_json(out / STUDY_FILE, _nan_free(record))
     result = StudyResult(out, tuple(ordered), tuple(rows), tuple(summary), report_files, record)
     return result
+
+
+def _evaluate(out: Path, config: StudyConfig, progress) -> dict[str, Any]:
+    """The study under ``compare.design`` (issue 13), after its trials: per-trial folders and
+    the report's stats.csv, evaluation.md and, with ``history.fit``, k_fit.csv."""
+    from histact.evaluation.designs import CompareSettings as DesignSettings
+    from histact.evaluation.study_evaluation import evaluate_study, write_study_evaluation
+
+    design = config.compare.design
+    workers = config.run.workers or os.cpu_count() or 1
+    try:
+        trials = evaluate_study(out, DesignSettings(design=design), workers=workers)
+        summary = write_study_evaluation(out, [design], fit=config.history.fit)
+    except HistactError as error:
+        if progress:
+            progress(f"evaluation under design {design} failed: {error.message}")
+        return {"design": design, "error": f"{error.source or ''}: {error.message}"}
+    if progress:
+        progress(f"evaluated under design {design}: {REPORT_DIR}/stats.csv, evaluation.md")
+    return {"design": design, "trials": trials, **summary}
 
 
 def _nan_free(value):

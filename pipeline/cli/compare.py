@@ -21,7 +21,8 @@ from pathlib import Path
 from histact.emg_bounds import DEFAULT_MUSCLE_MAP, load_muscle_map
 from histact.errors import HistactError
 from histact.evaluation.compare import PAPER_PAIRS, SIDES, compare_trial, muscle_pairs
-from histact.io.atomic import atomic_write
+from histact.evaluation.designs import DEFAULT_DESIGN, DESIGNS, CompareSettings
+from histact.io.atomic import atomic_write, write_together
 from histact.io.sto import read_sto
 from histact.muscle_table import check_same_times
 
@@ -44,14 +45,24 @@ def register(subparsers: argparse._SubParsersAction) -> None:
             "the trial, or activation files whose times differ, is an error (exit code 2)."
         ),
     )
-    parser.add_argument("--emg", type=Path, required=True, metavar="emg.sto")
+    parser.add_argument("--emg", type=Path, metavar="emg.sto")
+    parser.add_argument("--so", type=Path, metavar="DIR", help="holds activation.sto")
+    parser.add_argument("--history", type=Path, metavar="DIR", help="holds activation_mod.sto")
     parser.add_argument(
-        "--so", type=Path, required=True, metavar="DIR", help="holds activation.sto"
+        "--study",
+        type=Path,
+        metavar="DIR",
+        help="instead of --emg/--so/--history: every trial of a finished study (study.json) "
+        "under --design, rows of all trials to --out, stats.csv and evaluation.md to DIR/report",
     )
     parser.add_argument(
-        "--history", type=Path, required=True, metavar="DIR", help="holds activation_mod.sto"
+        "--design",
+        choices=DESIGNS,
+        default=None,
+        help=f"comparison design with --study (default {DEFAULT_DESIGN}; paper is circular)",
     )
-    group = parser.add_mutually_exclusive_group(required=True)
+    parser.add_argument("--workers", type=int, default=1, metavar="N", help="with --study")
+    group = parser.add_mutually_exclusive_group()
     group.add_argument("--movement", choices=sorted(PAPER_PAIRS), help="the paper's muscles")
     group.add_argument("--muscles", nargs="+", metavar="NAME", help="paper muscle names")
     parser.add_argument("--sides", nargs="+", default=list(SIDES), metavar="SIDE")
@@ -62,7 +73,39 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.set_defaults(handler=run)
 
 
+def run_study_design(args: argparse.Namespace) -> int:
+    """``--study DIR --design D``: the study's trials under a comparison design."""
+    from histact.evaluation.report import _write_csv
+    from histact.evaluation.study_evaluation import (
+        collect,
+        evaluate_study,
+        write_study_evaluation,
+    )
+
+    settings = CompareSettings(design=args.design or DEFAULT_DESIGN)
+    for result in evaluate_study(args.study, settings, workers=args.workers):
+        status = result["status"] + (f" ({result['error']})" if "error" in result else "")
+        print(f"{result['subject']} {result['trial']}: {status}")
+    write_study_evaluation(args.study, [settings.design], fit=False)
+    rows, _, _ = collect(args.study, settings.design)
+    records = [r.as_dict() for r in rows]
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    write_together({args.out: lambda p: _write_csv(p, list(records[0]), records)})
+    return 0
+
+
 def run(args: argparse.Namespace) -> int:
+    if args.study is not None:
+        return run_study_design(args)
+    if args.design is not None:
+        raise HistactError(
+            None, "--design needs --study DIR (a design re-runs static optimization)"
+        )
+    for name in ("emg", "so", "history"):
+        if getattr(args, name) is None:
+            raise HistactError(None, f"--{name} is required (or --study DIR)")
+    if not (args.movement or args.muscles):
+        raise HistactError(None, "one of --movement or --muscles is required")
     muscle_map = load_muscle_map(args.muscle_map)
     emg = read_sto(args.emg)
     activation_path = args.so / "activation.sto"

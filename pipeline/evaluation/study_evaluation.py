@@ -197,8 +197,10 @@ def write_study_evaluation(
     out: PathLike | None = None,
     bootstrap: int | None = None,
     truth_k: float | None = None,
+    fit: bool = True,
 ) -> dict[str, Any]:
-    """Pool the evaluated trials of ``designs`` into ``out`` (default ``DIR/report``)."""
+    """Pool the evaluated trials of ``designs`` into ``out`` (default ``DIR/report``); with
+    ``fit``, identify c·K on ``fit_design`` (default: the first design)."""
     from histact.evaluation.k_fit import (
         BOOTSTRAP_SAMPLES,
         IDENTIFIABILITY,
@@ -245,7 +247,7 @@ def write_study_evaluation(
             f"{s.p_holm:.3g} | {s.sign_agreement:.2f} |"
         )
     fit_design = fit_design or (designs[0] if designs else None)
-    if fit_design in by_design and by_design[fit_design][1]:
+    if fit and fit_design in by_design and by_design[fit_design][1]:
         fits = fit_groups(by_design[fit_design][1], samples=bootstrap or BOOTSTRAP_SAMPLES)
         write_k_fit_csv(out / "k_fit.csv", fits)
         (out / "figures").mkdir(parents=True, exist_ok=True)

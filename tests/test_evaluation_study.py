@@ -1,0 +1,118 @@
+"""A finished study's folder evaluated under the designs (histact.evaluation.study_evaluation,
+histact fit-k, histact compare --study)."""
+
+import csv
+import json
+
+import numpy as np
+import pytest
+
+from histact.cli import main
+from histact.evaluation.designs import CompareSettings
+from histact.evaluation.study_evaluation import evaluate_study, write_study_evaluation
+from histact.io.sto import write_sto
+from histact.model.osim import load_model
+from histact.resources import DEFAULT_MODEL
+from histact.subjects.model_trials import squat_files
+from histact.tables import TimeSeriesTable
+
+CHANNELS = ("R_TA", "L_TA", "R_Soleus", "L_Soleus", "RF_R", "RF_L", "R_MG", "L_MG")
+
+
+@pytest.fixture(scope="module")
+def study(tmp_path_factory):
+    """Two 'subjects' doing the default model's own squat (21 frames), EMG made up."""
+    root = tmp_path_factory.mktemp("study")
+    model = load_model(DEFAULT_MODEL)
+    trials, subjects = [], {}
+    for k, subject in enumerate(("S01", "S02")):
+        folder = root / subject / "squat_01"
+        folder.mkdir(parents=True)
+        ik, grf, _ = squat_files(model, folder, np.linspace(0.0, 2.0, 21), period=2.0)
+        (folder / "ik.mot").write_bytes(ik.read_bytes())
+        (folder / "grf.mot").write_bytes(grf.read_bytes())
+        time = np.arange(-0.1, 2.1, 0.001)
+        rng = np.random.default_rng(k)
+        values = (
+            0.3 + 0.2 * np.sin(np.pi * time[:, None]) ** 2 + rng.normal(0, 0.01, (time.size, 8))
+        )
+        write_sto(folder / "emg.sto", TimeSeriesTable(time, CHANNELS, np.clip(values, 0, 1), "emg"))
+        trials.append(
+            {
+                "subject": subject,
+                "trial": "squat_01",
+                "movement": "squat",
+                "status": "ok",
+                "outputs": str(folder),
+            }
+        )
+        subjects[subject] = {"model": str(DEFAULT_MODEL)}
+    record = {
+        "config": {
+            "emg": {"band": 0.1},
+            "id": {"lowpass_hz": 6.0},
+            "so": {"cost": "volume"},
+            "history": {"plugin": "kosterina2013", "params": {"K_hist": 10.0}},
+            "compare": {"pairs": {"squat": ["TibAnt", "RecFem"]}, "sides": ["r", "l"]},
+            "model": {"muscle_map": "default"},
+        },
+        "subjects": subjects,
+        "trials": trials,
+    }
+    (root / "study.json").write_text(json.dumps(record))
+    return root
+
+
+def test_every_trial_is_evaluated_once_and_pooled(study):
+    results = evaluate_study(study, CompareSettings())
+    assert [r["status"] for r in results] == ["ok", "ok"]
+    again = evaluate_study(study, CompareSettings())
+    assert [r["status"] for r in again] == ["kept", "kept"]  # resumable
+    folder = study / "S01" / "squat_01" / "evaluation" / "leave-one-out"
+    with open(folder / "rows.csv", newline="") as handle:
+        rows = list(csv.DictReader(handle))
+    assert [(r["muscle"], r["side"]) for r in rows] == [
+        ("TibAnt", "r"),
+        ("TibAnt", "l"),
+        ("RecFem", "r"),
+        ("RecFem", "l"),
+    ]
+    assert all(r["design"] == "leave-one-out" and r["window"] == "movement" for r in rows)
+    record = json.loads((folder / "evaluation.json").read_text())
+    assert record["solves"] == 4 and record["windows"]["cycles_s"]
+    summary = write_study_evaluation(study, ["leave-one-out"], bootstrap=50)
+    assert {s["n_subjects"] for s in summary["stats"]} == {2}
+    assert (study / "report" / "stats.csv").is_file()
+    assert (study / "report" / "k_fit.csv").is_file()
+    text = (study / "report" / "evaluation.md").read_text()
+    assert "Only c*K_hist is identifiable" in text
+    # One cycle only: the split design cannot be built, and says why.
+    split = evaluate_study(study, CompareSettings(design="split"))
+    assert {r["status"] for r in split} == {"failed"}
+    assert "two or more cycles" in split[0]["error"]
+
+
+def test_fit_k_and_compare_study_commands(study, tmp_path, capsys):
+    assert main(["fit-k", str(study), "--also", "paper", "--bootstrap", "50"]) == 0
+    out = capsys.readouterr().out
+    assert "only c*K_hist is identifiable" in out
+    text = (study / "report" / "evaluation.md").read_text()
+    assert "design 'paper' is circular" in text
+    assert (
+        main(
+            [
+                "compare",
+                "--study",
+                str(study),
+                "--design",
+                "unbounded",
+                "--out",
+                str(tmp_path / "rows.csv"),
+            ]
+        )
+        == 0
+    )
+    with open(tmp_path / "rows.csv", newline="") as handle:
+        rows = list(csv.DictReader(handle))
+    assert len(rows) == 8 and {r["design"] for r in rows} == {"unbounded"}
+    assert main(["compare", "--design", "paper", "--out", str(tmp_path / "x.csv")]) == 2
