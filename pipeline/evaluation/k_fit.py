@@ -13,7 +13,8 @@ here is c·K (c = 1 reads it as K_hist).
   group's RMSE(K) is ``sqrt(Σ_u SSE_u / Σ_u n_u)`` (per muscle, both sides; and pooled over
   the muscles of a movement).
 * K̂ (:func:`minimiser`): the grid minimiser refined by a parabola through it and its two
-  neighbours in log K (0 when the minimum is at K = 0).
+  neighbours in log K (0 when the minimum is at K = 0); ``at_grid_end`` marks a K̂ on the
+  largest K of the grid, where the minimum lies beyond the grid and K is not identified.
 * CI (:func:`fit_groups`): a two-stage bootstrap, subjects resampled with replacement and,
   within each drawn subject, its units (cycles, trials, sides) resampled with replacement;
   K̂ of every resample; the percentile 95 % interval. A CI whose lower end is 0 contains 0.
@@ -53,6 +54,7 @@ K_FIT_COLUMNS = (
     "frames",
     "rmse_at_0",
     "rmse_at_k_hat",
+    "at_grid_end",
 )
 IDENTIFIABILITY = (
     "Only c*K_hist is identifiable from activations (A_mod = A - c*K_hist*W*A/(F_lv*cos "
@@ -126,6 +128,11 @@ class KFit:
     @property
     def rmse_at_0(self) -> float:
         return float(self.rmse[0])
+
+    @property
+    def at_grid_end(self) -> bool:
+        """K̂ on the grid's largest K: the minimum lies beyond it (not identified)."""
+        return bool(self.k_hat >= self.grid[-1])
 
     @property
     def rmse_at_k_hat(self) -> float:

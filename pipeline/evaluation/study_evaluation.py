@@ -263,8 +263,9 @@ def write_study_evaluation(
             "|---|---|---|---|---|---|",
         ]
         for f in fits:
+            edge = " (grid end: not identified)" if f.at_grid_end else ""
             lines.append(
-                f"| {f.movement} | {f.muscle} | {f.k_hat:.3g} | [{f.ci_low:.3g}, "
+                f"| {f.movement} | {f.muscle} | {f.k_hat:.3g}{edge} | [{f.ci_low:.3g}, "
                 f"{f.ci_high:.3g}] | {f.k_regression:.3g} | {f.n} |"
             )
         lines += ["", "![RMSE vs K](figures/k_fit.png)"]
