@@ -148,7 +148,16 @@ def one_seed(job: dict) -> dict:
     if not (study / "study.json").is_file():
         config = raw / "study.toml"
         command = [*HISTACT, "study"] + ([str(config)] if config.is_file() else [])
-        command += ["--out", str(study), "--input", str(raw), "--executor", "serial"]
+        command += [
+            "--out",
+            str(study),
+            "--input",
+            str(raw),
+            "--executor",
+            "serial",
+            "--workers",
+            "1",
+        ]
         run(command, log)
     designs = ["leave-one-out", "paper"]
     command = [
