@@ -221,9 +221,9 @@ def aggregate(records: list[dict]) -> dict:
             entry["detected"] += int(p == p and p < ALPHA and s["mean_diff"] > 0)
             entry["sign"].append(s["sign_agreement"])
             truth = record["truth"].get(s["movement"], {}).get(s["muscle"], {})
-            entry["effect"].append(
-                truth.get("rms_dA", math.nan) / (record["emg_noise"] or math.nan)
-            )
+            noise = record["emg_noise"]
+            scale = noise if noise == noise and noise > 0 else 1.0  # absolute when unknown
+            entry["effect"].append(truth.get("rms_dA", math.nan) / scale)
             fit = fits.get((s["movement"], s["muscle"]))
             if fit is not None and s["design"] == "leave-one-out":
                 if k and abs(fit["k_hat"] - k) <= K_TOLERANCE * k:
@@ -283,6 +283,10 @@ def write_outputs(out: Path, records: list[dict]) -> None:
     from histact.evaluation.report import _write_csv
 
     summary = aggregate(records)
+    known = all(r["emg_noise"] == r["emg_noise"] and r["emg_noise"] > 0 for r in records)
+    unit = (
+        "× EMG noise level" if known else "(activation units: truth.json gave no EMG noise level)"
+    )
     rows = summary["rows"]
     _write_csv(out / "identification.csv", list(rows[0]) if rows else ["condition"], rows)
     x, y, limit = detection_limit(rows)
@@ -319,7 +323,7 @@ def write_outputs(out: Path, records: list[dict]) -> None:
         "# History identification on synthetic truth (issue 13)",
         "",
         f"{len(seeds)} seed(s): {', '.join(map(str, seeds))}. Only c·K_hist is identifiable.",
-        f"Detection limit (80 % power): {limit:.3g} × EMG noise level (RMS of A − A_no_history).",
+        f"Detection limit (80 % power): {limit:.3g} {unit}, the truth's RMS of A − A_no_history.",
         "",
         "| condition | K | design | movement | muscle | seeds | power / FPR | K̂ within 25 % | "
         "CI ∋ 0 | sign agreement | effect/noise |",
