@@ -123,7 +123,7 @@ class KFit:
     frames: int
     grid: np.ndarray
     rmse: np.ndarray  # RMSE(K) of the group on the grid
-    rmse_band: np.ndarray  # 2 × grid: the bootstrap percentile band of RMSE(K)
+    rmse_band: np.ndarray  # 2 × grid: bootstrap percentile band of RMSE(K) − RMSE(0)
 
     @property
     def rmse_at_0(self) -> float:
@@ -181,7 +181,9 @@ def fit_group(
     tail = 100 * (1 - confidence) / 2
     low, high = np.percentile(k_boot, [tail, 100 - tail])
     rmse_boot = np.sqrt(resampled / counts[:, None])
-    band = np.percentile(rmse_boot, [tail, 100 - tail], axis=0)
+    # The band of RMSE(K) − RMSE(0), paired within each resample: the shape of the curve,
+    # not the spread of its level across subjects.
+    band = np.percentile(rmse_boot - rmse_boot[:, :1], [tail, 100 - tail], axis=0)
     return KFit(
         movement=movement,
         muscle=muscle,
@@ -264,8 +266,8 @@ def k_fit_figure(path: PathLike, fits: Sequence[KFit], truth: float | None = Non
             )
             axis.fill_between(
                 fit.grid,
-                fit.rmse_band[0] - base,
-                fit.rmse_band[1] - base,
+                fit.rmse_band[0],
+                fit.rmse_band[1],
                 color=line.get_color(),
                 alpha=0.2,
             )
@@ -273,13 +275,16 @@ def k_fit_figure(path: PathLike, fits: Sequence[KFit], truth: float | None = Non
         if truth is not None:
             axis.axvline(truth, color="k", lw=1.0, ls="--", label=f"truth {truth:g}")
         axis.set_xscale("symlog", linthresh=0.1)
+        axis.set_xlim(0.0, float(max(f.grid[-1] for f in fits)))
         axis.set(
             xlabel="c·K (1/m)",
             ylabel="RMSE(EMG − A_mod(K)) − RMSE at K = 0",
             title=movement,
         )
         axis.legend(fontsize=7)
-    figure.suptitle("K_hist from EMG (only c·K is identifiable); bands: bootstrap 95 %")
+    figure.suptitle(
+        "K_hist from EMG (only c·K is identifiable); bands: bootstrap 95 % of RMSE(K) − RMSE(0)"
+    )
     figure.tight_layout()
     write_together({path: lambda p: figure.savefig(p, format="png", dpi=110)})
     plt.close(figure)
