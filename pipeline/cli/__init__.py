@@ -39,7 +39,8 @@ COMMANDS: tuple[tuple[str, str, str], ...] = (
     ("so", "static_optimization", "static optimization: muscle activations and forces"),
     ("plugins", "plugins", "the history plug-ins and their parameters"),
     ("history", "history", "correct static-optimization activations for muscle history"),
-    ("compare", "compare", "RMSE of normalized EMG - A and EMG - A_mod for one trial"),
+    ("compare", "compare", "RMSE of normalized EMG - A and EMG - A_mod (a trial or a study)"),
+    ("fit-k", "fit_k", "identify c*K_hist of a finished study from RMSE(EMG - A_mod(K))"),
     ("study", "study", "a whole study: subjects through every stage to a report"),
     ("validate", "validate", "check the seed papers' muscle models against what they report"),
 )

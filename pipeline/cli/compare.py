@@ -27,12 +27,15 @@ log = logging.getLogger(__name__)
 def register(subparsers: argparse._SubParsersAction) -> None:
     parser = subparsers.add_parser(
         "compare",
-        help="RMSE of normalized EMG - A and EMG - A_mod for one trial",
+        help="RMSE of normalized EMG - A and EMG - A_mod for one trial or a finished study",
         description=(
             "Compare a trial's normalized EMG with its static-optimization activations A and "
-            "history-corrected activations A_mod (Kosterina et al. 2013, section 2.5): the "
-            "EMG is interpolated linearly onto the activations' time grid and the root mean "
-            "square of the difference is taken over the trial, per muscle and side."
+            "history-corrected activations A_mod (Kosterina et al. 2013): the EMG is "
+            "interpolated linearly onto the activations' time grid and the root mean square of "
+            "the difference is taken over the trial, per muscle and side. With --study DIR, "
+            "every trial of a finished study is re-evaluated under --design (static "
+            "optimization re-run with that design's EMG bounds, RMSE over the movement window "
+            "with diagnostics) and the subject-level statistics written to DIR/report."
         ),
         epilog=(
             "Muscles: --muscles (paper names of the muscle map, e.g. MedGas Sol TibAnt RecFem) "
@@ -43,24 +46,35 @@ def register(subparsers: argparse._SubParsersAction) -> None:
             "files whose times differ, is an error (exit code 2)."
         ),
     )
-    parser.add_argument(
-        "--emg", type=Path, required=True, metavar="emg.sto", help="normalized EMG (histact emg)"
-    )
+    parser.add_argument("--emg", type=Path, metavar="emg.sto", help="normalized EMG (histact emg)")
     parser.add_argument(
         "--so",
         type=Path,
-        required=True,
         metavar="DIR",
         help="static-optimization output directory holding activation.sto (or the file)",
     )
     parser.add_argument(
         "--history",
         type=Path,
-        required=True,
         metavar="DIR",
         help="history output directory holding activation_mod.sto (or the file)",
     )
-    group = parser.add_mutually_exclusive_group(required=True)
+    parser.add_argument(
+        "--study",
+        type=Path,
+        metavar="DIR",
+        help="instead of --emg/--so/--history: every trial of a finished study (study.json) "
+        "under --design; the rows of all trials to --out, stats.csv and evaluation.md to "
+        "DIR/report (default: none)",
+    )
+    parser.add_argument(
+        "--workers",
+        type=int,
+        default=1,
+        metavar="N",
+        help="parallel trials with --study (default: 1)",
+    )
+    group = parser.add_mutually_exclusive_group()
     group.add_argument(
         "--movement",
         metavar="NAME",
@@ -75,8 +89,40 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.set_defaults(handler=run)
 
 
+def run_study_design(args: argparse.Namespace, settings: CompareSettings) -> int:
+    """``--study DIR --design D``: the study's trials under a comparison design."""
+    from histact.evaluation.report import _write_csv
+    from histact.evaluation.study_evaluation import (
+        collect,
+        evaluate_study,
+        write_study_evaluation,
+    )
+    from histact.io.atomic import write_together
+
+    design = settings.design_settings()
+    for result in evaluate_study(args.study, design, workers=args.workers):
+        status = result["status"] + (f" ({result['error']})" if "error" in result else "")
+        log.info(f"{result['subject']} {result['trial']}: {status}")
+    write_study_evaluation(args.study, [design.design], fit=False)
+    rows, _, _ = collect(args.study, design.design)
+    records = [r.as_dict() for r in rows]
+    write_together({Path(args.out): lambda p: _write_csv(p, list(records[0]), records)})
+    log.info(f"wrote {args.out} ({len(records)} rows) and {args.study}/report/stats.csv")
+    return 0
+
+
 def run(args: argparse.Namespace) -> int:
+    from histact.errors import HistactError
     from histact.stages import compare
+
+    settings = from_arguments(args, CompareSettings)
+    if args.study is not None:
+        return run_study_design(args, settings)
+    for name in ("emg", "so", "history"):
+        if getattr(args, name) is None:
+            raise HistactError(f"--{name}", "is required (or --study DIR)")
+    if not (args.movement or args.muscles):
+        raise HistactError("--movement", "one of --movement or --muscles is required")
 
     inputs = compare.CompareInputs(
         emg=args.emg,
@@ -88,7 +134,7 @@ def run(args: argparse.Namespace) -> int:
         trial=args.trial,
         muscle_map=args.muscle_map,
     )
-    result = compare.run(inputs, from_arguments(args, CompareSettings))
+    result = compare.run(inputs, settings)
     out = Path(args.out)
     result.write(out.parent, out.name)
     for row in result.rows:

@@ -12,13 +12,22 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from histact.settings import Settings, setting
+from histact.settings import SettingError, Settings, setting
 from histact.stages.base import load_input, write_files
 
 PathLike = str | os.PathLike[str]
 
 #: The muscles the paper compares per movement (seed 001, section 3 and Figs. 2, 4).
 PAPER_PAIRS = {"heel_raise": ("MedGas", "Sol"), "squat": ("TibAnt", "RecFem")}
+#: Comparison designs (histact.evaluation.designs): ``paper`` bounds every muscle by its own
+#: EMG (circular: reported with a warning), ``unbounded`` none, ``leave-one-out`` every muscle
+#: but the compared one, ``split`` bounds from one half of the cycles, RMSE on the other.
+DESIGNS = ("paper", "unbounded", "leave-one-out", "split")
+DEFAULT_DESIGN = "leave-one-out"
+SPLIT_SOURCES = ("cycles", "realisation")
+#: Range searched for the EMG-to-activation delay (s): electromechanical delays of surface EMG
+#: are positive and rarely above 100 ms; a delay found on a bound is reported as such.
+DELAY_BOUNDS_S = (0.0, 0.15)
 
 
 @dataclass(frozen=True)
@@ -38,6 +47,48 @@ class CompareSettings(Settings):
         "the sides compared: r, l, right, left or the muscle map's side names",
         metavar="SIDE",
     )
+    design: str | None = setting(
+        DEFAULT_DESIGN,
+        "the comparison design a study (or histact compare --study) is evaluated under: "
+        "paper (circular), unbounded, leave-one-out, split",
+        choices=DESIGNS,
+        none="no evaluation, the per-trial comparison only",
+    )
+    window: str = setting(
+        "movement",
+        "where RMSE is taken in the evaluation: the movement (onset to end from the "
+        "kinematics) or the whole trial",
+        choices=("movement", "trial"),
+    )
+    split: str = setting(
+        "cycles",
+        "design split: bounds from one half of the cycles, or from an independent EMG realisation",
+        choices=SPLIT_SOURCES,
+    )
+    delay_bounds_s: tuple[float, float] = setting(
+        DELAY_BOUNDS_S,
+        "range searched for the EMG-to-activation delay",
+        unit="s",
+        minimum=0.0,
+        maximum=1.0,
+        metavar=("LOW", "HIGH"),
+    )
+
+    def check(self) -> None:
+        if self.delay_bounds_s[0] > self.delay_bounds_s[1]:
+            raise SettingError(self.key("delay_bounds_s"), "low must not exceed high")
+
+    def design_settings(self, design: str | None = None):
+        """The :class:`histact.evaluation.designs.DesignSettings` of ``design`` (default:
+        this one's)."""
+        from histact.evaluation.designs import DesignSettings
+
+        return DesignSettings(
+            design=design or self.design or DEFAULT_DESIGN,
+            window=self.window,
+            delay_bounds_s=self.delay_bounds_s,
+            split=self.split,
+        )
 
 
 @dataclass(frozen=True)
