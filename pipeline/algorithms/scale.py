@@ -98,6 +98,11 @@ _EPS = float(np.finfo(float).eps)
 # The setup
 # =============================================================================================
 
+#: The marker placer's IK solve of the static pose has converged when no coordinate moves more
+#: than this in a step (rad or m): OpenSim's IK default accuracy, the placer's own parameter
+#: (the IK stage's default, histact.stages.ik.IKSettings.step_tolerance, is tighter).
+PLACER_STEP_TOLERANCE = 1e-5
+
 
 @dataclass(frozen=True)
 class BodyScale:
@@ -1062,6 +1067,7 @@ def place_markers(
         weights=weights_by_name,
         coordinate_tasks=coordinate_tasks,
         coordinate_values=coordinate_values,
+        step_tolerance=PLACER_STEP_TOLERANCE,
         source=static_source,
         weights_source=setup.source,
     )
