@@ -73,6 +73,12 @@ from typing import Any, Literal
 import numpy as np
 
 from histact import __version__
+from histact.algorithms.assembly import (
+    analyze_tool_speeds,
+    assemble_positions,
+    speed_correction,
+    trial_coordinates,
+)
 from histact.algorithms.inverse_dynamics import (
     InverseDynamicsResult,
     generalized_forces_for_trial,
@@ -388,6 +394,27 @@ def _reserve_columns(model: Model, q, reserves: Sequence[Reserve], coordinates) 
     return columns[:, rows, :] * optimal
 
 
+def _inert_actuators(actuators: Sequence[Reserve], columns: np.ndarray) -> list[dict[str, Any]]:
+    """The actuators whose generalized forces on every free coordinate are zero at every frame
+    (``columns`` frames × free coordinates × actuators), for so_report.json."""
+    inert = ~np.any(columns != 0.0, axis=(0, 1))
+    return [
+        {
+            "name": actuator.name,
+            "type": type(actuator).__name__,
+            **(
+                {"coordinate": actuator.coordinate}
+                if isinstance(actuator, CoordinateActuator)
+                else {}
+            ),
+            "reason": "acts on no free coordinate (locked, prescribed or not in the model's "
+            "free set); OpenSim gives it its cheapest control, here too",
+        }
+        for actuator, flag in zip(actuators, inert, strict=True)
+        if flag
+    ]
+
+
 def _per_frame(vector: np.ndarray, q: np.ndarray) -> np.ndarray:
     """A 3-vector (constant) or frames × 3 as frames × 3."""
     return np.broadcast_to(vector, (q.shape[0], 3))
@@ -688,6 +715,10 @@ def static_optimization(
     tau = np.asarray(generalized_forces, dtype=float)
     n_frames = time.size
 
+    # Positions as OpenSim's AnalyzeTool assembles them (locked and coupled coordinates).
+    assembly = assemble_positions(model, q)
+    q = assembly.q
+
     # Muscle paths and rigid-tendon forces.
     paths = muscle_paths(model, q, qdot)
     forces = rigid_tendon_forces(model.muscles, paths.length, paths.speed, source=source)
@@ -715,15 +746,12 @@ def static_optimization(
             raise HistactError(source, f"reserves must be 'auto' or actuators, not {reserves!r}")
         reserves = auto_reserves(model)
     all_reserves = tuple(a for a in model.actuators if a.applies_force) + tuple(reserves)
-    for actuator in all_reserves:
-        if isinstance(actuator, CoordinateActuator) and actuator.coordinate not in coordinates:
-            raise HistactError(
-                source,
-                f"reserve {actuator.name} acts on {actuator.coordinate}, which is not a free "
-                "coordinate (it is coupled or locked)",
-            )
     # Each reserve's generalized forces per unit control: frames × coordinates × reserves.
     reserve_columns = _reserve_columns(model, q, all_reserves, coordinates)
+    # An actuator that moves no free coordinate (a CoordinateActuator on a locked one, such as
+    # Rajagopal2016's wrist actuators) is a parameter of OpenSim's problem that no constraint
+    # involves: its optimum is its cheapest control. It is kept out of the solve and listed.
+    ignored = _inert_actuators(all_reserves, reserve_columns)
     acts_on = np.any(reserve_columns != 0.0, axis=0)  # coordinates × reserves
     unactuated = [c for k, c in enumerate(coordinates) if not crossed[k] and not acts_on[k].any()]
     if unactuated:
@@ -898,6 +926,8 @@ def static_optimization(
         "emg_bounded_muscles": [] if emg is None else list(emg.muscles),
         "emg_channels": {} if emg is None else dict(zip(emg.muscles, emg.channels, strict=True)),
         "reserves": [_describe_reserve(a) for a in all_reserves],
+        "ignored_actuators": ignored,
+        "assembly": assembly.record(),
         "frames": n_frames,
         "time_range": [float(time[0]), float(time[-1])],
         "flagged_frames": [
@@ -956,9 +986,10 @@ def static_optimization_for_trial(
     once they are known). Other keyword arguments go to :func:`static_optimization`.
     """
     started = clock.perf_counter()
+    trial = trial_coordinates(model, coordinates, coordinates_source)
     dynamics = generalized_forces_for_trial(
         model,
-        coordinates,
+        trial.table,
         grf,
         loads,
         lowpass_hz=lowpass_hz,
@@ -970,12 +1001,13 @@ def static_optimization_for_trial(
     id_seconds = clock.perf_counter() - started
     motion = dynamics.motion
     emg = emg_bounds(motion.time) if callable(emg_bounds) else emg_bounds
+    speeds = analyze_tool_speeds(model, trial, motion, lowpass_hz)
     result = static_optimization(
         model,
         motion.time,
         motion.q,
-        motion.qdot,
-        dynamics.forces,
+        speeds,
+        dynamics.forces + speed_correction(model, motion, speeds),
         emg=emg,
         source=None if coordinates_source is None else os.fspath(coordinates_source),
         **options,
@@ -983,6 +1015,7 @@ def static_optimization_for_trial(
     result.report["timing"]["inverse_dynamics_s"] = id_seconds
     result.report["timing"]["total_s"] += id_seconds
     result.report["parameters"]["inverse_dynamics"] = dynamics.parameters
+    result.report["assembly"] = trial.assembly.record()
     return result, dynamics
 
 
