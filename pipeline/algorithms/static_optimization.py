@@ -84,7 +84,7 @@ from histact.algorithms.inverse_dynamics import (
     generalized_forces_for_trial,
     project_to_independent,
 )
-from histact.algorithms.muscle_force import rigid_tendon_forces
+from histact.algorithms.muscle_force import MIN_NONZERO_DAMPING_COEFFICIENT, rigid_tendon_forces
 from histact.emg_bounds import EmgBounds
 from histact.errors import HistactError
 from histact.io.atomic import staged_directory
@@ -652,10 +652,63 @@ def _describe_reserve(actuator: Reserve) -> dict[str, Any]:
     }
 
 
+def _activation_rule_broken(muscle) -> str | None:
+    """What OpenSim 4.6 refuses in a muscle's activation limits, or None.
+
+    ``Thelen2003Muscle::extendFinalizeFromProperties``: minimum_activation >= 0.01 and
+    min_control >= minimum_activation. ``Millard2012EquilibriumMuscle``: minimum_activation
+    >= 0.01 for the classic model (elastic tendon, damping below 0.001), >= 0 otherwise, below
+    1 (``MuscleFirstOrderActivationDynamicModel``), and min_control >= minimum_activation.
+    (Measured: OpenSim's ``initSystem`` throws for each; DeGrooteFregly2016Muscle checks none.)
+    """
+    parameters = muscle.parameters
+    if muscle.kind == "Thelen2003Muscle":
+        least = 0.01
+    elif muscle.kind == "Millard2012EquilibriumMuscle":
+        classic = not muscle.ignore_tendon_compliance and not (
+            parameters.fiber_damping >= MIN_NONZERO_DAMPING_COEFFICIENT
+        )
+        least = 0.01 if classic else 0.0
+        if parameters.minimum_activation >= 1.0:
+            return f"minimum_activation {parameters.minimum_activation:g} is not below 1"
+    else:
+        return None
+    minimum = parameters.minimum_activation
+    if minimum < least:
+        return f"minimum_activation {minimum:g} is below {least:g}"
+    if muscle.min_control < minimum:
+        return f"min_control {muscle.min_control:g} is below minimum_activation {minimum:g}"
+    return None
+
+
+def muscle_control_limits(model: Model, source=None) -> tuple[np.ndarray, np.ndarray]:
+    """Each muscle's activation bounds in SO: OpenSim's ``getMinControl()`` and
+    ``getMaxControl()`` (``StaticOptimization::record`` bounds the parameters by them; the
+    muscle's ``minimum_activation`` enters only through the rules of
+    :func:`_activation_rule_broken`, which OpenSim enforces when it loads the model). Raises
+    HistactError for a muscle OpenSim would refuse, or whose min_control exceeds its
+    max_control (which leaves SO nothing to choose)."""
+    for muscle in model.muscles:
+        problem = _activation_rule_broken(muscle)
+        if problem is not None:
+            problem += " (OpenSim 4.6 refuses such a muscle)"
+        elif muscle.min_control > muscle.max_control:
+            problem = (
+                f"min_control {muscle.min_control:g} exceeds max_control "
+                f"{muscle.max_control:g}: no activation is within its bounds"
+            )
+        if problem is not None:
+            raise HistactError(model.source or source, f"{muscle.kind} {muscle.name}: {problem}")
+    lower = np.array([m.min_control for m in model.muscles], dtype=float)
+    upper = np.array([m.max_control for m in model.muscles], dtype=float)
+    return lower, upper
+
+
 def _bounds(model: Model, n_frames: int, emg: EmgBounds | None):
     muscles = model.muscle_names
-    lower = np.tile([m.min_control for m in model.muscles], (n_frames, 1)).astype(float)
-    upper = np.tile([m.max_control for m in model.muscles], (n_frames, 1)).astype(float)
+    low, high = muscle_control_limits(model)
+    lower = np.tile(low, (n_frames, 1))
+    upper = np.tile(high, (n_frames, 1))
     # A muscle that applies no force (appliesForce false) is held at zero, as if absent.
     off = np.array([not m.applies_force for m in model.muscles])
     lower[:, off] = 0.0
@@ -1098,6 +1151,7 @@ __all__ = [
     "actuator_generalized_forces",
     "auto_reserves",
     "free_coordinates",
+    "muscle_control_limits",
     "muscle_volumes",
     "output_tables",
     "read_reserves",
