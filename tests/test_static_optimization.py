@@ -215,7 +215,7 @@ def test_walking_trial_matches_opensim(reference_dir, tmp_path):
     rmse, worst = compare(
         result.activation, opensim_activations(theirs, result.time, model.muscle_names)
     )
-    # Measured: RMSE 0.0010, max 0.0089 (15 frames × 18 Millard2012 muscles).
+    # Measured: RMSE 0.0004, max 0.0032 (15 frames × 18 Millard2012 muscles).
     assert rmse <= RMSE_LIMIT and worst <= MAX_LIMIT, (rmse, worst)
     check_moment_balance(result)
 
@@ -236,7 +236,7 @@ def test_squat_of_the_default_model_matches_opensim(squat):
     rmse, worst = compare(
         result.activation, opensim_activations(theirs, result.time, model.muscle_names)
     )
-    # Measured: RMSE 0.0012, max 0.0054 (41 frames × 54 Thelen2003 muscles).
+    # Measured: RMSE 0.0012, max 0.0062 (41 frames × 54 Thelen2003 muscles).
     assert rmse <= RMSE_LIMIT and worst <= MAX_LIMIT, (rmse, worst)
     check_moment_balance(result)
 
@@ -806,14 +806,13 @@ def test_walking_with_opensims_own_reserve_file(reference_dir, tmp_path):
     """OpenSim and ``histact so --reserves`` both given the trial's own
     ``reserve_actuators.xml``: PointActuators FX (optimal force 1) and FY (2) at a pelvis
     station along ground x and y, a TorqueActuator MZ about ground z between pelvis and
-    ground, CoordinateActuators of optimal force 1 on the joints. Activations agree as with
-    CoordinateActuator residuals (measured RMSE 0.0010, max 0.0089). The residuals are fixed
-    by the pelvis rows of the ID target (3 actuators, 3 coordinates), so they differ by what
-    OpenSim's target accelerations (derivative of a spline through the speeds) differ from
-    histact's (second derivative of the coordinates' spline): measured 0.33% (FX), 2.3% (FY),
-    0.43% (MZ), 0.74% (lumbar) of each column's peak, the largest at the trial's last frames;
-    0.1%, 0.5%, 0.1%, 0.15% without the two frames at each end. With the same accelerations
-    they agree to 3e-7 (next test)."""
+    ground, CoordinateActuators of optimal force 1 on the joints. Activations: measured RMSE
+    0.0002, max 0.0013. The residuals are fixed by the pelvis rows of the target (3 actuators,
+    3 coordinates), so they show the target accelerations directly: with StaticOptimization's
+    own (the derivative of a spline through the sampled speeds,
+    :func:`histact.algorithms.assembly.analyze_tool_accelerations`) they are within 5e-6 of
+    each column's peak (FX, FY, MZ, lumbar); with the inverse dynamics' (the second
+    derivative of the coordinates' spline) they were up to 2.3% off at the trial's ends."""
     model_path = reference_dir / "models" / "gait10dof18musc.osim"
     trial = reference_dir / "gait10dof18musc"
     reserve_file = trial / "reserve_actuators.xml"
@@ -853,8 +852,7 @@ def test_walking_with_opensims_own_reserve_file(reference_dir, tmp_path):
     peak = np.abs(expected).max(axis=0)
     assert np.all(peak > [50.0, 100.0, 10.0, 10.0])  # body weight on FY: not a trivial check
     error = np.abs(ours - expected) / peak
-    assert error.max() <= 0.03, error.max(axis=0)
-    assert error[2:-2].max() <= 0.01, error[2:-2].max(axis=0)
+    assert error.max() <= 1e-4, error.max(axis=0)
 
     report = json.loads((out / "so_report.json").read_text())
     assert max(report["per_frame"]["residual_relative"]) <= MOMENT_TOLERANCE

@@ -145,8 +145,9 @@ def test_rajagopal_as_published_with_a_hand_made_motion_file(reference_dir, tmp_
     columns in degrees, locked subtalar and mtp columns moving. OpenSim's AnalyzeTool puts
     the patella at its coupler's value and the locked coordinates at their defaults but
     keeps the file's speeds (:mod:`histact.algorithms.assembly`); histact does the same.
-    Measured: activations RMSE 0.0018, max 0.016 (histact taking the columns literally, as
-    before: RMSE 0.27, max 0.99, 61 of 80 muscles above 0.01); capacities within 2e-4."""
+    Measured: activations RMSE 0.0015, max 0.014, capacities within 9e-5 (histact taking the
+    columns literally, as it did before: RMSE 0.25, max 0.99, 54 of 80 muscles' RMSE above
+    0.01; it also refused the wrist actuators)."""
     model_path = defaults_written_out(
         reference_dir / "models" / "Rajagopal2016.osim", tmp_path / "rajagopal.osim"
     )
@@ -182,7 +183,8 @@ def test_rajagopal_as_published_with_a_hand_made_motion_file(reference_dir, tmp_
 
 def test_rajagopal_with_subtalar_and_mtp_unlocked(reference_dir, tmp_path):
     """The four foot coordinates free (and moving): SO balances them too, with the muscles
-    that cross them and their reserves. Measured: RMSE 0.0011, max 0.011."""
+    that cross them and their reserves. Measured: RMSE 0.0012, max 0.010, capacities within
+    2e-6."""
     model_path = defaults_written_out(
         reference_dir / "models" / "Rajagopal2016.osim",
         tmp_path / "rajagopal_unlocked.osim",

@@ -29,8 +29,17 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from histact.algorithms.inverse_dynamics import coordinates_for_trial, inverse_dynamics
-from histact.algorithms.motion import CoordinateMotion, smooth_coordinates
+from histact.algorithms.inverse_dynamics import (
+    complete_motion,
+    coordinates_for_trial,
+    inverse_dynamics,
+)
+from histact.algorithms.motion import (
+    CoordinateMotion,
+    fitted_samples,
+    natural_spline,
+    smooth_coordinates,
+)
 from histact.model.kinematics import complete_coordinates, match_coordinate_columns
 from histact.model.model import Model
 from histact.tables import TimeSeriesTable
@@ -165,18 +174,39 @@ def analyze_tool_speeds(
     return speeds
 
 
-def speed_correction(model: Model, motion: CoordinateMotion, speeds) -> np.ndarray:
-    """What AnalyzeTool's ``speeds`` (:func:`analyze_tool_speeds`) add to the inverse-dynamics
-    generalized forces of the assembled ``motion`` (frames × coordinates): the velocity terms
-    ``C(q, u)`` of the one minus those of the other (gravity and loads cancel). The
-    accelerations are the same in both: Simbody's coupler constraint at the acceleration level,
-    ``u̇_d = s·(f″·u_i² + f′·u̇_i)``, involves only the independent speed, and a locked
-    coordinate's acceleration is zero."""
-    speeds = np.asarray(speeds, dtype=float)
-    if np.array_equal(speeds, motion.qdot):
-        return np.zeros_like(speeds)
+def analyze_tool_accelerations(
+    model: Model, trial: TrialCoordinates, motion: CoordinateMotion, lowpass_hz=None
+) -> np.ndarray:
+    """StaticOptimization's target accelerations (frames × coordinates at ``motion.time``).
+
+    ``StaticOptimizationTarget::computeConstraintVector`` takes the first derivative of
+    ``GCVSplineSet(5, states)``'s speed columns, and those speeds are the coordinate splines'
+    derivatives sampled at the storage's times (``formCompleteStorages``, after the filter's
+    padding and resampling): a natural quintic spline through sampled speeds, not the second
+    derivative of the coordinate spline that the inverse dynamics uses (they part near the
+    ends of an unfiltered trial). Locked coordinates accelerate at zero, dependent ones as
+    their couplers make them (``u̇_d = s·(f″·u_i² + f′·u̇_i)``)."""
+    cutoff = None if lowpass_hz is None or lowpass_hz < 0 else lowpass_hz
+    fit_time, fit_values, *_ = fitted_samples(trial.table.time, trial.table.data, cutoff)
+    speeds = natural_spline(fit_time, fit_values)(fit_time, 1)
+    independent = ~np.asarray(model.dependent, dtype=bool)
+    accelerations = np.full(motion.q.shape, np.nan)
+    accelerations[:, independent] = natural_spline(fit_time, speeds)(motion.time, 1)
+    accelerations[:, locked_independent(model)] = 0.0
+    speeds_now = np.where(np.asarray(model.dependent)[None, :], np.nan, motion.qdot)
+    return complete_motion(model, motion.q, speeds_now, accelerations)[2]
+
+
+def analyze_tool_correction(
+    model: Model, motion: CoordinateMotion, speeds, accelerations
+) -> np.ndarray:
+    """What AnalyzeTool's ``speeds`` (:func:`analyze_tool_speeds`) and target
+    ``accelerations`` (:func:`analyze_tool_accelerations`) add to the inverse-dynamics
+    generalized forces of the assembled ``motion`` (frames × coordinates):
+    ``ID(q, u, u̇) − ID(q, q̇, q̈)``, gravity and loads cancelling (Simbody's coupler
+    constraint at the acceleration level involves only the independent speed)."""
     zero = np.zeros(3)
-    theirs = inverse_dynamics(model, motion.q, speeds, motion.qddot, gravity=zero)
+    theirs = inverse_dynamics(model, motion.q, speeds, accelerations, gravity=zero)
     ours = inverse_dynamics(model, motion.q, motion.qdot, motion.qddot, gravity=zero)
     return theirs - ours
 
@@ -185,9 +215,10 @@ __all__ = [
     "REPORT_TOLERANCE",
     "Assembly",
     "TrialCoordinates",
+    "analyze_tool_accelerations",
+    "analyze_tool_correction",
     "analyze_tool_speeds",
     "assemble_positions",
     "locked_independent",
-    "speed_correction",
     "trial_coordinates",
 ]

@@ -192,6 +192,20 @@ def _uniform_resample(time: np.ndarray, values: np.ndarray):
     return grid, spline(grid), dt_min, True
 
 
+def fitted_samples(time: np.ndarray, values: np.ndarray, lowpass_hz: float | None):
+    """The samples the coordinate spline interpolates (steps 1 of the module docstring):
+    ``(time, values, applied_cutoff, resampled, sample_interval, pad)``, the input itself
+    when ``lowpass_hz`` is None or negative."""
+    if lowpass_hz is None or lowpass_hz < 0:
+        return time, values, None, False, None, 0
+    pad = time.size // 2  # InverseDynamicsTool: pad(getSize()/2)
+    fit_time = opensim_pad(time, pad)
+    fit_values = opensim_pad(values, pad)
+    fit_time, fit_values, interval, resampled = _uniform_resample(fit_time, fit_values)
+    fit_values, applied = opensim_lowpass_iir(fit_values, interval, float(lowpass_hz))
+    return fit_time, fit_values, applied, resampled, interval, pad
+
+
 def smooth_coordinates(
     time,
     Q,
@@ -234,17 +248,9 @@ def smooth_coordinates(
     if mask is not None and mask.size != values.shape[1]:
         raise ValueError(f"rotational has {mask.size} entries for {values.shape[1]} columns")
 
-    fit_time, fit_values = time, values
-    applied = None
-    resampled = False
-    interval = None
-    pad = 0
-    if lowpass_hz is not None and lowpass_hz >= 0:
-        pad = time.size // 2  # InverseDynamicsTool: pad(getSize()/2)
-        fit_time = opensim_pad(time, pad)
-        fit_values = opensim_pad(values, pad)
-        fit_time, fit_values, interval, resampled = _uniform_resample(fit_time, fit_values)
-        fit_values, applied = opensim_lowpass_iir(fit_values, interval, float(lowpass_hz))
+    fit_time, fit_values, applied, resampled, interval, pad = fitted_samples(
+        time, values, lowpass_hz
+    )
     spline = natural_spline(fit_time, fit_values, SPLINE_DEGREE)
     return CoordinateMotion(
         time=evaluate_at.copy(),

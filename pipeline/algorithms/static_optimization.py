@@ -22,10 +22,18 @@ independent
 coordinates where couplers exist). Free coordinates are the independent, unlocked, unprescribed
 ones (:func:`free_coordinates`). OpenSim constrains the accelerations instead
 (``targetAcceleration − actualAcceleration``), which is the same feasible set because the mass
-matrix is invertible. OpenSim's target accelerations are the derivative of a spline through
-the speeds (``GCVSplineSet`` of its states); here they are the second derivative of the
-coordinates' spline, as ``histact id`` computes them: the activations still agree with
-OpenSim's to RMSE 0.001 (``tests/test_static_optimization.py``).
+matrix is invertible.
+
+The motion, in :func:`static_optimization_for_trial`, is the one OpenSim's AnalyzeTool gives
+StaticOptimization (:mod:`histact.algorithms.assembly`): positions assembled (locked
+coordinates at their defaults, coupled ones from their couplers), speeds as the file gives
+them, and target accelerations the derivative of a spline through the sampled speeds
+(``GCVSplineSet`` of its states), not the second derivative of the coordinates' spline that
+``histact id`` uses; ``τ`` is the inverse dynamics of the assembled motion plus what those
+speeds and accelerations change in it. :func:`static_optimization` itself assembles the
+positions it is given. Against OpenSim 4.6 the activations agree to RMSE 0.0002–0.0015
+(``tests/test_static_optimization*.py``: gait10dof18musc walking, a gait2354 squat,
+Rajagopal2016 walking, a small model with every kind of Millard2012 muscle).
 
 Passive fiber force: OpenSim's SO overrides each muscle's whole tension with ``a·C``, so the
 passive fiber force takes no part in it. ``passive="exclude"`` (default) does the same, and the
@@ -74,9 +82,10 @@ import numpy as np
 
 from histact import __version__
 from histact.algorithms.assembly import (
+    analyze_tool_accelerations,
+    analyze_tool_correction,
     analyze_tool_speeds,
     assemble_positions,
-    speed_correction,
     trial_coordinates,
 )
 from histact.algorithms.inverse_dynamics import (
@@ -1055,12 +1064,13 @@ def static_optimization_for_trial(
     motion = dynamics.motion
     emg = emg_bounds(motion.time) if callable(emg_bounds) else emg_bounds
     speeds = analyze_tool_speeds(model, trial, motion, lowpass_hz)
+    accelerations = analyze_tool_accelerations(model, trial, motion, lowpass_hz)
     result = static_optimization(
         model,
         motion.time,
         motion.q,
         speeds,
-        dynamics.forces + speed_correction(model, motion, speeds),
+        dynamics.forces + analyze_tool_correction(model, motion, speeds, accelerations),
         emg=emg,
         source=None if coordinates_source is None else os.fspath(coordinates_source),
         **options,
