@@ -66,8 +66,49 @@ def curves(k: int):
     return active, velocity, passive, tendon
 
 
-def build_leg(path):
-    """The model of the module docstring, printed to ``path``."""
+def make_muscle(kind: str, k: int, name: str, spec):
+    """Muscle ``k`` of :data:`MUSCLES` as an OpenSim ``kind``, with non-default properties:
+    Millard2012 curves (:func:`curves`), Thelen2003's KshapeActive, Af, Flen and
+    FmaxTendonStrain, DeGrooteFregly2016's active_force_width_scale, passive strain and fiber
+    damping."""
+    fmax, l_opt, pennation, rigid, damping = spec[4:]
+    muscle = getattr(osim, kind)()
+    muscle.setName(name)
+    muscle.setMaxIsometricForce(fmax)
+    muscle.setOptimalFiberLength(l_opt)
+    muscle.setTendonSlackLength(0.2)
+    muscle.setPennationAngleAtOptimalFiberLength(pennation)
+    if kind == "Millard2012EquilibriumMuscle":
+        active, velocity, passive, tendon = curves(k)
+        muscle.setActiveForceLengthCurve(active)
+        muscle.setForceVelocityCurve(velocity)
+        muscle.setFiberForceLengthCurve(passive)
+        muscle.setTendonForceLengthCurve(tendon)
+        muscle.setFiberDamping(damping)
+    elif kind == "Thelen2003Muscle":
+        muscle.set_KshapeActive(0.4 + 0.03 * k)
+        muscle.set_Af(0.3)
+        muscle.set_Flen(1.5 + 0.05 * k)
+        muscle.set_FmaxTendonStrain(0.05)
+    else:
+        muscle.set_active_force_width_scale(1.2 + 0.1 * k)
+        muscle.set_passive_fiber_strain_at_one_norm_force(0.5)
+        muscle.set_fiber_damping(damping)
+    if kind != "Thelen2003Muscle":  # OpenSim: "not currently implemented" for Thelen
+        muscle.set_ignore_tendon_compliance(rigid)
+    if name == "hamstr":
+        if kind != "DeGrooteFregly2016Muscle":
+            muscle.set_minimum_activation(0.02)
+        muscle.setMinControl(0.05)
+    if name == "iliacus":
+        muscle.setMaxControl(0.8)
+    return muscle
+
+
+def build_leg(path, kinds=None):
+    """The model of the module docstring, printed to ``path``; ``kinds`` {muscle: OpenSim
+    class} replaces Millard2012EquilibriumMuscle for some muscles."""
+    kinds = kinds or {}
     model = osim.Model()
     model.setName("leg")
     bodies = {"pelvis": 10.0, "thigh": 8.0, "shank": 3.5, "foot": 1.0, "patella": 0.1}
@@ -110,22 +151,9 @@ def build_leg(path):
     model.addForce(ankle_actuator)
     for k, (name, spec) in enumerate(MUSCLES.items()):
         origin_body, origin, insertion_body, insertion = spec[:4]
-        fmax, l_opt, pennation, rigid, damping = spec[4:]
-        muscle = osim.Millard2012EquilibriumMuscle(name, fmax, l_opt, 0.2, pennation)
-        active, velocity, passive, tendon = curves(k)
-        muscle.setActiveForceLengthCurve(active)
-        muscle.setForceVelocityCurve(velocity)
-        muscle.setFiberForceLengthCurve(passive)
-        muscle.setTendonForceLengthCurve(tendon)
-        muscle.set_ignore_tendon_compliance(rigid)
-        muscle.setFiberDamping(damping)
+        muscle = make_muscle(kinds.get(name, "Millard2012EquilibriumMuscle"), k, name, spec)
         muscle.addNewPathPoint(f"{name}_o", body(origin_body), osim.Vec3(*origin))
         muscle.addNewPathPoint(f"{name}_i", body(insertion_body), osim.Vec3(*insertion))
-        if name == "hamstr":
-            muscle.setMinimumActivation(0.02)
-            muscle.setMinControl(0.05)
-        if name == "iliacus":
-            muscle.setMaxControl(0.8)
         model.addForce(muscle)
     model.finalizeConnections()
     state = model.initSystem()
@@ -152,39 +180,52 @@ def leg_motion(model, time):
     return TimeSeriesTable(time, labels, data, "swing", in_degrees=True)
 
 
-def test_millard_muscles_of_every_kind_match_opensim(tmp_path):
-    """Activations within 0.002 of OpenSim's (measured RMSE 0.0008, max 0.0031: OpenSim's
-    interior point leaves muscles at their lower bound 0.01 up to 0.013; with the inverse
-    dynamics' accelerations instead of StaticOptimization's own targets, the first and last
-    frames were off by up to 0.33, RMSE 0.051), each
-    muscle's capacity (OpenSim's force over its activation) within 1e-6 relative, the
-    hamstring at or above its min_control 0.05 where OpenSim puts it, iliacus within its
-    max_control 0.8, the ankle-only muscle at its lower bound (it moves no free coordinate)
-    and the ankle actuator ignored; the patella's missing column gives zero speed, as in
-    OpenSim."""
-    model_path = build_leg(tmp_path / "leg.osim")
+def solve_leg(tmp_path, kinds=None):
+    """The leg through OpenSim's StaticOptimization and histact's; checks the activations
+    (RMSE <= 0.002, max <= 0.005; 0.01 for the ankle-only muscle) and each muscle's
+    capacity (OpenSim's force over its activation, within 1e-6 relative where the
+    activation exceeds 0.001); returns (histact's result, OpenSim's activations)."""
+    model_path = build_leg(tmp_path / "leg.osim", kinds)
     model = load_model(model_path)
     time = np.linspace(0.0, 0.6, 16)
     motion = tmp_path / "swing.mot"
     write_sto(motion, leg_motion(model, time))
     reserves = oracle.write_reserves(tmp_path / "reserves.xml", model)
-    theirs = oracle.run_opensim_so(
-        tmp_path / "opensim", model_path, motion, None, reserves, 0.0, 0.6
-    )
+    out = tmp_path / "opensim"
+    theirs = oracle.run_opensim_so(out, model_path, motion, None, reserves, 0.0, 0.6)
     result, _ = static_optimization_for_trial(
         model, read_sto(motion), None, None, reserves=read_reserves(reserves, model)
     )
     assert set(result.status) == {"optimal"}
     oracle.check_moment_balance(result)
     expected = oracle.opensim_activations(theirs, result.time, model.muscle_names)
-    rmse, worst = oracle.compare(result.activation, expected)
+    # tibant moves no free coordinate: its optimum is its lower bound, which OpenSim's
+    # interior point approaches only to its tolerance (measured 0.003-0.007 above it).
+    acting = [k for k, name in enumerate(model.muscle_names) if name != "tibant"]
+    rmse, worst = oracle.compare(result.activation[:, acting], expected[:, acting])
     assert rmse <= 0.002 and worst <= 0.005, (rmse, worst)
-    forces = oracle.opensim_forces(tmp_path / "opensim", result.time, model.muscle_names)
+    assert np.abs(result.activation - expected).max() <= 0.01
+    forces = oracle.opensim_forces(out, result.time, model.muscle_names)
     capacity = result.table.f_lv * result.table.cos_alpha
-    relative = np.abs(capacity - forces / expected) / np.maximum(np.abs(capacity), 1.0)
-    assert relative.max() <= 1e-6, relative.max(axis=0)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        relative = np.abs(capacity - forces / expected) / np.maximum(np.abs(capacity), 1.0)
+    # OpenSim's files carry 8 decimals: the ratio means something where activations do not
+    # round to a few digits.
+    assert relative[expected > 1e-3].max() <= 1e-6, relative.max(axis=0)
+    return result, expected
 
-    names = list(model.muscle_names)
+
+def test_millard_muscles_of_every_kind_match_opensim(tmp_path):
+    """Six Millard2012 muscles (module docstring). Measured: RMSE 0.0008, max 0.0031 over all
+    six (OpenSim's interior point leaves muscles at their lower bound 0.01 up to 0.013; with
+    the inverse dynamics' accelerations instead of StaticOptimization's own targets, the
+    first and last frames were off by up to 0.33, RMSE 0.051); capacities within 5e-7. The
+    hamstring stays at or above its min_control 0.05, iliacus within its max_control 0.8,
+    the ankle-only muscle at its lower bound (it moves no free coordinate), the ankle
+    actuator is ignored, and the patella's missing column gives it zero speed, as in
+    OpenSim."""
+    result, _ = solve_leg(tmp_path)
+    names = list(result.table.muscles)
     hamstring = result.activation[:, names.index("hamstr")]
     assert hamstring.min() >= 0.05 - 1e-12
     assert result.activation[:, names.index("iliacus")].max() <= 0.8 + 1e-12
@@ -194,6 +235,20 @@ def test_millard_muscles_of_every_kind_match_opensim(tmp_path):
     assert [a["name"] for a in report["ignored_actuators"]] == ["ankle_motor"]
     assert report["assembly"]["dependent_speeds_zero_no_column"] == ["patella_angle"]
     assert set(report["assembly"]["changed_by_assembly_max_abs"]) == {"ankle_angle"}
+
+
+def test_thelen_and_degroote_muscles_in_the_same_leg_match_opensim(tmp_path):
+    """The same leg with Thelen2003 (non-default KshapeActive, Af, Flen, FmaxTendonStrain)
+    and DeGrooteFregly2016 muscles (active_force_width_scale, passive strain, fiber damping;
+    OpenSim's capacity along the fiber, not the tendon) beside two Millard2012 ones.
+    Measured (muscles that move a free coordinate): RMSE 0.0003, max 0.0017; the DeGroote
+    ankle-only muscle at its min_control 0 (OpenSim: 0.004-0.007)."""
+    thelen, degroote = "Thelen2003Muscle", "DeGrooteFregly2016Muscle"
+    kinds = {"glutmax": thelen, "gastroc": thelen, "rectfem": degroote, "tibant": degroote}
+    result, _ = solve_leg(tmp_path, kinds)
+    names = list(result.table.muscles)
+    np.testing.assert_allclose(result.activation[:, names.index("tibant")], 0.0, atol=1e-12)
+    assert result.activation[:, names.index("hamstr")].min() >= 0.05 - 1e-12
 
 
 def one_millard_file(tmp_path, **properties) -> str:

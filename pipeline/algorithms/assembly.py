@@ -206,6 +206,11 @@ def analyze_tool_correction(
     ``ID(q, u, u̇) − ID(q, q̇, q̈)``, gravity and loads cancelling (Simbody's coupler
     constraint at the acceleration level involves only the independent speed)."""
     zero = np.zeros(3)
+    speeds = np.asarray(speeds, dtype=float)
+    difference = np.asarray(accelerations, dtype=float) - motion.qddot
+    if np.array_equal(speeds, motion.qdot):
+        # Linear in the accelerations: M(q)·Δq̈, one pass with the velocity terms off.
+        return inverse_dynamics(model, motion.q, np.zeros_like(speeds), difference, gravity=zero)
     theirs = inverse_dynamics(model, motion.q, speeds, accelerations, gravity=zero)
     ours = inverse_dynamics(model, motion.q, motion.qdot, motion.qddot, gravity=zero)
     return theirs - ours
