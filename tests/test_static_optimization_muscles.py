@@ -296,9 +296,14 @@ def one_millard_file(tmp_path, **properties) -> str:
             "minimum_activation 0 is below 0.01",
         ),
         ({"minimum_activation": -0.1, "min_control": 0.0}, "minimum_activation -0.1 is below 0"),
+        ({"minimum_activation": 1.5, "min_control": 1.5}, "minimum_activation 1.5 is not below 1"),
         (
             {"kind": "Thelen2003Muscle", "minimum_activation": 0.0, "min_control": 0.0},
             "minimum_activation 0 is below 0.01",
+        ),
+        (
+            {"kind": "Thelen2003Muscle", "ignore_tendon_compliance": "true"},
+            "ignore_tendon_compliance is true",
         ),
     ],
 )
@@ -306,7 +311,7 @@ def test_activation_limits_opensim_refuses_are_refused(tmp_path, properties, mes
     """OpenSim 4.6 will not initialise these muscles (``extendFinalizeFromProperties``); SO
     refuses them too, naming the muscle and the rule."""
     path = one_millard_file(tmp_path, **properties)
-    with pytest.raises(RuntimeError, match="invalid property value"):
+    with pytest.raises(RuntimeError, match=r"invalid property value|not currently implemented"):
         osim.Model(path).initSystem()
     with pytest.raises(HistactError, match=message):
         muscle_control_limits(load_model(path))

@@ -47,6 +47,7 @@ from test_static_optimization import (  # noqa: E402  (needs opensim)
 
 #: The frames solved (s): the first 10 of the 15 (the filter and splines use all 15).
 SOLVED = (0.0, 0.151)
+WRISTS = ("wrist_flex_r", "wrist_dev_r", "wrist_flex_l", "wrist_dev_l")
 FOOT_COORDINATES = ("subtalar_angle_r", "mtp_angle_r", "subtalar_angle_l", "mtp_angle_l")
 
 
@@ -69,12 +70,13 @@ def defaults_written_out(source: Path, target: Path, unlock=()) -> Path:
     return target
 
 
-def walking_motion(model, walk, *, patella_in_degrees=False, foot_motion=False):
+def walking_motion(model, walk, *, patella_in_degrees=False, foot_motion=False, leave_out=()):
     """Rajagopal2016 coordinates for ``walk``'s times (degrees for rotational coordinates).
 
     ``patella_in_degrees``: the knee_angle_*_beta columns (OpenSim Coupled coordinates, never
     converted from degrees) hold the knee angle in degrees, as a hand-made file might.
-    ``foot_motion``: subtalar and mtp angles move (±5°, ±10°)."""
+    ``foot_motion``: subtalar and mtp angles move (±5°, ±10°). ``leave_out``: coordinates
+    the file does not hold."""
     t = walk.time
     wave = np.sin(2 * np.pi * t / 0.5)
     degrees = np.where(model.rotational, np.rad2deg(model.default_values), model.default_values)
@@ -97,7 +99,9 @@ def walking_motion(model, walk, *, patella_in_degrees=False, foot_motion=False):
     if foot_motion:
         put("subtalar_angle_r", 5 * wave)
         put("mtp_angle_l", 10 * wave)
-    return TimeSeriesTable(t, model.coordinate_names, q, "walk", in_degrees=True)
+    keep = [k for k, name in enumerate(model.coordinate_names) if name not in leave_out]
+    labels = tuple(model.coordinate_names[k] for k in keep)
+    return TimeSeriesTable(t, labels, q[:, keep], "walk", in_degrees=True)
 
 
 def run_both(tmp_path: Path, reference_dir: Path, model_path: Path, motion_of):
@@ -183,8 +187,9 @@ def test_rajagopal_as_published_with_a_hand_made_motion_file(reference_dir, tmp_
 
 def test_rajagopal_with_subtalar_and_mtp_unlocked(reference_dir, tmp_path):
     """The four foot coordinates free (and moving): SO balances them too, with the muscles
-    that cross them and their reserves. Measured: RMSE 0.0012, max 0.010, capacities within
-    2e-6."""
+    that cross them and their reserves. The file leaves out the locked wrist coordinates
+    (OpenSim holds them at their defaults; histact accepts that too). Measured: RMSE 0.0012,
+    max 0.010, capacities within 2e-6."""
     model_path = defaults_written_out(
         reference_dir / "models" / "Rajagopal2016.osim",
         tmp_path / "rajagopal_unlocked.osim",
@@ -192,7 +197,7 @@ def test_rajagopal_with_subtalar_and_mtp_unlocked(reference_dir, tmp_path):
     )
 
     def motion(model, walk):
-        return walking_motion(model, walk, foot_motion=True)
+        return walking_motion(model, walk, foot_motion=True, leave_out=WRISTS)
 
     result, theirs, model = run_both(tmp_path, reference_dir, model_path, motion)
     assert set(FOOT_COORDINATES) <= set(result.coordinates)

@@ -129,10 +129,25 @@ class TrialCoordinates:
 
 def trial_coordinates(model: Model, table: TimeSeriesTable, source=None) -> TrialCoordinates:
     """Read ``table`` (a .mot/.sto for ``model``) and assemble its positions
-    (:func:`assemble_positions`); errors as :func:`coordinates_for_trial`."""
-    raw = coordinates_for_trial(model, table, source)
+    (:func:`assemble_positions`); errors as :func:`coordinates_for_trial`, except that a
+    locked coordinate may be left out (AnalyzeTool holds it at its default anyway)."""
     present = np.zeros(len(model.coordinates), dtype=bool)
     present[list(match_coordinate_columns(model, table.labels))] = True
+    absent_locked = np.flatnonzero(locked_independent(model) & ~present)
+    if absent_locked.size:
+        defaults = np.array([model.coordinates[k].default_value for k in absent_locked])
+        rotational = np.asarray(model.rotational)[absent_locked]
+        if table.in_degrees:
+            defaults = np.where(rotational, np.rad2deg(defaults), defaults)
+        table = TimeSeriesTable(
+            time=table.time,
+            labels=table.labels + tuple(model.coordinate_names[k] for k in absent_locked),
+            data=np.hstack([table.data, np.tile(defaults, (len(table.time), 1))]),
+            name=table.name,
+            in_degrees=table.in_degrees,
+            header=table.header,
+        )
+    raw = coordinates_for_trial(model, table, source)
     dependent = np.asarray(model.dependent, dtype=bool)
     missing = dependent & ~present
     names = model.coordinate_names

@@ -661,17 +661,21 @@ def _describe_reserve(actuator: Reserve) -> dict[str, Any]:
     }
 
 
-def _activation_rule_broken(muscle) -> str | None:
-    """What OpenSim 4.6 refuses in a muscle's activation limits, or None.
+def _opensim_refusal(muscle) -> str | None:
+    """What OpenSim 4.6 refuses in a muscle's activation limits (or a Thelen2003Muscle's
+    rigid tendon), or None.
 
-    ``Thelen2003Muscle::extendFinalizeFromProperties``: minimum_activation >= 0.01 and
-    min_control >= minimum_activation. ``Millard2012EquilibriumMuscle``: minimum_activation
-    >= 0.01 for the classic model (elastic tendon, damping below 0.001), >= 0 otherwise, below
-    1 (``MuscleFirstOrderActivationDynamicModel``), and min_control >= minimum_activation.
+    ``Thelen2003Muscle::extendFinalizeFromProperties``: minimum_activation >= 0.01,
+    min_control >= minimum_activation, ignore_tendon_compliance false.
+    ``Millard2012EquilibriumMuscle``: minimum_activation >= 0.01 for the classic model
+    (elastic tendon, damping below 0.001), >= 0 otherwise, below 1
+    (``MuscleFirstOrderActivationDynamicModel``), and min_control >= minimum_activation.
     (Measured: OpenSim's ``initSystem`` throws for each; DeGrooteFregly2016Muscle checks none.)
     """
     parameters = muscle.parameters
     if muscle.kind == "Thelen2003Muscle":
+        if muscle.ignore_tendon_compliance:
+            return "ignore_tendon_compliance is true, which OpenSim does not implement for it"
         least = 0.01
     elif muscle.kind == "Millard2012EquilibriumMuscle":
         classic = not muscle.ignore_tendon_compliance and not (
@@ -694,11 +698,11 @@ def muscle_control_limits(model: Model, source=None) -> tuple[np.ndarray, np.nda
     """Each muscle's activation bounds in SO: OpenSim's ``getMinControl()`` and
     ``getMaxControl()`` (``StaticOptimization::record`` bounds the parameters by them; the
     muscle's ``minimum_activation`` enters only through the rules of
-    :func:`_activation_rule_broken`, which OpenSim enforces when it loads the model). Raises
+    :func:`_opensim_refusal`, which OpenSim enforces when it loads the model). Raises
     HistactError for a muscle OpenSim would refuse, or whose min_control exceeds its
     max_control (which leaves SO nothing to choose)."""
     for muscle in model.muscles:
-        problem = _activation_rule_broken(muscle)
+        problem = _opensim_refusal(muscle)
         if problem is not None:
             problem += " (OpenSim 4.6 refuses such a muscle)"
         elif muscle.min_control > muscle.max_control:
