@@ -1083,6 +1083,10 @@ def static_optimization_for_trial(
     result.report["timing"]["total_s"] += id_seconds
     result.report["parameters"]["inverse_dynamics"] = dynamics.parameters
     result.report["assembly"] = trial.assembly.record()
+    result.report["parameters"]["target_accelerations"] = (
+        "derivative of the natural quintic spline through the sampled speeds "
+        "(OpenSim StaticOptimizationTarget, GCVSplineSet of AnalyzeTool's states)"
+    )
     return result, dynamics
 
 
