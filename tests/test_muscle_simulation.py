@@ -15,7 +15,7 @@ from histact.muscle import (
     thelen2003,
     van_ingen_schenau_1988,
 )
-from histact.muscle.parts import McGowanForceDepression
+from histact.muscle.parts import KosterinaWorkHistory, McGowanForceDepression
 from histact.muscle.variants import APLYSIA_TABLE_1
 
 
@@ -231,7 +231,78 @@ def test_bad_inputs_raise_histact_errors():
         inverse_activation(
             van_ingen_schenau_1988(1, damped=True), time, np.full(11, 0.06), np.ones(11)
         )
-    with pytest.raises(HistactError, match="history"):
-        inverse_activation(mcgowan2010_cat_soleus(), time, np.full(11, 0.11), np.ones(11))
+    with pytest.raises(HistactError, match="compensation"):
+        inverse_activation(
+            mcgowan2010_cat_soleus(), time, np.full(11, 0.11), np.ones(11), compensation=1.5
+        )
+    with pytest.raises(HistactError, match="KosterinaWorkHistory"):
+        simulate(mcgowan2010_cat_soleus().with_history(KosterinaWorkHistory()), time, 0.11, 1.0)
     with pytest.raises(HistactError, match="muscles 1-4"):
         van_ingen_schenau_1988(5)
+
+
+def _gait2354_stack(history=None):
+    from histact.model.osim import load_model
+    from histact.muscle.variants import thelen2003_stack
+    from histact.resources import DEFAULT_MODEL
+
+    model = load_model(DEFAULT_MODEL)  # gait2354's muscles
+    chosen = [m for m in model.muscles if m.name in ("soleus_r", "med_gas_r", "tib_ant_r")]
+    return thelen2003_stack(chosen, history=history), chosen
+
+
+def _cyclic_unit_inputs(muscles):
+    """2 s of a muscle-tendon length cycle (±1 cm) under a force cycle (20-40 % of F0)."""
+    time = np.arange(201) / 100.0
+    f0 = np.array([m.max_isometric_force for m in muscles])
+    slack = np.array([m.tendon_slack_length + m.optimal_fiber_length for m in muscles])
+    length = slack + 0.01 * np.sin(np.pi * time)[:, None]
+    force = f0 * (0.3 + 0.1 * np.sin(2 * np.pi * time))[:, None]
+    return time, length, force
+
+
+def test_stacked_units_equal_one_unit_per_muscle():
+    """A unit with one parameter entry per muscle gives, column by column, what each muscle's
+    own unit gives (closed-form activation and its excitation), and the closed form equals the
+    bisection it replaces."""
+    from histact.muscle.variants import thelen2003_from_osim
+
+    stack, muscles = _gait2354_stack()
+    time, length, force = _cyclic_unit_inputs(muscles)
+    result = inverse_activation(stack, time, length, force)
+    for k, muscle in enumerate(muscles):
+        alone = inverse_activation(thelen2003_from_osim(muscle), time, length[:, k], force[:, k])
+        np.testing.assert_array_equal(alone.activation, result.activation[:, k])
+        np.testing.assert_array_equal(alone.excitation, result.excitation[:, k])
+    fv = stack.force_velocity
+    a = np.linspace(0.05, 1.4, 50)[:, None]
+    v = np.array([[-0.15, 0.0, 0.15]])  # m/s, one per muscle: shortening, isometric, lengthening
+    produced = a * fv.multiplier(v, a)
+    np.testing.assert_allclose(fv.activation_for_force(v, produced), a + 0 * v, atol=1e-13)
+
+
+def test_inverse_activation_with_kosterina_history_meets_the_demanded_force():
+    """Seed 001 Eqs. 4-7 in the inverse: with c = 1 the activation plus dF = K·W·A gives the
+    demanded force exactly (Eq. 7), W is the force times the fibre's lengthening velocity
+    summed from the first frame (Eq. 6); with c = 0.4 the unit carries F* + 0.6·dF."""
+    stack, muscles = _gait2354_stack(KosterinaWorkHistory(k_hist=10.0))
+    time, length, force = _cyclic_unit_inputs(muscles)
+    result = inverse_activation(stack, time, length, force)
+    np.testing.assert_array_equal(result.history_force, 10.0 * result.work * result.activation)
+    work = np.concatenate(
+        [np.zeros((1, 3)), np.cumsum(force[1:] * result.fiber_velocity[1:] * 0.01, axis=0)]
+    )
+    np.testing.assert_allclose(result.work, work, rtol=1e-12, atol=1e-12)
+    f0 = stack.max_isometric_force
+    lce, a = result.fiber_length, result.activation
+    cos = stack.cos_pennation(lce)
+    fl = stack.active_force_length.value(lce)
+    fv = stack.force_velocity.multiplier(result.fiber_velocity, a)
+    made = (a * f0 * fl * fv + f0 * stack.passive_element.value(lce)) * cos + result.history_force
+    np.testing.assert_allclose(made, force, rtol=1e-10)
+    assert np.abs(result.history_force).max() > 0.01 * force.max()  # a real effect
+    assert not np.allclose(result.activation, result.activation_no_history)
+    partial = inverse_activation(stack, time, length, force, compensation=0.4)
+    np.testing.assert_allclose(partial.force, force + 0.6 * partial.history_force, rtol=1e-12)
+    plain = inverse_activation(stack.with_history(None), time, length, force)
+    np.testing.assert_array_equal(plain.activation, result.activation_no_history)

@@ -22,7 +22,12 @@ from typing import Any
 
 import numpy as np
 
-from histact.muscle.parts import DampedSeriesPart, McGowanForceDepression, SigmoidForceFrequency
+from histact.muscle.parts import (
+    DampedSeriesPart,
+    KosterinaWorkHistory,
+    McGowanForceDepression,
+    SigmoidForceFrequency,
+)
 
 # Smallest force-length value divided by: keeps the force-velocity inversion finite where a
 # curve reaches zero (OpenSim raises instead; here the CE then moves at the extrapolated speed).
@@ -68,7 +73,7 @@ class MuscleTendonUnit:
     damped_series: DampedSeriesPart | None = None
     activation_dynamics: Any | None = None
     stimulation: SigmoidForceFrequency | None = None
-    history: McGowanForceDepression | None = None
+    history: McGowanForceDepression | KosterinaWorkHistory | None = None
     pennation_angle_at_optimal: float = 0.0  # rad
     maximum_pennation_angle: float = math.acos(0.1)  # rad (OpenSim's default)
     activation_floor: float = 0.0
@@ -92,7 +97,9 @@ class MuscleTendonUnit:
             return "activation"
         return "stimulation_frequency" if self.stimulation is not None else "excitation"
 
-    def with_history(self, history: McGowanForceDepression | None) -> MuscleTendonUnit:
+    def with_history(
+        self, history: McGowanForceDepression | KosterinaWorkHistory | None
+    ) -> MuscleTendonUnit:
         return dataclasses.replace(self, history=history)
 
     def describe(self) -> dict[str, Any]:
@@ -114,20 +121,29 @@ class MuscleTendonUnit:
 
     # ------------------------------------------------------------------ geometry
 
+    # Parameters may be arrays with one entry per muscle (a stack of units evaluated at once,
+    # broadcast along the last axis of the inputs); scalars keep the scalar arithmetic.
+
     @property
-    def parallelogram_height(self) -> float:
+    def parallelogram_height(self) -> float | np.ndarray:
+        if np.ndim(self.optimal_fiber_length) or np.ndim(self.pennation_angle_at_optimal):
+            return np.asarray(self.optimal_fiber_length) * np.sin(self.pennation_angle_at_optimal)
         return self.optimal_fiber_length * math.sin(self.pennation_angle_at_optimal)
 
     @property
-    def minimum_fiber_length(self) -> float:
+    def minimum_fiber_length(self) -> float | np.ndarray:
         height = self.parallelogram_height
+        if np.ndim(height) or np.ndim(self.maximum_pennation_angle):
+            with np.errstate(divide="ignore", invalid="ignore"):
+                pennate = height / np.sin(self.maximum_pennation_angle)
+            return np.where(height > 0.0, pennate, 1e-3 * np.asarray(self.optimal_fiber_length))
         if height > 0.0:
             return height / math.sin(self.maximum_pennation_angle)
         return 1e-3 * self.optimal_fiber_length
 
     def cos_pennation(self, fiber_length):
         height = self.parallelogram_height
-        if height == 0.0:
+        if np.ndim(height) == 0 and height == 0.0:
             return 1.0
         sin_phi = np.minimum(height / np.asarray(fiber_length, dtype=float), 1.0)
         return np.sqrt(1.0 - sin_phi**2)

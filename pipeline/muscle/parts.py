@@ -24,7 +24,12 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from histact.muscle.depression import DepressionState, force_depression
+from histact.muscle.depression import (
+    DepressionState,
+    force_depression,
+    force_depression_series,
+    work_increments,
+)
 
 
 def _hill_shortening(f, a_relative, b):
@@ -190,6 +195,50 @@ class ThelenForceVelocity:
             np.where(d <= -1.0, below, concentric),
             np.where(d < v_upper, eccentric, above),
         )
+
+    def activation_for_force(self, velocity, force_ratio, history_ratio=0.0):
+        """The activation ``a`` with ``a·(f_v(v, a) + h) = T`` at the fibre velocity ``v``.
+
+        ``force_ratio`` T is the active fibre force over ``F0·f_l``; ``history_ratio`` h a
+        force per unit activation over ``F0·f_l`` added to the active force (seed 001 Eq. 4's
+        ``dF_mod = K_hist·W·A`` with Eq. 7's balance c: ``h = c·K_hist·W/(F0·f_l·cos α)``; 0:
+        none). The activation enters :meth:`multiplier` only through the velocity scale
+        ``s = 0.25 + 0.75a`` (``d = V/s``, ``V = v/(v_max·l_opt)``), and on each of its four
+        branches ``a·(f_v + h) = T`` is a quadratic in ``a`` once multiplied by the branch's
+        denominator: the positive root of the branch that contains ``d(a)`` is the answer
+        (the whole-trial inverse without a bisection). NaN where no branch holds a root (a
+        force the unit cannot produce at any activation, e.g. ``f_v + h <= 0``); 0 where
+        ``T <= 0``.
+        """
+        gain, upper, v_upper, slope_upper, scale_v = self._constants
+        V = np.asarray(velocity, dtype=float) / scale_v
+        T = np.asarray(force_ratio, dtype=float)
+        h = np.asarray(history_ratio, dtype=float)
+        V, T, h = np.broadcast_arrays(V, T, h)
+        k_below = 1.0 / (1.0 + 1.0 / self.af)
+        beta = upper * slope_upper - v_upper
+        p = V / self.af
+        branches = (  # (A2, A1, A0, lowest d, highest d) of A2·a² + A1·a + A0 = 0
+            (0.75 * (k_below + h), k_below * (V + 0.25) + 0.25 * h - 0.75 * T, -0.25 * T,
+             -np.inf, -1.0),
+            (0.75 * (1.0 + h), 0.25 + V + h * (0.25 - p) - 0.75 * T, -T * (0.25 - p), -1.0, 0.0),
+            (0.75 * (1.0 + h), V * gain * self.flen + 0.25 + h * (0.25 + V * gain) - 0.75 * T,
+             -T * (0.25 + V * gain), 0.0, v_upper),
+            (0.75 * (beta + h * slope_upper), 0.25 * beta + V + 0.25 * h * slope_upper
+             - 0.75 * T * slope_upper, -0.25 * T * slope_upper, v_upper, np.inf),
+        )  # fmt: skip
+        activation = np.full(V.shape, np.nan)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            for a2, a1, a0, low, high in branches:
+                root = np.sqrt(a1 * a1 - 4.0 * a2 * a0)
+                q = -0.5 * (a1 + np.copysign(root, a1))
+                # The positive root, computed without cancellation (a0 <= 0 < a2).
+                candidate = np.where(a1 >= 0.0, a0 / q, q / a2)
+                candidate = np.where(a2 == 0.0, -a0 / a1, candidate)
+                d = V / (0.25 + 0.75 * candidate)
+                inside = (candidate >= 0.0) & (d > low) & (d <= high)
+                activation = np.where(np.isnan(activation) & inside, candidate, activation)
+        return np.where(T <= 0.0, 0.0, activation)
 
 
 @dataclass(frozen=True)
@@ -731,6 +780,22 @@ class McGowanForceDepression:
     def initial_state(self) -> DepressionState:
         return DepressionState()
 
+    def _parameters(self) -> dict:
+        return {
+            "c_fd": self.c_fd,
+            "activation_threshold": self.activation_threshold,
+            "tau_transient": self.tau_transient,
+            "transient": self.transient,
+        }
+
+    def series(self, time, activation, lengthening_velocity, force, work_force):
+        """The whole trial at once (frames × muscles; ``c_fd`` may be one per muscle):
+        :func:`histact.muscle.depression.force_depression_series` with these parameters."""
+        return force_depression_series(
+            time, activation, lengthening_velocity, force, work_force=work_force,
+            **self._parameters(),
+        )  # fmt: skip
+
     def step(self, state, time, activation, lengthening_velocity, force, work_force):
         """One step: returns ``(depression, new_state)``; ``depression.total`` in newtons.
 
@@ -744,8 +809,42 @@ class McGowanForceDepression:
             lengthening_velocity,
             force,
             work_force=work_force,
-            c_fd=self.c_fd,
-            activation_threshold=self.activation_threshold,
-            tau_transient=self.tau_transient,
-            transient=self.transient,
+            **self._parameters(),
         )
+
+
+@dataclass(frozen=True)
+class KosterinaWorkHistory:
+    """Work-based force enhancement and depression of Kosterina et al. 2013 (seed 001, Eqs. 4, 6).
+
+    ``dF_mod = K_hist·W·A`` (Eq. 4) with the running work ``W(t_k) = Σ_{j<=k} F_j·l̇_j·Δt_j``
+    (Eq. 6, the paper's right-end-point sum from the trial's first frame; ``integration``
+    ``trapezoid`` for the mean power of each interval): ``F`` the unit's force along the
+    tendon (the paper's F ≈ F*) and ``l̇`` the fibre's lengthening velocity, so W > 0 is net work
+    done *on* the muscle and gives enhancement, W < 0 depression. ``k_hist`` (1/m) is one value
+    or one per muscle of a stacked unit; seed 001 assumed 10 m⁻¹ for every muscle. The
+    modification acts along the tendon, in parallel with the fibre's force
+    (``F+ = F + dF_mod``, Eq. 2). Used by :func:`histact.muscle.simulation.inverse_activation`
+    (the activation that, with this modification, meets a demanded force: Eqs. 5 and 7);
+    forward simulation with it is not implemented.
+    """
+
+    k_hist: float | np.ndarray = 10.0  # 1/m
+    integration: str = "rectangle"
+
+    def __post_init__(self) -> None:
+        if self.integration not in ("rectangle", "trapezoid"):
+            raise ValueError(
+                f"integration must be rectangle or trapezoid, not {self.integration!r}"
+            )
+
+    def work(self, time, force, fiber_velocity):
+        """Eq. (6) at every frame (J): frames × muscles (or frames,) arrays in."""
+        power = np.asarray(force, dtype=float) * np.asarray(fiber_velocity, dtype=float)
+        if power.ndim == 1:
+            return np.cumsum(work_increments(time, power[:, None], self.integration), axis=0)[:, 0]
+        return np.cumsum(work_increments(time, power, self.integration), axis=0)
+
+    def modification(self, work, activation):
+        """Eq. (4): ``K_hist·W·A`` (N)."""
+        return np.asarray(self.k_hist, dtype=float) * work * activation

@@ -29,6 +29,7 @@ from scipy.interpolate import CubicSpline
 
 from histact.errors import HistactError
 from histact.muscle.model import MuscleTendonUnit, Snapshot
+from histact.muscle.parts import KosterinaWorkHistory, McGowanForceDepression
 
 INTERPOLATIONS = ("linear", "cubic", "hold")
 METHODS = ("rk4", "solve_ivp")
@@ -198,6 +199,12 @@ def simulate(
     """
     if method not in METHODS:
         raise HistactError(None, f"method {method!r} is not one of {METHODS}")
+    if model.history is not None and not isinstance(model.history, McGowanForceDepression):
+        raise HistactError(
+            None,
+            f"{model.name}: forward simulation with a {type(model.history).__name__} history "
+            "part is not implemented (inverse_activation takes it)",
+        )
     time = _check_time(time)
     squeeze = np.ndim(mtu_length) <= 1 and np.ndim(drive) <= 1
     length = _as_signal("mtu_length", mtu_length, time, length_interpolation)
@@ -517,7 +524,14 @@ def _columns(model, length, drive_signal, states, records, history, n_trials):
 
 @dataclass(frozen=True)
 class InverseActivationResult:
-    """Activation (and, with activation dynamics, its input) that reproduces a force record."""
+    """Activation (and, with activation dynamics, its input) that reproduces a force record.
+
+    With a history part (:func:`inverse_activation`): ``activation`` includes it,
+    ``activation_no_history`` is the activation the same demanded force needs without it,
+    ``history_force`` the history modification along the tendon (N, > 0 enhancement),
+    ``work`` the work it is computed from (J; seed 001's W, or seed 000's W_net) and ``force``
+    the unit's force (the demanded force plus the uncompensated ``(1 − c)·dF``).
+    """
 
     time: np.ndarray
     activation: np.ndarray
@@ -527,90 +541,198 @@ class InverseActivationResult:
     excitation: np.ndarray | None = None
     stimulation_frequency: np.ndarray | None = None
     parameters: dict[str, Any] = field(default_factory=dict)
+    activation_no_history: np.ndarray | None = None
+    history_force: np.ndarray | None = None
+    work: np.ndarray | None = None
+    force: np.ndarray | None = None
+    tendon_length: np.ndarray | None = None
 
 
-def inverse_activation(
-    model: MuscleTendonUnit, time, mtu_length, mtu_force
-) -> InverseActivationResult:
-    """The activation for which ``model`` produces ``mtu_force`` (N) at ``mtu_length`` (m).
+@dataclass(frozen=True)
+class _FiberState:
+    """The fibre and tendon of a unit carrying a given force (whole trial)."""
 
-    Seed 003 (Methods): the series element gives its length from the force, the fibre length
-    is the unit length minus it, the fibre velocity its derivative (here a cubic spline's), and
-    the force-velocity and force-length relations are solved for the activation (bisection on
-    [0, 2], so values above 1 show a force the model cannot produce). With activation dynamics
-    the excitation follows by inverting them (Thelen: Eq. 1 branch by branch; Aplysia: Eq. 30
-    for u and Eq. 38 for the stimulation frequency). Arrays: (frames,) or (frames, trials).
-    """
-    if model.damped_series is not None:
-        raise HistactError(
-            None, f"{model.name}: inverse activation with a damped series part is not implemented"
-        )
-    if model.history is not None:
-        raise HistactError(
-            None,
-            f"{model.name}: inverse activation ignores history; pass the "
-            "unit without its history modifier",
-        )
-    time = _check_time(time)
-    lmt = np.asarray(mtu_length, dtype=float)
-    force = np.asarray(mtu_force, dtype=float)
-    lmt, force = np.broadcast_arrays(lmt, force)
-    if lmt.shape[0] != time.size:
-        raise HistactError(None, f"mtu_force has {lmt.shape[0]} frames, time has {time.size}")
+    series_force: np.ndarray
+    tendon_length: np.ndarray
+    fiber_length: np.ndarray
+    fiber_velocity: np.ndarray
+    cos_pennation: np.ndarray
+    active_force: np.ndarray  # along the fibre: the force the contractile element must make
+    force_length: np.ndarray
+
+
+def _fiber_state(model: MuscleTendonUnit, time, lmt, force) -> _FiberState:
+    """Seed 003 (Methods): the series element gives its length from the force, the fibre
+    length is the unit's length minus it, the fibre velocity its derivative (a cubic spline)."""
     f0 = model.max_isometric_force
     on_fiber = model.passive_element is not None and model.passive_element.placement == "fiber"
     series_force = force
     if model.passive_element is not None and not on_fiber:
         series_force = force - f0 * model.passive_element.value(lmt)
-    along = lmt - model.series_element.length(series_force)
-    lce = model.fiber_length_from_along_tendon(along)
+    tendon = model.series_element.length(series_force)
+    lce = model.fiber_length_from_along_tendon(lmt - tendon)
     velocity = CubicSpline(time, lce, axis=0)(time, 1)
     cos_phi = model.cos_pennation(lce)
     active_force = series_force / cos_phi - (
         f0 * model.passive_element.value(lce) if on_fiber else 0.0
     )
     fl = np.maximum(model.active_force_length.value(lce), 1e-300)
+    return _FiberState(series_force, tendon, lce, velocity, cos_phi, active_force, fl)
 
+
+def _solve_activation(model: MuscleTendonUnit, state: _FiberState, active_force, history_ratio):
+    """The activation with ``a·F0·f_l·(f_v(v, a) + h) = active_force`` (``h`` a history force
+    per unit activation over ``F0·f_l``): in closed form for a force-velocity part that offers
+    ``activation_for_force`` (Thelen), else by bisection on [0, 2]; values above 1 show a force
+    the unit cannot produce (capped at 2, as the bisection's range)."""
+    f0 = model.max_isometric_force
+    fl = state.force_length
+    velocity = state.fiber_velocity
     floor = model.activation_floor
+    h = np.broadcast_to(np.asarray(history_ratio, dtype=float), np.shape(active_force))
 
     def produced(a):
         used = np.maximum(a, floor)  # the forward model's capacity uses the same floor
-        return used * fl * f0 * model.force_velocity.multiplier(velocity, used)
+        return used * fl * f0 * (model.force_velocity.multiplier(velocity, used) + h)
 
-    low = np.zeros(lce.shape)
-    high = np.full(lce.shape, 2.0)
-    for _ in range(64):
-        middle = 0.5 * (low + high)
-        short = produced(middle) < active_force
-        low = np.where(short, middle, low)
-        high = np.where(short, high, middle)
-    activation = 0.5 * (low + high)
+    solver = getattr(model.force_velocity, "activation_for_force", None)
+    activation = np.full(np.shape(active_force), np.nan)
+    if solver is not None:
+        activation = np.minimum(solver(velocity, active_force / (f0 * fl), h), 2.0)
+    missing = np.isnan(activation)
+    if missing.any():
+        low = np.zeros(activation.shape)
+        high = np.full(activation.shape, 2.0)
+        for _ in range(64):
+            middle = 0.5 * (low + high)
+            short = produced(middle) < active_force
+            low = np.where(short, middle, low)
+            high = np.where(short, high, middle)
+        activation = np.where(missing, 0.5 * (low + high), activation)
     if floor == 0.0:
-        activation = np.where(active_force > 0.0, activation, 0.0)
-    else:
-        # Below the floor the forward model acts as if at the floor: report that value.
-        activation = np.maximum(activation, floor)
+        return np.where(active_force > 0.0, activation, 0.0)
+    # Below the floor the forward model acts as if at the floor: report that value.
+    return np.maximum(activation, floor)
 
-    state = excitation = frequency = None
+
+def inverse_activation(
+    model: MuscleTendonUnit,
+    time,
+    mtu_length,
+    mtu_force,
+    *,
+    compensation: float = 1.0,
+    iterations: int = 4,
+) -> InverseActivationResult:
+    """The activation for which ``model`` produces ``mtu_force`` (N) at ``mtu_length`` (m).
+
+    Seed 003 (Methods): the series element gives its length from the force, the fibre length
+    is the unit length minus it, the fibre velocity its derivative (here a cubic spline's), and
+    the force-velocity and force-length relations are solved for the activation (in closed form
+    for Thelen's force-velocity curve, :meth:`ThelenForceVelocity.activation_for_force`; by
+    bisection on [0, 2] otherwise, so values above 1 show a force the model cannot produce).
+    With activation dynamics the excitation follows by inverting them (Thelen: Eq. 1 branch by
+    branch; Aplysia: Eq. 30 for u and Eq. 38 for the stimulation frequency). Arrays:
+    (frames,) or (frames, trials), or (frames, muscles) for a unit whose parameters are arrays
+    with one entry per muscle (:func:`histact.muscle.variants.thelen2003_stack`).
+
+    With a history part (``model.history``) the force ``mtu_force`` is the one demanded (F*)
+    and the activation is the one that meets it with the history term, seed 001 Eqs. (5)
+    and (7): ``[(a·F_lv + F_passive)·cos α] + c·dF = F*`` with ``c = compensation`` in [0, 1]
+    (1: the nervous system compensates the whole history effect, the paper's assumption; 0:
+    not at all) and ``dF`` the history modification along the tendon:
+
+    * :class:`~histact.muscle.parts.KosterinaWorkHistory`: ``dF = K_hist·W·a`` (Eq. 4) with
+      ``a`` the unknown activation itself and ``W`` (Eq. 6) the unit's force times its fibre's
+      lengthening velocity, summed from the first frame; the equation stays one closed-form
+      root per branch of the force-velocity curve.
+    * :class:`~histact.muscle.parts.McGowanForceDepression`: ``dF = −(ΔF_static + ΔF_trans)``
+      of seed 000 Eqs. (1)-(6) (:func:`histact.muscle.depression.force_depression_series`),
+      with the activity threshold applied to the activation without history.
+
+    The unit then carries ``F* + (1 − c)·dF``, which sets its tendon and fibre lengths and so
+    the work: for ``c < 1`` the fibre state, the work and the activation are iterated
+    ``iterations`` times from the state at F* (a fixed point; ``c = 1`` needs one pass).
+    """
+    if model.damped_series is not None:
+        raise HistactError(
+            None, f"{model.name}: inverse activation with a damped series part is not implemented"
+        )
+    if not 0.0 <= compensation <= 1.0:
+        raise HistactError(None, f"compensation must be within [0, 1], not {compensation}")
+    time = _check_time(time)
+    lmt = np.asarray(mtu_length, dtype=float)
+    force = np.asarray(mtu_force, dtype=float)
+    lmt, force = np.broadcast_arrays(lmt, force)
+    if lmt.shape[0] != time.size:
+        raise HistactError(None, f"mtu_force has {lmt.shape[0]} frames, time has {time.size}")
+    demanded = _fiber_state(model, time, lmt, force)
+    activation = _solve_activation(model, demanded, demanded.active_force, 0.0)
+    state = demanded
+    no_history = dF = work = total = None
+    history = model.history
+    if history is not None:
+        no_history = activation
+        f0 = model.max_isometric_force
+        c = float(compensation)
+        total = force
+        for _ in range(1 if c == 1.0 else max(int(iterations), 1)):
+            state = demanded if total is force else _fiber_state(model, time, lmt, total)
+            capacity = f0 * state.force_length * state.cos_pennation
+            if isinstance(history, KosterinaWorkHistory):
+                work = history.work(time, total, state.fiber_velocity)
+                ratio = c * np.asarray(history.k_hist, dtype=float) * work / capacity
+                activation = _solve_activation(model, state, state.active_force, ratio)
+                dF = history.modification(work, activation)
+            elif isinstance(history, McGowanForceDepression):
+                if history.work_on == "mtu":
+                    work_force, velocity = total, CubicSpline(time, lmt, axis=0)(time, 1)
+                else:
+                    work_force, velocity = (
+                        state.series_force / state.cos_pennation,
+                        (state.fiber_velocity),
+                    )
+                series = history.series(time, no_history, velocity, total, work_force)
+                dF = -series.total
+                work = series.net_work
+                target = state.active_force - c * dF / state.cos_pennation
+                activation = _solve_activation(model, state, target, 0.0)
+            else:
+                raise HistactError(
+                    None,
+                    f"{model.name}: inverse activation with a {type(history).__name__} history "
+                    "part is not implemented",
+                )
+            total = force + (1.0 - c) * dF
+
+    state_out = excitation = frequency = None
     dynamics = model.activation_dynamics
     if dynamics is not None and hasattr(dynamics, "prior_activation"):
         inside = (activation > 0.0) & (activation < 1.0)
-        state = np.where(inside, dynamics.prior_activation(activation), np.nan)
+        state_out = np.where(inside, dynamics.prior_activation(activation), np.nan)
         rate = CubicSpline(time, dynamics.prior_activation(activation), axis=0)(time, 1)
-        excitation = np.where(inside, dynamics.excitation(state, rate), np.nan)
+        excitation = np.where(inside, dynamics.excitation(state_out, rate), np.nan)
     elif dynamics is not None:
         rate = CubicSpline(time, activation, axis=0)(time, 1)
         excitation = dynamics.excitation(activation, rate)
-        state = activation
+        state_out = activation
     if excitation is not None and model.stimulation is not None:
         frequency = model.stimulation.frequency(excitation)
+    parameters = model.describe()
+    if history is not None:
+        parameters["compensation"] = float(compensation)
     return InverseActivationResult(
         time=time,
         activation=activation,
-        fiber_length=lce,
-        fiber_velocity=velocity,
-        activation_state=state,
+        fiber_length=state.fiber_length,
+        fiber_velocity=state.fiber_velocity,
+        activation_state=state_out,
         excitation=excitation,
         stimulation_frequency=frequency,
-        parameters=model.describe(),
+        parameters=parameters,
+        activation_no_history=no_history,
+        history_force=dF,
+        work=work,
+        force=total,
+        tendon_length=state.tendon_length,
     )

@@ -12,6 +12,8 @@ import dataclasses
 import math
 from dataclasses import dataclass
 
+import numpy as np
+
 from histact.errors import HistactError
 from histact.muscle.model import MuscleTendonUnit
 from histact.muscle.parts import (
@@ -21,6 +23,7 @@ from histact.muscle.parts import (
     DoubleExponentialInverseForceVelocity,
     ExponentialLinearSeriesElement,
     HillMashimaForceVelocity,
+    KosterinaWorkHistory,
     LinearSeriesElement,
     McGowanForceDepression,
     QuadraticForceLength,
@@ -137,6 +140,79 @@ def thelen2003_from_osim(
         unit,
         maximum_pennation_angle=parameters.maximum_pennation_angle,
         source=f"{unit.source}; properties of {muscle.name} in the .osim model",
+    )
+
+
+def _shared(values, what: str):
+    """One value when every muscle has the same (a scalar keeps the parts' scalar maths),
+    else an array with one entry per muscle."""
+    array = np.asarray(values, dtype=float)
+    return float(array[0]) if np.all(array == array[0]) else array
+
+
+def thelen2003_stack(
+    muscles,
+    *,
+    history: McGowanForceDepression | KosterinaWorkHistory | None = None,
+) -> MuscleTendonUnit:
+    """The ``Thelen2003Muscle`` s of an .osim model as one unit whose parameters are arrays,
+    one entry per muscle (in the given order), evaluated on frames × muscles arrays at once.
+
+    Each muscle's properties as :func:`thelen2003_from_osim` takes them; curve-shape
+    properties shared by every muscle (gait2354: all of them) stay scalars.
+    """
+    muscles = tuple(muscles)
+    if not muscles:
+        raise HistactError(None, "no muscles to stack")
+    for muscle in muscles:
+        if muscle.kind != "Thelen2003Muscle":
+            raise HistactError(None, f"{muscle.name} is a {muscle.kind}, not a Thelen2003Muscle")
+        if muscle.ignore_tendon_compliance or muscle.ignore_activation_dynamics:
+            raise HistactError(
+                None,
+                f"{muscle.name}: ignore_tendon_compliance/ignore_activation_dynamics unsupported",
+            )
+
+    def column(attribute):
+        return np.array([getattr(m, attribute) for m in muscles], dtype=float)
+
+    def parameter(name):
+        return _shared([getattr(m.parameters, name) for m in muscles], name)
+
+    f0 = column("max_isometric_force")
+    l_opt = column("optimal_fiber_length")
+    for name in ("KshapePassive", "FmaxMuscleStrain", "Af", "Flen", "fv_linear_extrap_threshold"):
+        if np.ndim(parameter(name)):
+            raise HistactError(None, f"thelen2003_stack: {name} differs between the muscles")
+    return MuscleTendonUnit(
+        name="+".join(m.name for m in muscles) if len(muscles) <= 3 else f"{len(muscles)} muscles",
+        max_isometric_force=f0,
+        optimal_fiber_length=l_opt,
+        active_force_length=ThelenActiveForceLength(l_opt, parameter("KshapeActive")),
+        force_velocity=ThelenForceVelocity(
+            l_opt,
+            column("max_contraction_velocity"),
+            parameter("Af"),
+            parameter("Flen"),
+            parameter("fv_linear_extrap_threshold"),
+        ),
+        series_element=ThelenTendonForceLength(
+            column("tendon_slack_length"), f0, parameter("FmaxTendonStrain")
+        ),
+        passive_element=ThelenPassiveForceLength(
+            l_opt, parameter("KshapePassive"), parameter("FmaxMuscleStrain")
+        ),
+        activation_dynamics=ThelenActivationDynamics(
+            parameter("activation_time_constant"),
+            parameter("deactivation_time_constant"),
+            parameter("minimum_activation"),
+        ),
+        history=history,
+        pennation_angle_at_optimal=column("pennation_angle_at_optimal"),
+        maximum_pennation_angle=parameter("maximum_pennation_angle"),
+        activation_floor=parameter("minimum_activation"),
+        source="Thelen 2003 as OpenSim 4.6 Thelen2003Muscle (opensim-core Thelen2003Muscle.cpp); "
+        f"properties of {len(muscles)} muscles of an .osim model, stacked",
     )
 
 
