@@ -87,6 +87,8 @@ REPORT_DIR = "report"
 RAW_DIR = "raw"
 MODEL_DIR = "model"
 OK, FAILED = "ok", "failed"
+#: The synthetic pilot subject's squats (histact.subjects.synthetic.PILOT_TRIALS).
+PILOT_TRIALS = ("squat_slow_01", "squat_fast_01", "squat_slow_loaded_01", "squat_fast_loaded_01")
 #: Thread-count variables of OpenBLAS, MKL and OpenMP, set to 1 for worker processes.
 THREAD_VARIABLES = ("OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "OMP_NUM_THREADS")
 
@@ -125,10 +127,12 @@ class SubjectSettings:
 
 @dataclass(frozen=True)
 class TrialSettings:
-    """Trial names (C3D file stems): the movements analysed and the MVIC trials that only feed
-    the EMG normalization."""
+    """Trial names (C3D file stems): the movements analysed, those of them a subject may lack
+    (``optional``: the pilot subject's squats; missing, they are not failures) and the MVIC
+    trials that only feed the EMG normalization."""
 
-    movements: tuple[str, ...] = ("heel_raise_01", "squat_01")
+    movements: tuple[str, ...] = ("heel_raise_01", "squat_01", *PILOT_TRIALS)
+    optional: tuple[str, ...] = PILOT_TRIALS
     mvic: tuple[str, ...] = ("mvic_plantarflexion", "mvic_dorsiflexion", "mvic_knee_extension")
 
 
@@ -215,7 +219,10 @@ class CompareSettings:
     """Paper muscles compared per movement (section 3) and the sides."""
 
     pairs: dict[str, tuple[str, ...]] = field(
-        default_factory=lambda: {"heel_raise": ("MedGas", "Sol"), "squat": ("TibAnt", "RecFem")}
+        default_factory=lambda: {
+            "heel_raise": ("MedGas", "Sol"),
+            **{m: ("TibAnt", "RecFem") for m in ("squat", *(t[:-3] for t in PILOT_TRIALS))},
+        }
     )
     sides: tuple[str, ...] = ("r", "l")
 
@@ -565,7 +572,7 @@ def prepare_subject(spec: SubjectSpec, config: StudyConfig, out: str) -> dict[st
     static_only = [t for t in config.scale.static_trials if t not in analysed]
     order = [t for t in dict.fromkeys((*analysed, *static_only)) if t in spec.trials]
     for name in (*config.trials.movements, *config.trials.mvic):
-        if name not in spec.trials:
+        if name not in spec.trials and name not in config.trials.optional:
             trials[name] = {
                 "subject": spec.id,
                 "trial": name,
@@ -615,7 +622,11 @@ def prepare_subject(spec: SubjectSpec, config: StudyConfig, out: str) -> dict[st
     emg_trials = {name: result for name, result in imported.items() if name in analysed}
     started = clock.perf_counter()
     try:
-        missing = [n for n in (*config.trials.mvic, *config.trials.movements) if n not in imported]
+        missing = [
+            n
+            for n in (*config.trials.mvic, *config.trials.movements)
+            if n not in imported and (n in spec.trials or n not in config.trials.optional)
+        ]
         if missing:
             notes.append(
                 f"EMG normalized without {', '.join(missing)} (not imported): min and max come "
@@ -1132,18 +1143,26 @@ class StudyResult:
 
 def _subjects(config: StudyConfig, out: Path, progress) -> tuple[list[SubjectSpec], dict]:
     if config.subjects.source == "synthetic":
+        from histact.subjects.settings import SubjectsSettings
         from histact.subjects.synthetic import generate_subjects
 
         raw = out / RAW_DIR
-        generate_subjects(raw, n_subjects=config.subjects.n, seed=config.subjects.seed)
+        made = generate_subjects(
+            raw, SubjectsSettings(subjects=config.subjects.n, seed=config.subjects.seed)
+        )
         progress(f"generated {config.subjects.n} synthetic subject(s) (seed "
                  f"{config.subjects.seed}) in {raw}")  # fmt: skip
-        info = {"source": "synthetic", "folder": str(raw)}
+        info = {"source": "synthetic", "folder": str(raw), "truth": made.manifest["truth"]}
         # Only the subjects generated now (an earlier, larger run may have left others).
         generated = {f"S{index:02d}" for index in range(1, config.subjects.n + 1)}
         return [s for s in find_subjects(raw, config) if s.id in generated], info
+    from histact.subjects.synthetic import truth_line
+
     folder = Path(config.resolve(config.subjects.folder))
-    return find_subjects(folder, config), {"source": "folder", "folder": str(folder)}
+    info = {"source": "folder", "folder": str(folder)}
+    if truth_line(folder):
+        info["truth"] = {"line": truth_line(folder)}
+    return find_subjects(folder, config), info
 
 
 def _environment() -> dict[str, str]:
@@ -1276,6 +1295,8 @@ def run_study(
         for subject in prepared.values()
         for note in subject["notes"]
     ]
+    if subjects_info.get("truth"):
+        notes.insert(0, f"synthetic subjects' {subjects_info['truth']['line']}")
     if config.emg.bounds:
         notes.append(
             f"static optimization bounded every mapped muscle's activation to EMG ± "

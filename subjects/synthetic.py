@@ -1,750 +1,627 @@
-"""Synthetic lab trials with a known truth: Vicon-style C3D files for the demo and the tests.
+"""Synthetic subjects with a known answer: lab sessions of Kosterina et al. (2013, seed 001)
+made from the default model, with the history hypothesis (or none, or another) in the truth.
 
-Until the full synthetic-subject generator (with the default model) exists, this module makes
-what a session of the reference study (Kosterina et al. 2013, seed 001, section 2.1) records:
-standing heel raises, squats and MVIC trials, plus the static (standing calibration) trial a
-lab records for scaling, with Plug-in-Gait markers at 100 Hz, two type-2
-force plates and EMG of RecFem, TibAnt, MedGas and Sol on both sides at 1000 Hz.
+``generate_subjects(out, SubjectsSettings(...))`` writes, for each subject ``S01``, ``S02``, ...:
 
-Each trial is computed from a few named parameters, which the JSON written beside the C3D
-records in full (:func:`trial_from_truth` rebuilds every array from it). The subject is a
-sagittal stick figure built from the body-height fractions of Winter (2009, *Biomechanics and
-Motor Control of Human Movement*, table 4.1): ankle 0.039 H, knee 0.285 H, hip joint centre
-0.51 H, shoulder 0.818 H, segment masses foot 0.0145, shank 0.0465, thigh 0.100 and head-arms-
-trunk 0.678 of body mass. Lab frame: Vicon's, Z up, the subject faces +X, +Y is the subject's
-left; the left foot stands on plate 1, the right foot on plate 2.
+- ``out/Sxx/<trial>.c3d``: Vicon-style C3D (markers in mm at 100 Hz, lab Z up, the subject
+  facing +X; two type-2 force plates, left foot on plate 1; raw EMG of RecFem, TibAnt, MedGas and
+  Sol on both sides in V at 1000 Hz);
+- ``out/Sxx/truth/``: ``model.osim`` (the scaled model the trials were made with),
+  ``truth.json`` (every parameter) and per trial ``<trial>/coordinates.mot``,
+  ``generalized_forces.sto``, ``force.sto``, ``activation.sto`` (with the history effect),
+  ``activation_no_history.sto``, ``excitation.sto``, ``work.sto``, ``dF.sto`` (MVIC trials:
+  coordinates, activations and excitation only; loaded trials also their ``model.osim``);
 
-- Static (``static_01``): 2 s of quiet standing in the neutral pose (feet flat, knees and
-  hips straight, trunk upright over the pelvis: all joint angles zero), the body leaning as
-  one rigid piece about the ankles so that the centre of mass is ``com_ahead_of_ankle_m``
-  ahead of them (the quiet stance the movements start from), with the subject's sway; both
-  feet on the plates carrying the body weight; EMG at the quiet-standing baseline.
-- Heel raise: both feet rotate about the metatarsal heads (MTP) until the heel markers are
-  ``heel_rise_m`` higher, and back; the body leans as one rigid piece about the ankles so that
-  the centre of mass moves from ``com_ahead_of_ankle_m`` ahead of the ankles (quiet stance) to
-  ``com_behind_mtp_m`` behind the MTP line (heels up).
-- Squat: shank and thigh rotate to ``knee_flexion_deg`` of knee flexion (35 % at the ankle,
-  65 % at the hip), the pelvis drops; the trunk leans (and the pelvis tilts 40 % of that) by
-  the angle that keeps the centre of mass over the same point of the feet.
-- MVIC (``mvic_plantarflexion``, ``mvic_dorsiflexion``, ``mvic_knee_extension``): seated in a
-  dynamometer beside the plates (hip 90°, knee 60° of flexion, ankle neutral, as in seed 001),
-  three maximal contractions of the target muscles; the plates carry no load.
+and ``out/subjects.json`` (the cohort) and ``out/study.toml`` (a ``histact study`` config for
+the folder). The same settings always give the same bytes, whatever the number of processes.
 
-Ground reactions follow from the centre of mass ``c`` (the segment-mass-weighted mean) with
-``F = m (c'' + g ẑ)``, shared between the feet in the subject's ``weight_share_left``; the
-centre of pressure of both feet lies at the inverted-pendulum point ``x_c - z_c x_c''/(g +
-z_c'')`` on the foot's line, and each foot adds a small free moment about the vertical. The
-plates' six analog channels (Fx Fy Fz in N, Mx My Mz in N·mm, plate axes, moments about the
-sensor origin FORCE_PLATFORM:ORIGIN) are the exact inverse of what ezc3d's (and so OpenSim's)
-type-2 plate computation does, so a reader recovers the truth to float32 storage precision.
+The protocol (seed 001 section 2.1): ``static_01`` (2 s of quiet standing); three seated MVIC
+trials (``mvic_plantarflexion``, ``mvic_dorsiflexion``, ``mvic_knee_extension``: hip 90°, knee
+60°, ankle neutral, three 2.4 s maximal contractions); ``heel_raise_01`` (3 cycles: 1 s up, 3 s
+on the toes, 1 s down, 1 s between); ``squat_01`` (3 cycles: 1.5 s down to 90° of knee flexion,
+1.5 s up, 0.5 s between); and for the pilot subject (``--pilot``, default S01) the pilot study's
+squats: ``squat_slow_01`` (2.5 s down and up), ``squat_fast_01`` (0.75 s), and both again with
+2 × 20 kg at the shoulders (``squat_slow_loaded_01``, ``squat_fast_loaded_01``: the model's torso
+carries the masses, so the plates feel them). Every movement trial starts and ends with 1 s of
+quiet standing.
 
-EMG (V): for each channel, an activation envelope ``a(t) = baseline + gain · profile(t)``
-(dimensionless, ≤ 1, the truth) times ``max_volts`` times Gaussian noise band-limited to
-20-450 Hz (4th-order Butterworth, zero phase) and scaled to unit RMS, plus 5 µV RMS of
-baseline noise. All randomness comes from ``numpy.random.default_rng([seed, subject, trial])``.
+How each part is made: :mod:`histact.subjects.cohort` (subjects, scaled models),
+:mod:`histact.subjects.motion` (poses, markers), :mod:`histact.subjects.dynamics` (ground
+reactions, generalized forces), :mod:`histact.subjects.muscles` (sharing, compliant units,
+history, excitation), :mod:`histact.subjects.emg` (EMG).
 """
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
-import tempfile
-from dataclasses import asdict, dataclass, field
+import time as clock
+from collections.abc import Sequence
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+from scipy.interpolate import CubicSpline
 
 from histact import __version__
-
-GRAVITY = 9.80665  # m/s²
-POINT_RATE_HZ = 100.0
-ANALOG_RATE_HZ = 1000.0
-SUBFRAMES = int(ANALOG_RATE_HZ / POINT_RATE_HZ)
-
-MARKERS = (
-    "LASI", "RASI", "LPSI", "RPSI", "LTHI", "RTHI", "LKNE", "RKNE", "LTIB", "RTIB",
-    "LANK", "RANK", "LHEE", "RHEE", "LTOE", "RTOE", "C7", "T10", "CLAV", "STRN", "LSHO", "RSHO",
-)  # fmt: skip
-MUSCLES = ("RecFem", "TibAnt", "MedGas", "Sol")
-EMG_CHANNELS = tuple(f"{side}_{muscle}" for muscle in MUSCLES for side in ("L", "R"))
-PLATE_CHANNELS = ("Fx", "Fy", "Fz", "Mx", "My", "Mz")
-# The trial kinds ``synthesize`` makes (static last: each kind's position is its trial index
-# in the random streams, so the other trials stay as they were before static was added).
-MOVEMENTS = ("heel_raise", "squat", "mvic_plantarflexion", "mvic_dorsiflexion",
-             "mvic_knee_extension", "static")  # fmt: skip
-TRIAL_FILES = {
-    "heel_raise": "heel_raise_01",
-    "squat": "squat_01",
-    "mvic_plantarflexion": "mvic_plantarflexion",
-    "mvic_dorsiflexion": "mvic_dorsiflexion",
-    "mvic_knee_extension": "mvic_knee_extension",
-    "static": "static_01",
-}
-
-# The cohort of seed 001 (section 2): 7 adults, 56.1 ± 6.9 kg, 1.63 ± 0.04 m.
-COHORT_SIZE = 7
-COHORT_HEIGHT_M = (1.63, 0.04)
-COHORT_MASS_KG = (56.1, 6.9)
-
-# Two 600 × 400 mm plates side by side (lab metres): plate 1 under the left foot (+Y).
-PLATE_CORNERS_M = (
-    ((-0.3, 0.005, 0.0), (-0.3, 0.405, 0.0), (0.3, 0.405, 0.0), (0.3, 0.005, 0.0)),
-    ((-0.3, -0.405, 0.0), (-0.3, -0.005, 0.0), (0.3, -0.005, 0.0), (0.3, -0.405, 0.0)),
+from histact.subjects.cohort import (
+    COHORT_SIZE,
+    EMG_CHANNELS,
+    EMG_MUSCLES,
+    Subject,
+    channel_muscles,
+    loaded_model,
+    make_subject,
+    scale_factors,
+    subject_model,
 )
-# FORCE_PLATFORM:ORIGIN (mm, plate axes): sensor origin below the surface centre, as Vicon
-# writes it (positive z; ezc3d takes the vector with z < 0).
-PLATE_ORIGINS_MM = ((1.2, -0.8, 40.5), (-0.9, 0.6, 40.2))
-ANKLE_X_M = -0.05  # where the ankles stand, on the plates
-SEAT_X_M = -1.2  # the dynamometer chair, off the plates
+from histact.subjects.dynamics import (
+    PLATE_CHANNELS,
+    PLATE_CORNERS_M,
+    PLATE_ORIGINS_MM,
+    GroundReactions,
+    StandingDynamics,
+    analog_plates,
+    model_to_lab,
+)
+from histact.subjects.emg import ANALOG_RATE_HZ, synthesize_emg
+from histact.subjects.motion import (
+    POINT_RATE_HZ,
+    Design,
+    Motion,
+    PosePath,
+    Timing,
+    pose_path,
+    seated_motion,
+    soft_tissue_noise,
+    standing_motion,
+)
+from histact.subjects.muscles import (
+    SHARING_RULE,
+    MuscleTruth,
+    excitation_of,
+    muscle_truth,
+    mvic_activation,
+    share_forces,
+)
+from histact.subjects.settings import SubjectsSettings
 
-EMG_BAND_HZ = (20.0, 450.0)
-EMG_BASELINE_NOISE_VOLTS = 5e-6
-
-# Activation envelopes a(t) = baseline + gain · profile(t), per movement and muscle. The heel
-# raise's plantarflexor gains are set so that EMG − 0.10 (the lower activation bound of the
-# study) asks no more plantarflexion of the default model than inverse dynamics does (with
-# gains of 0.4 the ankle reserves had to take about 40 N·m back; with these, under 2 N·m).
-ENVELOPES: dict[str, dict[str, tuple[float, float]]] = {
-    "heel_raise": {"RecFem": (0.03, 0.03), "TibAnt": (0.04, 0.06), "MedGas": (0.06, 0.20),
-                   "Sol": (0.08, 0.18)},
-    "squat": {"RecFem": (0.05, 0.35), "TibAnt": (0.05, 0.30), "MedGas": (0.05, 0.10),
-              "Sol": (0.08, 0.08)},
-    "mvic_plantarflexion": {"RecFem": (0.02, 0.05), "TibAnt": (0.02, 0.08),
-                            "MedGas": (0.02, 0.98), "Sol": (0.02, 0.98)},
-    "mvic_dorsiflexion": {"RecFem": (0.02, 0.05), "TibAnt": (0.02, 0.98),
-                          "MedGas": (0.02, 0.10), "Sol": (0.02, 0.10)},
-    "mvic_knee_extension": {"RecFem": (0.02, 0.98), "TibAnt": (0.02, 0.10),
-                            "MedGas": (0.02, 0.10), "Sol": (0.02, 0.05)},
-    # Quiet standing: the heel raise's baselines (its first second), no gain.
-    "static": {"RecFem": (0.03, 0.0), "TibAnt": (0.04, 0.0), "MedGas": (0.06, 0.0),
-               "Sol": (0.08, 0.0)},
-}  # fmt: skip
-
-
-@dataclass(frozen=True)
-class Timing:
-    """When the movement happens: quiet, then ``cycles`` of up-hold-down with rests, quiet."""
-
-    quiet_before_s: float
-    up_s: float
-    hold_s: float
-    down_s: float
-    rest_between_s: float
-    cycles: int
-    quiet_after_s: float
-
-    @property
-    def duration_s(self) -> float:
-        cycle = self.up_s + self.hold_s + self.down_s
-        return (
-            self.quiet_before_s
-            + self.cycles * cycle
-            + max(self.cycles - 1, 0) * self.rest_between_s
-            + self.quiet_after_s
-        )
-
-    def profile(self, time: np.ndarray) -> np.ndarray:
-        """0 at rest, 1 at the top of each cycle; raised-cosine ramps (smooth velocity)."""
-        level = np.zeros_like(time)
-        start = self.quiet_before_s
-        for _ in range(self.cycles):
-            level += _ramp(time, start, self.up_s) - _ramp(
-                time, start + self.up_s + self.hold_s, self.down_s
-            )
-            start += self.up_s + self.hold_s + self.down_s + self.rest_between_s
-        return level
-
-
-def _ramp(time: np.ndarray, start: float, duration: float) -> np.ndarray:
-    phase = np.clip((time - start) / duration, 0.0, 1.0)
-    return 0.5 * (1.0 - np.cos(np.pi * phase))
-
-
-DEFAULT_TIMING = {
-    "heel_raise": Timing(1.0, 1.0, 0.0, 1.0, 0.5, 1, 1.0),
-    "squat": Timing(1.0, 1.5, 0.0, 1.5, 0.5, 1, 1.0),
-    "mvic": Timing(1.0, 0.3, 2.4, 0.3, 2.0, 3, 1.0),
-    "static": Timing(2.0, 0.0, 0.0, 0.0, 0.0, 0, 0.0),  # no cycle: 2 s of quiet standing
-}
+SUBFRAMES = int(ANALOG_RATE_HZ / POINT_RATE_HZ)
+MVIC_BASELINE = 0.02  # activation of the muscles an MVIC trial does not target
+#: Compared muscles of seed 001 section 3, per movement (paper names).
+COMPARED = {"heel_raise": ("MedGas", "Sol"), "squat": ("TibAnt", "RecFem")}
 
 
 @dataclass(frozen=True)
-class MovementParameters:
-    """The movement's size (see the module docstring for what each one moves)."""
-
-    heel_rise_m: float = 0.05
-    com_ahead_of_ankle_m: float = 0.04
-    com_behind_mtp_m: float = 0.012
-    knee_flexion_deg: float = 90.0
-    shank_share_of_knee_flexion: float = 0.35
-    pelvis_share_of_trunk_lean: float = 0.4
-    seated_knee_flexion_deg: float = 60.0
-
-
-@dataclass(frozen=True)
-class Subject:
-    """One synthetic subject: body size and the per-subject draws of the generator."""
-
-    id: str
-    height_m: float
-    mass_kg: float
-    weight_share_left: float
-    sway_amplitude_rad: float
-    sway_frequency_hz: float
-    sway_phase_rad: float
-    free_moment_amplitude_nm: float
-    emg_max_volts: dict[str, float] = field(default_factory=dict)
-    emg_gain_factor: dict[str, float] = field(default_factory=dict)
-
-
-def make_subject(index: int, seed: int = 0) -> Subject:
-    """Subject ``index`` (1-based) of a cohort like seed 001's, drawn from ``(seed, index)``."""
-    rng = np.random.default_rng([seed, index])
-    height = float(np.clip(rng.normal(*COHORT_HEIGHT_M), 1.50, 1.80))
-    mass = float(np.clip(rng.normal(*COHORT_MASS_KG), 42.0, 80.0))
-    return Subject(
-        id=f"S{index:02d}",
-        height_m=round(height, 4),
-        mass_kg=round(mass, 2),
-        weight_share_left=round(float(rng.uniform(0.47, 0.53)), 4),
-        sway_amplitude_rad=round(float(rng.uniform(0.001, 0.003)), 5),
-        sway_frequency_hz=round(float(rng.uniform(0.15, 0.35)), 4),
-        sway_phase_rad=round(float(rng.uniform(0, 2 * np.pi)), 4),
-        free_moment_amplitude_nm=round(float(rng.uniform(0.1, 0.5)), 4),
-        emg_max_volts={
-            channel: round(float(rng.uniform(0.3e-3, 1.5e-3)), 7) for channel in EMG_CHANNELS
-        },
-        emg_gain_factor={
-            channel: round(float(rng.uniform(0.85, 1.15)), 4) for channel in EMG_CHANNELS
-        },
-    )
-
-
-# --- body geometry ---------------------------------------------------------------------------
-
-
-@dataclass(frozen=True)
-class _Body:
-    """Joint heights, segment lengths and marker offsets (lab axes, upright pose), in metres."""
-
-    height: float
-
-    @property
-    def k(self) -> float:  # breadth/depth scale, 1 at 1.70 m
-        return self.height / 1.70
-
-    @property
-    def ankle_height(self) -> float:
-        return 0.039 * self.height
-
-    @property
-    def shank(self) -> float:
-        return (0.285 - 0.039) * self.height
-
-    @property
-    def thigh(self) -> float:
-        return (0.51 - 0.285) * self.height
-
-    @property
-    def hip_height(self) -> float:
-        return 0.51 * self.height
-
-    @property
-    def hip_half_width(self) -> float:
-        return 0.09 * self.k
-
-    def mtp_offset(self) -> np.ndarray:
-        """MTP joint (the heel-raise pivot) from the ankle joint centre."""
-        return np.array([0.135 * self.k, 0.0, -self.ankle_height + 0.015])
-
-    def foot_offsets(self, lateral: float) -> dict[str, np.ndarray]:
-        k, h = self.k, self.ankle_height
-        return {
-            "ANK": np.array([0.0, lateral * 0.035 * k, 0.0]),
-            "HEE": np.array([-0.065 * k, 0.0, -h + 0.03]),
-            "TOE": np.array([0.14 * k, 0.0, -h + 0.035]),
-        }
-
-    def foot_com_offset(self) -> np.ndarray:
-        return np.array([0.05 * self.k, 0.0, -0.5 * self.ankle_height])
-
-    def shank_offsets(self, lateral: float) -> dict[str, np.ndarray]:
-        return {"TIB": np.array([0.01 * self.k, lateral * 0.055 * self.k, 0.35 * self.shank])}
-
-    def thigh_offsets(self, lateral: float) -> dict[str, np.ndarray]:
-        k = self.k
-        return {
-            "KNE": np.array([0.0, lateral * 0.05 * k, 0.0]),
-            "THI": np.array([0.01 * k, lateral * 0.075 * k, 0.4 * self.thigh]),
-        }
-
-    def pelvis_offsets(self) -> dict[str, np.ndarray]:
-        k = self.k
-        return {
-            "LASI": np.array([0.055 * k, 0.12 * k, 0.06 * k]),
-            "RASI": np.array([0.055 * k, -0.12 * k, 0.06 * k]),
-            "LPSI": np.array([-0.11 * k, 0.045 * k, 0.085 * k]),
-            "RPSI": np.array([-0.11 * k, -0.045 * k, 0.085 * k]),
-        }
-
-    def trunk_offsets(self) -> dict[str, np.ndarray]:
-        k, height, hip = self.k, self.height, self.hip_height
-        return {
-            "C7": np.array([-0.075 * k, 0.0, 0.832 * height - hip]),
-            "T10": np.array([-0.10 * k, 0.0, 0.70 * height - hip]),
-            "CLAV": np.array([0.06 * k, 0.0, 0.812 * height - hip]),
-            "STRN": np.array([0.10 * k, 0.0, 0.72 * height - hip]),
-            "LSHO": np.array([-0.005 * k, 0.175 * k, 0.818 * height - hip]),
-            "RSHO": np.array([-0.005 * k, -0.175 * k, 0.818 * height - hip]),
-        }
-
-    def trunk_com_offset(self) -> np.ndarray:
-        return np.array([0.0, 0.0, 0.5 * (0.818 - 0.51) * self.height])
-
-
-_MASS_FRACTION = {"foot": 0.0145, "shank": 0.0465, "thigh": 0.100, "trunk": 0.678}
-_SHANK_COM_FROM_ANKLE = 0.567  # Winter: 0.433 of the shank from the knee
-_THIGH_COM_FROM_KNEE = 0.567  # Winter: 0.433 of the thigh from the hip
-
-
-def _rotate_y(angle: np.ndarray, vector: np.ndarray) -> np.ndarray:
-    """Rotate ``vector`` (3,) by ``angle`` (frames,) about lab +Y: frames × 3.
-
-    A positive angle tips a segment's upper end forward (+X) and its front end down.
-    """
-    c, s = np.cos(angle), np.sin(angle)
-    x, y, z = vector
-    return np.stack([c * x + s * z, np.full_like(angle, y), -s * x + c * z], axis=-1)
-
-
-@dataclass(frozen=True)
-class _Pose:
-    """Segment angles about lab +Y (frames,) and where each foot's pivot is."""
-
-    foot_angle: np.ndarray
-    foot_pivot_offset: np.ndarray  # (3,) pivot from the ankle, in the upright foot
-    foot_pivot: dict[str, np.ndarray]  # side -> frames × 3, where the pivot is in the lab
-    shank: np.ndarray
-    thigh: np.ndarray
-    pelvis: np.ndarray
-    trunk: np.ndarray
-    lateral_shift: float = 0.0  # m along +Y, everything above the ankles
-
-
-def _place(body: _Body, pose: _Pose) -> tuple[dict[str, np.ndarray], np.ndarray, np.ndarray]:
-    """Marker trajectories (label -> frames × 3), the centre of mass and the ankles (m)."""
-    markers: dict[str, np.ndarray] = {}
-    com = np.zeros((len(pose.shank), 3))
-    hips = {}
-    ankles = {}
-    shift = np.array([0.0, pose.lateral_shift, 0.0])
-    for side, lateral in (("L", 1.0), ("R", -1.0)):
-        pivot = pose.foot_pivot[side]
-
-        def on_foot(offset: np.ndarray, pivot=pivot) -> np.ndarray:
-            return pivot + _rotate_y(pose.foot_angle, offset - pose.foot_pivot_offset)
-
-        ankle = on_foot(np.zeros(3))
-        ankles[side] = ankle
-        for name, offset in body.foot_offsets(lateral).items():
-            markers[side + name] = on_foot(offset)
-        knee = ankle + _rotate_y(pose.shank, np.array([0.0, 0.0, body.shank])) + shift
-        for name, offset in body.shank_offsets(lateral).items():
-            markers[side + name] = ankle + _rotate_y(pose.shank, offset) + shift
-        hip = knee + _rotate_y(pose.thigh, np.array([0.0, 0.0, body.thigh]))
-        for name, offset in body.thigh_offsets(lateral).items():
-            markers[side + name] = knee + _rotate_y(pose.thigh, offset)
-        hips[side] = hip
-        shank_com = (
-            ankle
-            + shift
-            + _rotate_y(pose.shank, np.array([0.0, 0.0, _SHANK_COM_FROM_ANKLE * body.shank]))
-        )
-        thigh_com = knee + _rotate_y(
-            pose.thigh, np.array([0.0, 0.0, _THIGH_COM_FROM_KNEE * body.thigh])
-        )
-        com += _MASS_FRACTION["foot"] * on_foot(body.foot_com_offset())
-        com += _MASS_FRACTION["shank"] * shank_com + _MASS_FRACTION["thigh"] * thigh_com
-    mid_hip = 0.5 * (hips["L"] + hips["R"])
-    for name, offset in body.pelvis_offsets().items():
-        markers[name] = mid_hip + _rotate_y(pose.pelvis, offset)
-    for name, offset in body.trunk_offsets().items():
-        markers[name] = mid_hip + _rotate_y(pose.trunk, offset)
-    com += _MASS_FRACTION["trunk"] * (mid_hip + _rotate_y(pose.trunk, body.trunk_com_offset()))
-    com /= sum(_MASS_FRACTION[s] for s in ("foot", "shank", "thigh")) * 2 + _MASS_FRACTION["trunk"]
-    return markers, com, np.stack([ankles["L"], ankles["R"]])
-
-
-def _standing_pivots(body: _Body, frames: int, offset: np.ndarray) -> dict[str, np.ndarray]:
-    pivots = {}
-    for side, lateral in (("L", 1.0), ("R", -1.0)):
-        ankle = np.array([ANKLE_X_M, lateral * body.hip_half_width, body.ankle_height])
-        pivots[side] = np.broadcast_to(ankle + offset, (frames, 3))
-    return pivots
-
-
-def _solve(function, low: float, high: float) -> float:
-    from scipy.optimize import brentq
-
-    return float(brentq(function, low, high, xtol=1e-12))
-
-
-# --- the movements ---------------------------------------------------------------------------
-
-
-def _heel_raise_pose(body, time, profile, sway, params, lateral_shift):
-    frames = len(time)
-    mtp = body.mtp_offset()
-    heel = body.foot_offsets(1.0)["HEE"] - mtp
-
-    def heel_rise(angle: float) -> float:
-        return float(_rotate_y(np.array([angle]), heel)[0, 2] - heel[2]) - params.heel_rise_m
-
-    foot_peak = _solve(heel_rise, 0.0, 1.0)
-    pivots = _standing_pivots(body, 1, mtp)
-
-    def com_x(foot: float, lean: float) -> float:
-        one = np.array([lean])
-        pose = _Pose(np.array([foot]), mtp, pivots, one, one, one, one, lateral_shift)
-        return float(_place(body, pose)[1][0, 0])
-
-    ankle_x = ANKLE_X_M
-    mtp_x = ANKLE_X_M + mtp[0]
-    lean_rest = _solve(lambda g: com_x(0.0, g) - ankle_x - params.com_ahead_of_ankle_m, -0.5, 0.5)
-    lean_up = _solve(lambda g: com_x(foot_peak, g) - mtp_x + params.com_behind_mtp_m, -0.5, 0.5)
-    lean = lean_rest + (lean_up - lean_rest) * profile + sway
-    pose = _Pose(
-        foot_angle=foot_peak * profile,
-        foot_pivot_offset=mtp,
-        foot_pivot=_standing_pivots(body, frames, mtp),
-        shank=lean,
-        thigh=lean,
-        pelvis=lean,
-        trunk=lean,
-        lateral_shift=lateral_shift,
-    )
-    solved = {"foot_rotation_peak_rad": foot_peak, "lean_rest_rad": lean_rest,
-              "lean_up_rad": lean_up}  # fmt: skip
-    return pose, solved
-
-
-def _squat_pose(body, time, profile, sway, params, lateral_shift):
-    frames = len(time)
-    knee = np.deg2rad(params.knee_flexion_deg)
-    shank_peak = float(params.shank_share_of_knee_flexion * knee)
-    thigh_peak = float(-(1.0 - params.shank_share_of_knee_flexion) * knee)
-    pivots = _standing_pivots(body, 1, np.zeros(3))
-    zero = np.zeros(1)
-
-    def com_x(lean: float, shank: float, thigh: float, trunk: float) -> float:
-        pelvis = params.pelvis_share_of_trunk_lean * trunk
-        pose = _Pose(zero, np.zeros(3), pivots, np.array([lean + shank]),
-                     np.array([lean + thigh]), np.array([lean + pelvis]),
-                     np.array([lean + trunk]), lateral_shift)  # fmt: skip
-        return float(_place(body, pose)[1][0, 0])
-
-    lean_rest = _solve(
-        lambda g: com_x(g, 0.0, 0.0, 0.0) - ANKLE_X_M - params.com_ahead_of_ankle_m, -0.5, 0.5
-    )
-    rest_x = ANKLE_X_M + params.com_ahead_of_ankle_m
-    trunk_peak = _solve(
-        lambda t: com_x(lean_rest, shank_peak, thigh_peak, t) - rest_x, 0.0, np.pi / 2
-    )
-    base = lean_rest + sway
-    pose = _Pose(
-        foot_angle=np.zeros(frames),
-        foot_pivot_offset=np.zeros(3),
-        foot_pivot=_standing_pivots(body, frames, np.zeros(3)),
-        shank=base + shank_peak * profile,
-        thigh=base + thigh_peak * profile,
-        pelvis=base + params.pelvis_share_of_trunk_lean * trunk_peak * profile,
-        trunk=base + trunk_peak * profile,
-        lateral_shift=lateral_shift,
-    )
-    solved = {"lean_rest_rad": lean_rest, "shank_peak_rad": shank_peak,
-              "thigh_peak_rad": thigh_peak, "trunk_peak_rad": trunk_peak}  # fmt: skip
-    return pose, solved
-
-
-def _static_pose(body, time, sway, params, lateral_shift):
-    """The neutral standing pose: every segment at one lean about the ankles (all joint angles
-    zero), the lean that puts the centre of mass ``com_ahead_of_ankle_m`` ahead of the ankles,
-    plus the sway."""
-    frames = len(time)
-    pivots = _standing_pivots(body, 1, np.zeros(3))
-
-    def com_x(lean: float) -> float:
-        one = np.array([lean])
-        pose = _Pose(np.zeros(1), np.zeros(3), pivots, one, one, one, one, lateral_shift)
-        return float(_place(body, pose)[1][0, 0])
-
-    lean_rest = _solve(lambda g: com_x(g) - ANKLE_X_M - params.com_ahead_of_ankle_m, -0.5, 0.5)
-    lean = lean_rest + sway
-    pose = _Pose(
-        foot_angle=np.zeros(frames),
-        foot_pivot_offset=np.zeros(3),
-        foot_pivot=_standing_pivots(body, frames, np.zeros(3)),
-        shank=lean,
-        thigh=lean,
-        pelvis=lean,
-        trunk=lean,
-        lateral_shift=lateral_shift,
-    )
-    return pose, {"lean_rest_rad": lean_rest}
-
-
-def _seated_pose(body, time, params):
-    """Hip 90°, knee ``seated_knee_flexion_deg``, ankle neutral, upright trunk; chair at
-    SEAT_X_M with the hips at knee height (thighs horizontal)."""
-    frames = len(time)
-    thigh = -np.pi / 2  # thigh forward, horizontal
-    shank = float(-(np.pi / 2 - np.deg2rad(params.seated_knee_flexion_deg)))
-    pivots = {}
-    for side, lateral in (("L", 1.0), ("R", -1.0)):
-        hip = np.array([SEAT_X_M, lateral * body.hip_half_width, 0.285 * body.height + 0.1])
-        knee = hip - _rotate_y(np.array([thigh]), np.array([0.0, 0.0, body.thigh]))[0]
-        ankle = knee - _rotate_y(np.array([shank]), np.array([0.0, 0.0, body.shank]))[0]
-        pivots[side] = np.broadcast_to(ankle, (frames, 3))
-    constant = np.ones(frames)
-    pose = _Pose(
-        foot_angle=shank * constant,
-        foot_pivot_offset=np.zeros(3),
-        foot_pivot=pivots,
-        shank=shank * constant,
-        thigh=thigh * constant,
-        pelvis=np.zeros(frames),
-        trunk=np.zeros(frames),
-    )
-    return pose, {"thigh_rad": thigh, "shank_rad": shank}
-
-
-# --- a whole trial ---------------------------------------------------------------------------
-
-
-@dataclass(frozen=True)
-class SyntheticTrial:
-    """One trial's arrays (lab frame, SI) and the truth record that rebuilds them.
-
-    ``markers`` frames × 22 × 3 (m) at 100 Hz; plate arrays samples × 3 at 1000 Hz, index 0 =
-    plate 1 (left foot): ``force`` (N, on the subject), ``centre_of_pressure`` (m, zero while
-    unloaded), ``free_moment`` (N·m, vertical); ``activation`` and ``emg`` samples × channels.
-    """
+class TrialSpec:
+    """One trial of the protocol: its C3D name, movement design, timing and load."""
 
     name: str
-    movement: str
+    number: int  # its index in the random streams (fixed per name)
+    design: Design
+    timing: Timing
+    load_kg: float = 0.0
+    pilot: bool = False
+
+    @property
+    def movement(self) -> str:
+        """The movement the study groups it under (``squat_fast_loaded_01`` → squat...)."""
+        return self.design.kind
+
+    @property
+    def moves(self) -> bool:
+        return self.design.kind in ("heel_raise", "squat")
+
+
+QUIET = 1.0
+_MVIC_TIMING = Timing(QUIET, 0.3, 2.4, 0.3, 2.0, 3, QUIET)
+MVIC_TARGETS = {
+    "mvic_plantarflexion": ("soleus", "med_gas", "tib_post"),
+    "mvic_dorsiflexion": ("tib_ant",),
+    "mvic_knee_extension": ("rect_fem", "vas_int"),
+}
+PROTOCOL: tuple[TrialSpec, ...] = (
+    TrialSpec("static_01", 1, Design("static"), Timing(2.0, 0.0, 0.0, 0.0, 0.0, 0, 0.0)),
+    TrialSpec("mvic_plantarflexion", 2, Design("seated"), _MVIC_TIMING),
+    TrialSpec("mvic_dorsiflexion", 3, Design("seated"), _MVIC_TIMING),
+    TrialSpec("mvic_knee_extension", 4, Design("seated"), _MVIC_TIMING),
+    TrialSpec("heel_raise_01", 5, Design("heel_raise"),
+              Timing(QUIET, 1.0, 3.0, 1.0, 1.0, 3, QUIET)),
+    TrialSpec("squat_01", 6, Design("squat"), Timing(QUIET, 1.5, 0.0, 1.5, 0.5, 3, QUIET)),
+    TrialSpec("squat_slow_01", 7, Design("squat"), Timing(QUIET, 2.5, 0.0, 2.5, 0.5, 3, QUIET),
+              pilot=True),
+    TrialSpec("squat_fast_01", 8, Design("squat"), Timing(QUIET, 0.75, 0.0, 0.75, 0.5, 3, QUIET),
+              pilot=True),
+    TrialSpec("squat_slow_loaded_01", 9, Design("squat"),
+              Timing(QUIET, 2.5, 0.0, 2.5, 0.5, 3, QUIET), load_kg=40.0, pilot=True),
+    TrialSpec("squat_fast_loaded_01", 10, Design("squat"),
+              Timing(QUIET, 0.75, 0.0, 0.75, 0.5, 3, QUIET), load_kg=40.0, pilot=True),
+)  # fmt: skip
+TRIALS = {spec.name: spec for spec in PROTOCOL}
+MVIC_TRIALS = tuple(name for name in TRIALS if name.startswith("mvic"))
+MOVEMENT_TRIALS = tuple(spec.name for spec in PROTOCOL if spec.moves and not spec.pilot)
+PILOT_TRIALS = tuple(spec.name for spec in PROTOCOL if spec.pilot)
+TRUTH_FILES = (
+    "coordinates.mot",
+    "generalized_forces.sto",
+    "force.sto",
+    "activation.sto",
+    "activation_no_history.sto",
+    "excitation.sto",
+    "work.sto",
+    "dF.sto",
+)
+
+
+def protocol(subject_index: int, settings: SubjectsSettings) -> tuple[TrialSpec, ...]:
+    """The trials a subject does: every subject the protocol, the pilot also the pilot's."""
+    return tuple(s for s in PROTOCOL if not s.pilot or subject_index == settings.pilot)
+
+
+# ---------------------------------------------------------------------------------------------
+# One trial in memory
+# ---------------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True, eq=False)
+class SyntheticTrial:
+    """One trial's arrays and its truth.
+
+    Lab frame (C3D): ``markers`` frames × markers × 3 (m, NaN in a gap), ``plate_analog``
+    samples × 12 (N, N·mm), ``emg`` samples × channels (V). Model frame (truth):
+    ``motion`` (coordinates, speeds, accelerations), ``reactions`` at the point rate,
+    ``generalized_forces`` frames × coordinates, ``muscles`` (frames × muscles).
+    """
+
+    spec: TrialSpec
+    subject: Subject
     point_time: np.ndarray
     analog_time: np.ndarray
     markers: np.ndarray
-    force: np.ndarray
-    centre_of_pressure: np.ndarray
-    free_moment: np.ndarray
-    plate_analog: np.ndarray  # samples × 12: Fx..Mz of plate 1 then plate 2 (N, N·mm)
-    activation: np.ndarray
+    plate_analog: np.ndarray
     emg: np.ndarray
-    truth: dict[str, Any]
+    motion: Motion
+    reactions: GroundReactions | None
+    generalized_forces: np.ndarray | None
+    muscles: MuscleTruth | None
+    activation: np.ndarray
+    excitation: np.ndarray
+    model_name: str
+    record: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def name(self) -> str:
+        return self.spec.name
 
 
-def synthesize(
-    subject: Subject,
-    movement: str,
-    *,
-    seed: int = 0,
-    timing: Timing | None = None,
-    params: MovementParameters | None = None,
-    trial_number: int | None = None,
-) -> SyntheticTrial:
-    """Compute one trial of ``subject`` (see the module docstring)."""
-    if movement not in MOVEMENTS:
-        raise ValueError(f"movement must be one of {MOVEMENTS}, not {movement!r}")
-    params = params or MovementParameters()
-    kind = "mvic" if movement.startswith("mvic") else movement
-    timing = timing or DEFAULT_TIMING[kind]
-    trial_index = MOVEMENTS.index(movement) + 1 if trial_number is None else trial_number
-    body = _Body(subject.height_m)
+@dataclass(frozen=True, eq=False)
+class SubjectData:
+    """A subject: its draws, its scaled model (and the loaded one) and its trials."""
 
-    n_frames = round(timing.duration_s * POINT_RATE_HZ)
-    n_samples = n_frames * SUBFRAMES
-    analog_time = np.arange(n_samples) / ANALOG_RATE_HZ
-    point_time = analog_time[::SUBFRAMES]
-    profile = timing.profile(analog_time)
-    sway = subject.sway_amplitude_rad * np.sin(
-        2 * np.pi * subject.sway_frequency_hz * analog_time + subject.sway_phase_rad
-    )
-    share_left = subject.weight_share_left
-    feet_y = 2 * body.hip_half_width
-    # Shift the body over the feet so that the centre of mass sits over the shared CoP.
-    lateral_shift = (share_left - 0.5) * feet_y
+    subject: Subject
+    model: Any
+    loaded: Any
+    k_hist: dict[str, float]
+    trials: tuple[SyntheticTrial, ...]
+    record: dict[str, Any]
 
-    if kind == "heel_raise":
-        pose, solved = _heel_raise_pose(body, analog_time, profile, sway, params, lateral_shift)
-    elif kind == "squat":
-        pose, solved = _squat_pose(body, analog_time, profile, sway, params, lateral_shift)
-    elif kind == "static":
-        pose, solved = _static_pose(body, analog_time, sway, params, lateral_shift)
-    else:
-        pose, solved = _seated_pose(body, analog_time, params)
-    marker_paths, com, ankles = _place(body, pose)
-    markers = np.stack([marker_paths[label] for label in MARKERS], axis=1)[::SUBFRAMES]
 
-    force = np.zeros((2, n_samples, 3))
-    cop = np.zeros((2, n_samples, 3))
-    free = np.zeros((2, n_samples, 3))
-    if kind != "mvic":
-        dt = 1.0 / ANALOG_RATE_HZ
-        velocity = np.gradient(com, dt, axis=0, edge_order=2)
-        acceleration = np.gradient(velocity, dt, axis=0, edge_order=2)
-        total = subject.mass_kg * (acceleration + np.array([0.0, 0.0, GRAVITY]))
-        cop_x = com[:, 0] - com[:, 2] * acceleration[:, 0] / (GRAVITY + acceleration[:, 2])
-        torque = subject.free_moment_amplitude_nm * np.sin(2 * np.pi * 0.5 * analog_time)
-        for plate, (share, side) in enumerate(((share_left, 0), (1 - share_left, 1))):
-            force[plate] = share * total
-            cop[plate, :, 0] = cop_x
-            cop[plate, :, 1] = ankles[side, 0, 1]
-            free[plate, :, 2] = (1 if plate == 0 else -1) * share * torque
-    plate_analog = np.hstack(
-        [_plate_channels(plate, force[plate], cop[plate], free[plate]) for plate in range(2)]
-    )
+class _Maker:
+    """Makes one subject's trials (the models and pose paths are computed once)."""
 
-    rng = np.random.default_rng([seed, int(subject.id[1:]), trial_index])
-    envelopes = ENVELOPES[movement]
-    activation = np.empty((n_samples, len(EMG_CHANNELS)))
-    emg = np.empty_like(activation)
-    noise = _band_limited_noise(rng, n_samples, len(EMG_CHANNELS))
-    baseline = rng.standard_normal((n_samples, len(EMG_CHANNELS))) * EMG_BASELINE_NOISE_VOLTS
-    for column, channel in enumerate(EMG_CHANNELS):
-        level, gain = envelopes[channel.split("_", 1)[1]]
-        if kind != "mvic":
-            gain *= subject.emg_gain_factor[channel]
-        activation[:, column] = np.clip(level + gain * profile, 0.0, 1.0)
-        emg[:, column] = subject.emg_max_volts[channel] * activation[:, column] * noise[:, column]
-    emg += baseline
+    def __init__(self, subject: Subject, settings: SubjectsSettings, generic):
+        self.subject = subject
+        self.settings = settings
+        self.model = subject_model(subject, generic)
+        self._loaded = None
+        self._paths: dict[tuple[str, bool], PosePath] = {}
+        self.k_hist = settings.k_hist_per_muscle(self.model.muscle_names)
+        self.k_array = np.array([self.k_hist[m] for m in self.model.muscle_names])
 
-    name = TRIAL_FILES[movement]
-    truth = {
-        "generator": {"module": "histact.subjects.synthetic", "histact_version": __version__},
-        "seed": seed,
-        "trial_index": trial_index,
-        "name": name,
-        "movement": movement,
-        "subject": asdict(subject),
-        "timing": asdict(timing),
-        "parameters": asdict(params),
-        "solved": solved,
-        "rates_hz": {"point": POINT_RATE_HZ, "analog": ANALOG_RATE_HZ},
-        "frames": n_frames,
-        "lab_frame": "Vicon: Z up, subject faces +X, +Y is the subject's left; C3D in mm",
-        "markers": list(MARKERS),
-        "plates": [
-            {
-                "number": plate + 1,
-                "foot": ("left", "right")[plate],
-                "type": 2,
-                "corners_m": [list(corner) for corner in PLATE_CORNERS_M[plate]],
-                "origin_mm": list(PLATE_ORIGINS_MM[plate]),
-                "channels": [f"{channel}{plate + 1}" for channel in PLATE_CHANNELS],
+    @property
+    def loaded(self):
+        if self._loaded is None:
+            self._loaded = loaded_model(self.model)
+        return self._loaded
+
+    def path(self, design: Design, loaded: bool) -> PosePath:
+        key = (design.kind, loaded)
+        if key not in self._paths:
+            self._paths[key] = pose_path(self.loaded if loaded else self.model, design)
+        return self._paths[key]
+
+    def rng(self, spec: TrialSpec, stream: int) -> np.random.Generator:
+        return np.random.default_rng([self.settings.seed, self.subject.index, spec.number, stream])
+
+    def trial(self, spec: TrialSpec) -> SyntheticTrial:
+        started = clock.perf_counter()
+        subject, settings, model = self.subject, self.settings, self.model
+        frames = round(spec.timing.duration_s * POINT_RATE_HZ)
+        point_time = np.arange(frames) / POINT_RATE_HZ
+        analog_time = np.arange(frames * SUBFRAMES) / ANALOG_RATE_HZ
+        loaded = spec.load_kg > 0.0
+        dynamics_model = self.loaded if loaded else model
+        reactions = tau = muscles = None
+        record: dict[str, Any] = {}
+        if spec.design.kind == "seated":
+            motion = seated_motion(model, spec.design, point_time, subject.height_m / 1.70)
+            phase, _, _ = spec.timing.phase(point_time)
+            targets = {
+                f"{muscle}_{side}": subject.mvic_share.get(_channel_of(f"{muscle}_{side}"), 1.0)
+                for muscle in MVIC_TARGETS[spec.name]
+                for side in "lr"
             }
-            for plate in range(2)
-        ],
-        "emg": {
-            "channels": list(EMG_CHANNELS),
-            "units": "V",
-            "envelope": "a(t) = baseline + gain * profile(t), gain scaled by the subject's "
-            "emg_gain_factor except in MVIC trials, clipped to [0, 1]",
-            "baseline_and_gain": {
-                channel: list(envelopes[channel.split("_", 1)[1]]) for channel in EMG_CHANNELS
-            },
-            "band_hz": list(EMG_BAND_HZ),
-            "baseline_noise_volts": EMG_BASELINE_NOISE_VOLTS,
-        },
-        "summary": {
-            "duration_s": timing.duration_s,
-            "heel_marker_rise_m": float(np.ptp(markers[:, MARKERS.index("LHEE"), 2])),
-            "pelvis_drop_m": float(np.ptp(markers[:, MARKERS.index("LASI"), 2])),
-            "peak_vertical_force_n": float(force[:, :, 2].sum(axis=0).max()),
-            "body_weight_n": subject.mass_kg * GRAVITY,
-            "cop_x_range_m": [float(cop[0, :, 0].min()), float(cop[0, :, 0].max())],
-        },
+            activation = mvic_activation(model, phase, targets, MVIC_BASELINE)
+            from histact.muscle.variants import thelen2003_stack
+
+            excitation = excitation_of(thelen2003_stack(model.muscles), point_time, activation)
+            record["mvic_activation"] = targets
+        else:
+            path = self.path(spec.design, loaded)
+            sway = (subject.sway_amplitude_m, subject.sway_frequency_hz, subject.sway_phase_rad)
+            motion = standing_motion(path, spec.timing, point_time, sway)
+            reactions, tau, sharing, geometry = _dynamics_and_sharing(
+                model, dynamics_model, path, motion, subject
+            )
+            muscles = muscle_truth(
+                model,
+                point_time,
+                geometry[0],
+                sharing.force,
+                sharing.reserves,
+                truth=settings.truth,
+                k_hist=self.k_array,
+                compensation=settings.c,
+            )
+            activation, excitation = muscles.activation, muscles.excitation
+            record.update(_trial_summary(model, muscles, reactions, tau, subject, spec))
+            record["pose_residual_m"] = path.residual_m
+        markers = model_to_lab(motion_markers(model, motion.q))
+        noise = soft_tissue_noise(
+            self.rng(spec, 2), frames, markers.shape[1], settings.marker_noise_mm / 1000.0
+        )
+        markers = markers + noise
+        gap = None
+        if settings.marker_gap_s > 0 and spec.moves:
+            gap = _marker_gap(self.rng(spec, 3), spec, settings.marker_gap_s, model.marker_names)
+            markers[gap[1] : gap[2], gap[0]] = np.nan
+        analog_reactions = (
+            None if reactions is None else reactions.resampled(point_time, analog_time)
+        )
+        emg = synthesize_emg(
+            self.rng(spec, 1),
+            subject,
+            model.muscle_names,
+            point_time,
+            excitation,
+            analog_time,
+            emd_ms=settings.emd_ms,
+            crosstalk=settings.crosstalk,
+            noise=settings.emg_noise,
+        )
+        record.update(
+            {
+                "name": spec.name,
+                "number": spec.number,
+                "movement": spec.movement,
+                "pilot": spec.pilot,
+                "load_kg": spec.load_kg,
+                "timing": dataclasses.asdict(spec.timing),
+                "design": dataclasses.asdict(spec.design),
+                "frames": frames,
+                "duration_s": frames / POINT_RATE_HZ,
+                "model": dynamics_model.name,
+                "marker_gap": None
+                if gap is None
+                else {"marker": model.marker_names[gap[0]], "frames": [gap[1], gap[2]]},
+                "excitation_clipped_fraction": float(np.mean((excitation < 0) | (excitation > 1))),
+                "seconds_to_make": round(clock.perf_counter() - started, 3),
+            }
+        )
+        return SyntheticTrial(
+            spec=spec,
+            subject=subject,
+            point_time=point_time,
+            analog_time=analog_time,
+            markers=markers,
+            plate_analog=analog_plates(analog_reactions, analog_time.size),
+            emg=emg,
+            motion=motion,
+            reactions=reactions,
+            generalized_forces=tau,
+            muscles=muscles,
+            activation=activation,
+            excitation=excitation,
+            model_name=dynamics_model.name,
+            record=record,
+        )
+
+
+def _channel_of(muscle: str) -> str:
+    """The EMG channel recording a model muscle (``soleus_l`` → ``L_Sol``), or ""."""
+    for channel in EMG_CHANNELS:
+        if channel_muscles(channel)[0] == muscle:
+            return channel
+    return ""
+
+
+def motion_markers(model, q: np.ndarray) -> np.ndarray:
+    from histact.model import marker_positions
+
+    return marker_positions(model, q)
+
+
+def _marker_gap(rng, spec: TrialSpec, length_s: float, names) -> tuple[int, int, int]:
+    """(marker, first frame, end frame) of one gap inside the movement."""
+    marker = int(rng.integers(len(names)))
+    first_s = spec.timing.quiet_before_s
+    last_s = spec.timing.duration_s - spec.timing.quiet_after_s - length_s
+    start = rng.uniform(first_s, max(first_s, last_s))
+    first = round(start * POINT_RATE_HZ)
+    return marker, first, first + round(length_s * POINT_RATE_HZ)
+
+
+# Phase samples for the muscle paths (lengths and moment arms are splines over the phase).
+PATH_SAMPLES = 41
+
+
+def _geometry(model, path: PosePath, motion: Motion):
+    """Muscle-tendon lengths, lengthening speeds and moment arms along the motion.
+
+    Computed by :func:`histact.model.muscle_paths` on ``PATH_SAMPLES`` poses of the phase and
+    carried to every frame by cubic splines over the phase; the sway's pose change moves the
+    lengths by ``−r·Δq`` (first order: the moment arm is ``−∂l/∂q``); the speed is exactly
+    ``−Σ r·q̇``. Differences from evaluating every frame: below 1e-6 m."""
+    from histact.model import muscle_paths
+
+    Q = path.splines()[0]
+    moving = path.phase.size > 2
+    phases = np.linspace(0.0, 1.0, PATH_SAMPLES) if moving else np.array([0.0, 1.0])
+    samples = muscle_paths(model, Q(phases))
+    length = CubicSpline(phases, samples.length, axis=0)(motion.phase)
+    arms = CubicSpline(phases, np.nan_to_num(samples.moment_arms), axis=0)(motion.phase)
+    delta = motion.q - Q(motion.phase)
+    length = length - np.einsum("fmc,fc->fm", arms, delta)
+    speed = -np.einsum("fmc,fc->fm", arms, motion.qdot)
+    return length, speed, arms
+
+
+@dataclass(frozen=True)
+class _Paths:
+    length: np.ndarray
+    speed: np.ndarray
+    moment_arms: np.ndarray
+
+    def every(self, stride: int) -> _Paths:
+        return _Paths(self.length[::stride], self.speed[::stride], self.moment_arms[::stride])
+
+
+SUBTALAR = ("subtalar_angle_l", "subtalar_angle_r")  # in FEET order (plate 1, plate 2)
+
+
+def _dynamics_and_sharing(model, dynamics_model, path: PosePath, motion: Motion, subject):
+    """Ground reactions, generalized forces and the muscles' sharing for a standing trial.
+
+    gait2354 has no evertor muscle, so the lateral place of each foot's centre of pressure is
+    chosen so that its subtalar moment is one the model's muscles produce: a first sharing
+    (every 4th frame) without the subtalar coordinates gives the subtalar moment the muscles
+    make anyway; each centre of pressure moves sideways until inverse dynamics asks for that
+    (:func:`histact.subjects.dynamics.ground_reactions`), and the final sharing covers every
+    muscle-crossed coordinate."""
+    t = motion.time
+    length, speed, arms = _geometry(model, path, motion)
+    paths = _Paths(length, speed, arms)
+    dynamics = StandingDynamics(dynamics_model, motion.q, motion.qdot, motion.qddot, t)
+    share = (subject.weight_share_left, subject.free_moment_nm)
+    reactions = dynamics.reactions(*share)
+    tau = dynamics.generalized_forces(reactions)
+    stride = 4
+    skip = [model.coordinate_index(name) for name in SUBTALAR]
+    first = share_forces(model, paths.every(stride), tau[::stride], skip=skip)
+    produced = np.einsum("fmc,fm->fc", arms[::stride][:, :, skip], first.force)
+    produced = CubicSpline(t[::stride], produced, axis=0)(t)
+    reactions = dynamics.reactions(*share, subtalar_mismatch=tau[:, skip] - produced)
+    tau = dynamics.generalized_forces(reactions)
+    sharing = share_forces(model, paths, tau)
+    return reactions, tau, sharing, (length, speed, arms)
+
+
+def _trial_summary(model, muscles: MuscleTruth, reactions, tau, subject, spec) -> dict:
+    """Numbers truth.json keeps per trial: dynamics checks and the history effect."""
+    from histact.algorithms.inverse_dynamics import floating_base_coordinates
+
+    pelvis = [model.coordinate_index(c) for c in floating_base_coordinates(model)]
+    weight = (subject.mass_kg + spec.load_kg) * 9.80665
+    vertical = reactions.force[:, :, 1].sum(axis=0)
+    summary: dict[str, Any] = {
+        "body_weight_n": weight,
+        "vertical_force_n": {"min": float(vertical.min()), "max": float(vertical.max())},
+        "reserves_max_abs_nm": float(np.abs(muscles.reserves).max()),
+        "activation_saturated_fraction": float(muscles.saturated.mean()),
+        "generalized_forces_pelvis_max_abs": float(np.abs(tau[:, pelvis]).max()),
     }
-    return SyntheticTrial(
-        name=name,
-        movement=movement,
-        point_time=point_time,
-        analog_time=analog_time,
-        markers=markers,
-        force=force,
-        centre_of_pressure=cop,
-        free_moment=free,
-        plate_analog=plate_analog,
-        activation=activation,
-        emg=emg,
-        truth=truth,
+    summary["history"] = history_summary(model.muscle_names, muscles)
+    return summary
+
+
+def history_summary(muscles_names: Sequence[str], truth: MuscleTruth) -> dict[str, dict]:
+    """Per EMG muscle and side: peak |W| (J), peak |dF|/F over the frames where the force is
+    at least 10 % of its peak, peak |A − A_no_history| and the peaks of F and A."""
+    summary = {}
+    for paper, (muscle, _) in EMG_MUSCLES.items():
+        for side in "rl":
+            k = list(muscles_names).index(f"{muscle}_{side}")
+            force = truth.force[:, k]
+            loaded = force >= 0.1 * force.max()
+            ratio = np.abs(truth.history_force[loaded, k]) / force[loaded]
+            summary[f"{paper}_{side}"] = {
+                "peak_abs_work_j": float(np.abs(truth.work[:, k]).max()),
+                "peak_abs_dF_over_F": float(ratio.max()) if ratio.size else 0.0,
+                "peak_abs_dF_n": float(np.abs(truth.history_force[:, k]).max()),
+                "peak_abs_activation_change": float(
+                    np.abs(truth.activation[:, k] - truth.activation_no_history[:, k]).max()
+                ),
+                "peak_force_n": float(force.max()),
+                "peak_activation": float(truth.activation[:, k].max()),
+            }
+    return summary
+
+
+# ---------------------------------------------------------------------------------------------
+# A subject
+# ---------------------------------------------------------------------------------------------
+
+
+def _generic_model():
+    from histact.model.osim import load_model
+    from histact.resources import DEFAULT_MODEL
+
+    return load_model(DEFAULT_MODEL)
+
+
+def synthesize_subject(
+    index: int,
+    settings: SubjectsSettings | None = None,
+    *,
+    trials: Sequence[str] | None = None,
+    timings: dict[str, Timing] | None = None,
+) -> SubjectData:
+    """Subject ``index`` (1-based) and its trials in memory (all of its protocol, or the
+    ``trials`` named; ``timings`` replaces a trial's timing, e.g. short trials for tests)."""
+    settings = settings or SubjectsSettings()
+    subject = make_subject(index, settings.seed)
+    maker = _Maker(subject, settings, _generic_model())
+    specs = protocol(index, settings)
+    if trials is not None:
+        unknown = [name for name in trials if name not in TRIALS]
+        if unknown:
+            raise ValueError(f"unknown trial(s) {unknown}; known: {', '.join(TRIALS)}")
+        specs = tuple(TRIALS[name] for name in trials)
+    if timings:
+        specs = tuple(
+            dataclasses.replace(s, timing=timings[s.name]) if s.name in timings else s
+            for s in specs
+        )
+    made = tuple(maker.trial(spec) for spec in specs)
+    return SubjectData(
+        subject=subject,
+        model=maker.model,
+        loaded=maker._loaded,
+        k_hist=maker.k_hist,
+        trials=made,
+        record=_subject_record(maker, made),
     )
 
 
-def trial_from_truth(truth: dict[str, Any]) -> SyntheticTrial:
-    """Rebuild a trial's arrays from the JSON record written beside its C3D."""
-    return synthesize(
-        Subject(**truth["subject"]),
-        truth["movement"],
-        seed=truth["seed"],
-        timing=Timing(**truth["timing"]),
-        params=MovementParameters(**truth["parameters"]),
-        trial_number=truth["trial_index"],
-    )
+def _subject_record(maker: _Maker, trials: Sequence[SyntheticTrial]) -> dict[str, Any]:
+    settings, subject, model = maker.settings, maker.subject, maker.model
+    factors = scale_factors(subject, _generic_model())
+    return {
+        "generator": {"module": "histact.subjects.synthetic", "histact_version": __version__},
+        "settings": settings.record(),
+        "subject": subject.record(),
+        "model": {
+            "file": "model.osim",
+            "name": model.name,
+            "generic": "configs/models/default.osim (gait2354 + Plug-in-Gait markers)",
+            "scale_factors": {b: float(v[0]) for b, v in factors.items() if b != "ground"},
+            "mass_kg": float(sum(b.mass for b in model.bodies)),
+            "loaded_trials": "the torso carries 2 x 20 kg at the LSHO/RSHO marker places "
+            "(truth/<trial>/model.osim)",
+        },
+        "truth": describe_truth(settings, maker.k_hist),
+        "emg": {
+            "channels": {
+                c: dict(zip(("muscle", "crosstalk_from"), channel_muscles(c), strict=True))
+                for c in EMG_CHANNELS
+            },
+            "units": "V",
+            "rate_hz": ANALOG_RATE_HZ,
+            "gain_volts_at_full_excitation": subject.emg_gain_volts,
+            "offset_volts": subject.emg_offset_volts,
+            "mvic_share_of_full_activation": subject.mvic_share,
+            "model": "x = g [u(t + d) c(t) + f u_n(t + d) c_n(t)] + g e (w(t) + h(t)) + o; "
+            "see histact.subjects.emg",
+            "electromechanical_delay_ms": settings.emd_ms,
+            "crosstalk": settings.crosstalk,
+            "noise_level": settings.emg_noise,
+            "mains_hz": 50.0,
+        },
+        "markers": {
+            "labels": list(model.marker_names),
+            "soft_tissue_noise_rms_mm_3d": settings.marker_noise_mm,
+            "noise": "Gaussian, low-passed at 2 Hz (4th-order Butterworth, zero phase)",
+            "gap_s": settings.marker_gap_s,
+        },
+        "lab": {
+            "frame": "Vicon: Z up, subject faces +X, +Y is the subject's left; C3D in mm",
+            "model_to_lab": "lab = (x, -z, y) of the model frame",
+            "plates": [
+                {
+                    "number": plate + 1,
+                    "foot": ("left", "right")[plate],
+                    "type": 2,
+                    "corners_m": [list(c) for c in PLATE_CORNERS_M[plate]],
+                    "origin_mm": list(PLATE_ORIGINS_MM[plate]),
+                }
+                for plate in range(2)
+            ],
+        },
+        "trials": {trial.name: trial.record for trial in trials},
+    }
 
 
-def _band_limited_noise(rng: np.random.Generator, samples: int, channels: int) -> np.ndarray:
-    """Gaussian noise, 20-450 Hz (4th-order Butterworth, zero phase), unit RMS per channel."""
-    from scipy.signal import butter, sosfiltfilt
-
-    sos = butter(4, EMG_BAND_HZ, btype="bandpass", fs=ANALOG_RATE_HZ, output="sos")
-    noise = sosfiltfilt(sos, rng.standard_normal((samples, channels)), axis=0)
-    return noise / np.sqrt(np.mean(noise**2, axis=0))
-
-
-def _plate_axes(corners: np.ndarray) -> np.ndarray:
-    """The plate's axes in the lab (columns x, y, z), built from its corners as ezc3d does."""
-    x = corners[0] - corners[1]
-    y = corners[0] - corners[3]
-    z = np.cross(x, y)
-    y = np.cross(z, x)
-    return np.column_stack([x / np.linalg.norm(x), y / np.linalg.norm(y), z / np.linalg.norm(z)])
-
-
-def _plate_channels(plate: int, force: np.ndarray, cop: np.ndarray, free: np.ndarray):
-    """Analog channels (samples × 6: N, N·mm) that a type-2 plate shows for this wrench.
-
-    The inverse of ezc3d's type-2 computation: with plate axes ``R``, ``F_raw = Rᵀ F``,
-    ``c = Rᵀ (CoP - centre)``, the moment about the surface centre ``M' = Rᵀ T - F_raw × c``
-    and the channels' moment about the sensor origin ``M_raw = M' - F_raw × o`` (``o`` as
-    ezc3d takes ORIGIN: with z < 0), all in mm and N·mm.
-    """
-    corners = np.array(PLATE_CORNERS_M[plate]) * 1000.0
-    centre = corners.mean(axis=0)
-    axes = _plate_axes(corners)
-    origin = np.array(PLATE_ORIGINS_MM[plate])
-    origin = -origin if origin[2] > 0 else origin
-    force_raw = force @ axes
-    loaded = np.abs(force[:, 2]) > 0
-    arm = np.where(loaded[:, None], cop * 1000.0 - centre, 0.0) @ axes
-    moment_centre = free * 1000.0 @ axes - np.cross(force_raw, arm)
-    moment_raw = moment_centre - np.cross(force_raw, origin)
-    return np.hstack([force_raw, moment_raw])
+def describe_truth(settings: SubjectsSettings, k_hist: dict[str, float]) -> dict[str, Any]:
+    """The truth's law and parameters, as truth.json, subjects.json and the report state it."""
+    values = sorted(set(k_hist.values()))
+    if settings.truth == "history":
+        law = (
+            "seed 001 Eqs. 4-7: dF = K_hist*W*A along the tendon (W: the unit's force times its "
+            "fibre's lengthening velocity summed from the trial's first frame), compensated by "
+            f"the activation with c = {settings.c:g}"
+        )
+    elif settings.truth == "mcgowan":
+        law = (
+            "seed 000 Eqs. 1-6 (McGowan et al. 2010): depression c_fd*W_net (c_fd = 9.43 N/J * "
+            "0.036 m / l_opt) plus its transient, W_net the fibre's work while active, "
+            f"compensated by the activation with c = {settings.c:g}"
+        )
+    else:
+        law = "no history effect: dF = 0"
+    k_text = f"{values[0]:g} 1/m for every muscle" if len(values) == 1 else "per muscle"
+    line = f"truth {settings.truth}: {law}"
+    if settings.truth == "history":
+        line += f"; K_hist {k_text}"
+    return {
+        "kind": settings.truth,
+        "law": law,
+        "line": line,
+        "k_hist_per_muscle_1_per_m": k_hist if settings.truth == "history" else None,
+        "c": settings.c,
+        "sharing_rule": SHARING_RULE,
+        "muscle_model": "Thelen2003Muscle of the scaled model with compliant tendons "
+        "(histact.muscle.variants.thelen2003_stack), inverse activation through the history "
+        "part (histact.muscle.simulation.inverse_activation)",
+        "excitation": "Thelen first-order activation dynamics inverted, clipped to [0, 1] for EMG",
+    }
 
 
-# --- files -----------------------------------------------------------------------------------
+# ---------------------------------------------------------------------------------------------
+# Files
+# ---------------------------------------------------------------------------------------------
 
 
-def write_trial_c3d(path: str | os.PathLike[str], trial: SyntheticTrial) -> None:
-    """Write ``trial`` as a Vicon-style C3D (mm, float storage) with ezc3d, atomically."""
+def write_trial_c3d(path, trial: SyntheticTrial, marker_names: Sequence[str]) -> None:
+    """Write ``trial`` as a Vicon-style C3D (mm, float storage) with ezc3d."""
     import ezc3d
 
     c3d = ezc3d.c3d()
     parameters = c3d["parameters"]
     parameters["POINT"]["RATE"]["value"] = np.array([POINT_RATE_HZ])
-    parameters["POINT"]["LABELS"]["value"] = list(MARKERS)
-    parameters["POINT"]["DESCRIPTIONS"]["value"] = ["Plug-in-Gait"] * len(MARKERS)
+    parameters["POINT"]["LABELS"]["value"] = list(marker_names)
+    parameters["POINT"]["DESCRIPTIONS"]["value"] = ["Plug-in-Gait"] * len(marker_names)
     parameters["POINT"]["UNITS"]["value"] = ["mm"]
     labels = [f"{channel}{plate}" for plate in (1, 2) for channel in PLATE_CHANNELS]
     labels += list(EMG_CHANNELS)
@@ -757,7 +634,6 @@ def write_trial_c3d(path: str | os.PathLike[str], trial: SyntheticTrial) -> None
     parameters["ANALOG"]["UNITS"]["value"] = units
     parameters["ANALOG"]["SCALE"]["value"] = np.ones(len(labels))
     parameters["ANALOG"]["OFFSET"]["value"] = np.zeros(len(labels), dtype=int)
-    # Setting values keeps each parameter's C3D type (TYPE, CHANNEL, USED are INT).
     plates = parameters["FORCE_PLATFORM"]
     plates["USED"]["value"] = np.array([2])
     plates["TYPE"]["value"] = np.array([2, 2])
@@ -765,70 +641,285 @@ def write_trial_c3d(path: str | os.PathLike[str], trial: SyntheticTrial) -> None
     plates["CORNERS"]["value"] = np.transpose(np.array(PLATE_CORNERS_M) * 1000.0, (2, 1, 0))
     plates["ORIGIN"]["value"] = np.array(PLATE_ORIGINS_MM).T
     plates["CHANNEL"]["value"] = np.arange(1, 13).reshape(2, 6).T
-    c3d.add_parameter("SUBJECTS", "NAMES", [trial.truth["subject"]["id"]])
+    c3d.add_parameter("SUBJECTS", "NAMES", [trial.subject.id])
     c3d.add_parameter("SUBJECTS", "MARKER_SETS", ["PlugInGait"])
     c3d.add_parameter("MANUFACTURER", "COMPANY", ["histact"])
     c3d.add_parameter("MANUFACTURER", "SOFTWARE", ["histact histact.subjects.synthetic"])
     c3d.add_parameter("MANUFACTURER", "VERSION_LABEL", [__version__])
-
-    points = np.ones((4, len(MARKERS), len(trial.point_time)))
+    points = np.ones((4, len(marker_names), trial.point_time.size))
     points[:3] = np.transpose(trial.markers * 1000.0, (2, 1, 0))
     c3d["data"]["points"] = points
     analogs = np.hstack([trial.plate_analog, trial.emg]).T[None, :, :]
     c3d["data"]["analogs"] = np.ascontiguousarray(analogs)
+    Path(path).parent.mkdir(parents=True, exist_ok=True)
+    c3d.write(str(path))
 
-    target = Path(path)
-    target.parent.mkdir(parents=True, exist_ok=True)
-    fd, temporary = tempfile.mkstemp(prefix=f".{target.stem}.", suffix=".c3d", dir=target.parent)
-    os.close(fd)
-    try:
-        c3d.write(temporary)
-        os.replace(temporary, target)
-    except BaseException:
-        Path(temporary).unlink(missing_ok=True)
-        raise
+
+def _table(time, labels, data, name, in_degrees=False):
+    from histact.tables import TimeSeriesTable
+
+    return TimeSeriesTable(time, tuple(labels), np.ascontiguousarray(data), name, in_degrees)
+
+
+TRUTH_DIGITS = 10  # significant digits of the truth tables (dF.sto: exact, see write_truth)
+
+
+def write_truth(folder: Path, trial: SyntheticTrial, model, k_hist=None) -> list[Path]:
+    """``folder/<trial>/``: the truth files of one trial (see the module docstring).
+
+    Tables are written with ``TRUTH_DIGITS`` significant digits, except ``dF.sto``: under
+    ``--truth history`` it is ``K_hist·W·A`` of the W and A that ``work.sto`` and
+    ``activation.sto`` hold (as read back), written exactly, so that the identity holds to
+    the last bit of the files."""
+    from histact.algorithms.inverse_dynamics import force_labels
+    from histact.io.sto import read_sto, write_sto
+
+    directory = folder / trial.name
+    t = trial.point_time
+    q = np.where(model.rotational, np.rad2deg(trial.motion.q), trial.motion.q)
+    tables = {"coordinates.mot": _table(t, model.coordinate_names, q, "coordinates", True)}
+    muscles = model.muscle_names
+    if trial.muscles is not None:
+        m = trial.muscles
+        tables["generalized_forces.sto"] = _table(
+            t, force_labels(model), trial.generalized_forces, "generalized forces (truth)"
+        )
+        tables["force.sto"] = _table(t, muscles, m.force, "muscle-tendon force (N)")
+        tables["activation.sto"] = _table(t, muscles, m.activation, "activation (with history)")
+        tables["activation_no_history.sto"] = _table(
+            t, muscles, m.activation_no_history, "activation without the history effect"
+        )
+        tables["excitation.sto"] = _table(t, muscles, m.excitation, "excitation")
+        tables["work.sto"] = _table(t, muscles, m.work, "work W of seed 001 Eq. 6 (J)")
+    else:
+        tables["activation.sto"] = _table(t, muscles, trial.activation, "activation (MVIC)")
+        tables["activation_no_history.sto"] = _table(
+            t, muscles, trial.activation, "activation (MVIC)"
+        )
+        tables["excitation.sto"] = _table(t, muscles, trial.excitation, "excitation")
+    written = []
+    for name, table in tables.items():
+        write_sto(directory / name, table, significant_digits=TRUTH_DIGITS)
+        written.append(directory / name)
+    if trial.muscles is not None:
+        dF = trial.muscles.history_force
+        if k_hist is not None:  # Eq. 4 of the values as written
+            work = read_sto(directory / "work.sto").data
+            activation = read_sto(directory / "activation.sto").data
+            dF = np.asarray(k_hist, dtype=float) * work * activation
+        write_sto(directory / "dF.sto", _table(t, muscles, dF, "history force dF (N)"))
+        written.append(directory / "dF.sto")
+    return written
+
+
+def write_subject(out: Path, data: SubjectData) -> list[Path]:
+    """Write one subject's C3D files and truth folder into ``out/<id>/``."""
+    from histact.model.osim import write_osim
+
+    folder = Path(out) / data.subject.id
+    truth = folder / "truth"
+    written = []
+    for trial in data.trials:
+        c3d = folder / f"{trial.name}.c3d"
+        write_trial_c3d(c3d, trial, data.model.marker_names)
+        written.append(c3d)
+        k_hist = None
+        if data.record["settings"]["truth"] == "history":
+            k_hist = [data.k_hist[m] for m in data.model.muscle_names]
+        written += write_truth(truth, trial, data.model, k_hist)
+        if trial.spec.load_kg > 0:
+            write_osim(data.loaded, truth / trial.name / "model.osim")
+    write_osim(data.model, truth / "model.osim")
+    _write_json(truth / "truth.json", data.record)
+    return [*written, truth / "model.osim", truth / "truth.json"]
 
 
 def _write_json(path: Path, record: dict[str, Any]) -> None:
-    from histact.io.atomic import atomic_write
+    path.parent.mkdir(parents=True, exist_ok=True)
+    text = json.dumps(record, indent=2, allow_nan=False, default=_plain) + "\n"
+    path.write_text(text, encoding="utf-8", newline="\n")
 
-    with atomic_write(path, "w", encoding="utf-8", newline="\n") as handle:
-        handle.write(json.dumps(record, indent=2, allow_nan=False) + "\n")
+
+def _plain(value):
+    if isinstance(value, np.ndarray):
+        return value.tolist()
+    if isinstance(value, np.generic):
+        return value.item()
+    raise TypeError(f"cannot write {type(value).__name__} as JSON")
+
+
+def study_config_text(settings: SubjectsSettings, trials: Sequence[str]) -> str:
+    """``study.toml``: ``histact study`` on this folder (every other key at its default)."""
+    movements = [t for t in (*MOVEMENT_TRIALS, *PILOT_TRIALS) if t in trials]
+    optional = [t for t in PILOT_TRIALS if t in trials]
+    pairs = {TRIALS[t].name.rsplit("_", 1)[0]: COMPARED[TRIALS[t].movement] for t in movements}
+    lines = [
+        "# A histact study of these synthetic subjects (written by histact subjects):",
+        "#   histact study study.toml --out DIR",
+        f"# Truth: {describe_truth(settings, {'': settings.k_hist})['line']}"
+        + (" (per-muscle values: Sxx/truth/truth.json)" if settings.k_hist_file else ""),
+        "schema = 1",
+        f'name = "synthetic_{settings.truth}_seed{settings.seed}"',
+        "",
+        "[subjects]",
+        'source = "folder"',
+        'folder = "."',
+        "",
+        "[trials]",
+        f"movements = {json.dumps(movements)}",
+        f"optional = {json.dumps(optional)}   # only the pilot subject has these",
+        f"mvic = {json.dumps(list(MVIC_TRIALS))}",
+        "",
+        "[compare.pairs]",
+    ]
+    lines += [f"{movement} = {json.dumps(list(papers))}" for movement, papers in pairs.items()]
+    return "\n".join(lines) + "\n"
+
+
+# ---------------------------------------------------------------------------------------------
+# The cohort
+# ---------------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class SubjectsResult:
+    """What :func:`generate_subjects` wrote: ``files`` (paths), the cohort ``manifest``
+    (``subjects.json``) and ``seconds`` per subject and in total."""
+
+    out: Path
+    files: tuple[Path, ...]
+    manifest: dict[str, Any]
+    seconds: dict[str, float]
+
+    @property
+    def c3d_files(self) -> tuple[Path, ...]:
+        return tuple(p for p in self.files if p.suffix == ".c3d")
+
+
+def _make_and_write(
+    index: int, settings: SubjectsSettings, staging: str, trials=None, timings=None
+) -> dict[str, Any]:
+    """One subject made and written into ``staging`` (a task of the process pool)."""
+    started = clock.perf_counter()
+    data = synthesize_subject(index, settings, trials=trials, timings=timings)
+    files = write_subject(Path(staging), data)
+    return {
+        "id": data.subject.id,
+        "mass_kg": data.subject.mass_kg,
+        "height_m": data.subject.height_m,
+        "trials": [f"{data.subject.id}/{t.name}.c3d" for t in data.trials],
+        "files": [os.fspath(Path(f).relative_to(staging)) for f in files],
+        "seconds": round(clock.perf_counter() - started, 3),
+    }
 
 
 def generate_subjects(
-    out: str | os.PathLike[str], *, n_subjects: int = COHORT_SIZE, seed: int = 0
-) -> list[Path]:
-    """Write ``out/S01/<trial>.c3d`` and ``<trial>.truth.json`` for every subject and movement,
-    and ``out/subjects.json`` (the manifest). Everything is computed before the first write."""
-    if n_subjects < 1:
-        raise ValueError("n_subjects must be at least 1")
+    out,
+    settings: SubjectsSettings | None = None,
+    *,
+    trials: Sequence[str] | None = None,
+    timings: dict[str, Timing] | None = None,
+) -> SubjectsResult:
+    """Make and write the cohort (module docstring) into ``out``, all or none.
+
+    Subjects are made in parallel by ``settings.workers`` processes (0: one per CPU, at most one
+    per subject); each subject's numbers depend on the seed and its index only. ``trials`` and
+    ``timings`` (for tests and quick looks): only these trials of the protocol, and other
+    timings for some (:func:`synthesize_subject`)."""
+    from histact.io.atomic import staged_directory
+
+    settings = settings or SubjectsSettings()
+    started = clock.perf_counter()
     out = Path(out)
-    trials = [
-        synthesize(make_subject(index, seed), movement, seed=seed)
-        for index in range(1, n_subjects + 1)
-        for movement in MOVEMENTS
-    ]
-    written: list[Path] = []
-    manifest: dict[str, Any] = {
-        "generator": {"module": "histact.subjects.synthetic", "histact_version": __version__},
-        "seed": seed,
-        "subjects": {},
-    }
-    for trial in trials:
-        subject = trial.truth["subject"]["id"]
-        folder = out / subject
-        c3d_path = folder / f"{trial.name}.c3d"
-        truth_path = folder / f"{trial.name}.truth.json"
-        write_trial_c3d(c3d_path, trial)
-        _write_json(truth_path, trial.truth)
-        written += [c3d_path, truth_path]
-        entry = manifest["subjects"].setdefault(
-            subject,
-            {key: trial.truth["subject"][key] for key in ("height_m", "mass_kg")} | {"trials": []},
+    indices = list(range(1, settings.subjects + 1))
+    workers = settings.workers or min(os.cpu_count() or 1, len(indices))
+    with staged_directory(out) as staging:
+        if workers <= 1 or len(indices) == 1:
+            records = [
+                _make_and_write(i, settings, os.fspath(staging), trials, timings) for i in indices
+            ]
+        else:
+            records = _parallel(indices, settings, os.fspath(staging), workers, trials, timings)
+        trials = sorted({Path(t).stem for r in records for t in r["trials"]})
+        manifest = {
+            "generator": {"module": "histact.subjects.synthetic", "histact_version": __version__},
+            "seed": settings.seed,
+            "settings": settings.record(),
+            "truth": describe_truth(settings, {"": settings.k_hist}),
+            "subjects": {
+                r["id"]: {k: r[k] for k in ("mass_kg", "height_m", "trials")} for r in records
+            },
+        }
+        if settings.k_hist_file:
+            manifest["truth"]["line"] += " (per-muscle K_hist in Sxx/truth/truth.json)"
+        _write_json(staging / "subjects.json", manifest)
+        (staging / "study.toml").write_text(
+            study_config_text(settings, trials), encoding="utf-8", newline="\n"
         )
-        entry["trials"].append(f"{subject}/{trial.name}.c3d")
-    manifest_path = out / "subjects.json"
-    _write_json(manifest_path, manifest)
-    written.append(manifest_path)
-    return written
+    files = [out / f for r in records for f in r["files"]]
+    files += [out / "subjects.json", out / "study.toml"]
+    seconds = {r["id"]: r["seconds"] for r in records}
+    seconds["total"] = round(clock.perf_counter() - started, 3)
+    return SubjectsResult(out, tuple(files), manifest, seconds)
+
+
+def _parallel(indices, settings, staging: str, workers: int, trials, timings) -> list[dict]:
+    import multiprocessing
+    from concurrent.futures import ProcessPoolExecutor
+
+    context = multiprocessing.get_context("spawn")
+    saved = {name: os.environ.get(name) for name in _THREADS}
+    for name in _THREADS:
+        os.environ.setdefault(name, "1")
+    try:
+        with ProcessPoolExecutor(workers, mp_context=context) as pool:
+            futures = [
+                pool.submit(_make_and_write, i, settings, staging, trials, timings) for i in indices
+            ]
+            return [future.result() for future in futures]
+    finally:
+        for name, value in saved.items():
+            if value is None:
+                os.environ.pop(name, None)
+            else:
+                os.environ[name] = value
+
+
+_THREADS = ("OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "OMP_NUM_THREADS")
+
+
+def truth_line(folder) -> str | None:
+    """The truth of a folder made by :func:`generate_subjects` (its subjects.json), in one
+    line, or None for other folders."""
+    manifest = Path(folder) / "subjects.json"
+    if not manifest.is_file():
+        return None
+    try:
+        record = json.loads(manifest.read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return None
+    truth = record.get("truth") if isinstance(record, dict) else None
+    return truth.get("line") if isinstance(truth, dict) else None
+
+
+__all__ = [
+    "COHORT_SIZE",
+    "EMG_CHANNELS",
+    "MOVEMENT_TRIALS",
+    "MVIC_TRIALS",
+    "PILOT_TRIALS",
+    "PROTOCOL",
+    "TRIALS",
+    "TRUTH_FILES",
+    "SubjectData",
+    "SubjectsResult",
+    "SyntheticTrial",
+    "TrialSpec",
+    "describe_truth",
+    "generate_subjects",
+    "history_summary",
+    "synthesize_subject",
+    "truth_line",
+    "write_subject",
+    "write_trial_c3d",
+]

@@ -1,62 +1,81 @@
-"""``histact subjects --out DIR``: synthetic lab trials (C3D + ground truth) for the demo."""
+"""``histact subjects --out DIR``: synthetic subjects with a known truth (C3D + truth files).
+
+Every option is a field of :class:`histact.subjects.settings.SubjectsSettings` (``--k-hist``
+is ``k_hist``): its default, help, unit and metavar come from there.
+"""
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 from pathlib import Path
 
 from histact.errors import HistactError
-from histact.subjects.synthetic import COHORT_SIZE, MOVEMENTS, TRIAL_FILES, generate_subjects
+from histact.subjects.settings import SubjectsSettings
+
+_EXCLUSIVE = ("k_hist", "k_hist_file")
+_TYPES = {"int": int, "float": float, "str": str}
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
     parser = subparsers.add_parser(
         "subjects",
-        help="synthetic subjects' C3D trials (static, heel raise, squat, MVIC) and their truth",
+        help="synthetic subjects with a known truth: C3D trials and the truth beside them",
         description=(
-            "Make synthetic lab sessions like those of Kosterina et al. (2013): for each subject "
-            "S01, S02, ... write DIR/Sxx/<trial>.c3d for the trials "
-            + ", ".join(TRIAL_FILES[movement] for movement in MOVEMENTS)
-            + ". Each C3D is Vicon-style: Plug-in-Gait markers in mm at 100 Hz (Z up, subject "
-            "facing +X), two type-2 force plates (Fx Fy Fz Mx My Mz) and EMG of RecFem, "
-            "TibAnt, MedGas and Sol on both sides (V) at 1000 Hz. Beside each C3D, "
-            "<trial>.truth.json records every parameter the trial was made from (subject size, "
-            "timing, the solved poses, EMG envelopes, plate geometry); DIR/subjects.json lists "
-            "the subjects. The same --seed always gives the same files."
+            "Make synthetic lab sessions like those of Kosterina et al. (2013), from the default "
+            "model scaled to each subject: DIR/Sxx/<trial>.c3d (static_01, three MVIC trials, "
+            "heel_raise_01 with 3 cycles and a 3 s hold on the toes, squat_01 with 3 cycles; "
+            "the pilot subject also squat_slow_01, squat_fast_01 and both with 2 x 20 kg at the "
+            "shoulders), Vicon-style (Plug-in-Gait markers from the model with soft-tissue "
+            "noise, two type-2 plates whose loads are the model's own inverse dynamics, raw EMG "
+            "of RecFem, TibAnt, MedGas and Sol made from the truth's excitation). The truth "
+            "beside: DIR/Sxx/truth/ (model.osim, truth.json, per trial coordinates, "
+            "generalized forces, muscle forces, activations with and without the history "
+            "effect, excitation, work and dF); DIR/subjects.json and DIR/study.toml (run "
+            "'histact study DIR/study.toml --out OUT'). The same options give the same bytes."
         ),
         epilog=(
-            "Until the full synthetic-subject generator (with the default model) exists, these "
-            "trials are the project's demo data. Import one with: histact import "
-            "DIR/S01/heel_raise_01.c3d --out OUT"
+            "Truths: 'history' puts seed 001's dF = K_hist*W*A into the muscles (the activation "
+            "compensates c of it), 'plain' none, 'mcgowan' seed 000's depression. Example: "
+            "histact subjects --out raw --truth history --k-hist 10"
         ),
     )
     parser.add_argument(
         "--out", type=Path, required=True, metavar="DIR", help="directory to write into"
     )
-    parser.add_argument(
-        "--subjects",
-        type=int,
-        default=COHORT_SIZE,
-        metavar="N",
-        help="number of subjects (default %(default)s, the cohort size of the reference study)",
-    )
-    parser.add_argument(
-        "--seed", type=int, default=0, metavar="S", help="random seed (default %(default)s)"
-    )
+    exclusive = parser.add_mutually_exclusive_group()
+    for spec in dataclasses.fields(SubjectsSettings):
+        meta = spec.metadata
+        unit = f" [{meta['unit']}]" if meta["unit"] else ""
+        target = exclusive if spec.name in _EXCLUSIVE else parser
+        kwargs = {
+            "dest": spec.name,
+            "type": _TYPES[spec.type] if isinstance(spec.type, str) else spec.type,
+            "default": spec.default,
+            "help": f"{meta['help']}{unit} (default: %(default)s)",
+        }
+        if meta["choices"]:
+            kwargs["choices"] = meta["choices"]
+        else:
+            kwargs["metavar"] = meta["metavar"] or spec.name.upper()
+        target.add_argument("--" + spec.name.replace("_", "-"), **kwargs)
     parser.set_defaults(handler=run)
 
 
 def run(args: argparse.Namespace) -> int:
-    if args.subjects < 1:
-        raise HistactError("--subjects", f"must be at least 1, not {args.subjects}")
+    from histact.subjects.synthetic import generate_subjects
+
     if args.out.exists() and not args.out.is_dir():
         raise HistactError(args.out, "exists and is not a directory")
-    written = generate_subjects(args.out, n_subjects=args.subjects, seed=args.seed)
-    trials = [path for path in written if path.suffix == ".c3d"]
-    print(
-        f"wrote {len(trials)} trials of {args.subjects} synthetic subjects (seed {args.seed}) "
-        f"to {args.out}"
+    settings = SubjectsSettings(
+        **{spec.name: getattr(args, spec.name) for spec in dataclasses.fields(SubjectsSettings)}
     )
-    for path in trials:
-        print(f"  {path}")
+    result = generate_subjects(args.out, settings)
+    trials = result.c3d_files
+    print(
+        f"wrote {len(trials)} trials of {settings.subjects} synthetic subjects (seed "
+        f"{settings.seed}; {result.manifest['truth']['line']}) to {args.out} in "
+        f"{result.seconds['total']:.1f} s"
+    )
+    print(f"  truth: {args.out}/Sxx/truth/; study config: {args.out / 'study.toml'}")
     return 0

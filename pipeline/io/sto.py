@@ -154,11 +154,20 @@ def format_number(value: float) -> str:
     return "NaN" if value != value else repr(float(value))
 
 
-def format_rows(values: np.ndarray, delimiter: str = "\t") -> list[str]:
+def format_rows(
+    values: np.ndarray, delimiter: str = "\t", significant_digits: int | None = None
+) -> list[str]:
     """One text line per row of a 2-D float array, each number as :func:`format_number` writes
     it: the shortest round-trip decimal (at most 17 significant digits), so reading the text
-    back gives the identical doubles; NaN is written ``NaN``, infinities ``inf``/``-inf``."""
-    rows = [delimiter.join(map(repr, row)) for row in np.asarray(values, dtype=float).tolist()]
+    back gives the identical doubles; NaN is written ``NaN``, infinities ``inf``/``-inf``.
+    With ``significant_digits`` each number is ``%.<n>g`` instead (about three times faster
+    to write, and no longer exact)."""
+    values = np.asarray(values, dtype=float)
+    if significant_digits is not None:
+        row_format = delimiter.join([f"%.{int(significant_digits)}g"] * values.shape[1])
+        rows = [row_format % tuple(row) for row in values.tolist()]
+        return [row.replace("nan", "NaN") for row in rows]
+    rows = [delimiter.join(map(repr, row)) for row in values.tolist()]
     # repr writes NaN as "nan", and no other number's repr contains those letters.
     return [row.replace("nan", "NaN") for row in rows]
 
@@ -330,7 +339,13 @@ def _check_labels(path: PathLike, labels: list[str], line_number: int) -> None:
 # --------------------------------------------------------------------------- writing
 
 
-def write_sto(path: PathLike, table: TimeSeriesTable, *, version: int = 1) -> None:
+def write_sto(
+    path: PathLike,
+    table: TimeSeriesTable,
+    *,
+    version: int = 1,
+    significant_digits: int | None = None,
+) -> None:
     """Write ``table`` as an OpenSim 4 .sto/.mot file, atomically.
 
     Layout: the name line, ``version=<version>``, ``nRows=``, ``nColumns=`` (with time),
@@ -340,7 +355,9 @@ def write_sto(path: PathLike, table: TimeSeriesTable, *, version: int = 1) -> No
 
     Precision: every number is written as the shortest decimal that reads back to the same
     double (at most 17 significant digits), so :func:`read_sto` of the written file
-    reproduces ``time`` and ``data`` bit for bit; NaN is written ``NaN``.
+    reproduces ``time`` and ``data`` bit for bit; NaN is written ``NaN``. With
+    ``significant_digits`` (large tables where speed matters more) every number is written
+    ``%.<n>g``.
 
     ``version`` is 1 (OpenSim's ``Storage`` layout) or 3 (``STOFileAdapter``'s). Both are read
     by OpenSim 4.6's ``TimeSeriesTable`` and ``Storage``, with one OpenSim limitation: its
@@ -355,7 +372,7 @@ def write_sto(path: PathLike, table: TimeSeriesTable, *, version: int = 1) -> No
     columns = np.column_stack([np.asarray(table.time, dtype=float), table.data]).reshape(
         len(table.time), len(table.labels) + 1
     )
-    lines.extend(format_rows(columns))
+    lines.extend(format_rows(columns, significant_digits=significant_digits))
     text = "\n".join(lines) + "\n"
     with atomic_write(path, "w", encoding="utf-8", newline="\n") as handle:
         handle.write(text)

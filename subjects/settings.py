@@ -1,0 +1,198 @@
+"""Every option of the synthetic-subject generator, with its default, unit and check, in one
+frozen dataclass: :class:`SubjectsSettings`.
+
+The command line ``histact subjects`` reads its options from the fields (name ``k_hist`` is
+option ``--k-hist``; ``metadata["help"]``, ``["unit"]``, ``["metavar"]``, ``["choices"]``);
+:meth:`SubjectsSettings.__post_init__` refuses values no part of the generator could use, with
+a :class:`~histact.errors.HistactError` naming the option.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import sys
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from histact.errors import HistactError
+
+if sys.version_info >= (3, 11):
+    import tomllib
+else:  # pragma: no cover - Python 3.10
+    import tomli as tomllib
+
+#: The truths the generator knows: no history effect, seed 001's, seed 000's.
+TRUTHS = ("history", "plain", "mcgowan")
+
+
+def _option(default, help: str, *, unit: str = "", metavar: str = "", choices=(), minimum=None,
+            maximum=None):  # fmt: skip
+    metadata = {"help": help, "unit": unit, "metavar": metavar, "choices": tuple(choices)}
+    metadata["minimum"], metadata["maximum"] = minimum, maximum
+    return field(default=default, metadata=metadata)
+
+
+@dataclass(frozen=True)
+class SubjectsSettings:
+    """What ``histact subjects`` makes (see :mod:`histact.subjects.synthetic`)."""
+
+    subjects: int = _option(
+        7, "number of subjects (the cohort size of Kosterina et al. 2013)", metavar="N", minimum=1
+    )
+    seed: int = _option(0, "random seed: the same seed gives the same bytes", metavar="S")
+    truth: str = _option(
+        "history",
+        "the muscles' truth: 'history' (seed 001 Eqs. 4-7: dF = K_hist*W*A, compensated by "
+        "the activation with balance c), 'plain' (no history effect), 'mcgowan' (seed 000's "
+        "shortening-induced depression, a truth the Kosterina plug-in does not model)",
+        choices=TRUTHS,
+    )
+    k_hist: float = _option(
+        10.0,
+        "history coefficient of every muscle for --truth history (seed 001: 10 1/m)",
+        unit="1/m",
+        metavar="K",
+        minimum=0.0,
+    )
+    k_hist_file: str = _option(
+        "",
+        "a TOML file of per-muscle K_hist: 'default = K' and a [muscles] table "
+        "(model names, e.g. soleus_r = 12.0, or without the side suffix for both sides)",
+        metavar="F.toml",
+    )
+    c: float = _option(
+        1.0,
+        "share of the history effect the activation compensates (seed 001 Eq. 7; 1 = all, as "
+        "the paper assumed)",
+        metavar="C",
+        minimum=0.0,
+        maximum=1.0,
+    )
+    emg_noise: float = _option(
+        0.01,
+        "RMS of each EMG channel's noise floor, as a fraction of its EMG RMS at full "
+        "activation; the mains hum's amplitude is the same fraction",
+        metavar="LEVEL",
+        minimum=0.0,
+    )
+    emd_ms: float = _option(
+        40.0,
+        "electromechanical delay: the EMG leads the excitation that drives the muscle by it",
+        unit="ms",
+        metavar="MS",
+        minimum=0.0,
+        maximum=200.0,
+    )
+    crosstalk: float = _option(
+        0.10,
+        "amplitude share of a neighbour muscle's EMG in each channel (Sol in MedGas, MedGas in "
+        "Sol, Sol in TibAnt, vastus in RecFem)",
+        metavar="F",
+        minimum=0.0,
+        maximum=1.0,
+    )
+    marker_noise_mm: float = _option(
+        1.0,
+        "soft-tissue noise of the markers: RMS of each marker's smooth (below 2 Hz) 3-D "
+        "displacement from its place on the model",
+        unit="mm",
+        metavar="MM",
+        minimum=0.0,
+    )
+    marker_gap_s: float = _option(
+        0.0,
+        "length of one gap (marker not seen) in one marker of each movement trial; 0: none",
+        unit="s",
+        metavar="S",
+        minimum=0.0,
+        maximum=2.0,
+    )
+    pilot: int = _option(
+        1,
+        "the subject (1-based) who also does the pilot's slow and fast squats, unloaded and "
+        "with 2 x 20 kg at the shoulders (0: nobody)",
+        metavar="N",
+        minimum=0,
+    )
+    workers: int = _option(
+        0,
+        "processes that generate subjects in parallel (0: one per CPU, at most one per "
+        "subject; 1: in this process)",
+        metavar="N",
+        minimum=0,
+    )
+
+    def __post_init__(self) -> None:
+        for spec in dataclasses.fields(self):
+            value = getattr(self, spec.name)
+            option = "--" + spec.name.replace("_", "-")
+            if spec.type in ("int", int):
+                if isinstance(value, bool) or not isinstance(value, int):
+                    raise HistactError(option, f"must be a whole number, not {value!r}")
+            elif spec.type in ("float", float):
+                if isinstance(value, bool) or not isinstance(value, int | float):
+                    raise HistactError(option, f"must be a number, not {value!r}")
+                if not math.isfinite(value):
+                    raise HistactError(option, f"must be finite, not {value!r}")
+                object.__setattr__(self, spec.name, float(value))
+            elif not isinstance(value, str):
+                raise HistactError(option, f"must be text, not {value!r}")
+            low, high = spec.metadata["minimum"], spec.metadata["maximum"]
+            if low is not None and value < low:
+                raise HistactError(option, f"must be at least {low:g}, not {value!r}")
+            if high is not None and value > high:
+                raise HistactError(option, f"must be at most {high:g}, not {value!r}")
+            choices = spec.metadata["choices"]
+            if choices and value not in choices:
+                raise HistactError(option, f"must be one of {', '.join(choices)}, not {value!r}")
+        if self.k_hist_file and not Path(self.k_hist_file).is_file():
+            raise HistactError(self.k_hist_file, "no such file (--k-hist-file)")
+
+    def record(self) -> dict[str, Any]:
+        """Every field, as ``truth.json`` and ``subjects.json`` record them."""
+        return dataclasses.asdict(self)
+
+    def k_hist_per_muscle(self, muscles: Sequence[str]) -> dict[str, float]:
+        """K_hist (1/m) of each model muscle: ``k_hist``, or the file's values."""
+        if not self.k_hist_file:
+            return {muscle: self.k_hist for muscle in muscles}
+        return read_k_hist_file(self.k_hist_file, muscles, self.k_hist)
+
+
+def read_k_hist_file(path, muscles: Sequence[str], default: float) -> dict[str, float]:
+    """Per-muscle K_hist from ``path``: ``default = K`` (else ``default``) and ``[muscles]``
+    with model names (``soleus_r``) or names without the side suffix (``soleus``: both)."""
+    path = Path(path)
+    try:
+        data = tomllib.loads(path.read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError) as error:
+        raise HistactError(path, f"cannot be read as TOML ({error})") from None
+    unknown = sorted(set(data) - {"default", "muscles"})
+    if unknown:
+        raise HistactError(path, f"unknown key(s) {', '.join(unknown)} (default, [muscles])")
+    base = _k_value(path, "default", data.get("default", default))
+    table = data.get("muscles", {})
+    if not isinstance(table, Mapping):
+        raise HistactError(path, "[muscles] must be a table of muscle = K_hist")
+    values = {muscle: base for muscle in muscles}
+    for name, value in table.items():
+        targets = [name] if name in values else [m for m in muscles if m.rsplit("_", 1)[0] == name]
+        if not targets:
+            raise HistactError(path, f"{name!r} is no muscle of the model (nor one without side)")
+        for muscle in targets:
+            values[muscle] = _k_value(path, f"muscles.{name}", value)
+    return values
+
+
+def _k_value(path, key: str, value) -> float:
+    if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
+        raise HistactError(path, f"{key} must be a number (1/m), not {value!r}")
+    if value < 0:
+        raise HistactError(path, f"{key} must be >= 0, not {value!r}")
+    return float(value)
+
+
+__all__ = ["TRUTHS", "SubjectsSettings", "read_k_hist_file"]
