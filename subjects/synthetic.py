@@ -20,7 +20,7 @@ trials (``mvic_plantarflexion``, ``mvic_dorsiflexion``, ``mvic_knee_extension``:
 60°, ankle neutral, three 2.4 s maximal contractions); ``heel_raise_01`` (3 cycles: 1 s up, 3 s
 on the toes, 1 s down, 1 s between); ``squat_01`` (3 cycles: 1.5 s down to 90° of knee flexion,
 1.5 s up, 0.5 s between); and for the pilot subject (``--pilot``, default S01) the pilot study's
-squats: ``squat_slow_01`` (2.5 s down and up), ``squat_fast_01`` (0.75 s), and both again with
+squats: ``squat_slow_01`` (2.5 s down and up), ``squat_fast_01`` (1.0 s), and both again with
 2 × 20 kg at the shoulders (``squat_slow_loaded_01``, ``squat_fast_loaded_01``: the model's torso
 carries the masses, so the plates feel them). Every movement trial starts and ends with 1 s of
 quiet standing.
@@ -132,12 +132,12 @@ PROTOCOL: tuple[TrialSpec, ...] = (
     TrialSpec("squat_01", 6, Design("squat"), Timing(QUIET, 1.5, 0.0, 1.5, 0.5, 3, QUIET)),
     TrialSpec("squat_slow_01", 7, Design("squat"), Timing(QUIET, 2.5, 0.0, 2.5, 0.5, 3, QUIET),
               pilot=True),
-    TrialSpec("squat_fast_01", 8, Design("squat"), Timing(QUIET, 0.75, 0.0, 0.75, 0.5, 3, QUIET),
+    TrialSpec("squat_fast_01", 8, Design("squat"), Timing(QUIET, 1.0, 0.0, 1.0, 0.5, 3, QUIET),
               pilot=True),
     TrialSpec("squat_slow_loaded_01", 9, Design("squat"),
               Timing(QUIET, 2.5, 0.0, 2.5, 0.5, 3, QUIET), load_kg=40.0, pilot=True),
     TrialSpec("squat_fast_loaded_01", 10, Design("squat"),
-              Timing(QUIET, 0.75, 0.0, 0.75, 0.5, 3, QUIET), load_kg=40.0, pilot=True),
+              Timing(QUIET, 1.0, 0.0, 1.0, 0.5, 3, QUIET), load_kg=40.0, pilot=True),
 )  # fmt: skip
 TRIALS = {spec.name: spec for spec in PROTOCOL}
 MVIC_TRIALS = tuple(name for name in TRIALS if name.startswith("mvic"))
@@ -236,7 +236,6 @@ class _Maker:
         return np.random.default_rng([self.settings.seed, self.subject.index, spec.number, stream])
 
     def trial(self, spec: TrialSpec) -> SyntheticTrial:
-        started = clock.perf_counter()
         subject, settings, model = self.subject, self.settings, self.model
         frames = round(spec.timing.duration_s * POINT_RATE_HZ)
         point_time = np.arange(frames) / POINT_RATE_HZ
@@ -317,7 +316,6 @@ class _Maker:
                 if gap is None
                 else {"marker": model.marker_names[gap[0]], "frames": [gap[1], gap[2]]},
                 "excitation_clipped_fraction": float(np.mean((excitation < 0) | (excitation > 1))),
-                "seconds_to_make": round(clock.perf_counter() - started, 3),
             }
         )
         return SyntheticTrial(
@@ -439,6 +437,11 @@ def _trial_summary(model, muscles: MuscleTruth, reactions, tau, subject, spec) -
         "body_weight_n": weight,
         "vertical_force_n": {"min": float(vertical.min()), "max": float(vertical.max())},
         "reserves_max_abs_nm": float(np.abs(muscles.reserves).max()),
+        "reserves_max_abs_nm_by_coordinate": {
+            name: float(np.abs(muscles.reserves[:, k]).max())
+            for k, name in enumerate(model.coordinate_names)
+            if np.abs(muscles.reserves[:, k]).max() > 0.1
+        },
         "activation_saturated_fraction": float(muscles.saturated.mean()),
         "generalized_forces_pelvis_max_abs": float(np.abs(tau[:, pelvis]).max()),
     }

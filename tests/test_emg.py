@@ -12,31 +12,49 @@ from histact.emg import EmgSettings, envelope, process_trials
 from histact.emg_bounds import load_muscle_map
 from histact.errors import HistactError
 from histact.io.sto import read_sto, write_sto
-from histact.subjects.synthetic import (
-    ANALOG_RATE_HZ,
-    EMG_CHANNELS,
-    MOVEMENTS,
-    make_subject,
-    synthesize,
-)
+from histact.subjects.cohort import EMG_CHANNELS, channel_muscles
+from histact.subjects.emg import ANALOG_RATE_HZ
+from histact.subjects.synthetic import Timing, synthesize_subject
 from histact.tables import TimeSeriesTable
 
 RATE = 1000.0
 
 
+QUICK_MVIC = Timing(0.3, 0.3, 0.6, 0.3, 0.3, 1, 0.3)
+TRIALS = {  # trial name -> the key the tests use
+    "heel_raise_01": "heel_raise",
+    "squat_01": "squat",
+    "mvic_plantarflexion": "mvic_plantarflexion",
+    "mvic_dorsiflexion": "mvic_dorsiflexion",
+    "mvic_knee_extension": "mvic_knee_extension",
+}
+
+
 @pytest.fixture(scope="module")
 def subject_trials():
-    """One synthetic subject's five trials: raw EMG tables and the true activation envelopes."""
-    subject = make_subject(1, seed=0)
-    trials = {movement: synthesize(subject, movement, seed=0) for movement in MOVEMENTS}
-    analog = {
-        name: TimeSeriesTable(
+    """One synthetic subject's movement and MVIC trials (one cycle each, at the protocol's
+    pace): raw EMG tables and, per channel, the truth's activation of its muscle (frames) and
+    the electromechanical delay."""
+    data = synthesize_subject(
+        1,
+        trials=tuple(TRIALS),
+        timings={
+            "heel_raise_01": Timing(1.0, 1.0, 3.0, 1.0, 0.0, 1, 1.0),
+            "squat_01": Timing(1.0, 1.5, 0.0, 1.5, 0.0, 1, 1.0),
+            **{name: QUICK_MVIC for name in TRIALS if name.startswith("mvic")},
+        },
+    )
+    analog, truth = {}, {}
+    muscles = data.model.muscle_names
+    for trial in data.trials:
+        key = TRIALS[trial.name]
+        analog[key] = TimeSeriesTable(
             time=trial.analog_time, labels=EMG_CHANNELS, data=trial.emg, name="analog"
         )
-        for name, trial in trials.items()
-    }
-    truth = {name: trial.activation for name, trial in trials.items()}
-    return analog, truth
+        columns = [muscles.index(channel_muscles(c)[0]) for c in EMG_CHANNELS]
+        truth[key] = (trial.point_time, trial.activation[:, columns])
+    delay = data.record["emg"]["electromechanical_delay_ms"] / 1000.0
+    return analog, truth, delay
 
 
 def table(values, rate=RATE, labels=("R_TA",)):
@@ -45,23 +63,29 @@ def table(values, rate=RATE, labels=("R_TA",)):
 
 
 def test_normalized_emg_tracks_the_true_activation(subject_trials):
-    analog, truth = subject_trials
+    """The synthetic EMG is the truth's excitation advanced by the electromechanical delay,
+    with crosstalk, noise and an MVIC gain error: processed, moved back by the delay, every
+    channel whose muscle works (activation range > 0.05) follows the activation (r > 0.9) and
+    stays below its MVIC level (normalized < 1 in the movements)."""
+    analog, truth, delay = subject_trials
     processed = process_trials(analog, load_muscle_map())
     assert processed.normalization.channels == EMG_CHANNELS
-    low = np.min([a.min(axis=0) for a in truth.values()], axis=0)
-    high = np.max([a.max(axis=0) for a in truth.values()], axis=0)
     for movement in ("heel_raise", "squat"):
-        expected = (truth[movement] - low) / (high - low)
-        error = processed.trials[movement].data - expected
-        # The envelope is recovered from noise-modulated EMG: a few % of the range.
-        assert np.sqrt(np.mean(error**2, axis=0)).max() < 0.05
-        assert np.abs(error).max() < 0.12
+        time, activation = truth[movement]
+        emg = processed.trials[movement]
+        inside = (time > delay) & (time < time[-1] - delay)
+        assert emg.data.max() < 1.0
+        for k, channel in enumerate(EMG_CHANNELS):
+            if np.ptp(activation[:, k]) < 0.05:
+                continue
+            aligned = np.interp(time, emg.time + delay, emg.data[:, k])
+            assert np.corrcoef(aligned[inside], activation[inside, k])[0, 1] > 0.9, channel
 
 
 def test_every_channel_spans_zero_to_one_over_the_trials_and_the_maximum_is_an_mvic(
     subject_trials,
 ):
-    analog, _ = subject_trials
+    analog, _, _ = subject_trials
     processed = process_trials(analog, load_muscle_map())
     stacked = np.vstack([t.data for t in processed.trials.values()])
     np.testing.assert_allclose(stacked.min(axis=0), 0.0, atol=1e-15)
@@ -126,7 +150,7 @@ def test_bad_emg_is_refused_with_the_reason():
 
 
 def test_cli_writes_each_trial_and_the_normalization_record(subject_trials, tmp_path):
-    analog, _ = subject_trials
+    analog, _, _ = subject_trials
     inputs = []
     for name in ("heel_raise", "mvic_plantarflexion"):
         folder = tmp_path / "in" / name

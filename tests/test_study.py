@@ -32,15 +32,18 @@ from histact.study import (
     read_config,
     run_study,
 )
-from histact.subjects.synthetic import MOVEMENTS, Timing, make_subject, synthesize, write_trial_c3d
+from histact.subjects.settings import SubjectsSettings
+from histact.subjects.synthetic import Timing, generate_subjects
 
 # Short trials (about 2 s) so that a study of one subject runs in seconds.
+_MVIC = Timing(0.3, 0.3, 0.4, 0.3, 0.3, 1, 0.3)
 SHORT_TIMING = {
-    "heel_raise": Timing(0.5, 0.6, 0.0, 0.6, 0.3, 1, 0.3),
-    "squat": Timing(0.5, 0.7, 0.0, 0.7, 0.3, 1, 0.3),
-    "mvic": Timing(0.3, 0.3, 0.4, 0.3, 0.3, 1, 0.3),
-    "static": Timing(2.0, 0.0, 0.0, 0.0, 0.0, 0, 0.0),  # as generated: 2 s of standing
-}
+    "heel_raise_01": Timing(0.5, 0.6, 0.0, 0.6, 0.3, 1, 0.3),
+    "squat_01": Timing(0.5, 0.7, 0.0, 0.7, 0.3, 1, 0.3),
+    "mvic_plantarflexion": _MVIC,
+    "mvic_dorsiflexion": _MVIC,
+    "mvic_knee_extension": _MVIC,
+}  # static_01 as generated: 2 s of standing
 BAND = 0.10
 
 
@@ -48,17 +51,11 @@ BAND = 0.10
 def session(tmp_path_factory) -> Path:
     """``<folder>/S01/<trial>.c3d`` for every movement, plus ``heel_raise_02.c3d``: a copy of
     the heel raise truncated to 3000 bytes (a corrupted file)."""
-    folder = tmp_path_factory.mktemp("session")
-    subject = make_subject(1, seed=0)
-    for movement in MOVEMENTS:
-        kind = "mvic" if movement.startswith("mvic") else movement
-        trial = synthesize(subject, movement, seed=0, timing=SHORT_TIMING[kind])
-        write_trial_c3d(folder / subject.id / f"{trial.name}.c3d", trial)
-    good = (folder / subject.id / "heel_raise_01.c3d").read_bytes()
-    (folder / subject.id / "heel_raise_02.c3d").write_bytes(good[:3000])
-    sizes = {"mass_kg": subject.mass_kg, "height_m": subject.height_m}
-    manifest = {"subjects": {subject.id: sizes}}
-    (folder / "subjects.json").write_text(json.dumps(manifest), encoding="utf-8")
+    folder = tmp_path_factory.mktemp("session") / "raw"
+    settings = SubjectsSettings(subjects=1, seed=0, workers=1)
+    generate_subjects(folder, settings, trials=("static_01", *SHORT_TIMING), timings=SHORT_TIMING)
+    good = (folder / "S01" / "heel_raise_01.c3d").read_bytes()
+    (folder / "S01" / "heel_raise_02.c3d").write_bytes(good[:3000])
     return folder
 
 
@@ -196,7 +193,7 @@ def test_outputs_open_in_opensim(study):
     model.initSystem()
     assert model.getMuscles().getSize() == 54
     trial = out / "S01" / "squat_01"
-    frames = round(SHORT_TIMING["squat"].duration_s * 100)  # 100 Hz markers
+    frames = round(SHORT_TIMING["squat_01"].duration_s * 100)  # 100 Hz markers
     motion = osim.Storage(str(trial / "ik.mot"))
     assert motion.getSize() == frames and motion.isInDegrees()
     assert osim.Storage(str(trial / "so" / "activation.sto")).getSize() == frames
