@@ -66,15 +66,17 @@ class Sharing:
     coordinates: tuple[str, ...]  # the coordinates the rule covers (muscle-crossed)
 
 
-def share_forces(model: Model, paths, tau: np.ndarray, skip=()) -> Sharing:
+def share_forces(model: Model, paths, tau: np.ndarray, skip=(), rigid=None) -> Sharing:
     """Muscle forces that produce ``tau`` (frames × coordinates) on the muscle-crossed
     coordinates (but those of ``skip``, indices) by the truth's sharing rule (module
     docstring); ``paths`` holds ``length``, ``speed`` and ``moment_arms`` (frames × muscles
-    (× coordinates)), as :func:`histact.model.muscle_paths` gives them.
+    (× coordinates)), as :func:`histact.model.muscle_paths` gives them; ``rigid``: their
+    :func:`~histact.algorithms.muscle_force.rigid_tendon_forces` if already computed.
 
     The problem splits into independent blocks (muscles that share no coordinate: each leg,
     the trunk); blocks of the same size (the two legs) are solved as one batch."""
-    rigid = rigid_tendon_forces(model.muscles, paths.length, paths.speed)
+    if rigid is None:
+        rigid = rigid_tendon_forces(model.muscles, paths.length, paths.speed)
     arms = np.nan_to_num(paths.moment_arms)  # frames × muscles × coordinates
     crosses = np.any(arms != 0.0, axis=0)  # muscles × coordinates
     crosses[:, list(skip)] = False

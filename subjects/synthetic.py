@@ -34,6 +34,7 @@ history, excitation), :mod:`histact.subjects.emg` (EMG).
 from __future__ import annotations
 
 import dataclasses
+import functools
 import json
 import os
 import time as clock
@@ -46,6 +47,7 @@ import numpy as np
 from scipy.interpolate import CubicSpline
 
 from histact import __version__
+from histact.algorithms.muscle_force import rigid_tendon_forces
 from histact.subjects.cohort import (
     COHORT_SIZE,
     EMG_CHANNELS,
@@ -417,12 +419,17 @@ def _dynamics_and_sharing(model, dynamics_model, path: PosePath, motion: Motion,
     tau = dynamics.generalized_forces(reactions)
     stride = 4
     skip = [model.coordinate_index(name) for name in SUBTALAR]
-    first = share_forces(model, paths.every(stride), tau[::stride], skip=skip)
+    rigid = rigid_tendon_forces(model.muscles, length, speed)
+    coarse = dataclasses.replace(
+        rigid, **{f.name: getattr(rigid, f.name)[::stride] for f in dataclasses.fields(rigid)
+                  if isinstance(getattr(rigid, f.name), np.ndarray)}
+    )  # fmt: skip
+    first = share_forces(model, paths.every(stride), tau[::stride], skip=skip, rigid=coarse)
     produced = np.einsum("fmc,fm->fc", arms[::stride][:, :, skip], first.force)
     produced = CubicSpline(t[::stride], produced, axis=0)(t)
     reactions = dynamics.reactions(*share, subtalar_mismatch=tau[:, skip] - produced)
     tau = dynamics.generalized_forces(reactions)
-    sharing = share_forces(model, paths, tau)
+    sharing = share_forces(model, paths, tau, rigid=rigid)
     return reactions, tau, sharing, (length, speed, arms)
 
 
@@ -477,7 +484,9 @@ def history_summary(muscles_names: Sequence[str], truth: MuscleTruth) -> dict[st
 # ---------------------------------------------------------------------------------------------
 
 
+@functools.lru_cache(maxsize=1)
 def _generic_model():
+    """The default model, read once per process."""
     from histact.model.osim import load_model
     from histact.resources import DEFAULT_MODEL
 
@@ -593,7 +602,16 @@ def describe_truth(settings: SubjectsSettings, k_hist: dict[str, float]) -> dict
         )
     else:
         law = "no history effect: dF = 0"
-    k_text = f"{values[0]:g} 1/m for every muscle" if len(values) == 1 else "per muscle"
+    if settings.truth != "plain" and settings.c < 1.0:
+        law += (
+            f"; the muscles carry F* + {1.0 - settings.c:g}*dF, so their moments differ from "
+            "the generalized forces by the moment of that share"
+        )
+    k_text = (
+        f"{values[0]:g} 1/m for every muscle"
+        if len(values) == 1
+        else f"per muscle, {values[0]:g}-{values[-1]:g} 1/m (Sxx/truth/truth.json)"
+    )
     line = f"truth {settings.truth}: {law}"
     if settings.truth == "history":
         line += f"; K_hist {k_text}"
@@ -751,6 +769,11 @@ def _plain(value):
     raise TypeError(f"cannot write {type(value).__name__} as JSON")
 
 
+def _k_hist(settings: SubjectsSettings) -> dict[str, float]:
+    """K_hist of every muscle of the (generic) model, as every subject has them."""
+    return settings.k_hist_per_muscle(_generic_model().muscle_names)
+
+
 def study_config_text(settings: SubjectsSettings, trials: Sequence[str]) -> str:
     """``study.toml``: ``histact study`` on this folder (every other key at its default)."""
     movements = [t for t in (*MOVEMENT_TRIALS, *PILOT_TRIALS) if t in trials]
@@ -759,8 +782,7 @@ def study_config_text(settings: SubjectsSettings, trials: Sequence[str]) -> str:
     lines = [
         "# A histact study of these synthetic subjects (written by histact subjects):",
         "#   histact study study.toml --out DIR",
-        f"# Truth: {describe_truth(settings, {'': settings.k_hist})['line']}"
-        + (" (per-muscle values: Sxx/truth/truth.json)" if settings.k_hist_file else ""),
+        f"# Truth: {describe_truth(settings, _k_hist(settings))['line']}",
         "schema = 1",
         f'name = "synthetic_{settings.truth}_seed{settings.seed}"',
         "",
@@ -848,13 +870,11 @@ def generate_subjects(
             "generator": {"module": "histact.subjects.synthetic", "histact_version": __version__},
             "seed": settings.seed,
             "settings": settings.record(),
-            "truth": describe_truth(settings, {"": settings.k_hist}),
+            "truth": describe_truth(settings, _k_hist(settings)),
             "subjects": {
                 r["id"]: {k: r[k] for k in ("mass_kg", "height_m", "trials")} for r in records
             },
         }
-        if settings.k_hist_file:
-            manifest["truth"]["line"] += " (per-muscle K_hist in Sxx/truth/truth.json)"
         _write_json(staging / "subjects.json", manifest)
         (staging / "study.toml").write_text(
             study_config_text(settings, trials), encoding="utf-8", newline="\n"

@@ -230,11 +230,14 @@ def test_plain_truth_mcgowan_truth_and_the_same_bytes(generated, tmp_path):
     only depression (dF <= 0), not zero; the same settings give the same bytes, another seed
     other bytes."""
     quick = {"squat_01": Timing(0.2, 0.4, 0.0, 0.4, 0.0, 1, 0.2)}
+    k_file = tmp_path / "k.toml"
+    k_file.write_text("default = 5.0\n[muscles]\ntib_ant = 20.0\n", encoding="utf-8")
     runs = {}
     for key, settings in {
+        "per_muscle": SubjectsSettings(subjects=1, seed=3, k_hist_file=str(k_file), workers=1),
         "plain": SubjectsSettings(subjects=1, seed=3, truth="plain", workers=1),
         "again": SubjectsSettings(subjects=1, seed=3, truth="plain", workers=1),
-        "other": SubjectsSettings(subjects=1, seed=4, truth="plain", workers=1),
+        "other": SubjectsSettings(subjects=1, seed=4, truth="plain", marker_gap_s=0.2, workers=1),
         "mcgowan": SubjectsSettings(subjects=1, seed=3, truth="mcgowan", workers=1),
     }.items():
         runs[key] = tmp_path / key
@@ -246,6 +249,19 @@ def test_plain_truth_mcgowan_truth_and_the_same_bytes(generated, tmp_path):
     )
     mcgowan = read_sto(runs["mcgowan"] / "S01" / "truth" / "squat_01" / "dF.sto").data
     assert mcgowan.max() <= 0.0 < -mcgowan.min()
+    folder = runs["per_muscle"] / "S01" / "truth"
+    k_hist = json.loads((folder / "truth.json").read_text())["truth"]["k_hist_per_muscle_1_per_m"]
+    dF = read_sto(folder / "squat_01" / "dF.sto")
+    k = np.array([k_hist[m] for m in dF.labels])
+    assert k_hist["tib_ant_l"] == 20.0 and k_hist["soleus_r"] == 5.0
+    work, activation = (
+        read_sto(folder / "squat_01" / n).data for n in ("work.sto", "activation.sto")
+    )
+    np.testing.assert_array_equal(dF.data, k * work * activation)
+    assert (
+        "per muscle, 5-20 1/m"
+        in json.loads((runs["per_muscle"] / "subjects.json").read_text())["truth"]["line"]
+    )
 
     def files(folder):
         return sorted(p.relative_to(folder) for p in folder.rglob("*") if p.is_file())
@@ -255,3 +271,12 @@ def test_plain_truth_mcgowan_truth_and_the_same_bytes(generated, tmp_path):
         assert (runs["plain"] / name).read_bytes() == (runs["again"] / name).read_bytes(), name
     c3d = Path("S01") / "squat_01.c3d"
     assert (runs["other"] / c3d).read_bytes() != (runs["plain"] / c3d).read_bytes()
+    # --marker-gap-s 0.2: one marker unseen for 20 frames of the movement, as truth.json says.
+    from histact.io.c3d import read_c3d
+
+    markers = read_c3d(runs["other"] / c3d, frame="lab").markers
+    gap = json.loads((runs["other"] / "S01" / "truth" / "truth.json").read_text())
+    gap = gap["trials"]["squat_01"]["marker_gap"]
+    missing = np.isnan(markers.positions[..., 0])
+    assert missing.sum() == 20 and missing[:, markers.labels.index(gap["marker"])].sum() == 20
+    assert np.flatnonzero(missing.any(axis=1)).tolist() == list(range(*gap["frames"]))
