@@ -72,6 +72,7 @@ from histact import __version__
 from histact.errors import HistactError
 from histact.io.atomic import atomic_write
 from histact.resources import DEFAULT_STUDY_CONFIG
+from histact.subjects.settings import PILOT_TRIALS
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -87,8 +88,6 @@ REPORT_DIR = "report"
 RAW_DIR = "raw"
 MODEL_DIR = "model"
 OK, FAILED = "ok", "failed"
-#: The synthetic pilot subject's squats (histact.subjects.synthetic.PILOT_TRIALS).
-PILOT_TRIALS = ("squat_slow_01", "squat_fast_01", "squat_slow_loaded_01", "squat_fast_loaded_01")
 #: Thread-count variables of OpenBLAS, MKL and OpenMP, set to 1 for worker processes.
 THREAD_VARIABLES = ("OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "OMP_NUM_THREADS")
 

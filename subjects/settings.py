@@ -26,6 +26,9 @@ else:  # pragma: no cover - Python 3.10
 
 #: The truths the generator knows: no history effect, seed 001's, seed 000's.
 TRUTHS = ("history", "plain", "mcgowan")
+#: The trials only the pilot subject does (seed 001's pilot study: slow and fast squats,
+#: unloaded and with 2 × 20 kg); their specs are in histact.subjects.synthetic.PROTOCOL.
+PILOT_TRIALS = ("squat_slow_01", "squat_fast_01", "squat_slow_loaded_01", "squat_fast_loaded_01")
 
 
 def _option(default, help: str, *, unit: str = "", metavar: str = "", choices=(), minimum=None,
@@ -152,8 +155,11 @@ class SubjectsSettings:
             raise HistactError(self.k_hist_file, "no such file (--k-hist-file)")
 
     def record(self) -> dict[str, Any]:
-        """Every field, as ``truth.json`` and ``subjects.json`` record them."""
-        return dataclasses.asdict(self)
+        """Every field that changes what is made, as ``truth.json`` and ``subjects.json``
+        record them (not ``workers``: how many processes make it changes no byte)."""
+        record = dataclasses.asdict(self)
+        del record["workers"]
+        return record
 
     def k_hist_per_muscle(self, muscles: Sequence[str]) -> dict[str, float]:
         """K_hist (1/m) of each model muscle: ``k_hist``, or the file's values."""
@@ -195,4 +201,4 @@ def _k_value(path, key: str, value) -> float:
     return float(value)
 
 
-__all__ = ["TRUTHS", "SubjectsSettings", "read_k_hist_file"]
+__all__ = ["PILOT_TRIALS", "TRUTHS", "SubjectsSettings", "read_k_hist_file"]

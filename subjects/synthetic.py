@@ -48,10 +48,12 @@ from scipy.interpolate import CubicSpline
 
 from histact import __version__
 from histact.algorithms.muscle_force import rigid_tendon_forces
+from histact.muscle.variants import thelen2003_stack
 from histact.subjects.cohort import (
     COHORT_SIZE,
     EMG_CHANNELS,
     EMG_MUSCLES,
+    MODEL_STATURE_M,
     Subject,
     channel_muscles,
     loaded_model,
@@ -88,7 +90,7 @@ from histact.subjects.muscles import (
     mvic_activation,
     share_forces,
 )
-from histact.subjects.settings import SubjectsSettings
+from histact.subjects.settings import PILOT_TRIALS, SubjectsSettings
 
 SUBFRAMES = int(ANALOG_RATE_HZ / POINT_RATE_HZ)
 MVIC_BASELINE = 0.02  # activation of the muscles an MVIC trial does not target
@@ -144,7 +146,8 @@ PROTOCOL: tuple[TrialSpec, ...] = (
 TRIALS = {spec.name: spec for spec in PROTOCOL}
 MVIC_TRIALS = tuple(name for name in TRIALS if name.startswith("mvic"))
 MOVEMENT_TRIALS = tuple(spec.name for spec in PROTOCOL if spec.moves and not spec.pilot)
-PILOT_TRIALS = tuple(spec.name for spec in PROTOCOL if spec.pilot)
+if tuple(spec.name for spec in PROTOCOL if spec.pilot) != PILOT_TRIALS:
+    raise RuntimeError("PROTOCOL's pilot trials are not histact.subjects.settings.PILOT_TRIALS")
 TRUTH_FILES = (
     "coordinates.mot",
     "generalized_forces.sto",
@@ -247,7 +250,9 @@ class _Maker:
         reactions = tau = muscles = None
         record: dict[str, Any] = {}
         if spec.design.kind == "seated":
-            motion = seated_motion(model, spec.design, point_time, subject.height_m / 1.70)
+            motion = seated_motion(
+                model, spec.design, point_time, subject.height_m / MODEL_STATURE_M
+            )
             phase, _, _ = spec.timing.phase(point_time)
             targets = {
                 f"{muscle}_{side}": subject.mvic_share.get(_channel_of(f"{muscle}_{side}"), 1.0)
@@ -255,8 +260,6 @@ class _Maker:
                 for side in "lr"
             }
             activation = mvic_activation(model, phase, targets, MVIC_BASELINE)
-            from histact.muscle.variants import thelen2003_stack
-
             excitation = excitation_of(thelen2003_stack(model.muscles), point_time, activation)
             record["mvic_activation"] = targets
         else:

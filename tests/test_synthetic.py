@@ -18,6 +18,7 @@ MVICs, the static trial, a short loaded fast squat), generated once for the modu
 
 from __future__ import annotations
 
+import dataclasses
 import json
 from pathlib import Path
 
@@ -74,7 +75,7 @@ def _truth(generated: Path, trial: str, name: str):
 
 def test_cli_options_are_the_settings_fields_and_bad_values_name_the_option(tmp_path, capsys):
     args = build_parser().parse_args(["subjects", "--out", str(tmp_path)])
-    for name, value in SubjectsSettings().record().items():
+    for name, value in dataclasses.asdict(SubjectsSettings()).items():
         assert getattr(args, name) == value, name
     assert main(["subjects", "--out", str(tmp_path / "x"), "--c", "1.5"]) == 2
     assert capsys.readouterr().err.strip() == "error: --c: must be at most 1, not 1.5"
