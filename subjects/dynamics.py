@@ -11,7 +11,7 @@ frame: X forward, Y up, Z right; floor ``y = 0``):
   ``x = M_z/F_y`` of the whole-body centre of pressure, and for each foot the ``z_i`` at which
   its load has no moment about its subtalar axis (gait2354 has no evertor muscle: the peronei
   are missing), ``INVERSION_BIAS_M`` towards the little toe (so the invertors, tibialis
-  posterior and anterior, hold the foot), all shifted by the common ``δ`` that puts the
+  posterior and anterior, hold the foot), and one foot moved laterally by what puts the
   share-weighted mean of the two at the whole-body ``z = −M_x/F_y``;
 - free moments about the vertical: the share of the whole-body one
   ``T = M_y − (p_z F_x − p_x F_z)``, plus an opposite pair ``±τ(t)`` (the subject's
@@ -150,9 +150,12 @@ class StandingDynamics:
             forces.append(foot_force)
             frees.append(free)
             cops.append(cop)
+        # The share-weighted mean must be the whole-body z: the foot on whose lateral side the
+        # difference lies moves by it (left foot: lateral is -z), so neither foot ever moves
+        # medially, where it would ask for eversion.
         delta = pz - (shares[0] * cops[0][:, 2] + shares[1] * cops[1][:, 2])
-        for cop in cops:
-            cop[:, 2] += delta
+        cops[1][:, 2] += np.where(delta > 0.0, delta / shares[1], 0.0)
+        cops[0][:, 2] += np.where(delta < 0.0, delta / shares[0], 0.0)
         return GroundReactions(np.array(forces), np.array(cops), np.array(frees))
 
     def generalized_forces(self, reactions: GroundReactions) -> np.ndarray:
