@@ -81,6 +81,7 @@ from histact.stages.id import IDSettings
 from histact.stages.ik import IKSettings
 from histact.stages.import_trial import ImportSettings
 from histact.stages.so import SOSettings
+from histact.subjects.settings import PILOT_TRIALS
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -149,13 +150,18 @@ class SubjectsConfig(Settings):
 
 @dataclass(frozen=True)
 class TrialsConfig(Settings):
-    """Trial names (C3D file stems): the movements analysed and the MVIC trials that only
-    feed the EMG normalization."""
+    """Trial names (C3D file stems): the movements analysed, those of them a subject may lack
+    (``optional``: missing, they are not failures) and the MVIC trials that only feed the EMG
+    normalization."""
 
     section = "trials"
 
     movements: tuple[str, ...] = setting(
-        ("heel_raise_01", "squat_01"), "analysed: ik -> id -> so -> history -> compare"
+        ("heel_raise_01", "squat_01", *PILOT_TRIALS),
+        "analysed: ik -> id -> so -> history -> compare",
+    )
+    optional: tuple[str, ...] = setting(
+        PILOT_TRIALS, "movements a subject may lack (the pilot subject's squats): not failures"
     )
     mvic: tuple[str, ...] = setting(
         ("mvic_plantarflexion", "mvic_dorsiflexion", "mvic_knee_extension"),
@@ -471,7 +477,7 @@ def prepare_subject(spec: SubjectSpec, config: StudyConfig, out: str) -> dict[st
     static_only = [t for t in config.scale.static_trials if t not in analysed]
     order = [t for t in dict.fromkeys((*analysed, *static_only)) if t in spec.trials]
     for name in (*config.trials.movements, *config.trials.mvic):
-        if name not in spec.trials:
+        if name not in spec.trials and name not in config.trials.optional:
             trials[name] = {
                 "subject": spec.id,
                 "trial": name,
@@ -514,7 +520,11 @@ def prepare_subject(spec: SubjectSpec, config: StudyConfig, out: str) -> dict[st
     # the movement and MVIC trials alone, with or without a static trial in the session.
     started = clock.perf_counter()
     try:
-        missing = [n for n in analysed if n not in imported]
+        missing = [
+            n
+            for n in analysed
+            if n not in imported and (n in spec.trials or n not in config.trials.optional)
+        ]
         if missing:
             notes.append(
                 f"EMG normalized without {', '.join(missing)} (not imported): min and max come "
@@ -871,18 +881,26 @@ class StudyResult:
 
 def _subjects(config: StudyConfig, out: Path, progress) -> tuple[list[SubjectSpec], dict]:
     if config.subjects.source == "synthetic":
+        from histact.subjects.settings import SubjectsSettings
         from histact.subjects.synthetic import generate_subjects
 
         raw = out / RAW_DIR
-        generate_subjects(raw, n_subjects=config.subjects.n, seed=config.subjects.seed)
+        made = generate_subjects(
+            raw, SubjectsSettings(subjects=config.subjects.n, seed=config.subjects.seed)
+        )
         progress(f"generated {config.subjects.n} synthetic subject(s) (seed "
                  f"{config.subjects.seed}) in {raw}")  # fmt: skip
-        info = {"source": "synthetic", "folder": str(raw)}
+        info = {"source": "synthetic", "folder": str(raw), "truth": made.manifest["truth"]}
         # Only the subjects generated now (an earlier, larger run may have left others).
         generated = {f"S{index:02d}" for index in range(1, config.subjects.n + 1)}
         return [s for s in find_subjects(raw, config) if s.id in generated], info
+    from histact.subjects.synthetic import truth_line
+
     folder = Path(config.resolve(config.subjects.folder))
-    return find_subjects(folder, config), {"source": "folder", "folder": str(folder)}
+    info = {"source": "folder", "folder": str(folder)}
+    if truth_line(folder):
+        info["truth"] = {"line": truth_line(folder)}
+    return find_subjects(folder, config), info
 
 
 def _environment() -> dict[str, str]:
@@ -1039,6 +1057,8 @@ def _run_study(config, out: Path, started: float, resolved_params, progress) -> 
         for subject in prepared.values()
         for note in subject["notes"]
     ]
+    if subjects_info.get("truth"):
+        notes.insert(0, f"synthetic subjects' {subjects_info['truth']['line']}")
     if config.so.emg_bounds:
         notes.append(
             f"static optimization bounded every mapped muscle's activation to EMG ± "

@@ -18,7 +18,14 @@ from histact.stages.base import load_input, write_files
 PathLike = str | os.PathLike[str]
 
 #: The muscles the paper compares per movement (seed 001, section 3 and Figs. 2, 4).
-PAPER_PAIRS = {"heel_raise": ("MedGas", "Sol"), "squat": ("TibAnt", "RecFem")}
+#: Seed 001's pairs; its pilot subject's slow/fast, unloaded/loaded squats compare the squat's.
+PAPER_PAIRS = {
+    "heel_raise": ("MedGas", "Sol"),
+    **{
+        squat: ("TibAnt", "RecFem")
+        for squat in ("squat", "squat_slow", "squat_fast", "squat_slow_loaded", "squat_fast_loaded")
+    },
+}
 #: Comparison designs (histact.evaluation.designs): ``paper`` bounds every muscle by its own
 #: EMG (circular: reported with a warning), ``unbounded`` none, ``leave-one-out`` every muscle
 #: but the compared one, ``split`` bounds from one half of the cycles, RMSE on the other.
