@@ -37,8 +37,13 @@ is organised coarse to fine instead:
    unconverged after :data:`PASS_ITERATIONS` go on with the next pass).
 
 A key frame whose objective is more than :data:`OUTLIER_RATIO` times the key frames' median
-is solved again from the key frame before it, in time order, and if still poor, tracked there
-through the frames between them, bisecting (so a trial that turns round is followed).
+is solved again from the key frames either side of it (nearer in time than the first frame);
+where that lowers its objective, its neighbours are solved again from it in turn. A poor fit
+alone does not show a wrong branch: a trial's objective may rise a thousandfold and more where
+the markers move on the skin or the model does not match the subject, so a key frame is
+tracked on only where a re-solve improves it (tracking every poor key frame through the frames
+between, bisecting, cost one kinematics call per frame on such trials: 370 nested solves and
+1,800 Jacobian evaluations for a 400-frame heel raise, 14 s instead of 0.8 s).
 
 Last, a repair pass for local minima that OpenSim's frame-to-frame tracking would not reach:
 a frame in which a rotational coordinate jumps more than :data:`JUMP_LIMIT` from its
@@ -51,7 +56,6 @@ turns a joint axis (so q and q + 2π are the same pose) is unwrapped along the t
 
 from __future__ import annotations
 
-import itertools
 import math
 import os
 import sys
@@ -1010,6 +1014,24 @@ def _solve_trial(setup: _Setup, *, keyframe_stride: int, solver: dict):
         positions[frames] = x[better]
         solved[frames] = True
 
+    def resolve_from_neighbours(sequence: np.ndarray, suspects: np.ndarray) -> None:
+        """Solve the frames ``sequence[suspects]`` again from the solutions of their
+        neighbours in ``sequence`` (frames in time order), each keeping the better; where
+        that lowers a frame's objective, its neighbours are solved again from it, and so on:
+        a better branch spreads through the sequence as frame-to-frame tracking carries it.
+        All the frames of one round are one batched solve."""
+        for _ in range(sequence.size):
+            if suspects.size == 0:
+                break
+            previous = objective[sequence[suspects]].copy()
+            targets = np.concatenate((suspects, suspects))
+            sources = np.concatenate((suspects - 1, suspects + 1))
+            inside = (sources >= 0) & (sources < sequence.size)
+            solve(sequence[targets[inside]], Z[sequence[sources[inside]]])
+            improved = suspects[objective[sequence[suspects]] < previous * (1 - IMPROVEMENT)]
+            suspects = np.unique(np.concatenate((improved - 1, improved + 1)))
+            suspects = suspects[(suspects >= 0) & (suspects < sequence.size)]
+
     # 1. The first frame from the default pose, root first (as OpenSim's first assemble).
     solve(np.array([0]), setup.start[None, :], staged=True)
     # 2. Key frames every `stride` frames (and the last), from the first frame's solution.
@@ -1018,22 +1040,14 @@ def _solve_trial(setup: _Setup, *, keyframe_stride: int, solver: dict):
     keys = keys[keys > 0]
     if keys.size:
         solve(keys, np.repeat(Z[:1], keys.size, axis=0), staged=True)
-    # A key frame fitting far worse than the others started too far from the first frame (a
-    # wrong pelvis or limb configuration): in time order, track it from the key frame before,
-    # through the frames between them if need be.
+    # A key frame fitting far worse than the others may have started too far from the first
+    # frame (a wrong pelvis or limb configuration): solve it again from the key frames either
+    # side of it, and carry an improvement on to their neighbours in turn. A key frame whose
+    # fit is poor only because its markers are (soft-tissue motion, a model that does not
+    # match) costs one re-solve; the objective alone cannot tell the two apart.
     keys = np.append(0, keys)
     limit = OUTLIER_RATIO * np.median(objective[keys]) + OBJECTIVE_FLOOR
-
-    def follow(good: int, bad: int) -> None:
-        solve(np.array([bad]), Z[[good]])
-        if objective[bad] > limit and bad - good > 1:
-            middle = (good + bad) // 2
-            follow(good, middle)
-            follow(middle, bad)
-
-    for before, key in itertools.pairwise(keys):
-        if objective[key] > limit:
-            follow(before, key)
+    resolve_from_neighbours(keys, np.flatnonzero(objective[keys] > limit))
     # 3. Halve the stride: new frames start from the interpolation of their solved neighbours.
     #    A pass stops after PASS_ITERATIONS; the frames it leaves unconverged go on with the
     #    next pass (so the few slow frames do not cost a kinematics call each per pass).
@@ -1053,18 +1067,7 @@ def _solve_trial(setup: _Setup, *, keyframe_stride: int, solver: dict):
     #    in a local minimum that frame-to-frame tracking would not reach. Solve it again from
     #    each neighbour's solution (keeping the better) and carry any improvement on to the
     #    next frames, as OpenSim's tracking would.
-    suspects = _suspects(Z, objective, problem.rotational_free)
-    for _ in range(n_frames):
-        if suspects.size == 0:
-            break
-        previous = objective[suspects].copy()
-        targets = np.concatenate((suspects, suspects))
-        sources = np.concatenate((suspects - 1, suspects + 1))
-        inside = (sources >= 0) & (sources < n_frames)
-        solve(targets[inside], Z[sources[inside]])
-        improved = suspects[objective[suspects] < previous * (1 - IMPROVEMENT)]
-        suspects = np.unique(np.concatenate((improved - 1, improved + 1)))
-        suspects = suspects[(suspects >= 0) & (suspects < n_frames)]
+    resolve_from_neighbours(np.arange(n_frames), _suspects(Z, objective, problem.rotational_free))
     # 5. A periodic coordinate may have come out 2π from its neighbours' (the same pose):
     #    unwrap it, so the motion is continuous as OpenSim's tracking leaves it.
     if setup.periodic.any():
