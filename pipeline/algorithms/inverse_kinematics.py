@@ -76,6 +76,7 @@ from histact.model.kinematics import (
     marker_positions,
     match_coordinate_columns,
     point_jacobians,
+    station_positions,
 )
 from histact.model.model import ROTATIONAL, TRANSLATIONAL, Model
 from histact.tables import MarkerTable, TimeSeriesTable
@@ -116,7 +117,7 @@ STAGE_ITERATIONS = 10
 # Iterations of one coarse-to-fine pass; frames still iterating go on with the next pass.
 PASS_ITERATIONS = 10
 # Objectives (mean squared marker error, m²) below this never count as standing out: (1 µm)².
-OBJECTIVE_FLOOR = 1e-12
+OBJECTIVE_FLOOR = 1e-8
 # A from_file coordinate task's quintic spline (OpenSim's GCVSplineSet(5)) needs this many rows
 # of the coordinate file (Woltring's GCVSPL: N ≥ 2m = degree + 1).
 MIN_SPLINE_SAMPLES = 6
@@ -415,10 +416,11 @@ class _Problem:
     def restricted(self, free_subset: np.ndarray, marker_subset: np.ndarray, Z, frames):
         """The same frames with only ``free_subset`` (mask over ``free``) solved, the others
         held at ``Z`` (k × free, for ``frames``), only ``marker_subset`` (mask over markers)
-        tracked (weights renormalised) and no coordinate task."""
+        tracked (weights renormalised; the others left out, so are the joints beyond them)
+        and no coordinate task."""
         base = self.base.copy()
         base[np.ix_(frames, self.free)] = Z
-        weight = self.marker_scale**2 * marker_subset[None, :]
+        weight = self.marker_scale[:, marker_subset] ** 2
         total = weight.sum(axis=1, keepdims=True)
         with np.errstate(invalid="ignore", divide="ignore"):
             scale = np.where(total > 0, np.sqrt(weight / total), 0.0)
@@ -429,6 +431,9 @@ class _Problem:
             base=base,
             lower=self.lower[free_subset],
             upper=self.upper[free_subset],
+            bodies=self.bodies[marker_subset],
+            locations=self.locations[marker_subset],
+            observed=self.observed[:, marker_subset],
             marker_scale=scale,
             task_coordinates=self.task_coordinates[:0],
             task_scale=self.task_scale[:0],
@@ -436,23 +441,34 @@ class _Problem:
             task_free_column=self.task_free_column[:0],
         )
 
-    def evaluate(self, Z: np.ndarray, frames: np.ndarray):
-        """Residuals (k × R), their Jacobian (k × R × free) and marker positions (k × M × 3)
-        at free-coordinate values ``Z`` (k × free) of trial frames ``frames`` (k,)."""
+    def evaluate(self, Z: np.ndarray, frames: np.ndarray, jacobians: bool = True):
+        """Residuals (k × R), their Jacobian (k × R × free; None without ``jacobians``) and
+        marker positions (k × M × 3) at free-coordinate values ``Z`` (k × free) of trial
+        frames ``frames`` (k,)."""
         values = self.full_independent(Z, frames)
         k, n = Z.shape
-        positions, jacobian = point_jacobians(
-            self.model, values, self.bodies, self.locations, independent=self.independent
-        )
-        jacobian = jacobian[..., self.free]
+        if jacobians:
+            positions, jacobian = point_jacobians(
+                self.model,
+                values,
+                self.bodies,
+                self.locations,
+                independent=self.independent,
+                columns=self.free,
+            )
+        else:
+            positions = station_positions(self.model, values, self.bodies, self.locations)
         scale = self.marker_scale[frames][:, :, None]
         marker_residual = (scale * (positions - self.observed[frames])).reshape(k, -1)
-        marker_jacobian = (scale[..., None] * jacobian).reshape(k, -1, n)
+        marker_jacobian = (scale[..., None] * jacobian).reshape(k, -1, n) if jacobians else None
         if self.task_coordinates.size == 0:
             return marker_residual, marker_jacobian, positions
         full = complete_coordinates(self.model, values)
         task_values = full[:, self.task_coordinates]
         task_residual = self.task_scale * (task_values - self.task_targets[frames])
+        residual = np.concatenate((marker_residual, task_residual), axis=1)
+        if not jacobians:
+            return residual, None, positions
         task_jacobian = np.zeros((k, self.task_coordinates.size, n))
         direct = self.task_free_column >= 0
         rows = np.flatnonzero(direct)
@@ -462,11 +478,7 @@ class _Problem:
             dependent_rows = np.flatnonzero(~direct)
             task_jacobian[:, dependent_rows] = chain[:, self.task_coordinates[dependent_rows]]
         task_jacobian *= self.task_scale[None, :, None]
-        return (
-            np.concatenate((marker_residual, task_residual), axis=1),
-            np.concatenate((marker_jacobian, task_jacobian), axis=1),
-            positions,
-        )
+        return residual, np.concatenate((marker_jacobian, task_jacobian), axis=1), positions
 
 
 def _levenberg_marquardt(
@@ -485,14 +497,14 @@ def _levenberg_marquardt(
     taken and λ shrinks; one that does not is refused and λ grows. A coordinate at a bound
     whose gradient points outwards is held there for the step (projected Gauss-Newton);
     steps are clipped into the box. A frame stops when its step is below ``step_tolerance``
-    (rad or m, largest component).
+    (rad or m, largest component); that last step is taken without evaluating the problem
+    there, its objective the quadratic model's (exact to second order in a step this small).
 
-    Returns ``Z`` (k × free), objective (k,), iterations (k,), converged (k,) and the marker
-    positions at ``Z`` (k × M × 3).
+    Returns ``Z`` (k × free), objective (k,), iterations (k,) and converged (k,).
     """
     Z = np.clip(np.array(Z0, dtype=float), problem.lower, problem.upper)
     k, n = Z.shape
-    residual, jacobian, positions = problem.evaluate(Z, frames)
+    residual, jacobian, _ = problem.evaluate(Z, frames)
     cost = 0.5 * np.einsum("fr,fr->f", residual, residual)
     damping = np.full(k, 1e-3)
     iterations = np.zeros(k, dtype=int)
@@ -527,9 +539,26 @@ def _levenberg_marquardt(
         longest = np.abs(step * problem.rotational_free).max(axis=1, keepdims=True)
         step *= np.minimum(1.0, max_step / np.maximum(longest, 1e-300))
         trial = np.clip(z + step, problem.lower, problem.upper)
-        taken = np.abs(trial - z).max(axis=1)
+        # Done: a step below the tolerance. It is taken where the quadratic model says it
+        # lowers the objective, without evaluating the problem there (one kinematics call
+        # fewer per solve; near the optimum the model is exact to far below the tolerance).
+        small = np.abs(trial - z).max(axis=1) < step_tolerance
+        if small.any():
+            s_small = trial[small] - z[small]
+            predicted = cost[active[small]] + _dot(g[small], s_small)
+            predicted += 0.5 * _dot(s_small, _times(model_hessian[small], s_small))
+            lower = predicted < cost[active[small]]
+            done = active[small][lower]
+            Z[done] = trial[small][lower]
+            cost[done] = predicted[lower]
+            iterations[done] += 1
+            converged[active[small]] = True
+            keep = ~small
+            active, z, g, h, lam, trial = (a[keep] for a in (active, z, g, h, lam, trial))
+            if active.size == 0:
+                break
         trial_frames = frames[active]
-        r_new, j_new, x_new = problem.evaluate(trial, trial_frames)
+        r_new, j_new, _ = problem.evaluate(trial, trial_frames)
         cost_new = 0.5 * np.einsum("fr,fr->f", r_new, r_new)
         iterations[active] += 1
         better = cost_new < cost[active]
@@ -551,18 +580,16 @@ def _levenberg_marquardt(
         )
         Z[accept] = trial[better]
         cost[accept] = cost_new[better]
-        positions[accept] = x_new[better]
         gradient[accept] = g_new
         jacobian[accept] = j_accepted
         hessian[accept] = np.matmul(j_accepted.transpose(0, 2, 1), j_accepted)
         damping[accept] = np.maximum(lam[better] * 0.1, 1e-12)
         damping[active[~better]] = lam[~better] * 10.0
-        # Done: a small step (taken or not: near the optimum rounding refuses tiny steps), or
-        # no step lowers the objective even with very strong damping.
-        done = (taken < step_tolerance) | (damping[active] > 1e12)
+        # Done, too: no step lowers the objective even with very strong damping.
+        done = damping[active] > 1e12
         converged[active[done]] = True
         active = active[~done]
-    return Z, cost, iterations, converged, positions
+    return Z, cost, iterations, converged
 
 
 def _dot(a, b):
@@ -623,11 +650,11 @@ def _staged_solve(problem, Z0, frames, setup, solver):
         if not free_subset.any() or not marker_subset.any() or free_subset.all():
             continue
         sub = problem.restricted(free_subset, marker_subset, Z, frames)
-        z, _, its, _, _ = _levenberg_marquardt(sub, Z[:, free_subset], frames, **coarse)
+        z, _, its, _ = _levenberg_marquardt(sub, Z[:, free_subset], frames, **coarse)
         Z[:, free_subset] = z
         iterations += its
-    z, cost, its, conv, x = _levenberg_marquardt(problem, Z, frames, **solver)
-    return z, cost, its + iterations, conv, x
+    z, cost, its, conv = _levenberg_marquardt(problem, Z, frames, **solver)
+    return z, cost, its + iterations, conv
 
 
 # ---------------------------------------------------------------------------------------------
@@ -983,14 +1010,13 @@ def _suspects(Z: np.ndarray, objective: np.ndarray, rotational: np.ndarray) -> n
 
 def _solve_trial(setup: _Setup, *, keyframe_stride: int, solver: dict):
     """Coarse-to-fine over the trial (module docstring). Returns Z (frames × free),
-    objective, iterations, converged and marker positions (frames × markers × 3)."""
+    objective, iterations and converged."""
     problem = setup.problem
     n_frames, n_free = setup.time.size, problem.free.size
     Z = np.zeros((n_frames, n_free))
     objective = np.full(n_frames, np.inf)
     iterations = np.zeros(n_frames, dtype=int)
     converged = np.zeros(n_frames, dtype=bool)
-    positions = np.zeros((n_frames, len(setup.tracked), 3))
     solved = np.zeros(n_frames, dtype=bool)
 
     def solve(frames, start, staged=False, max_iterations=None):
@@ -999,19 +1025,18 @@ def _solve_trial(setup: _Setup, *, keyframe_stride: int, solver: dict):
         else:
             limits = {**solver, "max_iterations": max_iterations or solver["max_iterations"]}
             result = _levenberg_marquardt(problem, start, frames, **limits)
-        z, cost, its, conv, x = result
+        z, cost, its, conv = result
         np.add.at(iterations, frames, its)
         # A frame solved from several starts at once keeps its lowest objective.
         order = np.lexsort((cost, frames))
         frames, first = np.unique(frames[order], return_index=True)
         pick = order[first]
-        z, cost, conv, x = z[pick], cost[pick], conv[pick], x[pick]
+        z, cost, conv = z[pick], cost[pick], conv[pick]
         better = cost <= objective[frames]  # always true the first time a frame is solved
         frames = frames[better]
         Z[frames] = z[better]
         objective[frames] = cost[better]
         converged[frames] = conv[better]
-        positions[frames] = x[better]
         solved[frames] = True
 
     def resolve_from_neighbours(sequence: np.ndarray, suspects: np.ndarray) -> None:
@@ -1033,13 +1058,10 @@ def _solve_trial(setup: _Setup, *, keyframe_stride: int, solver: dict):
             suspects = suspects[(suspects >= 0) & (suspects < sequence.size)]
 
     # 1. The first frame from the default pose, root first (as OpenSim's first assemble).
-    solve(np.array([0]), setup.start[None, :], staged=True)
-    # 2. Key frames every `stride` frames (and the last), from the first frame's solution.
     stride = 1 << max(0, int(keyframe_stride).bit_length() - 1)
-    keys = np.unique(np.append(np.arange(stride, n_frames, stride), n_frames - 1))
-    keys = keys[keys > 0]
-    if keys.size:
-        solve(keys, np.repeat(Z[:1], keys.size, axis=0), staged=True)
+    keys = np.unique(np.append(np.arange(0, n_frames, stride), n_frames - 1))
+    solve(keys, np.repeat(setup.start[None, :], keys.size, axis=0), staged=True)
+    keys = keys[1:]
     # A key frame fitting far worse than the others may have started too far from the first
     # frame (a wrong pelvis or limb configuration): solve it again from the key frames either
     # side of it, and carry an improvement on to their neighbours in turn. A key frame whose
@@ -1072,7 +1094,7 @@ def _solve_trial(setup: _Setup, *, keyframe_stride: int, solver: dict):
     #    unwrap it, so the motion is continuous as OpenSim's tracking leaves it.
     if setup.periodic.any():
         Z[:, setup.periodic] = np.unwrap(Z[:, setup.periodic], axis=0)
-    return Z, objective, iterations, converged, positions
+    return Z, objective, iterations, converged
 
 
 def inverse_kinematics(
@@ -1135,10 +1157,14 @@ def inverse_kinematics(
         "step_tolerance": float(step_tolerance),
         "max_step": float(max_step),
     }
-    Z, objective, iterations, converged, positions = _solve_trial(
+    Z, _, iterations, converged = _solve_trial(
         setup, keyframe_stride=keyframe_stride, solver=solver
     )
     n_frames = setup.time.size
+    # The objective and marker errors at the solution, evaluated (the solver's last steps
+    # are taken on its quadratic model).
+    residual, _, positions = setup.problem.evaluate(Z, np.arange(n_frames), jacobians=False)
+    objective = 0.5 * np.einsum("fr,fr->f", residual, residual)
     Q = complete_coordinates(model, setup.problem.full_independent(Z, np.arange(n_frames)))
     present = setup.present
     errors = np.where(present, np.linalg.norm(positions - setup.problem.observed, axis=2), np.nan)

@@ -34,6 +34,14 @@ class _Rotation:
     coordinate: int  # index into Q, or -1 for a constant angle
     function: fn.Function
     fixed: np.ndarray | None  # the 3×3 matrix when the angle is constant
+    # Rodrigues' R(θ) = a·aᵀ + (I − a·aᵀ)·cos θ + [a]×·sin θ, each part 3 × 3 × 1
+    outer: np.ndarray | None = None
+    rest: np.ndarray | None = None
+    skew: np.ndarray | None = None
+
+    def matrix(self, angle: np.ndarray) -> np.ndarray:
+        """R(angle) for an array of angles: 3 × 3 × frames."""
+        return self.outer + self.rest * np.cos(angle) + self.skew * np.sin(angle)
 
 
 @dataclass(frozen=True, eq=False)
@@ -54,13 +62,19 @@ class _CompiledJoint:
     rotations: tuple[_Rotation, ...]
     translations: tuple[_Translation, ...]
     fixed_translation: np.ndarray
+    coordinates: np.ndarray  # the coordinates that move the joint (indices into Q)
+
+
+def _skew(axis: np.ndarray) -> np.ndarray:
+    """[axis]×, the cross-product matrix: [axis]×·v = axis × v."""
+    return np.array([[0.0, -axis[2], axis[1]], [axis[2], 0.0, -axis[0]], [-axis[1], axis[0], 0.0]])
 
 
 def _axis_rotation(axis: np.ndarray, angle) -> np.ndarray:
     """Rotation by ``angle`` about the unit ``axis`` (Rodrigues): 3 × 3, or 3 × 3 × frames
     for an array of angles (frames last, see :func:`_mm`)."""
     cos, sin = np.cos(angle), np.sin(angle)
-    cross = np.array([[0.0, -axis[2], axis[1]], [axis[2], 0.0, -axis[0]], [-axis[1], axis[0], 0.0]])
+    cross = _skew(axis)
     if np.ndim(angle) == 0:
         return cos * np.eye(3) + sin * cross + (1.0 - cos) * np.outer(axis, axis)
     return (
@@ -75,31 +89,35 @@ def _axis_rotation(axis: np.ndarray, angle) -> np.ndarray:
 # frames × 3 × 3 stacks. Each helper takes a 3 × 3 (constant) or 3 × 3 × frames operand.
 
 
+_PRODUCTS = {  # (a.ndim, b.ndim) → einsum subscripts, frames last
+    (2, 2): "ij,jk->ik",
+    (2, 3): "ij,jkf->ikf",
+    (3, 2): "ijf,jk->ikf",
+    (3, 3): "ijf,jkf->ikf",
+}
+_MATRIX_VECTOR = {(2, 1): "ij,j->i", (2, 2): "ij,jf->if", (3, 1): "ijf,j->if", (3, 2): "ijf,jf->if"}
+
+
 def _mm(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Matrix product a·b; either operand 3 × 3 or 3 × 3 × frames."""
-    if a.ndim == 2 and b.ndim == 2:
-        return a @ b
-    if a.ndim == 2:
-        a = a[:, :, None]
-    if b.ndim == 2:
-        b = b[:, :, None]
-    return a[:, 0, None] * b[None, 0] + a[:, 1, None] * b[None, 1] + a[:, 2, None] * b[None, 2]
+    """Matrix product a·b; either operand 3 × 3 or 3 × 3 × frames (one einsum: few frames cost
+    one call, not nine)."""
+    return np.einsum(_PRODUCTS[a.ndim, b.ndim], a, b)
 
 
 def _mv(a: np.ndarray, v: np.ndarray) -> np.ndarray:
     """Matrix-vector product: a 3 × 3 or 3 × 3 × frames, v 3 or 3 × frames."""
-    if a.ndim == 2:
-        return a @ v  # (3 × 3)·(3) or (3 × 3)·(3 × frames)
-    if v.ndim == 1:
-        v = v[:, None]
-    return a[:, 0] * v[0] + a[:, 1] * v[1] + a[:, 2] * v[2]
+    return np.einsum(_MATRIX_VECTOR[a.ndim, v.ndim], a, v)
 
 
 def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Cross product of 3-vectors along the first axis (3 × ... each, broadcasting)."""
-    return np.stack(
-        (a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0])
-    )
+    a0, a1, a2 = a[0], a[1], a[2]
+    b0, b1, b2 = b[0], b[1], b[2]
+    out = np.empty((3, *np.broadcast_shapes(a0.shape, b0.shape)))
+    np.subtract(a1 * b2, a2 * b1, out=out[0])
+    np.subtract(a2 * b0, a0 * b2, out=out[1])
+    np.subtract(a0 * b1, a1 * b0, out=out[2])
+    return out
 
 
 @lru_cache(maxsize=32)
@@ -122,7 +140,19 @@ def _compile(model: Model) -> tuple[_CompiledJoint, ...]:
                     _Rotation(axis.axis, -1, axis.function, _axis_rotation(axis.axis, angle))
                 )
             else:
-                rotations.append(_Rotation(axis.axis, coordinate, axis.function, None))
+                unit = np.asarray(axis.axis, dtype=float)
+                outer = np.outer(unit, unit)
+                rotations.append(
+                    _Rotation(
+                        unit,
+                        coordinate,
+                        axis.function,
+                        None,
+                        outer=outer[:, :, None],
+                        rest=(np.eye(3) - outer)[:, :, None],
+                        skew=_skew(unit)[:, :, None],
+                    )
+                )
         translations = []
         fixed_translation = np.zeros(3)
         for axis in joint.axes[3:]:
@@ -143,9 +173,42 @@ def _compile(model: Model) -> tuple[_CompiledJoint, ...]:
                 rotations=tuple(rotations),
                 translations=tuple(translations),
                 fixed_translation=fixed_translation,
+                coordinates=np.unique(
+                    [s.coordinate for s in (*rotations, *translations) if s.coordinate >= 0]
+                ).astype(int),
             )
         )
     return tuple(compiled)
+
+
+@lru_cache(maxsize=32)
+def _coordinate_masks(model: Model) -> np.ndarray:
+    """bodies × coordinates: 1.0 where the coordinate moves a joint between ground and the body
+    (so that it moves the body), else 0.0."""
+    compiled = _compile(model)
+    owner: dict[int, int] = {}
+    for index, joint in enumerate(compiled):
+        for coordinate in joint.coordinates:
+            if owner.setdefault(int(coordinate), index) != index:  # pragma: no cover
+                raise ValueError(f"coordinate {coordinate} moves two joints")
+    mask = np.zeros((len(model.bodies), len(model.coordinates)))
+    for joint in compiled:  # parents come before children (the loader orders the joints)
+        mask[joint.child] = mask[joint.parent]
+        mask[joint.child, joint.coordinates] = 1.0
+    return mask
+
+
+@lru_cache(maxsize=256)
+def _joints_to(model: Model, bodies: tuple[int, ...]) -> tuple[int, ...]:
+    """The joints (indices into the compiled joints) between ground and ``bodies``, in order."""
+    compiled = _compile(model)
+    by_child = {joint.child: index for index, joint in enumerate(compiled)}
+    needed: set[int] = set()
+    for body in bodies:
+        while body in by_child and by_child[body] not in needed:
+            needed.add(by_child[body])
+            body = compiled[by_child[body]].parent
+    return tuple(sorted(needed))
 
 
 # ---------------------------------------------------------------------------------------------
@@ -298,7 +361,7 @@ def _joint_motion(joint: _CompiledJoint, Q: np.ndarray):
         if step.fixed is not None:
             matrix = step.fixed
         else:
-            matrix = _axis_rotation(step.axis, step.function(Q[:, step.coordinate]))
+            matrix = step.matrix(step.function(Q[:, step.coordinate]))
         rotation = matrix if rotation is None else _mm(rotation, matrix)
     if rotation is None:
         rotation = np.eye(3)
@@ -308,46 +371,58 @@ def _joint_motion(joint: _CompiledJoint, Q: np.ndarray):
     return rotation, translation, before
 
 
-def _transforms_frames_last(model: Model, Q: np.ndarray, jacobians: bool):
-    """body_transforms with frames as the last axis: R bodies × 3 × 3 × frames, p bodies × 3 ×
-    frames (and Jw, Jv bodies × 3 × coordinates × frames)."""
+def _transforms_frames_last(model: Model, Q: np.ndarray, jacobians: bool, joints=None):
+    """Body placements with frames as the last axis: R bodies × 3 × 3 × frames, p bodies × 3 ×
+    frames, and with ``jacobians`` the coordinates' twists W, V (3 × coordinates × frames).
+
+    Only the ``joints`` given (indices into the compiled joints, parents first; default all)
+    are computed: the other bodies' entries are left unset.
+
+    The twists: a coordinate q_k moves every body beyond its joint rigidly, with angular
+    velocity W[:, k] and with the point of the body at the ground origin moving at V[:, k]
+    (per unit rate of q_k), so a point x (in ground) of such a body moves at
+    ``V[:, k] + W[:, k] × x``, and that body's angular velocity is W[:, k]. They are the same
+    for every body beyond the joint (a twist taken about a fixed point does not change along
+    a rigid chain), so they are computed once, at the coordinate's own joint: Simbody's
+    FunctionBased mobilizer rates, ω = R_GF·(R1..R(i-1)·a_i)·dθi/dq for each rotation axis,
+    the child origin's velocity from the rotations about the M origin and the translations,
+    carried to the ground origin (V = v_child − ω × p_child).
+    """
     frames, n_coordinates = Q.shape
     n_bodies = len(model.bodies)
+    compiled = _compile(model)
     R = np.empty((n_bodies, 3, 3, frames))
     p = np.empty((n_bodies, 3, frames))
     R[0] = np.eye(3)[:, :, None]
     p[0] = 0.0
-    Jw = Jv = None
+    W = V = None
     if jacobians:
-        Jw = np.zeros((n_bodies, 3, n_coordinates, frames))
-        Jv = np.zeros((n_bodies, 3, n_coordinates, frames))
-    for joint in _compile(model):
+        W = np.zeros((3, n_coordinates, frames))
+        V = np.zeros((3, n_coordinates, frames))
+    for index in range(len(compiled)) if joints is None else joints:
+        joint = compiled[index]
         parent, child = joint.parent, joint.child
         R_FM, p_FM, before = _joint_motion(joint, Q)
         R_GF = _mm(R[parent], joint.parent_rotation)
         R[child] = _mm(_mm(R_GF, R_FM), joint.child_rotation_inverse)
-        origin_in_f = p_FM + _mv(R_FM, joint.child_origin_in_m).reshape(3, -1)
-        p[child] = p[parent] + _mv(R_GF, origin_in_f) + _mv(R[parent], joint.parent_translation)
-        if not jacobians:
-            continue
-        # Forward-mode chain rule: the parent's motion carries the child, then this joint's
-        # own axes add their rates (Simbody FunctionBased: ω_FM = Σ R1..R(i-1)·a_i · dθi/dq).
-        lever = p[child] - p[parent]
-        Jw[child] = Jw[parent]
-        Jv[child] = Jv[parent] + _cross(Jw[parent], lever[:, None, :])
         m_offset = _mv(R_FM, joint.child_origin_in_m).reshape(3, -1)
+        p[child] = p[parent] + _mv(R_GF, p_FM + m_offset) + _mv(R[parent], joint.parent_translation)
+        if not jacobians or joint.coordinates.size == 0:
+            continue
         for step, rotation_before in zip(joint.rotations, before, strict=True):
             if step.coordinate < 0:
                 continue
             axis_in_f = step.axis if rotation_before is None else _mv(rotation_before, step.axis)
-            axis_in_f = np.broadcast_to(axis_in_f.reshape(3, -1), (3, frames))
+            axis_in_f = axis_in_f.reshape(3, -1)
             rate = step.function.derivative(Q[:, step.coordinate])
-            Jw[child, :, step.coordinate] += _mv(R_GF, axis_in_f) * rate
-            Jv[child, :, step.coordinate] += _mv(R_GF, _cross(axis_in_f, m_offset)) * rate
+            W[:, step.coordinate] += _mv(R_GF, axis_in_f) * rate
+            V[:, step.coordinate] += _mv(R_GF, _cross(axis_in_f, m_offset)) * rate
         for step in joint.translations:
             rate = step.function.derivative(Q[:, step.coordinate])
-            Jv[child, :, step.coordinate] += _mv(R_GF, step.axis).reshape(3, -1) * rate
-    return R, p, Jw, Jv
+            V[:, step.coordinate] += _mv(R_GF, step.axis).reshape(3, -1) * rate
+        own = joint.coordinates
+        V[:, own] -= _cross(W[:, own], p[child][:, None, :])
+    return R, p, W, V
 
 
 def body_transforms(model: Model, Q, jacobians: bool = False):
@@ -361,12 +436,18 @@ def body_transforms(model: Model, Q, jacobians: bool = False):
     treated as free; see :func:`coupler_chain_jacobian` to fold in couplers).
     """
     Q = complete_coordinates(model, Q)
-    R, p, Jw, Jv = _transforms_frames_last(model, Q, jacobians)
-    R = np.ascontiguousarray(R.transpose(3, 0, 1, 2))
-    p = np.ascontiguousarray(p.transpose(2, 0, 1))
-    if jacobians:
-        return R, p, Jw.transpose(3, 0, 1, 2), Jv.transpose(3, 0, 1, 2)
-    return R, p
+    R, p, W, V = _transforms_frames_last(model, Q, jacobians)
+    R_f = np.ascontiguousarray(R.transpose(3, 0, 1, 2))
+    p_f = np.ascontiguousarray(p.transpose(2, 0, 1))
+    if not jacobians:
+        return R_f, p_f
+    # Body b moves with the twists of the coordinates between ground and b (module of
+    # _transforms_frames_last): Jw = W, Jv = V + W × p_b.
+    mask = _coordinate_masks(model)[:, None, :, None]  # bodies × 1 × coordinates × 1
+    Jw = W[None] * mask
+    lever = _cross(W[:, None], p.transpose(1, 0, 2)[:, :, None, :])  # 3 × bodies × coords × f
+    Jv = (V[None] + lever.transpose(1, 0, 2, 3)) * mask
+    return R_f, p_f, Jw.transpose(3, 0, 1, 2), Jv.transpose(3, 0, 1, 2)
 
 
 def station_positions(model: Model, Q, bodies, locations, transforms=None) -> np.ndarray:
@@ -381,6 +462,11 @@ def station_positions(model: Model, Q, bodies, locations, transforms=None) -> np
         R, p = transforms
         return p[:, bodies] + np.einsum("fpij,pj->fpi", R[:, bodies], locations)
     R, p, _, _ = _transforms_frames_last(model, complete_coordinates(model, Q), False)
+    return np.ascontiguousarray(_stations(R, p, bodies, locations).transpose(2, 0, 1))
+
+
+def _stations(R: np.ndarray, p: np.ndarray, bodies: np.ndarray, locations: np.ndarray):
+    """Points fixed in bodies, frames last (points × 3 × frames), from frames-last R and p."""
     frames = R.shape[-1]
     positions = np.empty((bodies.size, 3, frames))
     for body in np.unique(bodies):
@@ -388,7 +474,7 @@ def station_positions(model: Model, Q, bodies, locations, transforms=None) -> np
         on_body = np.flatnonzero(bodies == body)
         rotation = R[body].transpose(1, 0, 2).reshape(3, 3 * frames)
         positions[on_body] = (locations[on_body] @ rotation).reshape(-1, 3, frames) + p[body]
-    return np.ascontiguousarray(positions.transpose(2, 0, 1))
+    return positions
 
 
 def marker_positions(model: Model, Q, transforms=None) -> np.ndarray:
@@ -401,23 +487,44 @@ def marker_positions(model: Model, Q, transforms=None) -> np.ndarray:
     return station_positions(model, Q, bodies, locations, transforms)
 
 
-def point_jacobians(model: Model, Q, bodies, locations, independent: bool = False):
+def point_jacobians(model: Model, Q, bodies, locations, independent: bool = False, columns=None):
     """Positions and their derivatives for points fixed in bodies.
 
     Returns ``(positions, jacobian)``: frames × points × 3 and frames × points × 3 ×
     coordinates, ``jacobian[f, i, :, k] = d position_i / d q_k`` (analytic). With
     ``independent=True`` the derivative is with respect to the independent coordinates only
     (``model.independent_coordinate_names``), the couplers' dependent coordinates following
-    them.
+    them. ``columns`` (indices into those coordinates) keeps only their derivatives.
+
+    Only the joints between ground and ``bodies`` are computed, and each column is the
+    coordinate's twist at the point, ``V_k + W_k × x`` where the coordinate moves the point's
+    body, else 0 (:func:`_transforms_frames_last`).
     """
-    R, p, Jw, Jv = body_transforms(model, Q, jacobians=True)
-    bodies = np.asarray(bodies, dtype=int)
+    Q = complete_coordinates(model, Q)
+    bodies = np.asarray(bodies, dtype=int).reshape(-1)
     locations = np.asarray(locations, dtype=float).reshape(-1, 3)
-    positions = station_positions(model, Q, bodies, locations, (R, p))
-    lever = positions - p[:, bodies]
-    jacobian = Jv[:, bodies] + np.cross(Jw[:, bodies], lever[..., None], axisa=2, axisb=2, axisc=2)
-    if independent:
+    joints = _joints_to(model, tuple(np.unique(bodies).tolist()))
+    R, p, W, V = _transforms_frames_last(model, Q, True, joints)
+    x = _stations(R, p, bodies, locations)  # points × 3 × frames
+    mask = _coordinate_masks(model)[bodies]  # points × coordinates
+    fold = independent and bool(model.couplers)
+    if columns is not None and not fold:
+        W, V, mask = W[:, columns], V[:, columns], mask[:, columns]
+    frames, n_points, n_columns = Q.shape[0], bodies.size, W.shape[1]
+    # Frames first, as the result is laid out: w, v frames × 1 × columns, x frames × points × 1.
+    w = W.transpose(0, 2, 1)[:, :, None, :]
+    v = V.transpose(0, 2, 1)[:, :, None, :]
+    xs = x.transpose(1, 2, 0)[:, :, :, None]
+    jacobian = np.empty((frames, n_points, 3, n_columns))
+    jacobian[:, :, 0] = v[0] + w[1] * xs[2] - w[2] * xs[1]
+    jacobian[:, :, 1] = v[1] + w[2] * xs[0] - w[0] * xs[2]
+    jacobian[:, :, 2] = v[2] + w[0] * xs[1] - w[1] * xs[0]
+    jacobian *= mask[None, :, None, :]
+    positions = np.ascontiguousarray(x.transpose(2, 0, 1))
+    if fold:
         chain = coupler_chain_jacobian(model, Q)
+        if columns is not None:
+            chain = chain[..., columns]
         jacobian = np.einsum("fpik,fkj->fpij", jacobian, chain)
     return positions, jacobian
 
