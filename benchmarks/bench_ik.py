@@ -32,17 +32,43 @@ markers and weights, already in memory) with the case's accuracy, ``assemble`` t
 frame from the default state, ``track`` every following one, reading the coordinates after
 each frame. Loading the models and building the marker tables are left out of both sides.
 
+The trials users run, tool against tool on the same files (``--only`` picks groups):
+
+* ``pipeline``: a synthetic subject's session as ``histact study`` makes it (subject S01 of
+  seed 0 from :mod:`histact.subjects.synthetic`: static, heel raise and squat trials written
+  to C3D and imported; the default model scaled from the static trial's 0.2-1.8 s, markers
+  placed, as the study does), each trial on that scaled model;
+* ``real``: OpenSim's gait2392 example (``../shared/reference/gait2392_pipeline``, skipped
+  with a note when absent): the scaled model its Scale setup makes (OpenSim's ScaleTool, run
+  once in a copy of the folder), and its walking trial 0.5-2.5 s with the IK setup's marker
+  weights and coordinate tasks.
+
+histact: the ``histact ik`` command in-process (model and markers read, solved, ik.mot, its
+marker errors and ik.mot.json written; defaults, step 1e-5). OpenSim: ``InverseKinematicsTool``
+on the same .osim and .trc (the model loaded inside ``run``, its default accuracy 1e-5, the
+setup's tasks for the walking trial), writing its motion and marker errors. Before timing, the
+angles of each are compared with a converged OpenSim run (the same tool on a copy of the model
+with every coordinate unclamped, accuracy 1e-8, not timed): histact's must agree within
+:data:`AGREEMENT_DEG` (max over frames and rotational coordinates, where histact's solution is
+not at a bound of a clamped coordinate); the differences from the timed OpenSim run (which
+stops short on clamped models) and histact's objective over OpenSim's are recorded.
+
 Each side runs once to warm up, then ``--repeats`` times (:func:`common.median_time`); the
 medians and the ratio OpenSim / histact are printed and written, with the agreement figures,
 the machine and the versions, to ``benchmarks/results/ik.json``.
 
-    .venv/bin/python benchmarks/bench_ik.py [--frames 1000] [--repeats 5]
+    .venv/bin/python benchmarks/bench_ik.py [--frames 1000] [--repeats 5] [--only pipeline]
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
+import dataclasses
+import io
 import math
+import os
+import shutil
 import tempfile
 from pathlib import Path
 
@@ -53,17 +79,36 @@ ROOT = Path(__file__).resolve().parents[1]
 
 from common import comparison_row, median_time, print_rows, write_results  # noqa: E402
 
-from histact.algorithms.inverse_kinematics import inverse_kinematics  # noqa: E402
-from histact.model.kinematics import marker_positions  # noqa: E402
-from histact.model.osim import load_model  # noqa: E402
+from histact.algorithms.inverse_kinematics import (  # noqa: E402
+    inverse_kinematics,
+    objective_values,
+    read_ik_tasks,
+)
+from histact.algorithms.scale import DEFAULT_MODEL as SCALE_MODEL  # noqa: E402
+from histact.algorithms.scale import default_setup, scale_subject  # noqa: E402
+from histact.cli import main as histact_main  # noqa: E402
+from histact.importer import import_trial  # noqa: E402
+from histact.io.c3d import read_c3d  # noqa: E402
+from histact.io.sto import read_sto  # noqa: E402
+from histact.io.trc import read_trc, write_trc  # noqa: E402
+from histact.model.kinematics import coordinates_from_table, marker_positions  # noqa: E402
+from histact.model.osim import load_model, to_xml_string  # noqa: E402
+from histact.subjects.synthetic import make_subject, synthesize, write_trial_c3d  # noqa: E402
 from histact.tables import MarkerTable  # noqa: E402
 
 DEFAULT_MODEL = ROOT / "configs" / "models" / "default.osim"
 RATE = 100.0
 NOISE_M = 0.001
 SOFT_TISSUE_M = 0.01
-#: The unclamped case must agree to this (deg, RMS over the trial, worst coordinate).
+#: The unclamped case must agree to this (deg, RMS over the trial, worst coordinate); the
+#: tool cases' angles, to this (deg, max) with a converged OpenSim run.
 AGREEMENT_DEG = 0.1
+#: The synthetic session of the ``pipeline`` cases, and its scaling window (s), as the study's.
+SUBJECT, SEED, STATIC_WINDOW = 1, 0, (0.2, 1.8)
+REFERENCE = Path(os.environ.get("HISTACT_SHARED", ROOT.parent / "shared")) / "reference"
+GAIT2392 = REFERENCE / "gait2392_pipeline"
+#: The walking trial's frames, as its IK setup asks (s).
+WALK_TIME = (0.5, 2.5)
 
 
 def smooth_motion(model, frames: int, seed: int = 1):
@@ -186,13 +231,242 @@ def case(name, path, time, names, positions, accuracy, args, check_angles=False)
     )
 
 
+# ---------------------------------------------------------------------------------------------
+# Tool against tool on the trials users run
+# ---------------------------------------------------------------------------------------------
+
+
+@contextlib.contextmanager
+def quiet():
+    """Silence stdout, also what OpenSim's C++ prints there (the model summary of each run)."""
+    saved = os.dup(1)
+    with open(os.devnull, "w") as null, contextlib.redirect_stdout(io.StringIO()):
+        os.dup2(null.fileno(), 1)
+        try:
+            yield
+        finally:
+            os.dup2(saved, 1)
+            os.close(saved)
+
+
+def pipeline_session(directory: Path) -> tuple[Path, dict[str, Path]]:
+    """Subject S01's static, heel raise and squat trials as ``histact study`` prepares them
+    (C3D written, imported, markers.trc) and the default model scaled from the static trial,
+    markers placed (``histact.algorithms.scale.scale_subject``, the study's setup)."""
+    subject = make_subject(SUBJECT, SEED)
+    trials = {}
+    for movement in ("static", "heel_raise", "squat"):
+        trial = synthesize(subject, movement, seed=SEED)
+        c3d = directory / f"{trial.name}.c3d"
+        write_trial_c3d(c3d, trial)
+        trials[trial.name] = directory / f"{trial.name}.trc"
+        write_trc(trials[trial.name], import_trial(read_c3d(c3d)).markers)
+    setup = dataclasses.replace(
+        default_setup(),
+        name=subject.id,
+        model=str(SCALE_MODEL),
+        mass=subject.mass_kg,
+        height=subject.height_m,
+        time_range=STATIC_WINDOW,
+        placer_time_range=STATIC_WINDOW,
+    )
+    scaled = scale_subject(load_model(SCALE_MODEL), read_trc(trials["static_01"]), setup)
+    model_path = directory / f"{subject.id}.osim"
+    model_path.write_text(to_xml_string(scaled.model), encoding="utf-8")
+    return model_path, trials
+
+
+def gait2392_session(directory: Path) -> tuple[Path, Path, Path] | None:
+    """The gait2392 example in a copy of its folder: OpenSim's ScaleTool run on its setup
+    (the scaled model ``subject01_simbody.osim`` its IK setup names). Returns the model, the
+    walking trial and the IK setup, or None without the reference data."""
+    if not GAIT2392.is_dir():
+        print(f"note: {GAIT2392} not found: the real trial is skipped (set HISTACT_SHARED)")
+        return None
+    folder = directory / "gait2392"
+    shutil.copytree(GAIT2392, folder)
+    here = Path.cwd()
+    os.chdir(folder)  # the setup's paths are relative to it
+    try:
+        with quiet():
+            osim.ScaleTool("subject01_Setup_Scale.xml").run()
+    finally:
+        os.chdir(here)
+    return (
+        folder / "subject01_simbody.osim",
+        folder / "subject01_walk1.trc",
+        folder / "subject01_Setup_IK.xml",
+    )
+
+
+def unclamped_copy(path: Path, out: Path) -> Path:
+    """The model with every coordinate unclamped, written by OpenSim."""
+    model = osim.Model(str(path))
+    for k in range(model.getCoordinateSet().getSize()):
+        model.getCoordinateSet().get(k).set_clamped(False)
+    model.printToXML(str(out))
+    return out
+
+
+def opensim_tool(model_path, trc_path, out: Path, accuracy, setup=None, time_range=None):
+    """OpenSim's InverseKinematicsTool on the files (its tasks from ``setup``, if given)."""
+    tool = osim.InverseKinematicsTool(str(setup)) if setup else osim.InverseKinematicsTool()
+    tool.set_model_file(str(model_path))
+    tool.setMarkerDataFileName(str(trc_path))
+    tool.setOutputMotionFileName(str(out))
+    tool.setResultsDir(str(out.parent))
+    tool.set_accuracy(accuracy)
+    start, end = time_range if time_range else (-math.inf, math.inf)
+    tool.setStartTime(start)
+    tool.setEndTime(end)
+    with quiet():
+        if not tool.run():
+            raise SystemExit(f"OpenSim's IK tool failed on {trc_path}")
+    return out
+
+
+def tool_case(name, directory: Path, model_path, trc_path, args, setup=None, time_range=None):
+    """``histact ik`` against ``InverseKinematicsTool`` on the same files (module docstring)."""
+    stem = Path(trc_path).stem
+    out = directory / f"{stem}_histact" / "ik.mot"
+    command = ["ik", "--model", str(model_path), "--markers", str(trc_path), "--out", str(out)]
+    if setup:
+        command += ["--weights", str(setup)]
+    if time_range:
+        command += ["--time", *(str(t) for t in time_range)]
+
+    def histact_run() -> None:
+        with quiet():
+            if histact_main(command) != 0:
+                raise SystemExit(f"{name}: histact ik failed")
+
+    opensim_out = directory / f"{stem}_opensim" / "ik.mot"
+    opensim_out.parent.mkdir(parents=True, exist_ok=True)
+
+    def opensim_run() -> None:
+        opensim_tool(model_path, trc_path, opensim_out, 1e-5, setup, time_range)
+
+    converged_out = directory / f"{stem}_converged" / "ik.mot"
+    converged_out.parent.mkdir(parents=True, exist_ok=True)
+    unclamped = unclamped_copy(model_path, directory / f"{stem}_unclamped.osim")
+    opensim_tool(unclamped, trc_path, converged_out, 1e-8, setup, time_range)
+    histact_run()
+    opensim_run()
+
+    model = load_model(model_path)
+    ours, theirs, converged = (
+        coordinates_from_table(model, read_sto(path)) for path in (out, opensim_out, converged_out)
+    )
+    rotational = model.rotational
+    low, high = model.ranges[:, 0], model.ranges[:, 1]
+    clamped = np.array([c.clamped for c in model.coordinates])
+    at_bound = clamped & ((ours <= low + 1e-6) | (ours >= high - 1e-6))
+    to_converged = np.rad2deg(np.abs(ours - converged))[:, rotational]
+    to_converged[at_bound[:, rotational]] = 0.0
+    converged_max = float(to_converged.max())
+    if not converged_max <= AGREEMENT_DEG:
+        raise SystemExit(f"{name}: {converged_max:.3g}° from converged OpenSim; not timing")
+    to_tool = np.rad2deg(ours - theirs)[:, rotational]
+    tasks = read_ik_tasks(setup) if setup else None
+    markers = read_trc(trc_path)
+    terms = {
+        "weights": tasks.marker_weights if tasks else None,
+        "coordinate_tasks": tasks.coordinate_tasks if tasks else (),
+        "time_range": time_range,
+    }
+    ratio = objective_values(model, markers, ours, **terms) / objective_values(
+        model, markers, theirs, **terms
+    )
+    histact_s = median_time(histact_run, args.repeats)
+    opensim_s = median_time(opensim_run, args.repeats)
+    errors = read_sto(out.with_name("ik_marker_errors.sto")).column("marker_error_RMS")
+    return comparison_row(
+        name,
+        len(ours),
+        histact_s,
+        opensim_s,
+        opensim_accuracy=1e-5,
+        max_abs_difference_deg=float(np.abs(to_tool).max()),
+        worst_coordinate_rms_difference_deg=float(np.sqrt((to_tool**2).mean(axis=0)).max()),
+        converged_opensim_max_abs_difference_deg=converged_max,
+        converged_opensim_worst_rms_difference_deg=float(
+            np.sqrt((to_converged**2).mean(axis=0)).max()
+        ),
+        objective_ratio_histact_over_opensim={
+            "min": float(ratio.min()),
+            "median": float(np.median(ratio)),
+            "max": float(ratio.max()),
+        },
+        histact_marker_error_rms_mean_mm=1000 * float(errors.mean()),
+    )
+
+
+def tool_cases(groups, args, directory: Path) -> list[dict]:
+    rows = []
+    if "pipeline" in groups:
+        model_path, trials = pipeline_session(directory)
+        for trial, path in trials.items():
+            rows.append(tool_case(f"S01 {trial} (scaled model)", directory, model_path, path, args))
+    if "real" in groups:
+        session = gait2392_session(directory)
+        if session:
+            model_path, trc_path, setup = session
+            rows.append(
+                tool_case(
+                    "gait2392 example walk1 (scaled, IK setup tasks)",
+                    directory,
+                    model_path,
+                    trc_path,
+                    args,
+                    setup=setup,
+                    time_range=WALK_TIME,
+                )
+            )
+    return rows
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--frames", type=int, default=1000)
     parser.add_argument("--repeats", type=int, default=5)
+    parser.add_argument(
+        "--only",
+        default="synthetic,pipeline,real",
+        help="comma-separated groups: synthetic (the smooth motion of the default model), "
+        "pipeline (a synthetic subject's trials), real (the gait2392 example walk)",
+    )
     args = parser.parse_args()
+    groups = set(args.only.split(","))
     osim.Logger.setLevelString("error")
+    with tempfile.TemporaryDirectory() as directory:
+        rows = synthetic_cases(args) if "synthetic" in groups else []
+        rows += tool_cases(groups, args, Path(directory))
+    print_rows(rows)
+    for row in rows:
+        print(
+            f"{row['case']}: histact vs OpenSim worst-coordinate RMS "
+            f"{row['worst_coordinate_rms_difference_deg']:.3g}°, max "
+            f"{row['max_abs_difference_deg']:.3g}°; objective ratio histact/OpenSim "
+            f"median {row['objective_ratio_histact_over_opensim']['median']:.4g}"
+            + (
+                f"; vs converged OpenSim max {row['converged_opensim_max_abs_difference_deg']:.3g}°"
+                if "converged_opensim_max_abs_difference_deg" in row
+                else ""
+            )
+        )
+    path = write_results(
+        "ik",
+        rows,
+        repeats=args.repeats,
+        noise_m=NOISE_M,
+        soft_tissue_m=SOFT_TISSUE_M,
+        rate_hz=RATE,
+    )
+    print(f"wrote {path}")
 
+
+def synthetic_cases(args) -> list[dict]:
+    """The smooth motion of the default model (module docstring), four cases."""
     model = load_model(DEFAULT_MODEL)
     time, Q = smooth_motion(model, args.frames)
     names, positions = opensim_markers(osim.Model(str(DEFAULT_MODEL)), Q)
@@ -229,23 +503,7 @@ def main() -> None:
                 args,
             ),
         ]
-    print_rows(rows)
-    for row in rows:
-        print(
-            f"{row['case']}: histact vs OpenSim worst-coordinate RMS "
-            f"{row['worst_coordinate_rms_difference_deg']:.3g}°, max "
-            f"{row['max_abs_difference_deg']:.3g}°; objective ratio histact/OpenSim "
-            f"median {row['objective_ratio_histact_over_opensim']['median']:.4g}"
-        )
-    path = write_results(
-        "ik",
-        rows,
-        repeats=args.repeats,
-        noise_m=NOISE_M,
-        soft_tissue_m=SOFT_TISSUE_M,
-        rate_hz=RATE,
-    )
-    print(f"wrote {path}")
+    return rows
 
 
 if __name__ == "__main__":

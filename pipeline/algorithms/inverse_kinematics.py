@@ -27,17 +27,16 @@ OpenSim tracks frame after frame, each starting from the previous frame's soluti
 strictly in sequence would cost one kinematics call per frame and iteration, so the warm start
 is organised coarse to fine instead:
 
-1. the first frame from the model's default pose (as OpenSim's first ``assemble``), staged
-   root first: the coordinates of the bodies nearest ground against their own markers, then
-   deeper ones, then all (:func:`_staged_solve`);
-2. key frames every ``keyframe_stride`` frames (and the last), together, staged, each from
-   the first frame's solution;
-3. the frames halfway between solved frames, together, each from the linear interpolation of
+1. the first frame and key frames every ``keyframe_stride`` frames (and the last), together,
+   each from the model's default pose (as OpenSim's first ``assemble``), staged root first:
+   the coordinates of the bodies nearest ground against their own markers, then deeper ones,
+   then all (:func:`_staged_solve`);
+2. the frames halfway between solved frames, together, each from the linear interpolation of
    its two solved neighbours; then halving the stride again, down to 1 (frames a pass leaves
    unconverged after :data:`PASS_ITERATIONS` go on with the next pass).
 
 A key frame whose objective is more than :data:`OUTLIER_RATIO` times the key frames' median
-is solved again from the key frames either side of it (nearer in time than the first frame);
+is solved again from the key frames either side of it;
 where that lowers its objective, its neighbours are solved again from it in turn. A poor fit
 alone does not show a wrong branch: a trial's objective may rise a thousandfold and more where
 the markers move on the skin or the model does not match the subject, so a key frame is
@@ -1057,20 +1056,19 @@ def _solve_trial(setup: _Setup, *, keyframe_stride: int, solver: dict):
             suspects = np.unique(np.concatenate((improved - 1, improved + 1)))
             suspects = suspects[(suspects >= 0) & (suspects < sequence.size)]
 
-    # 1. The first frame from the default pose, root first (as OpenSim's first assemble).
+    # 1. The first frame and the key frames every `stride` frames (and the last), from the
+    #    default pose, root first (as OpenSim's first assemble).
     stride = 1 << max(0, int(keyframe_stride).bit_length() - 1)
     keys = np.unique(np.append(np.arange(0, n_frames, stride), n_frames - 1))
     solve(keys, np.repeat(setup.start[None, :], keys.size, axis=0), staged=True)
-    keys = keys[1:]
-    # A key frame fitting far worse than the others may have started too far from the first
-    # frame (a wrong pelvis or limb configuration): solve it again from the key frames either
-    # side of it, and carry an improvement on to their neighbours in turn. A key frame whose
-    # fit is poor only because its markers are (soft-tissue motion, a model that does not
-    # match) costs one re-solve; the objective alone cannot tell the two apart.
-    keys = np.append(0, keys)
+    # A key frame fitting far worse than the others may have landed on a wrong branch (a
+    # wrong pelvis or limb configuration): solve it again from the key frames either side of
+    # it, and carry an improvement on to their neighbours in turn. A key frame whose fit is
+    # poor only because its markers are (soft-tissue motion, a model that does not match)
+    # costs one re-solve; the objective alone cannot tell the two apart.
     limit = OUTLIER_RATIO * np.median(objective[keys]) + OBJECTIVE_FLOOR
     resolve_from_neighbours(keys, np.flatnonzero(objective[keys] > limit))
-    # 3. Halve the stride: new frames start from the interpolation of their solved neighbours.
+    # 2. Halve the stride: new frames start from the interpolation of their solved neighbours.
     #    A pass stops after PASS_ITERATIONS; the frames it leaves unconverged go on with the
     #    next pass (so the few slow frames do not cost a kinematics call each per pass).
     pending = np.zeros(0, dtype=int)
@@ -1085,12 +1083,12 @@ def _solve_trial(setup: _Setup, *, keyframe_stride: int, solver: dict):
             pending = frames[~converged[frames]]
     if pending.size:
         solve(pending, Z[pending])
-    # 4. Repair: a frame that jumps away from a neighbour, or fits far worse than one, may sit
+    # 3. Repair: a frame that jumps away from a neighbour, or fits far worse than one, may sit
     #    in a local minimum that frame-to-frame tracking would not reach. Solve it again from
     #    each neighbour's solution (keeping the better) and carry any improvement on to the
     #    next frames, as OpenSim's tracking would.
     resolve_from_neighbours(np.arange(n_frames), _suspects(Z, objective, problem.rotational_free))
-    # 5. A periodic coordinate may have come out 2π from its neighbours' (the same pose):
+    # 4. A periodic coordinate may have come out 2π from its neighbours' (the same pose):
     #    unwrap it, so the motion is continuous as OpenSim's tracking leaves it.
     if setup.periodic.any():
         Z[:, setup.periodic] = np.unwrap(Z[:, setup.periodic], axis=0)
@@ -1211,3 +1209,32 @@ def inverse_kinematics(
         coordinate_tasks=setup.tasks,
         parameters=parameters,
     )
+
+
+def objective_values(
+    model: Model,
+    markers: MarkerTable,
+    Q,
+    *,
+    weights: Mapping[str, float] | None = None,
+    coordinate_tasks: Sequence[CoordinateTask] = (),
+    time_range: tuple[float, float] | None = None,
+    coordinate_values: TimeSeriesTable | None = None,
+) -> np.ndarray:
+    """OpenSim's IK objective f(q) of the module docstring, per frame, at coordinates ``Q``
+    (frames × every model coordinate, rad and m; the frames of ``markers`` within
+    ``time_range``), with the markers, weights and coordinate tasks of
+    :func:`inverse_kinematics`: the measure by which two solutions of the same trial (histact's
+    and OpenSim's, say) compare. Locked coordinates count at their default value."""
+    setup = _set_up(
+        model, markers, weights, coordinate_tasks, time_range, coordinate_values, False, None, None
+    )
+    Q = np.asarray(Q, dtype=float)
+    if Q.shape != (setup.time.size, len(model.coordinates)):
+        raise ValueError(
+            f"Q is {Q.shape}; expected {setup.time.size} frames × {len(model.coordinates)}"
+        )
+    problem = setup.problem
+    Z = Q[:, ~model.dependent][:, problem.free]
+    residual, _, _ = problem.evaluate(Z, np.arange(setup.time.size), jacobians=False)
+    return np.einsum("fr,fr->f", residual, residual)

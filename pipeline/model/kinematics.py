@@ -90,23 +90,40 @@ def _axis_rotation(axis: np.ndarray, angle) -> np.ndarray:
 
 
 _PRODUCTS = {  # (a.ndim, b.ndim) → einsum subscripts, frames last
-    (2, 2): "ij,jk->ik",
     (2, 3): "ij,jkf->ikf",
     (3, 2): "ijf,jk->ikf",
     (3, 3): "ijf,jkf->ikf",
 }
-_MATRIX_VECTOR = {(2, 1): "ij,j->i", (2, 2): "ij,jf->if", (3, 1): "ijf,j->if", (3, 2): "ijf,jf->if"}
+_MATRIX_VECTOR = {(3, 1): "ijf,j->if", (3, 2): "ijf,jf->if"}
+
+
+# Up to this many frames one einsum call is fastest (its set-up, not the arithmetic, is the
+# cost); beyond, three broadcast products summed are (einsum's generic loop is then slower).
+_EINSUM_FRAMES = 64
 
 
 def _mm(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Matrix product a·b; either operand 3 × 3 or 3 × 3 × frames (one einsum: few frames cost
-    one call, not nine)."""
-    return np.einsum(_PRODUCTS[a.ndim, b.ndim], a, b)
+    """Matrix product a·b; either operand 3 × 3 or 3 × 3 × frames."""
+    if a.ndim == 2 and b.ndim == 2:
+        return a @ b
+    if max(a.shape[-1] if a.ndim == 3 else 0, b.shape[-1] if b.ndim == 3 else 0) <= _EINSUM_FRAMES:
+        return np.einsum(_PRODUCTS[a.ndim, b.ndim], a, b)
+    if a.ndim == 2:
+        a = a[:, :, None]
+    if b.ndim == 2:
+        b = b[:, :, None]
+    return a[:, 0, None] * b[None, 0] + a[:, 1, None] * b[None, 1] + a[:, 2, None] * b[None, 2]
 
 
 def _mv(a: np.ndarray, v: np.ndarray) -> np.ndarray:
     """Matrix-vector product: a 3 × 3 or 3 × 3 × frames, v 3 or 3 × frames."""
-    return np.einsum(_MATRIX_VECTOR[a.ndim, v.ndim], a, v)
+    if a.ndim == 2:
+        return a @ v  # (3 × 3)·(3) or (3 × 3)·(3 × frames)
+    if a.shape[-1] <= _EINSUM_FRAMES:
+        return np.einsum(_MATRIX_VECTOR[a.ndim, v.ndim], a, v)
+    if v.ndim == 1:
+        v = v[:, None]
+    return a[:, 0] * v[0] + a[:, 1] * v[1] + a[:, 2] * v[2]
 
 
 def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -350,25 +367,131 @@ def coordinates_from_table(model: Model, table: TimeSeriesTable, source=None) ->
 # ---------------------------------------------------------------------------------------------
 
 
-def _joint_motion(joint: _CompiledJoint, Q: np.ndarray):
-    """R_FM (3 × 3 [× frames]), p_FM (3 × frames), and for each rotation step the rotation
-    accumulated before it (None for the first), for the Jacobians."""
-    frames = Q.shape[0]
-    rotation = None
-    before = []
-    for step in joint.rotations:
-        before.append(rotation)
-        if step.fixed is not None:
-            matrix = step.fixed
-        else:
-            matrix = step.matrix(step.function(Q[:, step.coordinate]))
-        rotation = matrix if rotation is None else _mm(rotation, matrix)
-    if rotation is None:
-        rotation = np.eye(3)
-    translation = np.repeat(joint.fixed_translation[:, None], frames, axis=1)
-    for step in joint.translations:
-        translation += step.axis[:, None] * step.function(Q[:, step.coordinate])
-    return rotation, translation, before
+def _linear_parts(function: fn.Function) -> tuple[float, float] | None:
+    """(slope, intercept) of a LinearFunction, or of MultiplierFunctions of one; else None."""
+    scale = 1.0
+    while isinstance(function, fn.MultiplierFunction):
+        scale *= function.scale
+        function = function.function
+    if isinstance(function, fn.LinearFunction):
+        return scale * function.slope, scale * function.intercept
+    return None
+
+
+@dataclass(frozen=True, eq=False)
+class _Steps:
+    """The coordinate-driven steps (rotation or translation axes) of some joints, in joint
+    order, as arrays: their functions are evaluated together, the linear ones (most) in one
+    operation."""
+
+    coordinate: np.ndarray  # (S,) index into Q
+    slope: np.ndarray  # (S,) of the linear ones (0 elsewhere)
+    intercept: np.ndarray
+    other: tuple[tuple[int, fn.Function], ...]  # (step, function) of the others
+    joint: np.ndarray  # (S,) position of the step's joint among the plan's joints
+    first: tuple[np.ndarray, tuple[int, ...]]  # the first step of each coordinate, the others
+
+    @staticmethod
+    def of(steps, joint_positions) -> _Steps:
+        coordinate = np.array([step.coordinate for step in steps], dtype=int)
+        slope, intercept, other = np.zeros(len(steps)), np.zeros(len(steps)), []
+        for i, step in enumerate(steps):
+            parts = _linear_parts(step.function)
+            if parts is None:
+                other.append((i, step.function))
+            else:
+                slope[i], intercept[i] = parts
+        _, first = np.unique(coordinate, return_index=True)
+        repeated = tuple(i for i in range(len(steps)) if i not in set(first.tolist()))
+        return _Steps(
+            coordinate,
+            slope,
+            intercept,
+            tuple(other),
+            np.asarray(joint_positions, dtype=int),
+            (np.sort(first), repeated),
+        )
+
+    def add_to(self, target: np.ndarray, columns: np.ndarray) -> None:
+        """target[:, coordinate of step s] += columns[:, s] for every step (3 × S × frames)."""
+        first, repeated = self.first
+        target[:, self.coordinate[first]] += columns[:, first]
+        for step in repeated:
+            target[:, self.coordinate[step]] += columns[:, step]
+
+    def values(self, Qt: np.ndarray) -> np.ndarray:
+        """Each step's function of its coordinate: S × frames (Qt: coordinates × frames)."""
+        q = Qt[self.coordinate]
+        result = self.slope[:, None] * q + self.intercept[:, None]
+        for i, function in self.other:
+            result[i] = function(q[i])
+        return result
+
+    def rates(self, Qt: np.ndarray) -> np.ndarray:
+        """Each step's derivative f′(q): S × frames."""
+        result = np.repeat(self.slope[:, None], Qt.shape[1], axis=1)
+        for i, function in self.other:
+            result[i] = function.derivative(Qt[self.coordinate[i]])
+        return result
+
+
+@dataclass(frozen=True, eq=False)
+class _Plan:
+    """What :func:`_transforms_frames_last` evaluates for a set of joints (parents first):
+    every coordinate-driven rotation axis of those joints (Rodrigues parts S × 3 × 3 × 1),
+    each joint's sequence of rotations (a step index, or a fixed 3 × 3 matrix), and the
+    coordinate-driven translation axes."""
+
+    joints: tuple[int, ...]
+    rotations: _Steps
+    rodrigues: np.ndarray  # S × 3 × 3 × 3: a·aᵀ, I − a·aᵀ, [a]× (times 1, cos θ, sin θ)
+    axes: np.ndarray  # S × 3: each rotation step's axis, in its own (rotated) frame
+    sequences: tuple[tuple[int | np.ndarray, ...], ...]
+    translations: _Steps
+    translation_axes: np.ndarray  # T × 3
+    translation_slices: tuple[slice, ...]  # each joint's translation steps
+    coordinate_body: np.ndarray  # (coordinates,) child body of the coordinate's joint, or 0
+
+
+@lru_cache(maxsize=64)
+def _plan(model: Model, joints: tuple[int, ...]) -> _Plan:
+    compiled = _compile(model)
+    n_coordinates = len(model.coordinates)
+    rotation_steps, rotation_joint, sequences = [], [], []
+    translation_steps, translation_joint, slices = [], [], []
+    coordinate_body = np.zeros(n_coordinates, dtype=int)
+    for position, index in enumerate(joints):
+        joint = compiled[index]
+        sequence: list[int | np.ndarray] = []
+        for step in joint.rotations:
+            if step.fixed is not None:
+                sequence.append(step.fixed)
+            else:
+                sequence.append(len(rotation_steps))
+                rotation_steps.append(step)
+                rotation_joint.append(position)
+        sequences.append(tuple(sequence))
+        first = len(translation_steps)
+        translation_steps += joint.translations
+        translation_joint += [position] * len(joint.translations)
+        slices.append(slice(first, len(translation_steps)))
+        coordinate_body[joint.coordinates] = joint.child
+
+    rodrigues = np.array(
+        [np.stack((step.outer, step.rest, step.skew), axis=-1)[:, :, 0] for step in rotation_steps]
+    ).reshape(-1, 3, 3, 3)
+
+    return _Plan(
+        joints=joints,
+        rotations=_Steps.of(rotation_steps, rotation_joint),
+        rodrigues=rodrigues,
+        axes=np.array([step.axis for step in rotation_steps]).reshape(-1, 3),
+        sequences=tuple(sequences),
+        translations=_Steps.of(translation_steps, translation_joint),
+        translation_axes=np.array([step.axis for step in translation_steps]).reshape(-1, 3),
+        translation_slices=tuple(slices),
+        coordinate_body=coordinate_body,
+    )
 
 
 def _transforms_frames_last(model: Model, Q: np.ndarray, jacobians: bool, joints=None):
@@ -386,43 +509,75 @@ def _transforms_frames_last(model: Model, Q: np.ndarray, jacobians: bool, joints
     a rigid chain), so they are computed once, at the coordinate's own joint: Simbody's
     FunctionBased mobilizer rates, ω = R_GF·(R1..R(i-1)·a_i)·dθi/dq for each rotation axis,
     the child origin's velocity from the rotations about the M origin and the translations,
-    carried to the ground origin (V = v_child − ω × p_child).
+    carried to the ground origin (V = v_child − ω × p_child). Every axis function of every
+    joint is evaluated at once, and the twists of all the axes together after the joints.
     """
-    frames, n_coordinates = Q.shape
+    frames = Q.shape[0]
     n_bodies = len(model.bodies)
     compiled = _compile(model)
+    plan = _plan(model, tuple(range(len(compiled))) if joints is None else tuple(joints))
+    Qt = Q.T
     R = np.empty((n_bodies, 3, 3, frames))
     p = np.empty((n_bodies, 3, frames))
     R[0] = np.eye(3)[:, :, None]
     p[0] = 0.0
-    W = V = None
+    angles = plan.rotations.values(Qt)
+    trigonometry = np.stack((np.ones_like(angles), np.cos(angles), np.sin(angles)), axis=1)
+    matrices = np.einsum("sijt,stf->sijf", plan.rodrigues, trigonometry)  # S × 3 × 3 × frames
+    shifts = plan.translations.values(Qt)
+    n_joints = len(plan.joints)
     if jacobians:
-        W = np.zeros((3, n_coordinates, frames))
-        V = np.zeros((3, n_coordinates, frames))
-    for index in range(len(compiled)) if joints is None else joints:
+        axes_in_f = np.empty((3, plan.axes.shape[0], frames))  # R1..R(i-1)·a_i of each step
+        frame_rotations = np.empty((n_joints, 3, 3, frames))  # R_GF of each joint
+        offsets = np.empty((n_joints, 3, frames))  # R_FM·(child origin in M) of each joint
+    for position, index in enumerate(plan.joints):
         joint = compiled[index]
         parent, child = joint.parent, joint.child
-        R_FM, p_FM, before = _joint_motion(joint, Q)
+        R_FM = None
+        for item in plan.sequences[position]:
+            if isinstance(item, np.ndarray):
+                matrix = item
+            else:
+                matrix = matrices[item]
+                if jacobians:
+                    axis = plan.axes[item] if R_FM is None else _mv(R_FM, plan.axes[item])
+                    axes_in_f[:, item] = axis.reshape(3, -1)
+            R_FM = matrix if R_FM is None else _mm(R_FM, matrix)
+        if R_FM is None:
+            R_FM = np.eye(3)
+        p_FM = joint.fixed_translation[:, None]
+        own = plan.translation_slices[position]
+        if own.stop > own.start:
+            p_FM = p_FM + plan.translation_axes[own].T @ shifts[own]
         R_GF = _mm(R[parent], joint.parent_rotation)
         R[child] = _mm(_mm(R_GF, R_FM), joint.child_rotation_inverse)
         m_offset = _mv(R_FM, joint.child_origin_in_m).reshape(3, -1)
         p[child] = p[parent] + _mv(R_GF, p_FM + m_offset) + _mv(R[parent], joint.parent_translation)
-        if not jacobians or joint.coordinates.size == 0:
-            continue
-        for step, rotation_before in zip(joint.rotations, before, strict=True):
-            if step.coordinate < 0:
-                continue
-            axis_in_f = step.axis if rotation_before is None else _mv(rotation_before, step.axis)
-            axis_in_f = axis_in_f.reshape(3, -1)
-            rate = step.function.derivative(Q[:, step.coordinate])
-            W[:, step.coordinate] += _mv(R_GF, axis_in_f) * rate
-            V[:, step.coordinate] += _mv(R_GF, _cross(axis_in_f, m_offset)) * rate
-        for step in joint.translations:
-            rate = step.function.derivative(Q[:, step.coordinate])
-            V[:, step.coordinate] += _mv(R_GF, step.axis).reshape(3, -1) * rate
-        own = joint.coordinates
-        V[:, own] -= _cross(W[:, own], p[child][:, None, :])
+        if jacobians:
+            frame_rotations[position] = R_GF
+            offsets[position] = m_offset
+    if not jacobians:
+        return R, p, None, None
+    rotations, translations = plan.rotations, plan.translations
+    joint_rotation = frame_rotations[rotations.joint]  # S × 3 × 3 × frames
+    rates = rotations.rates(Qt)
+    W = np.zeros((3, Q.shape[1], frames))
+    V = np.zeros((3, Q.shape[1], frames))
+    rotations.add_to(W, _rotate(joint_rotation, axes_in_f) * rates)
+    lever = _cross(axes_in_f, offsets[rotations.joint].transpose(1, 0, 2))
+    rotations.add_to(V, _rotate(joint_rotation, lever) * rates)
+    if translations.coordinate.size:
+        slide = _rotate(frame_rotations[translations.joint], plan.translation_axes.T[:, :, None])
+        translations.add_to(V, slide * translations.rates(Qt))
+    # From each joint's child origin to the ground origin: V = v_child − ω × p_child.
+    V -= _cross(W, p[plan.coordinate_body].transpose(1, 0, 2))
     return R, p, W, V
+
+
+def _rotate(matrices: np.ndarray, vectors: np.ndarray) -> np.ndarray:
+    """matrices (S × 3 × 3 × frames) times vectors (3 × S × frames, or × 1): 3 × S × frames."""
+    m = matrices.transpose(1, 2, 0, 3)  # 3 × 3 × S × frames
+    return m[:, 0] * vectors[0] + m[:, 1] * vectors[1] + m[:, 2] * vectors[2]
 
 
 def body_transforms(model: Model, Q, jacobians: bool = False):
