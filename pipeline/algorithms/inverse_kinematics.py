@@ -113,8 +113,15 @@ IMPROVEMENT = 1e-6
 # they only make a start.
 STAGE_STEP_TOLERANCE = 1e-3
 STAGE_ITERATIONS = 10
+# A solve's last step is the undamped one where it is below this many step tolerances.
+UNDAMPED_STEPS = 10
 # Iterations of one coarse-to-fine pass; frames still iterating go on with the next pass.
 PASS_ITERATIONS = 10
+# A pass whose solutions (this quantile of its frames) moved at most this many step
+# tolerances from their interpolated starts ends the halving: the frames left are solved in one
+# last pass (their starts are then within about one step tolerance).
+SMOOTH_STEPS = 16
+SMOOTH_QUANTILE = 0.9
 # Objectives (mean squared marker error, m²) below this never count as standing out: (1 µm)².
 OBJECTIVE_FLOOR = 1e-8
 # A from_file coordinate task's quintic spline (OpenSim's GCVSplineSet(5)) needs this many rows
@@ -513,7 +520,6 @@ def _levenberg_marquardt(
     second_order = np.zeros((k, n, n))  # S ≈ Σ r_i ∇²r_i, by secant updates
     use_second_order = np.zeros(k, dtype=bool)  # the model that last predicted better
     active = np.arange(k)
-    eye = np.eye(n)
     for _ in range(max_iterations):
         if active.size == 0:
             break
@@ -524,25 +530,25 @@ def _levenberg_marquardt(
         held = ((z <= problem.lower) & (g > 0)) | ((z >= problem.upper) & (g < 0))
         diagonal = np.einsum("fnn->fn", h)
         floor = 1e-9 * diagonal.mean(axis=1, keepdims=True) + 1e-20
-        model_hessian = h + second_order[active] * use_second_order[active, None, None]
-        system = model_hessian + (lam[:, None] * (diagonal + floor))[:, :, None] * eye
-        # Held coordinates: zero their coupling and make their equation δ = 0.
-        free_mask = (~held).astype(float)
-        system = system * free_mask[:, :, None] * free_mask[:, None, :]
-        system[held] = 0.0
-        system += (held.astype(float))[:, :, None] * eye
-        rhs = -g * free_mask
-        step = np.linalg.solve(system, rhs[..., None])[..., 0]
-        # A trust limit: far from the solution the Gauss-Newton model is poor, and one long
-        # step can cross into another basin (a twisted limb); shorten it instead.
-        longest = np.abs(step * problem.rotational_free).max(axis=1, keepdims=True)
-        step *= np.minimum(1.0, max_step / np.maximum(longest, 1e-300))
-        trial = np.clip(z + step, problem.lower, problem.upper)
-        # Done: a step below the tolerance. It is taken where the quadratic model says it
-        # lowers the objective, without evaluating the problem there (one kinematics call
-        # fewer per solve; near the optimum the model is exact to far below the tolerance).
+        model_hessian = h.copy()
+        secant = use_second_order[active]
+        model_hessian[secant] += second_order[active[secant]]
+
+        parts = (model_hessian, diagonal, floor, g, held, z)
+        trial = _trial_point(problem, *parts, lam, max_step)
+        # Done: a step below the tolerance. The last step is the undamped one (λ = 1e-9: with
+        # the damping a fraction λ of the way to the minimum would be left), taken where the
+        # quadratic model says it lowers the objective, without evaluating the problem there
+        # (one kinematics call fewer per solve; so near the optimum the model is exact to
+        # far below the tolerance). Where λ has grown so that the undamped step is not small,
+        # the frame stops with the damped one (no step of the model lowers the objective).
         small = np.abs(trial - z).max(axis=1) < step_tolerance
         if small.any():
+            rows = np.flatnonzero(small)
+            part = (a[rows] for a in parts)
+            undamped = _trial_point(problem, *part, np.full(rows.size, 1e-9), max_step)
+            short = np.abs(undamped - z[rows]).max(axis=1) < UNDAMPED_STEPS * step_tolerance
+            trial[rows[short]] = undamped[short]
             s_small = trial[small] - z[small]
             predicted = cost[active[small]] + _dot(g[small], s_small)
             predicted += 0.5 * _dot(s_small, _times(model_hessian[small], s_small))
@@ -591,6 +597,37 @@ def _levenberg_marquardt(
     return Z, cost, iterations, converged
 
 
+def _trial_point(problem, model_hessian, diagonal, floor, gradient, held, z, lam, max_step):
+    """Where each frame's damped (λ) step leads from ``z``: the step of
+    :func:`_damped_step`, shortened so that no rotation exceeds ``max_step`` (far from the
+    solution the Gauss-Newton model is poor, and one long step can cross into another basin,
+    a twisted limb), clipped into the box."""
+    step = _damped_step(model_hessian, diagonal, floor, lam, gradient, held)
+    longest = np.abs(step * problem.rotational_free).max(axis=1, keepdims=True)
+    step *= np.minimum(1.0, max_step / np.maximum(longest, 1e-300))
+    return np.clip(z + step, problem.lower, problem.upper)
+
+
+def _damped_step(model_hessian, diagonal, floor, lam, gradient, held) -> np.ndarray:
+    """The Levenberg-Marquardt step of each frame: (M + λ·diag(JᵀJ + floor))·δ = −g, with
+    the held coordinates' rows and columns replaced by δ = 0."""
+    n = gradient.shape[1]
+    eye = np.eye(n)
+    system = model_hessian + (lam[:, None] * (diagonal + floor))[:, :, None] * eye
+    rhs = -gradient
+    some = np.flatnonzero(held.any(axis=1))
+    if some.size:
+        hold = held[some]
+        free_mask = (~hold).astype(float)
+        part = system[some] * free_mask[:, :, None] * free_mask[:, None, :]
+        part[hold] = 0.0
+        part += hold.astype(float)[:, :, None] * eye
+        system[some] = part
+        rhs = rhs.copy()
+        rhs[some] *= free_mask
+    return np.linalg.solve(system, rhs[..., None])[..., 0]
+
+
 def _dot(a, b):
     """Row-wise dot products of two frames × n arrays."""
     return np.einsum("fi,fi->f", a, b)
@@ -634,8 +671,11 @@ def _staged_solve(problem, Z0, frames, setup, solver):
     """Solve from a distant start (the default pose): first the coordinates of the bodies
     nearest ground against their own markers, then deeper bodies, then everything. Each
     stage is a small, nearly rigid fit, so a wrong limb configuration cannot be chosen while
-    the root is still far off. The stages before the last only bring the start near, so they
-    stop early (STAGE_STEP_TOLERANCE, STAGE_ITERATIONS)."""
+    the root is still far off. The root (the shallowest bodies with markers) is a stage of its
+    own, deeper bodies come two levels of markers at a time (pelvis; thighs, shanks and trunk;
+    feet: one stage per level cost a third more kinematics calls for no better start). The
+    stages before the last only bring the start near, so they stop early
+    (STAGE_STEP_TOLERANCE, STAGE_ITERATIONS)."""
     Z = np.clip(np.array(Z0, dtype=float), problem.lower, problem.upper)
     iterations = np.zeros(len(frames), dtype=int)
     coarse = {
@@ -643,7 +683,8 @@ def _staged_solve(problem, Z0, frames, setup, solver):
         "step_tolerance": max(solver["step_tolerance"], STAGE_STEP_TOLERANCE),
         "max_step": solver["max_step"],
     }
-    for depth in np.unique(setup.marker_depth):
+    depths = np.unique(setup.marker_depth)
+    for depth in np.unique(np.concatenate((depths[:1], depths[2::2], depths[-1:]))):
         free_subset = setup.free_depth <= depth
         marker_subset = setup.marker_depth <= depth
         if not free_subset.any() or not marker_subset.any() or free_subset.all():
@@ -992,6 +1033,33 @@ def _interpolate_rows(file_time, values, time) -> np.ndarray:
     return np.repeat(values[:1], time.size, axis=0)
 
 
+def _interpolate_starts(new: np.ndarray, known: np.ndarray, values: np.ndarray) -> np.ndarray:
+    """Starts for frames ``new`` from the solutions ``values`` (known × free) of the frames
+    ``known`` (increasing): the cubic through the two solved frames either side (Lagrange,
+    error of order h⁴, so smooth motion needs about one Gauss-Newton step fewer per frame than
+    from a straight line), the straight line between the nearest two where a side has only
+    one."""
+    right = np.searchsorted(known, new)  # known[right - 1] < new < known[right]
+    right = np.clip(right, 1, known.size - 1)
+    cubic = (right >= 2) & (right + 1 < known.size)
+    starts = np.empty((new.size, values.shape[1]))
+    a, b = known[right - 1], known[right]
+    t = ((new - a) / (b - a))[:, None]
+    starts[:] = (1 - t) * values[right - 1] + t * values[right]
+    if cubic.any():
+        i = right[cubic]
+        nodes = np.stack([known[i - 2], known[i - 1], known[i], known[i + 1]], axis=1)
+        x = new[cubic].astype(float)[:, None]
+        weights = np.ones((x.shape[0], 4))
+        for j in range(4):
+            for m in range(4):
+                if m != j:
+                    weights[:, j] *= (x[:, 0] - nodes[:, m]) / (nodes[:, j] - nodes[:, m])
+        neighbours = np.stack([values[i - 2], values[i - 1], values[i], values[i + 1]], axis=1)
+        starts[cubic] = np.einsum("kj,kjn->kn", weights, neighbours)
+    return starts
+
+
 def _suspects(Z: np.ndarray, objective: np.ndarray, rotational: np.ndarray) -> np.ndarray:
     """Frames to check against their neighbours: both frames of a step in which a rotational
     coordinate moves more than JUMP_LIMIT, and every frame whose objective is more than
@@ -1071,16 +1139,31 @@ def _solve_trial(setup: _Setup, *, keyframe_stride: int, solver: dict):
     # 2. Halve the stride: new frames start from the interpolation of their solved neighbours.
     #    A pass stops after PASS_ITERATIONS; the frames it leaves unconverged go on with the
     #    next pass (so the few slow frames do not cost a kinematics call each per pass).
+    #    Where the solutions of a pass moved less than SMOOTH_STEPS step tolerances from their
+    #    interpolated starts (most frames), the motion is smooth at this scale, and every
+    #    frame left is solved in one last pass (its starts, from solved frames half as far
+    #    apart, are some 16 times nearer still).
     pending = np.zeros(0, dtype=int)
     while stride > 1:
         stride //= 2
-        new = np.flatnonzero((np.arange(n_frames) % stride == 0) & ~solved)
+        last = stride == 1
+        new = np.flatnonzero((np.arange(n_frames) % (1 if last else stride) == 0) & ~solved)
         if new.size:
             known = np.flatnonzero(solved)
-            start = np.column_stack([np.interp(new, known, Z[known, c]) for c in range(n_free)])
+            start = _interpolate_starts(new, known, Z[known])
             frames = np.concatenate((new, pending))
-            solve(frames, np.vstack((start, Z[pending])), max_iterations=PASS_ITERATIONS)
+            solve(
+                frames,
+                np.vstack((start, Z[pending])),
+                max_iterations=None if last else PASS_ITERATIONS,
+            )
             pending = frames[~converged[frames]]
+            moved = np.abs(Z[new] - start).max(axis=1)
+            if (
+                not last
+                and np.quantile(moved, SMOOTH_QUANTILE) <= SMOOTH_STEPS * solver["step_tolerance"]
+            ):
+                stride = 2
     if pending.size:
         solve(pending, Z[pending])
     # 3. Repair: a frame that jumps away from a neighbour, or fits far worse than one, may sit
