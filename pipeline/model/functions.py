@@ -102,10 +102,17 @@ class MultiplierFunction:
     def derivative(self, x, order: int = 1) -> np.ndarray:
         return self.scale * self.function.derivative(x, order)
 
+    def value_and_slope(self, x) -> tuple[np.ndarray, np.ndarray]:
+        """``(f(x), f'(x))`` together (see :func:`value_and_slope`)."""
+        value, slope = value_and_slope(self.function, x)
+        return self.scale * value, self.scale * slope
+
 
 def _ends_then_outside(x, first, last, inside, at_first, at_last, below, above) -> np.ndarray:
     """OpenSim's order of cases: outside the range first, then "equal within roundoff" to an
-    end knot, then the piece that holds x."""
+    end knot, then the piece that holds x (all of it, when every x is strictly inside)."""
+    if x.size and x.min() > first + ROUNDOFF_ERROR and x.max() < last - ROUNDOFF_ERROR:
+        return inside
     result = np.where(np.abs(x - first) <= ROUNDOFF_ERROR, at_first, inside)
     result = np.where(np.abs(x - last) <= ROUNDOFF_ERROR, at_last, result)
     return np.where(x < first, below, np.where(x > last, above, result))
@@ -184,6 +191,23 @@ class SimmSpline:
             at_first, at_last = 2.0 * self._c[0], 2.0 * self._c[-1]
         return _ends_then_outside(
             x, first, last, inside, at_first, at_last, outside_low, outside_high
+        )
+
+    def value_and_slope(self, x) -> tuple[np.ndarray, np.ndarray]:
+        """``(f(x), f'(x))``, equal to ``__call__`` and ``derivative``, the knot interval
+        found once (and the end cases skipped when every x is strictly inside)."""
+        x = _as_array(x)
+        k, dx = self._pieces(x)
+        b, c, d = self._b[k], self._c[k], self._d[k]
+        value = self._y[k] + dx * (b + dx * (c + dx * d))
+        slope = b + dx * (2.0 * c + 3.0 * dx * d)
+        first, last = self._knots[0], self._knots[-1]
+        below = self._y[0] + (x - first) * self._b[0]
+        above = self._y[-1] + (x - last) * self._b[-1]
+        b0, b1 = self._b[0], self._b[-1]
+        return (
+            _ends_then_outside(x, first, last, value, self._y[0], self._y[-1], below, above),
+            _ends_then_outside(x, first, last, slope, b0, b1, b0, b1),
         )
 
 
@@ -312,6 +336,15 @@ FUNCTION_KINDS: dict[str, str] = {
     "NaturalCubicSpline": "SimmSpline",
     "PiecewiseLinearFunction": "PiecewiseLinearFunction",
 }
+
+
+def value_and_slope(function: Function, x) -> tuple[np.ndarray, np.ndarray]:
+    """``(function(x), function.derivative(x))``, in one pass where the function offers it
+    (SimmSpline, MultiplierFunction)."""
+    method = getattr(function, "value_and_slope", None)
+    if method is not None:
+        return method(x)
+    return function(x), function.derivative(x)
 
 
 def is_identity(function: Function) -> bool:

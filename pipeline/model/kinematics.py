@@ -419,20 +419,18 @@ class _Steps:
         for step in repeated:
             target[:, self.coordinate[step]] += columns[:, step]
 
-    def values(self, Qt: np.ndarray) -> np.ndarray:
-        """Each step's function of its coordinate: S × frames (Qt: coordinates × frames)."""
+    def values(self, Qt: np.ndarray, rates: bool = False):
+        """Each step's function of its coordinate, S × frames (Qt: coordinates × frames), and
+        with ``rates`` also its derivative f′(q) (S × frames; None without)."""
         q = Qt[self.coordinate]
-        result = self.slope[:, None] * q + self.intercept[:, None]
+        values = self.slope[:, None] * q + self.intercept[:, None]
+        slopes = np.repeat(self.slope[:, None], q.shape[1], axis=1) if rates else None
         for i, function in self.other:
-            result[i] = function(q[i])
-        return result
-
-    def rates(self, Qt: np.ndarray) -> np.ndarray:
-        """Each step's derivative f′(q): S × frames."""
-        result = np.repeat(self.slope[:, None], Qt.shape[1], axis=1)
-        for i, function in self.other:
-            result[i] = function.derivative(Qt[self.coordinate[i]])
-        return result
+            if rates:
+                values[i], slopes[i] = fn.value_and_slope(function, q[i])
+            else:
+                values[i] = function(q[i])
+        return values, slopes
 
 
 @dataclass(frozen=True, eq=False)
@@ -521,10 +519,10 @@ def _transforms_frames_last(model: Model, Q: np.ndarray, jacobians: bool, joints
     p = np.empty((n_bodies, 3, frames))
     R[0] = np.eye(3)[:, :, None]
     p[0] = 0.0
-    angles = plan.rotations.values(Qt)
+    angles, rates = plan.rotations.values(Qt, jacobians)
     trigonometry = np.stack((np.ones_like(angles), np.cos(angles), np.sin(angles)), axis=1)
     matrices = np.einsum("sijt,stf->sijf", plan.rodrigues, trigonometry)  # S × 3 × 3 × frames
-    shifts = plan.translations.values(Qt)
+    shifts, slides = plan.translations.values(Qt, jacobians)
     n_joints = len(plan.joints)
     if jacobians:
         axes_in_f = np.empty((3, plan.axes.shape[0], frames))  # R1..R(i-1)·a_i of each step
@@ -560,7 +558,6 @@ def _transforms_frames_last(model: Model, Q: np.ndarray, jacobians: bool, joints
         return R, p, None, None
     rotations, translations = plan.rotations, plan.translations
     joint_rotation = frame_rotations[rotations.joint]  # S × 3 × 3 × frames
-    rates = rotations.rates(Qt)
     W = np.zeros((3, Q.shape[1], frames))
     V = np.zeros((3, Q.shape[1], frames))
     rotations.add_to(W, _rotate(joint_rotation, axes_in_f) * rates)
@@ -568,7 +565,7 @@ def _transforms_frames_last(model: Model, Q: np.ndarray, jacobians: bool, joints
     rotations.add_to(V, _rotate(joint_rotation, lever) * rates)
     if translations.coordinate.size:
         slide = _rotate(frame_rotations[translations.joint], plan.translation_axes.T[:, :, None])
-        translations.add_to(V, slide * translations.rates(Qt))
+        translations.add_to(V, slide * slides)
     # From each joint's child origin to the ground origin: V = v_child − ω × p_child.
     V -= _cross(W, p[plan.coordinate_body].transpose(1, 0, 2))
     return R, p, W, V
