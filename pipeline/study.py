@@ -821,6 +821,8 @@ def _process_trial(subject, trial, model_file, config: StudyConfig, out: Path, s
                 "markers": str(trial_dir / "markers.trc"),
                 "parameters": kinematics.parameters,
                 "markers_tracked": list(kinematics.marker_names),
+                "model_markers_absent": list(kinematics.markers_absent),
+                "warnings": list(kinematics.warnings),
                 "marker_error_rms_m": {
                     "mean": float(np.mean(kinematics.marker_error_rms)),
                     "max": float(np.max(kinematics.marker_error_rms)),

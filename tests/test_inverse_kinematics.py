@@ -14,6 +14,7 @@ angles, as in Rajagopal 2016), and IKCoordinateTasks whose value_type is from_fi
 
 from __future__ import annotations
 
+import json
 import math
 import xml.etree.ElementTree as ET
 from pathlib import Path
@@ -460,25 +461,70 @@ def test_marker_errors_file_and_motion_from_the_cli(default_case, tmp_path):
     np.testing.assert_allclose(errors.column("total_squared_error"), (e**2).sum(1))
 
 
-def test_missing_markers_are_a_clear_error(default_case, tmp_path, capsys):
+def test_model_markers_absent_from_the_file_are_skipped_as_opensims_tool_skips_them(
+    default_case, tmp_path, capsys
+):
+    """A marker file without RKNE and LHEE, LTOE blank in every frame, and a marker the model
+    lacks: OpenSim's InverseKinematicsTool (its task set weighting every model marker) skips
+    the three and ignores the fourth; so does histact, warning about the three and listing
+    them in ik.mot.json, with the same angles and marker errors."""
     names = default_case["names"]
     keep = [i for i, n in enumerate(names) if n not in ("RKNE", "LHEE")]
+    positions = _noisy(default_case["positions"], seed=17)[:, keep]
+    labels = [names[i] for i in keep]
+    positions[:, labels.index("LTOE")] = np.nan
+    extra = positions[:, :1] + 0.05  # a marker of the lab's set the model does not have
     trc = tmp_path / "incomplete.trc"
     table = _marker_table(
-        default_case["time"], [names[i] for i in keep], default_case["positions"][:, keep]
+        default_case["time"], [*labels, "XTRA"], np.concatenate((positions, extra), axis=1)
     )
     write_trc(trc, table)
+    model = default_case["model"]
+    ours = inverse_kinematics(model, read_trc(trc), source=trc)
+    assert sorted(ours.markers_absent) == ["LHEE", "LTOE", "RKNE"]
+    assert ours.markers_ignored == ("XTRA",)
+    assert "LTOE" not in ours.marker_names and len(ours.marker_names) == len(names) - 3
+    assert all(n in " ".join(ours.warnings) for n in ("RKNE", "LHEE", "LTOE"))
+    _, motion, errors = _opensim_ik_tool(
+        tmp_path, default_case["path"], trc, dict.fromkeys(names, 1.0)
+    )
+    theirs = np.column_stack([_in_si(model, motion, name) for name in model.coordinate_names])
+    rms = _rms_per_coordinate_deg(model, ours.Q, theirs)
+    assert rms.max() < 0.1, _by_coordinate(model, rms)
+    # OpenSim's marker errors: the blank LTOE counts in the RMS denominator, the others not.
+    np.testing.assert_allclose(ours.marker_error_rms, errors.column("marker_error_RMS"), atol=2e-5)
+    np.testing.assert_allclose(ours.marker_error_max, errors.column("marker_error_max"), atol=2e-5)
+
+    out = tmp_path / "histact" / "ik.mot"
+    assert (
+        main(["ik", "--model", str(default_case["path"]), "--markers", str(trc), "--out", str(out)])
+        == 0
+    )
+    message = capsys.readouterr().err
+    assert message.startswith(f"warning: {trc}: ") and all(
+        n in message for n in ("RKNE", "LHEE", "LTOE")
+    )
+    record = json.loads(Path(f"{out}.json").read_text(encoding="utf-8"))
+    assert sorted(record["model_markers_absent"]) == ["LHEE", "LTOE", "RKNE"]
+    assert record["markers_ignored_not_in_model"] == ["XTRA"]
+
+
+def test_a_file_without_any_model_marker_is_a_clear_error(default_case, tmp_path, capsys):
+    positions = default_case["positions"][:, :2].copy()
+    positions[:, 1] = np.nan  # a model marker, blank in every frame
+    trc = tmp_path / "foreign.trc"
+    write_trc(
+        trc, _marker_table(default_case["time"], ["XTRA", default_case["names"][1]], positions)
+    )
     with pytest.raises(HistactError) as error:
         inverse_kinematics(default_case["model"], read_trc(trc), source=trc)
-    assert "RKNE" in str(error.value) and "LHEE" in str(error.value)
-    assert str(trc) in str(error.value)
+    assert str(trc) in str(error.value) and "no marker of the file" in str(error.value)
     out = tmp_path / "ik.mot"
     assert (
         main(["ik", "--model", str(default_case["path"]), "--markers", str(trc), "--out", str(out)])
         == 2
     )
-    message = capsys.readouterr().err
-    assert "RKNE" in message and "LHEE" in message and str(trc) in message
+    assert str(trc) in capsys.readouterr().err
     assert not out.exists() and not (tmp_path / "ik_marker_errors.sto").exists()
 
 

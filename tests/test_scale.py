@@ -499,6 +499,43 @@ def test_a_static_trial_without_a_measured_marker_is_an_error_naming_it(run, tmp
     assert sorted(p.name for p in tmp_path.iterdir()) == ["no_knee.trc"]
 
 
+def test_placer_markers_absent_from_the_static_trial_as_opensims_placer(tmp_path):
+    """The static trial without RTHI and with LTIB blank in every frame (neither in a
+    measurement): OpenSim's ScaleTool drops RTHI from the model and keeps LTIB where its
+    scaler put it; histact's model has the same markers within 2 mm, and its notes and record
+    name both."""
+    names, frames = _subject_static_trial()
+    keep = [i for i, name in enumerate(names) if name != "RTHI"]
+    labels, frames = [names[i] for i in keep], frames[:, keep].copy()
+    frames[:, labels.index("LTIB")] = np.nan
+    trc = tmp_path / "static.trc"
+    _write_trc(trc, labels, frames)
+    setup = _rewritten_setup(tmp_path, trc)
+    cwd = tmp_path / "cwd"
+    cwd.mkdir()
+    out = tmp_path / "histact" / "scaled.osim"
+    with pytest.MonkeyPatch.context() as patch:
+        patch.chdir(cwd)
+        assert osim.ScaleTool(str(setup)).run()
+        argv = ["scale", "--static", str(trc), "--mass", str(SUBJECT_MASS), "--setup", str(setup)]
+        assert main([*argv, "--out", str(out)]) == 0
+    opensim = _marker_locations(osim.Model(str(tmp_path / "opensim_scaled.osim")))
+    histact = _marker_locations(osim.Model(str(out)))
+    assert "RTHI" not in opensim and "LTIB" in opensim
+    assert set(histact) == set(opensim)
+    distances = {n: float(np.linalg.norm(histact[n][1] - opensim[n][1])) for n in opensim}
+    assert max(distances.values()) <= 2e-3, distances
+    # LTIB is not moved: where the scaler put it, in both.
+    scaled_only = _marker_locations(osim.Model(str(tmp_path / "opensim_scaled_only.osim")))
+    assert np.linalg.norm(histact["LTIB"][1] - scaled_only["LTIB"][1]) < 1e-9
+    record = json.loads(out.with_name("scaled_scale.json").read_text(encoding="utf-8"))
+    assert record["marker_placer"]["removed_markers"] == ["RTHI"]
+    assert record["marker_placer"]["markers_without_data"] == ["LTIB"]
+    assert "LTIB" not in record["marker_placer"]["marker_weights"]
+    notes = " ".join(record["notes"])
+    assert "RTHI" in notes and "LTIB" in notes
+
+
 def test_scale_model_matches_opensims_model_scale_on_wrapped_muscles(reference_dir, tmp_path):
     """Model::scale on arm26 (wrap cylinders and ellipsoids; the default model has none) with
     unequal factors and the mass scaled by volume (preserve_mass_distribution false)."""

@@ -333,11 +333,15 @@ class IKResult:
     ``marker_errors`` frames × those markers (m, NaN where the marker is missing). The per-frame
     summary follows OpenSim's ``_ik_marker_errors.sto``: ``total_squared_error`` = Σ e² over
     present markers, ``marker_error_rms`` = sqrt(total / number of markers in use) (OpenSim
-    counts missing markers in the denominator, with error 0), ``marker_error_max`` = the largest
-    e. ``objective`` is f(q) of the module docstring at the solution. ``iterations`` counts the
-    Levenberg-Marquardt steps of each frame (all passes), ``status`` is one of
-    :data:`STATUS_MEANINGS`. ``markers_ignored`` are in the file but not in the model;
-    ``model_markers_unused`` in the model but not tracked (absent from the file or not weighted).
+    counts missing markers in the denominator, with error 0, also a marker of the file with no
+    position at all), ``marker_error_max`` = the largest e. ``objective`` is f(q) of the module
+    docstring at the solution. ``iterations`` counts the Levenberg-Marquardt steps of each frame
+    (all passes), ``status`` is one of :data:`STATUS_MEANINGS`. ``markers_ignored`` are in the
+    file but not in the model; ``model_markers_unused`` in the model but not tracked (absent
+    from the file, without any position or not weighted); ``markers_absent`` those of them that
+    would have been tracked (every model marker without weights, else those weighted > 0) but
+    are not in the file or have no position in any frame solved: skipped, as OpenSim's IK skips
+    them, and named in ``warnings`` (what OpenSim would warn about).
     """
 
     time: np.ndarray
@@ -355,6 +359,8 @@ class IKResult:
     status: np.ndarray
     markers_ignored: tuple[str, ...] = ()
     model_markers_unused: tuple[str, ...] = ()
+    markers_absent: tuple[str, ...] = ()
+    warnings: tuple[str, ...] = ()
     coordinate_tasks: tuple[CoordinateTask, ...] = ()
     parameters: dict = field(default_factory=dict)
 
@@ -777,6 +783,9 @@ class _Setup:
     total_weight: np.ndarray  # frames
     markers_ignored: tuple[str, ...]
     model_markers_unused: tuple[str, ...]
+    markers_absent: tuple[str, ...]  # needed, but not in the file or without any position
+    markers_without_data: int  # of those, in the file (OpenSim's RMS counts them)
+    warnings: tuple[str, ...]
     tasks: tuple[CoordinateTask, ...]
     marker_depth: np.ndarray  # joints between ground and each tracked marker's body
     free_depth: np.ndarray  # the same for the body each free coordinate moves
@@ -817,21 +826,35 @@ def _set_up(
     else:
         needed = list(model.marker_names)
         candidates = list(file_labels)
+    # Model markers the file lacks, or holds no position of in any frame solved, are skipped
+    # (OpenSim's IK leaves them out, with a warning); file markers the model lacks are ignored.
+    positions = np.asarray(markers.positions, dtype=float)[frames_kept]
+    has_data = np.isfinite(positions).all(axis=2).any(axis=0)
     absent = [name for name in needed if name not in file_labels]
+    empty = [
+        label
+        for label in candidates
+        if label in model_names and not has_data[file_labels.index(label)]
+    ]
+    warnings = []
+    how = f" weighted in {weights_source}" if weights and weights_source else ""
     if absent:
-        how = f"weighted in {weights_source}" if weights_source else "tracked"
-        raise HistactError(
-            source,
-            f"the marker file lacks {len(absent)} marker(s) of model {model.name!r} {how}: "
-            f"{', '.join(absent)} (give weights without them to track only the others)",
+        warnings.append(
+            f"{len(absent)} marker(s) of model {model.name!r}{how} not in the marker file, "
+            f"skipped (as OpenSim's IK skips them): {', '.join(absent)}"
+        )
+    if empty:
+        warnings.append(
+            f"{len(empty)} marker(s) with no position in any frame solved, skipped: "
+            f"{', '.join(empty)}"
         )
     markers_ignored = tuple(label for label in candidates if label not in model_names)
-    tracked = tuple(label for label in candidates if label in model_names)
+    tracked = tuple(label for label in candidates if label in model_names and label not in empty)
     if not tracked:
         raise HistactError(
             source,
-            f"no marker of the file is a marker of model {model.name!r} (file: "
-            f"{_some(file_labels)}; model: {_some(model.marker_names)})",
+            f"no marker of the file is a marker of model {model.name!r} with a position in the "
+            f"frames solved (file: {_some(file_labels)}; model: {_some(model.marker_names)})",
         )
     marker_weights = np.array([weights.get(name, 1.0) for name in tracked])
     if not (marker_weights > 0).any():
@@ -841,7 +864,7 @@ def _set_up(
     model_markers = [model.markers[model.marker_names.index(name)] for name in tracked]
     bodies = np.array([marker.body for marker in model_markers], dtype=int)
     locations = np.array([marker.location_in_body for marker in model_markers]).reshape(-1, 3)
-    observed = np.asarray(markers.positions, dtype=float)[frames_kept][:, file_index, :]
+    observed = positions[:, file_index, :]
     present = np.isfinite(observed).all(axis=2)
     if check_units:
         _check_units(model, bodies, locations, observed, present, tracked, source)
@@ -917,6 +940,9 @@ def _set_up(
         total_weight=total_weight,
         markers_ignored=markers_ignored,
         model_markers_unused=unused,
+        markers_absent=tuple(absent + empty),
+        markers_without_data=len(empty),
+        warnings=tuple(warnings),
         tasks=tuple(tasks),
         marker_depth=depth[bodies],
         free_depth=free_depth,
@@ -1199,12 +1225,12 @@ def inverse_kinematics(
     docstring for the objective, which is OpenSim 4.6 ``InverseKinematicsTool``'s).
 
     ``weights`` maps marker names to weights, as the applied ``IKMarkerTask`` of an OpenSim
-    task file: when given (and not empty) only those markers are tracked, and every model
-    marker with a weight > 0 must be in the marker file. Without weights every model marker
-    weighs 1 and must be in the file (a column may still be NaN in some or all frames: a
-    missing marker is skipped frame by frame). A marker file lacking a needed marker raises
-    :class:`HistactError` naming them. Markers in the file but not in the model are ignored
-    (``markers_ignored``).
+    task file: when given (and not empty) only those markers are tracked. Without weights every
+    model marker weighs 1. A marker missing in some frames (NaN) is left out of those frames;
+    a tracked model marker the file lacks, or holds no position of in any frame solved, is
+    skipped (``markers_absent``, with a warning in ``warnings``), as OpenSim's IK skips it.
+    Markers in the file but not in the model are ignored (``markers_ignored``); a file with no
+    model marker with a position raises :class:`HistactError`.
     ``coordinate_tasks`` adds Σ w_j (q_j − q̂_j)²; a ``from_file`` task needs
     ``coordinate_values`` (a .mot/.sto table, degrees converted as its header says), which is
     splined to the marker times as OpenSim's tool does (:func:`_task_targets`) and must cover
@@ -1282,13 +1308,15 @@ def inverse_kinematics(
         marker_weights=setup.marker_weights,
         marker_errors=errors,
         total_squared_error=total_squared,
-        marker_error_rms=np.sqrt(total_squared / len(setup.tracked)),
+        marker_error_rms=np.sqrt(total_squared / (len(setup.tracked) + setup.markers_without_data)),
         marker_error_max=np.sqrt(squared.max(axis=1)),
         objective=2.0 * objective,
         iterations=iterations,
         status=status.astype(str),
         markers_ignored=setup.markers_ignored,
         model_markers_unused=setup.model_markers_unused,
+        markers_absent=setup.markers_absent,
+        warnings=setup.warnings,
         coordinate_tasks=setup.tasks,
         parameters=parameters,
     )

@@ -30,6 +30,7 @@ The three steps of OpenSim's ``ScaleTool::run`` (opensim-core ``OpenSim/Tools``)
      (``GeometryPath`` pre-/post-scale lengths, ``Muscle::extendPostScale``).
 3. **Marker placer** (``MarkerPlacer::processModel``): the static trial averaged over its time
    range, model markers that the trial does not hold removed (``Model::deleteUnusedMarkers``),
+   those it holds without a position in the range neither fitted nor moved (both with a note),
    one weighted inverse-kinematics frame solved (marker weights from the IK task set, 1 for a
    marker without an applied task; coordinate tasks held at their default, a manual value or a
    coordinate file's value), and every marker with ``fixed = false`` moved onto its measured
@@ -1011,8 +1012,10 @@ def scale_model(
 class MarkerPlacement:
     """What the marker placer did: the static pose it solved (coordinates, model order, SI),
     the markers it fitted and their weights, each fitted marker's distance from its measured
-    position in that pose before the markers were moved (m), the markers it moved, and the
-    model markers it removed because the static trial does not hold them."""
+    position in that pose before the markers were moved (m), the markers it moved, the
+    model markers it removed because the static trial does not hold them, and those the trial
+    holds without any position in the time range (neither fitted nor moved: OpenSim's
+    MarkerPlacer keeps them where the scaler put them)."""
 
     coordinates: np.ndarray
     fitted_markers: tuple[str, ...]
@@ -1022,6 +1025,7 @@ class MarkerPlacement:
     removed_markers: tuple[str, ...]
     time_range: tuple[float, float] | None
     solver: dict
+    markers_without_data: tuple[str, ...] = ()
 
 
 def move_markers_to_pose(
@@ -1072,6 +1076,9 @@ def place_markers(
             )
         )
     task_weights = {task.name: task.weight for task in setup.marker_tasks if task.apply}
+    without_data = tuple(
+        m.name for m in model.markers if np.isnan(targets_all[in_trial[m.name]]).any()
+    )
     fitted, weights = [], []
     for marker in model.markers:
         weight = task_weights.get(marker.name, 1.0)  # MarkersReference's default weight
@@ -1146,6 +1153,7 @@ def place_markers(
         removed_markers=removed,
         time_range=time_range,
         solver=solver,
+        markers_without_data=without_data,
     )
 
 
@@ -1193,6 +1201,7 @@ class ScaleResult:
                 "max_marker_error_m": float(self.placement.marker_errors.max()),
                 "moved_markers": list(self.placement.moved_markers),
                 "removed_markers": list(self.placement.removed_markers),
+                "markers_without_data": list(self.placement.markers_without_data),
             }
         return {
             "tool": "histact scale (OpenSim 4.6 ScaleTool behaviour)",
@@ -1284,6 +1293,12 @@ def scale_subject(
             notes.append(
                 "markers not in the static trial removed from the model (as OpenSim's "
                 "MarkerPlacer does): " + ", ".join(placement.removed_markers)
+            )
+        if placement.markers_without_data:
+            notes.append(
+                "markers without any position in the static trial's time range, neither "
+                "fitted nor moved (kept where the scaler put them, as OpenSim's MarkerPlacer "
+                "does): " + ", ".join(placement.markers_without_data)
             )
     if setup.name:
         scaled = dataclasses.replace(scaled, name=setup.name)

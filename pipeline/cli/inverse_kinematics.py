@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -52,9 +53,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         epilog=(
             "Writes OUT (.mot, degrees), <OUT stem>_marker_errors.sto (total_squared_error, "
             "marker_error_RMS, marker_error_max per frame, m) and OUT.json, all or none. "
-            "Without --weights every model marker weighs 1 and must be in the marker file. "
-            "A marker file lacking a needed marker, weights naming an unknown coordinate or "
-            "an empty --time range is an error (exit code 2, nothing written)."
+            "Without --weights every model marker weighs 1. Model markers the marker file "
+            "lacks, or holds no position of, are skipped with a warning (as OpenSim's IK skips "
+            "them) and listed in OUT.json. Weights naming an unknown coordinate or an empty "
+            "--time range is an error (exit code 2, nothing written)."
         ),
     )
     parser.add_argument(
@@ -157,6 +159,8 @@ def run(args: argparse.Namespace) -> int:
         ),
         "markers_ignored_not_in_model": list(result.markers_ignored),
         "model_markers_unused": list(result.model_markers_unused),
+        "model_markers_absent": list(result.markers_absent),
+        "warnings": list(result.warnings),
         "tasks_not_applied": list(tasks.not_applied),
         "coordinate_tasks": [
             {"name": t.name, "weight": t.weight, "value_type": t.value_type, "value": t.value}
@@ -188,6 +192,8 @@ def run(args: argparse.Namespace) -> int:
     )
     if result.markers_ignored:
         print(f"  markers not in the model, ignored: {', '.join(result.markers_ignored)}")
+    for warning in result.warnings:
+        print(f"warning: {args.markers}: {warning}", file=sys.stderr)
     if not_converged.size:
         print(f"  {not_converged.size} frame(s) did not converge (see {out}.json)")
     return 0
