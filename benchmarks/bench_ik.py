@@ -151,7 +151,9 @@ def opensim_markers(model: osim.Model, Q: np.ndarray):
 class OpenSimIK:
     """OpenSim's per-trial IK on markers already in memory (module docstring)."""
 
-    def __init__(self, path: Path, time, names, positions, accuracy: float):
+    def __init__(self, path: Path, time, names, positions, accuracy: float, weights=None, tasks=()):
+        """``weights``: marker name → weight (default 1 each); ``tasks``: coordinate tasks
+        (name, weight, value) held at a constant value."""
         self.model = osim.Model(str(path))
         self.default_state = self.model.initSystem()
         self.time = [float(t) for t in time]
@@ -165,16 +167,21 @@ class OpenSimIK:
         self.table.addTableMetaDataString("Units", "m")
         self.weights = osim.SetMarkerWeights()
         for name in names:
-            self.weights.cloneAndAppend(osim.MarkerWeight(name, 1.0))
+            weight = 1.0 if weights is None else float(weights[name])
+            self.weights.cloneAndAppend(osim.MarkerWeight(name, weight))
+        self.tasks = tuple(tasks)
         self.accuracy = accuracy
         self.coordinates = self.model.getCoordinateSet()
 
     def solve(self) -> np.ndarray:
         state = osim.State(self.default_state)
         reference = osim.MarkersReference(self.table, self.weights)
-        solver = osim.InverseKinematicsSolver(
-            self.model, reference, osim.SimTKArrayCoordinateReference(), math.inf
-        )
+        references = osim.SimTKArrayCoordinateReference()
+        for name, weight, value in self.tasks:
+            coordinate_reference = osim.CoordinateReference(name, osim.Constant(value))
+            coordinate_reference.setWeight(weight)
+            references.push_back(coordinate_reference)
+        solver = osim.InverseKinematicsSolver(self.model, reference, references, math.inf)
         solver.setAccuracy(self.accuracy)
         n = self.coordinates.getSize()
         Q = np.empty((len(self.time), n))
@@ -379,12 +386,20 @@ def tool_case(name, directory: Path, model_path, trc_path, args, setup=None, tim
     )
     histact_s = median_time(histact_run, args.repeats)
     opensim_s = median_time(opensim_run, args.repeats)
+    # The solvers alone, on the model and markers already in memory (as the synthetic cases).
+    solver = solver_pair(model, model_path, markers, terms)
+    histact_solver_s = median_time(solver[0], args.repeats)
+    opensim_solver_s = median_time(solver[1].solve, args.repeats)
     errors = read_sto(out.with_name("ik_marker_errors.sto")).column("marker_error_RMS")
     return comparison_row(
         name,
         len(ours),
         histact_s,
         opensim_s,
+        timed="the tools, files in and files out",
+        solver_histact_median_s=histact_solver_s,
+        solver_opensim_median_s=opensim_solver_s,
+        solver_ratio=opensim_solver_s / histact_solver_s,
         opensim_accuracy=1e-5,
         max_abs_difference_deg=float(np.abs(to_tool).max()),
         worst_coordinate_rms_difference_deg=float(np.sqrt((to_tool**2).mean(axis=0)).max()),
@@ -399,6 +414,29 @@ def tool_case(name, directory: Path, model_path, trc_path, args, setup=None, tim
         },
         histact_marker_error_rms_mean_mm=1000 * float(errors.mean()),
     )
+
+
+def solver_pair(model, model_path, markers: MarkerTable, terms: dict):
+    """histact's ``inverse_kinematics`` (a function) and :class:`OpenSimIK` (its markers in
+    use, their weights and constant coordinate tasks) on the same in-memory trial."""
+    weights, tasks = terms["weights"], terms["coordinate_tasks"]
+    frames = np.arange(markers.time.size)
+    if terms["time_range"]:
+        start, end = terms["time_range"]
+        frames = np.flatnonzero((markers.time >= start - 1e-9) & (markers.time <= end + 1e-9))
+    labels = list(markers.labels)
+    names = [n for n in labels if n in model.marker_names and (weights is None or n in weights)]
+    positions = markers.positions[frames][:, [labels.index(n) for n in names]]
+    constant = []
+    for task in tasks:
+        if task.value_type == "from_file":
+            raise SystemExit("a from_file coordinate task: not in the solver comparison")
+        value = model.coordinate(task.name).default_value
+        constant.append(
+            (task.name, task.weight, task.value if task.value_type != "default_value" else value)
+        )
+    opensim = OpenSimIK(model_path, markers.time[frames], names, positions, 1e-5, weights, constant)
+    return (lambda: inverse_kinematics(model, markers, **terms)), opensim
 
 
 def tool_cases(groups, args, directory: Path) -> list[dict]:
@@ -450,7 +488,8 @@ def main() -> None:
             f"median {row['objective_ratio_histact_over_opensim']['median']:.4g}"
             + (
                 f"; vs converged OpenSim max {row['converged_opensim_max_abs_difference_deg']:.3g}°"
-                if "converged_opensim_max_abs_difference_deg" in row
+                f"; the solvers alone {row['solver_ratio']:.3g}x"
+                if "solver_ratio" in row
                 else ""
             )
         )

@@ -966,3 +966,16 @@ def test_a_one_row_coordinate_file_is_a_constant_target(default_case):
     free = inverse_kinematics(model, markers)
     knee = model.coordinate_index("knee_angle_r")
     assert np.abs(from_file.Q[:, knee] - free.Q[:, knee]).max() > np.deg2rad(1.0)
+
+
+def test_a_trial_solved_in_chunks_of_frames_equals_it_solved_at_once(default_case):
+    """Long trials are solved CHUNK_FRAMES frames at a time (memory stays bounded): in chunks
+    of 7 frames the noisy 40-frame trial gives the angles of one batched solve to 1e-12."""
+    names = default_case["names"]
+    markers = _marker_table(default_case["time"], names, _noisy(default_case["positions"], 18))
+    whole = inverse_kinematics(default_case["model"], markers)
+    chunked = inverse_kinematics(default_case["model"], markers, chunk_frames=7)
+    np.testing.assert_allclose(chunked.Q, whole.Q, rtol=0, atol=1e-12)
+    np.testing.assert_array_equal(chunked.iterations, whole.iterations)
+    np.testing.assert_allclose(chunked.objective, whole.objective, rtol=1e-9, atol=1e-18)
+    assert chunked.parameters["chunk_frames"] == 7

@@ -35,7 +35,12 @@ from histact.algorithms.static_optimization import (
     static_optimization,
     static_optimization_for_trial,
 )
-from histact.emg_bounds import DEFAULT_MUSCLE_MAP, emg_activation_bounds, load_muscle_map
+from histact.emg_bounds import (
+    DEFAULT_MUSCLE_MAP,
+    EmgBounds,
+    emg_activation_bounds,
+    load_muscle_map,
+)
 from histact.errors import HistactError
 from histact.history import read_histact_so
 from histact.io.external_loads import (
@@ -950,3 +955,40 @@ def test_redundant_residuals_match_opensim_when_the_accelerations_agree(referenc
         "pelvis_tx",
         "pelvis_ty",
     ]
+
+
+def test_a_trial_solved_in_chunks_of_frames_equals_it_solved_at_once(squat):
+    """Long trials are solved CHUNK_FRAMES frames at a time: the squat in chunks of 9 frames
+    (the last shorter), EMG bounds on two muscles, gives what one solve of its 41 frames
+    gives, to 1e-12, and the same per-frame record."""
+    time = read_sto(squat["ik"]).time
+    phase = np.stack([np.sin(np.pi * time / time[-1]), np.cos(np.pi * time / time[-1])], axis=1)
+    emg = 0.3 + 0.2 * phase
+
+    def bounds(t):
+        assert t.size == time.size
+        return EmgBounds(
+            muscles=("soleus_r", "tib_ant_l"),
+            channels=("R_Soleus", "L_TA"),
+            emg=emg,
+            lower=np.clip(emg - 0.1, 0, 1),
+            upper=np.clip(emg + 0.1, 0, 1),
+            unmapped=(),
+            band=0.1,
+        )
+
+    whole, _ = run_squat(squat, emg_bounds=bounds)
+    chunked, _ = run_squat(squat, emg_bounds=bounds, chunk_frames=9)
+    assert chunked.report["chunks"] == {"frames": 9, "count": 5}
+    for name in ("activation", "force", "fiber_length", "f_lv", "mt_length", "passive_force"):
+        np.testing.assert_allclose(
+            getattr(chunked.table, name), getattr(whole.table, name), rtol=0, atol=1e-12
+        )
+    for name in ("reserve_forces", "target", "muscle_moments", "reserve_moments"):
+        np.testing.assert_allclose(getattr(chunked, name), getattr(whole, name), rtol=1e-12)
+    np.testing.assert_array_equal(chunked.time, whole.time)
+    assert chunked.status == whole.status
+    assert chunked.report["per_frame"]["iterations"] == whole.report["per_frame"]["iterations"]
+    assert chunked.report["flagged_frames"] == whole.report["flagged_frames"]
+    assert chunked.report["frames"] == whole.report["frames"] == len(time)
+    assert chunked.report["time_range"] == whole.report["time_range"]

@@ -113,6 +113,9 @@ IMPROVEMENT = 1e-6
 # they only make a start.
 STAGE_STEP_TOLERANCE = 1e-3
 STAGE_ITERATIONS = 10
+# The most frames one batched solve holds (its Jacobians: about 50 kB a frame, with the
+# default model's 22 markers); longer passes are solved in chunks of this many frames.
+CHUNK_FRAMES = 2048
 # A solve's last step is the undamped one where it is below this many step tolerances.
 UNDAMPED_STEPS = 10
 # Iterations of one coarse-to-fine pass; frames still iterating go on with the next pass.
@@ -1101,9 +1104,10 @@ def _suspects(Z: np.ndarray, objective: np.ndarray, rotational: np.ndarray) -> n
     return np.flatnonzero(suspect)
 
 
-def _solve_trial(setup: _Setup, *, keyframe_stride: int, solver: dict):
-    """Coarse-to-fine over the trial (module docstring). Returns Z (frames × free),
-    objective, iterations and converged."""
+def _solve_trial(setup: _Setup, *, keyframe_stride: int, solver: dict, chunk_frames: int):
+    """Coarse-to-fine over the trial (module docstring), each batched solve at most
+    ``chunk_frames`` frames at a time. Returns Z (frames × free), objective, iterations and
+    converged."""
     problem = setup.problem
     n_frames, n_free = setup.time.size, problem.free.size
     Z = np.zeros((n_frames, n_free))
@@ -1113,12 +1117,15 @@ def _solve_trial(setup: _Setup, *, keyframe_stride: int, solver: dict):
     solved = np.zeros(n_frames, dtype=bool)
 
     def solve(frames, start, staged=False, max_iterations=None):
-        if staged:
-            result = _staged_solve(problem, start, frames, setup, solver)
-        else:
-            limits = {**solver, "max_iterations": max_iterations or solver["max_iterations"]}
-            result = _levenberg_marquardt(problem, start, frames, **limits)
-        z, cost, its, conv = result
+        limits = {**solver, "max_iterations": max_iterations or solver["max_iterations"]}
+        parts = []
+        for first in range(0, frames.size, chunk_frames):  # frames are independent
+            chunk = slice(first, first + chunk_frames)
+            if staged:
+                parts.append(_staged_solve(problem, start[chunk], frames[chunk], setup, solver))
+            else:
+                parts.append(_levenberg_marquardt(problem, start[chunk], frames[chunk], **limits))
+        z, cost, its, conv = (np.concatenate(arrays) for arrays in zip(*parts, strict=True))
         np.add.at(iterations, frames, its)
         # A frame solved from several starts at once keeps its lowest objective.
         order = np.lexsort((cost, frames))
@@ -1216,6 +1223,7 @@ def inverse_kinematics(
     step_tolerance: float = 1e-5,
     max_step: float = 0.2,
     keyframe_stride: int = 32,
+    chunk_frames: int = CHUNK_FRAMES,
     check_units: bool = True,
     source: PathLike | None = None,
     weights_source: PathLike | None = None,
@@ -1241,12 +1249,22 @@ def inverse_kinematics(
     frame has converged when no coordinate moves more in a step; at the default 1e-5 the
     angles were within 1e-3° of the exact minimum on noisy trials), ``max_step`` (the longest
     rotation step, rad, a trust limit far from the solution), ``keyframe_stride`` (frames between
-    the key frames solved first; rounded down to a power of two). ``check_units`` refuses a
+    the key frames solved first; rounded down to a power of two), ``chunk_frames`` (the most
+    frames one batched solve holds: memory stays bounded on long trials, and as frames are
+    solved independently the result does not depend on it). ``check_units`` refuses a
     marker cloud 3× larger or smaller than the model's. ``source`` / ``weights_source`` /
     ``coordinates_source`` name the files in error messages.
     """
-    if max_iterations < 1 or not step_tolerance > 0 or not max_step > 0 or keyframe_stride < 1:
-        raise ValueError("max_iterations, step_tolerance, max_step, keyframe_stride must be > 0")
+    if (
+        max_iterations < 1
+        or not step_tolerance > 0
+        or not max_step > 0
+        or keyframe_stride < 1
+        or chunk_frames < 1
+    ):
+        raise ValueError(
+            "max_iterations, step_tolerance, max_step, keyframe_stride, chunk_frames must be > 0"
+        )
     setup = _set_up(
         model,
         markers,
@@ -1265,7 +1283,7 @@ def inverse_kinematics(
         "max_step": float(max_step),
     }
     Z, _, iterations, converged = _solve_trial(
-        setup, keyframe_stride=keyframe_stride, solver=solver
+        setup, keyframe_stride=keyframe_stride, solver=solver, chunk_frames=int(chunk_frames)
     )
     n_frames = setup.time.size
     # The objective and marker errors at the solution, evaluated (the solver's last steps
@@ -1285,6 +1303,7 @@ def inverse_kinematics(
         "step_tolerance": float(step_tolerance),
         "max_step": float(max_step),
         "keyframe_stride": int(keyframe_stride),
+        "chunk_frames": int(chunk_frames),
         "pass_iterations": PASS_ITERATIONS,
         "outlier_ratio": OUTLIER_RATIO,
         "jump_limit_rad": JUMP_LIMIT,

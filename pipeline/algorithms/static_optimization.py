@@ -60,6 +60,7 @@ coordinate carries more than ``reserve_flag`` (N·m or N) are flagged ``reserve`
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 import os
@@ -645,7 +646,7 @@ def _bounds(model: Model, n_frames: int, emg: EmgBounds | None):
     return lower, upper
 
 
-def static_optimization(
+def _static_optimization_frames(
     model: Model,
     time,
     q,
@@ -933,6 +934,112 @@ def static_optimization(
         fallback_forces=fallback,
         status=tuple(str(s) for s in status),
         report=report,
+    )
+
+
+# The most frames static optimization holds at once: its memory (muscle paths, moment arms,
+# the batched QP's matrices: about 70 kB a frame on the default model) grows with the frames,
+# so a longer trial is solved this many frames at a time. Frames are independent problems, so
+# the result is the same (to rounding) as one solve of every frame.
+CHUNK_FRAMES = 2500
+
+# StaticOptimizationResult's per-frame fields (frames first); the others are the trial's.
+_FRAME_FIELDS = (
+    "reserve_forces",
+    "target",
+    "muscle_moments",
+    "reserve_moments",
+    "passive_fiber_force",
+    "fallback_forces",
+)
+
+
+def static_optimization(
+    model: Model,
+    time,
+    q,
+    qdot,
+    generalized_forces,
+    *,
+    emg: EmgBounds | None = None,
+    chunk_frames: int = CHUNK_FRAMES,
+    **options,
+) -> StaticOptimizationResult:
+    """Activations of ``model``'s muscles along a motion (see the module docstring).
+
+    ``time`` (frames,), ``q``/``qdot`` frames × coordinates (model order, SI),
+    ``generalized_forces`` frames × coordinates (model order: what ``histact id`` computes),
+    ``emg`` (bounds for the muscles it maps) and the options of
+    :func:`_static_optimization_frames` (``reserves``, ``cost``, ``exponent``, ``passive``,
+    ...). The frames are solved ``chunk_frames`` at a time (:data:`CHUNK_FRAMES`), and the
+    chunks joined; were they to split the problem differently (a coordinate crossed by a
+    muscle in one chunk's frames and not in another's), the trial is solved at once.
+    """
+    time = np.asarray(time, dtype=float)
+    if chunk_frames < 1:
+        raise ValueError(f"chunk_frames must be at least 1, not {chunk_frames}")
+    if time.size <= chunk_frames:
+        return _static_optimization_frames(
+            model, time, q, qdot, generalized_forces, emg=emg, **options
+        )
+    q, qdot = np.asarray(q, dtype=float), np.asarray(qdot, dtype=float)
+    tau = np.asarray(generalized_forces, dtype=float)
+    chunks = [slice(i, i + chunk_frames) for i in range(0, time.size, chunk_frames)]
+    parts = [
+        _static_optimization_frames(
+            model, time[c], q[c], qdot[c], tau[c], emg=_emg_frames(emg, c), **options
+        )
+        for c in chunks
+    ]
+    structure = {tuple(p.report["coordinates_without_muscles"]) for p in parts}
+    if len(structure) > 1:
+        return _static_optimization_frames(model, time, q, qdot, tau, emg=emg, **options)
+    return _joined(parts, chunk_frames)
+
+
+def _emg_frames(emg: EmgBounds | None, frames: slice) -> EmgBounds | None:
+    """The EMG bounds of some frames."""
+    if emg is None:
+        return None
+    return dataclasses.replace(
+        emg, emg=emg.emg[frames], lower=emg.lower[frames], upper=emg.upper[frames]
+    )
+
+
+def _joined(parts: Sequence[StaticOptimizationResult], chunk_frames: int):
+    """The results of consecutive chunks of frames as one result of all the frames."""
+    first = parts[0]
+    table = dataclasses.replace(
+        first.table,
+        **{
+            f.name: np.concatenate([getattr(p.table, f.name) for p in parts])
+            for f in dataclasses.fields(MuscleTable)
+            if f.name not in ("muscles", "source")
+        },
+    )
+    report = dict(first.report)
+    offsets = np.cumsum([0] + [len(p.status) for p in parts])
+    report["frames"] = int(offsets[-1])
+    report["time_range"] = [first.report["time_range"][0], parts[-1].report["time_range"][1]]
+    report["flagged_frames"] = [
+        {**flag, "frame": flag["frame"] + int(offset)}
+        for p, offset in zip(parts, offsets, strict=False)
+        for flag in p.report["flagged_frames"]
+    ]
+    report["per_frame"] = {
+        key: [v for p in parts for v in p.report["per_frame"][key]]
+        for key in first.report["per_frame"]
+    }
+    report["timing"] = {
+        key: float(sum(p.report["timing"][key] for p in parts)) for key in first.report["timing"]
+    }
+    report["chunks"] = {"frames": chunk_frames, "count": len(parts)}
+    return dataclasses.replace(
+        first,
+        table=table,
+        status=tuple(s for p in parts for s in p.status),
+        report=report,
+        **{name: np.concatenate([getattr(p, name) for p in parts]) for name in _FRAME_FIELDS},
     )
 
 
