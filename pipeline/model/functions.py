@@ -122,7 +122,8 @@ def _segment_index(knots: np.ndarray, x: np.ndarray) -> np.ndarray:
     """Index k of the knot interval [knots[k], knots[k+1]] that holds each x (clipped to the
     first/last interval). OpenSim's binary search picks the same interval except exactly on an
     interior knot, where both neighbouring pieces give the same value (to rounding)."""
-    return np.clip(np.searchsorted(knots, x, side="right") - 1, 0, knots.size - 2)
+    # = clip(searchsorted(knots, x, "right") − 1, 0, n − 2), without the clip's cost.
+    return np.searchsorted(knots[1:-1], x, side="right")
 
 
 @dataclass(frozen=True, eq=False)
