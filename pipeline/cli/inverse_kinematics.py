@@ -34,9 +34,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         epilog=(
             "Writes OUT (.mot, degrees), <OUT stem>_marker_errors.sto (total_squared_error, "
             "marker_error_RMS, marker_error_max per frame, m) and OUT.json, all or none. "
-            "Without --weights every model marker weighs 1 and must be in the marker file. "
-            "A marker file lacking a needed marker, weights naming an unknown coordinate or "
-            "an empty --time range is an error (exit code 2, nothing written)."
+            "Without --weights every model marker weighs 1. Model markers the marker file "
+            "lacks, or holds no position of, are skipped with a warning (as OpenSim's IK skips "
+            "them) and listed in OUT.json. Weights naming an unknown coordinate or an empty "
+            "--time range is an error (exit code 2, nothing written)."
         ),
     )
     model_option(parser)
@@ -70,6 +71,8 @@ def run(args: argparse.Namespace) -> int:
     result = ik.run(inputs, settings)
     out = Path(args.out)
     result.write(out.parent, out.name)
+    for warning in result.warnings:
+        log.warning(f"{args.markers}: {warning}")
     solution = result.solution
     log.info(
         f"wrote {out}: {len(solution.coordinate_names)} coordinates × {len(solution.time)} "
