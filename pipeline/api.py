@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import os
 from collections.abc import Mapping
+from pathlib import Path
 from typing import Any
 
 PathLike = str | os.PathLike[str]
@@ -205,6 +206,20 @@ def compare(emg, activation, activation_mod, settings=None, **options):
     )
 
 
+def make_subjects(out: PathLike, settings=None, **options):
+    """Synthetic subjects with a known truth written into ``out``, all or none
+    (:class:`~histact.stages.subjects.SubjectsResult`: ``.c3d_files``, ``.manifest``).
+    ``options``: SubjectsSettings fields, e.g. ``subjects=2, truth="plain"``."""
+    from histact.stages import subjects
+
+    scratch = Path(out).absolute().parent
+    result = subjects.run(
+        subjects.SubjectsInputs(scratch=scratch),
+        _settings(subjects.SubjectsSettings, settings, options),
+    )
+    return result.write(out)
+
+
 def read_config(path: PathLike | None = None):
     """A study config (.toml; default: histact's, the paper's protocol on synthetic
     subjects)."""
@@ -245,6 +260,7 @@ __all__ = [
     "inverse_dynamics",
     "inverse_kinematics",
     "load_model",
+    "make_subjects",
     "process_emg",
     "read_c3d",
     "read_config",

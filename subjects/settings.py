@@ -9,15 +9,15 @@ a :class:`~histact.errors.HistactError` naming the option.
 
 from __future__ import annotations
 
-import dataclasses
 import math
 import sys
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 from histact.errors import HistactError
+from histact.settings import Settings, setting
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -31,42 +31,39 @@ TRUTHS = ("history", "plain", "mcgowan")
 PILOT_TRIALS = ("squat_slow_01", "squat_fast_01", "squat_slow_loaded_01", "squat_fast_loaded_01")
 
 
-def _option(default, help: str, *, unit: str = "", metavar: str = "", choices=(), minimum=None,
-            maximum=None):  # fmt: skip
-    metadata = {"help": help, "unit": unit, "metavar": metavar, "choices": tuple(choices)}
-    metadata["minimum"], metadata["maximum"] = minimum, maximum
-    return field(default=default, metadata=metadata)
-
-
 @dataclass(frozen=True)
-class SubjectsSettings:
-    """What ``histact subjects`` makes (see :mod:`histact.subjects.synthetic`)."""
+class SubjectsSettings(Settings):
+    """What ``histact subjects`` makes (see :mod:`histact.subjects.synthetic`): the synthetic
+    subjects' stage settings (:mod:`histact.stages.subjects`). The study makes its synthetic
+    subjects with ``subjects`` and ``seed`` from its ``[subjects]`` table and these defaults."""
 
-    subjects: int = _option(
+    section = "synthetic"
+
+    subjects: int = setting(
         7, "number of subjects (the cohort size of Kosterina et al. 2013)", metavar="N", minimum=1
     )
-    seed: int = _option(0, "random seed: the same seed gives the same bytes", metavar="S")
-    truth: str = _option(
+    seed: int = setting(0, "random seed: the same seed gives the same bytes", metavar="S")
+    truth: str = setting(
         "history",
         "the muscles' truth: 'history' (seed 001 Eqs. 4-7: dF = K_hist*W*A, compensated by "
         "the activation with balance c), 'plain' (no history effect), 'mcgowan' (seed 000's "
         "shortening-induced depression, a truth the Kosterina plug-in does not model)",
         choices=TRUTHS,
     )
-    k_hist: float = _option(
+    k_hist: float = setting(
         10.0,
         "history coefficient of every muscle for --truth history (seed 001: 10 1/m)",
         unit="1/m",
         metavar="K",
         minimum=0.0,
     )
-    k_hist_file: str = _option(
+    k_hist_file: str = setting(
         "",
         "a TOML file of per-muscle K_hist: 'default = K' and a [muscles] table "
         "(model names, e.g. soleus_r = 12.0, or without the side suffix for both sides)",
         metavar="F.toml",
     )
-    c: float = _option(
+    c: float = setting(
         1.0,
         "share of the history effect the activation compensates (seed 001 Eq. 7; 1 = all, as "
         "the paper assumed)",
@@ -74,14 +71,14 @@ class SubjectsSettings:
         minimum=0.0,
         maximum=1.0,
     )
-    emg_noise: float = _option(
+    emg_noise: float = setting(
         0.01,
         "RMS of each EMG channel's noise floor, as a fraction of its EMG RMS at full "
         "activation; the mains hum's amplitude is the same fraction",
         metavar="LEVEL",
         minimum=0.0,
     )
-    emd_ms: float = _option(
+    emd_ms: float = setting(
         40.0,
         "electromechanical delay: the EMG leads the excitation that drives the muscle by it",
         unit="ms",
@@ -89,7 +86,7 @@ class SubjectsSettings:
         minimum=0.0,
         maximum=200.0,
     )
-    crosstalk: float = _option(
+    crosstalk: float = setting(
         0.10,
         "amplitude share of a neighbour muscle's EMG in each channel (Sol in MedGas, MedGas in "
         "Sol, Sol in TibAnt, vastus in RecFem)",
@@ -97,7 +94,7 @@ class SubjectsSettings:
         minimum=0.0,
         maximum=1.0,
     )
-    marker_noise_mm: float = _option(
+    marker_noise_mm: float = setting(
         1.0,
         "soft-tissue noise of the markers: RMS of each marker's smooth (below 2 Hz) 3-D "
         "displacement from its place on the model",
@@ -105,7 +102,7 @@ class SubjectsSettings:
         metavar="MM",
         minimum=0.0,
     )
-    marker_gap_s: float = _option(
+    marker_gap_s: float = setting(
         0.0,
         "length of one gap (marker not seen) in one marker of each movement trial; 0: none",
         unit="s",
@@ -113,14 +110,14 @@ class SubjectsSettings:
         minimum=0.0,
         maximum=2.0,
     )
-    pilot: int = _option(
+    pilot: int = setting(
         1,
         "the subject (1-based) who also does the pilot's slow and fast squats, unloaded and "
         "with 2 x 20 kg at the shoulders (0: nobody)",
         metavar="N",
         minimum=0,
     )
-    workers: int = _option(
+    workers: int = setting(
         0,
         "processes that generate subjects in parallel (0: one per CPU, at most one per "
         "subject; 1: in this process)",
@@ -128,36 +125,14 @@ class SubjectsSettings:
         minimum=0,
     )
 
-    def __post_init__(self) -> None:
-        for spec in dataclasses.fields(self):
-            value = getattr(self, spec.name)
-            option = "--" + spec.name.replace("_", "-")
-            if spec.type in ("int", int):
-                if isinstance(value, bool) or not isinstance(value, int):
-                    raise HistactError(option, f"must be a whole number, not {value!r}")
-            elif spec.type in ("float", float):
-                if isinstance(value, bool) or not isinstance(value, int | float):
-                    raise HistactError(option, f"must be a number, not {value!r}")
-                if not math.isfinite(value):
-                    raise HistactError(option, f"must be finite, not {value!r}")
-                object.__setattr__(self, spec.name, float(value))
-            elif not isinstance(value, str):
-                raise HistactError(option, f"must be text, not {value!r}")
-            low, high = spec.metadata["minimum"], spec.metadata["maximum"]
-            if low is not None and value < low:
-                raise HistactError(option, f"must be at least {low:g}, not {value!r}")
-            if high is not None and value > high:
-                raise HistactError(option, f"must be at most {high:g}, not {value!r}")
-            choices = spec.metadata["choices"]
-            if choices and value not in choices:
-                raise HistactError(option, f"must be one of {', '.join(choices)}, not {value!r}")
+    def check(self) -> None:
         if self.k_hist_file and not Path(self.k_hist_file).is_file():
             raise HistactError(self.k_hist_file, "no such file (--k-hist-file)")
 
     def record(self) -> dict[str, Any]:
         """Every field that changes what is made, as ``truth.json`` and ``subjects.json``
         record them (not ``workers``: how many processes make it changes no byte)."""
-        record = dataclasses.asdict(self)
+        record = self.to_dict()
         del record["workers"]
         return record
 

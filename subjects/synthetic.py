@@ -49,6 +49,7 @@ from scipy.interpolate import CubicSpline
 from histact import __version__
 from histact.algorithms.muscle_force import rigid_tendon_forces
 from histact.muscle.variants import thelen2003_stack
+from histact.stages.subjects import SubjectsResult
 from histact.subjects.cohort import (
     COHORT_SIZE,
     EMG_CHANNELS,
@@ -809,21 +810,6 @@ def study_config_text(settings: SubjectsSettings, trials: Sequence[str]) -> str:
 # ---------------------------------------------------------------------------------------------
 
 
-@dataclass(frozen=True)
-class SubjectsResult:
-    """What :func:`generate_subjects` wrote: ``files`` (paths), the cohort ``manifest``
-    (``subjects.json``) and ``seconds`` per subject and in total."""
-
-    out: Path
-    files: tuple[Path, ...]
-    manifest: dict[str, Any]
-    seconds: dict[str, float]
-
-    @property
-    def c3d_files(self) -> tuple[Path, ...]:
-        return tuple(p for p in self.files if p.suffix == ".c3d")
-
-
 def _make_and_write(
     index: int, settings: SubjectsSettings, staging: str, trials=None, timings=None
 ) -> dict[str, Any]:
@@ -841,6 +827,50 @@ def _make_and_write(
     }
 
 
+def make_cohort(
+    folder: Path,
+    settings: SubjectsSettings,
+    *,
+    trials: Sequence[str] | None = None,
+    timings: dict[str, Timing] | None = None,
+) -> tuple[dict[str, Any], list[str], dict[str, float]]:
+    """Make and write the cohort (module docstring) into the empty ``folder``: the manifest
+    (``subjects.json``), the files written (relative to ``folder``) and the seconds taken.
+
+    Subjects are made in parallel by ``settings.workers`` processes (0: one per CPU, at most one
+    per subject); each subject's numbers depend on the seed and its index only. ``trials`` and
+    ``timings`` (for tests and quick looks): only these trials of the protocol, and other
+    timings for some (:func:`synthesize_subject`)."""
+    started = clock.perf_counter()
+    folder = Path(folder)
+    indices = list(range(1, settings.subjects + 1))
+    workers = settings.workers or min(os.cpu_count() or 1, len(indices))
+    if workers <= 1 or len(indices) == 1:
+        records = [
+            _make_and_write(i, settings, os.fspath(folder), trials, timings) for i in indices
+        ]
+    else:
+        records = _parallel(indices, settings, os.fspath(folder), workers, trials, timings)
+    made = sorted({Path(t).stem for r in records for t in r["trials"]})
+    manifest = {
+        "generator": {"module": "histact.subjects.synthetic", "histact_version": __version__},
+        "seed": settings.seed,
+        "settings": settings.record(),
+        "truth": describe_truth(settings, _k_hist(settings)),
+        "subjects": {
+            r["id"]: {k: r[k] for k in ("mass_kg", "height_m", "trials")} for r in records
+        },
+    }
+    _write_json(folder / "subjects.json", manifest)
+    (folder / "study.toml").write_text(
+        study_config_text(settings, made), encoding="utf-8", newline="\n"
+    )
+    files = [f for r in records for f in r["files"]] + ["subjects.json", "study.toml"]
+    seconds = {r["id"]: r["seconds"] for r in records}
+    seconds["total"] = round(clock.perf_counter() - started, 3)
+    return manifest, files, seconds
+
+
 def generate_subjects(
     out,
     settings: SubjectsSettings | None = None,
@@ -848,45 +878,16 @@ def generate_subjects(
     trials: Sequence[str] | None = None,
     timings: dict[str, Timing] | None = None,
 ) -> SubjectsResult:
-    """Make and write the cohort (module docstring) into ``out``, all or none.
+    """The stage's ``run`` and ``write`` (:mod:`histact.stages.subjects`): the cohort made and
+    written into ``out``, all or none; the result there."""
+    from histact.stages.subjects import SubjectsInputs, run
 
-    Subjects are made in parallel by ``settings.workers`` processes (0: one per CPU, at most one
-    per subject); each subject's numbers depend on the seed and its index only. ``trials`` and
-    ``timings`` (for tests and quick looks): only these trials of the protocol, and other
-    timings for some (:func:`synthesize_subject`)."""
-    from histact.io.atomic import staged_directory
-
-    settings = settings or SubjectsSettings()
-    started = clock.perf_counter()
     out = Path(out)
-    indices = list(range(1, settings.subjects + 1))
-    workers = settings.workers or min(os.cpu_count() or 1, len(indices))
-    with staged_directory(out) as staging:
-        if workers <= 1 or len(indices) == 1:
-            records = [
-                _make_and_write(i, settings, os.fspath(staging), trials, timings) for i in indices
-            ]
-        else:
-            records = _parallel(indices, settings, os.fspath(staging), workers, trials, timings)
-        trials = sorted({Path(t).stem for r in records for t in r["trials"]})
-        manifest = {
-            "generator": {"module": "histact.subjects.synthetic", "histact_version": __version__},
-            "seed": settings.seed,
-            "settings": settings.record(),
-            "truth": describe_truth(settings, _k_hist(settings)),
-            "subjects": {
-                r["id"]: {k: r[k] for k in ("mass_kg", "height_m", "trials")} for r in records
-            },
-        }
-        _write_json(staging / "subjects.json", manifest)
-        (staging / "study.toml").write_text(
-            study_config_text(settings, trials), encoding="utf-8", newline="\n"
-        )
-    files = [out / f for r in records for f in r["files"]]
-    files += [out / "subjects.json", out / "study.toml"]
-    seconds = {r["id"]: r["seconds"] for r in records}
-    seconds["total"] = round(clock.perf_counter() - started, 3)
-    return SubjectsResult(out, tuple(files), manifest, seconds)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    inputs = SubjectsInputs(
+        tuple(trials) if trials is not None else None, timings, scratch=out.parent
+    )
+    return run(inputs, settings or SubjectsSettings()).write(out)
 
 
 def _parallel(indices, settings, staging: str, workers: int, trials, timings) -> list[dict]:

@@ -115,11 +115,17 @@ def _stage_settings():
     )
 
 
+def _documented_settings():
+    from histact.stages.subjects import SubjectsSettings
+
+    return (*_stage_settings(), SubjectsSettings)
+
+
 def test_every_stage_setting_is_documented_in_the_api_page():
     from pathlib import Path
 
     page = (Path(__file__).resolve().parents[1] / "docs" / "api.md").read_text(encoding="utf-8")
-    for cls in _stage_settings():
+    for cls in _documented_settings():
         heading = f"### `[{cls.section}]` {cls.__name__}"
         assert heading in page, heading
         part = page.split(heading, 1)[1].split("###", 1)[0]

@@ -28,6 +28,7 @@ import pytest
 from histact.cli import build_parser, main
 from histact.errors import HistactError
 from histact.io.sto import read_sto
+from histact.settings import from_arguments, option_name
 from histact.subjects.cohort import EMG_CHANNELS, channel_muscles
 from histact.subjects.settings import SubjectsSettings, read_k_hist_file
 from histact.subjects.synthetic import TRUTH_FILES, Timing, generate_subjects
@@ -75,8 +76,11 @@ def _truth(generated: Path, trial: str, name: str):
 
 def test_cli_options_are_the_settings_fields_and_bad_values_name_the_option(tmp_path, capsys):
     args = build_parser().parse_args(["subjects", "--out", str(tmp_path)])
-    for name, value in dataclasses.asdict(SubjectsSettings()).items():
-        assert getattr(args, name) == value, name
+    assert from_arguments(args, SubjectsSettings) == SubjectsSettings()
+    args = build_parser().parse_args(["subjects", "--out", str(tmp_path), "--k-hist", "5"])
+    assert from_arguments(args, SubjectsSettings) == SubjectsSettings(k_hist=5.0)
+    options = {f.name: option_name(f) for f in dataclasses.fields(SubjectsSettings)}
+    assert options["k_hist"] == "--k-hist" and None not in options.values()
     assert main(["subjects", "--out", str(tmp_path / "x"), "--c", "1.5"]) == 2
     assert capsys.readouterr().err.strip() == "error: --c: must be at most 1, not 1.5"
     assert main(["subjects", "--out", str(tmp_path / "x"), "--subjects", "0"]) == 2

@@ -1,20 +1,21 @@
 """``histact subjects --out DIR``: synthetic subjects with a known truth (C3D + truth files).
 
 Every option is a field of :class:`histact.subjects.settings.SubjectsSettings` (``--k-hist``
-is ``k_hist``): its default, help, unit and metavar come from there.
+is ``k_hist``); the command is the stage :mod:`histact.stages.subjects` (run, then write).
 """
 
 from __future__ import annotations
 
 import argparse
 import dataclasses
+import logging
 from pathlib import Path
 
 from histact.errors import HistactError
+from histact.settings import add_arguments, from_arguments
 from histact.subjects.settings import SubjectsSettings
 
-_EXCLUSIVE = ("k_hist", "k_hist_file")
-_TYPES = {"int": int, "float": float, "str": str}
+log = logging.getLogger(__name__)
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -43,39 +44,25 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument(
         "--out", type=Path, required=True, metavar="DIR", help="directory to write into"
     )
-    exclusive = parser.add_mutually_exclusive_group()
-    for spec in dataclasses.fields(SubjectsSettings):
-        meta = spec.metadata
-        unit = f" [{meta['unit']}]" if meta["unit"] else ""
-        target = exclusive if spec.name in _EXCLUSIVE else parser
-        kwargs = {
-            "dest": spec.name,
-            "type": _TYPES[spec.type] if isinstance(spec.type, str) else spec.type,
-            "default": spec.default,
-            "help": f"{meta['help']}{unit} (default: %(default)s)",
-        }
-        if meta["choices"]:
-            kwargs["choices"] = meta["choices"]
-        else:
-            kwargs["metavar"] = meta["metavar"] or spec.name.upper()
-        target.add_argument("--" + spec.name.replace("_", "-"), **kwargs)
+    one_of = ("k_hist", "k_hist_file")
+    others = tuple(f.name for f in dataclasses.fields(SubjectsSettings) if f.name not in one_of)
+    add_arguments(parser, SubjectsSettings, skip=one_of)
+    add_arguments(parser.add_mutually_exclusive_group(), SubjectsSettings, skip=others)
     parser.set_defaults(handler=run)
 
 
 def run(args: argparse.Namespace) -> int:
-    from histact.subjects.synthetic import generate_subjects
+    from histact.stages import subjects
 
     if args.out.exists() and not args.out.is_dir():
         raise HistactError(args.out, "exists and is not a directory")
-    settings = SubjectsSettings(
-        **{spec.name: getattr(args, spec.name) for spec in dataclasses.fields(SubjectsSettings)}
-    )
-    result = generate_subjects(args.out, settings)
-    trials = result.c3d_files
-    print(
-        f"wrote {len(trials)} trials of {settings.subjects} synthetic subjects (seed "
+    settings = from_arguments(args, SubjectsSettings)
+    inputs = subjects.SubjectsInputs(scratch=args.out.absolute().parent)
+    result = subjects.run(inputs, settings).write(args.out)
+    log.info(
+        f"wrote {len(result.c3d_files)} trials of {settings.subjects} synthetic subjects (seed "
         f"{settings.seed}; {result.manifest['truth']['line']}) to {args.out} in "
         f"{result.seconds['total']:.1f} s"
     )
-    print(f"  truth: {args.out}/Sxx/truth/; study config: {args.out / 'study.toml'}")
+    log.info(f"  truth: {args.out}/Sxx/truth/; study config: {args.out / 'study.toml'}")
     return 0
