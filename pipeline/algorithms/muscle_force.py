@@ -367,18 +367,30 @@ def millard_curves_in_use(muscle: Muscle) -> Millard2012Parameters:
 # =============================================================================================
 
 
+def thelen_fal(norm_length, kshape_active: float):
+    """``Thelen2003Muscle::calcfal`` (Thelen 2003 Eq. 3): exp(−(l̃ − 1)²/KshapeActive). The one
+    copy: static optimization and the seeds' Thelen units (histact.muscle.parts) call it."""
+    return np.exp(-((norm_length - 1.0) ** 2) / kshape_active)
+
+
+def thelen_fpe(norm_length, kshape_passive: float, fmax_muscle_strain: float):
+    """``Thelen2003Muscle::calcfpe`` (Thelen 2003 Eq. 2): (exp(kPE(l̃ − 1)/ε0) − 1)/(exp(kPE) − 1)
+    for l̃ > 1, else 0. The one copy (see :func:`thelen_fal`)."""
+    with np.errstate(over="ignore"):
+        value = (np.exp(kshape_passive * (norm_length - 1.0) / fmax_muscle_strain) - 1.0) / (
+            math.exp(kshape_passive) - 1.0
+        )
+    return np.where(norm_length > 1.0, value, 0.0)
+
+
 def thelen_active_force_length(norm_length, parameters: Thelen2003Parameters):
-    """``Thelen2003Muscle::calcfal``: exp(−(l̃ − 1)²/KshapeActive)."""
-    return np.exp(-((norm_length - 1.0) ** 2) / parameters.KshapeActive)
+    """``Thelen2003Muscle::calcfal`` with a muscle's parameters (:func:`thelen_fal`)."""
+    return thelen_fal(norm_length, parameters.KshapeActive)
 
 
 def thelen_passive_force_length(norm_length, parameters: Thelen2003Parameters):
-    """``Thelen2003Muscle::calcfpe``: (exp(kPE(l̃ − 1)/ε0) − 1)/(exp(kPE) − 1) for l̃ > 1."""
-    kpe = parameters.KshapePassive
-    e0 = parameters.FmaxMuscleStrain
-    with np.errstate(over="ignore"):
-        value = (np.exp(kpe * (norm_length - 1.0) / e0) - 1.0) / (math.exp(kpe) - 1.0)
-    return np.where(norm_length > 1.0, value, 0.0)
+    """``Thelen2003Muscle::calcfpe`` with a muscle's parameters (:func:`thelen_fpe`)."""
+    return thelen_fpe(norm_length, parameters.KshapePassive, parameters.FmaxMuscleStrain)
 
 
 def _thelen_velocity_terms(a, fal, force, parameters: Thelen2003Parameters):

@@ -69,8 +69,9 @@ class ThelenActiveForceLength:
     kshape_active: float = 0.45
 
     def value(self, length):
-        normalized = np.asarray(length, dtype=float) / self.optimal_length
-        return np.exp(-((normalized - 1.0) ** 2) / self.kshape_active)
+        from histact.algorithms.muscle_force import thelen_fal
+
+        return thelen_fal(np.asarray(length, dtype=float) / self.optimal_length, self.kshape_active)
 
 
 @dataclass(frozen=True)
@@ -426,10 +427,10 @@ class ThelenPassiveForceLength:
     placement: str = "fiber"
 
     def value(self, length):
-        stretched = np.maximum(np.asarray(length, dtype=float) / self.optimal_length - 1.0, 0.0)
-        return np.expm1((self.kshape_passive / self.fmax_muscle_strain) * stretched) / (
-            math.exp(self.kshape_passive) - 1.0
-        )
+        from histact.algorithms.muscle_force import thelen_fpe
+
+        normalized = np.asarray(length, dtype=float) / self.optimal_length
+        return thelen_fpe(normalized, self.kshape_passive, self.fmax_muscle_strain)
 
 
 @dataclass(frozen=True)
