@@ -44,9 +44,19 @@ def _settings(cls, settings, overrides: Mapping[str, Any]):
 
 
 def load_model(path: PathLike = "default"):
-    """An OpenSim model (.osim, OpenSim 4 format) as an immutable
-    :class:`~histact.model.Model`; ``"default"`` is histact's default model (gait2354 with a
-    Plug-in-Gait marker set)."""
+    """Load an OpenSim model.
+
+    Parameters
+    ----------
+    path : str or path-like, default "default"
+        An .osim file (OpenSim 4 format; 3.x files are upgraded as OpenSim 4.6 upgrades them)
+        or ``"default"``: histact's default model (gait2354 with a Plug-in-Gait marker set).
+
+    Returns
+    -------
+    histact.model.Model
+        The compiled, immutable model.
+    """
     from histact.model.osim import load_model as load
     from histact.resources import model_argument
 
@@ -54,9 +64,21 @@ def load_model(path: PathLike = "default"):
 
 
 def read_c3d(path: PathLike, **settings):
-    """A C3D file's markers, analog channels and force plates
-    (:class:`histact.io.c3d.C3DTrial`), read as :func:`import_trial` reads it; ``settings``:
-    :class:`~histact.stages.import_trial.ImportSettings` fields."""
+    """Read a C3D file as :func:`import_trial` reads it.
+
+    Parameters
+    ----------
+    path : str or path-like
+        The .c3d file (Vicon or Qualisys; force plates of types 1-4).
+    **settings
+        Fields of :class:`~histact.stages.import_trial.ImportSettings` (``frame``,
+        ``rotation``, ``unloaded_below_n``).
+
+    Returns
+    -------
+    histact.io.c3d.C3DTrial
+        Markers (m), analog channels and force plates in SI units.
+    """
     from histact.io.c3d import read_c3d as read
     from histact.stages.import_trial import ImportSettings
 
@@ -70,19 +92,48 @@ def read_c3d(path: PathLike, **settings):
 
 
 def import_trial(c3d: PathLike, settings=None, **overrides):
-    """A C3D trial as OpenSim tables (:class:`~histact.stages.import_trial.ImportResult`:
-    ``markers``, ``grf``, ``analog``; ``write(dir)`` writes markers.trc, grf.mot, grf.xml,
-    analog.sto, trial.json)."""
+    """Import a C3D trial as OpenSim tables.
+
+    Parameters
+    ----------
+    c3d : str or path-like
+        The .c3d file.
+    settings : ImportSettings, optional
+        The stage's settings (default: the defaults).
+    **overrides
+        Fields of :class:`~histact.stages.import_trial.ImportSettings` to change.
+
+    Returns
+    -------
+    histact.stages.import_trial.ImportResult
+        ``markers``, ``grf``, ``analog``; ``write(dir)`` writes markers.trc, grf.mot, grf.xml,
+        analog.sto and trial.json.
+    """
     from histact.stages import import_trial as stage
 
     return stage.run(c3d, _settings(stage.ImportSettings, settings, overrides))
 
 
 def scale(model=None, static=None, settings=None, **overrides):
-    """A generic ``model`` (``"default"``, a path or a Model; None: the setup's) scaled to a
-    subject from a ``static`` trial (.trc path or MarkerTable; None: the setup's), as OpenSim's
-    ScaleTool (:class:`~histact.stages.scale.ScaleResult`, ``.model`` the scaled model).
-    Settings: ``setup``, ``mass_kg``, ``height_m``, ``time_range``, ``name``."""
+    """Scale a generic model to a subject, as OpenSim's ScaleTool.
+
+    Parameters
+    ----------
+    model : str, path-like or Model, optional
+        ``"default"``, an .osim path or a Model; None: the setup's model.
+    static : str, path-like or MarkerTable, optional
+        The static trial (.trc); None: the setup's.
+    settings : ScaleSettings, optional
+        The stage's settings (default: the defaults).
+    **overrides
+        Fields of :class:`~histact.stages.scale.ScaleSettings` (``setup``, ``mass_kg``,
+        ``height_m``, ``time_range``, ``name``).
+
+    Returns
+    -------
+    histact.stages.scale.ScaleResult
+        ``.model`` is the scaled model; ``write(dir)`` writes it as .osim with its record.
+    """
     from histact.stages import scale as stage
 
     if isinstance(model, str) and model == "default":
@@ -95,11 +146,28 @@ def scale(model=None, static=None, settings=None, **overrides):
 
 
 def inverse_kinematics(model, markers, coordinates=None, settings=None, **overrides):
-    """Joint coordinates from markers for the whole trial, as OpenSim's InverseKinematicsTool
-    (:class:`~histact.stages.ik.IKResult`; ``coordinates_table()`` is ik.mot's table).
-    ``model``: path or Model; ``markers``: .trc path or MarkerTable; ``coordinates``: the
-    coordinate file of ``from_file`` tasks. Settings: ``weights``, ``time_range``,
-    ``max_iterations``, ``step_tolerance``."""
+    """Joint coordinates from markers for the whole trial, as OpenSim's InverseKinematicsTool.
+
+    Parameters
+    ----------
+    model : str, path-like or Model
+        The (scaled) model.
+    markers : str, path-like or MarkerTable
+        The marker trajectories (.trc).
+    coordinates : str, path-like or TimeSeriesTable, optional
+        The coordinate file of ``from_file`` coordinate tasks.
+    settings : IKSettings, optional
+        The stage's settings (default: the defaults).
+    **overrides
+        Fields of :class:`~histact.stages.ik.IKSettings` (``weights``, ``time_range``,
+        ``max_iterations``, ``step_tolerance``).
+
+    Returns
+    -------
+    histact.stages.ik.IKResult
+        ``coordinates_table()`` is ik.mot's table; ``write(dir)`` writes ik.mot, the marker
+        errors and the record.
+    """
     from histact.stages import ik
 
     return ik.run(
@@ -109,11 +177,29 @@ def inverse_kinematics(model, markers, coordinates=None, settings=None, **overri
 
 
 def inverse_dynamics(model, coordinates, grf=None, loads=None, settings=None, **overrides):
-    """Generalized forces, as OpenSim's InverseDynamicsTool
-    (:class:`~histact.stages.id.IDResult`; ``table()`` is id.sto's table). ``grf``: the load
-    data (path or table); ``loads``: an ExternalLoads .xml / object, ``"auto"`` (each plate on
-    the nearest foot; the default with ``grf``) or None. Settings: ``lowpass_hz``,
-    ``time_range``."""
+    """Generalized forces, as OpenSim's InverseDynamicsTool.
+
+    Parameters
+    ----------
+    model : str, path-like or Model
+        The (scaled) model.
+    coordinates : str, path-like or TimeSeriesTable
+        The motion (.mot from IK).
+    grf : str, path-like or TimeSeriesTable, optional
+        The load data (grf.mot).
+    loads : str, path-like, ExternalLoads or "auto", optional
+        An ExternalLoads .xml or object, ``"auto"`` (each plate on the nearest foot; the
+        default when ``grf`` is given) or None (no external loads).
+    settings : IDSettings, optional
+        The stage's settings (default: the defaults).
+    **overrides
+        Fields of :class:`~histact.stages.id.IDSettings` (``lowpass_hz``, ``time_range``).
+
+    Returns
+    -------
+    histact.stages.id.IDResult
+        ``table()`` is id.sto's table (N, N·m).
+    """
     from histact.stages import id as stage
 
     return stage.run(
@@ -123,10 +209,28 @@ def inverse_dynamics(model, coordinates, grf=None, loads=None, settings=None, **
 
 
 def process_emg(trials: Mapping[str, Any], muscle_map=None, settings=None, **overrides):
-    """One subject's raw EMG ({trial name: analog .sto path or table}) rectified, low-passed
-    and normalized 0..1 over the trials together (Kosterina et al. 2013, section 2.2;
-    :class:`~histact.stages.emg.EmgResult`, ``.trials`` the normalized tables). Settings:
-    ``cutoff_hz``, ``order``, ``remove_offset``, ``channels``."""
+    """One subject's raw EMG rectified, low-passed and normalized 0..1 over its trials.
+
+    Kosterina et al. 2013, section 2.2: zero-phase Butterworth low-pass of the rectified
+    signal, then each channel divided by its maximum over the MVIC and movement trials.
+
+    Parameters
+    ----------
+    trials : mapping of str to path-like or TimeSeriesTable
+        {trial name: analog .sto path or table}.
+    muscle_map : str, path-like or MuscleMap, optional
+        The EMG-channel-to-muscle map (default: histact's).
+    settings : EmgSettings, optional
+        The stage's settings (default: the defaults).
+    **overrides
+        Fields of :class:`~histact.stages.emg.EmgSettings` (``cutoff_hz``, ``order``,
+        ``remove_offset``, ``channels``).
+
+    Returns
+    -------
+    histact.stages.emg.EmgResult
+        ``.trials``: the normalized tables per trial.
+    """
     from histact.stages import emg
 
     return emg.run(
@@ -145,12 +249,41 @@ def static_optimization(
     id_settings=None,
     **overrides,
 ):
-    """Muscle activations and forces of the whole trial (inverse dynamics first, with
-    ``id_settings``), as OpenSim's StaticOptimization, with optional EMG bounds
-    (:class:`~histact.stages.so.SOResult`; ``.table`` the muscle table). Settings (keyword
-    arguments): ``cost``, ``exponent``, ``reserves``, ``passive``, ``specific_tension``,
-    ``emg_band``, ``emg_bounds``; ``lowpass_hz`` and ``time_range`` go to inverse
-    dynamics."""
+    """Muscle activations and forces of the whole trial, as OpenSim's StaticOptimization.
+
+    Minimises Σ w_i·A_i^p per frame (``cost`` uniform: w = 1, OpenSim's; volume: w = V_i,
+    Kosterina et al. 2013 section 2.3) with the muscles' moments equal to the inverse-dynamics
+    moments, optionally with each A_i within its EMG ± ``emg_band``.
+
+    Parameters
+    ----------
+    model : str, path-like or Model
+        The (scaled) model.
+    coordinates : str, path-like or TimeSeriesTable
+        The motion (.mot from IK).
+    grf : str, path-like or TimeSeriesTable, optional
+        The load data.
+    loads : str, path-like, ExternalLoads or "auto", optional
+        As in :func:`inverse_dynamics`.
+    emg : str, path-like or TimeSeriesTable, optional
+        Normalized EMG (emg.sto) for the activation bounds.
+    muscle_map : str, path-like or MuscleMap, optional
+        The EMG-channel-to-muscle map (default: histact's).
+    settings : SOSettings, optional
+        The stage's settings (default: the defaults).
+    id_settings : IDSettings, optional
+        Settings of the inverse dynamics inside (default: the defaults).
+    **overrides
+        Fields of :class:`~histact.stages.so.SOSettings` (``cost``, ``exponent``,
+        ``reserves``, ``passive``, ``specific_tension``, ``emg_band``, ``emg_bounds``);
+        ``lowpass_hz`` and ``time_range`` go to the inverse dynamics.
+
+    Returns
+    -------
+    histact.stages.so.SOResult
+        ``.table``: the muscle table (A, F, fibre states); ``write(dir)`` writes the so/
+        folder.
+    """
     from histact.stages import so
     from histact.stages.id import IDSettings
 
@@ -163,10 +296,27 @@ def static_optimization(
 
 
 def apply_history(so, plugin: str = "kosterina2013", params=None, settings=None):
-    """A history plug-in on static-optimization results (an SOResult, a MuscleTable or
-    histact's SO directory): A_mod, dF_mod, W, F + dF_mod
-    (:class:`~histact.stages.history.HistoryResult`). ``params``: the plug-in's parameters,
-    e.g. ``{"K_hist": 10}`` (``histact plugins list``)."""
+    """Apply a history plug-in to static-optimization results.
+
+    Kosterina et al. 2013 Eqs. 4-7 by default: W = Σ F·l̇·Δt, dF_mod = K_hist·W·A,
+    A_mod = A − c·dF_mod/(cos α·F_lv).
+
+    Parameters
+    ----------
+    so : SOResult, MuscleTable or path-like
+        The results (an SOResult, a MuscleTable or histact's so/ folder).
+    plugin : str, default "kosterina2013"
+        The plug-in's name (``histact plugins list``).
+    params : mapping, optional
+        The plug-in's parameters, e.g. ``{"K_hist": 10}``.
+    settings : HistorySettings, optional
+        Given instead of ``plugin`` and ``params``.
+
+    Returns
+    -------
+    histact.stages.history.HistoryResult
+        A_mod, dF_mod, W and F + dF_mod per muscle.
+    """
     from histact.stages import history
 
     chosen = settings or history.HistorySettings(plugin=plugin, params=dict(params or {}))
@@ -174,8 +324,21 @@ def apply_history(so, plugin: str = "kosterina2013", params=None, settings=None)
 
 
 def apply_history_opensim(prefix: PathLike, muscle_analysis: PathLike, **options):
-    """:func:`apply_history` on OpenSim's StaticOptimization (``<prefix>_StaticOptimization_
-    *.sto``) and MuscleAnalysis results; ``options``: ``plugin``, ``params``, ``repair``."""
+    """:func:`apply_history` on OpenSim's own StaticOptimization and MuscleAnalysis results.
+
+    Parameters
+    ----------
+    prefix : str or path-like
+        The common prefix of ``<prefix>_StaticOptimization_activation.sto`` and ``_force.sto``.
+    muscle_analysis : str or path-like
+        The MuscleAnalysis results' folder or prefix.
+    **options
+        ``plugin``, ``params`` (as in :func:`apply_history`) and ``repair`` (bool).
+
+    Returns
+    -------
+    histact.stages.history.HistoryResult
+    """
     from histact.stages import history
 
     settings = history.HistorySettings(
@@ -188,9 +351,27 @@ def apply_history_opensim(prefix: PathLike, muscle_analysis: PathLike, **options
 
 
 def compare(emg, activation, activation_mod, settings=None, **options):
-    """RMSE of EMG − A and EMG − A_mod for one trial (:class:`~histact.stages.compare.
-    CompareResult`, ``.rows``). ``options``: ``movement``, ``muscles``, ``subject``,
-    ``trial``, ``muscle_map`` (inputs) and ``sides`` / ``pairs`` (settings)."""
+    """RMSE of EMG − A and of EMG − A_mod for one trial.
+
+    Parameters
+    ----------
+    emg : str, path-like or TimeSeriesTable
+        Normalized EMG (emg.sto).
+    activation : str, path-like or table
+        A (histact's so/ folder or its activation table).
+    activation_mod : str, path-like or table
+        A_mod (histact's history/ folder or its table).
+    settings : CompareSettings, optional
+        The stage's settings (default: the defaults).
+    **options
+        ``movement``, ``muscles``, ``subject``, ``trial``, ``muscle_map`` (inputs) and
+        :class:`~histact.stages.compare.CompareSettings` fields (``sides``, ``pairs``, ...).
+
+    Returns
+    -------
+    histact.stages.compare.CompareResult
+        ``.rows``: one per compared muscle and side.
+    """
     from histact.stages import compare as stage
 
     inputs = {
@@ -207,9 +388,23 @@ def compare(emg, activation, activation_mod, settings=None, **options):
 
 
 def make_subjects(out: PathLike, settings=None, **options):
-    """Synthetic subjects with a known truth written into ``out``, all or none
-    (:class:`~histact.stages.subjects.SubjectsResult`: ``.c3d_files``, ``.manifest``).
-    ``options``: SubjectsSettings fields, e.g. ``subjects=2, truth="plain"``."""
+    """Make synthetic subjects with a known truth (all or none).
+
+    Parameters
+    ----------
+    out : str or path-like
+        The folder to write (C3D trials, ``Sxx/truth/``, subjects.json, study.toml).
+    settings : SubjectsSettings, optional
+        The stage's settings (default: the defaults).
+    **options
+        Fields of :class:`~histact.subjects.settings.SubjectsSettings`, e.g.
+        ``subjects=2, truth="plain"``.
+
+    Returns
+    -------
+    histact.stages.subjects.SubjectsResult
+        ``.c3d_files``, ``.manifest`` (subjects.json).
+    """
     from histact.stages import subjects
 
     scratch = Path(out).absolute().parent
@@ -221,8 +416,18 @@ def make_subjects(out: PathLike, settings=None, **options):
 
 
 def read_config(path: PathLike | None = None):
-    """A study config (.toml; default: histact's, the paper's protocol on synthetic
-    subjects)."""
+    """Read a study config.
+
+    Parameters
+    ----------
+    path : str or path-like, optional
+        A .toml file; None: histact's default config (the paper's protocol on synthetic
+        subjects).
+
+    Returns
+    -------
+    histact.study.StudyConfig
+    """
     from histact.study import DEFAULT_CONFIG
     from histact.study import read_config as read
 
@@ -230,9 +435,20 @@ def read_config(path: PathLike | None = None):
 
 
 def run_study(config=None, out: PathLike = "study_output", **sections):
-    """A whole study into ``out`` (:class:`~histact.study.StudyResult`). ``config``: a
-    :class:`~histact.study.StudyConfig`, a .toml path or None (the default config);
-    ``sections``: changes per section, e.g. ``subjects={"n": 2}, run={"executor": "serial"}``.
+    """Run a whole study into ``out``.
+
+    Parameters
+    ----------
+    config : StudyConfig, str or path-like, optional
+        A config, a .toml path or None (the default config).
+    out : str or path-like, default "study_output"
+        The output folder (also the cache of an incremental rerun).
+    **sections
+        Changes per config section, e.g. ``subjects={"n": 2}, run={"executor": "serial"}``.
+
+    Returns
+    -------
+    histact.study.StudyResult
     """
     from histact.study import StudyConfig
     from histact.study import run_study as run

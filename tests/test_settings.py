@@ -157,3 +157,27 @@ def test_help_and_version_do_not_import_the_heavy_libraries():
     )
     done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert done.stdout.strip().splitlines()[-1] == "[]"
+
+
+def test_public_functions_have_numpydoc_sections_naming_every_parameter():
+    """docs/api.md's functions: numpydoc ``Parameters`` (each argument of the signature, in
+    order) and ``Returns`` sections."""
+    import inspect
+    import re
+
+    import histact
+    from histact import api
+
+    assert set(api.__all__) <= set(histact.__all__)
+    for name in api.__all__:
+        function = getattr(histact, name)
+        doc = inspect.getdoc(function)
+        assert doc and "\nParameters\n----------\n" in doc, name
+        assert "\nReturns\n-------\n" in doc, name
+        section = doc.split("\nParameters\n----------\n", 1)[1].split("\nReturns\n", 1)[0]
+        documented = re.findall(r"^(\*{0,2}\w+)(?: : |$)", section, re.M)
+        expected = [
+            ("**" if p.kind is p.VAR_KEYWORD else "") + p.name
+            for p in inspect.signature(function).parameters.values()
+        ]
+        assert documented == expected, name
