@@ -113,6 +113,31 @@ class MeasuredLoad:
         }
 
 
+#: The keys of a ``[[load]]`` table, and those it must have.
+LOAD_KEYS = ("name", "body", "channels", "scale", "offset", "direction", "frame", "point")
+REQUIRED_LOAD_KEYS = ("name", "body", "channels")
+
+
+def measured_load(entry) -> MeasuredLoad:
+    """The :class:`MeasuredLoad` of one ``[[load]]`` table (its keys checked by the caller);
+    TypeError or ValueError for a value of the wrong type, HistactError from the load's own
+    checks."""
+    channels = entry["channels"]
+    channels = [channels] if isinstance(channels, str) else channels
+    return MeasuredLoad(
+        name=str(entry["name"]),
+        body=str(entry["body"]),
+        channels=tuple(str(c) for c in channels),
+        scale=float(entry.get("scale", 1.0)),
+        offset=float(entry.get("offset", 0.0)),
+        direction=None
+        if entry.get("direction") is None
+        else tuple(float(v) for v in entry["direction"]),
+        frame=str(entry.get("frame", "lab")),
+        point=tuple(float(v) for v in entry.get("point", (0.0, 0.0, 0.0))),
+    )
+
+
 def read_measured_loads(path: str | os.PathLike[str]) -> tuple[MeasuredLoad, ...]:
     """The ``[[load]]`` entries of a TOML spec (the module docstring's layout)."""
     path = Path(path)
@@ -120,32 +145,16 @@ def read_measured_loads(path: str | os.PathLike[str]) -> tuple[MeasuredLoad, ...
     entries = data.get("load")
     if not isinstance(entries, list) or not entries:
         raise HistactError(path, "has no [[load]] entries")
-    known = {"name", "body", "channels", "scale", "offset", "direction", "frame", "point"}
     loads = []
     for number, entry in enumerate(entries, start=1):
-        unknown = sorted(set(entry) - known)
-        missing = [key for key in ("name", "body", "channels") if key not in entry]
+        unknown = sorted(set(entry) - set(LOAD_KEYS))
+        missing = [key for key in REQUIRED_LOAD_KEYS if key not in entry]
         if unknown or missing:
             what = [f"unknown key(s) {', '.join(unknown)}"] if unknown else []
             what += [f"missing {', '.join(missing)}"] if missing else []
             raise HistactError(path, f"load {number}: {'; '.join(what)}")
-        channels = entry["channels"]
-        channels = [channels] if isinstance(channels, str) else channels
         try:
-            loads.append(
-                MeasuredLoad(
-                    name=str(entry["name"]),
-                    body=str(entry["body"]),
-                    channels=tuple(str(c) for c in channels),
-                    scale=float(entry.get("scale", 1.0)),
-                    offset=float(entry.get("offset", 0.0)),
-                    direction=None
-                    if entry.get("direction") is None
-                    else tuple(float(v) for v in entry["direction"]),
-                    frame=str(entry.get("frame", "lab")),
-                    point=tuple(float(v) for v in entry.get("point", (0.0, 0.0, 0.0))),
-                )
-            )
+            loads.append(measured_load(entry))
         except HistactError as error:
             raise HistactError(path, error.message) from None
         except (TypeError, ValueError) as error:
