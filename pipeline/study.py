@@ -167,10 +167,21 @@ class TrialsConfig(Settings):
         ("mvic_plantarflexion", "mvic_dorsiflexion", "mvic_knee_extension"),
         "MVIC trials: EMG normalization only",
     )
+    kinds: dict[str, str] = setting(
+        {}, "movement kind per trial (compare.pairs key; none given: the name without _NN)"
+    )
+    time_ranges: dict[str, tuple[float, float]] = setting(
+        {}, "time range analysed per trial (IK and ID; none given: ik/id.time_range)", unit="s"
+    )
 
     def check(self) -> None:
         if not self.movements:
             raise SettingError(self.key("movements"), "is empty: nothing to analyse")
+        for trial, window in self.time_ranges.items():
+            if len(window) != 2 or window[0] >= window[1]:
+                raise SettingError(
+                    f"{self.key('time_ranges')}.{trial}", "must be [start, end] with start < end"
+                )
 
 
 @dataclass(frozen=True)
@@ -349,13 +360,28 @@ def check_config(config: StudyConfig) -> None:
 
 @dataclass(frozen=True)
 class SubjectSpec:
-    """One subject's raw data: ``trials`` {trial name: C3D path}; mass and height if known."""
+    """One subject's raw data: ``trials`` {trial name: C3D path}; mass and height if known.
+
+    A session's subject (:mod:`histact.session`) also carries its own study ``config`` (its
+    movements and their kinds, static trial, MVICs, EMG, sides), whether it has EMG (``emg``:
+    ``yes``, ``no`` or ``auto``), renames of its C3D ``markers`` and analog ``channels`` and
+    its measured ``loads`` (:class:`histact.measured_loads.MeasuredLoad`)."""
 
     id: str
     trials: dict[str, str]
     mass_kg: float | None = None
     height_m: float | None = None
     mass_source: str = ""
+    config: StudyConfig | None = None
+    emg: str = "yes"
+    markers: dict[str, str] = field(default_factory=dict)
+    channels: dict[str, str] = field(default_factory=dict)
+    loads: tuple = ()
+
+
+def subject_config(spec: SubjectSpec, config: StudyConfig) -> StudyConfig:
+    """The config the subject's tasks run under: its own (a session's) or the study's."""
+    return spec.config or config
 
 
 def _subject_sizes(folder: Path, subject: str, trials: Mapping[str, str]):
@@ -465,8 +491,10 @@ def prepare_subject(spec: SubjectSpec, config: StudyConfig, out: str) -> dict[st
 
     Returns ``{"subject", "trials": {name: record}, "model", "notes", "timings_s"}``; a trial
     that failed here has ``status = failed``; subject-level failures fail every movement."""
+    from histact.session import adjust_import, has_emg
     from histact.stages import emg, import_trial
 
+    config = subject_config(spec, config)
     subject_dir = Path(out) / spec.id
     trials: dict[str, dict[str, Any]] = {}
     notes: list[str] = []
@@ -488,7 +516,8 @@ def prepare_subject(spec: SubjectSpec, config: StudyConfig, out: str) -> dict[st
     for name in order:
         started = clock.perf_counter()
         try:
-            result = import_trial.run(spec.trials[name], config.import_)
+            result = import_trial.run(spec.trials[name], config.import_, spec.loads)
+            result = adjust_import(result, spec)
             result.write(subject_dir / name)
             imported[name] = result
             trials[name] = {
@@ -511,6 +540,9 @@ def prepare_subject(spec: SubjectSpec, config: StudyConfig, out: str) -> dict[st
     record = {"subject": spec.id, "trials": trials, "model": None, "notes": notes, "scale": None}
     record["mass_kg"], record["height_m"] = spec.mass_kg, spec.height_m
     record["mass_source"] = spec.mass_source
+    record["emg"] = has_emg(
+        spec, config, [label for r in imported.values() for label in r.analog.labels]
+    )
     if not any(trials[n]["status"] == OK for n in config.trials.movements if n in trials):
         record["timings_s"] = timings
         return record
@@ -520,6 +552,8 @@ def prepare_subject(spec: SubjectSpec, config: StudyConfig, out: str) -> dict[st
     # the movement and MVIC trials alone, with or without a static trial in the session.
     started = clock.perf_counter()
     try:
+        if not record["emg"]:
+            raise _NoEmg
         missing = [
             n
             for n in analysed
@@ -533,6 +567,11 @@ def prepare_subject(spec: SubjectSpec, config: StudyConfig, out: str) -> dict[st
         files = {n: subject_dir / n / "analog.sto" for n in imported if n in analysed}
         processed = emg.run(emg.EmgInputs(files, _muscle_map(config)), config.emg)
         processed.write(subject_dir)
+    except _NoEmg:
+        notes.append(
+            "no EMG: static optimization unbounded, the history plug-in on it, no RMSE "
+            "(A, A_mod, F, F + dF and dF per muscle in the report)"
+        )
     except Exception as error:
         fail_movements("emg", error)
         record["timings_s"] = timings
@@ -553,6 +592,10 @@ def prepare_subject(spec: SubjectSpec, config: StudyConfig, out: str) -> dict[st
     timings["scale"] = round(clock.perf_counter() - started, 4)
     record["timings_s"] = timings
     return record
+
+
+class _NoEmg(Exception):
+    """The subject has no EMG (:func:`histact.session.has_emg`): the EMG stage is skipped."""
 
 
 def _scale(spec: SubjectSpec, config: StudyConfig, imported, subject_dir: Path):
@@ -642,17 +685,27 @@ def process_trial(subject: str, trial: str, model_file: str, config: StudyConfig
 def _process_trial(subject, trial, model_file, config: StudyConfig, out: Path, stages: _Stages):
     """The stages' ``run`` and ``write``, as the commands ``histact ik``, ``id``, ``so``,
     ``history`` and ``compare`` call them, on the files of the trial's folder."""
+    from histact.emg_bounds import load_muscle_map
+    from histact.evaluation.compare import movement_of
+    from histact.io.sto import read_sto
     from histact.model.osim import load_model
+    from histact.resources import DEFAULT_MUSCLE_MAP
+    from histact.session import NO_EMG, compared_muscles, muscle_rows, shown_muscles, trial_checks
     from histact.stages import compare, history, ik, so
     from histact.stages import id as inverse_dynamics
 
     trial_dir = out / subject / trial
     muscle_map = _muscle_map(config)
+    kind = config.trials.kinds.get(trial, "")
+    window = config.trials.time_ranges.get(trial)
+    ik_settings, id_settings = config.resolved("ik"), config.id
+    if window:
+        ik_settings = dataclasses.replace(ik_settings, time_range=tuple(window))
+        id_settings = dataclasses.replace(id_settings, time_range=tuple(window))
     with stages("ik"):
         model = load_model(model_file)
         kinematics = ik.run(
-            ik.IKInputs(model, trial_dir / "markers.trc", model_path=model_file),
-            config.resolved("ik"),
+            ik.IKInputs(model, trial_dir / "markers.trc", model_path=model_file), ik_settings
         )
         kinematics.write(trial_dir)
     coordinates, grf = trial_dir / "ik.mot", trial_dir / "grf.mot"
@@ -660,13 +713,14 @@ def _process_trial(subject, trial, model_file, config: StudyConfig, out: Path, s
     with stages("id"):
         dynamics = inverse_dynamics.run(
             inverse_dynamics.IDInputs(model, coordinates, grf, "auto", model_path=model_file),
-            config.id,
+            id_settings,
         )
         dynamics.write(trial_dir)
 
     emg_file = trial_dir / "emg.sto"
+    has_emg = emg_file.is_file()  # the subject's EMG stage wrote it (histact.session.has_emg)
     with stages("so"):
-        bounded = config.so.emg_bounds
+        bounded = config.so.emg_bounds and has_emg
         optimization = so.run(
             so.SOInputs(
                 model,
@@ -677,8 +731,8 @@ def _process_trial(subject, trial, model_file, config: StudyConfig, out: Path, s
                 muscle_map=muscle_map,
                 model_path=model_file,
             ),
-            config.resolved("so"),
-            config.id,
+            dataclasses.replace(config.resolved("so"), emg_bounds=bounded),
+            id_settings,
         )
         optimization.write(trial_dir / "so")
 
@@ -686,19 +740,6 @@ def _process_trial(subject, trial, model_file, config: StudyConfig, out: Path, s
         corrected = history.run(history.HistoryInputs(so=trial_dir / "so"), config.history)
         corrected.write(trial_dir / "history")
 
-    with stages("compare"):
-        comparison = compare.run(
-            compare.CompareInputs(
-                emg=emg_file,
-                activation=trial_dir / "so",
-                activation_mod=trial_dir / "history",
-                subject=subject,
-                trial=trial,
-                muscle_map=muscle_map,
-            ),
-            config.compare,
-        )
-    rows, series = list(comparison.rows), comparison.series
     solution, id_solution = optimization.solution, dynamics.solution
     report = solution.report
     flagged = report.get("flagged_frames", [])
@@ -712,12 +753,11 @@ def _process_trial(subject, trial, model_file, config: StudyConfig, out: Path, s
         and solution.reserve_forces.size
     }
     largest = dict(sorted(peaks.items(), key=lambda item: -item[1])[:3])
-    compared = [p.muscle for p in series.pairs]
-    clip = corrected.solution.clip_fraction
-    return {
+    kind = kind or movement_of(trial)
+    record = {
         "subject": subject,
         "trial": trial,
-        "movement": comparison.movement,
+        "movement": kind,
         "status": OK,
         "frames": int(solution.table.time.size),
         "timings_s": stages.timings,
@@ -728,12 +768,48 @@ def _process_trial(subject, trial, model_file, config: StudyConfig, out: Path, s
         "so_flagged_frames": len(flagged),
         "so_flag_reasons": sorted({r for f in flagged for r in f.get("reasons", [])}),
         "so_largest_reserves_on_muscle_coordinates": largest,
+        "checks": trial_checks(id_solution, solution, model),
+        "outputs": str(trial_dir),
+    }
+    if not has_emg:  # no comparison: the muscles' A, A_mod, F, F + dF and dF instead
+        return {
+            **record,
+            "comparison": NO_EMG,
+            "muscles": muscle_rows(subject, trial, kind, solution.table, corrected.solution),
+            "shown_muscles": shown_muscles(config, kind, solution.table.muscles),
+            "rows": [],
+            "series": None,
+        }
+
+    with stages("compare"):
+        papers, sides = compared_muscles(
+            read_sto(emg_file).labels, load_muscle_map(muscle_map or DEFAULT_MUSCLE_MAP),
+            config.compare, kind,
+        )  # fmt: skip
+        comparison = compare.run(
+            compare.CompareInputs(
+                emg=emg_file,
+                activation=trial_dir / "so",
+                activation_mod=trial_dir / "history",
+                movement=kind,
+                muscles=papers,
+                subject=subject,
+                trial=trial,
+                muscle_map=muscle_map,
+            ),
+            dataclasses.replace(config.compare, sides=sides),
+        )
+    rows, series = list(comparison.rows), comparison.series
+    compared = [p.muscle for p in series.pairs]
+    clip = corrected.solution.clip_fraction
+    return {
+        **record,
+        "compared_sides": list(sides),
         "history_clip_fraction": {m: clip[m] for m in compared},
         "rmse": {
             p.label: {"A": r.rmse_A, "A_mod": r.rmse_Amod}
             for p, r in zip(series.pairs, rows, strict=True)
         },
-        "outputs": str(trial_dir),
         "rows": rows,
         "series": series,
     }
@@ -894,10 +970,15 @@ def _subjects(config: StudyConfig, out: Path, progress) -> tuple[list[SubjectSpe
         # Only the subjects generated now (an earlier, larger run may have left others).
         generated = {f"S{index:02d}" for index in range(1, config.subjects.n + 1)}
         return [s for s in find_subjects(raw, config) if s.id in generated], info
+    from histact.session import SESSION_FILE, folder_subjects
     from histact.subjects.synthetic import truth_line
 
     folder = Path(config.resolve(config.subjects.folder))
     info = {"source": "folder", "folder": str(folder)}
+    session = folder_subjects(config)  # FOLDER/session.toml: its subjects, trials and kinds
+    if session is not None:
+        info.update(source="session", session=str(folder / SESSION_FILE))
+        return session, info
     if truth_line(folder):
         info["truth"] = {"line": truth_line(folder)}
     return find_subjects(folder, config), info
@@ -947,6 +1028,10 @@ def run_study(
     load_muscle_map(DEFAULT_MUSCLE_MAP if map_path == "default" else map_path)
     plugin = get_plugin(config.history.plugin)
     resolved_params = plugin.resolve(dict(config.history.params))
+    if config.subjects.source == "folder":  # a session.toml: its subjects and files
+        from histact.session import folder_subjects
+
+        folder_subjects(config)
     if out.exists() and not out.is_dir():
         raise HistactError(out, "exists and is not a directory")
     out.mkdir(parents=True, exist_ok=True)
@@ -969,7 +1054,21 @@ def _log_to(path: Path) -> logging.Handler:
     return handler
 
 
+def _normalize_checks(records, prepared) -> None:
+    """Each trial's residual and reserve checks against its subject's body weight and height
+    (:func:`histact.session.normalized_checks`), in place."""
+    from histact.session import normalized_checks
+
+    for record in records:
+        if record.get("checks"):
+            subject = prepared.get(record["subject"], {})
+            record["checks"] = normalized_checks(
+                record["checks"], subject.get("mass_kg"), subject.get("height_m")
+            )
+
+
 def _run_study(config, out: Path, started: float, resolved_params, progress) -> StudyResult:
+    from histact.session import write_session_report
     from histact.stages import report
 
     def report_progress(message: str) -> None:
@@ -983,7 +1082,8 @@ def _run_study(config, out: Path, started: float, resolved_params, progress) -> 
     timings["subjects"] = round(clock.perf_counter() - started, 3)
     report_progress(f"{len(subjects)} subject(s): {', '.join(s.id for s in subjects)}")
 
-    n_tasks = len(subjects) * len(config.trials.movements)
+    movements = {s.id: subject_config(s, config).trials.movements for s in subjects}
+    n_tasks = sum(len(names) for names in movements.values())
     workers = config.run.workers or min(os.cpu_count() or 1, max(n_tasks, 1))
     prepared: dict[str, dict[str, Any]] = {}
     records: dict[tuple[str, str], dict[str, Any]] = {}
@@ -998,7 +1098,7 @@ def _run_study(config, out: Path, started: float, resolved_params, progress) -> 
             if error is not None:
                 result = {"subject": spec.id, "model": None, "notes": [], "trials": {},
                           "scale": None}  # fmt: skip
-                for name in config.trials.movements:
+                for name in movements[spec.id]:
                     result["trials"][name] = _failure(spec.id, name, "prepare", error)
             prepared[spec.id] = result
             ok = [n for n, t in result["trials"].items() if t["status"] == OK]
@@ -1010,10 +1110,11 @@ def _run_study(config, out: Path, started: float, resolved_params, progress) -> 
         calls = []
         for spec in subjects:
             subject = prepared[spec.id]
-            for name in config.trials.movements:
+            for name in movements[spec.id]:
                 trial = subject["trials"].get(name)
                 if trial and trial["status"] == OK and subject["model"]:
-                    calls.append((spec.id, name, subject["model"], config, str(out)))
+                    own = subject_config(spec, config)
+                    calls.append((spec.id, name, subject["model"], own, str(out)))
                 elif trial:
                     records[(spec.id, name)] = trial
         report_progress(f"{len(calls)} trial(s) to run")
@@ -1033,13 +1134,14 @@ def _run_study(config, out: Path, started: float, resolved_params, progress) -> 
     ordered = [
         records[(spec.id, name)]
         for spec in subjects
-        for name in config.trials.movements
+        for name in movements[spec.id]
         if (spec.id, name) in records
     ]
+    _normalize_checks(ordered, prepared)
     rows = [row for record in ordered if record["status"] == OK for row in record["rows"]]
     examples = {}
     for record in ordered:
-        if record["status"] == OK and record["movement"] not in examples:
+        if record["status"] == OK and record["series"] and record["movement"] not in examples:
             examples[record["movement"]] = record["series"]
     failures = [
         {k: record.get(k, "") for k in ("subject", "trial", "stage", "error")}
@@ -1048,9 +1150,9 @@ def _run_study(config, out: Path, started: float, resolved_params, progress) -> 
     ]
     mvic_failures = [
         {k: t.get(k, "") for k in ("subject", "trial", "stage", "error")}
-        for subject in prepared.values()
-        for name, t in subject["trials"].items()
-        if name in config.trials.mvic and t["status"] != OK
+        for spec in subjects
+        for name, t in prepared[spec.id]["trials"].items()
+        if name in subject_config(spec, config).trials.mvic and t["status"] != OK
     ]
     notes = [
         f"{subject['subject']}: {note}"
@@ -1099,6 +1201,7 @@ def _run_study(config, out: Path, started: float, resolved_params, progress) -> 
     )
     summary = list(reporting.summary)
     report_files = reporting.write(out / REPORT_DIR)
+    report_files = (*report_files, *write_session_report(out / REPORT_DIR, ordered))
     timings["report"] = round(clock.perf_counter() - phase, 3)
     timings["total"] = round(clock.perf_counter() - started, 3)
 
@@ -1119,16 +1222,17 @@ def _run_study(config, out: Path, started: float, resolved_params, progress) -> 
                 "static": {
                     name: _public(t)
                     for name, t in prepared[spec.id]["trials"].items()
-                    if name in config.scale.static_trials
-                    and name not in (*config.trials.movements, *config.trials.mvic)
+                    if name in subject_config(spec, config).scale.static_trials
+                    and name not in (*movements[spec.id], *subject_config(spec, config).trials.mvic)
                 },
                 "notes": prepared[spec.id].get("notes", []),
                 "timings_s": prepared[spec.id].get("timings_s", {}),
                 "mvic": {
                     name: _public(t)
                     for name, t in prepared[spec.id]["trials"].items()
-                    if name in config.trials.mvic
+                    if name in subject_config(spec, config).trials.mvic
                 },
+                "emg": prepared[spec.id].get("emg"),
             }
             for spec in subjects
         },
@@ -1145,7 +1249,7 @@ def _run_study(config, out: Path, started: float, resolved_params, progress) -> 
         "1 if none did",
     }
     write_json(out / STUDY_FILE, nan_free(record))
-    if config.compare.design and any(r["status"] == OK for r in ordered):
+    if config.compare.design and rows:
         record["evaluation"] = _evaluate(out, config, report_progress)
         write_json(out / STUDY_FILE, nan_free(record))
     result = StudyResult(out, tuple(ordered), tuple(rows), tuple(summary), report_files, record)

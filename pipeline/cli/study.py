@@ -62,7 +62,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         type=Path,
         metavar="FOLDER",
         help="analyse a folder of C3D files, FOLDER/<subject>/<trial>.c3d, instead of the "
-        "config's subjects",
+        "config's subjects; with FOLDER/session.toml, its subjects, static, MVIC and movement "
+        "trials and their kinds (docs/sessions.md)",
     )
     parser.add_argument(
         "--dask",
@@ -85,6 +86,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from histact.session import base_config, read_session, session_file
     from histact.study import read_config, run_study
 
     config = read_config(args.config)
@@ -96,6 +98,9 @@ def run(args: argparse.Namespace) -> int:
         config = config.replace("subjects", n=args.subjects)
     if args.input is not None:
         config = config.replace("subjects", source="folder", folder=str(args.input.resolve()))
+        session = session_file(args.input)
+        if session is not None:  # FOLDER/session.toml: its name, config, model, pairs
+            config = base_config(read_session(session), config)
     if args.executor is not None:
         config = config.replace("run", executor=args.executor)
     if args.dask is not None:
