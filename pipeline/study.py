@@ -804,6 +804,7 @@ def _process_trial(subject, trial, model_file, config: StudyConfig, out: Path, s
     clip = corrected.solution.clip_fraction
     return {
         **record,
+        "compared_muscles": list(papers),
         "compared_sides": list(sides),
         "history_clip_fraction": {m: clip[m] for m in compared},
         "rmse": {

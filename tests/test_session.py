@@ -188,7 +188,7 @@ def one_side(tmp_path_factory):
         timings=timing,
     )
     mass = json.loads((raw / "subjects.json").read_text(encoding="utf-8"))["subjects"]["S01"]
-    (raw / "study.toml").write_text('[compare]\ndesign = "none"\n', encoding="utf-8")
+    (raw / "study.toml").write_text("[so]\nemg_band = 0.12\n", encoding="utf-8")
     (raw / "session.toml").write_text(
         "\n".join(
             [
@@ -231,11 +231,15 @@ def test_emg_of_one_side_compares_that_side(one_side):
         e = np.interp(activation.time, emg.time, emg.data[:, emg.labels.index(channel)])
         a = activation.data[:, activation.labels.index(muscle)]
         assert float(row["rmse_A_trial"]) == pytest.approx(np.sqrt(np.mean((e - a) ** 2)), abs=1e-6)
-        assert float(row["rmse_A_trial"]) <= 0.10 + 1e-6  # bounded by its own EMG ± band
+        assert float(row["rmse_A_trial"]) <= 0.12 + 1e-6  # bounded by its own EMG ± band
     # Static optimization held the right side's muscles to their EMG and left the left free.
     so_record = json.loads((trial_dir / "so" / "so_report.json").read_text(encoding="utf-8"))
     bounded = so_record["results"]["emg_bounded_muscles"]
     assert sorted(bounded) == ["med_gas_r", "rect_fem_r", "soleus_r", "tib_ant_r"]
+    assert record["config"]["so"]["emg_band"] == 0.12  # the session's config file
+    # The study's evaluation (leave-one-out, the default design) compares the same side.
+    evaluated = _read_csv(out / "report" / "evaluation.csv")
+    assert sorted((r["muscle"], r["side"]) for r in evaluated) == [("MedGas", "r"), ("Sol", "r")]
     residuals = _read_csv(out / "report" / "residuals.csv")
     assert [r["trial"] for r in residuals] == ["heel_raise_01"]
     assert float(residuals[0]["body_weight_n"]) == pytest.approx(mass * GRAVITY)
@@ -410,3 +414,38 @@ def test_measured_loads_and_renames_reach_the_subject(tmp_path):
     assert load.direction == (0.0, 0.0, 1.0) and load.point == (0.0, -0.3, 0.05)
     assert spec.markers == {"LLFC": "LKNE", "RLFC": "RKNE"}
     assert spec.channels == {"Sensor 3": "TA"} and spec.config.emg.side == "l"
+
+
+def test_the_import_applies_the_renames_and_the_measured_load(tmp_path):
+    """prepare_subject imports with the session's renames and [[loads]]: markers.trc and
+    analog.sto carry the new names, grf.mot the load (250 N/V × 0.4 V along the tibia's z) and
+    grf.xml its ExternalForce; without EMG the subject skips the EMG stage (then scaling fails
+    on a one-marker C3D: recorded, not raised)."""
+    from histact.study import prepare_subject
+
+    folder = tmp_path / "lab"
+    (folder / "P07").mkdir(parents=True)
+    values = np.full((4 * SUBFRAMES, 2), 0.4)
+    for trial in ("Cal01", "Walk01"):
+        path = folder / "P07" / f"{trial}.c3d"
+        write_c3d(path, [], frames=4, extra_labels=["LoadCell", "Sensor 3"],
+                  extra_units=["V", "V"], extra_values=values)  # fmt: skip
+    (folder / "session.toml").write_text(
+        "schema = 1\n[markers]\nHEEL = 'RHEE'\n[emg]\npresent = 'no'\n"
+        "rename = { 'Sensor 3' = 'R_TA' }\n"
+        "[[loads]]\nname = 'strap'\nbody = 'tibia_r'\nchannels = ['LoadCell']\n"
+        "scale = 250.0\ndirection = [0, 0, 1]\nframe = 'body'\npoint = [0.0, -0.3, 0.05]\n"
+        "[subjects.P07]\nmass_kg = 70.0\nstatic = 'Cal01'\nmovements = { Walk01 = 'walking' }\n",
+        encoding="utf-8",
+    )
+    (spec,) = session_subjects(read_session(folder / "session.toml"), read_config())
+    record = prepare_subject(spec, read_config(), str(tmp_path / "out"))
+    assert record["emg"] is False and not (tmp_path / "out" / "P07" / "emg.json").exists()
+    assert record["trials"]["Walk01"]["stage"] == "scale"  # got past import and EMG
+    trial = tmp_path / "out" / "P07" / "Walk01"
+    assert "RHEE" in (trial / "markers.trc").read_text(encoding="utf-8").splitlines()[3]
+    assert "R_TA" in read_sto(trial / "analog.sto").labels
+    grf = read_sto(trial / "grf.mot")
+    force = grf.data[:, [grf.labels.index(f"strap_load_v{a}") for a in "xyz"]]
+    assert np.allclose(force, [0.0, 0.0, 100.0])
+    assert 'ExternalForce name="strap"' in (trial / "grf.xml").read_text(encoding="utf-8")

@@ -75,9 +75,15 @@ def trial_tasks(study_dir: PathLike, settings: DesignSettings) -> list[dict[str,
                 "movement": trial["movement"],
                 "trial_dir": trial["outputs"],
                 "model": study["subjects"][subject]["model"],
-                "papers": _papers(config, trial["movement"]),
-                "sides": tuple(config.get("compare", {}).get("sides", ("r", "l"))),
-                "band": config.get("emg", {}).get("band", 0.10),
+                # A session's trial records its own (one-side EMG, a kind without pairs).
+                "papers": tuple(
+                    trial.get("compared_muscles") or _papers(config, trial["movement"])
+                ),
+                "sides": tuple(
+                    trial.get("compared_sides")
+                    or config.get("compare", {}).get("sides", ("r", "l"))
+                ),
+                "band": so.get("emg_band", 0.10),  # [so] emg_band (there is no [emg] band)
                 "lowpass_hz": lowpass if lowpass and lowpass > 0 else None,
                 "muscle_map": None if muscle_map == "default" else muscle_map,
                 "so_options": {
