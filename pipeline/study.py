@@ -618,7 +618,10 @@ def _scale(spec: SubjectSpec, config: StudyConfig, imported, subject_dir: Path):
     markers = imported[static].markers
     window = config.scale.window(static)
     first, last = window or (float(markers.time[0]), float(markers.time[-1]))
-    if static in config.trials.movements:
+    if static in config.trials.movements and static in config.scale.time_ranges:
+        kind = "a stated window of a movement trial"  # a session without a static trial
+        why = "the window stated for it (scale.time_ranges, a session's static_time_range)"
+    elif static in config.trials.movements:
         kind = "quiet standing before the first movement"
         why = "no static trial imported: the quiet standing before the first movement"
     else:

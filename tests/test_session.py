@@ -304,7 +304,9 @@ def test_walking5_without_emg_runs_end_to_end(walking5):
     assert trial["status"] == "ok", trial.get("error")
     assert trial["comparison"] == "no EMG" and trial["movement"] == "walking"
     assert record["subjects"]["walker"]["emg"] is False
-    assert record["subjects"]["walker"]["scale"]["time_range_s"] == [2.1, 2.2]
+    scale = record["subjects"]["walker"]["scale"]
+    assert scale["time_range_s"] == [2.1, 2.2] and scale["trial"] == "walking5"
+    assert scale["kind"] == "a stated window of a movement trial"
     trial_dir = out / "walker" / "walking5"
     assert not (trial_dir / "emg.sto").exists()
     ik = read_sto(trial_dir / "ik.mot")
