@@ -156,7 +156,9 @@ class ScaleSetup:
     is recorded only, as in OpenSim. ``time_range`` (s) is the static trial's range for the
     model scaler and ``placer_time_range`` for the marker placer; ``None`` means the whole
     trial. ``max_marker_movement`` (m; negative: no limit) is checked while averaging the
-    static frames. File paths are absolute (resolved against the setup file's folder).
+    static frames. ``output_model_file`` is where OpenSim writes the scaled model (the marker
+    placer's, or the model scaler's when the placer names none). File paths are absolute
+    (resolved against the setup file's folder).
     """
 
     source: str | None = None
@@ -179,6 +181,7 @@ class ScaleSetup:
     coordinate_tasks: tuple[CoordinateTask, ...] = ()
     coordinate_file: str | None = None
     max_marker_movement: float = -1.0
+    output_model_file: str | None = None
 
     def as_record(self) -> dict:
         """The setup as plain data (for the JSON record written beside the scaled model)."""
@@ -491,6 +494,8 @@ def _read_xml_setup(path: Path) -> ScaleSetup:
         coordinate_tasks=tuple(coordinate_tasks),
         coordinate_file=_resolve(base, text(placer, "coordinate_file")),
         max_marker_movement=movement if movement is not None else -1.0,
+        output_model_file=_resolve(base, text(placer, "output_model_file"))
+        or _resolve(base, text(scaler, "output_model_file")),
     )
     _check_setup(path, setup)
     return setup
@@ -684,6 +689,34 @@ def measure(
     )
 
 
+def _unknown_bodies_notes(model: Model, setup: ScaleSetup) -> list[str]:
+    """Notes on the bodies a measurement or manual scale names that the model lacks: OpenSim's
+    ``Measurement::applyScaleFactor`` and the manual scales of ``ModelScaler::processModel``
+    match names against the model's frames and skip the others silently (gait2392's setup
+    scales ``patella_r`` by its thigh measurement, a body gait2392 does not have)."""
+    bodies = {body.name for body in model.bodies}
+    notes = []
+    for step in setup.scaling_order:
+        if step == "measurements":
+            for measurement in setup.measurements:
+                unknown = [b.body for b in measurement.body_scales if b.body not in bodies]
+                if measurement.apply and unknown:
+                    notes.append(
+                        f"measurement {measurement.name}: bodies not in the model ignored (as "
+                        f"OpenSim does): {', '.join(unknown)}"
+                    )
+        elif step == "manualScale":
+            unknown = [
+                s.segment for s in setup.manual_scales if s.apply and s.segment not in bodies
+            ]
+            if unknown:
+                notes.append(
+                    "manual scales of bodies not in the model ignored (as OpenSim does): "
+                    + ", ".join(unknown)
+                )
+    return notes
+
+
 def scale_factors(
     model: Model, static: MarkerTable | None, setup: ScaleSetup, static_source=None
 ) -> tuple[dict[str, np.ndarray], tuple[MeasurementResult, ...]]:
@@ -700,28 +733,19 @@ def scale_factors(
                     setup.source, "measurements are used but no static trial is given"
                 )
             for measurement in applied:
-                for body_scale in measurement.body_scales:
-                    if body_scale.body not in factors:
-                        raise HistactError(
-                            setup.source,
-                            f"measurement {measurement.name}: body {body_scale.body} is not a "
-                            f"body of model {model.name!r}",
-                        )
                 result = measure(
                     model, static, measurement, setup.time_range, setup.source, static_source
                 )
                 results.append(result)
                 for body_scale in measurement.body_scales:
-                    factors[body_scale.body][list(body_scale.axes)] = result.factor
+                    if body_scale.body in factors:  # others ignored, as OpenSim does
+                        factors[body_scale.body][list(body_scale.axes)] = result.factor
         elif step == "manualScale":
             for scale in setup.manual_scales:
                 if not scale.apply:
                     continue
                 if scale.segment not in factors:
-                    raise HistactError(
-                        setup.source,
-                        f"manual scale: {scale.segment} is not a body of model {model.name!r}",
-                    )
+                    continue  # ignored, as OpenSim does
                 factors[scale.segment] = np.array(scale.factors, dtype=float)
     return factors, tuple(results)
 
@@ -1218,6 +1242,7 @@ def scale_subject(
     measurements: tuple[MeasurementResult, ...] = ()
     scaled = model
     if setup.apply_scaler:
+        notes += _unknown_bodies_notes(model, setup)
         factors, measurements = scale_factors(model, static, setup, static_source)
         scaled = scale_model(model, factors, setup.mass, setup.preserve_mass_distribution)
     else:

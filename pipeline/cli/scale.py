@@ -8,7 +8,7 @@ ScaleTool; :mod:`histact.stages.scale`).
 
 Writes SCALED.osim and, beside it, SCALED_scale.json (every parameter, the input files, the
 scale factors, each measurement's distances, the static pose and marker errors). With an
-OpenSim ScaleTool setup, --static and --mass may be left out: the setup names them.
+OpenSim ScaleTool setup, --static, --mass and --out may be left out: the setup names them.
 """
 
 from __future__ import annotations
@@ -72,7 +72,11 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "(default: the setup's model)",
     )
     parser.add_argument(
-        "--out", type=Path, required=True, metavar="SCALED.osim", help="the scaled model to write"
+        "--out",
+        type=Path,
+        metavar="SCALED.osim",
+        help="the scaled model to write (default: the ScaleTool setup's output_model_file, "
+        "the marker placer's or else the model scaler's)",
     )
     parser.add_argument(
         "--pose",
@@ -89,11 +93,15 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 def run(args: argparse.Namespace) -> int:
     import numpy as np
 
+    from histact.errors import HistactError
     from histact.stages import scale
 
-    out = Path(args.out)
     settings = from_arguments(args, ScaleSettings)
     result = scale.run(scale.ScaleInputs(args.model, args.static), settings)
+    out = args.out or result.solution.setup.output_model_file
+    if out is None:
+        raise HistactError("--out", "required (the setup names no output_model_file)")
+    out = Path(out)
     pose = None if args.pose is None else str(Path(args.pose).resolve())
     result.write(out.parent, out.name, pose=pose)
     solution = result.solution

@@ -148,6 +148,15 @@ class ScaleResult:
         return write_files(directory, files)
 
 
+def from_opensim_setup(path: PathLike) -> tuple[ScaleInputs, ScaleSettings]:
+    """The inputs and settings of an OpenSim ``ScaleTool`` setup: the stage reads the setup
+    itself (:func:`histact.algorithms.scale.read_scale_setup`: its generic model and marker
+    set, subject mass and height, measurements, manual scales, static trial, time ranges and
+    marker placer tasks, relative names from the setup's folder), so the inputs name nothing
+    and the settings name the setup."""
+    return ScaleInputs(), ScaleSettings(setup=str(path))
+
+
 def record_name(name: str) -> str:
     """The record of a scaled model ``name``: ``<stem>_scale.json``."""
     return f"{Path(name).stem}_scale.json"
@@ -217,4 +226,11 @@ def run(inputs: ScaleInputs, settings: ScaleSettings = ScaleSettings()) -> Scale
     return ScaleResult(solution, settings, records)
 
 
-__all__ = ["ScaleInputs", "ScaleResult", "ScaleSettings", "record_name", "run"]
+__all__ = [
+    "ScaleInputs",
+    "ScaleResult",
+    "ScaleSettings",
+    "from_opensim_setup",
+    "record_name",
+    "run",
+]
