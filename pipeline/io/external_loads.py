@@ -120,8 +120,13 @@ def read_external_loads(path: str | os.PathLike[str]) -> ExternalLoads:
     if objects is not None:
         others = sorted({child.tag for child in objects if child.tag != "ExternalForce"})
         if others:
+            old = " (an OpenSim 2.x force set, which OpenSim 4 refuses too)" * (
+                "PrescribedForce" in others
+            )
             raise HistactError(
-                source, f"<objects> holds {', '.join(others)}; only ExternalForce is read"
+                source,
+                f"<objects> holds {', '.join(others)}{old}; only ExternalForce is read: name "
+                "an ExternalLoads file of ExternalForces instead",
             )
     forces = tuple(
         _read_force(document, element, number)
