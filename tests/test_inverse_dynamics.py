@@ -772,8 +772,9 @@ def test_full_tool_matches_opensims_inverse_dynamics_tool(
 
 def test_auto_loads_on_walking_data_reproduce_the_xml(reference_dir, tmp_path):
     """--loads auto puts the plate 'ground' on calcn_r and '1_ground' on calcn_l, as the
-    hand-written walk_grf.xml does; the loads it writes beside the result run in OpenSim's
-    InverseDynamicsTool and give the same generalized forces."""
+    hand-written walk_grf.xml does; the loads it writes beside the result, named by the setup
+    it writes there, run in OpenSim's InverseDynamicsTool and give the same generalized
+    forces."""
     model, coordinates, grf, loads = walking_files(reference_dir, tmp_path)
     common = ["--model", model, "--coordinates", coordinates, "--grf", grf, "--lowpass", 6]
     assert run_cli(*common, "--loads", loads, "--out", tmp_path / "xml.sto") == 0
@@ -785,7 +786,11 @@ def test_auto_loads_on_walking_data_reproduce_the_xml(reference_dir, tmp_path):
     peak = np.abs(by_xml.data).max(axis=0)
     assert np.all(np.abs(by_auto.data - by_xml.data).max(axis=0) <= 1e-9 * peak)
 
-    theirs = opensim_id_tool(model, coordinates, tmp_path / "auto_loads.xml", tmp_path, 6.0)
+    # The setup written beside (auto_setup.xml, naming auto_loads.xml), run by OpenSim.
+    with pytest.MonkeyPatch.context() as patch:
+        patch.chdir(tmp_path)
+        assert osim.InverseDynamicsTool("auto_setup.xml").run()
+    theirs = read_sto(tmp_path / "auto_opensim.sto")
     assert max(errors_against(by_auto, theirs).values()) < 1e-4
 
 

@@ -396,6 +396,8 @@ def test_command_writes_what_the_history_plugins_read(squat, tmp_path):
         "muscle_states.sto",
         "reserves.sto",
         "so_report.json",
+        "so_reserves.xml",  # the automatic reserves, for so_setup.xml
+        "so_setup.xml",  # the OpenSim setup that reproduces the run
     ]
     table = read_histact_so(out).table
     # force = (A·f_lv + passive_force)·cos α, passive excluded as in OpenSim (so 0 here).

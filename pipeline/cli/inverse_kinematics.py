@@ -2,7 +2,9 @@
 InverseKinematicsTool computes them (:mod:`histact.stages.ik`).
 
 ``histact ik --model M.osim --markers X.trc --out ik.mot [options]`` writes ``ik.mot``,
-``ik_marker_errors.sto`` beside it and ``ik.mot.json`` (the provenance record), all or none.
+``ik_marker_errors.sto`` and ``ik_setup.xml`` (the OpenSim setup that reproduces the run)
+beside it and ``ik.mot.json`` (the provenance record), all or none. ``histact ik --setup
+SETUP.xml`` runs an OpenSim InverseKinematicsTool setup alone (options override it).
 """
 
 from __future__ import annotations
@@ -11,7 +13,7 @@ import argparse
 import logging
 from pathlib import Path
 
-from histact.cli.common import model_option, out_file
+from histact.cli.common import from_setup, model_option, out_file, required, setup_option
 from histact.settings import add_arguments, from_arguments
 from histact.stages.ik import IKSettings
 
@@ -33,19 +35,25 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         ),
         epilog=(
             "Writes OUT (.mot, degrees), <OUT stem>_marker_errors.sto (total_squared_error, "
-            "marker_error_RMS, marker_error_max per frame, m) and OUT.json, all or none. "
+            "marker_error_RMS, marker_error_max per frame, m), <OUT stem>_setup.xml (an "
+            "InverseKinematicsTool setup with which OpenSim 4 reproduces the run, writing "
+            "<OUT stem>_opensim.mot) and OUT.json, all or none. With --setup, the setup's "
+            "model_file, marker_file, coordinate_file, IKTaskSet (the weights) and time_range "
+            "are used unless an option gives them, and OUT defaults to its output_motion_file. "
             "Without --weights every model marker weighs 1 and must be in the marker file. "
             "A marker file lacking a needed marker, weights naming an unknown coordinate or "
             "an empty --time range is an error (exit code 2, nothing written)."
         ),
     )
-    model_option(parser)
+    setup_option(parser, "InverseKinematicsTool", "model, marker file, coordinate file, tasks "
+                 "and time range")  # fmt: skip
+    model_option(parser, required=False)
     parser.add_argument(
         "--markers",
         type=Path,
-        required=True,
         metavar="X.trc",
-        help="measured marker trajectories (.trc, in the model's frame; missing = blank/NaN)",
+        help="measured marker trajectories (.trc, in the model's frame; missing = blank/NaN; "
+        "default: the setup's marker_file)",
     )
     parser.add_argument(
         "--coordinate-file",
@@ -55,7 +63,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "as the IK tool's coordinate_file: a quintic spline through its rows (OpenSim's "
         "GCVSplineSet(5)) at the marker times, which it must cover (default: none)",
     )
-    out_file(parser, "ik.mot", "the motion file to write")
+    out_file(parser, "ik.mot", "the motion file to write", "the setup's output_motion_file")
     add_arguments(parser, IKSettings)
     parser.set_defaults(handler=run)
 
@@ -63,12 +71,24 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 def run(args: argparse.Namespace) -> int:
     import numpy as np
 
+    from histact.errors import HistactError
     from histact.stages import ik
 
-    settings = from_arguments(args, IKSettings)
-    inputs = ik.IKInputs(args.model, args.markers, coordinates=args.coordinate_file)
+    out = args.out
+    if args.setup is not None:
+        from histact.io.opensim_setup import read_ik_setup
+
+        options = {"model": "model", "markers": "markers", "coordinates": "coordinate_file"}
+        inputs, (settings,) = from_setup(args, ik, options, (IKSettings,))
+        out = out or read_ik_setup(args.setup).output_motion_file
+        if out is None:
+            raise HistactError(args.setup, "names no output_motion_file: give --out")
+    else:
+        required(args, "model", "markers", "out")
+        settings = from_arguments(args, IKSettings)
+        inputs = ik.IKInputs(args.model, args.markers, coordinates=args.coordinate_file)
     result = ik.run(inputs, settings)
-    out = Path(args.out)
+    out = Path(out)
     result.write(out.parent, out.name)
     solution = result.solution
     log.info(

@@ -4,7 +4,10 @@
 ``histact so --model M.osim --coordinates ik.mot --grf grf.mot [--loads grf.xml|auto]
 [--emg emg.sto [--muscle-map MAP.toml]] [options] --out DIR`` writes ``DIR/activation.sto``,
 ``DIR/force.sto``, ``DIR/muscle_states.sto`` (read by ``histact history --so DIR``),
-``DIR/reserves.sto`` and ``DIR/so_report.json``, all or nothing.
+``DIR/reserves.sto``, ``DIR/so_setup.xml`` (the OpenSim setup that reproduces the run, with the
+files it needs) and ``DIR/so_report.json``, all or nothing. ``histact so --setup SETUP.xml``
+runs an OpenSim AnalyzeTool setup with a StaticOptimization analysis alone (options override
+it).
 """
 
 from __future__ import annotations
@@ -15,11 +18,14 @@ from pathlib import Path
 
 from histact.cli.common import (
     coordinates_option,
+    from_setup,
     grf_options,
     in_degrees,
     model_option,
     muscle_map_option,
     out_directory,
+    required,
+    setup_option,
 )
 from histact.settings import add_arguments, from_arguments
 from histact.stages.id import IDSettings
@@ -48,11 +54,24 @@ def register(subparsers: argparse._SubParsersAction) -> None:
             "emergency reserves and flagged; frames where a reserve on a muscle-crossed "
             "coordinate exceeds 1 N·m (N) are flagged too (so_report.json). Errors (exit 2, "
             "nothing written): a muscle in the EMG map that the model lacks, EMG not covering "
-            "the trial, a coordinates file for another model."
+            "the trial, a coordinates file for another model. With --setup, the setup's "
+            "model_file, coordinates_file, external_loads_file, force_set_files (the "
+            "reserves: none without one), activation_exponent, time range and "
+            "lowpass_cutoff_frequency_for_coordinates are used unless an option gives them, "
+            "and DIR defaults to its results_directory; refused: replace_force_set, "
+            "use_model_force_set or use_muscle_physiology false, a states_file. DIR also "
+            "gets so_setup.xml, an AnalyzeTool setup with which OpenSim 4 reproduces the run "
+            "(what OpenSim cannot do, the volume cost or EMG bounds, left out and said so)."
         ),
     )
-    model_option(parser)
-    coordinates_option(parser)
+    setup_option(
+        parser,
+        "AnalyzeTool (with a StaticOptimization analysis)",
+        "model, coordinates, external loads, reserve file (force_set_files), activation "
+        "exponent, time range and filter",
+    )
+    model_option(parser, required=False)
+    coordinates_option(parser, required=False)
     grf_options(parser)
     parser.add_argument(
         "--emg",
@@ -62,31 +81,45 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "muscles' activations (default: none, no EMG bounds)",
     )
     muscle_map_option(parser)
-    out_directory(parser)
+    out_directory(parser, setup_default="the setup's results_directory")
     add_arguments(parser.add_argument_group("inverse dynamics"), IDSettings)
     add_arguments(parser.add_argument_group("static optimization"), SOSettings)
     parser.set_defaults(handler=run)
 
 
 def run(args: argparse.Namespace) -> int:
+    import dataclasses
+
     import numpy as np
 
     from histact.stages import so
 
-    inputs = so.SOInputs(
-        args.model,
-        args.coordinates,
-        args.grf,
-        args.loads,
-        emg=args.emg,
-        muscle_map=args.muscle_map,
-        in_degrees=in_degrees(args),
-    )
-    result = so.run(inputs, from_arguments(args, SOSettings), from_arguments(args, IDSettings))
-    result.write(args.out)
+    out = args.out
+    if args.setup is not None:
+        from histact.io.opensim_setup import read_so_setup
+
+        options = {"model": "model", "coordinates": "coordinates", "grf": "grf", "loads": "loads"}
+        options |= {"emg": "emg", "muscle_map": "muscle_map"}
+        inputs, (settings, id_settings) = from_setup(args, so, options, (SOSettings, IDSettings))
+        inputs = dataclasses.replace(inputs, in_degrees=in_degrees(args))
+        out = out or read_so_setup(args.setup).results_directory
+    else:
+        required(args, "model", "coordinates", "out")
+        inputs = so.SOInputs(
+            args.model,
+            args.coordinates,
+            args.grf,
+            args.loads,
+            emg=args.emg,
+            muscle_map=args.muscle_map,
+            in_degrees=in_degrees(args),
+        )
+        settings, id_settings = from_arguments(args, SOSettings), from_arguments(args, IDSettings)
+    result = so.run(inputs, settings, id_settings)
+    result.write(out)
     report = result.solution.report
     log.info(
-        f"wrote {args.out}: {len(result.table.muscles)} muscles × {len(result.table.time)} "
+        f"wrote {out}: {len(result.table.muscles)} muscles × {len(result.table.time)} "
         f"frames (peak activation {float(np.max(result.table.activation)):.3f}, "
         f"{report['timing']['total_s']:.3f} s)"
     )

@@ -3,8 +3,11 @@ InverseDynamicsTool (:mod:`histact.algorithms.inverse_dynamics`).
 
 Writes ``id.sto`` (OpenSim's layout and column names, ``<coordinate>_moment`` /
 ``<coordinate>_force``), ``id.sto.json`` (the provenance record: inputs, settings, pelvis
-residuals, the plate-to-foot assignment) and, with ``loads = "auto"``, the loads it built as
-``id_loads.xml`` + ``id_loads.mot`` so that OpenSim's tool reproduces the run.
+residuals, the plate-to-foot assignment), ``id_setup.xml`` (the InverseDynamicsTool setup with
+which OpenSim 4 reproduces the run: :meth:`IDResult.opensim_setup`) and, with
+``loads = "auto"``, the loads it built as ``id_loads.xml`` + ``id_loads.mot``, which the setup
+names. :func:`from_opensim_setup` reads an OpenSim InverseDynamicsTool setup as the inputs and
+settings of a run.
 """
 
 from __future__ import annotations
@@ -16,7 +19,14 @@ from pathlib import Path
 from typing import Any
 
 from histact.settings import Settings, setting
-from histact.stages.base import json_writer, load_input, table_writer, write_files
+from histact.stages.base import (
+    SetupInputs,
+    json_writer,
+    load_input,
+    table_writer,
+    text_writer,
+    write_files,
+)
 
 PathLike = str | os.PathLike[str]
 AUTO = "auto"
@@ -55,7 +65,8 @@ class IDInputs:
     (the data the loads name: path or table; None for no external loads) and ``loads``
     (an ExternalLoads .xml path or object, ``"auto"``, or None: ``"auto"`` when ``grf`` is
     given). ``in_degrees`` overrides the coordinate file's inDegrees header (None: follow
-    it); ``model_path`` names the file a loaded model came from."""
+    it); ``model_path`` names the file a loaded model came from; ``setup`` the OpenSim setup
+    the inputs came from (:func:`from_opensim_setup`), for the record."""
 
     model: Any
     coordinates: Any
@@ -63,6 +74,7 @@ class IDInputs:
     loads: Any = None
     in_degrees: bool | None = None
     model_path: PathLike | None = None
+    setup: PathLike | None = None
 
 
 def read_loads(inputs: IDInputs):
@@ -93,14 +105,95 @@ def read_loads(inputs: IDInputs):
     return loads, grf, grf_path, loads_path
 
 
-def read_coordinates(inputs) -> tuple[Any, Path | None]:
-    """The coordinates table of ``inputs`` with its ``in_degrees`` override applied."""
+def read_coordinates(inputs) -> tuple[Any, Path | None, bool]:
+    """The coordinates table of ``inputs`` with its ``in_degrees`` override applied, its path,
+    and whether the override changed what the file says."""
+    from histact.errors import HistactError
     from histact.io.sto import read_sto
 
+    if inputs.coordinates is None:
+        raise HistactError(inputs.setup or "--coordinates", "no coordinates file given")
     coordinates, path = load_input(inputs.coordinates, read_sto)
+    overridden = inputs.in_degrees is not None and bool(inputs.in_degrees) != bool(
+        coordinates.in_degrees
+    )
     if inputs.in_degrees is not None:
         coordinates = dataclasses.replace(coordinates, in_degrees=bool(inputs.in_degrees))
-    return coordinates, path
+    return coordinates, path, overridden
+
+
+def unsaved_inputs(
+    model, model_path, coordinates, coordinates_path, overridden, loads, loads_path, grf, grf_path
+) -> dict[str, Any]:
+    """The inputs an OpenSim setup of the run cannot name as they are: given in memory, the
+    coordinates read with an ``in_degrees`` override (OpenSim follows the file's header), and
+    ExternalLoads given in memory or whose data came from elsewhere than their datafile."""
+    unsaved: dict[str, Any] = {}
+    if model_path is None:
+        unsaved["model"] = model
+    if coordinates_path is None or overridden:
+        unsaved["coordinates"] = coordinates
+    if grf is not None and grf_path is None:
+        unsaved["grf"] = grf
+    if loads is not None and not (isinstance(loads, str) and loads == AUTO):
+        named = None if loads_path is None else loads.datafile_path(loads_path)
+        same = (
+            named is not None
+            and grf_path is not None
+            and Path(named).resolve() == Path(grf_path).resolve()
+        )
+        if not same:
+            unsaved["loads"] = loads
+    return unsaved
+
+
+def setup_loads(names: SetupInputs, records: dict, assignment, unsaved: dict) -> str | None:
+    """The ``external_loads_file`` of a setup written into ``names.directory`` (adding the
+    files it needs to ``names.files``): the loads ``"auto"`` built, written as
+    ``<stem>_loads.xml`` + ``<stem>_loads.mot``; the ExternalLoads file histact read, when its
+    datafile is the data histact used; else a copy ``<stem>_loads.xml`` naming that data (and
+    the data as ``<stem>_loads.mot`` when it was given in memory). None without loads."""
+    from histact.io.external_loads import write_external_loads
+    from histact.io.opensim_setup import relative_name
+
+    xml = f"{names.stem}_loads.xml"
+    if assignment is not None:
+        data = f"{names.stem}_loads.mot"
+        names.files[data] = table_writer(assignment.table)
+        loads = dataclasses.replace(assignment.loads, datafile=data)
+    elif records.get("loads") is None:
+        return None
+    elif "loads" not in unsaved:
+        return relative_name(records["loads"]["path"], names.directory)
+    else:
+        data = names.table(records["grf"], unsaved.get("grf"), "loads.mot")
+        loads = dataclasses.replace(unsaved["loads"], datafile=data)
+    names.files[xml] = lambda path: write_external_loads(path, loads)
+    return xml
+
+
+def setup_name(name: str) -> str:
+    """Where the OpenSim setup of ``name`` (id.sto) goes: ``<stem>_setup.xml``."""
+    return f"{Path(name).stem}_setup.xml"
+
+
+def from_opensim_setup(path: PathLike) -> tuple[IDInputs, IDSettings]:
+    """The inputs and settings of an OpenSim ``InverseDynamicsTool`` setup
+    (:func:`histact.io.opensim_setup.read_id_setup`, Version 20302 and later): its model_file,
+    coordinates_file and external_loads_file (relative to the setup's folder; the loads' data
+    from their datafile, relative to the loads file, as OpenSim reads it), its time_range and
+    lowpass_cutoff_frequency_for_coordinates. Inputs it does not name are None."""
+    from histact.io.opensim_setup import read_id_setup
+
+    setup = read_id_setup(path)
+    loads = setup.external_loads_file
+    inputs = IDInputs(
+        model=setup.model_file,
+        coordinates=setup.coordinates_file,
+        loads=loads,
+        setup=setup.source,
+    )
+    return inputs, IDSettings(lowpass_hz=setup.lowpass_hz, time_range=setup.time_range)
 
 
 @dataclass(frozen=True)
@@ -112,6 +205,7 @@ class IDResult:
     settings: IDSettings
     inputs: dict[str, Any]
     rotations_in_degrees: bool = True
+    unsaved: dict[str, Any] = dataclasses.field(default_factory=dict)
 
     def table(self):
         """id.sto's table, with the settings in its header."""
@@ -129,10 +223,43 @@ class IDResult:
         )
 
     def loads_names(self, name: str) -> tuple[str, str] | None:
+        """The files of the loads ``"auto"`` built (None for other loads)."""
         if self.solution.assignment is None:
             return None
         stem = Path(name).stem
         return f"{stem}_loads.xml", f"{stem}_loads.mot"
+
+    def opensim_setup(self, directory: PathLike, name: str = "id.sto") -> tuple[str, dict]:
+        """The InverseDynamicsTool setup (text) that makes OpenSim reproduce this run when
+        written as ``directory/<stem>_setup.xml``, and the files it needs beside it
+        (:func:`setup_loads`; inputs given in memory). Results go to ``<stem>_opensim.sto``.
+        The time range is histact's first to last frame; muscles are excluded."""
+        from histact import __version__
+        from histact.io.opensim_setup import id_setup_xml
+
+        stem = Path(name).stem
+        names = SetupInputs(directory, stem)
+        time = self.solution.time
+        text = id_setup_xml(
+            name=f"{stem}_opensim",
+            model_file=names.model(self.inputs["model"], self.unsaved.get("model")),
+            coordinates_file=names.table(
+                self.inputs["coordinates"], self.unsaved.get("coordinates"), "coordinates.sto"
+            ),
+            external_loads_file=setup_loads(
+                names, self.inputs, self.solution.assignment, self.unsaved
+            ),
+            time_range=(float(time[0]), float(time[-1])),
+            lowpass_hz=self.settings.lowpass_hz,
+            output_gen_force_file=f"{stem}_opensim.sto",
+            comments=(
+                f"Written by histact {__version__}: OpenSim's InverseDynamicsTool on the "
+                f"inputs of {name}.",
+                "File names are relative to this file's folder: run it from there "
+                "(opensim-cmd run-tool) or open it in the OpenSim GUI.",
+            ),
+        )
+        return text, names.files
 
     def record(self, name: str = "id.sto") -> dict[str, Any]:
         from histact.provenance import stage_record
@@ -159,23 +286,22 @@ class IDResult:
             outputs={
                 "generalized_forces": name,
                 "loads": None if loads is None else {"xml": loads[0], "data": loads[1]},
+                "opensim_setup": setup_name(name),
+                "opensim_setup_files": sorted(self.opensim_setup(".", name)[1]),
             },
         )
 
     def write(self, directory: PathLike, name: str = "id.sto") -> list[Path]:
-        """``directory/<name>``, ``<name>.json`` and, for automatic loads, ``<stem>_loads.xml``
-        and ``<stem>_loads.mot``: all or none."""
-        from histact.io.external_loads import write_external_loads
-
-        files = {name: table_writer(self.table()), f"{name}.json": json_writer(self.record(name))}
-        loads = self.loads_names(name)
-        if loads is not None:
-            assignment = self.solution.assignment
-            xml, data = loads
-            files[data] = table_writer(assignment.table)
-            files[xml] = lambda path: write_external_loads(
-                path, dataclasses.replace(assignment.loads, datafile=data)
-            )
+        """``directory/<name>``, ``<name>.json``, ``<stem>_setup.xml`` (:meth:`opensim_setup`)
+        and the files the setup names that histact makes (for automatic loads
+        ``<stem>_loads.xml`` and ``<stem>_loads.mot``): all or none."""
+        setup, extra = self.opensim_setup(directory, name)
+        files = {
+            name: table_writer(self.table()),
+            setup_name(name): text_writer(setup),
+            **extra,
+            f"{name}.json": json_writer(self.record(name)),
+        }
         return write_files(directory, files)
 
 
@@ -183,12 +309,16 @@ def run(inputs: IDInputs, settings: IDSettings = IDSettings()) -> IDResult:
     """Inverse dynamics of a whole trial (:func:`histact.algorithms.inverse_dynamics.
     generalized_forces_for_trial`)."""
     from histact.algorithms.inverse_dynamics import generalized_forces_for_trial
+    from histact.errors import HistactError
     from histact.model.osim import load_model
     from histact.provenance import input_record
+    from histact.stages.base import setup_record
 
+    if inputs.model is None:
+        raise HistactError(inputs.setup or "--model", "no model file given")
     model, model_path = load_input(inputs.model, load_model)
     model_path = inputs.model_path or model_path
-    coordinates, coordinates_path = read_coordinates(inputs)
+    coordinates, coordinates_path, overridden = read_coordinates(inputs)
     loads, grf, grf_path, loads_path = read_loads(inputs)
     solution = generalized_forces_for_trial(
         model,
@@ -203,7 +333,12 @@ def run(inputs: IDInputs, settings: IDSettings = IDSettings()) -> IDResult:
     )
     records = loads_records(model, model_path, coordinates, coordinates_path, grf, grf_path)
     records["loads"] = AUTO if loads == AUTO else input_record(loads, loads_path)
-    return IDResult(solution, settings, records, bool(coordinates.in_degrees))
+    records["setup"] = setup_record(inputs.setup, "id")
+    unsaved = unsaved_inputs(
+        model, model_path, coordinates, coordinates_path, overridden, loads, loads_path, grf,
+        grf_path,
+    )  # fmt: skip
+    return IDResult(solution, settings, records, bool(coordinates.in_degrees), unsaved)
 
 
 def loads_records(model, model_path, coordinates, coordinates_path, grf, grf_path) -> dict:
@@ -217,4 +352,16 @@ def loads_records(model, model_path, coordinates, coordinates_path, grf, grf_pat
     }
 
 
-__all__ = ["AUTO", "IDInputs", "IDResult", "IDSettings", "read_coordinates", "read_loads", "run"]
+__all__ = [
+    "AUTO",
+    "IDInputs",
+    "IDResult",
+    "IDSettings",
+    "from_opensim_setup",
+    "read_coordinates",
+    "read_loads",
+    "run",
+    "setup_loads",
+    "setup_name",
+    "unsaved_inputs",
+]

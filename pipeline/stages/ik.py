@@ -3,18 +3,29 @@ InverseKinematicsTool (:mod:`histact.algorithms.inverse_kinematics`).
 
 Writes ``ik.mot`` (every coordinate, rotations in degrees), ``ik_marker_errors.sto`` (per frame
 the total squared marker error, its RMS and the largest marker error, m, as OpenSim's
-``_ik_marker_errors.sto``) and ``ik.mot.json`` (the provenance record).
+``_ik_marker_errors.sto``), ``ik_setup.xml`` (the InverseKinematicsTool setup with which OpenSim
+4 reproduces the run: :meth:`IKResult.opensim_setup`) and ``ik.mot.json`` (the provenance
+record). :func:`from_opensim_setup` reads an OpenSim InverseKinematicsTool setup as the inputs
+and settings of a run.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import os
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 from histact.settings import Settings, setting
-from histact.stages.base import json_writer, load_input, table_writer, write_files
+from histact.stages.base import (
+    SetupInputs,
+    json_writer,
+    load_input,
+    table_writer,
+    text_writer,
+    write_files,
+)
 
 PathLike = str | os.PathLike[str]
 
@@ -56,12 +67,14 @@ class IKInputs:
     """``model`` (an .osim path or a loaded :class:`~histact.model.Model`), ``markers`` (a .trc
     path or a :class:`~histact.tables.MarkerTable`, in the model's frame) and, for coordinate
     tasks whose ``value_type`` is ``from_file``, ``coordinates`` (a .mot/.sto path or table).
-    ``model_path`` names the file a loaded model came from, for the record."""
+    ``model_path`` names the file a loaded model came from, for the record; ``setup`` the
+    OpenSim setup the inputs came from (:func:`from_opensim_setup`), for the record."""
 
     model: Any
     markers: Any
     coordinates: Any = None
     model_path: PathLike | None = None
+    setup: PathLike | None = None
 
 
 @dataclass(frozen=True)
@@ -74,6 +87,7 @@ class IKResult:
     inputs: dict[str, Any]
     tasks: Any = None
     warnings: tuple[str, ...] = ()
+    unsaved: dict[str, Any] = dataclasses.field(default_factory=dict)
 
     @property
     def time(self):
@@ -123,16 +137,78 @@ class IKResult:
                 },
                 "warnings": list(self.warnings),
             },
-            outputs={"motion": name, "marker_errors": marker_errors_name(name)},
+            outputs={
+                "motion": name,
+                "marker_errors": marker_errors_name(name),
+                "opensim_setup": setup_name(name),
+                "opensim_setup_files": sorted(self.opensim_setup(".", name)[1]),
+            },
         )
 
+    def opensim_setup(self, directory: PathLike, name: str = "ik.mot") -> tuple[str, dict]:
+        """The InverseKinematicsTool setup (text) that makes OpenSim reproduce this run when
+        written as ``directory/<stem>_setup.xml``, and the files it needs written beside it
+        (inputs given in memory). Its motion goes to ``<stem>_opensim.mot`` and its marker
+        errors to ``<stem>_opensim_ik_marker_errors.sto``: running it overwrites nothing of
+        histact's. The tasks are the markers histact tracked, with their weights, and its
+        coordinate tasks; the time range is histact's first to last frame (OpenSim 4.6 solves
+        the marker file's frames from the one nearest the start to the one nearest the end).
+        """
+        from histact import __version__
+        from histact.io.opensim_setup import ik_setup_xml
+        from histact.io.trc import write_trc
+
+        solution = self.solution
+        stem = Path(name).stem
+        names = SetupInputs(directory, stem)
+        model = names.model(self.inputs["model"], self.unsaved.get("model"))
+
+        def trc_writer(table):
+            return lambda path: write_trc(path, table)
+
+        markers = names.name(
+            self.inputs["markers"], self.unsaved.get("markers"), "markers.trc", trc_writer
+        )
+        coordinates = None
+        if any(task.value_type == "from_file" for task in solution.coordinate_tasks):
+            coordinates = names.table(
+                self.inputs["coordinates"], self.unsaved.get("coordinates"), "coordinates.sto"
+            )
+        time = solution.time
+        weights = dict(zip(solution.marker_names, map(float, solution.marker_weights), strict=True))
+        text = ik_setup_xml(
+            name=f"{stem}_opensim",
+            model_file=model,
+            marker_file=markers,
+            time_range=(float(time[0]), float(time[-1])),
+            marker_weights=weights,
+            coordinate_tasks=solution.coordinate_tasks,
+            coordinate_file=coordinates,
+            output_motion_file=f"{stem}_opensim.mot",
+            accuracy=OPENSIM_ACCURACY,
+            comments=(
+                f"Written by histact {__version__}: OpenSim's InverseKinematicsTool on the "
+                f"inputs of {name}, with histact's marker weights and coordinate tasks.",
+                "File names are relative to this file's folder: run it from there "
+                "(opensim-cmd run-tool) or open it in the OpenSim GUI.",
+                f"accuracy {OPENSIM_ACCURACY:g}: OpenSim's default 1e-5 can leave weakly "
+                "weighted coordinates 0.1 degree short of the optimum histact converges to.",
+            ),
+        )
+        return text, names.files
+
     def write(self, directory: PathLike, name: str = "ik.mot") -> list[Path]:
-        """``directory/<name>``, ``<name stem>_marker_errors.sto`` and ``<name>.json``."""
+        """``directory/<name>``, ``<name stem>_marker_errors.sto``, ``<stem>_setup.xml``
+        (:meth:`opensim_setup`, with any input given in memory beside it) and
+        ``<name>.json``."""
+        setup, extra = self.opensim_setup(directory, name)
         return write_files(
             directory,
             {
                 name: table_writer(self.solution.coordinates_table()),
                 marker_errors_name(name): table_writer(self.solution.marker_errors_table()),
+                setup_name(name): text_writer(setup),
+                **extra,
                 f"{name}.json": json_writer(self.record(name)),
             },
         )
@@ -143,6 +219,36 @@ def marker_errors_name(name: str) -> str:
     return f"{Path(name).stem}_marker_errors.sto"
 
 
+def setup_name(name: str) -> str:
+    """Where the OpenSim setup of motion ``name`` goes: ``<stem>_setup.xml``."""
+    return f"{Path(name).stem}_setup.xml"
+
+
+#: The InverseKinematicsTool accuracy of the setups written (OpenSim's default is 1e-5).
+OPENSIM_ACCURACY = 1e-8
+
+
+def from_opensim_setup(path: PathLike) -> tuple[IKInputs, IKSettings]:
+    """The inputs and settings of an OpenSim ``InverseKinematicsTool`` setup
+    (:func:`histact.io.opensim_setup.read_ik_setup`): its model_file, marker_file and
+    coordinate_file (relative to the setup's folder), its IKTaskSet as the weights (the setup
+    itself is the task file), its time_range. Where it names no model or marker file the
+    inputs hold None (give them, e.g. ``--model``, or the run fails naming what is missing)."""
+    from histact.io.opensim_setup import read_ik_setup
+
+    setup = read_ik_setup(path)
+    inputs = IKInputs(
+        model=setup.model_file,
+        markers=setup.marker_file,
+        coordinates=setup.coordinate_file,
+        setup=setup.source,
+    )
+    settings = IKSettings(
+        weights=str(setup.source) if setup.has_tasks else "", time_range=setup.time_range
+    )
+    return inputs, settings
+
+
 def run(inputs: IKInputs, settings: IKSettings = IKSettings()) -> IKResult:
     """Inverse kinematics of a whole trial (see :mod:`histact.algorithms.inverse_kinematics`)."""
     from histact.algorithms.inverse_kinematics import IKTasks, inverse_kinematics, read_ik_tasks
@@ -151,7 +257,11 @@ def run(inputs: IKInputs, settings: IKSettings = IKSettings()) -> IKResult:
     from histact.io.trc import read_trc
     from histact.model.osim import load_model
     from histact.provenance import input_record
+    from histact.stages.base import setup_record
 
+    if inputs.model is None or inputs.markers is None:
+        what = "model" if inputs.model is None else "markers"
+        raise HistactError(inputs.setup or f"--{what}", f"no {what} file given")
     model, model_path = load_input(inputs.model, load_model)
     model_path = inputs.model_path or model_path
     if not model.markers:
@@ -178,9 +288,27 @@ def run(inputs: IKInputs, settings: IKSettings = IKSettings()) -> IKResult:
         "markers": input_record(markers, markers_path),
         "weights": input_record(weights),
         "coordinates": input_record(coordinates, coordinates_path),
+        "setup": setup_record(inputs.setup, "ik"),
     }
     warnings = tuple(getattr(solution, "warnings", ()))
-    return IKResult(solution, settings, records, tasks, warnings)
+    unsaved = {
+        key: value
+        for key, value, path in (
+            ("model", model, model_path),
+            ("markers", markers, markers_path),
+            ("coordinates", coordinates, coordinates_path),
+        )
+        if path is None and value is not None
+    }
+    return IKResult(solution, settings, records, tasks, warnings, unsaved)
 
 
-__all__ = ["IKInputs", "IKResult", "IKSettings", "marker_errors_name", "run"]
+__all__ = [
+    "IKInputs",
+    "IKResult",
+    "IKSettings",
+    "from_opensim_setup",
+    "marker_errors_name",
+    "run",
+    "setup_name",
+]

@@ -2,26 +2,47 @@
 (:mod:`histact.algorithms.static_optimization`), after inverse dynamics of the same motion.
 
 Writes, in its directory, ``activation.sto``, ``force.sto``, ``muscle_states.sto`` (the layout
-of :mod:`histact.muscle_table`, read by the history stage), ``reserves.sto`` and
-``so_report.json`` (the provenance record with the solver's report), all or none.
+of :mod:`histact.muscle_table`, read by the history stage), ``reserves.sto``, ``so_setup.xml``
+(the AnalyzeTool + StaticOptimization setup with which OpenSim 4 reproduces the run, with
+``so_reserves.xml`` for automatic reserves and ``so_loads.xml`` + ``.mot`` for automatic loads:
+:meth:`SOResult.opensim_setup`) and ``so_report.json`` (the provenance record with the
+solver's report), all or none. :func:`from_opensim_setup` reads an OpenSim AnalyzeTool setup
+with a StaticOptimization analysis as the inputs and settings of a run.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import os
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 from histact.settings import SettingError, Settings, setting
-from histact.stages.base import json_writer, load_input, table_writer, write_files
-from histact.stages.id import AUTO, IDInputs, IDSettings, loads_records, read_coordinates
+from histact.stages.base import (
+    SetupInputs,
+    json_writer,
+    load_input,
+    table_writer,
+    text_writer,
+    write_files,
+)
+from histact.stages.id import (
+    AUTO,
+    IDInputs,
+    IDSettings,
+    loads_records,
+    read_coordinates,
+    setup_loads,
+    unsaved_inputs,
+)
 from histact.stages.id import read_loads as _read_loads
 
 PathLike = str | os.PathLike[str]
 COSTS = ("uniform", "volume")
 RESERVE_WORDS = ("auto", "none")
 REPORT_FILE = "so_report.json"
+SETUP_FILE = "so_setup.xml"
 
 
 @dataclass(frozen=True)
@@ -90,6 +111,7 @@ class SOInputs:
     muscle_map: Any = None
     in_degrees: bool | None = None
     model_path: PathLike | None = None
+    setup: PathLike | None = None
 
 
 @dataclass(frozen=True)
@@ -103,6 +125,8 @@ class SOResult:
     settings: SOSettings
     id_settings: IDSettings
     inputs: dict[str, Any]
+    unsaved: dict[str, Any] = dataclasses.field(default_factory=dict)
+    added_reserves: tuple[Any, ...] = ()
 
     @property
     def table(self):
@@ -115,20 +139,105 @@ class SOResult:
 
         report = dict(self.solution.report)
         parameters = report.pop("parameters", {})
+        report["opensim_setup_differs"] = self.beyond_opensim()
         return stage_record(
             "so",
             inputs=self.inputs,
             settings={"so": self.settings.to_dict(), "id": self.id_settings.to_dict()},
             parameters=parameters,
             results=report,
-            outputs={name: name for name in OUTPUT_FILES},
+            outputs={
+                **{name: name for name in OUTPUT_FILES},
+                "opensim_setup": SETUP_FILE,
+                "opensim_setup_files": sorted(self.opensim_setup(".")[1]),
+            },
         )
 
+    def beyond_opensim(self) -> list[str]:
+        """What this run used that OpenSim's StaticOptimization cannot do (its setup then
+        reproduces the run without it)."""
+        differs = []
+        if self.settings.cost != "uniform":
+            differs.append(
+                f"the {self.settings.cost}-weighted cost (OpenSim's StaticOptimization weighs "
+                "every muscle alike)"
+            )
+        if self.inputs.get("muscle_map") is not None:
+            differs.append(
+                "EMG bounds on the mapped muscles' activations (OpenSim's StaticOptimization "
+                "bounds activations by min_control and max_control only)"
+            )
+        if self.settings.passive == "include":
+            differs.append(
+                "passive fiber forces in the moment balance (OpenSim's StaticOptimization "
+                "leaves them out)"
+            )
+        if any(status != "optimal" for status in self.solution.status):
+            differs.append(
+                "emergency reserves in the frames the bounds made infeasible (see flagged_frames)"
+            )
+        return differs
+
+    def opensim_setup(self, directory: PathLike) -> tuple[str, dict]:
+        """The AnalyzeTool setup (text) with one StaticOptimization that makes OpenSim
+        reproduce this run when written as ``directory/so_setup.xml``, and the files it needs
+        beside it: the reserves ``"auto"`` added as ``so_reserves.xml`` (a ForceSet file; a
+        reserve file given is named as it is), the loads (:func:`~histact.stages.id.
+        setup_loads`), inputs given in memory. OpenSim writes ``so_opensim_StaticOptimization_
+        activation.sto`` and ``_force.sto`` beside it. What OpenSim cannot do
+        (:meth:`beyond_opensim`) is left out and said in a comment."""
+        from histact import __version__
+        from histact.io.opensim_setup import force_set_xml, relative_name, so_setup_xml
+
+        names = SetupInputs(directory, "so")
+        force_sets = []
+        reserves = self.inputs.get("reserves")
+        if isinstance(reserves, dict):
+            force_sets.append(relative_name(reserves["path"], names.directory))
+        elif self.added_reserves:
+            names.files["so_reserves.xml"] = text_writer(force_set_xml(self.added_reserves))
+            force_sets.append("so_reserves.xml")
+        time = self.table.time
+        comments = [
+            f"Written by histact {__version__}: OpenSim's AnalyzeTool with a "
+            "StaticOptimization on the inputs of this folder's activation.sto.",
+            "File names are relative to this file's folder: run it from there "
+            "(opensim-cmd run-tool) or open it in the OpenSim GUI.",
+        ]
+        differs = self.beyond_opensim()
+        if differs:
+            comments.append(
+                "This run of histact used what OpenSim cannot do: "
+                + "; ".join(differs)
+                + ". This setup runs OpenSim's StaticOptimization without it: its results "
+                "differ from histact's by that."
+            )
+        text = so_setup_xml(
+            name="so_opensim",
+            model_file=names.model(self.inputs["model"], self.unsaved.get("model")),
+            coordinates_file=names.table(
+                self.inputs["coordinates"], self.unsaved.get("coordinates"), "coordinates.sto"
+            ),
+            external_loads_file=setup_loads(
+                names, self.inputs, self.dynamics.assignment, self.unsaved
+            ),
+            force_set_files=force_sets,
+            time_range=(float(time[0]), float(time[-1])),
+            lowpass_hz=self.id_settings.lowpass_hz,
+            activation_exponent=self.settings.exponent,
+            comments=comments,
+        )
+        return text, names.files
+
     def write(self, directory: PathLike) -> list[Path]:
-        """The output directory's five files, all or none."""
+        """The output directory's files (:data:`~histact.algorithms.static_optimization.
+        OUTPUT_FILES`, ``so_setup.xml`` and the files it needs), all or none."""
         from histact.algorithms.static_optimization import output_tables
 
         files = {name: table_writer(table) for name, table in output_tables(self.solution).items()}
+        setup, extra = self.opensim_setup(directory)
+        files[SETUP_FILE] = text_writer(setup)
+        files.update(extra)
         record = self.record()
         record["results"].pop("timing", None)  # no timings in a provenance record
         files[REPORT_FILE] = json_writer(record)
@@ -146,20 +255,57 @@ def resolve_reserves(value: str, model, source=None):
     return read_reserves(value, model)
 
 
+def from_opensim_setup(path: PathLike) -> tuple[SOInputs, SOSettings, IDSettings]:
+    """The inputs and settings (static optimization's and inverse dynamics') of an OpenSim
+    ``AnalyzeTool`` setup with a ``StaticOptimization`` analysis
+    (:func:`histact.io.opensim_setup.read_so_setup`): its model_file, coordinates_file,
+    external_loads_file and force_set_files (the reserves: none without one; relative to the
+    setup's folder), the activation_exponent, the initial/final time within the analysis'
+    start/end time, the lowpass_cutoff_frequency_for_coordinates. Inputs it does not name are
+    None. Several force set files are refused (histact reads one reserve file)."""
+    from histact.errors import HistactError
+    from histact.io.opensim_setup import read_so_setup
+
+    setup = read_so_setup(path)
+    if len(setup.force_set_files) > 1:
+        raise HistactError(
+            setup.source,
+            f"names {len(setup.force_set_files)} force_set_files; histact reads one reserve "
+            "file: merge them into one ForceSet",
+        )
+    loads = setup.external_loads_file
+    reserves = str(setup.force_set_files[0]) if setup.force_set_files else "none"
+    inputs = SOInputs(
+        model=setup.model_file,
+        coordinates=setup.coordinates_file,
+        loads=loads,
+        setup=setup.source,
+    )
+    try:
+        settings = SOSettings(exponent=setup.activation_exponent, reserves=reserves)
+    except SettingError as error:
+        raise HistactError(setup.source, f"activation_exponent: {error.message}") from None
+    return inputs, settings, IDSettings(lowpass_hz=setup.lowpass_hz, time_range=setup.time_range)
+
+
 def run(
     inputs: SOInputs, settings: SOSettings = SOSettings(), id_settings: IDSettings = IDSettings()
 ) -> SOResult:
     """Inverse dynamics (``id_settings``) then static optimization (``settings``) of a trial."""
     from histact.algorithms.static_optimization import static_optimization_for_trial
     from histact.emg_bounds import emg_activation_bounds, load_muscle_map
+    from histact.errors import HistactError
     from histact.io.sto import read_sto
     from histact.model.osim import load_model
     from histact.provenance import input_record
     from histact.resources import DEFAULT_MUSCLE_MAP
+    from histact.stages.base import setup_record
 
+    if inputs.model is None:
+        raise HistactError(inputs.setup or "--model", "no model file given")
     model, model_path = load_input(inputs.model, load_model)
     model_path = inputs.model_path or model_path
-    coordinates, coordinates_path = read_coordinates(inputs)
+    coordinates, coordinates_path, overridden = read_coordinates(inputs)
     loads, grf, grf_path, loads_path = _read_loads(
         IDInputs(model, coordinates, inputs.grf, inputs.loads)
     )
@@ -208,7 +354,22 @@ def run(
     )
     records["emg"] = input_record(emg, emg_path)
     records["muscle_map"] = None if bounds is None else input_record(muscle_map, map_path)
-    return SOResult(solution, dynamics, settings, id_settings, records)
+    records["setup"] = setup_record(inputs.setup, "so")
+    unsaved = unsaved_inputs(
+        model, model_path, coordinates, coordinates_path, overridden, loads, loads_path, grf,
+        grf_path,
+    )  # fmt: skip
+    own = {id(actuator) for actuator in model.actuators}
+    added = tuple(a for a in solution.reserves if id(a) not in own)
+    return SOResult(solution, dynamics, settings, id_settings, records, unsaved, added)
 
 
-__all__ = ["SOInputs", "SOResult", "SOSettings", "resolve_reserves", "run"]
+__all__ = [
+    "SETUP_FILE",
+    "SOInputs",
+    "SOResult",
+    "SOSettings",
+    "from_opensim_setup",
+    "resolve_reserves",
+    "run",
+]
