@@ -40,9 +40,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
             "<OUT stem>_opensim.mot) and OUT.json, all or none. With --setup, the setup's "
             "model_file, marker_file, coordinate_file, IKTaskSet (the weights) and time_range "
             "are used unless an option gives them, and OUT defaults to its output_motion_file. "
-            "Without --weights every model marker weighs 1 and must be in the marker file. "
-            "A marker file lacking a needed marker, weights naming an unknown coordinate or "
-            "an empty --time range is an error (exit code 2, nothing written)."
+            "Without --weights every model marker weighs 1. Model markers the marker file "
+            "lacks, or holds no position of, are skipped with a warning (as OpenSim's IK skips "
+            "them) and listed in OUT.json. Weights naming an unknown coordinate or an empty "
+            "--time range is an error (exit code 2, nothing written)."
         ),
     )
     setup_option(parser, "InverseKinematicsTool", "model, marker file, coordinate file, tasks "
@@ -90,6 +91,8 @@ def run(args: argparse.Namespace) -> int:
     result = ik.run(inputs, settings)
     out = Path(out)
     result.write(out.parent, out.name)
+    for warning in result.warnings:
+        log.warning(f"{inputs.markers}: {warning}")
     solution = result.solution
     log.info(
         f"wrote {out}: {len(solution.coordinate_names)} coordinates × {len(solution.time)} "

@@ -117,6 +117,7 @@ class IKResult:
                 ),
                 "markers_ignored_not_in_model": list(result.markers_ignored),
                 "model_markers_unused": list(result.model_markers_unused),
+                "model_markers_absent": list(getattr(result, "markers_absent", ())),
                 "tasks_not_applied": list(self.tasks.not_applied) if self.tasks else [],
                 "coordinate_tasks": [
                     {
