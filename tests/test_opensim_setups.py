@@ -382,8 +382,8 @@ def test_so_setup_alone_with_the_usual_repair_gives_opensims_activations(so_runs
 
 def test_opensim_runs_histacts_so_setup_to_histacts_activations(so_runs):
     """The setup histact wrote (an AnalyzeTool with one StaticOptimization, the setup's
-    reserve file named as it is), run by OpenSim frame by frame: RMSE 0.01 at most (measured
-    0.0009 over 0.5-0.6 s; 0.5-0.51 s here)."""
+    reserve file named as it is), run by OpenSim frame by frame, 0.5-0.51 s: RMSE 0.01 at most
+    (measured 0.0006, largest difference 0.003)."""
     folder = so_runs["short"]
     setup = ET.parse(folder / "so_setup.xml").getroot().find("AnalyzeTool")
     names = {tag: setup.findtext(tag) for tag in ("force_set_files", "external_loads_file")}
@@ -417,7 +417,7 @@ def test_opensim_runs_histacts_so_setup_with_automatic_reserves_and_loads(refere
     auto``: the setup names the reserves histact added (so_reserves.xml: a CoordinateActuator
     of optimal force 1 on every free coordinate) and the loads it built (so_loads.xml +
     so_loads.mot, plates on calcn_r/calcn_l); OpenSim runs it to histact's activations (RMSE
-    0.01 at most; measured 0.0011)."""
+    0.01 at most; measured 0.0002, largest difference 0.0013)."""
     out = tmp_path / "so"
     assert _walk(reference_dir, "--loads", "auto", "--lowpass", 6, out=out) == 0
     names = {p.name for p in out.iterdir()}
