@@ -545,12 +545,11 @@ def compared_muscles(emg_labels, muscle_map, settings, kind: str):
     return tuple(papers), kept
 
 
-def trial_checks(dynamics, solution, model) -> dict[str, Any]:
-    """Raw numbers of a trial's inverse dynamics and static optimization: the pelvis (first
-    root) residual force and moment, peak and RMS of their magnitudes (N, N·m, in ground,
-    moment about the root body's origin), the model's mass, and each reserve's peak against
-    its coordinate's peak inverse-dynamics moment (the largest :data:`LARGEST_RESERVES`; the
-    reserves on the floating base's coordinates are its residuals, reported as such)."""
+def residual_summary(dynamics, model) -> dict[str, Any]:
+    """What the checks need of a trial's inverse dynamics (plain data, a stage summary): the
+    pelvis (first root) residual force and moment, peak and RMS of their magnitudes (N, N·m,
+    in ground, the moment about the root body's origin), the model's mass, each coordinate's
+    peak |generalized force| and the floating base's coordinates."""
     record: dict[str, Any] = {"model_mass_kg": float(sum(b.mass for b in model.bodies))}
     wrench = np.asarray(dynamics.residual_wrench)
     if wrench.size:
@@ -562,30 +561,52 @@ def trial_checks(dynamics, solution, model) -> dict[str, Any]:
             residual_moment_peak_nm=float(moment.max()),
             residual_moment_rms_nm=float(np.sqrt(np.mean(moment**2))),
         )
-    id_peaks = {}
-    for label, column in zip(dynamics.labels, np.abs(dynamics.forces).T, strict=True):
-        name = label.rsplit("_", 1)[0]  # <coordinate>_moment / _force
-        id_peaks[name] = float(column.max()) if column.size else 0.0
-    base = {label.rsplit("_", 1)[0] for label in dynamics.residual_labels}
-    reserves = []
+    forces = np.abs(np.asarray(dynamics.forces))
+    record["id_peaks"] = {  # <coordinate>_moment / _force -> <coordinate>
+        label.rsplit("_", 1)[0]: float(forces[:, j].max()) if forces.size else 0.0
+        for j, label in enumerate(dynamics.labels)
+    }
+    record["floating_base"] = sorted(
+        {label.rsplit("_", 1)[0] for label in dynamics.residual_labels}
+    )
+    return record
+
+
+def reserve_summary(solution) -> list[dict[str, Any]]:
+    """Each reserve of a static optimization with its coordinate (its name for a point or
+    torque actuator) and its peak |force| (N·m or N): plain data, a stage summary."""
     forces = np.abs(np.asarray(solution.reserve_forces))
-    for j, reserve in enumerate(solution.reserves):
-        coordinate = getattr(reserve, "coordinate", None) or reserve.name
-        if coordinate in base:
+    return [
+        {
+            "reserve": reserve.name,
+            "coordinate": getattr(reserve, "coordinate", None) or reserve.name,
+            "peak": float(forces[:, j].max()) if forces.size else 0.0,
+        }
+        for j, reserve in enumerate(solution.reserves)
+    ]
+
+
+def trial_checks(residuals: Mapping[str, Any], reserves: Sequence[Mapping[str, Any]]):
+    """A trial's checks from :func:`residual_summary` and :func:`reserve_summary`: the residuals
+    and the largest :data:`LARGEST_RESERVES` reserves, each against its coordinate's peak
+    inverse-dynamics moment (the reserves on the floating base's coordinates are its residuals,
+    reported as such)."""
+    record = {k: v for k, v in residuals.items() if k not in ("id_peaks", "floating_base")}
+    base = set(residuals.get("floating_base", ()))
+    peaks = residuals.get("id_peaks", {})
+    largest = []
+    for reserve in sorted(reserves, key=lambda r: -r["peak"]):
+        if reserve["coordinate"] in base:
             continue
-        peak = float(forces[:, j].max()) if forces.size else 0.0
-        joint = id_peaks.get(coordinate)
-        reserves.append(
+        joint = peaks.get(reserve["coordinate"])
+        largest.append(
             {
-                "reserve": reserve.name,
-                "coordinate": coordinate,
-                "peak": peak,
+                **reserve,
                 "id_peak": joint,
-                "fraction_of_id_peak": peak / joint if joint else None,
+                "fraction_of_id_peak": reserve["peak"] / joint if joint else None,
             }
         )
-    reserves.sort(key=lambda r: -r["peak"])
-    record["largest_reserves"] = reserves[:LARGEST_RESERVES]
+    record["largest_reserves"] = largest[:LARGEST_RESERVES]
     return record
 
 
@@ -632,10 +653,10 @@ MUSCLE_QUANTITIES = (("A", "activation"), ("A_mod", "modified activation"),
                      ("dF", "history force modification, N"))  # fmt: skip
 
 
-def muscle_rows(subject, trial, kind, so_table, history) -> list[dict[str, Any]]:
-    """Per muscle: the peak and mean of A, A_mod, F (SO's force), F + dF (the plug-in's
-    ``force_total``) and dF (``dF_mod``) over the trial (peak of dF: its largest magnitude,
-    signed)."""
+def muscle_summary(so_table, history) -> list[dict[str, Any]]:
+    """Per muscle (plain data, a stage summary): the peak and mean of A, A_mod, F (SO's
+    force), F + dF (the plug-in's ``force_total``) and dF (``dF_mod``) over the trial (a
+    peak is the largest magnitude, signed)."""
     if tuple(history.muscles) != tuple(so_table.muscles):
         raise HistactError(None, "the history plug-in's muscles are not static optimization's")
     values = {
@@ -647,14 +668,18 @@ def muscle_rows(subject, trial, kind, so_table, history) -> list[dict[str, Any]]
     }
     rows = []
     for j, muscle in enumerate(so_table.muscles):
-        row: dict[str, Any] = {"subject": subject, "trial": trial, "movement": kind}
-        row["muscle"] = muscle
+        row: dict[str, Any] = {"muscle": muscle}
         for name, table in values.items():
             column = np.asarray(table)[:, j]
             row[f"{name}_peak"] = float(column[np.argmax(np.abs(column))])
             row[f"{name}_mean"] = float(np.mean(column))
         rows.append(row)
     return rows
+
+
+def muscle_rows(subject, trial, kind, summary: Sequence[Mapping[str, Any]]):
+    """:func:`muscle_summary` rows labelled with the subject, trial and movement kind."""
+    return [{"subject": subject, "trial": trial, "movement": kind, **row} for row in summary]
 
 
 def _csv(rows: Sequence[Mapping[str, Any]], columns: Sequence[str]) -> str:
@@ -815,8 +840,11 @@ __all__ = [
     "folder_subjects",
     "has_emg",
     "muscle_rows",
+    "muscle_summary",
     "normalized_checks",
     "read_session",
+    "reserve_summary",
+    "residual_summary",
     "session_file",
     "session_subjects",
     "subject_config",

@@ -693,7 +693,16 @@ def _process_trial(subject, trial, model_file, config: StudyConfig, out: Path, s
     from histact.io.sto import read_sto
     from histact.model.osim import load_model
     from histact.resources import DEFAULT_MUSCLE_MAP
-    from histact.session import NO_EMG, compared_muscles, muscle_rows, shown_muscles, trial_checks
+    from histact.session import (
+        NO_EMG,
+        compared_muscles,
+        muscle_rows,
+        muscle_summary,
+        reserve_summary,
+        residual_summary,
+        shown_muscles,
+        trial_checks,
+    )
     from histact.stages import compare, history, ik, so
     from histact.stages import id as inverse_dynamics
 
@@ -771,14 +780,16 @@ def _process_trial(subject, trial, model_file, config: StudyConfig, out: Path, s
         "so_flagged_frames": len(flagged),
         "so_flag_reasons": sorted({r for f in flagged for r in f.get("reasons", [])}),
         "so_largest_reserves_on_muscle_coordinates": largest,
-        "checks": trial_checks(id_solution, solution, model),
+        "checks": trial_checks(residual_summary(id_solution, model), reserve_summary(solution)),
         "outputs": str(trial_dir),
     }
     if not has_emg:  # no comparison: the muscles' A, A_mod, F, F + dF and dF instead
         return {
             **record,
             "comparison": NO_EMG,
-            "muscles": muscle_rows(subject, trial, kind, solution.table, corrected.solution),
+            "muscles": muscle_rows(
+                subject, trial, kind, muscle_summary(solution.table, corrected.solution)
+            ),
             "shown_muscles": shown_muscles(config, kind, solution.table.muscles),
             "rows": [],
             "series": None,
