@@ -500,6 +500,25 @@ def adjust_import(result, spec: SubjectSpec):
     return dataclasses.replace(result, imported=imported)
 
 
+def sto_labels(path: PathLike) -> tuple[str, ...]:
+    """The column labels of an OpenSim .sto/.mot file (the line after ``endheader``), time
+    excluded, without reading its data."""
+    with open(path, encoding="utf-8") as handle:
+        for line in handle:
+            if line.strip().lower() == "endheader":
+                return tuple(handle.readline().rstrip("\r\n").split("\t")[1:])
+    raise HistactError(path, "has no endheader line")
+
+
+def import_values(spec: SubjectSpec) -> dict[str, Any] | None:
+    """What a subject's import stage depends on beyond the C3D and the import settings: its
+    renames and measured loads (None when it has none: the key of a plain import)."""
+    if not (spec.markers or spec.channels or spec.loads):
+        return None
+    return {"markers": dict(spec.markers), "channels": dict(spec.channels),
+            "loads": [load.record() for load in spec.loads]}  # fmt: skip
+
+
 def has_emg(spec: SubjectSpec, config: StudyConfig, analog_labels: Sequence[str]) -> bool:
     """Whether the subject's EMG is processed: ``emg = "yes"`` always (the EMG stage fails
     when no channel maps), ``"no"`` never, ``"auto"`` when a channel of ``analog_labels``
@@ -839,6 +858,7 @@ __all__ = [
     "compared_muscles",
     "folder_subjects",
     "has_emg",
+    "import_values",
     "muscle_rows",
     "muscle_summary",
     "normalized_checks",
@@ -847,6 +867,7 @@ __all__ = [
     "residual_summary",
     "session_file",
     "session_subjects",
+    "sto_labels",
     "subject_config",
     "trial_checks",
     "write_session_report",

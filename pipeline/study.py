@@ -379,9 +379,13 @@ class SubjectSpec:
     loads: tuple = ()
 
 
-def subject_config(spec: SubjectSpec, config: StudyConfig) -> StudyConfig:
-    """The config the subject's tasks run under: its own (a session's) or the study's."""
-    return spec.config or config
+def subject_config(spec: SubjectSpec, config: StudyConfig, prepared=None) -> StudyConfig:
+    """The config the subject's tasks run under: its own (a session's) or the study's; given
+    its preparation's record, a subject without EMG runs SO unbounded and compares no side."""
+    config = spec.config or config
+    if prepared is not None and prepared.get("emg") is False:
+        config = config.replace("so", emg_bounds=False).replace("compare", sides=())
+    return config
 
 
 def _subject_sizes(folder: Path, subject: str, trials: Mapping[str, str]):
@@ -491,7 +495,7 @@ def prepare_subject(spec: SubjectSpec, config: StudyConfig, out: str) -> dict[st
 
     Returns ``{"subject", "trials": {name: record}, "model", "notes", "timings_s"}``; a trial
     that failed here has ``status = failed``; subject-level failures fail every movement."""
-    from histact.session import adjust_import, has_emg
+    from histact.session import adjust_import, has_emg, sto_labels
     from histact.stages import emg, import_trial
 
     config = subject_config(spec, config)
@@ -541,7 +545,9 @@ def prepare_subject(spec: SubjectSpec, config: StudyConfig, out: str) -> dict[st
     record["mass_kg"], record["height_m"] = spec.mass_kg, spec.height_m
     record["mass_source"] = spec.mass_source
     record["emg"] = has_emg(
-        spec, config, [label for r in imported.values() for label in r.analog.labels]
+        spec,
+        config,
+        [label for n in imported for label in sto_labels(subject_dir / n / "analog.sto")],
     )
     if not any(trials[n]["status"] == OK for n in config.trials.movements if n in trials):
         record["timings_s"] = timings
@@ -730,9 +736,9 @@ def _process_trial(subject, trial, model_file, config: StudyConfig, out: Path, s
         dynamics.write(trial_dir)
 
     emg_file = trial_dir / "emg.sto"
-    has_emg = emg_file.is_file()  # the subject's EMG stage wrote it (histact.session.has_emg)
+    has_emg = bool(config.compare.sides)  # none: a subject without EMG (subject_config)
     with stages("so"):
-        bounded = config.so.emg_bounds and has_emg
+        bounded = config.so.emg_bounds
         optimization = so.run(
             so.SOInputs(
                 model,
@@ -743,7 +749,7 @@ def _process_trial(subject, trial, model_file, config: StudyConfig, out: Path, s
                 muscle_map=muscle_map,
                 model_path=model_file,
             ),
-            dataclasses.replace(config.resolved("so"), emg_bounds=bounded),
+            config.resolved("so"),
             id_settings,
         )
         optimization.write(trial_dir / "so")
@@ -1128,7 +1134,7 @@ def _run_study(config, out: Path, started: float, resolved_params, progress) -> 
             for name in movements[spec.id]:
                 trial = subject["trials"].get(name)
                 if trial and trial["status"] == OK and subject["model"]:
-                    own = subject_config(spec, config)
+                    own = subject_config(spec, config, subject)
                     calls.append((spec.id, name, subject["model"], own, str(out)))
                 elif trial:
                     records[(spec.id, name)] = trial
