@@ -307,6 +307,9 @@ def test_walking5_without_emg_runs_end_to_end(walking5):
     scale = record["subjects"]["walker"]["scale"]
     assert scale["time_range_s"] == [2.1, 2.2] and scale["trial"] == "walking5"
     assert scale["kind"] == "a stated window of a movement trial"
+    # Every marker is present in 2.1-2.2 s (gaps elsewhere in the trial are not noted).
+    notes = record["subjects"]["walker"]["notes"]
+    assert not [note for note in notes if "missing in some static frames" in note], notes
     trial_dir = out / "walker" / "walking5"
     assert not (trial_dir / "emg.sto").exists()
     ik = read_sto(trial_dir / "ik.mot")

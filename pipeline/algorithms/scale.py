@@ -1250,7 +1250,12 @@ def scale_subject(
             setup.max_marker_movement,
         )
         notes += movement_notes
-    missing = np.isnan(static.positions[..., 0])
+    window = _clamped_range(static.time, setup.placer_time_range)
+    if window is not None and window[0] <= window[1]:  # the frames averaged, not the trial's
+        window = (static.time >= window[0]) & (static.time <= window[1])
+    else:
+        window = slice(None)
+    missing = np.isnan(static.positions[window, :, 0])
     for label in np.array(static.labels)[missing.any(axis=0) & ~missing.all(axis=0)]:
         notes.append(f"marker {label} is missing in some static frames: averaged over the others")
     factors = {body.name: np.ones(3) for body in model.bodies}
