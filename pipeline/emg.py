@@ -22,42 +22,20 @@ from __future__ import annotations
 
 import os
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 from scipy.signal import butter, sosfiltfilt
 
 from histact.emg_bounds import MuscleMap
 from histact.errors import HistactError
+from histact.stages.emg import EmgSettings
 from histact.tables import TimeSeriesTable
 
 PathLike = str | os.PathLike[str]
 
-#: The paper's filter (seed 001, section 2.2).
-DEFAULT_CUTOFF_HZ = 3.0
-DEFAULT_ORDER = 2
 #: Below this range (max − min) a channel cannot be normalized: it carries no signal.
 MIN_RANGE = 1e-12
-
-
-@dataclass(frozen=True)
-class EmgSettings:
-    """Every parameter of the processing, recorded with its output."""
-
-    cutoff_hz: float = DEFAULT_CUTOFF_HZ
-    order: int = DEFAULT_ORDER
-    remove_offset: bool = True
-    channels: tuple[str, ...] = field(default_factory=tuple)
-
-    def __post_init__(self) -> None:
-        if not (np.isfinite(self.cutoff_hz) and self.cutoff_hz > 0):
-            raise HistactError(
-                None, f"the EMG cutoff must be a positive frequency, not {self.cutoff_hz!r} Hz"
-            )
-        if int(self.order) != self.order or self.order < 1:
-            raise HistactError(
-                None, f"the filter order must be a positive integer, not {self.order!r}"
-            )
 
 
 def sampling_rate(table: TimeSeriesTable, source: PathLike | None = None) -> float:
@@ -75,10 +53,21 @@ def sampling_rate(table: TimeSeriesTable, source: PathLike | None = None) -> flo
 
 
 def emg_channels(
-    table: TimeSeriesTable, muscle_map: MuscleMap, source: PathLike | None = None
+    table: TimeSeriesTable,
+    muscle_map: MuscleMap,
+    source: PathLike | None = None,
+    *,
+    model_muscles=(),
+    side: str | None = None,
 ) -> tuple[str, ...]:
-    """The columns of ``table`` whose labels map to a model muscle through ``muscle_map``."""
-    channels = tuple(label for label in table.labels if muscle_map.muscle_for_channel(label))
+    """The columns of ``table`` whose labels map to a model muscle through ``muscle_map``
+    (:meth:`~histact.emg_bounds.MuscleMap.muscle_for_channel`: also labels that are names of
+    ``model_muscles``, and side-less labels on ``side``)."""
+    channels = tuple(
+        label
+        for label in table.labels
+        if muscle_map.muscle_for_channel(label, model_muscles=model_muscles, side=side)
+    )
     if not channels:
         raise HistactError(
             source,
@@ -184,17 +173,24 @@ def process_trials(
     muscle_map: MuscleMap,
     settings: EmgSettings = EmgSettings(),
     sources: Mapping[str, PathLike] | None = None,
+    *,
+    model_muscles=(),
 ) -> ProcessedEmg:
     """Steps 1–4 for one subject's trials ({trial name: analog table}), normalized together.
 
     The EMG channels are ``settings.channels`` or, when that is empty, those of the first trial
-    that map to a muscle; every trial must have all of them."""
+    that map to a muscle (names of ``model_muscles`` included; side-less ones on
+    ``settings.side``); every trial must have all of them."""
     if not analog:
         raise HistactError(None, "no analog trials given")
     sources = dict(sources or {})
     names = list(analog)
     channels = settings.channels or emg_channels(
-        analog[names[0]], muscle_map, sources.get(names[0])
+        analog[names[0]],
+        muscle_map,
+        sources.get(names[0]),
+        model_muscles=model_muscles,
+        side=settings.side,
     )
     envelopes = {
         name: envelope(analog[name], channels, settings, sources.get(name)) for name in names

@@ -58,7 +58,6 @@ from __future__ import annotations
 import math
 import os
 import sys
-import xml.etree.ElementTree as ET
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field, replace
 from pathlib import Path
@@ -67,6 +66,7 @@ import numpy as np
 
 from histact.algorithms.motion import natural_spline
 from histact.errors import HistactError
+from histact.io import opensim_xml
 from histact.model.functions import LinearFunction
 from histact.model.kinematics import (
     complete_coordinates,
@@ -78,6 +78,7 @@ from histact.model.kinematics import (
     station_positions,
 )
 from histact.model.model import ROTATIONAL, TRANSLATIONAL, Model
+from histact.stages.ik import IKSettings
 from histact.tables import MarkerTable, TimeSeriesTable
 
 if sys.version_info >= (3, 11):
@@ -185,17 +186,6 @@ def _check_value_type(source, name: str, value_type: str) -> str:
     return value_type
 
 
-def _parse_bool(source, name: str, text: str | None, default: bool = True) -> bool:
-    if text is None:
-        return default
-    text = text.strip().lower()
-    if text in ("true", "1", "yes"):
-        return True
-    if text in ("false", "0", "no"):
-        return False
-    raise HistactError(source, f"task {name!r}: apply {text!r} is not true or false")
-
-
 def read_ik_tasks(path: PathLike) -> IKTasks:
     """Read IK weights: an OpenSim IK task file (``.xml``) or the project's TOML (``.toml``).
 
@@ -222,13 +212,8 @@ def read_ik_tasks(path: PathLike) -> IKTasks:
 
 
 def _read_tasks_xml(path: Path) -> IKTasks:
-    try:
-        root = ET.parse(path).getroot()
-    except FileNotFoundError:
-        raise
-    except ET.ParseError as error:
-        raise HistactError(path, f"not a readable XML file ({error})") from None
-    task_set = root if root.tag == "IKTaskSet" else root.find(".//IKTaskSet")
+    document = opensim_xml.parse_file(path)
+    task_set = document.find_object("IKTaskSet")
     if task_set is None:
         raise HistactError(path, "no <IKTaskSet> element: not an OpenSim IK task or setup file")
     referenced = task_set.get("file")
@@ -247,8 +232,9 @@ def _read_tasks_xml(path: Path) -> IKTasks:
         if (element.tag, name) in seen:
             raise HistactError(path, f"<{element.tag} name={name!r}> appears twice")
         seen.add((element.tag, name))
-        apply = _parse_bool(path, name, element.findtext("apply"))
-        weight = _check_weight(path, name, (element.findtext("weight") or "1").strip())
+        # IKTask's apply is a deprecated PropertyBool (only 'true' is true in OpenSim)
+        apply = document.legacy_boolean(element, "apply", True)
+        weight = _check_weight(path, name, document.double(element, "weight", 1.0))
         if not apply:
             not_applied.append(name)
             continue
@@ -256,15 +242,9 @@ def _read_tasks_xml(path: Path) -> IKTasks:
             marker_weights[name] = weight
             continue
         value_type = _check_value_type(
-            path, name, element.findtext("value_type") or "default_value"
+            path, name, document.text(element, "value_type", "") or "default_value"
         )
-        value_text = (element.findtext("value") or "0").strip()
-        try:
-            value = float(value_text)
-        except ValueError:
-            raise HistactError(
-                path, f"coordinate task {name!r}: value {value_text!r} is not a number"
-            ) from None
+        value = document.double(element, "value", 0.0)
         coordinate_tasks.append(CoordinateTask(name, weight, value_type, value))
     return IKTasks(marker_weights, tuple(coordinate_tasks), tuple(not_applied), str(path))
 
@@ -1219,8 +1199,8 @@ def inverse_kinematics(
     coordinate_tasks: Sequence[CoordinateTask] = (),
     time_range: tuple[float, float] | None = None,
     coordinate_values: TimeSeriesTable | None = None,
-    max_iterations: int = 100,
-    step_tolerance: float = 1e-5,
+    max_iterations: int = IKSettings.max_iterations,
+    step_tolerance: float = IKSettings.step_tolerance,
     max_step: float = 0.2,
     keyframe_stride: int = 32,
     chunk_frames: int = CHUNK_FRAMES,
@@ -1246,8 +1226,8 @@ def inverse_kinematics(
 
     Solver parameters: ``max_iterations`` per frame and solve (a coarse-to-fine pass stops
     at PASS_ITERATIONS and hands its unconverged frames on), ``step_tolerance`` (rad or m: a
-    frame has converged when no coordinate moves more in a step; at the default 1e-5 the
-    angles were within 1e-3° of the exact minimum on noisy trials), ``max_step`` (the longest
+    frame has converged when no coordinate moves more in a step; the defaults of both are
+    :class:`~histact.stages.ik.IKSettings`'s), ``max_step`` (the longest
     rotation step, rad, a trust limit far from the solution), ``keyframe_stride`` (frames between
     the key frames solved first; rounded down to a power of two), ``chunk_frames`` (the most
     frames one batched solve holds: memory stays bounded on long trials, and as frames are

@@ -22,10 +22,18 @@ independent
 coordinates where couplers exist). Free coordinates are the independent, unlocked, unprescribed
 ones (:func:`free_coordinates`). OpenSim constrains the accelerations instead
 (``targetAcceleration − actualAcceleration``), which is the same feasible set because the mass
-matrix is invertible. OpenSim's target accelerations are the derivative of a spline through
-the speeds (``GCVSplineSet`` of its states); here they are the second derivative of the
-coordinates' spline, as ``histact id`` computes them: the activations still agree with
-OpenSim's to RMSE 0.001 (``tests/test_static_optimization.py``).
+matrix is invertible.
+
+The motion, in :func:`static_optimization_for_trial`, is the one OpenSim's AnalyzeTool gives
+StaticOptimization (:mod:`histact.algorithms.assembly`): positions assembled (locked
+coordinates at their defaults, coupled ones from their couplers), speeds as the file gives
+them, and target accelerations the derivative of a spline through the sampled speeds
+(``GCVSplineSet`` of its states), not the second derivative of the coordinates' spline that
+``histact id`` uses; ``τ`` is the inverse dynamics of the assembled motion plus what those
+speeds and accelerations change in it. :func:`static_optimization` itself assembles the
+positions it is given. Against OpenSim 4.6 the activations agree to RMSE 0.0002–0.0015
+(``tests/test_static_optimization*.py``: gait10dof18musc walking, a gait2354 squat,
+Rajagopal2016 walking, a small model with every kind of Millard2012 muscle).
 
 Passive fiber force: OpenSim's SO overrides each muscle's whole tension with ``a·C``, so the
 passive fiber force takes no part in it. ``passive="exclude"`` (default) does the same, and the
@@ -61,7 +69,6 @@ coordinate carries more than ``reserve_flag`` (N·m or N) are flagged ``reserve`
 from __future__ import annotations
 
 import dataclasses
-import json
 import math
 import os
 import time as clock
@@ -74,17 +81,23 @@ from typing import Any, Literal
 import numpy as np
 
 from histact import __version__
+from histact.algorithms.assembly import (
+    analyze_tool_accelerations,
+    analyze_tool_correction,
+    analyze_tool_speeds,
+    assemble_positions,
+    trial_coordinates,
+)
 from histact.algorithms.inverse_dynamics import (
     InverseDynamicsResult,
     generalized_forces_for_trial,
     project_to_independent,
 )
-from histact.algorithms.muscle_force import rigid_tendon_forces
+from histact.algorithms.muscle_force import MIN_NONZERO_DAMPING_COEFFICIENT, rigid_tendon_forces
 from histact.emg_bounds import EmgBounds
 from histact.errors import HistactError
-from histact.io.atomic import staged_directory
+from histact.io import opensim_xml
 from histact.io.external_loads import ExternalLoads
-from histact.io.sto import write_sto
 from histact.model.kinematics import body_transforms, complete_coordinates, coupler_chain_jacobian
 from histact.model.model import CoordinateActuator, Model
 from histact.model.paths import muscle_paths
@@ -158,42 +171,30 @@ RESERVE_TYPES = ("CoordinateActuator", "PointActuator", "TorqueActuator")
 
 
 class _ActuatorElement:
-    """Typed access to the properties of one actuator element of a ForceSet file."""
+    """Typed access to the properties of one actuator element of a ForceSet file (through
+    :mod:`histact.io.opensim_xml`, which reads each property as OpenSim does)."""
 
-    def __init__(self, path: Path, element: ET.Element):
-        self.path, self.element = path, element
+    def __init__(self, document: opensim_xml.Document, element: ET.Element):
+        self.document, self.path, self.element = document, Path(document.source), element
         self.label = f"{element.tag} {element.get('name', '')!r}"
 
     def error(self, message: str) -> HistactError:
         return HistactError(self.path, f"{self.label}: {message}")
 
     def text(self, tag: str) -> str | None:
-        child = self.element.find(tag)
-        return None if child is None or child.text is None else child.text.strip() or None
+        return self.document.text(self.element, tag, "") or None
 
     def number(self, tag: str, default: float) -> float:
-        value = self.text(tag)
-        try:
-            return default if value is None else float(value)
-        except ValueError:
-            raise self.error(f"<{tag}> {value!r} is not a number") from None
+        return self.document.double(self.element, tag, default)
 
     def flag(self, tag: str, default: bool) -> bool:
-        value = self.text(tag)
-        if value is None:
-            return default
-        if value.lower() not in ("true", "false", "1", "0"):
-            raise self.error(f"<{tag}> {value!r} is not true or false")
-        return value.lower() in ("true", "1")
+        return self.document.boolean(self.element, tag, default)
 
     def vector(self, tag: str, default: tuple[float, float, float], unit: bool = False):
         value = self.text(tag)
         if value is None:
             return default
-        try:
-            numbers = tuple(float(x) for x in value.split())
-        except ValueError:
-            numbers = ()
+        numbers = tuple(self.document.doubles(self.element, tag))
         if len(numbers) != 3 or not all(math.isfinite(x) for x in numbers):
             raise self.error(f"<{tag}> {value!r} is not three numbers")
         if unit and not any(numbers):
@@ -215,9 +216,9 @@ class _ActuatorElement:
         return name
 
 
-def _read_actuator(path: Path, element: ET.Element, model: Model) -> Reserve | None:
+def _read_actuator(document, element: ET.Element, model: Model) -> Reserve | None:
     """One actuator of a ForceSet file; None when it is disabled or applies no force."""
-    item = _ActuatorElement(path, element)
+    item = _ActuatorElement(document, element)
     optimal = item.number("optimal_force", 1.0)
     low = item.number("min_control", -np.inf)
     high = item.number("max_control", np.inf)
@@ -273,10 +274,8 @@ def read_reserves(path: PathLike, model: Model) -> tuple[Reserve, ...]:
     path = Path(path)
     if not path.is_file():
         raise HistactError(path, "no such file (an OpenSim ForceSet of reserve actuators)")
-    try:
-        root = ET.parse(path).getroot()
-    except ET.ParseError as error:
-        raise HistactError(path, f"is not valid XML ({error})") from None
+    document = opensim_xml.parse_file(path)
+    root = document.root
     force_set = root if root.tag == "ForceSet" else root.find("ForceSet")
     if force_set is None:
         raise HistactError(path, "holds no <ForceSet>")
@@ -299,7 +298,7 @@ def read_reserves(path: PathLike, model: Model) -> tuple[Reserve, ...]:
                 f"document version {version} predates OpenSim's PointActuator/TorqueActuator "
                 "properties (10905): resave the file with OpenSim 4",
             )
-    actuators = [a for e in elements if (a := _read_actuator(path, e, model)) is not None]
+    actuators = [a for e in elements if (a := _read_actuator(document, e, model)) is not None]
     if not actuators:
         raise HistactError(path, "holds no enabled actuator")
     return tuple(actuators)
@@ -387,6 +386,27 @@ def _reserve_columns(model: Model, q, reserves: Sequence[Reserve], coordinates) 
     rows = [names.index(c) for c in coordinates]
     optimal = np.array([r.optimal_force for r in reserves], dtype=float)
     return columns[:, rows, :] * optimal
+
+
+def _inert_actuators(actuators: Sequence[Reserve], columns: np.ndarray) -> list[dict[str, Any]]:
+    """The actuators whose generalized forces on every free coordinate are zero at every frame
+    (``columns`` frames × free coordinates × actuators), for so_report.json."""
+    inert = ~np.any(columns != 0.0, axis=(0, 1))
+    return [
+        {
+            "name": actuator.name,
+            "type": type(actuator).__name__,
+            **(
+                {"coordinate": actuator.coordinate}
+                if isinstance(actuator, CoordinateActuator)
+                else {}
+            ),
+            "reason": "acts on no free coordinate (locked, prescribed or not in the model's "
+            "free set); OpenSim gives it its cheapest control, here too",
+        }
+        for actuator, flag in zip(actuators, inert, strict=True)
+        if flag
+    ]
 
 
 def _per_frame(vector: np.ndarray, q: np.ndarray) -> np.ndarray:
@@ -626,10 +646,67 @@ def _describe_reserve(actuator: Reserve) -> dict[str, Any]:
     }
 
 
+def _opensim_refusal(muscle) -> str | None:
+    """What OpenSim 4.6 refuses in a muscle's activation limits (or a Thelen2003Muscle's
+    rigid tendon), or None.
+
+    ``Thelen2003Muscle::extendFinalizeFromProperties``: minimum_activation >= 0.01,
+    min_control >= minimum_activation, ignore_tendon_compliance false.
+    ``Millard2012EquilibriumMuscle``: minimum_activation >= 0.01 for the classic model
+    (elastic tendon, damping below 0.001), >= 0 otherwise, below 1
+    (``MuscleFirstOrderActivationDynamicModel``), and min_control >= minimum_activation.
+    (Measured: OpenSim's ``initSystem`` throws for each; DeGrooteFregly2016Muscle checks none.)
+    """
+    parameters = muscle.parameters
+    if muscle.kind == "Thelen2003Muscle":
+        if muscle.ignore_tendon_compliance:
+            return "ignore_tendon_compliance is true, which OpenSim does not implement for it"
+        least = 0.01
+    elif muscle.kind == "Millard2012EquilibriumMuscle":
+        classic = not muscle.ignore_tendon_compliance and not (
+            parameters.fiber_damping >= MIN_NONZERO_DAMPING_COEFFICIENT
+        )
+        least = 0.01 if classic else 0.0
+        if parameters.minimum_activation >= 1.0:
+            return f"minimum_activation {parameters.minimum_activation:g} is not below 1"
+    else:
+        return None
+    minimum = parameters.minimum_activation
+    if minimum < least:
+        return f"minimum_activation {minimum:g} is below {least:g}"
+    if muscle.min_control < minimum:
+        return f"min_control {muscle.min_control:g} is below minimum_activation {minimum:g}"
+    return None
+
+
+def muscle_control_limits(model: Model, source=None) -> tuple[np.ndarray, np.ndarray]:
+    """Each muscle's activation bounds in SO: OpenSim's ``getMinControl()`` and
+    ``getMaxControl()`` (``StaticOptimization::record`` bounds the parameters by them; the
+    muscle's ``minimum_activation`` enters only through the rules of
+    :func:`_opensim_refusal`, which OpenSim enforces when it loads the model). Raises
+    HistactError for a muscle OpenSim would refuse, or whose min_control exceeds its
+    max_control (which leaves SO nothing to choose)."""
+    for muscle in model.muscles:
+        problem = _opensim_refusal(muscle)
+        if problem is not None:
+            problem += " (OpenSim 4.6 refuses such a muscle)"
+        elif muscle.min_control > muscle.max_control:
+            problem = (
+                f"min_control {muscle.min_control:g} exceeds max_control "
+                f"{muscle.max_control:g}: no activation is within its bounds"
+            )
+        if problem is not None:
+            raise HistactError(model.source or source, f"{muscle.kind} {muscle.name}: {problem}")
+    lower = np.array([m.min_control for m in model.muscles], dtype=float)
+    upper = np.array([m.max_control for m in model.muscles], dtype=float)
+    return lower, upper
+
+
 def _bounds(model: Model, n_frames: int, emg: EmgBounds | None):
     muscles = model.muscle_names
-    lower = np.tile([m.min_control for m in model.muscles], (n_frames, 1)).astype(float)
-    upper = np.tile([m.max_control for m in model.muscles], (n_frames, 1)).astype(float)
+    low, high = muscle_control_limits(model)
+    lower = np.tile(low, (n_frames, 1))
+    upper = np.tile(high, (n_frames, 1))
     # A muscle that applies no force (appliesForce false) is held at zero, as if absent.
     off = np.array([not m.applies_force for m in model.muscles])
     lower[:, off] = 0.0
@@ -689,6 +766,10 @@ def _static_optimization_frames(
     tau = np.asarray(generalized_forces, dtype=float)
     n_frames = time.size
 
+    # Positions as OpenSim's AnalyzeTool assembles them (locked and coupled coordinates).
+    assembly = assemble_positions(model, q)
+    q = assembly.q
+
     # Muscle paths and rigid-tendon forces.
     paths = muscle_paths(model, q, qdot)
     forces = rigid_tendon_forces(model.muscles, paths.length, paths.speed, source=source)
@@ -716,15 +797,12 @@ def _static_optimization_frames(
             raise HistactError(source, f"reserves must be 'auto' or actuators, not {reserves!r}")
         reserves = auto_reserves(model)
     all_reserves = tuple(a for a in model.actuators if a.applies_force) + tuple(reserves)
-    for actuator in all_reserves:
-        if isinstance(actuator, CoordinateActuator) and actuator.coordinate not in coordinates:
-            raise HistactError(
-                source,
-                f"reserve {actuator.name} acts on {actuator.coordinate}, which is not a free "
-                "coordinate (it is coupled or locked)",
-            )
     # Each reserve's generalized forces per unit control: frames × coordinates × reserves.
     reserve_columns = _reserve_columns(model, q, all_reserves, coordinates)
+    # An actuator that moves no free coordinate (a CoordinateActuator on a locked one, such as
+    # Rajagopal2016's wrist actuators) is a parameter of OpenSim's problem that no constraint
+    # involves: its optimum is its cheapest control. It is kept out of the solve and listed.
+    ignored = _inert_actuators(all_reserves, reserve_columns)
     acts_on = np.any(reserve_columns != 0.0, axis=0)  # coordinates × reserves
     unactuated = [c for k, c in enumerate(coordinates) if not crossed[k] and not acts_on[k].any()]
     if unactuated:
@@ -899,6 +977,8 @@ def _static_optimization_frames(
         "emg_bounded_muscles": [] if emg is None else list(emg.muscles),
         "emg_channels": {} if emg is None else dict(zip(emg.muscles, emg.channels, strict=True)),
         "reserves": [_describe_reserve(a) for a in all_reserves],
+        "ignored_actuators": ignored,
+        "assembly": assembly.record(),
         "frames": n_frames,
         "time_range": [float(time[0]), float(time[-1])],
         "flagged_frames": [
@@ -1063,9 +1143,10 @@ def static_optimization_for_trial(
     once they are known). Other keyword arguments go to :func:`static_optimization`.
     """
     started = clock.perf_counter()
+    trial = trial_coordinates(model, coordinates, coordinates_source)
     dynamics = generalized_forces_for_trial(
         model,
-        coordinates,
+        trial.table,
         grf,
         loads,
         lowpass_hz=lowpass_hz,
@@ -1077,12 +1158,14 @@ def static_optimization_for_trial(
     id_seconds = clock.perf_counter() - started
     motion = dynamics.motion
     emg = emg_bounds(motion.time) if callable(emg_bounds) else emg_bounds
+    speeds = analyze_tool_speeds(model, trial, motion, lowpass_hz)
+    accelerations = analyze_tool_accelerations(model, trial, motion, lowpass_hz)
     result = static_optimization(
         model,
         motion.time,
         motion.q,
-        motion.qdot,
-        dynamics.forces,
+        speeds,
+        dynamics.forces + analyze_tool_correction(model, motion, speeds, accelerations),
         emg=emg,
         source=None if coordinates_source is None else os.fspath(coordinates_source),
         **options,
@@ -1090,6 +1173,11 @@ def static_optimization_for_trial(
     result.report["timing"]["inverse_dynamics_s"] = id_seconds
     result.report["timing"]["total_s"] += id_seconds
     result.report["parameters"]["inverse_dynamics"] = dynamics.parameters
+    result.report["assembly"] = trial.assembly.record()
+    result.report["parameters"]["target_accelerations"] = (
+        "derivative of the natural quintic spline through the sampled speeds "
+        "(OpenSim StaticOptimizationTarget, GCVSplineSet of AnalyzeTool's states)"
+    )
     return result, dynamics
 
 
@@ -1143,25 +1231,6 @@ def output_tables(result: StaticOptimizationResult) -> dict[str, TimeSeriesTable
     }
 
 
-def write_static_optimization(
-    out_dir: PathLike, result: StaticOptimizationResult, inputs: dict | None = None
-) -> tuple[str, ...]:
-    """Write the output directory, all or nothing (staged beside it, then renamed)."""
-    out_dir = Path(out_dir)
-    tables = output_tables(result)
-    report = dict(result.report)
-    if inputs:
-        report["inputs"] = inputs
-    report["outputs"] = list(OUTPUT_FILES)
-    text = json.dumps(report, indent=2, allow_nan=False) + "\n"
-    with staged_directory(out_dir) as staging:
-        for name, table in tables.items():
-            write_sto(staging / name, table)
-        (staging / "so_report.json").write_text(text, encoding="utf-8")
-        names = tuple(sorted(p.name for p in staging.iterdir()))
-    return names
-
-
 __all__ = [
     "RESERVE_TYPES",
     "PointActuator",
@@ -1172,11 +1241,11 @@ __all__ = [
     "actuator_generalized_forces",
     "auto_reserves",
     "free_coordinates",
+    "muscle_control_limits",
     "muscle_volumes",
     "output_tables",
     "read_reserves",
     "solve_batched_qp",
     "static_optimization",
     "static_optimization_for_trial",
-    "write_static_optimization",
 ]
