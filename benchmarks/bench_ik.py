@@ -25,33 +25,36 @@ The check before timing, in every case: histact's objective (OpenSim's IK object
 mean squared marker error) is not above OpenSim's in any frame (histact has found at least as
 good a fit); in the last case the angles must also agree. The figures are recorded.
 
-histact: :func:`histact.algorithms.inverse_kinematics.inverse_kinematics` on the marker table (one
-call: setup, the whole-trial solve, marker errors). OpenSim: what ``InverseKinematicsTool``
-does per trial: build an ``InverseKinematicsSolver`` on a ``MarkersReference`` (the same
-markers and weights, already in memory) with the case's accuracy, ``assemble`` the first
-frame from the default state, ``track`` every following one, reading the coordinates after
-each frame. Loading the models and building the marker tables are left out of both sides.
+histact: :func:`histact.algorithms.inverse_kinematics.inverse_kinematics` on the marker table
+(one call: setup, the whole-trial solve, marker errors; step tolerance as ``histact ik``'s
+default). OpenSim: what ``InverseKinematicsTool`` does per trial: build an
+``InverseKinematicsSolver`` on a ``MarkersReference`` (the same markers and weights, already in
+memory) with the case's accuracy, ``assemble`` the first frame from the default state,
+``track`` every following one, reading the coordinates after each frame. Loading the models and
+building the marker tables are left out of both sides.
 
 The trials users run, tool against tool on the same files (``--only`` picks groups):
 
 * ``pipeline``: a synthetic subject's session as ``histact study`` makes it (subject S01 of
-  seed 0 from :mod:`histact.subjects.synthetic`: static, heel raise and squat trials written
-  to C3D and imported; the default model scaled from the static trial's 0.2-1.8 s, markers
-  placed, as the study does), each trial on that scaled model;
+  seed 0: :func:`histact.subjects.synthetic.generate_subjects` writes its static, heel raise
+  and squat C3D files, the import stage their markers; the study's model scaled from the
+  static trial over the study's window, markers placed, by the scale stage), each trial on
+  that scaled model;
 * ``real``: OpenSim's gait2392 example (``../shared/reference/gait2392_pipeline``, skipped
   with a note when absent): the scaled model its Scale setup makes (OpenSim's ScaleTool, run
   once in a copy of the folder), and its walking trial 0.5-2.5 s with the IK setup's marker
   weights and coordinate tasks.
 
 histact: the ``histact ik`` command in-process (model and markers read, solved, ik.mot, its
-marker errors and ik.mot.json written; defaults, step 1e-5). OpenSim: ``InverseKinematicsTool``
-on the same .osim and .trc (the model loaded inside ``run``, its default accuracy 1e-5, the
-setup's tasks for the walking trial), writing its motion and marker errors. Before timing, the
-angles of each are compared with a converged OpenSim run (the same tool on a copy of the model
-with every coordinate unclamped, accuracy 1e-8, not timed): histact's must agree within
-:data:`AGREEMENT_DEG` (max over frames and rotational coordinates, where histact's solution is
-not at a bound of a clamped coordinate); the differences from the timed OpenSim run (which
-stops short on clamped models) and histact's objective over OpenSim's are recorded.
+marker errors and ik.mot.json written; its defaults, :class:`histact.stages.ik.IKSettings`).
+OpenSim: ``InverseKinematicsTool`` on the same .osim and .trc (the model loaded inside ``run``,
+its default accuracy 1e-5, the setup's tasks for the walking trial), writing its motion and
+marker errors. Before timing, the angles of each are compared with a converged OpenSim run (the
+same tool on a copy of the model with every coordinate unclamped, accuracy 1e-8, not timed):
+histact's must agree within :data:`AGREEMENT_DEG` (max over frames and rotational coordinates,
+where histact's solution is not at a bound of a clamped coordinate); the differences from the
+timed OpenSim run (which stops short on clamped models) and histact's objective over OpenSim's
+are recorded.
 
 Each side runs once to warm up, then ``--repeats`` times (:func:`common.median_time`); the
 medians and the ratio OpenSim / histact are printed and written, with the agreement figures,
@@ -64,8 +67,8 @@ from __future__ import annotations
 
 import argparse
 import contextlib
-import dataclasses
 import io
+import logging
 import math
 import os
 import shutil
@@ -84,27 +87,30 @@ from histact.algorithms.inverse_kinematics import (  # noqa: E402
     objective_values,
     read_ik_tasks,
 )
-from histact.algorithms.scale import DEFAULT_MODEL as SCALE_MODEL  # noqa: E402
-from histact.algorithms.scale import default_setup, scale_subject  # noqa: E402
 from histact.cli import main as histact_main  # noqa: E402
-from histact.importer import import_trial  # noqa: E402
-from histact.io.c3d import read_c3d  # noqa: E402
 from histact.io.sto import read_sto  # noqa: E402
-from histact.io.trc import read_trc, write_trc  # noqa: E402
+from histact.io.trc import read_trc  # noqa: E402
 from histact.model.kinematics import coordinates_from_table, marker_positions  # noqa: E402
-from histact.model.osim import load_model, to_xml_string  # noqa: E402
-from histact.subjects.synthetic import make_subject, synthesize, write_trial_c3d  # noqa: E402
+from histact.model.osim import load_model  # noqa: E402
+from histact.stages import import_trial, scale  # noqa: E402
+from histact.stages.ik import IKSettings  # noqa: E402
+from histact.study import read_config  # noqa: E402
+from histact.subjects.settings import SubjectsSettings  # noqa: E402
+from histact.subjects.synthetic import generate_subjects  # noqa: E402
 from histact.tables import MarkerTable  # noqa: E402
 
 DEFAULT_MODEL = ROOT / "configs" / "models" / "default.osim"
 RATE = 100.0
+#: histact's solver settings in every case: the ``histact ik`` defaults.
+STEP_TOLERANCE = IKSettings().step_tolerance
 NOISE_M = 0.001
 SOFT_TISSUE_M = 0.01
 #: The unclamped case must agree to this (deg, RMS over the trial, worst coordinate); the
 #: tool cases' angles, to this (deg, max) with a converged OpenSim run.
 AGREEMENT_DEG = 0.1
-#: The synthetic session of the ``pipeline`` cases, and its scaling window (s), as the study's.
-SUBJECT, SEED, STATIC_WINDOW = 1, 0, (0.2, 1.8)
+#: The synthetic session of the ``pipeline`` cases (subject 1 of this seed; the static trial
+#: first: the model is scaled from it).
+SEED, PIPELINE_TRIALS = 0, ("static_01", "heel_raise_01", "squat_01")
 REFERENCE = Path(os.environ.get("HISTACT_SHARED", ROOT.parent / "shared")) / "reference"
 GAIT2392 = REFERENCE / "gait2392_pipeline"
 #: The walking trial's frames, as its IK setup asks (s).
@@ -207,7 +213,7 @@ def case(name, path, time, names, positions, accuracy, args, check_angles=False)
         rate=RATE,
     )
     opensim = OpenSimIK(path, time, names, positions, accuracy)
-    ours = inverse_kinematics(model, markers)
+    ours = inverse_kinematics(model, markers, step_tolerance=STEP_TOLERANCE)
     theirs = opensim.solve()
     rotational = model.rotational
     difference = np.rad2deg(ours.Q[:, rotational] - theirs[:, rotational])
@@ -217,7 +223,9 @@ def case(name, path, time, names, positions, accuracy, args, check_angles=False)
         raise SystemExit(f"{name}: histact's objective is above OpenSim's; not timing")
     if check_angles and not rms_deg <= AGREEMENT_DEG:
         raise SystemExit(f"{name}: joint angles differ by {rms_deg:.3g}° RMS; not timing")
-    histact_s = median_time(lambda: inverse_kinematics(model, markers), args.repeats)
+    histact_s = median_time(
+        lambda: inverse_kinematics(model, markers, step_tolerance=STEP_TOLERANCE), args.repeats
+    )
     opensim_s = median_time(opensim.solve, args.repeats)
     return comparison_row(
         name,
@@ -245,42 +253,49 @@ def case(name, path, time, names, positions, accuracy, args, check_angles=False)
 
 @contextlib.contextmanager
 def quiet():
-    """Silence stdout, also what OpenSim's C++ prints there (the model summary of each run)."""
+    """Silence stdout, also what OpenSim's C++ prints there (the model summary of each run),
+    and histact's log messages below warnings (each ``histact ik`` run's "wrote ...")."""
     saved = os.dup(1)
     with open(os.devnull, "w") as null, contextlib.redirect_stdout(io.StringIO()):
         os.dup2(null.fileno(), 1)
+        logging.disable(logging.INFO)
         try:
             yield
         finally:
+            logging.disable(logging.NOTSET)
             os.dup2(saved, 1)
             os.close(saved)
 
 
 def pipeline_session(directory: Path) -> tuple[Path, dict[str, Path]]:
     """Subject S01's static, heel raise and squat trials as ``histact study`` prepares them
-    (C3D written, imported, markers.trc) and the default model scaled from the static trial,
-    markers placed (``histact.algorithms.scale.scale_subject``, the study's setup)."""
-    subject = make_subject(SUBJECT, SEED)
-    trials = {}
-    for movement in ("static", "heel_raise", "squat"):
-        trial = synthesize(subject, movement, seed=SEED)
-        c3d = directory / f"{trial.name}.c3d"
-        write_trial_c3d(c3d, trial)
-        trials[trial.name] = directory / f"{trial.name}.trc"
-        write_trc(trials[trial.name], import_trial(read_c3d(c3d)).markers)
-    setup = dataclasses.replace(
-        default_setup(),
-        name=subject.id,
-        model=str(SCALE_MODEL),
-        mass=subject.mass_kg,
-        height=subject.height_m,
-        time_range=STATIC_WINDOW,
-        placer_time_range=STATIC_WINDOW,
+    (:func:`histact.subjects.synthetic.generate_subjects` writes the C3D files, the import
+    stage their markers.trc) and the study's model scaled from the static trial over the
+    study's window, markers placed (the scale stage, as ``histact.study`` runs it)."""
+    config = read_config()
+    made = generate_subjects(
+        directory / "raw",
+        SubjectsSettings(subjects=1, seed=SEED, workers=1),
+        trials=PIPELINE_TRIALS,
     )
-    scaled = scale_subject(load_model(SCALE_MODEL), read_trc(trials["static_01"]), setup)
-    model_path = directory / f"{subject.id}.osim"
-    model_path.write_text(to_xml_string(scaled.model), encoding="utf-8")
-    return model_path, trials
+    subject, info = next(iter(made.manifest["subjects"].items()))
+    trials = {}
+    for c3d in made.c3d_files:
+        imported = import_trial.run(c3d, config.import_)
+        imported.write(directory / c3d.stem)
+        trials[c3d.stem] = directory / c3d.stem / "markers.trc"
+    static = PIPELINE_TRIALS[0]
+    settings = scale.ScaleSettings(
+        mass_kg=float(info["mass_kg"]),
+        height_m=info["height_m"],
+        time_range=config.scale.window(static),
+        name=subject,
+    )
+    model = config.resolve(config.model.path)
+    result = scale.run(scale.ScaleInputs(model, trials[static]), settings)
+    model_path = directory / "model" / f"{subject}.osim"
+    result.write(model_path.parent, model_path.name)
+    return model_path, {name: trials[name] for name in PIPELINE_TRIALS}
 
 
 def gait2392_session(directory: Path) -> tuple[Path, Path, Path] | None:
@@ -334,7 +349,7 @@ def opensim_tool(model_path, trc_path, out: Path, accuracy, setup=None, time_ran
 
 def tool_case(name, directory: Path, model_path, trc_path, args, setup=None, time_range=None):
     """``histact ik`` against ``InverseKinematicsTool`` on the same files (module docstring)."""
-    stem = Path(trc_path).stem
+    stem = f"{Path(trc_path).parent.name}_{Path(trc_path).stem}"  # the trial's folder, its file
     out = directory / f"{stem}_histact" / "ik.mot"
     command = ["ik", "--model", str(model_path), "--markers", str(trc_path), "--out", str(out)]
     if setup:
@@ -436,7 +451,9 @@ def solver_pair(model, model_path, markers: MarkerTable, terms: dict):
             (task.name, task.weight, task.value if task.value_type != "default_value" else value)
         )
     opensim = OpenSimIK(model_path, markers.time[frames], names, positions, 1e-5, weights, constant)
-    return (lambda: inverse_kinematics(model, markers, **terms)), opensim
+    return (
+        lambda: inverse_kinematics(model, markers, step_tolerance=STEP_TOLERANCE, **terms)
+    ), opensim
 
 
 def tool_cases(groups, args, directory: Path) -> list[dict]:
