@@ -93,7 +93,7 @@ def test_staged_directory_puts_back_what_a_failed_move_replaced(tmp_path, monkey
         real(source, target)
 
     monkeypatch.setattr(os, "replace", failing)
-    with pytest.raises(OSError, match="disk full"):
+    with pytest.raises(HistactError, match=r"out: cannot write \(disk full\)"):
         with staged_directory(out) as staging:
             for name in ("a", "b", "c", "d"):
                 (staging / name).write_text(f"new {name}")

@@ -241,7 +241,7 @@ def test_console_script_reports_a_truncated_file(c3d_path, tmp_path):
     assert not out.exists()
 
 
-def test_failure_while_writing_leaves_no_output_file(c3d_path, tmp_path, monkeypatch):
+def test_failure_while_writing_leaves_no_output_file(c3d_path, tmp_path, monkeypatch, capsys):
     out = tmp_path / "out"
     out.mkdir()
     (out / "keep.txt").write_text("user file")
@@ -250,8 +250,10 @@ def test_failure_while_writing_leaves_no_output_file(c3d_path, tmp_path, monkeyp
         raise OSError(28, "No space left on device")
 
     monkeypatch.setattr(importer, "write_external_loads", broken)
-    with pytest.raises(OSError, match="No space"):
-        main(["import", str(c3d_path), "--out", str(out)])
+    assert main(["import", str(c3d_path), "--out", str(out)]) == 2
+    assert capsys.readouterr().err.strip().splitlines()[-1] == (
+        f"error: {out}: cannot write (No space left on device)"
+    )
     assert sorted(p.name for p in out.iterdir()) == ["keep.txt"]
     assert not [p for p in tmp_path.iterdir() if p.name.startswith(".out.")]
 

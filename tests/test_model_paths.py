@@ -488,8 +488,8 @@ def test_analyze_muscles_replaces_all_files_or_none(reference_dir, tmp_path, mon
         real_replace(source, target)
 
     monkeypatch.setattr(os, "replace", failing_replace)
-    with pytest.raises(OSError, match="disk full"):
-        main([*argv, "--out", str(out), "--spline-degree", "3"])
+    assert main([*argv, "--out", str(out), "--spline-degree", "3"]) == 2
+    assert capsys.readouterr().err.strip().endswith(f"error: {out}: cannot write (disk full)")
     monkeypatch.setattr(os, "replace", real_replace)
     assert moved_in[:3] == sorted(before)[:3] and moved_in[0] == "length.sto"  # in name order
     assert (out / "length.sto").read_text() == "an earlier run"

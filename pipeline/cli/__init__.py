@@ -47,6 +47,19 @@ COMMANDS: tuple[tuple[str, str, str], ...] = (
 MODULES = {name: module for name, module, _ in COMMANDS}
 LOGGER = "histact"
 
+#: The exit codes (README "Exit codes"): 0 done; 1 the command ran but failed as a whole (a
+#: ``validate`` check did not pass, no trial of a ``study`` succeeded) or histact itself failed
+#: (an unexpected exception: its traceback is printed, a bug to report); 2 refused: bad input,
+#: a bad option or config key, or a file the system would not read or write (one line
+#: ``error: <file or key>: <what>``, nothing written); 130 interrupted (Ctrl-C).
+EXIT_OK, EXIT_FAILED, EXIT_REFUSED, EXIT_INTERRUPTED = 0, 1, 2, 130
+EXIT_CODES_HELP = (
+    "exit codes: 0 done; 1 failed as a whole (a validate check, no study trial succeeded) or "
+    "an internal error (traceback printed); 2 refused: bad input, option or config key, or a "
+    "file that cannot be read or written (one line 'error: FILE: what', nothing written; "
+    "--debug adds the traceback); 130 interrupted"
+)
+
 
 def _common_options(parser: argparse.ArgumentParser, *, top: bool) -> None:
     """--debug, -v, -q; on subcommands they default to SUPPRESS so that a flag given before
@@ -84,6 +97,7 @@ def build_parser(argv: Sequence[str] | None = None) -> argparse.ArgumentParser:
             "Muscle activations from motion capture, corrected for muscle history "
             "(force depression and enhancement) and tested against EMG."
         ),
+        epilog=EXIT_CODES_HELP,
     )
     parser.add_argument("--version", action="version", version=f"histact {__version__}")
     _common_options(parser, top=True)
@@ -142,6 +156,16 @@ def configure_logging(verbose: bool = False, quiet: bool = False) -> logging.Han
     return handler
 
 
+def _refused(debug: bool, source, message: str) -> int:
+    """``error: <source>: <message>`` on standard error (after the traceback with ``--debug``):
+    exit code 2."""
+    if debug:
+        traceback.print_exc()
+    where = f"{os.fsdecode(source)}: " if source else ""
+    print(f"error: {where}{message}", file=sys.stderr)
+    return EXIT_REFUSED
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Run ``histact`` with ``argv`` (default: the process's arguments); the exit code."""
     argv = list(sys.argv[1:] if argv is None else argv)
@@ -151,28 +175,25 @@ def main(argv: Sequence[str] | None = None) -> int:
     configure_logging(getattr(args, "verbose", False), getattr(args, "quiet", False))
     if not getattr(args, "handler", None):
         parser.print_help()
-        return 2
+        return EXIT_REFUSED
     try:
         result = args.handler(args)
     except HistactError as error:
-        if debug:
-            traceback.print_exc()
-        where = f"{error.source}: " if error.source else ""
-        print(f"error: {where}{error.message}", file=sys.stderr)
-        return 2
+        return _refused(debug, error.source, error.message)
     except FileNotFoundError as error:
-        if debug:
-            traceback.print_exc()
-        print(f"error: {error.filename}: no such file", file=sys.stderr)
-        return 2
+        return _refused(debug, error.filename, "no such file")
     except BrokenPipeError:
         # The reader went away (histact plugins list | head): stop quietly.
         devnull = os.open(os.devnull, os.O_WRONLY)
         os.dup2(devnull, sys.stdout.fileno())
         return 0
+    except OSError as error:
+        # What the system refused (a file that cannot be read or written, a full disk): one
+        # line naming the file, as for bad input.
+        return _refused(debug, error.filename, error.strerror or str(error))
     except KeyboardInterrupt:
         print("error: interrupted", file=sys.stderr)
-        return 130
+        return EXIT_INTERRUPTED
     return int(result or 0)
 
 

@@ -19,25 +19,52 @@ def _current_umask() -> int:
     return mask
 
 
+def write_error(target: str | os.PathLike[str], error: OSError) -> HistactError:
+    """An OSError met while writing ``target``, as one line naming it: a file where a folder
+    must be (``cannot write: <file> is a file, not a directory``), or the system's reason
+    (``cannot write (Permission denied)``, ``(No space left on device)``)."""
+    target = Path(target)
+    for parent in target.parents:
+        if parent.is_symlink() or parent.exists():
+            if not parent.is_dir():
+                return HistactError(target, f"cannot write: {parent} is a file, not a directory")
+            break
+    reason = error.strerror or str(error) or type(error).__name__
+    return HistactError(target, f"cannot write ({reason})")
+
+
+def _temporary_beside(target: Path) -> str:
+    """A new empty temporary file in ``target``'s folder (made if needed)."""
+    target.parent.mkdir(parents=True, exist_ok=True)
+    fd, name = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp", dir=target.parent)
+    os.close(fd)
+    return name
+
+
 @contextlib.contextmanager
 def atomic_write(path: str | os.PathLike[str], mode: str = "w", **open_kwargs) -> Iterator[IO]:
     """Open a temporary file beside ``path``; rename it onto ``path`` only if the block succeeds.
 
-    On any exception the temporary file is removed and ``path`` is left as it was.
+    On any exception the temporary file is removed and ``path`` is left as it was; an OSError
+    (no space left, permission denied, a file where a folder must be) becomes a
+    :class:`HistactError` naming ``path`` (:func:`write_error`).
     """
     target = Path(path)
-    target.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp_name = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp", dir=target.parent)
-    os.close(fd)
+    try:
+        tmp_name = _temporary_beside(target)
+    except OSError as error:
+        raise write_error(target, error) from error
     try:
         with open(tmp_name, mode, **open_kwargs) as handle:
             yield handle
         # mkstemp makes the file private (0600); give it the permissions open() would have.
         os.chmod(tmp_name, 0o666 & ~_current_umask())
         os.replace(tmp_name, target)
-    except BaseException:
+    except BaseException as error:
         with contextlib.suppress(FileNotFoundError):
             os.unlink(tmp_name)
+        if isinstance(error, OSError):
+            raise write_error(target, error) from error
         raise
 
 
@@ -75,45 +102,66 @@ def staged_directory(
     directory = Path(directory)
     if directory.exists() and not directory.is_dir():
         raise HistactError(directory, "exists and is not a directory")
-    directory.parent.mkdir(parents=True, exist_ok=True)
-    scratch = Path(
-        tempfile.mkdtemp(prefix=f".{directory.name}.", suffix=".tmp", dir=directory.parent)
-    )
-    fresh, previous = scratch / "new", scratch / "previous"
-    fresh.mkdir(mode=0o777 & ~_current_umask())
     try:
+        directory.parent.mkdir(parents=True, exist_ok=True)
+        scratch = Path(
+            tempfile.mkdtemp(prefix=f".{directory.name}.", suffix=".tmp", dir=directory.parent)
+        )
+    except OSError as error:
+        raise write_error(directory, error) from error
+    fresh, previous = scratch / "new", scratch / "previous"
+    try:
+        fresh.mkdir(mode=0o777 & ~_current_umask())
         try:
             yield fresh
         except HistactError as error:
             raise _name_the_target(error, fresh, directory) from error
-        if not directory.exists():
-            os.replace(fresh, directory)
-        elif replace_all:
-            os.replace(directory, previous)
-            try:
-                os.replace(fresh, directory)
-            except BaseException:
-                os.replace(previous, directory)
-                raise
-        else:
-            previous.mkdir()
-            placed: list[str] = []
-            try:
-                for entry in sorted(p.name for p in fresh.iterdir()):
-                    placed.append(entry)
-                    if (directory / entry).exists():
-                        os.replace(directory / entry, previous / entry)
-                    os.replace(fresh / entry, directory / entry)
-            except BaseException:
-                for entry in reversed(placed):
-                    with contextlib.suppress(OSError):
-                        _remove(directory / entry)
-                    if (previous / entry).exists():
-                        with contextlib.suppress(OSError):
-                            os.replace(previous / entry, directory / entry)
-                raise
+        except OSError as error:
+            raise write_error(_target_of(error.filename, fresh, directory), error) from error
+        try:
+            _move_in(fresh, previous, directory, replace_all)
+        except OSError as error:
+            raise write_error(directory, error) from error
     finally:
         shutil.rmtree(scratch, ignore_errors=True)
+
+
+def _target_of(filename, staging: Path, directory: Path) -> Path:
+    """The file the user asked for that a staged ``filename`` stands for (else ``directory``)."""
+    if filename is not None:
+        with contextlib.suppress(ValueError, TypeError):
+            return directory / Path(os.fsdecode(filename)).relative_to(staging)
+    return directory
+
+
+def _move_in(fresh: Path, previous: Path, directory: Path, replace_all: bool) -> None:
+    """The staged outputs into place (see :func:`staged_directory`)."""
+    if not directory.exists():
+        os.replace(fresh, directory)
+    elif replace_all:
+        os.replace(directory, previous)
+        try:
+            os.replace(fresh, directory)
+        except BaseException:
+            os.replace(previous, directory)
+            raise
+    else:
+        previous.mkdir()
+        placed: list[str] = []
+        try:
+            for entry in sorted(p.name for p in fresh.iterdir()):
+                placed.append(entry)
+                if (directory / entry).exists():
+                    os.replace(directory / entry, previous / entry)
+                os.replace(fresh / entry, directory / entry)
+        except BaseException:
+            for entry in reversed(placed):
+                with contextlib.suppress(OSError):
+                    _remove(directory / entry)
+                if (previous / entry).exists():
+                    with contextlib.suppress(OSError):
+                        os.replace(previous / entry, directory / entry)
+            raise
 
 
 def _remove(path: Path) -> None:
@@ -133,12 +181,11 @@ def write_together(writers: Mapping[Path, Callable[[Path], None]]) -> None:
     """
     staged: list[tuple[Path, Path]] = []
     mode = 0o666 & ~_current_umask()
+    target = None
     try:
         for target, write in writers.items():
             target = Path(target)
-            target.parent.mkdir(parents=True, exist_ok=True)
-            fd, name = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp", dir=target.parent)
-            os.close(fd)
+            name = _temporary_beside(target)
             staged.append((Path(name), target))
             try:
                 write(Path(name))
@@ -149,6 +196,8 @@ def write_together(writers: Mapping[Path, Callable[[Path], None]]) -> None:
             os.chmod(name, mode)  # mkstemp makes the file private (0600)
         for temporary, target in staged:
             os.replace(temporary, target)
+    except OSError as error:
+        raise write_error(target, error) from error
     finally:
         for temporary, _ in staged:
             with contextlib.suppress(FileNotFoundError):
