@@ -929,6 +929,8 @@ def run_study(
     load_muscle_map(DEFAULT_MUSCLE_MAP if map_path == "default" else map_path)
     plugin = get_plugin(config.history.plugin)
     resolved_params = plugin.resolve(dict(config.history.params))
+    if config.subjects.source == "folder":  # a missing session folder: before anything exists
+        find_subjects(config.resolve(config.subjects.folder), config)
     if out.exists() and not out.is_dir():
         raise HistactError(out, "exists and is not a directory")
     out.mkdir(parents=True, exist_ok=True)

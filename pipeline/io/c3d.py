@@ -245,6 +245,11 @@ def read_c3d(
     analog, analog_units = _analog(c3d, analog_rate)
 
     plate_numbers = _supported_plates(source, parameters)
+    if not plate_numbers:
+        notes.append(
+            "no force plate (FORCE_PLATFORM:USED is 0 or absent): grf.mot holds no ground "
+            "reactions, so inverse dynamics and static optimization would run without them"
+        )
     plates: tuple[ForcePlate, ...] = ()
     if plate_numbers:
         with_plates = _open_ezc3d(source, extract_forceplat_data=True)
@@ -301,6 +306,26 @@ def _check_c3d_signature(source: Path) -> None:
         raise HistactError(
             source, f"is truncated: {size} bytes, shorter than a C3D header and parameter block"
         )
+    blocks = -(-size // _C3D_BLOCK_BYTES)
+    if not 2 <= head[0] <= blocks:
+        raise HistactError(
+            source,
+            f"is damaged: its header puts the parameter section at block {head[0]}, but the "
+            f"file has blocks 1 to {blocks}",
+        )
+    raw = _raw_header(source)
+    if raw["data_start"] <= head[0]:
+        raise HistactError(
+            source,
+            f"is damaged: its header puts the data at block {raw['data_start']}, not after the "
+            f"parameter section (block {head[0]})",
+        )
+    if raw["last_frame"] < raw["first_frame"]:
+        raise HistactError(
+            source,
+            f"holds no frames (its header's first frame is {raw['first_frame']}, its last "
+            f"{raw['last_frame']})",
+        )
 
 
 def _open_ezc3d(source: Path, *, extract_forceplat_data: bool):
@@ -322,6 +347,19 @@ def _rates(source: Path, c3d) -> tuple[float, float, int]:
     if not (np.isfinite(point_rate) and point_rate > 0):
         raise HistactError(source, f"has no valid point rate ({point_rate})")
     subframes = 0
+    # The header holds a whole number of analog samples per frame; the parameters may not.
+    stated_point = _number_values(c3d["parameters"], "POINT", "RATE").ravel()
+    stated_analog = _number_values(c3d["parameters"], "ANALOG", "RATE").ravel()
+    if n_channels > 0 and stated_point.size and stated_analog.size:
+        with np.errstate(all="ignore"):
+            ratio = float(stated_analog[0]) / float(stated_point[0])
+        if np.isfinite(ratio) and ratio > 0 and abs(ratio - round(ratio)) > 1e-6 * ratio:
+            raise HistactError(
+                source,
+                f"ANALOG:RATE {stated_analog[0]:g} Hz is not a whole multiple of POINT:RATE "
+                f"{stated_point[0]:g} Hz: a point frame must hold a whole number of analog "
+                f"samples (the header says {analog_rate / point_rate:g})",
+            )
     if n_channels > 0:
         ratio = analog_rate / point_rate
         subframes = round(ratio)

@@ -50,6 +50,7 @@ NAN_SPELLINGS = tuple(
     for sign in ("", "-", "+")
     for letters in itertools.product(("n", "N"), ("a", "A"), ("n", "N"))
 )
+_PADDED_DELIMITER = re.compile(r" *\t *")
 _NUMBER = re.compile(
     r"[+-]?(?:(?:\d+\.?\d*|\.\d+)(?:[eE][+-]?\d+)?|nan|inf(?:inity)?)", re.IGNORECASE
 )
@@ -115,9 +116,13 @@ def parse_numeric_rows(
     if not lines:
         return np.empty((0, width))
     na_values = [*NAN_SPELLINGS, ""] if blank_is_missing else list(NAN_SPELLINGS)
+    text = "\n".join(lines)
+    if delimiter is not None and " " in text:
+        # Cells padded with spaces ("       NaN", " 1.5 "): OpenSim's readers take them.
+        text = _PADDED_DELIMITER.sub(delimiter, text)
     try:
         frame = pd.read_csv(
-            io.StringIO("\n".join(lines)),
+            io.StringIO(text),
             sep=r"\s+" if delimiter is None else delimiter,
             header=None,
             names=range(width),

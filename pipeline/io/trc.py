@@ -159,6 +159,14 @@ def read_trc(path: PathLike) -> MarkerTable:
     missing_time = np.flatnonzero(np.isnan(time))
     if missing_time.size:
         raise HistactError(path, f"line {data_numbers[int(missing_time[0])]}: Time is missing")
+    backwards = np.flatnonzero(~(np.diff(time) > 0))
+    if backwards.size:  # TRCFileAdapter refuses them too (TimeSeriesTable::validateRow)
+        row = int(backwards[0]) + 1
+        raise HistactError(
+            path,
+            f"line {data_numbers[row]}: Time {time[row]:g} s is not after the frame before "
+            f"it ({time[row - 1]:g} s): times must increase from frame to frame",
+        )
 
     # C order, as every array histact makes in memory: reductions over frames then sum in the
     # same order whether the markers came from a file or from a C3D import.

@@ -1283,6 +1283,13 @@ def _read_muscle(reader: _Reader, force: ET.Element, frame_fields, coordinate_na
     common = {k: v for k, v in common.items() if k in MUSCLE_COMMON}
     if "min_control" not in common and kind == "DeGrooteFregly2016Muscle":
         common["min_control"] = 0.0
+    optimal = common.get("optimal_fiber_length", Muscle.optimal_fiber_length)
+    if not optimal > 0:  # MuscleFixedWidthPennationModel refuses it on initSystem
+        raise reader.error(
+            f"{what}: optimal_fiber_length is {optimal:g}; it must be greater than zero "
+            "(OpenSim refuses the model too)",
+            force,
+        )
     return Muscle(
         name=name,
         kind=kind,
