@@ -326,6 +326,65 @@ def _check_c3d_signature(source: Path) -> None:
             f"holds no frames (its header's first frame is {raw['first_frame']}, its last "
             f"{raw['last_frame']})",
         )
+    _check_parameter_section(source, head[0], size)
+
+
+#: C3D parameter data types: -1 char, 1 byte, 2 16-bit integer, 4 float (their byte sizes).
+_PARAMETER_TYPES = (-1, 1, 2, 4)
+
+
+def _check_parameter_section(source: Path, first_block: int, size: int) -> None:
+    """Walk the parameter section's chain of groups and parameters (C3D User Guide, ch. 3)
+    before ezc3d reads it: ezc3d trusts every length and pointer in it and may loop for ever
+    or read past the section on a damaged one. Every entry must lie inside the section (the
+    number of blocks its header gives), point forward to the next, and, for a parameter, have
+    a known data type and its data inside the entry."""
+    start = (first_block - 1) * _C3D_BLOCK_BYTES
+    with open(source, "rb") as handle:
+        handle.seek(start)
+        section = handle.read(2 * _C3D_BLOCK_BYTES)  # the header words, then grown below
+        blocks = section[2] if len(section) > 2 else 0
+        if blocks:
+            handle.seek(start)
+            section = handle.read(blocks * _C3D_BLOCK_BYTES)
+    order = ">" if len(section) > 3 and section[3] == 0x56 else "<"
+    if blocks == 0 or len(section) < blocks * _C3D_BLOCK_BYTES:
+        raise HistactError(
+            source,
+            f"is damaged: its parameter section claims {blocks} block(s) from byte {start} "
+            f"but the file has {size} bytes",
+        )
+
+    def damaged(at: int, what: str) -> HistactError:
+        return HistactError(source, f"is damaged: its parameter section, byte {start + at}: {what}")
+
+    end = len(section)
+    position = 4
+    while position + 2 <= end:
+        length, group = struct.unpack("bb", section[position : position + 2])
+        length = abs(length)  # negative: locked
+        if length == 0:
+            return  # the end of the chain
+        pointer_at = position + 2 + length
+        if pointer_at + 2 > end:
+            raise damaged(position, "an entry's name runs past the section")
+        (step,) = struct.unpack(f"{order}h", section[pointer_at : pointer_at + 2])
+        next_at = pointer_at + step
+        if step == 0 or next_at >= end:
+            return  # the last entry
+        if step < 0:
+            raise damaged(pointer_at, f"an entry points back {-step} bytes to the next one")
+        if group > 0:  # a parameter: type, dimensions, data
+            if pointer_at + 4 > next_at:
+                raise damaged(pointer_at, "a parameter shorter than its type and dimensions")
+            kind, n_dims = struct.unpack("bB", section[pointer_at + 2 : pointer_at + 4])
+            if kind not in _PARAMETER_TYPES:
+                raise damaged(pointer_at + 2, f"a parameter of unknown data type {kind}")
+            dims = section[pointer_at + 4 : pointer_at + 4 + n_dims]
+            values = abs(kind) * int(np.prod(np.frombuffer(dims, np.uint8), dtype=np.int64))
+            if pointer_at + 4 + n_dims + values > next_at:
+                raise damaged(pointer_at, "a parameter's data run past the next entry")
+        position = next_at
 
 
 def _open_ezc3d(source: Path, *, extract_forceplat_data: bool):
@@ -352,7 +411,7 @@ def _rates(source: Path, c3d) -> tuple[float, float, int]:
     stated_analog = _number_values(c3d["parameters"], "ANALOG", "RATE").ravel()
     if n_channels > 0 and stated_point.size and stated_analog.size:
         with np.errstate(all="ignore"):
-            ratio = float(stated_analog[0]) / float(stated_point[0])
+            ratio = float(np.float64(stated_analog[0]) / np.float64(stated_point[0]))
         if np.isfinite(ratio) and ratio > 0 and abs(ratio - round(ratio)) > 1e-6 * ratio:
             raise HistactError(
                 source,

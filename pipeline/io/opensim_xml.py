@@ -96,6 +96,8 @@ def _parse(text: str | bytes, source: str) -> tuple[ET.Element, dict[int, int]]:
         parser.Parse(text, True)
     except expat.ExpatError as error:
         raise HistactError(source, f"not a readable XML file ({error})") from None
+    except (LookupError, UnicodeError) as error:  # an unknown or wrong encoding declaration
+        raise HistactError(source, f"not a readable XML file (encoding: {error})") from None
     return builder.close(), lines
 
 

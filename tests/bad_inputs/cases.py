@@ -110,6 +110,17 @@ def c3d_bit_flipped_frame_count(good: Good, folder: Path) -> Run:
 
 
 @case
+def c3d_parameter_chain_pointing_back(good: Good, folder: Path) -> Run:
+    """The first entry of the parameter section points back to itself (ezc3d loops for ever
+    on such a file: found by benchmarks/bench_fuzz.py)."""
+    data = bytearray(good.data("c3d"))
+    first = (data[0] - 1) * 512 + 4
+    pointer = first + 2 + abs(struct.unpack("b", data[first : first + 1])[0])
+    data[pointer : pointer + 2] = struct.pack("<h", -(pointer - first))
+    return _import(_write(folder / "loop.c3d", bytes(data)), folder, says="points back")
+
+
+@case
 def c3d_text_with_c3d_name(good: Good, folder: Path) -> Run:
     path = _write(folder / "notes.c3d", "Trial 3, subject S01: re-record, battery low\n" * 40)
     return _import(path, folder, says="not a C3D file")
