@@ -14,15 +14,24 @@ performed movements". The steps here, per channel:
 4. normalize: ``(e − min) / (max − min)`` with min and max of the envelope over every trial given
    together (the MVIC trials and the movements of one subject).
 
+A channel that cannot be normalized is reported (a warning and the record's ``left_out``) and
+left out: its column of every trial's ``emg.sto`` is NaN, so it bounds no muscle
+(:func:`histact.emg_bounds.emg_activation_bounds`) and is compared with none. Such a channel is
+*flat* (its envelope's range over the trials is at most :data:`MIN_RANGE`: a disconnected
+electrode, a dead amplifier) or *saturated* (more than ``EmgSettings.saturated_fraction`` of
+its raw samples, and :data:`MIN_RAIL_SAMPLES` or more, at its largest or smallest value:
+clipped at the amplifier's rail). If every channel is left out, the stage stops.
+
 Which analog channels are EMG comes from the muscle map (:mod:`histact.emg_bounds`): the
 channels whose labels map to a model muscle, or an explicit list.
 """
 
 from __future__ import annotations
 
+import logging
 import os
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 from scipy.signal import butter, sosfiltfilt
@@ -36,6 +45,12 @@ PathLike = str | os.PathLike[str]
 
 #: Below this range (max − min) a channel cannot be normalized: it carries no signal.
 MIN_RANGE = 1e-12
+
+#: A saturated channel has at least this many samples at its extremes (a short clean trial has
+#: two, its largest and its smallest).
+MIN_RAIL_SAMPLES = 10
+
+log = logging.getLogger(__name__)
 
 
 def sampling_rate(table: TimeSeriesTable, source: PathLike | None = None) -> float:
@@ -161,11 +176,13 @@ def normalization(envelopes: Mapping[str, np.ndarray], channels: Sequence[str]) 
 
 @dataclass(frozen=True)
 class ProcessedEmg:
-    """Normalized EMG per trial ({trial name: table}), the normalization and the settings."""
+    """Normalized EMG per trial ({trial name: table}), the normalization, the settings and the
+    channels left out (flat or saturated, see the module docstring)."""
 
     trials: dict[str, TimeSeriesTable]
     normalization: Normalization
     settings: EmgSettings
+    left_out: dict[str, str] = field(default_factory=dict)  # {channel: why}: NaN columns
 
 
 def process_trials(
@@ -195,14 +212,50 @@ def process_trials(
     envelopes = {
         name: envelope(analog[name], channels, settings, sources.get(name)) for name in names
     }
-    norm = normalization(envelopes, channels)
-    trials = {
-        name: TimeSeriesTable(
-            time=np.asarray(analog[name].time, dtype=float),
-            data=norm.apply(envelopes[name]),
-            labels=tuple(channels),
-            name="emg",
+    left_out = unusable_channels(analog, envelopes, channels, settings.saturated_fraction)
+    if len(left_out) == len(channels):
+        raise HistactError(
+            None,
+            "every EMG channel is flat or saturated, none can be normalized: "
+            + "; ".join(f"{c} {why}" for c, why in left_out.items()),
         )
-        for name in names
-    }
-    return ProcessedEmg(trials=trials, normalization=norm, settings=settings)
+    for channel, why in left_out.items():
+        log.warning(f"EMG channel {channel} left out (no bounds, no comparison): {why}")
+    kept = [j for j, c in enumerate(channels) if c not in left_out]
+    norm = normalization({n: e[:, kept] for n, e in envelopes.items()}, [channels[j] for j in kept])
+    trials = {}
+    for name in names:
+        data = np.full(envelopes[name].shape, np.nan)
+        data[:, kept] = norm.apply(envelopes[name][:, kept])
+        time = np.asarray(analog[name].time, dtype=float)
+        trials[name] = TimeSeriesTable(time=time, data=data, labels=tuple(channels), name="emg")
+    return ProcessedEmg(trials=trials, normalization=norm, settings=settings, left_out=left_out)
+
+
+def unusable_channels(
+    analog: Mapping[str, TimeSeriesTable],
+    envelopes: Mapping[str, np.ndarray],
+    channels: Sequence[str],
+    saturated_fraction: float,
+) -> dict[str, str]:
+    """{channel: why} of the channels that are flat or saturated over the trials (see the
+    module docstring)."""
+    raw = np.concatenate(
+        [np.column_stack([analog[n].column(c) for c in channels]) for n in envelopes]
+    )
+    low, high = raw.min(axis=0), raw.max(axis=0)
+    tolerance = 1e-6 * (high - low)
+    at_rail_count = ((raw <= low + tolerance) | (raw >= high - tolerance)).sum(axis=0)
+    at_rail = at_rail_count / raw.shape[0]
+    lows = np.min([e.min(axis=0) for e in envelopes.values()], axis=0)
+    highs = np.max([e.max(axis=0) for e in envelopes.values()], axis=0)
+    why = {}
+    for j, channel in enumerate(channels):
+        if not highs[j] - lows[j] > MIN_RANGE:
+            why[channel] = f"flat (raw values {low[j]:g} to {high[j]:g} over every trial)"
+        elif at_rail[j] > saturated_fraction and at_rail_count[j] >= MIN_RAIL_SAMPLES:
+            why[channel] = (
+                f"saturated ({100 * at_rail[j]:.1f}% of its samples at its extremes "
+                f"{low[j]:g} or {high[j]:g}; more than {100 * saturated_fraction:g}%)"
+            )
+    return why

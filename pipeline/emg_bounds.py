@@ -178,6 +178,15 @@ class EmgBounds:
     band: float
 
 
+def left_out_channels(emg: TimeSeriesTable) -> tuple[str, ...]:
+    """The channels of a normalized EMG table that the EMG stage left out (flat or saturated:
+    NaN in every sample, :mod:`histact.emg`)."""
+    if emg.data.size == 0:
+        return ()
+    empty = np.isnan(np.asarray(emg.data, dtype=float)).all(axis=0)
+    return tuple(label for label, gone in zip(emg.labels, empty, strict=True) if gone)
+
+
 def emg_activation_bounds(
     emg: TimeSeriesTable,
     time,
@@ -190,7 +199,8 @@ def emg_activation_bounds(
     side: str | None = None,
 ) -> EmgBounds:
     """Bounds ``[max(0, e − band), min(1, e + band)]`` at ``time`` for every muscle that an
-    EMG channel maps to, the EMG (normalized to [0, 1]) interpolated linearly in time.
+    EMG channel maps to, the EMG (normalized to [0, 1]) interpolated linearly in time. A channel
+    NaN in every sample (left out by the EMG stage: flat or saturated) bounds no muscle.
 
     Errors (:class:`HistactError`): a muscle of the map that the model does not have (the map
     is for another model), no channel that maps to a muscle, two channels for one muscle, EMG
@@ -215,7 +225,10 @@ def emg_activation_bounds(
         )
     channels: dict[str, str] = {}
     unmapped = []
+    left_out = left_out_channels(emg)
     for label in emg.labels:
+        if label in left_out:
+            continue
         muscle = muscle_map.muscle_for_channel(label, model_muscles=model_muscles, side=side)
         if muscle is None:
             unmapped.append(label)
@@ -230,7 +243,9 @@ def emg_activation_bounds(
         raise HistactError(
             source,
             f"no EMG channel maps to a muscle through {Path(muscle_map.source).name or 'the map'}"
-            f" (columns: {', '.join(emg.labels) or 'none'})",
+            f" (columns: {', '.join(emg.labels) or 'none'}"
+            + (f"; left out, NaN: {', '.join(left_out)}" if left_out else "")
+            + ")",
         )
     time = np.asarray(time, dtype=float)
     emg_time = np.asarray(emg.time, dtype=float)

@@ -44,6 +44,15 @@ class EmgSettings(Settings):
         choices=("r", "l", "right", "left"),
         none="the muscle map's side, if it states one",
     )
+    saturated_fraction: float = setting(
+        0.01,
+        "a channel with more than this fraction of its raw samples at its largest or smallest "
+        "value is saturated (clipped at the amplifier's rail): reported and left out, as a flat "
+        "one is",
+        minimum=0.0,
+        maximum=1.0,
+        metavar="FRACTION",
+    )
 
 
 @dataclass(frozen=True)
@@ -85,6 +94,7 @@ class EmgResult:
                     c: self.muscle_map.muscle_for_channel(c) for c in normalization.channels
                 },
                 "normalization": normalization.record(),
+                "left_out": dict(self.processed.left_out),
             },
             outputs={name: f"{name}/{EMG_FILE}" for name in self.processed.trials},
         )

@@ -8,6 +8,7 @@ the total squared marker error, its RMS and the largest marker error, m, as Open
 
 from __future__ import annotations
 
+import logging
 import os
 from dataclasses import dataclass
 from pathlib import Path
@@ -15,6 +16,8 @@ from typing import Any
 
 from histact.settings import Settings, setting
 from histact.stages.base import json_writer, load_input, table_writer, write_files
+
+log = logging.getLogger(__name__)
 
 PathLike = str | os.PathLike[str]
 
@@ -49,6 +52,22 @@ class IKSettings(Settings):
         unit="rad or m",
         above=0.0,
     )
+    max_gap_s: float = setting(
+        0.1,
+        "fill a marker's gaps (missing between two frames where it is present) lasting at most "
+        "this with a cubic spline; longer gaps stay missing and IK skips the marker there; 0 = "
+        "fill none",
+        unit="s",
+        minimum=0.0,
+        metavar="SECONDS",
+    )
+    min_markers: int = setting(
+        3,
+        "leave out of the solve (and list) the frames in which fewer tracked markers than this "
+        "are present after the gap fill (at least one if the trial tracks fewer)",
+        minimum=1,
+        metavar="N",
+    )
 
 
 @dataclass(frozen=True)
@@ -74,6 +93,7 @@ class IKResult:
     inputs: dict[str, Any]
     tasks: Any = None
     warnings: tuple[str, ...] = ()
+    missing_data: dict[str, Any] | None = None
 
     @property
     def time(self):
@@ -121,6 +141,7 @@ class IKResult:
                 "frames_not_converged": {
                     f"{result.time[i]:.6g}": str(result.status[i]) for i in not_converged
                 },
+                "missing_data": self.missing_data,
                 "warnings": list(self.warnings),
             },
             outputs={"motion": name, "marker_errors": marker_errors_name(name)},
@@ -160,9 +181,10 @@ def run(inputs: IKInputs, settings: IKSettings = IKSettings()) -> IKResult:
     coordinates, coordinates_path = load_input(inputs.coordinates, read_sto)
     weights = settings.weights or None
     tasks = read_ik_tasks(weights) if weights else IKTasks({})
+    solved, missing = _missing_data(model, markers, tasks, settings, markers_path)
     solution = inverse_kinematics(
         model,
-        markers,
+        solved,
         weights=tasks.marker_weights,
         coordinate_tasks=tasks.coordinate_tasks,
         time_range=settings.time_range,
@@ -179,8 +201,72 @@ def run(inputs: IKInputs, settings: IKSettings = IKSettings()) -> IKResult:
         "weights": input_record(weights),
         "coordinates": input_record(coordinates, coordinates_path),
     }
-    warnings = tuple(getattr(solution, "warnings", ()))
-    return IKResult(solution, settings, records, tasks, warnings)
+    warnings = (*missing.pop("warnings"), *getattr(solution, "warnings", ()))
+    return IKResult(solution, settings, records, tasks, tuple(warnings), missing)
+
+
+def _missing_data(model, markers, tasks, settings: IKSettings, source):
+    """The missing-data policy (:mod:`histact.algorithms.gaps`): short gaps filled, frames with
+    too few markers left out. The markers to solve and the record (with ``warnings``)."""
+    import numpy as np
+
+    from histact.algorithms.gaps import (
+        fill_gaps,
+        frames_with_too_few_markers,
+        select_frames,
+        time_spans,
+    )
+    from histact.errors import HistactError
+
+    weights = tasks.marker_weights
+    if weights:
+        tracked = tuple(n for n in model.marker_names if weights.get(n, 0.0) > 0)
+    else:
+        tracked = tuple(model.marker_names)
+    tracked = tuple(n for n in tracked if n in markers.labels)
+    filled, gaps = fill_gaps(markers, settings.max_gap_s, only=tracked)
+    threshold = settings.min_markers if len(tracked) >= settings.min_markers else 1
+    too_few = frames_with_too_few_markers(filled, tracked, threshold)
+    if settings.time_range is not None:
+        start, end = settings.time_range
+        too_few = too_few[(filled.time[too_few] >= start) & (filled.time[too_few] <= end)]
+    warnings = []
+    if gaps.filled:
+        warnings.append(
+            f"filled {sum(g for g, _ in gaps.filled.values())} marker gap(s) of at most "
+            f"{settings.max_gap_s:g} s ({gaps.frames_filled} marker-frames; "
+            f"{', '.join(gaps.filled)}) with a cubic spline"
+        )
+    if gaps.left:
+        warnings.append(
+            f"{len(gaps.left)} marker gap(s) longer than {settings.max_gap_s:g} s or at the ends "
+            f"left missing ({', '.join(sorted({name for name, _, _ in gaps.left}))}): IK skips "
+            "the marker there"
+        )
+    spans = time_spans(filled.time, too_few)
+    if too_few.size:
+        if too_few.size == len(filled.time):
+            raise HistactError(
+                source, f"no frame has {threshold} or more of the tracked markers present"
+            )
+        shown = ", ".join(f"{a:g}-{b:g} s" if b > a else f"{a:g} s" for a, b in spans[:5])
+        warnings.append(
+            f"{too_few.size} frame(s) with fewer than {threshold} tracked markers present "
+            f"left out of ik.mot ({shown}{', ...' if len(spans) > 5 else ''})"
+        )
+        keep = np.ones(len(filled.time), dtype=bool)
+        keep[too_few] = False
+        filled = select_frames(filled, keep)
+    for warning in warnings:
+        log.warning(warning)
+    record = {
+        "max_gap_s": settings.max_gap_s,
+        "min_markers": threshold,
+        "gaps": gaps.as_dict(),
+        "frames_left_out": [{"from_s": a, "to_s": b} for a, b in spans],
+        "warnings": warnings,
+    }
+    return filled, record
 
 
 __all__ = ["IKInputs", "IKResult", "IKSettings", "marker_errors_name", "run"]

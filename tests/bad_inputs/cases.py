@@ -562,6 +562,24 @@ def emg_map_not_toml(good: Good, folder: Path) -> Run:
 
 
 @case
+def emg_flat_channel(good: Good, folder: Path) -> Run:
+    """Accepted: the flat channel is reported and left out; the others are normalized."""
+    raw = _raw_emg(good)
+    raw[:, EMG_CHANNELS.index("L_Sol")] = 0.0021
+    return _emg([_analog(folder, "flat.sto", raw)], folder, code=0, warns="L_Sol")
+
+
+@case
+def emg_saturated_channel(good: Good, folder: Path) -> Run:
+    """Accepted: the clipped (saturated) channel is reported and left out."""
+    raw = _raw_emg(good)
+    column = EMG_CHANNELS.index("R_MedGas")
+    rail = 0.4 * np.abs(raw[:, column]).max()
+    raw[:, column] = np.clip(raw[:, column], -rail, rail)
+    return _emg([_analog(folder, "clipped.sto", raw)], folder, code=0, warns="R_MedGas")
+
+
+@case
 def emg_every_channel_flat(good: Good, folder: Path) -> Run:
     raw = np.full_like(_raw_emg(good), 0.001)
     path = _analog(folder, "dead.sto", raw)
