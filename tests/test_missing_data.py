@@ -194,3 +194,37 @@ def test_a_left_out_channel_bounds_no_muscle():
     )
     assert sorted(bounds.channels) == ["R_Sol", "R_TibAnt"]
     np.testing.assert_allclose(bounds.lower, 0.4)
+
+
+def test_plate_offsets_are_zeroed_from_an_unloaded_window(tmp_path):
+    from c3d_builder import SUBFRAMES, PlateSpec, stance_wrench, type2_channels, write_c3d
+
+    from histact.errors import HistactError
+    from histact.io.c3d import read_c3d
+
+    frames = 60
+    force, cop, free = stance_wrench(frames * SUBFRAMES)  # unloaded for the first 0.06 s
+    corners = PlateSpec(2, np.zeros((1, 6)), []).corners_mm
+    channels = type2_channels(corners, (0.0, 0.0, -40.0), force, cop, free)
+    units = ["N"] * 3 + ["Nmm"] * 3
+    clean = write_c3d(tmp_path / "clean.c3d", [PlateSpec(2, channels, units)], frames=frames)
+    drift = np.array([4.0, -3.0, 12.0, 900.0, -700.0, 150.0])  # N, N·mm
+    drifted = PlateSpec(2, channels + drift, units)
+    path = write_c3d(tmp_path / "drift.c3d", [drifted], frames=frames)
+
+    truth = read_c3d(clean, frame="lab").plates[0]
+    as_measured = read_c3d(path, frame="lab").plates[0]
+    zeroed = read_c3d(path, frame="lab", offset_window=(0.0, 0.05)).plates[0]
+    assert np.max(np.abs(as_measured.force - truth.force)) > 10
+    np.testing.assert_allclose(zeroed.force, truth.force, atol=1e-6)
+    np.testing.assert_allclose(zeroed.moment, truth.moment, atol=1e-6)
+    np.testing.assert_array_equal(zeroed.loaded, truth.loaded)
+    loaded = truth.loaded
+    np.testing.assert_allclose(
+        zeroed.centre_of_pressure[loaded], truth.centre_of_pressure[loaded], atol=1e-6
+    )
+    np.testing.assert_allclose(zeroed.free_moment[loaded], truth.free_moment[loaded], atol=1e-6)
+    # The channels' offset, in the lab (the plate's x and y axes are the lab's y and x).
+    np.testing.assert_allclose(zeroed.offset["force_n"], [-3.0, 4.0, -12.0], atol=1e-9)
+    with pytest.raises(HistactError, match="force plate 1 is loaded in the offset window"):
+        read_c3d(path, offset_window=(0.0, 0.2))

@@ -99,6 +99,7 @@ class ForcePlate:
     loaded: np.ndarray = field(repr=False)
     source_units: dict[str, str] = field(default_factory=dict)
     channel_units: tuple[str, ...] = ()
+    offset: dict[str, Any] | None = None  # what zeroing subtracted (read_c3d offset_window)
 
     def summary(self) -> dict[str, Any]:
         """The plate's description (no per-frame data), for trial.json."""
@@ -118,7 +119,7 @@ class ForcePlate:
             if self.type == 4
             else "ANALOG:SCALE (channels in force, moment and length units)",
             "loaded_fraction": float(np.mean(self.loaded)) if self.loaded.size else 0.0,
-        }
+        } | ({} if self.offset is None else {"offset_zeroed": self.offset})
 
 
 @dataclass(frozen=True)
@@ -210,8 +211,15 @@ def read_c3d(
     frame: str = "model",
     rotation: str | LabToModel = DEFAULT_ROTATION,
     unloaded_below_newtons: float = UNLOADED_BELOW_NEWTONS,
+    offset_window: tuple[float, float] | None = None,
 ) -> C3DTrial:
     """Read a C3D file's markers, analog channels and force plates (see the module docstring).
+
+    ``offset_window`` (A, B) s: zero each plate's offsets: its mean force and moment over the
+    window, where it must be unloaded (vertical force at most ``unloaded_below_newtons``
+    throughout), are subtracted from the whole trial and the centre of pressure and free moment
+    are found again from the corrected wrench (an amplifier's drift or a plate not zeroed before
+    the trial). None (the default, as OpenSim): kept as measured.
 
     ``frame`` is ``"model"`` (rotate by ``rotation``, a name from :mod:`histact.frames` or a
     :class:`LabToModel`) or ``"lab"`` (identity). ``unloaded_below_newtons`` (N, ≥ 0) is the
@@ -263,6 +271,7 @@ def read_c3d(
                 used_rotation,
                 unloaded_below_newtons,
                 notes,
+                _offset_samples(source, offset_window, analog_rate, analog),
             )
             for index in plate_numbers
         )
@@ -351,8 +360,8 @@ def _check_parameter_section(source: Path, first_block: int, size: int) -> None:
     if blocks == 0 or len(section) < blocks * _C3D_BLOCK_BYTES:
         raise HistactError(
             source,
-            f"is damaged: its parameter section claims {blocks} block(s) from byte {start} "
-            f"but the file has {size} bytes",
+            f"is {'damaged' if blocks == 0 else 'truncated'}: its parameter section claims "
+            f"{blocks} block(s) from byte {start} but the file has {size} bytes",
         )
 
     def damaged(at: int, what: str) -> HistactError:
@@ -737,6 +746,7 @@ def _plate(
     rotation: LabToModel,
     unloaded_below_newtons: float,
     notes: list[str],
+    offset_samples: np.ndarray | None = None,
 ) -> ForcePlate:
     """One plate from ezc3d's platform data, in SI.
 
@@ -806,17 +816,32 @@ def _plate(
         if mismatch != 0.0:
             lever = axes @ np.asarray(platform["origin"], dtype=float)
             moment = moment + mismatch * np.cross(force_e, lever)
-            normal = axes[:, 2]
-            with np.errstate(divide="ignore", invalid="ignore"):
-                arm = np.cross(normal, moment) / (force @ normal)[:, None]
-            centre_of_pressure = centre + arm
-            free_moment = ((moment - np.cross(arm, force)) @ normal)[:, None] * normal
+            centre_of_pressure, free_moment = _point_and_free_moment(centre, axes, force, moment)
         else:
             centre_of_pressure = cop_e * metres
             free_moment = free_e * s_moment
 
     # Upward plate normal: C3D plate axes have z into the plate.
     up = -axes[:, 2]
+    offset = None
+    if offset_samples is not None:
+        window_vertical = np.abs(force[offset_samples] @ up)
+        if not np.all(window_vertical <= unloaded_below_newtons):
+            raise HistactError(
+                source,
+                f"force plate {number} is loaded in the offset window (vertical force up to "
+                f"{np.nanmax(window_vertical):.1f} N, more than {unloaded_below_newtons:g} N): "
+                "choose a window where nobody is on it",
+            )
+        force_offset = force[offset_samples].mean(axis=0)
+        moment_offset = moment[offset_samples].mean(axis=0)
+        force, moment = force - force_offset, moment - moment_offset
+        centre_of_pressure, free_moment = _point_and_free_moment(centre, axes, force, moment)
+        offset = {"force_n": force_offset.tolist(), "moment_nm": moment_offset.tolist()}
+        notes.append(
+            f"force plate {number}: offsets zeroed (force {np.round(force_offset, 2).tolist()} N, "
+            f"moment {np.round(moment_offset, 3).tolist()} N·m subtracted)"
+        )
     vertical = force @ up
     loaded = vertical > unloaded_below_newtons
     unknown = np.isnan(vertical)
@@ -842,7 +867,35 @@ def _plate(
         loaded=loaded,
         source_units={"position": position_unit, "force": force_unit},
         channel_units=units,
+        offset=offset,
     )
+
+
+def _point_and_free_moment(centre, axes, force, moment):
+    """The centre of pressure ``centre + n × M / (n·F)`` on the plate surface and the free
+    moment ``((M − r × F)·n) n`` of a wrench (force, moment about ``centre``), n the plate
+    normal (``axes[:, 2]``)."""
+    normal = axes[:, 2]
+    with np.errstate(divide="ignore", invalid="ignore"):  # unloaded: replaced by the caller
+        arm = np.cross(normal, moment) / (force @ normal)[:, None]
+        free_moment = ((moment - np.cross(arm, force)) @ normal)[:, None] * normal
+    return centre + arm, free_moment
+
+
+def _offset_samples(source: Path, window, analog_rate: float, analog) -> np.ndarray | None:
+    """The analog samples of ``window`` (A, B) s (None: no window)."""
+    if window is None:
+        return None
+    start, end = (float(v) for v in window)
+    time = np.arange(len(analog.time)) / analog_rate
+    inside = np.flatnonzero((time >= start - 1e-9) & (time <= end + 1e-9))
+    if not (start <= end) or inside.size == 0:
+        raise HistactError(
+            source,
+            f"the plate offset window {start:g}-{end:g} s holds no sample (the analog data "
+            f"run 0-{time[-1] if time.size else 0:g} s)",
+        )
+    return inside
 
 
 # --- OpenSim's ground-reaction layout ------------------------------------------------------

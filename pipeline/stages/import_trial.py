@@ -49,6 +49,15 @@ class ImportSettings(Settings):
         option="--unloaded-below",
         metavar="NEWTONS",
     )
+    plate_offset_window: tuple[float, float] | None = setting(
+        None,
+        "zero the plates' offsets: subtract each plate's mean force and moment over this "
+        "window, where it must be unloaded, from the whole trial",
+        unit="s",
+        option="--zero-plates",
+        metavar=("A", "B"),
+        none="kept as measured (OpenSim)",
+    )
 
 
 @dataclass(frozen=True)
@@ -96,6 +105,7 @@ def run(
         frame=settings.frame,
         rotation=settings.rotation,
         unloaded_below_newtons=settings.unloaded_below_n,
+        offset_window=settings.plate_offset_window,
     )
     if isinstance(measured_loads, str | os.PathLike):
         measured_loads = read_measured_loads(measured_loads)
