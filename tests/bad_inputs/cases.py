@@ -207,6 +207,14 @@ def c3d_rates_that_do_not_divide(good: Good, folder: Path) -> Run:
     return _import(path, folder, says="not a whole multiple")
 
 
+@case
+def c3d_plate_loaded_in_the_offset_window(good: Good, folder: Path) -> Run:
+    """--zero-plates over the whole trial: the subject stands on the plate in it."""
+    out = folder / "imported"
+    argv = ["import", str(good.c3d), "--out", str(out), "--zero-plates", "0", "0.5"]
+    return Run(argv, names=good.c3d.name, says="loaded in the offset window", absent=[out])
+
+
 # --- TRC: histact inspect and histact ik ------------------------------------------------------
 
 
@@ -307,6 +315,18 @@ def trc_metres_labelled_mm(good: Good, folder: Path) -> Run:
             cells = lines[index].split("\t")
             lines[index] = "\t".join(cells[:2] + [repr(float(c) / 1000) for c in cells[2:]])
     return _ik(_write(folder / "scale.trc", "\n".join(lines)), folder, says="Units")
+
+
+@case
+def trc_too_few_markers_in_every_frame(good: Good, folder: Path) -> Run:
+    """Only two markers recorded at all: no frame can fix the pose."""
+    lines = _trc_lines(good)
+    for index in range(6, len(lines)):
+        if lines[index].strip():
+            cells = lines[index].split("\t")
+            lines[index] = "\t".join(cells[:8] + ["NaN"] * (len(cells) - 8))
+    path = _write(folder / "two.trc", "\n".join(lines))
+    return _ik(path, folder, says="no frame has 3 or more of the tracked markers")
 
 
 @case

@@ -83,3 +83,24 @@ def test_debug_shows_the_traceback(name, good, tmp_path, capsys, monkeypatch):
     assert code == 2
     assert "Traceback (most recent call last)" in err
     assert err.strip().splitlines()[-1].startswith("error:")
+
+
+def test_an_interrupt_exits_130(monkeypatch, capsys):
+    import histact.cli.inspect
+
+    def interrupted(args):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(histact.cli.inspect, "run", interrupted)
+    assert main(["inspect", "anything.trc"]) == 130
+    assert capsys.readouterr().err.strip() == "error: interrupted"
+
+
+def test_the_exit_codes_are_documented():
+    from histact import cli
+
+    readme = (Path(__file__).resolve().parents[2] / "README.md").read_text(encoding="utf-8")
+    table = readme.split("### Exit codes", 1)[1].split("\n\n", 1)[0]
+    codes = {int(line.split("|")[1]) for line in table.splitlines() if line[2:3].isdigit()}
+    assert codes == {cli.EXIT_OK, cli.EXIT_FAILED, cli.EXIT_REFUSED, cli.EXIT_INTERRUPTED}
+    assert all(str(code) in cli.EXIT_CODES_HELP for code in codes)
