@@ -22,6 +22,7 @@ import sys
 import tempfile
 import time
 import traceback
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -34,6 +35,7 @@ from fuzzing import KINDS, make_targets, mutate, read_spoiled
 def _worker(connection, seeds_folder: str, memory_mb: int) -> None:
     limit = memory_mb * 2**20
     resource.setrlimit(resource.RLIMIT_AS, (limit, limit))
+    warnings.simplefilter("ignore")  # NumPy's on spoiled numbers: not what is counted
     targets = make_targets(Path(seeds_folder))
     scratch = Path(tempfile.mkdtemp(prefix="fuzz_"))
     connection.send("ready")

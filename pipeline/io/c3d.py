@@ -369,18 +369,25 @@ def _check_parameter_section(source: Path, first_block: int, size: int) -> None:
 
     end = len(section)
     position = 4
+    groups: dict[int, str] = {}
+    names: list[tuple[int, str]] = []
     while position + 2 <= end:
         length, group = struct.unpack("bb", section[position : position + 2])
         length = abs(length)  # negative: locked
         if length == 0:
-            return  # the end of the chain
+            break  # the end of the chain
         pointer_at = position + 2 + length
         if pointer_at + 2 > end:
             raise damaged(position, "an entry's name runs past the section")
+        label = section[position + 2 : pointer_at].decode("latin-1").upper()
+        if group < 0:
+            groups[-group] = label
+        else:
+            names.append((group, label))
         (step,) = struct.unpack(f"{order}h", section[pointer_at : pointer_at + 2])
         next_at = pointer_at + step
         if step == 0 or next_at >= end:
-            return  # the last entry
+            break  # the last entry
         if step < 0:
             raise damaged(pointer_at, f"an entry points back {-step} bytes to the next one")
         if group > 0:  # a parameter: type, dimensions, data
@@ -394,6 +401,16 @@ def _check_parameter_section(source: Path, first_block: int, size: int) -> None:
             if pointer_at + 4 + n_dims + values > next_at:
                 raise damaged(pointer_at, "a parameter's data run past the next entry")
         position = next_at
+    present = {f"{groups.get(g, '')}:{name}" for g, name in names}
+    with open(source, "rb") as handle:
+        analog_per_frame = struct.unpack(f"{order}H", handle.read(6)[4:6])[0]
+    if analog_per_frame:  # ezc3d crashes (a segmentation fault) without these
+        absent = [p for p in ("ANALOG:SCALE", "ANALOG:OFFSET") if p not in present]
+        if absent:
+            raise HistactError(
+                source,
+                f"is damaged: it holds analog samples but no {' or '.join(absent)} parameter",
+            )
 
 
 def _open_ezc3d(source: Path, *, extract_forceplat_data: bool):

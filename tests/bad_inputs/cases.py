@@ -121,6 +121,16 @@ def c3d_parameter_chain_pointing_back(good: Good, folder: Path) -> Run:
 
 
 @case
+def c3d_without_analog_scale(good: Good, folder: Path) -> Run:
+    """ANALOG:SCALE renamed: ezc3d dies of a segmentation fault on such a file (found by
+    benchmarks/bench_fuzz.py)."""
+    data = bytearray(good.data("c3d"))
+    at = _parameter(bytes(data), "ANALOG", "SCALE")[0]
+    data[at : at + 5] = b"SCAL$"
+    return _import(_write(folder / "scale.c3d", bytes(data)), folder, says="no ANALOG:SCALE")
+
+
+@case
 def c3d_text_with_c3d_name(good: Good, folder: Path) -> Run:
     path = _write(folder / "notes.c3d", "Trial 3, subject S01: re-record, battery low\n" * 40)
     return _import(path, folder, says="not a C3D file")
@@ -176,8 +186,8 @@ def c3d_no_force_plates(good: Good, folder: Path) -> Run:
     return Run(["import", str(path), "--out", str(out)], code=0, warns="no force plate")
 
 
-def _float_parameter(data: bytes, group: str, name: str) -> int:
-    """Where the first value of the float parameter GROUP:NAME is in a (little-endian) C3D."""
+def _parameter(data: bytes, group: str, name: str) -> tuple[int, int]:
+    """Where the name and the first value of parameter GROUP:NAME are in a little-endian C3D."""
     position = (data[0] - 1) * 512 + 4
     groups: dict[int, str] = {}
     while True:
@@ -189,9 +199,8 @@ def _float_parameter(data: bytes, group: str, name: str) -> int:
         if number < 0:
             groups[-number] = label
         elif groups.get(number) == group and label == name:
-            kind, dimensions = data[offset_at + 2], data[offset_at + 3]
-            assert kind == 4, kind  # float
-            return offset_at + 4 + dimensions
+            dimensions = data[offset_at + 3]
+            return position + 2, offset_at + 4 + dimensions
         assert length and step, f"{group}:{name} not found"
         position = offset_at + step
 
@@ -200,7 +209,7 @@ def _float_parameter(data: bytes, group: str, name: str) -> int:
 def c3d_rates_that_do_not_divide(good: Good, folder: Path) -> Run:
     """ANALOG:RATE 1050 Hz over POINT:RATE 100 Hz: 10.5 samples per frame."""
     data = bytearray(good.data("c3d"))
-    at = _float_parameter(bytes(data), "ANALOG", "RATE")
+    at = _parameter(bytes(data), "ANALOG", "RATE")[1]
     assert struct.unpack("<f", data[at : at + 4])[0] == 1000.0
     data[at : at + 4] = struct.pack("<f", 1050.0)
     path = _write(folder / "rates.c3d", bytes(data))
