@@ -335,19 +335,23 @@ def _check_c3d_signature(source: Path) -> None:
             f"holds no frames (its header's first frame is {raw['first_frame']}, its last "
             f"{raw['last_frame']})",
         )
-    _check_parameter_section(source, head[0], size)
+    _check_parameter_section(source, head[0], size, raw["analog_values_per_frame"])
 
 
 #: C3D parameter data types: -1 char, 1 byte, 2 16-bit integer, 4 float (their byte sizes).
 _PARAMETER_TYPES = (-1, 1, 2, 4)
 
 
-def _check_parameter_section(source: Path, first_block: int, size: int) -> None:
+def _check_parameter_section(
+    source: Path, first_block: int, size: int, analog_per_frame: int
+) -> None:
     """Walk the parameter section's chain of groups and parameters (C3D User Guide, ch. 3)
     before ezc3d reads it: ezc3d trusts every length and pointer in it and may loop for ever
     or read past the section on a damaged one. Every entry must lie inside the section (the
     number of blocks its header gives), point forward to the next, and, for a parameter, have
-    a known data type and its data inside the entry."""
+    a known data type and its data inside the entry; a file with analog samples
+    (``analog_per_frame``, header word 3) must have ANALOG:SCALE and ANALOG:OFFSET (ezc3d
+    dies of a segmentation fault without them)."""
     start = (first_block - 1) * _C3D_BLOCK_BYTES
     with open(source, "rb") as handle:
         handle.seek(start)
@@ -402,8 +406,6 @@ def _check_parameter_section(source: Path, first_block: int, size: int) -> None:
                 raise damaged(pointer_at, "a parameter's data run past the next entry")
         position = next_at
     present = {f"{groups.get(g, '')}:{name}" for g, name in names}
-    with open(source, "rb") as handle:
-        analog_per_frame = struct.unpack(f"{order}H", handle.read(6)[4:6])[0]
     if analog_per_frame:  # ezc3d crashes (a segmentation fault) without these
         absent = [p for p in ("ANALOG:SCALE", "ANALOG:OFFSET") if p not in present]
         if absent:
