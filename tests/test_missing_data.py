@@ -228,3 +228,16 @@ def test_plate_offsets_are_zeroed_from_an_unloaded_window(tmp_path):
     np.testing.assert_allclose(zeroed.offset["force_n"], [-3.0, 4.0, -12.0], atol=1e-9)
     with pytest.raises(HistactError, match="force plate 1 is loaded in the offset window"):
         read_c3d(path, offset_window=(0.0, 0.2))
+
+
+def test_a_left_out_channel_is_compared_with_nothing(caplog):
+    from histact.errors import HistactError
+    from histact.evaluation.compare import muscle_pairs
+
+    paper = {"MedGas_r": "med_gas_r", "Sol_r": "soleus_r"}
+    channels = {"R_MedGas": "med_gas_r", "R_Sol": "soleus_r"}
+    pairs = muscle_pairs(paper, channels, ["MedGas", "Sol"], ["r"], left_out=["R_MedGas"])
+    assert [(p.muscle, p.channel) for p in pairs] == [("soleus_r", "R_Sol")]
+    assert any("not compared: med_gas_r (R_MedGas)" in r.getMessage() for r in caplog.records)
+    with pytest.raises(HistactError, match="every compared EMG channel was left out"):
+        muscle_pairs(paper, channels, ["MedGas"], ["r"], left_out=["R_MedGas"])

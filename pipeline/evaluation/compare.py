@@ -38,6 +38,7 @@ Pure functions of arrays; reading and writing files is the study's and the repor
 
 from __future__ import annotations
 
+import logging
 import math
 import re
 from collections.abc import Iterable, Mapping, Sequence
@@ -49,6 +50,8 @@ import numpy as np
 from histact.errors import HistactError
 from histact.stages.compare import DELAY_BOUNDS_S
 from histact.tables import TIME_TOLERANCE
+
+log = logging.getLogger(__name__)
 
 if TYPE_CHECKING:
     from histact.evaluation.windows import TrialWindows
@@ -133,14 +136,19 @@ def muscle_pairs(
     papers: Sequence[str],
     sides: Sequence[str] = SIDES,
     source=None,
+    left_out: Iterable[str] = (),
 ) -> list[MusclePair]:
     """Pair each paper muscle and side with its model muscle and EMG channel.
 
     ``model_for_paper``: the muscle map's ``[paper]`` table (``MedGas_r`` -> ``med_gas_r``);
     ``channel_muscles``: each EMG channel label -> the model muscle it records (or None).
     Raises :class:`HistactError` when the map lacks a paper muscle or no channel records it.
+    A pair whose channel is in ``left_out`` (the EMG stage left it out: flat or saturated,
+    :func:`histact.emg_bounds.left_out_channels`) is not made, with a warning; none left is an
+    error.
     """
     by_muscle = {muscle: label for label, muscle in channel_muscles.items() if muscle}
+    left_out = set(left_out)
     pairs = []
     for paper in papers:
         for side in sides:
@@ -155,6 +163,15 @@ def muscle_pairs(
                     f"{', '.join(channel_muscles) or 'none'}",
                 )
             pairs.append(MusclePair(paper, side, muscle, by_muscle[muscle]))
+    skipped = [p for p in pairs if p.channel in left_out]
+    if skipped:
+        pairs = [p for p in pairs if p.channel not in left_out]
+        log.warning(
+            f"not compared: {', '.join(f'{p.muscle} ({p.channel})' for p in skipped)}, whose "
+            "EMG channel was left out (flat or saturated)"
+        )
+        if not pairs:
+            raise HistactError(source, "every compared EMG channel was left out (NaN)")
     return pairs
 
 

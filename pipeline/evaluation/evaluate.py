@@ -273,7 +273,12 @@ def load_trial(
     """Rebuild a study trial's ID motion, forces, EMG and bounds from its folder (``ik.mot``,
     ``grf.mot``, ``emg.sto``; the model the study scaled, ``model_file``)."""
     from histact.algorithms.inverse_dynamics import generalized_forces_for_trial
-    from histact.emg_bounds import DEFAULT_MUSCLE_MAP, emg_activation_bounds, load_muscle_map
+    from histact.emg_bounds import (
+        DEFAULT_MUSCLE_MAP,
+        emg_activation_bounds,
+        left_out_channels,
+        load_muscle_map,
+    )
     from histact.evaluation.compare import muscle_pairs
     from histact.io.sto import read_sto
     from histact.model.osim import load_model
@@ -308,6 +313,7 @@ def load_trial(
         papers,
         sides,
         source=emg_path,
+        left_out=left_out_channels(emg),
     )
     return TrialInputs(
         model,

@@ -7,7 +7,6 @@ model_muscle, emg_channel, frames, rmse_A, rmse_Amod, delta (= rmse_A − rmse_A
 
 from __future__ import annotations
 
-import logging
 import os
 from dataclasses import dataclass
 from pathlib import Path
@@ -16,7 +15,6 @@ from typing import Any
 from histact.settings import SettingError, Settings, setting
 from histact.stages.base import load_input, write_files
 
-log = logging.getLogger(__name__)
 PathLike = str | os.PathLike[str]
 
 #: The muscles the paper compares per movement (seed 001, section 3 and Figs. 2, 4).
@@ -199,18 +197,8 @@ def run(inputs: CompareInputs, settings: CompareSettings = CompareSettings()) ->
         papers,
         resolve_sides(muscle_map, settings.sides),
         source=emg_path,
+        left_out=left_out_channels(emg),
     )
-    left_out = left_out_channels(emg)
-    if left_out:  # flat or saturated (the EMG stage's NaN columns): compared with nothing
-        skipped = [p for p in pairs if p.channel in left_out]
-        pairs = [p for p in pairs if p.channel not in left_out]
-        if skipped:
-            log.warning(
-                f"not compared: {', '.join(f'{p.muscle} ({p.channel})' for p in skipped)}, "
-                "whose EMG channel was left out (flat or saturated)"
-            )
-        if not pairs:
-            raise HistactError(emg_path, "every compared EMG channel was left out (NaN)")
     missing = [p.muscle for p in pairs if p.muscle not in mod_muscles]
     if missing:
         raise HistactError(m_path, f"has no column(s) {', '.join(missing)}")
