@@ -117,6 +117,9 @@ def test_ik_fills_short_gaps_skips_long_ones_and_leaves_out_frames(knee_bend, ca
     assert np.isnan(
         solution.marker_errors[20:32, list(solution.marker_names).index(labels[ankle])]
     ).all()
+    # The OpenSim setup written beside (histact's IK setup) gets the markers IK solved.
+    assert result.unsaved["markers"].time.size == 37
+    assert np.isfinite(result.unsaved["markers"].positions[10:16, knee]).all()
     record = result.record()["results"]["missing_data"]
     assert record["gaps"]["filled"] == {labels[knee]: {"gaps": 1, "frames": 6}}
     left = record["gaps"]["left_missing"]
