@@ -93,7 +93,7 @@ def knee_bend():
     return model, markers
 
 
-def test_ik_fills_short_gaps_skips_long_ones_and_leaves_out_frames(knee_bend, caplog):
+def test_ik_fills_short_gaps_skips_long_ones_and_leaves_out_frames(knee_bend):
     from histact.stages.ik import IKInputs, IKSettings, run
 
     model, markers = knee_bend
@@ -126,7 +126,7 @@ def test_ik_fills_short_gaps_skips_long_ones_and_leaves_out_frames(knee_bend, ca
     assert {"marker": "LANK", "from_s": 0.2, "to_s": 0.31} in left
     assert len(left) == 1 + len(labels) - 2  # and every marker but two at the end
     assert record["frames_left_out"] == [{"from_s": 0.37, "to_s": 0.4}]
-    warnings = [r.getMessage() for r in caplog.records if r.levelname == "WARNING"]
+    warnings = result.warnings  # histact ik prints them
     assert any("filled 1 marker gap" in w for w in warnings), warnings
     assert any("4 frame(s) with fewer than 3 tracked markers" in w for w in warnings), warnings
 

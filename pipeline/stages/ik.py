@@ -12,7 +12,6 @@ and settings of a run.
 from __future__ import annotations
 
 import dataclasses
-import logging
 import os
 from dataclasses import dataclass
 from pathlib import Path
@@ -27,8 +26,6 @@ from histact.stages.base import (
     text_writer,
     write_files,
 )
-
-log = logging.getLogger(__name__)
 
 PathLike = str | os.PathLike[str]
 
@@ -332,7 +329,8 @@ def run(inputs: IKInputs, settings: IKSettings = IKSettings()) -> IKResult:
 
 def _missing_data(model, markers, tasks, settings: IKSettings, source):
     """The missing-data policy (:mod:`histact.algorithms.gaps`): short gaps filled, frames with
-    too few markers left out. The markers to solve and the record (with ``warnings``)."""
+    too few markers left out. The markers to solve and the record (with ``warnings``, which
+    become :attr:`IKResult.warnings`: histact ik prints them, ik.mot.json keeps them)."""
     import numpy as np
 
     from histact.algorithms.gaps import (
@@ -382,8 +380,6 @@ def _missing_data(model, markers, tasks, settings: IKSettings, source):
         keep = np.ones(len(filled.time), dtype=bool)
         keep[too_few] = False
         filled = select_frames(filled, keep)
-    for warning in warnings:
-        log.warning(warning)
     record = {
         "max_gap_s": settings.max_gap_s,
         "min_markers": threshold,
