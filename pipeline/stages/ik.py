@@ -60,6 +60,22 @@ class IKSettings(Settings):
         unit="rad or m",
         above=0.0,
     )
+    max_gap_s: float = setting(
+        0.1,
+        "fill a marker's gaps (missing between two frames where it is present) lasting at most "
+        "this with a cubic spline; longer gaps stay missing and IK skips the marker there; 0 = "
+        "fill none",
+        unit="s",
+        minimum=0.0,
+        metavar="SECONDS",
+    )
+    min_markers: int = setting(
+        3,
+        "leave out of the solve (and list) the frames in which fewer tracked markers than this "
+        "are present after the gap fill (at least one if the trial tracks fewer)",
+        minimum=1,
+        metavar="N",
+    )
 
 
 @dataclass(frozen=True)
@@ -88,6 +104,7 @@ class IKResult:
     tasks: Any = None
     warnings: tuple[str, ...] = ()
     unsaved: dict[str, Any] = dataclasses.field(default_factory=dict)
+    missing_data: dict[str, Any] | None = None
 
     @property
     def time(self):
@@ -136,6 +153,7 @@ class IKResult:
                 "frames_not_converged": {
                     f"{result.time[i]:.6g}": str(result.status[i]) for i in not_converged
                 },
+                "missing_data": self.missing_data,
                 "warnings": list(self.warnings),
             },
             outputs={
@@ -271,9 +289,10 @@ def run(inputs: IKInputs, settings: IKSettings = IKSettings()) -> IKResult:
     coordinates, coordinates_path = load_input(inputs.coordinates, read_sto)
     weights = settings.weights or None
     tasks = read_ik_tasks(weights) if weights else IKTasks({})
+    solved, missing = _missing_data(model, markers, tasks, settings, markers_path)
     solution = inverse_kinematics(
         model,
-        markers,
+        solved,
         weights=tasks.marker_weights,
         coordinate_tasks=tasks.coordinate_tasks,
         time_range=settings.time_range,
@@ -291,7 +310,7 @@ def run(inputs: IKInputs, settings: IKSettings = IKSettings()) -> IKResult:
         "coordinates": input_record(coordinates, coordinates_path),
         "setup": setup_record(inputs.setup, "ik"),
     }
-    warnings = tuple(getattr(solution, "warnings", ()))
+    warnings = (*missing.pop("warnings"), *getattr(solution, "warnings", ()))
     unsaved = {
         key: value
         for key, value, path in (
@@ -301,7 +320,74 @@ def run(inputs: IKInputs, settings: IKSettings = IKSettings()) -> IKResult:
         )
         if path is None and value is not None
     }
-    return IKResult(solution, settings, records, tasks, warnings, unsaved)
+    if solved is not markers:  # gaps filled or frames left out: OpenSim's setup gets those
+        unsaved["markers"] = solved
+    return IKResult(
+        solution, settings, records, tasks, tuple(warnings), unsaved, missing_data=missing
+    )
+
+
+def _missing_data(model, markers, tasks, settings: IKSettings, source):
+    """The missing-data policy (:mod:`histact.algorithms.gaps`): short gaps filled, frames with
+    too few markers left out. The markers to solve and the record (with ``warnings``, which
+    become :attr:`IKResult.warnings`: histact ik prints them, ik.mot.json keeps them)."""
+    import numpy as np
+
+    from histact.algorithms.gaps import (
+        fill_gaps,
+        frames_with_too_few_markers,
+        select_frames,
+        time_spans,
+    )
+    from histact.errors import HistactError
+
+    weights = tasks.marker_weights
+    if weights:
+        tracked = tuple(n for n in model.marker_names if weights.get(n, 0.0) > 0)
+    else:
+        tracked = tuple(model.marker_names)
+    tracked = tuple(n for n in tracked if n in markers.labels)
+    filled, gaps = fill_gaps(markers, settings.max_gap_s, only=tracked)
+    threshold = settings.min_markers if len(tracked) >= settings.min_markers else 1
+    too_few = frames_with_too_few_markers(filled, tracked, threshold)
+    if settings.time_range is not None:
+        start, end = settings.time_range
+        too_few = too_few[(filled.time[too_few] >= start) & (filled.time[too_few] <= end)]
+    warnings = []
+    if gaps.filled:
+        warnings.append(
+            f"filled {sum(g for g, _ in gaps.filled.values())} marker gap(s) of at most "
+            f"{settings.max_gap_s:g} s ({gaps.frames_filled} marker-frames; "
+            f"{', '.join(gaps.filled)}) with a cubic spline"
+        )
+    if gaps.left:
+        warnings.append(
+            f"{len(gaps.left)} marker gap(s) longer than {settings.max_gap_s:g} s or at the ends "
+            f"left missing ({', '.join(sorted({name for name, _, _ in gaps.left}))}): IK skips "
+            "the marker there"
+        )
+    spans = time_spans(filled.time, too_few)
+    if too_few.size:
+        if too_few.size == len(filled.time):
+            raise HistactError(
+                source, f"no frame has {threshold} or more of the tracked markers present"
+            )
+        shown = ", ".join(f"{a:g}-{b:g} s" if b > a else f"{a:g} s" for a, b in spans[:5])
+        warnings.append(
+            f"{too_few.size} frame(s) with fewer than {threshold} tracked markers present "
+            f"left out of ik.mot ({shown}{', ...' if len(spans) > 5 else ''})"
+        )
+        keep = np.ones(len(filled.time), dtype=bool)
+        keep[too_few] = False
+        filled = select_frames(filled, keep)
+    record = {
+        "max_gap_s": settings.max_gap_s,
+        "min_markers": threshold,
+        "gaps": gaps.as_dict(),
+        "frames_left_out": [{"from_s": a, "to_s": b} for a, b in spans],
+        "warnings": warnings,
+    }
+    return filled, record
 
 
 __all__ = [
