@@ -397,6 +397,8 @@ def test_subject_config_keeps_the_study_sections(tmp_path):
     config = subject_config(session.subjects[0], base)
     assert config.compare.sides == ("l",)
     assert config.so == base.so and config.history == base.history  # untouched sections
+    off = read_session(_folder(tmp_path / "off", MINIMAL + "emg = false\n") / "session.toml")
+    assert off.subjects[0].emg.present == "no"
 
 
 def test_measured_loads_and_renames_reach_the_subject(tmp_path):
