@@ -6,7 +6,7 @@ BIN := $(VENV)/bin
 INSTALLED := $(VENV)/.installed
 DEMO_DIR ?= demo_output
 
-.PHONY: demo test lint install clean
+.PHONY: demo test lint install clean browser
 
 install: $(INSTALLED)
 
@@ -25,8 +25,18 @@ lint: $(INSTALLED)
 	$(BIN)/ruff check .
 	$(BIN)/ruff format --check .
 
+# The report's browser test (tests/test_report.py) opens report.html in Debian's Chromium:
+# installed here with apt-get when missing (as root, CI's case); where that cannot be done the
+# test skips, saying why, and the rest of the suite runs.
+browser:
+	@command -v chromium >/dev/null 2>&1 || { \
+	  echo "make: installing Debian's chromium for the report's browser test"; \
+	  { apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq \
+	    chromium >/dev/null; } \
+	  || echo "make: chromium could not be installed: the browser test will skip"; }
+
 # pytest's exit code 5 (no test collected) fails like any other non-zero code.
-test: lint
+test: lint browser
 	$(BIN)/python -m pytest
 
 clean:

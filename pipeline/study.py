@@ -80,6 +80,7 @@ from histact.stages.history import HistorySettings
 from histact.stages.id import IDSettings
 from histact.stages.ik import IKSettings
 from histact.stages.import_trial import ImportSettings
+from histact.stages.report import ReportSettings
 from histact.stages.so import SOSettings
 
 if sys.version_info >= (3, 11):
@@ -133,7 +134,9 @@ class SubjectsConfig(Settings):
     section = "subjects"
 
     source: str = setting("synthetic", "synthetic or folder", choices=SUBJECT_SOURCES)
-    n: int = setting(7, "synthetic subjects to make (the cohort of seed 001)", minimum=1)
+    n: int = setting(
+        7, "synthetic subjects to make (the cohort size of Kosterina et al. 2013)", minimum=1
+    )
     seed: int = setting(0, "random seed of the synthetic subjects", minimum=0)
     folder: str = setting("", "the session folder, <folder>/<subject>/<trial>.c3d")
     only: tuple[str, ...] = setting((), "subject ids to keep (none given: all)")
@@ -234,6 +237,7 @@ SECTIONS: dict[str, type[Settings]] = {
     "so": SOSettings,
     "history": HistorySettings,
     "compare": CompareSettings,
+    "report": ReportSettings,
     "run": RunConfig,
 }
 #: Settings that hold file paths, resolved against the config file's folder.
@@ -265,6 +269,7 @@ class StudyConfig:
     so: SOSettings = field(default_factory=SOSettings)
     history: HistorySettings = field(default_factory=HistorySettings)
     compare: CompareSettings = field(default_factory=CompareSettings)
+    report: ReportSettings = field(default_factory=ReportSettings)
     run: RunConfig = field(default_factory=RunConfig)
 
     def section(self, name: str) -> Settings:
@@ -1034,15 +1039,13 @@ def _run_study(config, out: Path, started: float, resolved_params, progress) -> 
         for name, t in subject["trials"].items()
         if name in config.trials.mvic and t["status"] != OK
     ]
-    notes = [
-        f"{subject['subject']}: {note}"
-        for subject in prepared.values()
-        for note in subject["notes"]
+    notes = [  # in the subjects' order, not the order they finished in
+        f"{spec.id}: {note}" for spec in subjects for note in prepared[spec.id]["notes"]
     ]
     if config.so.emg_bounds:
         notes.append(
             f"static optimization bounded every mapped muscle's activation to EMG ± "
-            f"{config.so.emg_band:g} (Kosterina et al. 2013, section 2.3), so RMSE(EMG − A) is "
+            f"{config.so.emg_band:g} (as Kosterina et al. 2013), so RMSE(EMG − A) is "
             f"at most about {config.so.emg_band:g} wherever the band is feasible"
         )
     for record in ordered:
@@ -1074,8 +1077,14 @@ def _run_study(config, out: Path, started: float, resolved_params, progress) -> 
             parameters=parameters,
             notes=tuple(notes),
             timings=timings_total,
+            trials=tuple(_public(r) for r in ordered),
+            truth=subjects_info.get("truth"),
         ),
-        report.ReportSettings(title=f"histact study {config.name}: EMG vs A and A_mod"),
+        config.report
+        if config.report.title != report.ReportSettings().title
+        else dataclasses.replace(
+            config.report, title=f"histact study {config.name}: EMG vs A and A_mod"
+        ),
     )
     summary = list(reporting.summary)
     report_files = reporting.write(out / REPORT_DIR)

@@ -130,12 +130,15 @@ def test_study_runs_end_to_end_and_records_the_corrupted_trial(study):
     assert any("heel_raise_02" in note for note in record["subjects"]["S01"]["notes"])
 
     report = out / "report"
-    for name in ("results.csv", "summary.csv", "failed.csv", "report.md"):
+    for name in ("report.html", "results.csv", "summary.csv", "failed.csv", "report.md"):
         assert (report / name).is_file(), name
+    page = (report / "report.html").read_text(encoding="utf-8")
     for movement in ("heel_raise", "squat"):
-        for kind in ("example", "rmse"):
+        for kind in ("activation", "rmse", "force"):  # from the trials' files
             figure = report / "figures" / f"{kind}_{movement}.png"
             assert figure.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+            assert f'data-figure="{kind}_{movement}"' in page
+    assert "heel_raise_02" in page and "S01" in page
     failed_rows = _read_csv(report / "failed.csv")
     assert [(r["trial"], r["stage"]) for r in failed_rows] == [("heel_raise_02", "import")]
     text = (report / "report.md").read_text(encoding="utf-8")

@@ -1,57 +1,113 @@
-"""The study report: tables, figures and a Markdown page, written all or none.
+"""The study report: one self-contained ``report.html``, its figures and CSV tables.
 
-:func:`write_report` writes, in its directory:
+:func:`write_report` writes, in its directory, all or none:
 
+- ``report.html``: the report people share. One file with nothing to fetch: figures as inline
+  SVG, CSS inline (with a print style), no scripts, no external links needed to read it. It
+  holds the summary, the figures, the evaluation's statistics and K fit when the study was
+  evaluated (``stats.csv``, ``k_fit.csv``, ``k_curves.csv`` beside it), each trial's
+  diagnostics, the per-trial RMSEs, the failed trials with their reasons, the notes, the
+  synthetic subjects' truth when the study record carries it, and every parameter;
 - ``results.csv``: one row per trial and compared muscle (subject, trial, movement, muscle,
   side, model_muscle, emg_channel, frames, rmse_A, rmse_Amod, delta = rmse_A − rmse_Amod);
 - ``summary.csv``: per movement, muscle and side (and ``both`` sides pooled): n, mean and
-  sample std (n − 1; ``nan`` for n = 1) of rmse_A, rmse_Amod and delta, and n_improved (the
-  trials where A_mod is closer to the EMG than A);
+  sample std (n − 1; ``nan`` for n = 1) of rmse_A, rmse_Amod and delta, and n_improved;
+- ``subjects.csv``: per movement, muscle and subject, the subject's mean RMSEs over its trials
+  and sides and their paired difference (what the RMSE figures plot);
+- ``diagnostics.csv``: per trial, IK, ID, SO and history diagnostics from the study record;
 - ``failed.csv``: the trials that failed (subject, trial, stage, error);
-- ``figures/example_<movement>.png``: for one example trial, per compared muscle and side, the
-  normalized EMG (thin grey), A (dashed black) and A_mod (solid thick black) over time, as the
-  paper's Figs. 2a and 4a;
-- ``figures/rmse_<movement>.png``: RMSE(EMG − A) (triangles) and RMSE(EMG − A_mod) (circles),
-  mean ± std over the trials, as the paper's Figs. 2b and 4b;
-- ``report.md``: the summary table, the per-trial table, the failed trials, the figures, the
-  notes and every parameter of the study.
+- ``figures/<name>.svg`` and ``figures/<name>.png`` (300 dpi) of every figure:
+
+  * ``activation_<movement>``: one example trial, per compared muscle and side, normalized
+    EMG, A and A_mod over time with A_mod − A in its own panel (Kosterina et al. 2013,
+    Figs. 2a and 4a);
+  * ``rmse_<movement>``: RMSE(EMG − A) and RMSE(EMG − A_mod) per muscle, mean ± sd over the
+    subjects, beside the paired per-subject differences (Figs. 2b and 4b);
+  * ``force_<movement>``: the static-optimization force F, the history-corrected
+    F⁺ = F + dF_mod and the normalized fiber length l/l_opt (Fig. 3);
+  * ``conditions``: the pilot's slow/fast, unloaded/loaded squats (Fig. 5), when a subject has
+    at least two of those trials;
+  * ``k_curves``: RMSE(EMG − A_mod(K)) − RMSE at K = 0 over c·K, when a K fit is present;
+- ``report.md``: the same content as Markdown (figures linked as PNG), for quick reading.
+
+The figure functions take plain data (:class:`~histact.evaluation.compare.TrialSeries`,
+comparison rows, :class:`TrialForces`, :class:`KCurve`); the loaders build those from a study's
+files (:func:`trial_series`, :func:`trial_forces`, :func:`read_k_curves`), from the trial
+records of ``study.json`` whatever the protocol (one or several cycles per trial, pilot squats).
+:func:`refresh_report` rebuilds the report of a finished study from ``study.json`` and the
+files, keeping the evaluation's files (``histact report DIR``; run it after ``histact fit-k``).
 
 Everything is written into a hidden staging directory beside the target and renamed into
-place at the end (a previous report is replaced only then), so a failure leaves no half-written
-report. Figures use matplotlib's Agg canvas directly (``matplotlib.figure.Figure``), without
-pyplot's global state, so reports can be written from worker threads.
+place at the end, so a failure leaves no half-written report. Figures use matplotlib's canvas
+directly (``matplotlib.figure.Figure``), without pyplot's global state.
 """
 
 from __future__ import annotations
 
+import contextlib
 import csv
+import html
+import io
 import json
+import logging
 import math
 import os
-from collections.abc import Mapping, Sequence
+import re
+import shutil
+from collections.abc import Iterable, Mapping, Sequence
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from histact import __version__
-from histact.evaluation.compare import BOTH_SIDES, ComparisonRow, SummaryRow, TrialSeries
+from histact.evaluation.compare import (
+    ComparisonRow,
+    SummaryRow,
+    TrialSeries,
+    movement_of,
+    summarize,
+)
 from histact.io.atomic import staged_directory
 
 PathLike = str | os.PathLike[str]
+log = logging.getLogger(__name__)
 
+HTML_FILE = "report.html"
 RESULTS_FILE = "results.csv"
 SUMMARY_FILE = "summary.csv"
+SUBJECTS_FILE = "subjects.csv"
+DIAGNOSTICS_FILE = "diagnostics.csv"
 FAILED_FILE = "failed.csv"
 REPORT_FILE = "report.md"
 FIGURES_DIR = "figures"
 FAILED_COLUMNS = ("subject", "trial", "stage", "error")
+SUBJECT_COLUMNS = ("movement", "muscle", "subject", "n", "rmse_A", "rmse_Amod", "delta")
+#: Files of the evaluation (histact.evaluation.study_evaluation) a rebuilt report keeps.
+EVALUATION_FILES = ("stats.csv", "evaluation.csv", "k_fit.csv", "k_curves.csv", "evaluation.md")
+K_CURVE_COLUMNS = ("movement", "muscle", "K_per_m", "rmse", "band_low", "band_high")
+PNG_DPI = 300
+#: The pilot's squat conditions (trial movement names) and their labels, in Fig. 5's order.
+CONDITIONS = {
+    "squat_slow": "slow",
+    "squat_fast": "fast",
+    "squat_slow_loaded": "slow, loaded",
+    "squat_fast_loaded": "fast, loaded",
+}
+CITATION = "Kosterina et al. 2013"
+COLORS = {"emg": "0.55", "A": "#1f5fa8", "A_mod": "#c8481e", "diff": "#6a3d9a"}
+
+
+# =============================================================================================
+# Tables
+# =============================================================================================
 
 
 def _cell(value: Any) -> str:
     if isinstance(value, float):
         return "nan" if math.isnan(value) else repr(value)
-    return str(value)
+    return "" if value is None else str(value)
 
 
 def _write_csv(path: Path, columns: Sequence[str], rows: Sequence[Mapping[str, Any]]) -> None:
@@ -60,6 +116,11 @@ def _write_csv(path: Path, columns: Sequence[str], rows: Sequence[Mapping[str, A
         writer.writerow(columns)
         for row in rows:
             writer.writerow([_cell(row.get(column, "")) for column in columns])
+
+
+def _read_csv(path: Path) -> list[dict[str, str]]:
+    with open(path, encoding="utf-8", newline="") as handle:
+        return list(csv.DictReader(handle))
 
 
 def _results_columns() -> tuple[str, ...]:
@@ -71,7 +132,282 @@ def _summary_columns() -> tuple[str, ...]:
     return tuple(SummaryRow("", "", "", 0, nan, nan, nan, nan, nan, nan, 0).as_dict().keys())
 
 
-# --------------------------------------------------------------------------------- figures
+def _float(text: Any) -> float:
+    try:
+        return float(text)
+    except (TypeError, ValueError):
+        return math.nan
+
+
+def read_results(path: PathLike) -> list[ComparisonRow]:
+    """The comparison rows of a ``results.csv``."""
+    return [
+        ComparisonRow(
+            r["subject"],
+            r["trial"],
+            r["movement"],
+            r["muscle"],
+            r["side"],
+            r["model_muscle"],
+            r["emg_channel"],
+            int(r["frames"]),
+            _float(r["rmse_A"]),
+            _float(r["rmse_Amod"]),
+        )
+        for r in _read_csv(Path(path))
+    ]
+
+
+@dataclass(frozen=True)
+class SubjectMean:
+    """One subject's mean RMSEs over its trials and sides of a movement and muscle."""
+
+    movement: str
+    muscle: str
+    subject: str
+    n: int
+    rmse_A: float
+    rmse_Amod: float
+
+    @property
+    def delta(self) -> float:
+        return self.rmse_A - self.rmse_Amod
+
+    def as_dict(self) -> dict[str, Any]:
+        return {c: getattr(self, c) for c in SUBJECT_COLUMNS}
+
+
+def subject_means(rows: Iterable[ComparisonRow]) -> list[SubjectMean]:
+    """Per movement, paper muscle and subject (first-seen order), the mean of its rows."""
+    groups: dict[tuple[str, str, str], list[ComparisonRow]] = {}
+    for row in rows:
+        groups.setdefault((row.movement, row.paper, row.subject), []).append(row)
+    return [
+        SubjectMean(
+            movement,
+            muscle,
+            subject,
+            len(members),
+            float(np.mean([r.rmse_A for r in members])),
+            float(np.mean([r.rmse_Amod for r in members])),
+        )
+        for (movement, muscle, subject), members in groups.items()
+    ]
+
+
+DIAGNOSTIC_COLUMNS = (
+    "subject",
+    "trial",
+    "movement",
+    "status",
+    "frames",
+    "ik_marker_error_rms_max_mm",
+    "id_residual_force_peak_N",
+    "id_residual_moment_peak_Nm",
+    "so_flagged_frames",
+    "so_largest_reserve",
+    "history_clip_fraction_max",
+    "seconds",
+)
+
+
+def diagnostics(trials: Sequence[Mapping[str, Any]]) -> list[dict[str, Any]]:
+    """One row per trial record (``study.json``'s ``trials``) of what its stages reported."""
+    rows = []
+    for t in trials:
+        residuals = t.get("id_residuals") or {}
+
+        def peak(value):  # {"peak": .., "rms": ..} or a number
+            return abs(_float(value.get("peak") if isinstance(value, Mapping) else value))
+
+        forces = [peak(v) for k, v in residuals.items() if "force" in k]
+        moments = [peak(v) for k, v in residuals.items() if "moment" in k]
+        reserves = t.get("so_largest_reserves_on_muscle_coordinates") or {}
+        largest = next(iter(reserves.items()), None)
+        clip = [_float(v) for v in (t.get("history_clip_fraction") or {}).values()]
+        ik = t.get("ik_marker_error_rms_max_m")
+        rows.append(
+            {
+                "subject": t.get("subject", ""),
+                "trial": t.get("trial", ""),
+                "movement": t.get("movement") or movement_of(str(t.get("trial", ""))),
+                "status": t.get("status", ""),
+                "frames": t.get("frames", ""),
+                "ik_marker_error_rms_max_mm": "" if ik is None else round(1000 * float(ik), 3),
+                "id_residual_force_peak_N": round(max(forces), 3) if forces else "",
+                "id_residual_moment_peak_Nm": round(max(moments), 3) if moments else "",
+                "so_flagged_frames": t.get("so_flagged_frames", ""),
+                "so_largest_reserve": f"{largest[0]} {float(largest[1]):.2f}" if largest else "",
+                "history_clip_fraction_max": round(max(clip), 4) if clip else "",
+                "seconds": round(sum((t.get("timings_s") or {}).values()), 2),
+            }
+        )
+    return rows
+
+
+# =============================================================================================
+# Data for the figures, from a study's files
+# =============================================================================================
+
+
+@dataclass(frozen=True)
+class TrialForces:
+    """Per muscle of one trial: F (static optimization), dF_mod (history) and l/l_opt."""
+
+    subject: str
+    trial: str
+    time: np.ndarray
+    labels: tuple[str, ...]  # paper label with side (MedGas_r), or the model muscle
+    muscles: tuple[str, ...]
+    force: np.ndarray  # frames × muscles, N
+    dforce: np.ndarray  # frames × muscles, N
+    fiber_length_norm: np.ndarray  # frames × muscles, l / l_opt
+
+
+@dataclass(frozen=True)
+class KCurve:
+    """RMSE(EMG − A_mod(K)) of one group over the c·K grid (1/m), with its bootstrap band of
+    RMSE(K) − RMSE(0) (NaN where none)."""
+
+    movement: str
+    muscle: str
+    k: np.ndarray
+    rmse: np.ndarray
+    band_low: np.ndarray
+    band_high: np.ndarray
+
+
+def _config_path(config: Mapping[str, Any], value: str) -> str | None:
+    """A path of the study config as the study resolved it (relative to the config file)."""
+    if not value or value == "default":
+        return None
+    base = Path(config.get("config_file") or ".").parent
+    return str(value if Path(value).is_absolute() else base / value)
+
+
+def trial_series(record: Mapping[str, Any], config: Mapping[str, Any]) -> TrialSeries:
+    """EMG, A and A_mod of a trial's compared muscles, from its files (``emg.sto``, ``so/``,
+    ``history/``), compared as the study did (the config's ``compare`` and muscle map)."""
+    from histact.stages import compare
+
+    outputs = Path(record["outputs"])
+    settings = compare.CompareSettings.from_mapping(config.get("compare") or {})
+    return compare.run(
+        compare.CompareInputs(
+            emg=outputs / "emg.sto",
+            activation=outputs / "so",
+            activation_mod=outputs / "history",
+            subject=str(record.get("subject", "")),
+            trial=str(record.get("trial", "")),
+            muscle_map=_config_path(config, (config.get("model") or {}).get("muscle_map", "")),
+        ),
+        settings,
+    ).series
+
+
+def trial_forces(
+    record: Mapping[str, Any], muscles: Sequence[str], labels: Sequence[str] | None = None
+) -> TrialForces:
+    """F (``so/force.sto``), dF_mod (``history/dF_mod.sto``) and the fiber length
+    (``so/muscle_states.sto``) normalized by the optimal fiber length of the model the static
+    optimization ran on (its path in ``so/so_report.json``)."""
+    from histact.io.sto import read_sto
+    from histact.model.osim import load_model
+
+    outputs = Path(record["outputs"])
+    force, dforce = (
+        read_sto(outputs / "so" / "force.sto"),
+        read_sto(outputs / "history" / "dF_mod.sto"),
+    )
+    states = read_sto(outputs / "so" / "muscle_states.sto")
+    so_record = json.loads((outputs / "so" / "so_report.json").read_text(encoding="utf-8"))
+    model = load_model(so_record["inputs"]["model"]["path"])
+    optimal = {m.name: m.optimal_fiber_length for m in model.muscles}
+
+    def columns(table, names):
+        return table.data[:, [table.labels.index(n) for n in names]]
+
+    lengths = columns(states, [f"{m}:fiber_length" for m in muscles])
+    return TrialForces(
+        subject=str(record.get("subject", "")),
+        trial=str(record.get("trial", "")),
+        time=force.time,
+        labels=tuple(labels or muscles),
+        muscles=tuple(muscles),
+        force=columns(force, muscles),
+        dforce=np.column_stack(
+            [np.interp(force.time, dforce.time, c) for c in columns(dforce, muscles).T]
+        ),
+        fiber_length_norm=lengths / np.array([optimal[m] for m in muscles]),
+    )
+
+
+def write_k_curves_csv(path: PathLike, fits: Iterable[Any]) -> None:
+    """``k_curves.csv`` from K fits (objects with movement, muscle, grid, rmse and rmse_band,
+    as :class:`histact.evaluation.k_fit.KFit`): one row per group and grid point."""
+    rows = []
+    for fit in fits:
+        band = np.asarray(getattr(fit, "rmse_band", np.full((2, len(fit.grid)), np.nan)))
+        for j, k in enumerate(np.asarray(fit.grid, dtype=float)):
+            rows.append(
+                {
+                    "movement": fit.movement,
+                    "muscle": fit.muscle,
+                    "K_per_m": float(k),
+                    "rmse": float(fit.rmse[j]),
+                    "band_low": float(band[0, j]),
+                    "band_high": float(band[1, j]),
+                }
+            )
+    from histact.io.atomic import write_together
+
+    write_together({Path(path): lambda p: _write_csv(p, K_CURVE_COLUMNS, rows)})
+
+
+def read_k_curves(path: PathLike) -> list[KCurve]:
+    """The curves of a ``k_curves.csv`` (:func:`write_k_curves_csv`)."""
+    groups: dict[tuple[str, str], list[dict[str, str]]] = {}
+    for row in _read_csv(Path(path)):
+        groups.setdefault((row["movement"], row["muscle"]), []).append(row)
+    curves = []
+    for (movement, muscle), rows in groups.items():
+        values = {c: np.array([_float(r[c]) for r in rows]) for c in K_CURVE_COLUMNS[2:]}
+        curves.append(
+            KCurve(
+                movement,
+                muscle,
+                values["K_per_m"],
+                values["rmse"],
+                values["band_low"],
+                values["band_high"],
+            )
+        )
+    return curves
+
+
+# =============================================================================================
+# Figures
+# =============================================================================================
+
+
+@contextlib.contextmanager
+def _style():
+    import matplotlib
+
+    with matplotlib.rc_context(
+        {
+            "svg.fonttype": "none",  # text stays text: searchable, and small
+            "font.size": 8,
+            "axes.titlesize": 8,
+            "axes.labelsize": 8,
+            "legend.fontsize": 7,
+            "xtick.labelsize": 7,
+            "ytick.labelsize": 7,
+            "axes.spines.top": False,
+            "axes.spines.right": False,
+        }
+    ):
+        yield
 
 
 def _figure(width: float, height: float):
@@ -80,155 +416,706 @@ def _figure(width: float, height: float):
     return Figure(figsize=(width, height), dpi=100, layout="constrained")
 
 
-def example_figure(path: Path, series: TrialSeries, movement: str) -> None:
-    """Per compared muscle (rows) and side (columns): EMG, A and A_mod over time."""
+@dataclass(frozen=True)
+class Figure:
+    """A figure of the report: its name (file stem), caption and inline SVG."""
+
+    name: str
+    caption: str
+    svg: str
+
+
+def save_figure(figure, directory: Path, name: str, caption: str) -> Figure:
+    """``directory/name.svg`` and ``name.png`` (300 dpi); the SVG text for inlining (its ids
+    made unique to the figure, so several can live in one page)."""
+    import matplotlib
+
+    buffer = io.StringIO()
+    with matplotlib.rc_context({"svg.hashsalt": name, "svg.fonttype": "none"}):
+        figure.savefig(buffer, format="svg", metadata={"Date": None})
+    svg = buffer.getvalue()
+    (directory / f"{name}.svg").write_text(svg, encoding="utf-8")
+    figure.set_layout_engine("none")  # the layout drawn for the SVG, not computed again
+    figure.savefig(
+        directory / f"{name}.png", format="png", dpi=PNG_DPI, metadata={"Software": None}
+    )
+    inline = svg[svg.index("<svg") :]
+    inline = re.sub(r'\bid="([^"]+)"', lambda m: f'id="{name}-{m.group(1)}"', inline)
+    inline = re.sub(r"url\(#([^)]+)\)", lambda m: f"url(#{name}-{m.group(1)})", inline)
+    inline = re.sub(
+        r'xlink:href="#([^"]+)"', lambda m: f'xlink:href="#{name}-{m.group(1)}"', inline
+    )
+    size = re.search(r'<svg[^>]*?\swidth="([^"]*)"\s+height="[^"]*"', inline)
+    inline = re.sub(r'(<svg[^>]*?)\swidth="[^"]*"\s+height="[^"]*"', r"\1", inline, count=1)
+    if size:  # as wide as drawn, narrower on a narrow page
+        inline = inline.replace("<svg ", f'<svg style="max-width: {size.group(1)}" ', 1)
+    inline = inline.replace("<svg ", f'<svg role="img" aria-label="{html.escape(caption)}" ', 1)
+    return Figure(name, caption, inline)
+
+
+def activation_figure(series: TrialSeries, movement: str):
+    """Kosterina et al. 2013, Figs. 2a/4a: per compared muscle (rows) and side (columns),
+    normalized EMG, A and A_mod over time, and below each, A_mod − A (its own scale, so that a
+    change of 1e-3 is visible)."""
     papers = list(dict.fromkeys(pair.paper for pair in series.pairs))
     sides = list(dict.fromkeys(pair.side for pair in series.pairs))
-    figure = _figure(4.0 * len(sides), 2.6 * len(papers))
-    axes = figure.subplots(len(papers), len(sides), squeeze=False, sharex=True)
+    figure = _figure(3.6 * len(sides) + 0.4, 2.5 * len(papers) + 0.5)
+    grid = figure.add_gridspec(2 * len(papers), len(sides), height_ratios=[2.2, 1] * len(papers))
+    first = None
     for j, pair in enumerate(series.pairs):
-        axis = axes[papers.index(pair.paper), sides.index(pair.side)]
-        axis.plot(series.time, series.emg[:, j], color="0.6", linewidth=0.8, label="EMG")
-        axis.plot(series.time, series.activation[:, j], "k--", linewidth=1.2, label="A")
-        axis.plot(series.time, series.activation_mod[:, j], "k-", linewidth=2.0, label="A_mod")
-        change = float(np.max(np.abs(series.activation_mod[:, j] - series.activation[:, j])))
-        axis.set_title(
-            f"{pair.label} ({pair.muscle}, EMG {pair.channel}); max |A_mod − A| {change:.3f}",
-            fontsize=8,
+        row, column = papers.index(pair.paper), sides.index(pair.side)
+        top = figure.add_subplot(grid[2 * row, column], sharex=first)
+        first = first or top
+        bottom = figure.add_subplot(grid[2 * row + 1, column], sharex=first)
+        a, a_mod = series.activation[:, j], series.activation_mod[:, j]
+        top.fill_between(
+            series.time,
+            series.emg[:, j],
+            color=COLORS["emg"],
+            alpha=0.35,
+            linewidth=0,
+            label="EMG (normalized)",
         )
-        axis.set_ylim(-0.02, 1.02)
-        axis.set_ylabel("normalized")
-        axis.grid(alpha=0.3)
-    for axis in axes[-1]:
-        axis.set_xlabel("time (s)")
-    axes[0, 0].legend(fontsize=8, loc="upper right")
-    figure.suptitle(f"{movement}: {series.subject} {series.trial}", fontsize=10)
-    figure.savefig(path)
+        top.plot(series.time, a, color=COLORS["A"], linewidth=1.6, label="A (static optimization)")
+        top.plot(
+            series.time,
+            a_mod,
+            color=COLORS["A_mod"],
+            linewidth=1.0,
+            linestyle=(0, (4, 2)),
+            label="A_mod (history-corrected)",
+        )
+        top.set_ylim(-0.02, 1.02)
+        top.set_ylabel("activation, EMG (0–1)")
+        top.set_title(f"{pair.paper} {pair.side} ({pair.muscle}; EMG {pair.channel})", loc="left")
+        top.tick_params(labelbottom=False)
+        bottom.axhline(0.0, color="0.7", linewidth=0.6)
+        bottom.plot(series.time, a_mod - a, color=COLORS["diff"], linewidth=1.0)
+        bottom.set_ylabel("A_mod − A (1)")
+        bottom.ticklabel_format(axis="y", style="sci", scilimits=(-2, 2))
+        if row == len(papers) - 1:
+            bottom.set_xlabel("time (s)")
+        else:
+            bottom.tick_params(labelbottom=False)
+        if j == 0:
+            top.legend(loc="upper left", frameon=False)
+    figure.suptitle(f"{movement}: {series.subject} {series.trial}")
+    return figure
 
 
-def rmse_figure(path: Path, summary: Sequence[SummaryRow], movement: str) -> None:
-    """RMSE(EMG − A) (triangles) and RMSE(EMG − A_mod) (circles), mean ± std per muscle."""
-    rows = [s for s in summary if s.movement == movement]
-    labels = [f"{s.paper}_{s.side}" if s.side != BOTH_SIDES else f"{s.paper} (both)" for s in rows]
-    x = np.arange(len(rows), dtype=float)
-    figure = _figure(max(4.0, 1.0 + 0.9 * len(rows)), 3.4)
-    axis = figure.subplots()
+def rmse_figure(means: Sequence[SubjectMean], movement: str):
+    """Kosterina et al. 2013, Figs. 2b/4b: per muscle, RMSE(EMG − A) and RMSE(EMG − A_mod),
+    mean ± sd over the subjects (left), and each subject's paired difference RMSE(EMG − A) −
+    RMSE(EMG − A_mod) with its mean (right: positive where A_mod is closer to the EMG)."""
+    rows = [m for m in means if m.movement == movement]
+    muscles = list(dict.fromkeys(m.muscle for m in rows))
+    figure = _figure(max(7.0, 2.0 + 1.8 * len(muscles)), 3.2)
+    left, right = figure.subplots(1, 2)
+    x = np.arange(len(muscles), dtype=float)
+    for i, muscle in enumerate(muscles):
+        group = [m for m in rows if m.muscle == muscle]
+        a = np.array([m.rmse_A for m in group])
+        b = np.array([m.rmse_Amod for m in group])
 
-    def error(values):  # no bar for a single trial (its std is NaN)
-        return [0.0 if math.isnan(v) else v for v in values]
+        def sd(v):
+            return float(np.std(v, ddof=1)) if v.size > 1 else 0.0
 
-    n = max((s.n for s in rows if s.side != BOTH_SIDES), default=0)
-    axis.errorbar(
-        x - 0.12,
-        [s.rmse_A_mean for s in rows],
-        yerr=error([s.rmse_A_std for s in rows]),
-        fmt="^",
-        color="k",
-        markerfacecolor="white",
-        capsize=3,
-        label="EMG − A",
+        left.errorbar(
+            x[i] - 0.12,
+            a.mean(),
+            yerr=sd(a),
+            fmt="^",
+            color=COLORS["A"],
+            capsize=3,
+            markerfacecolor="white",
+            label="EMG − A" if i == 0 else None,
+        )
+        left.errorbar(
+            x[i] + 0.12,
+            b.mean(),
+            yerr=sd(b),
+            fmt="o",
+            color=COLORS["A_mod"],
+            capsize=3,
+            label="EMG − A_mod" if i == 0 else None,
+        )
+        d = a - b
+        jitter = np.linspace(-0.15, 0.15, d.size) if d.size > 1 else np.zeros(1)
+        right.scatter(
+            x[i] + jitter, d, s=14, color="k", zorder=3, label="one subject" if i == 0 else None
+        )
+        right.hlines(
+            d.mean(),
+            x[i] - 0.25,
+            x[i] + 0.25,
+            color=COLORS["diff"],
+            linewidth=2,
+            label="mean" if i == 0 else None,
+        )
+    n = max((sum(1 for m in rows if m.muscle == u) for u in muscles), default=0)
+    left.set_xticks(x, muscles)
+    left.set_xlim(-0.6, len(muscles) - 0.4)
+    left.set_ylim(bottom=0.0)
+    left.set_ylabel("RMSE (activation units, 0–1)")
+    left.set_title(f"mean ± sd over {n} subject(s)", loc="left")
+    left.legend(frameon=False, loc="lower right")
+    right.axhline(0.0, color="0.6", linewidth=0.8)
+    right.set_xticks(x, muscles)
+    right.set_xlim(-0.6, len(muscles) - 0.4)
+    right.set_ylabel("RMSE(EMG − A) − RMSE(EMG − A_mod) (1)")
+    right.ticklabel_format(axis="y", style="sci", scilimits=(-2, 2))
+    right.set_title("paired difference per subject", loc="left")
+    right.legend(frameon=False)
+    figure.suptitle(f"{movement}: RMSE per muscle (difference > 0: A_mod closer to the EMG)")
+    return figure
+
+
+def force_figure(forces: TrialForces, movement: str):
+    """Kosterina et al. 2013, Fig. 3: per muscle, the static-optimization force F and the
+    history-corrected F⁺ = F + dF_mod (N), and the normalized fiber length l/l_opt below."""
+    n = len(forces.muscles)
+    columns = min(2, n)
+    rows = -(-n // columns)
+    figure = _figure(3.6 * columns + 0.4, 3.0 * rows + 0.5)
+    axes = figure.subplots(
+        2 * rows, columns, squeeze=False, sharex=True, height_ratios=[2, 1] * rows
     )
-    axis.errorbar(
-        x + 0.12,
-        [s.rmse_Amod_mean for s in rows],
-        yerr=error([s.rmse_Amod_std for s in rows]),
-        fmt="o",
-        color="k",
-        capsize=3,
-        label="EMG − A_mod",
+    for j in range(n):
+        top, bottom = (
+            axes[2 * (j // columns), j % columns],
+            axes[2 * (j // columns) + 1, j % columns],
+        )
+        f = forces.force[:, j]
+        top.plot(forces.time, f, color=COLORS["A"], linewidth=1.6, label="F (static optimization)")
+        top.plot(
+            forces.time,
+            f + forces.dforce[:, j],
+            color=COLORS["A_mod"],
+            linewidth=1.0,
+            linestyle=(0, (4, 2)),
+            label="F⁺ = F + dF_mod",
+        )
+        top.set_ylabel("muscle force (N)")
+        top.set_title(f"{forces.labels[j]} ({forces.muscles[j]})", loc="left")
+        bottom.plot(forces.time, forces.fiber_length_norm[:, j], color="k", linewidth=1.0)
+        bottom.set_ylabel("l / l_opt (1)")
+        if j // columns == rows - 1:
+            bottom.set_xlabel("time (s)")
+        if j == 0:
+            top.legend(loc="upper left", frameon=False)
+    figure.suptitle(f"{movement}: {forces.subject} {forces.trial}, forces and fiber length")
+    return figure
+
+
+def conditions_figure(series: Mapping[str, TrialSeries]):
+    """Kosterina et al. 2013, Fig. 5: the pilot's squat conditions (columns: slow, fast,
+    unloaded, loaded), per compared muscle of the first side (rows): EMG, A and A_mod."""
+    conditions = [c for c in CONDITIONS if c in series]
+    first = series[conditions[0]]
+    side = first.pairs[0].side
+    papers = [p.paper for p in first.pairs if p.side == side]
+    figure = _figure(2.6 * len(conditions) + 0.4, 2.0 * len(papers) + 0.6)
+    axes = figure.subplots(len(papers), len(conditions), squeeze=False, sharey=True)
+    for c, condition in enumerate(conditions):
+        s = series[condition]
+        for r, paper in enumerate(papers):
+            axis = axes[r, c]
+            j = next(
+                (k for k, p in enumerate(s.pairs) if p.paper == paper and p.side == side), None
+            )
+            if j is None:
+                axis.set_axis_off()
+                continue
+            axis.fill_between(
+                s.time, s.emg[:, j], color=COLORS["emg"], alpha=0.35, linewidth=0, label="EMG"
+            )
+            axis.plot(s.time, s.activation[:, j], color=COLORS["A"], linewidth=1.4, label="A")
+            axis.plot(
+                s.time,
+                s.activation_mod[:, j],
+                color=COLORS["A_mod"],
+                linewidth=0.9,
+                linestyle=(0, (4, 2)),
+                label="A_mod",
+            )
+            axis.set_ylim(-0.02, 1.02)
+            axis.set_title(f"{CONDITIONS[condition]}: {paper} {side}", loc="left")
+            if c == 0:
+                axis.set_ylabel("activation, EMG (0–1)")
+            if r == len(papers) - 1:
+                axis.set_xlabel("time (s)")
+    axes[0, 0].legend(loc="upper left", frameon=False)
+    figure.suptitle(f"pilot squats: {first.subject}")
+    return figure
+
+
+def k_curves_figure(curves: Sequence[KCurve], truth: float | None = None):
+    """RMSE(EMG − A_mod(K)) − RMSE at K = 0 over c·K per group (bootstrap band where known);
+    the minimum marks K̂."""
+    movements = list(dict.fromkeys(c.movement for c in curves))
+    figure = _figure(3.8 * len(movements) + 0.4, 3.0)
+    axes = figure.subplots(1, len(movements), squeeze=False)[0]
+    for axis, movement in zip(axes, movements, strict=True):
+        for curve in (c for c in curves if c.movement == movement):
+            change = curve.rmse - curve.rmse[0]
+            (line,) = axis.plot(curve.k, change, linewidth=1.2, label=curve.muscle)
+            if np.isfinite(curve.band_low).any():
+                axis.fill_between(
+                    curve.k,
+                    curve.band_low,
+                    curve.band_high,
+                    color=line.get_color(),
+                    alpha=0.15,
+                    linewidth=0,
+                )
+            best = int(np.argmin(curve.rmse))
+            axis.plot(curve.k[best], change[best], "o", color=line.get_color(), markersize=4)
+        if truth is not None:
+            axis.axvline(truth, color="k", linewidth=0.8, linestyle="--", label=f"truth {truth:g}")
+        axis.axhline(0.0, color="0.7", linewidth=0.6)
+        axis.set_xscale("symlog", linthresh=0.1)
+        axis.set_xlim(0.0, max(float(np.max(c.k)) for c in curves if c.movement == movement))
+        axis.set_xlabel("c·K_hist (1/m)")
+        axis.set_ylabel("RMSE(K) − RMSE(0) (1)")
+        axis.ticklabel_format(axis="y", style="sci", scilimits=(-2, 2))
+        axis.set_title(movement, loc="left")
+        axis.legend(frameon=False)
+    figure.suptitle("RMSE of EMG − A_mod(K) over K (only c·K is identifiable)")
+    return figure
+
+
+def _safe(name: str) -> str:
+    return re.sub(r"[^A-Za-z0-9_.-]+", "_", name)
+
+
+def _truth_k(truth: Mapping[str, Any] | None) -> float | None:
+    for key in ("K_hist", "k_hist", "K_hist_per_m"):
+        value = (truth or {}).get(key)
+        if isinstance(value, int | float) and not isinstance(value, bool):
+            return float(value)
+    return None
+
+
+def make_figures(
+    directory: Path,
+    *,
+    means: Sequence[SubjectMean],
+    examples: Mapping[str, TrialSeries],
+    forces: Mapping[str, TrialForces],
+    conditions: Mapping[str, TrialSeries],
+    curves: Sequence[KCurve],
+    truth: Mapping[str, Any] | None = None,
+) -> list[Figure]:
+    """Every figure the data allows, written into ``directory`` (SVG and 300 dpi PNG)."""
+    figures: list[Figure] = []
+    movements = list(dict.fromkeys([*(m.movement for m in means), *examples, *forces]))
+    with _style():
+        for movement in movements:
+            if movement in examples and not (movement in CONDITIONS and len(conditions) >= 2):
+                s = examples[movement]
+                figures.append(
+                    save_figure(
+                        activation_figure(s, movement),
+                        directory,
+                        f"activation_{_safe(movement)}",
+                        f"{movement}, {s.subject} {s.trial}: normalized EMG, A and A_mod per "
+                        f"muscle and side, A_mod − A below each (as {CITATION}, Figs. 2a and 4a)",
+                    )
+                )
+            if any(m.movement == movement for m in means):
+                figures.append(
+                    save_figure(
+                        rmse_figure(means, movement),
+                        directory,
+                        f"rmse_{_safe(movement)}",
+                        f"{movement}: RMSE(EMG − A) and RMSE(EMG − A_mod) per muscle over the "
+                        f"subjects (sides and trials averaged per subject), and the paired "
+                        f"per-subject differences (as {CITATION}, Figs. 2b and 4b)",
+                    )
+                )
+            if movement in forces:
+                f = forces[movement]
+                figures.append(
+                    save_figure(
+                        force_figure(f, movement),
+                        directory,
+                        f"force_{_safe(movement)}",
+                        f"{movement}, {f.subject} {f.trial}: static-optimization force F, "
+                        f"F⁺ = F + dF_mod and normalized fiber length l/l_opt (as {CITATION}, "
+                        "Fig. 3)",
+                    )
+                )
+        if len(conditions) >= 2:
+            figures.append(
+                save_figure(
+                    conditions_figure(conditions),
+                    directory,
+                    "conditions",
+                    "the pilot squats, slow and fast, unloaded and loaded: normalized EMG, A and "
+                    f"A_mod (as {CITATION}, Fig. 5)",
+                )
+            )
+        if curves:
+            figures.append(
+                save_figure(
+                    k_curves_figure(curves, _truth_k(truth)),
+                    directory,
+                    "k_curves",
+                    "RMSE(EMG − A_mod(K)) − RMSE(EMG − A) over c·K_hist per muscle (dot: the "
+                    "grid minimum; band: bootstrap 95 %)",
+                )
+            )
+    return figures
+
+
+# =============================================================================================
+# Markdown and HTML
+# =============================================================================================
+
+
+def _number(value: Any, digits: int = 4) -> str:
+    value = _float(value) if not isinstance(value, float) else value
+    return "–" if math.isnan(value) else f"{value:.{digits}f}"
+
+
+def _small(value: Any) -> str:
+    """A number that may be tiny (a difference of 1e-4): 3 significant digits."""
+    value = _float(value) if not isinstance(value, float) else value
+    return "–" if math.isnan(value) else f"{value:.3g}"
+
+
+def _summary_table(summary: Sequence[SummaryRow]) -> tuple[tuple[str, ...], list[tuple]]:
+    columns = (
+        "movement",
+        "muscle",
+        "side",
+        "n",
+        "RMSE(EMG − A)",
+        "RMSE(EMG − A_mod)",
+        "difference (A − A_mod)",
+        "A_mod closer",
     )
-    axis.set_xticks(x, labels, rotation=30, ha="right", fontsize=8)
-    axis.set_ylabel("RMSE (normalized)")
-    axis.set_ylim(bottom=0.0)
-    axis.grid(axis="y", alpha=0.3)
-    axis.legend(fontsize=8)
-    axis.set_title(f"{movement}: RMSE, mean ± std over trials (n = {n} per side)", fontsize=10)
-    figure.savefig(path)
+    rows = [
+        (
+            s.movement,
+            s.paper,
+            s.side,
+            str(s.n),
+            f"{_number(s.rmse_A_mean)} ± {_number(s.rmse_A_std)}",
+            f"{_number(s.rmse_Amod_mean)} ± {_number(s.rmse_Amod_std)}",
+            f"{_small(s.delta_mean)} ± {_small(s.delta_std)}",
+            f"{s.n_improved}/{s.n}",
+        )
+        for s in summary
+    ]
+    return columns, rows
 
 
-# --------------------------------------------------------------------------------- markdown
-
-
-def _number(value: float, digits: int = 4) -> str:
-    return (
-        "–"
-        if value is None or (isinstance(value, float) and math.isnan(value))
-        else (f"{value:.{digits}f}")
+def _trials_table(rows: Sequence[ComparisonRow]) -> tuple[tuple[str, ...], list[tuple]]:
+    columns = (
+        "subject",
+        "trial",
+        "muscle",
+        "side",
+        "model muscle",
+        "EMG",
+        "frames",
+        "RMSE A",
+        "RMSE A_mod",
+        "difference",
     )
+    return columns, [
+        (
+            r.subject,
+            r.trial,
+            r.paper,
+            r.side,
+            r.muscle,
+            r.channel,
+            str(r.frames),
+            _number(r.rmse_A),
+            _number(r.rmse_Amod),
+            _small(r.delta),
+        )
+        for r in rows
+    ]
 
 
-def _markdown_table(columns: Sequence[str], rows: Sequence[Sequence[str]]) -> list[str]:
+def _csv_table(path: Path) -> tuple[tuple[str, ...], list[tuple]] | None:
+    if not path.is_file():
+        return None
+    rows = _read_csv(path)
+    if not rows:
+        return None
+    columns = tuple(rows[0])
+
+    def shown(value: str) -> str:
+        number = _float(value)
+        if (
+            value in ("True", "False")
+            or math.isnan(number)
+            or ("." not in value and "e" not in value)
+        ):
+            return value
+        return f"{number:.4g}"
+
+    return columns, [tuple(shown(r[c]) for c in columns) for r in rows]
+
+
+def _flatten(value: Any, prefix: str = "") -> list[tuple[str, str]]:
+    """A nested record as (dotted key, value) rows."""
+    if isinstance(value, Mapping) and value:
+        out = []
+        for key, inner in value.items():
+            out += _flatten(inner, f"{prefix}.{key}" if prefix else str(key))
+        return out
+    if isinstance(value, list | tuple) and value and any(isinstance(v, Mapping) for v in value):
+        return [(prefix, json.dumps(value, default=str))]
+    if isinstance(value, list | tuple):
+        return [(prefix, ", ".join(str(v) for v in value) if value else "[]")]
+    return [(prefix, "none" if value is None else str(value))]
+
+
+def _md_table(columns: Sequence[str], rows: Sequence[Sequence[str]]) -> list[str]:
     lines = ["| " + " | ".join(columns) + " |", "|" + "---|" * len(columns)]
     lines += ["| " + " | ".join(str(c).replace("|", "\\|") for c in row) + " |" for row in rows]
     return lines
 
 
-def _markdown(
-    title: str,
-    rows: Sequence[ComparisonRow],
-    summary: Sequence[SummaryRow],
-    figures: Sequence[str],
-    failures: Sequence[Mapping[str, Any]],
-    parameters: Mapping[str, Any],
-    notes: Sequence[str],
-    timings: Mapping[str, float],
-) -> str:
-    lines = [f"# {title}", "", f"histact {__version__}. {len(rows)} comparisons"]
-    trials = {(r.subject, r.trial) for r in rows}
-    lines[-1] += f" from {len(trials)} trial(s); {len(failures)} trial(s) failed."
-    lines += [
-        "",
-        "RMSE of normalized EMG − activation A (static optimization) and EMG − A_mod (history-"
-        "corrected), on the static-optimization time grid (EMG interpolated linearly); mean ± "
-        "sample std (n − 1) over trials, as Kosterina et al. (2013) section 2.5. "
-        "delta = RMSE(EMG − A) − RMSE(EMG − A_mod): positive where A_mod is closer to the EMG.",
-        "",
-        "## Summary",
-        "",
+def _html_table(columns: Sequence[str], rows: Sequence[Sequence[Any]], numeric: bool = True) -> str:
+    head = "".join(f"<th>{html.escape(str(c))}</th>" for c in columns)
+
+    def cell(value: Any) -> str:
+        text = str(value)
+        kind = ' class="n"' if numeric and re.fullmatch(r"[-+–0-9.e± /nan]+", text) else ""
+        return f"<td{kind}>{html.escape(text)}</td>"
+
+    body = "\n".join("<tr>" + "".join(cell(v) for v in row) + "</tr>" for row in rows)
+    return f"<table>\n<thead><tr>{head}</tr></thead>\n<tbody>\n{body}\n</tbody>\n</table>"
+
+
+CSS = """
+:root { color-scheme: light; }
+body { font: 14px/1.45 system-ui, -apple-system, "Segoe UI", Roboto, "DejaVu Sans", sans-serif;
+       color: #1b1b1b; max-width: 1100px; margin: 1.5em auto; padding: 0 1em; }
+h1 { font-size: 1.6em; margin-bottom: 0.2em; }
+h2 { font-size: 1.25em; border-bottom: 1px solid #ccc; padding-bottom: 0.15em; margin-top: 1.8em; }
+h3 { font-size: 1.05em; }
+.meta { color: #555; }
+table { border-collapse: collapse; margin: 0.6em 0 1em; font-size: 12.5px; }
+th, td { border: 1px solid #d4d4d4; padding: 0.2em 0.5em; text-align: left; vertical-align: top; }
+th { background: #f1f3f5; }
+td.n { text-align: right; font-variant-numeric: tabular-nums; white-space: nowrap; }
+tbody tr:nth-child(even) { background: #fafafa; }
+figure { margin: 1em 0 1.8em; }
+figure svg { width: 100%; height: auto; max-width: 100%; display: block; }
+figcaption { font-size: 12.5px; color: #333; margin-top: 0.3em; }
+.warn { background: #fff4e5; border-left: 4px solid #e8a33d; padding: 0.4em 0.8em; }
+nav ol { columns: 2; font-size: 13px; }
+details > summary { cursor: pointer; color: #1f5fa8; }
+code { font-size: 12px; }
+@media print {
+  body { max-width: none; margin: 0; font-size: 10.5pt; }
+  nav, details > summary { display: none; }
+  details { display: block; }
+  details > * { display: block; }
+  h2 { break-after: avoid; }
+  figure, table { break-inside: avoid; }
+  a { color: inherit; text-decoration: none; }
+}
+"""
+
+
+@dataclass
+class _Content:
+    """What the report shows (shared by the HTML and the Markdown)."""
+
+    title: str
+    rows: Sequence[ComparisonRow]
+    summary: Sequence[SummaryRow]
+    failures: Sequence[Mapping[str, Any]]
+    parameters: Mapping[str, Any]
+    notes: Sequence[str]
+    timings: Mapping[str, float]
+    truth: Mapping[str, Any] | None
+    diagnostics: Sequence[Mapping[str, Any]]
+    figures: Sequence[Figure]
+    evaluation: Mapping[str, tuple[tuple[str, ...], list[tuple]]]
+
+    @property
+    def trials(self) -> int:
+        return len({(r.subject, r.trial) for r in self.rows})
+
+    def lead(self) -> str:
+        return (
+            f"histact {__version__}. {len(self.rows)} comparisons from {self.trials} trial(s); "
+            f"{len(self.failures)} trial(s) failed."
+        )
+
+
+METHOD = (
+    "RMSE of normalized EMG − activation A (static optimization) and of EMG − A_mod "
+    "(history-corrected), on the static-optimization time grid (EMG interpolated linearly); "
+    f"mean ± sample sd (n − 1) over trials, as {CITATION}. The difference is RMSE(EMG − A) − "
+    "RMSE(EMG − A_mod): positive where A_mod is closer to the EMG."
+)
+EVALUATION_TITLES = {
+    "stats.csv": "Statistics over subjects (paired tests of RMSE(EMG − A) − RMSE(EMG − A_mod))",
+    "k_fit.csv": "K_hist identified from the EMG (only c·K_hist is identifiable)",
+    "evaluation.csv": "Every evaluated row, with its diagnostics",
+}
+
+
+def _html(content: _Content) -> str:
+    e = html.escape
+    parts = [
+        "<!DOCTYPE html>",
+        '<html lang="en">',
+        "<head>",
+        '<meta charset="utf-8">',
+        '<meta name="viewport" content="width=device-width, initial-scale=1">',
+        f"<title>{e(content.title)}</title>",
+        f"<style>{CSS}</style>",
+        "</head>",
+        "<body>",
+        f"<h1>{e(content.title)}</h1>",
+        f'<p class="meta">{e(content.lead())}</p>',
+        f"<p>{e(METHOD)}</p>",
     ]
-    lines += _markdown_table(
-        ("movement", "muscle", "side", "n", "RMSE A", "RMSE A_mod", "delta", "A_mod closer"),
-        [
-            (
-                s.movement,
-                s.paper,
-                s.side,
-                str(s.n),
-                f"{_number(s.rmse_A_mean)} ± {_number(s.rmse_A_std)}",
-                f"{_number(s.rmse_Amod_mean)} ± {_number(s.rmse_Amod_std)}",
-                f"{_number(s.delta_mean, 5)} ± {_number(s.delta_std, 5)}",
-                f"{s.n_improved}/{s.n}",
-            )
-            for s in summary
-        ],
+    sections = ["summary", "figures"]
+    if content.evaluation:
+        sections.append("evaluation")
+    if content.truth:
+        sections.append("truth")
+    sections += ["diagnostics", "trials", "failed", "notes", "parameters"]
+    names = {
+        "summary": "Summary",
+        "figures": "Figures",
+        "evaluation": "Evaluation",
+        "truth": "Synthetic subjects' truth",
+        "diagnostics": "Diagnostics per trial",
+        "trials": "RMSE per trial",
+        "failed": "Failed trials",
+        "notes": "Notes",
+        "parameters": "Parameters",
+    }
+    parts.append(
+        "<nav><ol>"
+        + "".join(f'<li><a href="#{s}">{names[s]}</a></li>' for s in sections)
+        + "</ol></nav>"
     )
-    if figures:
+    parts.append(f'<h2 id="summary">{names["summary"]}</h2>')
+    parts.append(
+        _html_table(*_summary_table(content.summary))
+        if content.summary
+        else "<p>No comparison: every trial failed.</p>"
+    )
+    parts.append(f'<h2 id="figures">{names["figures"]}</h2>')
+    if not content.figures:
+        parts.append("<p>No figure (no trial succeeded).</p>")
+    for number, figure in enumerate(content.figures, 1):
+        parts.append(
+            f'<figure id="figure-{e(figure.name)}" data-figure="{e(figure.name)}">\n{figure.svg}\n'
+            f"<figcaption><b>Figure {number}.</b> {e(figure.caption)}. Files: "
+            f'<a href="{FIGURES_DIR}/{e(figure.name)}.svg">SVG</a>, '
+            f'<a href="{FIGURES_DIR}/{e(figure.name)}.png">PNG, {PNG_DPI} dpi</a>.</figcaption>'
+            "</figure>"
+        )
+    if content.evaluation:
+        parts.append(f'<h2 id="evaluation">{names["evaluation"]}</h2>')
+        for name, table in content.evaluation.items():
+            title = EVALUATION_TITLES.get(name, name)
+            if name == "evaluation.csv":
+                parts.append(
+                    f"<details><summary>{e(title)} ({len(table[1])} rows, "
+                    f"{name})</summary>{_html_table(*table)}</details>"
+                )
+            else:
+                parts.append(f"<h3>{e(title)}</h3><p>From <code>{name}</code>.</p>")
+                parts.append(_html_table(*table))
+    if content.truth:
+        parts.append(f'<h2 id="truth">{names["truth"]}</h2>')
+        parts.append(
+            "<p>The subjects are synthetic: the law and parameters they were made "
+            "with, against which the results above can be checked.</p>"
+        )
+        parts.append(_html_table(("quantity", "value"), _flatten(content.truth), numeric=False))
+    parts.append(f'<h2 id="diagnostics">{names["diagnostics"]}</h2>')
+    if content.diagnostics:
+        parts.append(
+            _html_table(
+                DIAGNOSTIC_COLUMNS,
+                [tuple(d[c] for c in DIAGNOSTIC_COLUMNS) for d in content.diagnostics],
+            )
+        )
+    else:
+        parts.append("<p>No trial record.</p>")
+    parts.append(f'<h2 id="trials">{names["trials"]}</h2>')
+    parts.append(
+        f"<details open><summary>{len(content.rows)} rows (results.csv)</summary>"
+        f"{_html_table(*_trials_table(content.rows))}</details>"
+    )
+    parts.append(f'<h2 id="failed">{names["failed"]}</h2>')
+    if content.failures:
+        parts.append('<p class="warn">These trials failed; the results above leave them out.</p>')
+        parts.append(
+            _html_table(
+                FAILED_COLUMNS,
+                [tuple(str(f.get(c, "")) for c in FAILED_COLUMNS) for f in content.failures],
+                numeric=False,
+            )
+        )
+    else:
+        parts.append("<p>None.</p>")
+    parts.append(f'<h2 id="notes">{names["notes"]}</h2>')
+    parts.append(
+        "<ul>" + "".join(f"<li>{e(n)}</li>" for n in content.notes) + "</ul>"
+        if content.notes
+        else "<p>None.</p>"
+    )
+    if content.timings:
+        parts.append("<h3>Timings</h3>")
+        parts.append(
+            _html_table(("step", "seconds"), [(k, f"{v:.2f}") for k, v in content.timings.items()])
+        )
+    parts.append(f'<h2 id="parameters">{names["parameters"]}</h2>')
+    parts.append("<p>Every parameter of the study (also in study.json):</p>")
+    parts.append(_html_table(("parameter", "value"), _flatten(content.parameters), numeric=False))
+    parts.append(
+        f'<p class="meta">Tables beside this file: {RESULTS_FILE}, {SUMMARY_FILE}, '
+        f"{SUBJECTS_FILE}, {DIAGNOSTICS_FILE}, {FAILED_FILE}.</p>"
+    )
+    parts += ["</body>", "</html>", ""]
+    return "\n".join(parts)
+
+
+def _markdown(content: _Content) -> str:
+    lines = [f"# {content.title}", "", content.lead(), "", METHOD, "", "## Summary", ""]
+    lines += _md_table(*_summary_table(content.summary))
+    if content.figures:
         lines += ["", "## Figures", ""]
-        lines += [f"![{Path(name).stem}]({name})" for name in figures]
-    lines += ["", "## Trials", ""]
-    lines += _markdown_table(
-        ("subject", "trial", "muscle", "side", "model muscle", "EMG", "frames", "RMSE A",
-         "RMSE A_mod"),
-        [
-            (r.subject, r.trial, r.paper, r.side, r.muscle, r.channel, str(r.frames),
-             _number(r.rmse_A), _number(r.rmse_Amod))
-            for r in rows
-        ],
-    )  # fmt: skip
+        lines += [f"![{f.caption}]({FIGURES_DIR}/{f.name}.png)" for f in content.figures]
+    for name, table in content.evaluation.items():
+        if name != "evaluation.csv":
+            lines += ["", f"## {EVALUATION_TITLES.get(name, name)}", "", *_md_table(*table)]
+    if content.truth:
+        lines += ["", "## Synthetic subjects' truth", ""]
+        lines += _md_table(("quantity", "value"), _flatten(content.truth))
+    lines += ["", "## Trials", "", *_md_table(*_trials_table(content.rows))]
     lines += ["", "## Failed trials", ""]
-    if failures:
-        lines += _markdown_table(
-            FAILED_COLUMNS, [tuple(str(f.get(c, "")) for c in FAILED_COLUMNS) for f in failures]
+    if content.failures:
+        lines += _md_table(
+            FAILED_COLUMNS,
+            [tuple(str(f.get(c, "")) for c in FAILED_COLUMNS) for f in content.failures],
         )
     else:
         lines.append("None.")
-    if notes:
-        lines += ["", "## Notes", ""]
-        lines += [f"- {note}" for note in notes]
-    if timings:
+    if content.notes:
+        lines += ["", "## Notes", ""] + [f"- {note}" for note in content.notes]
+    if content.timings:
         lines += ["", "## Timings", ""]
-        lines += _markdown_table(
-            ("step", "seconds"), [(name, f"{seconds:.2f}") for name, seconds in timings.items()]
+        lines += _md_table(
+            ("step", "seconds"), [(k, f"{v:.2f}") for k, v in content.timings.items()]
         )
     lines += [
         "",
@@ -237,53 +1124,197 @@ def _markdown(
         "Every parameter of the study (also in study.json):",
         "",
         "```json",
-        json.dumps(parameters, indent=2, default=str),
+        json.dumps(content.parameters, indent=2, default=str),
         "```",
         "",
     ]
     return "\n".join(lines)
 
 
-# --------------------------------------------------------------------------------- writing
+# =============================================================================================
+# Writing
+# =============================================================================================
+
+
+def _note_key(note: str) -> tuple[int, str]:
+    """Notes ordered by the subject they start with (``S01: ...``), general ones first."""
+    match = re.match(r"([A-Za-z]*\d+)[: ]", note)
+    return (1, match.group(1)) if match else (0, "")
+
+
+def _figure_data(trials, config, examples, forces):
+    """Example series, forces and pilot conditions from the trials' files (the first trial
+    that succeeded of each movement; the pilot subject's squat conditions), beside those given
+    in memory."""
+    examples, forces = dict(examples), dict(forces)
+    conditions = {m: s for m, s in examples.items() if m in CONDITIONS}
+    succeeded = [t for t in trials if t.get("status") == "ok" and t.get("outputs")]
+    for record in succeeded:
+        movement = record.get("movement") or movement_of(str(record.get("trial", "")))
+        try:
+            if movement not in examples:
+                examples[movement] = trial_series(record, config)
+            if movement not in forces and movement in examples:
+                pairs = examples[movement].pairs
+                forces[movement] = trial_forces(
+                    record, [p.muscle for p in pairs], [p.label for p in pairs]
+                )
+        except Exception as error:  # a figure is left out, the report goes on
+            log.warning(
+                "report: no figure of %s %s: %s", record.get("subject"), record.get("trial"), error
+            )
+    by_subject: dict[str, dict[str, Mapping]] = {}
+    for record in succeeded:
+        movement = record.get("movement") or movement_of(str(record.get("trial", "")))
+        if movement in CONDITIONS:
+            by_subject.setdefault(str(record.get("subject")), {}).setdefault(movement, record)
+    if by_subject and not conditions:
+        subject, chosen = max(by_subject.items(), key=lambda item: len(item[1]))
+        for movement, record in chosen.items():
+            try:
+                conditions[movement] = trial_series(record, config)
+            except Exception as error:
+                log.warning(
+                    "report: no condition figure of %s %s: %s", subject, record.get("trial"), error
+                )
+    return examples, forces, conditions
 
 
 def write_report(
     directory: PathLike,
     *,
     rows: Sequence[ComparisonRow],
-    summary: Sequence[SummaryRow],
+    summary: Sequence[SummaryRow] | None = None,
     examples: Mapping[str, TrialSeries] | None = None,
     failures: Sequence[Mapping[str, Any]] = (),
     parameters: Mapping[str, Any] | None = None,
     notes: Sequence[str] = (),
     timings: Mapping[str, float] | None = None,
     title: str = "histact study report",
+    trials: Sequence[Mapping[str, Any]] = (),
+    truth: Mapping[str, Any] | None = None,
+    keep: PathLike | None = None,
+    figures: bool = True,
+    forces: Mapping[str, TrialForces] | None = None,
 ) -> tuple[str, ...]:
     """Write the report directory (module docstring), all or none; returns its file names
-    (relative to ``directory``)."""
-    examples = dict(examples or {})
-    # The whole report is replaced, so no figure of an earlier run is left behind.
+    (relative to ``directory``).
+
+    ``trials``: the trial records (``study.json``'s ``trials``: subject, trial, movement,
+    status, outputs, diagnostics) the figures and diagnostics are read from; ``examples`` and
+    ``forces``: data already in memory ({movement: TrialSeries}, {movement: TrialForces}; a
+    pilot squat's movement among the examples is also one of the conditions); ``truth``: the
+    synthetic subjects' truth; ``keep``: a report directory whose evaluation files
+    (:data:`EVALUATION_FILES`) are carried into the new report and shown; ``figures``: False
+    draws none."""
+    rows = list(rows)
+    summary = list(summary) if summary is not None else summarize(rows)
+    config = dict(parameters or {})
+    means = subject_means(rows)
+    diagnostic_rows = diagnostics(trials)
+    ordered_notes = sorted(notes, key=_note_key)
+    examples, forces, conditions = (
+        _figure_data(trials, config, examples or {}, forces or {}) if figures else ({}, {}, {})
+    )
     with staged_directory(directory, replace_all=True) as staging:
+        evaluation: dict[str, Any] = {}
+        curves: list[KCurve] = []
+        if keep is not None:
+            for name in EVALUATION_FILES:
+                if (Path(keep) / name).is_file():
+                    shutil.copy2(Path(keep) / name, staging / name)
+            for name in ("stats.csv", "k_fit.csv", "evaluation.csv"):
+                table = _csv_table(staging / name)
+                if table:
+                    evaluation[name] = table
+            if (staging / "k_curves.csv").is_file():
+                curves = read_k_curves(staging / "k_curves.csv")
         _write_csv(staging / RESULTS_FILE, _results_columns(), [r.as_dict() for r in rows])
         _write_csv(staging / SUMMARY_FILE, _summary_columns(), [s.as_dict() for s in summary])
+        _write_csv(staging / SUBJECTS_FILE, SUBJECT_COLUMNS, [m.as_dict() for m in means])
+        _write_csv(staging / DIAGNOSTICS_FILE, DIAGNOSTIC_COLUMNS, diagnostic_rows)
         _write_csv(staging / FAILED_FILE, FAILED_COLUMNS, list(failures))
         (staging / FIGURES_DIR).mkdir()
-        figures = []
-        movements = list(dict.fromkeys([*(s.movement for s in summary), *examples]))
-        for movement in movements:
-            if movement in examples:
-                name = f"{FIGURES_DIR}/example_{movement}.png"
-                example_figure(staging / name, examples[movement], movement)
-                figures.append(name)
-            if any(s.movement == movement for s in summary):
-                name = f"{FIGURES_DIR}/rmse_{movement}.png"
-                rmse_figure(staging / name, summary, movement)
-                figures.append(name)
-        text = _markdown(
-            title, rows, summary, figures, failures, parameters or {}, notes, timings or {}
+        if keep is not None and (Path(keep) / FIGURES_DIR / "k_fit.png").is_file():
+            shutil.copy2(Path(keep) / FIGURES_DIR / "k_fit.png", staging / FIGURES_DIR)
+        drawn = make_figures(
+            staging / FIGURES_DIR,
+            means=means if figures else [],
+            examples=examples,
+            forces=forces,
+            conditions=conditions,
+            curves=curves if figures else [],
+            truth=truth,
         )
-        (staging / REPORT_FILE).write_text(text, encoding="utf-8")
+        content = _Content(
+            title,
+            rows,
+            summary,
+            list(failures),
+            config,
+            ordered_notes,
+            dict(timings or {}),
+            dict(truth) if truth else None,
+            diagnostic_rows,
+            drawn,
+            evaluation,
+        )
+        (staging / HTML_FILE).write_text(_html(content), encoding="utf-8")
+        (staging / REPORT_FILE).write_text(_markdown(content), encoding="utf-8")
         names = tuple(
             sorted(str(p.relative_to(staging)) for p in staging.rglob("*") if p.is_file())
         )
     return names
+
+
+def refresh_report(study_dir: PathLike, title: str | None = None) -> tuple[str, ...]:
+    """Rebuild ``DIR/report`` of a finished study from ``DIR/study.json`` and the trials'
+    files, keeping (and showing) the evaluation's files there; its file names."""
+    from histact.errors import HistactError
+
+    study_dir = Path(study_dir)
+    path = study_dir / "study.json"
+    if not path.is_file():
+        raise HistactError(path, "no such file (the record histact study writes)")
+    record = json.loads(path.read_text(encoding="utf-8"))
+    report_dir = study_dir / "report"
+    results = report_dir / RESULTS_FILE
+    rows = read_results(results) if results.is_file() else []
+    failed = report_dir / FAILED_FILE
+    failures = _read_csv(failed) if failed.is_file() else []
+    config = record.get("config") or {}
+    return write_report(
+        report_dir,
+        rows=rows,
+        failures=failures,
+        parameters=config,
+        notes=record.get("notes", []),
+        timings=record.get("timings_s", {}),
+        title=title or f"histact study {config.get('name', 'study')}: EMG vs A and A_mod",
+        trials=record.get("trials", []),
+        truth=(record.get("subjects_source") or {}).get("truth"),
+        keep=report_dir,
+    )
+
+
+__all__ = [
+    "KCurve",
+    "SubjectMean",
+    "TrialForces",
+    "activation_figure",
+    "conditions_figure",
+    "diagnostics",
+    "force_figure",
+    "k_curves_figure",
+    "make_figures",
+    "read_k_curves",
+    "read_results",
+    "refresh_report",
+    "rmse_figure",
+    "save_figure",
+    "subject_means",
+    "trial_forces",
+    "trial_series",
+    "write_k_curves_csv",
+    "write_report",
+]

@@ -1,6 +1,9 @@
-"""Report: a study's comparisons as a directory a user can open (:mod:`histact.evaluation.
-report`): ``results.csv`` (a row per trial, muscle and side), ``summary.csv`` (mean ± std per
-movement, muscle and side), ``failed.csv``, figures and ``report.md``.
+"""Report: a study's comparisons as a directory a user can open and share
+(:mod:`histact.evaluation.report`): ``report.html`` (one self-contained file: inline SVG
+figures, tables, parameters, truth, failures, diagnostics), ``results.csv`` (a row per trial,
+muscle and side), ``summary.csv`` (mean ± std per movement, muscle and side), ``subjects.csv``,
+``diagnostics.csv``, ``failed.csv``, ``figures/*.svg`` and ``*.png`` (300 dpi) and
+``report.md``.
 """
 
 from __future__ import annotations
@@ -22,13 +25,20 @@ class ReportSettings(Settings):
     section = "report"
 
     title: str = setting("histact study report", "the report's title", option="")
+    figures: bool = setting(
+        True, "draw the figures (SVG inline in report.html, SVG and 300 dpi PNG files)"
+    )
 
 
 @dataclass(frozen=True)
 class ReportInputs:
     """The comparison ``rows`` (:class:`~histact.evaluation.compare.ComparisonRow`), the
     movements' example series ({movement: TrialSeries}), failed trials (records with subject,
-    trial, stage, error), the study's parameters, notes and timings."""
+    trial, stage, error), the study's parameters, notes and timings; ``trials``: the trial
+    records (``study.json``'s ``trials``) the figures and diagnostics are read from;
+    ``truth``: the synthetic subjects' truth, when the subjects are synthetic; ``keep``: a
+    report directory whose evaluation files (stats.csv, k_fit.csv, ...) the new report keeps
+    and shows."""
 
     rows: tuple = ()
     examples: dict[str, Any] = field(default_factory=dict)
@@ -36,6 +46,9 @@ class ReportInputs:
     parameters: dict[str, Any] = field(default_factory=dict)
     notes: tuple[str, ...] = ()
     timings: dict[str, float] = field(default_factory=dict)
+    trials: tuple = ()
+    truth: dict[str, Any] | None = None
+    keep: str | None = None
 
 
 @dataclass(frozen=True)
@@ -61,6 +74,10 @@ class ReportResult:
             notes=list(self.inputs.notes),
             timings=self.inputs.timings,
             title=self.settings.title,
+            trials=list(self.inputs.trials),
+            truth=self.inputs.truth,
+            keep=self.inputs.keep,
+            figures=self.settings.figures,
         )
 
 

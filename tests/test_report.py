@@ -1,0 +1,299 @@
+"""The study report: report.html is one self-contained file whose every figure renders in a real
+headless browser (Debian's Chromium, which ``make test`` installs when it is missing) and which
+fetches nothing; each figure is written as SVG and as a 300 dpi PNG; the evaluation's tables and
+K curves, the truth, the failures and the pilot conditions appear when the data has them; the
+report can be rebuilt from a finished study's files, keeping the evaluation's.
+
+The report's data here is made up (series with known shapes), so the checks are about what the
+report shows, not about a study's numbers (tests/test_study.py runs a real one).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import re
+import struct
+import xml.etree.ElementTree as ElementTree
+import zlib
+from pathlib import Path
+
+import numpy as np
+import pytest
+from browser import Browser, chromium_path
+
+from histact.evaluation.compare import ComparisonRow, MusclePair, TrialSeries
+from histact.evaluation.report import (
+    CONDITIONS,
+    EVALUATION_FILES,
+    TrialForces,
+    read_k_curves,
+    read_results,
+    subject_means,
+    write_k_curves_csv,
+    write_report,
+)
+
+PAIRS = {
+    "heel_raise": ("MedGas", "med_gas"),
+    "squat": ("TibAnt", "tib_ant"),
+}
+
+
+def _series(movement: str, subject: str = "S01", shift: float = 0.0) -> TrialSeries:
+    paper, muscle = PAIRS.get(movement, PAIRS["squat"])
+    time = np.linspace(0.0, 3.0, 301)
+    pairs = tuple(
+        MusclePair(paper, side, f"{muscle}_{side}", f"{side.upper()}_{paper}")
+        for side in ("r", "l")
+    )
+    base = 0.3 + 0.25 * np.sin(2 * np.pi * (time / 3.0 + shift))[:, None] * np.ones((1, 2))
+    return TrialSeries(
+        subject,
+        f"{movement}_01",
+        time,
+        pairs,
+        base + 0.05,
+        base,
+        base - 1e-3 * np.sin(np.pi * time / 3.0)[:, None],
+    )
+
+
+def _rows() -> list[ComparisonRow]:
+    rows = []
+    for s, subject in enumerate(("S01", "S02", "S03")):
+        for movement, (paper, muscle) in PAIRS.items():
+            for side in ("r", "l"):
+                a = 0.08 + 0.01 * s
+                rows.append(
+                    ComparisonRow(
+                        subject,
+                        f"{movement}_01",
+                        movement,
+                        paper,
+                        side,
+                        f"{muscle}_{side}",
+                        f"{side.upper()}_{paper}",
+                        301,
+                        a,
+                        a - 2e-4 * (s + 1),
+                    )
+                )
+    return rows
+
+
+class _Fit:  # what k_fit.KFit offers write_k_curves_csv
+    def __init__(self, movement, muscle, minimum):
+        self.movement, self.muscle = movement, muscle
+        self.grid = np.concatenate(([0.0], np.logspace(-1, np.log10(300.0), 31)))
+        self.rmse = 0.08 + 1e-4 * (np.log10(self.grid + 0.1) - np.log10(minimum)) ** 2
+        self.rmse_band = np.vstack(
+            [self.rmse - self.rmse[0] - 1e-5, self.rmse - self.rmse[0] + 1e-5]
+        )
+
+
+@pytest.fixture(scope="module")
+def report(tmp_path_factory) -> Path:
+    """A report with every kind of figure, the evaluation's tables, truth and a failure."""
+    work = tmp_path_factory.mktemp("report")
+    evaluation = work / "evaluation"
+    evaluation.mkdir()
+    (evaluation / "stats.csv").write_text(
+        "movement,muscle,design,n_subjects,mean_diff,ci_low,ci_high,p_wilcoxon,p_ttest,p_holm,"
+        "sign_agreement\nheel_raise,MedGas,leave-one-out,3,0.0004,0.0002,0.0006,0.25,0.01,"
+        "0.02,0.91\n",
+        encoding="utf-8",
+    )
+    (evaluation / "k_fit.csv").write_text(
+        "movement,muscle,k_hat,ci_low,ci_high,k_regression,n,n_subjects,frames,rmse_at_0,"
+        "rmse_at_k_hat,at_grid_end\nheel_raise,MedGas,9.8,7.1,13.0,10.2,18,3,5400,0.081,0.0805,"
+        "False\n",
+        encoding="utf-8",
+    )
+    write_k_curves_csv(
+        evaluation / "k_curves.csv",
+        [_Fit("heel_raise", "MedGas", 10.0), _Fit("heel_raise", "Sol", 20.0)],
+    )
+    examples = {m: _series(m) for m in PAIRS}
+    examples.update({m: _series(m, "S08", shift=0.1 * i) for i, m in enumerate(CONDITIONS)})
+    time = examples["squat"].time
+    forces = {
+        "squat": TrialForces(
+            "S01",
+            "squat_01",
+            time,
+            ("TibAnt_r", "TibAnt_l"),
+            ("tib_ant_r", "tib_ant_l"),
+            400 * examples["squat"].activation,
+            -5 * np.ones((time.size, 2)),
+            0.9 + 0.1 * examples["squat"].activation,
+        )
+    }
+    files = write_report(
+        work / "report",
+        rows=_rows(),
+        examples=examples,
+        forces=forces,
+        failures=[
+            {
+                "subject": "S02",
+                "trial": "squat_02",
+                "stage": "ik",
+                "error": "markers.trc: no marker LASI",
+            }
+        ],
+        parameters={"name": "made-up", "so": {"emg_band": 0.1, "cost": "volume"}},
+        notes=["S02: scaled from static_01", "S01: scaled from static_01", "general note"],
+        title="a made-up study",
+        truth={"line": "history law, K_hist = 10 1/m, c = 1", "K_hist": 10.0, "c": 1.0},
+        keep=evaluation,
+    )
+    assert "report.html" in files
+    return work / "report"
+
+
+def _png_dpi(path: Path) -> float:
+    """The PNG's pHYs resolution in dots per inch (its pixels per metre × 0.0254)."""
+    data = path.read_bytes()
+    assert data[:8] == b"\x89PNG\r\n\x1a\n"
+    position = 8
+    while position < len(data):
+        length, kind = struct.unpack(">I4s", data[position : position + 8])
+        body = data[position + 8 : position + 8 + length]
+        assert zlib.crc32(kind + body) == struct.unpack(">I", data[position + 8 + length :][:4])[0]
+        if kind == b"pHYs":
+            x, _, unit = struct.unpack(">IIB", body)
+            assert unit == 1  # per metre
+            return x * 0.0254
+        position += 12 + length
+    raise AssertionError(f"{path}: no pHYs chunk")
+
+
+def test_every_figure_as_svg_and_300_dpi_png(report):
+    names = {p.stem for p in (report / "figures").glob("*.svg")}
+    assert names == {
+        "activation_heel_raise",
+        "activation_squat",
+        "rmse_heel_raise",
+        "rmse_squat",
+        "force_squat",
+        "conditions",
+        "k_curves",
+    }
+    for name in names:
+        ElementTree.parse(report / "figures" / f"{name}.svg")  # well-formed
+        assert _png_dpi(report / "figures" / f"{name}.png") == pytest.approx(300, abs=0.1)
+    svg = (report / "figures" / "rmse_heel_raise.svg").read_text(encoding="utf-8")
+    # Axis labels with units, the paired differences' axis, no internal words.
+    assert "RMSE (activation units, 0–1)" in svg
+    assert "RMSE(EMG − A) − RMSE(EMG − A_mod) (1)" in svg
+    activation = (report / "figures" / "activation_squat.svg").read_text(encoding="utf-8")
+    assert "A_mod − A (1)" in activation and "time (s)" in activation
+    force = (report / "figures" / "force_squat.svg").read_text(encoding="utf-8")
+    assert "muscle force (N)" in force and "l / l_opt (1)" in force
+
+
+def test_html_holds_the_tables_truth_failures_and_nothing_internal(report):
+    text = (report / "report.html").read_text(encoding="utf-8")
+    assert not re.search(r"<(img|script|link|iframe|object|embed)\b", text)
+    assert not re.search(r"\b(src|srcset)=", text)
+    assert "url(http" not in text and "@import" not in text
+    assert text.count("<svg") == len(list((report / "figures").glob("*.svg")))
+    assert "no marker LASI" in text and "squat_02" in text  # the failure and its reason
+    assert "K_hist = 10 1/m" in text  # the truth
+    assert "leave-one-out" in text and "9.8" in text  # stats.csv and k_fit.csv
+    assert "Kosterina et al. 2013" in text
+    for word in ("seed 00", "section 2.", "issue "):
+        assert word not in text
+    # Notes by subject, general ones first.
+    assert text.index("general note") < text.index("S01: scaled") < text.index("S02: scaled")
+    for name in EVALUATION_FILES:
+        if name != "evaluation.csv" and name != "evaluation.md":
+            assert (report / name).is_file(), name
+    assert "@media print" in text
+
+
+def test_csv_files_beside_it(report):
+    rows = read_results(report / "results.csv")
+    assert len(rows) == 12
+    assert rows[0].delta == pytest.approx(2e-4)
+    subjects = (report / "subjects.csv").read_text(encoding="utf-8").splitlines()
+    means = subject_means(rows)
+    assert len(subjects) == 1 + len(means) == 1 + 3 * 2
+    assert [m.delta for m in means if m.movement == "squat"] == pytest.approx([2e-4, 4e-4, 6e-4])
+    curves = read_k_curves(report / "k_curves.csv")
+    assert [c.muscle for c in curves] == ["MedGas", "Sol"]
+    assert float(curves[0].k[np.argmin(curves[0].rmse)]) == pytest.approx(10.0, rel=0.3)
+    failed = (report / "failed.csv").read_text(encoding="utf-8")
+    assert "no marker LASI" in failed
+
+
+def test_report_renders_in_a_headless_browser(report, tmp_path):
+    """Chromium opens report.html: every figure is drawn (a box of its size, with marks in
+    it), nothing outside the file is requested, the print layout keeps every figure; a
+    screenshot is saved in the test's temporary directory."""
+    executable = chromium_path()
+    if executable is None:
+        pytest.skip(
+            "Chromium is not installed: `make test` installs Debian's chromium with "
+            "apt-get; it could not be installed here"
+        )
+    url = (report / "report.html").resolve().as_uri()
+    with Browser(executable) as browser:
+        requests = browser.open(url)
+        figures = browser.evaluate(
+            "Array.from(document.querySelectorAll('figure')).map(f => {"
+            "  const s = f.querySelector('svg'); const r = s.getBoundingClientRect();"
+            "  const marks = s.querySelectorAll('path, use, text').length;"
+            "  let drawn = 0; for (const p of s.querySelectorAll('path')) {"
+            "    const b = p.getBBox(); if (b.width > 0 || b.height > 0) drawn++; }"
+            "  return {name: f.dataset.figure, width: r.width, height: r.height,"
+            "          marks: marks, drawn: drawn}; })"
+        )
+        resources = browser.evaluate("performance.getEntriesByType('resource').map(e => e.name)")
+        shot = browser.screenshot(tmp_path / "report.png")
+        browser.page("Emulation.setEmulatedMedia", {"media": "print"})
+        printed = browser.evaluate(
+            "Array.from(document.querySelectorAll('figure svg'))"
+            ".filter(s => s.getBoundingClientRect().height > 0).length"
+        )
+    assert requests == [url], requests  # the document itself, nothing else
+    assert resources == []
+    names = {p.stem for p in (report / "figures").glob("*.svg")}
+    assert {f["name"] for f in figures} == names
+    for figure in figures:
+        assert figure["width"] > 300 and figure["height"] > 150, figure
+        assert figure["marks"] > 20 and figure["drawn"] > 10, figure
+    assert printed == len(names)
+    assert shot.stat().st_size > 50_000
+    print(f"screenshot: {shot}")
+
+
+def test_refresh_keeps_the_evaluation(report, tmp_path):
+    """A finished study's report rebuilt from study.json and its files (histact report DIR)
+    keeps stats.csv, k_fit.csv and k_curves.csv and still shows them."""
+    from histact.evaluation.report import refresh_report
+
+    study = tmp_path / "study"
+    (study / "report").mkdir(parents=True)
+    for name in ("results.csv", "failed.csv", "stats.csv", "k_fit.csv", "k_curves.csv"):
+        (study / "report" / name).write_bytes((report / name).read_bytes())
+    record = {
+        "config": {"name": "made-up"},
+        "trials": [],
+        "notes": ["S01: a note"],
+        "subjects_source": {"truth": {"line": "plain law"}},
+    }
+    (study / "study.json").write_text(json.dumps(record), encoding="utf-8")
+    files = refresh_report(study)
+    assert {
+        "stats.csv",
+        "k_fit.csv",
+        "k_curves.csv",
+        "report.html",
+        "figures/k_curves.svg",
+        "figures/rmse_squat.png",
+    } <= set(files)
+    text = (study / "report" / "report.html").read_text(encoding="utf-8")
+    assert "plain law" in text and "leave-one-out" in text and "S01: a note" in text
+    assert not math.isnan(read_results(study / "report" / "results.csv")[0].rmse_A)
