@@ -6,21 +6,26 @@ Writes, in DIR:
 - ``grf.mot``: per plate n, ``n_ground_force_v{x,y,z}`` (N), ``n_ground_force_p{x,y,z}`` (the
   centre of pressure, m) and ``n_ground_torque_{x,y,z}`` (the free moment, N·m), at the analog
   rate (:func:`histact.io.c3d.plate_wrench_table`);
-- ``grf.xml``: OpenSim ExternalLoads reading grf.mot, one ExternalForce ``plate<n>`` per plate,
-  force and point expressed in ground. Which body each plate pushes on changes from step to
-  step, so ``applied_to_body`` is the placeholder :data:`PLACEHOLDER_BODY` (OpenSim refuses it
-  until it is replaced; ``histact id --loads grf.xml`` assigns each such plate, frame by frame,
-  to the nearest foot, as ``--loads auto`` does), and one ExternalForce per measured load
-  (:mod:`histact.measured_loads`, ``--measured-loads SPEC.toml``) on its own body;
+- ``grf.xml``, only for a trial with measured loads (:mod:`histact.measured_loads`,
+  ``--measured-loads SPEC.toml``): OpenSim ExternalLoads reading grf.mot with one ExternalForce
+  per measured load on its own body, and one ``plate<n>`` per plate, force and point expressed
+  in ground, whose body is the placeholder :data:`PLACEHOLDER_BODY` (which foot a plate pushes
+  on changes from step to step; ``histact id/so --loads grf.xml`` assign each such plate,
+  frame by frame, to the nearest foot, as ``--loads auto`` does). A trial without measured
+  loads gets no such file: ``--loads auto`` (the default with ``--grf``) assigns its plates,
+  and ``id``/``so`` write the ExternalLoads they applied (``id_loads.xml``, real bodies only),
+  so no ExternalLoads naming a body no model has is left beside the one OpenSim can run;
 - ``analog.sto``: every analog channel, raw, in the C3D's units, at the analog rate;
 - ``trial.json``: rates, units, labels, plates, the subject's body mass and height where the
   C3D states them (Vicon's PROCESSING:Bodymass and Height; :func:`imported_subject_data` reads
   them back), the rotation, the parameters, the source file (path, size, SHA-256) and the
   histact version.
 
-Everything is computed before anything is written; the files are written into a hidden staging
-directory beside DIR and moved into DIR only once all are complete, so a failure leaves no
-output file behind.
+A directory holding another trial's import (its ``trial.json`` names another C3D file) is
+refused: each trial goes into its own directory (``histact import`` defaults to one named after
+the trial). Everything is computed before anything is written; the files are written into a
+hidden staging directory beside DIR and moved into DIR only once all are complete, so a failure
+leaves no output file behind.
 """
 
 from __future__ import annotations
@@ -128,6 +133,8 @@ def import_trial(trial: C3DTrial, *, measured_loads: Sequence[MeasuredLoad] = ()
     )
     record = _record(trial, markers, grf, analog)
     record["measured_loads"] = [load.record() for load in measured_loads]
+    if not measured_loads:  # no grf.xml: --loads auto assigns the plates
+        record["ground_reactions"]["external_loads"] = None
     return ImportedTrial(trial, markers, grf, loads, analog, record)
 
 
@@ -217,10 +224,38 @@ def imported_subject_data(trial_dir: str | os.PathLike[str]) -> SubjectData:
     return SubjectData(mass_kg=subject.get("mass_kg"), height_m=subject.get("height_m"))
 
 
+def needs_loads_file(imported: ImportedTrial) -> bool:
+    """Whether the trial's ExternalLoads say more than ``--loads auto`` would: a load on a
+    named body (a measured load); only then is ``grf.xml`` written."""
+    return any(f.applied_to_body != PLACEHOLDER_BODY for f in imported.loads.forces)
+
+
+def check_not_another_trial(out: Path, source: str | os.PathLike[str] | None) -> None:
+    """Refuse ``out`` when its ``trial.json`` records the import of another C3D file."""
+    record_path = out / TRIAL_FILE
+    if source is None or not record_path.is_file():
+        return
+    try:
+        previous = json.loads(record_path.read_text(encoding="utf-8")).get("source") or {}
+    except (ValueError, OSError):
+        return
+    before = previous.get("path") if isinstance(previous, dict) else None
+    if before and Path(before).name != Path(source).name:
+        raise HistactError(
+            out,
+            f"holds the import of another trial ({Path(before).name}); import "
+            f"{Path(source).name} into its own directory (e.g. --out "
+            f"{out.parent / Path(source).stem}) or remove this one first",
+        )
+
+
 def write_imported_trial(out: str | os.PathLike[str], imported: ImportedTrial) -> list[Path]:
-    """Write the five files into ``out`` all together, or none of them
-    (:func:`histact.io.atomic.staged_directory`)."""
+    """Write the files into ``out`` all together, or none of them
+    (:func:`histact.io.atomic.staged_directory`): four, and ``grf.xml`` when the trial has
+    measured loads (:func:`needs_loads_file`). A directory holding another trial's import is
+    refused (:func:`check_not_another_trial`)."""
     out = Path(out)
+    check_not_another_trial(out, imported.trial.source)
     writers = {
         MARKERS_FILE: lambda path: write_trc(path, imported.markers, units="m"),
         GRF_FILE: lambda path: write_sto(path, imported.grf, version=1),
@@ -228,7 +263,12 @@ def write_imported_trial(out: str | os.PathLike[str], imported: ImportedTrial) -
         ANALOG_FILE: lambda path: write_sto(path, imported.analog, version=3),
         TRIAL_FILE: lambda path: write_json(path, imported.record),
     }
+    if not needs_loads_file(imported):
+        del writers[LOADS_FILE]
     with staged_directory(out) as staging:
         for name, write in writers.items():
             write(staging / name)
-    return [out / name for name in OUTPUT_FILES]
+    if not needs_loads_file(imported) and (out / LOADS_FILE).is_file():
+        # An earlier import's placeholder file would be left beside id_loads.xml.
+        (out / LOADS_FILE).unlink()
+    return [out / name for name in OUTPUT_FILES if name in writers]

@@ -6,7 +6,7 @@ per subject (section numbers of Kosterina et al. 2013, seed 001):
 1. **subjects**: synthetic ones (:func:`histact.subjects.synthetic.generate_subjects`, into
    ``DIR/raw``) or a folder ``<folder>/<subject>/<trial>.c3d``;
 2. **import** every trial (the movements and the MVIC trials): ``DIR/<subject>/<trial>/``
-   ``markers.trc``, ``grf.mot``, ``grf.xml``, ``analog.sto``, ``trial.json``
+   ``markers.trc``, ``grf.mot``, ``analog.sto``, ``trial.json``
    (:mod:`histact.importer`);
 3. **emg** (section 2.2): one subject's trials normalized together, ``emg.sto`` per trial and
    ``DIR/<subject>/emg.json`` (:func:`histact.emg.process_trials`);

@@ -51,8 +51,33 @@ def opensim():
     return osim
 
 
-def test_writes_the_five_files(imported_lab):
-    assert sorted(path.name for path in imported_lab.iterdir()) == sorted(importer.OUTPUT_FILES)
+def test_writes_four_files_and_no_placeholder_loads(imported_lab):
+    """Without measured loads, no grf.xml: its plates would name a body no model has, left
+    beside the ExternalLoads id and so write; --loads auto assigns them."""
+    names = sorted(path.name for path in imported_lab.iterdir())
+    assert names == sorted(set(importer.OUTPUT_FILES) - {importer.LOADS_FILE})
+    record = json.loads((imported_lab / "trial.json").read_text(encoding="utf-8"))
+    assert record["ground_reactions"]["external_loads"] is None
+
+
+def test_another_trial_is_not_imported_over_this_one(c3d_path, imported_lab, tmp_path):
+    """A directory holding one trial's import refuses another's (nothing written); the same
+    trial imports again; without --out the folder is named after the trial."""
+    before = {p.name: p.read_bytes() for p in imported_lab.iterdir()}
+    other = tmp_path / "walking_02.c3d"
+    other.write_bytes(c3d_path.read_bytes())
+    assert main(["import", str(other), "--out", str(imported_lab), "--frame", "lab"]) == 2
+    assert {p.name: p.read_bytes() for p in imported_lab.iterdir()} == before
+    assert main(["import", str(c3d_path), "--out", str(imported_lab), "--frame", "lab"]) == 0
+    import os
+
+    cwd = os.getcwd()
+    os.chdir(tmp_path)
+    try:
+        assert main(["import", str(other)]) == 0
+    finally:
+        os.chdir(cwd)
+    assert (tmp_path / "walking_02" / "markers.trc").is_file()
 
 
 def test_markers_equal_opensim_reference_and_the_c3d_samples(imported_lab, c3d_path):
@@ -145,7 +170,14 @@ def test_trial_record(imported_lab, c3d_path):
 
 
 def test_opensim_reads_the_files_and_applies_the_loads(imported_lab, opensim, reference_dir):
-    loads = opensim.ExternalLoads(str(imported_lab / "grf.xml"), True)
+    from histact.io.external_loads import write_external_loads
+    from histact.stages import import_trial
+
+    # The plates' ExternalLoads (written only with measured loads) as OpenSim reads them.
+    source = json.loads((imported_lab / "trial.json").read_text())["source"]["path"]
+    plates = import_trial.run(source, import_trial.ImportSettings(frame="lab")).imported.loads
+    write_external_loads(imported_lab.parent / "grf.xml", plates)
+    loads = opensim.ExternalLoads(str(imported_lab.parent / "grf.xml"), True)
     assert loads.getDataFileName() == "grf.mot"
     assert [loads.get(i).getName() for i in range(loads.getSize())] == ["plate1", "plate2"]
     assert loads.get(0).get_applied_to_body() == importer.PLACEHOLDER_BODY
@@ -246,10 +278,10 @@ def test_failure_while_writing_leaves_no_output_file(c3d_path, tmp_path, monkeyp
     out.mkdir()
     (out / "keep.txt").write_text("user file")
 
-    def broken(path, loads):
+    def broken(*args, **kwargs):
         raise OSError(28, "No space left on device")
 
-    monkeypatch.setattr(importer, "write_external_loads", broken)
+    monkeypatch.setattr(importer, "write_trc", broken)  # the first file written
     with pytest.raises(OSError, match="No space"):
         main(["import", str(c3d_path), "--out", str(out)])
     assert sorted(p.name for p in out.iterdir()) == ["keep.txt"]
@@ -276,7 +308,12 @@ def test_inspect_knows_c3d_and_external_loads(c3d_path, imported_lab, tmp_path, 
     rows = csv_path.read_text().splitlines()
     assert rows[0].split(",")[:3] == ["time", "LTH3_x", "LTH3_y"]
     assert len(rows) == 1 + 1103 and len(rows[0].split(",")) == 1 + 3 * 40
-    assert main(["inspect", str(imported_lab / "grf.xml")]) == 0
+    from histact.io.external_loads import write_external_loads
+    from histact.stages import import_trial
+
+    plates = import_trial.run(c3d_path, import_trial.ImportSettings(frame="lab")).imported.loads
+    write_external_loads(tmp_path / "grf.xml", plates)
+    assert main(["inspect", str(tmp_path / "grf.xml")]) == 0
     text = capsys.readouterr().out
     assert "kind:  OpenSim ExternalLoads" in text
     assert "force plate2:  on PLACEHOLDER_BODY_assign_before_use; force '2_ground_force_v'" in text

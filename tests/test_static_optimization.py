@@ -418,6 +418,44 @@ def test_command_writes_what_the_history_plugins_read(squat, tmp_path):
     assert "so" in {name for name, _, _ in COMMANDS}
 
 
+def test_opensim_names_feed_history_opensim_so(squat, tmp_path):
+    """``so --opensim-names`` writes OpenSim's StaticOptimization and MuscleAnalysis file
+    names, and ``history --opensim-so`` on them gives what ``history --so`` gives on histact's
+    own files."""
+    from histact.cli import main
+
+    out = tmp_path / "so"
+    argv = ["so", "--model", DEFAULT_MODEL, "--coordinates", squat["ik"], "--grf", squat["grf"],
+            "--loads", squat["loads"], "--opensim-names", "--out", out]  # fmt: skip
+    assert main([str(a) for a in argv]) == 0
+    name = squat["model"].name
+    expected = {f"{name}_StaticOptimization_{k}.sto" for k in ("activation", "force")} | {
+        f"{name}_MuscleAnalysis_{k}.sto"
+        for k in ("FiberLength", "FiberVelocity", "PennationAngle", "Length")
+    }
+    assert expected <= {p.name for p in out.iterdir()}
+    record = json.loads((out / "so_report.json").read_text())
+    assert expected <= set(record["outputs"])
+    angle = read_sto(out / f"{name}_MuscleAnalysis_PennationAngle.sto")
+    assert angle.in_degrees
+    ours = read_histact_so(out).table
+    columns = [angle.labels.index(m) for m in ours.muscles]
+    np.testing.assert_allclose(
+        np.cos(np.deg2rad(angle.data[:, columns])), ours.cos_alpha, rtol=1e-6, atol=1e-9
+    )
+    assert main(["history", "--opensim-so", str(out / name), "--muscle-analysis", str(out),
+                 "--out", str(tmp_path / "from_opensim")]) == 0  # fmt: skip
+    assert main(["history", "--so", str(out), "--out", str(tmp_path / "from_histact")]) == 0
+    a = read_sto(tmp_path / "from_opensim" / "activation_mod.sto")
+    b = read_sto(tmp_path / "from_histact" / "activation_mod.sto")
+    assert set(b.labels) <= set(a.labels)
+    np.testing.assert_allclose(a.time, b.time)
+    cols = [a.labels.index(m) for m in b.labels]
+    moved = np.max(np.abs(b.data - read_histact_so(out).table.activation))
+    assert moved > 1e-4  # the history correction did something
+    np.testing.assert_allclose(a.data[:, cols], b.data, atol=1e-5)
+
+
 # --------------------------------------------------------------------------- bad input
 
 

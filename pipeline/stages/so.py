@@ -68,6 +68,13 @@ class SOSettings(Settings):
     emg_bounds: bool = setting(
         True, "bound the mapped muscles' activations by the EMG, when EMG is given"
     )
+    opensim_names: bool = setting(
+        False,
+        "also write the results under OpenSim's names, <model>_StaticOptimization_activation"
+        ".sto and _force.sto, and <model>_MuscleAnalysis_FiberLength.sto, _FiberVelocity.sto, "
+        "_PennationAngle.sto and _Length.sto (what 'histact history --opensim-so DIR/<model> "
+        "--muscle-analysis DIR' and OpenSim users' scripts read)",
+    )
 
     def check(self) -> None:
         if self.reserves not in RESERVE_WORDS and not self.reserves.lower().endswith(".xml"):
@@ -103,6 +110,7 @@ class SOResult:
     settings: SOSettings
     id_settings: IDSettings
     inputs: dict[str, Any]
+    model_name: str = ""
 
     @property
     def table(self):
@@ -124,12 +132,56 @@ class SOResult:
             outputs={name: name for name in OUTPUT_FILES},
         )
 
+    @property
+    def opensim_prefix(self) -> str:
+        """The run's name in OpenSim's file names: the model's name, as OpenSim's
+        AnalyzeTool names its outputs after the tool, which the GUI names after the model."""
+        return self.model_name or "model"
+
+    def opensim_tables(self) -> dict[str, Any]:
+        """{file name: table} of OpenSim's StaticOptimization and MuscleAnalysis outputs:
+        activation and force (muscle columns), fiber length (m), fiber velocity (m/s),
+        pennation angle (degrees, inDegrees=yes, as OpenSim writes it) and muscle-tendon
+        length (m)."""
+        import numpy as np
+
+        from histact.tables import TimeSeriesTable
+
+        table, prefix = self.table, self.opensim_prefix
+
+        def sto(name, data, in_degrees=False, **header):
+            return TimeSeriesTable(table.time, tuple(table.muscles), np.ascontiguousarray(data),
+                                   name=name, in_degrees=in_degrees, header=header)  # fmt: skip
+
+        angle = np.rad2deg(np.arccos(np.clip(table.cos_alpha, -1.0, 1.0)))
+        return {
+            f"{prefix}_StaticOptimization_activation.sto": sto(
+                "Static Optimization", table.activation
+            ),
+            f"{prefix}_StaticOptimization_force.sto": sto(
+                "Static Optimization", table.force, units="N"
+            ),
+            f"{prefix}_MuscleAnalysis_FiberLength.sto": sto("FiberLength", table.fiber_length),
+            f"{prefix}_MuscleAnalysis_FiberVelocity.sto": sto(
+                "FiberVelocity", table.fiber_velocity
+            ),
+            f"{prefix}_MuscleAnalysis_PennationAngle.sto": sto(
+                "PennationAngle", angle, in_degrees=True
+            ),
+            f"{prefix}_MuscleAnalysis_Length.sto": sto("Length", table.mt_length),
+        }
+
     def write(self, directory: PathLike) -> list[Path]:
-        """The output directory's five files, all or none."""
+        """The output directory's five files (and, with ``opensim_names``, the six OpenSim
+        -named ones), all or none."""
         from histact.algorithms.static_optimization import output_tables
 
         files = {name: table_writer(table) for name, table in output_tables(self.solution).items()}
+        if self.settings.opensim_names:
+            files.update({n: table_writer(t) for n, t in self.opensim_tables().items()})
         record = self.record()
+        if self.settings.opensim_names:
+            record["outputs"].update({name: name for name in self.opensim_tables()})
         record["results"].pop("timing", None)  # no timings in a provenance record
         files[REPORT_FILE] = json_writer(record)
         return write_files(directory, files)
@@ -208,7 +260,7 @@ def run(
     )
     records["emg"] = input_record(emg, emg_path)
     records["muscle_map"] = None if bounds is None else input_record(muscle_map, map_path)
-    return SOResult(solution, dynamics, settings, id_settings, records)
+    return SOResult(solution, dynamics, settings, id_settings, records, model.name)
 
 
 __all__ = ["SOInputs", "SOResult", "SOSettings", "resolve_reserves", "run"]
