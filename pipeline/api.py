@@ -70,8 +70,8 @@ def read_c3d(path: PathLike, **settings):
 
 def import_trial(c3d: PathLike, settings=None, **overrides):
     """A C3D trial as OpenSim tables (:class:`~histact.stages.import_trial.ImportResult`:
-    ``markers``, ``grf``, ``analog``; ``write(dir)`` writes markers.trc, grf.mot, (grf.xml with measured loads),
-    analog.sto, trial.json)."""
+    ``markers``, ``grf``, ``analog``; ``write(dir)`` writes markers.trc, grf.mot, analog.sto,
+    trial.json and, with measured loads, grf.xml)."""
     from histact.stages import import_trial as stage
 
     return stage.run(c3d, _settings(stage.ImportSettings, settings, overrides))

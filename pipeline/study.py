@@ -71,6 +71,7 @@ import numpy as np
 
 from histact import __version__
 from histact.errors import HistactError
+from histact.progress import track
 from histact.provenance import nan_free, write_json
 from histact.resources import DEFAULT_STUDY_CONFIG
 from histact.settings import SettingError, Settings, setting
@@ -981,7 +982,8 @@ def _run_study(config, out: Path, started: float, resolved_params, progress) -> 
         report_progress(f"running on {runner.description}")
         phase = clock.perf_counter()
         calls = [(spec, config, str(out)) for spec in subjects]
-        for (spec, *_), result, error in runner.map_unordered(prepare_subject, calls):
+        tasks = track(runner.map_unordered(prepare_subject, calls), len(calls), "subjects")
+        for (spec, *_), result, error in tasks:
             if error is not None:
                 result = {"subject": spec.id, "model": None, "notes": [], "trials": {},
                           "scale": None}  # fmt: skip
@@ -1004,7 +1006,8 @@ def _run_study(config, out: Path, started: float, resolved_params, progress) -> 
                 elif trial:
                     records[(spec.id, name)] = trial
         report_progress(f"{len(calls)} trial(s) to run")
-        for (subject, name, *_), result, error in runner.map_unordered(process_trial, calls):
+        tasks = track(runner.map_unordered(process_trial, calls), len(calls), "trials")
+        for (subject, name, *_), result, error in tasks:
             if error is not None:
                 result = _failure(subject, name, "worker", error)
             before = prepared[subject]["trials"][name].get("timings_s", {})

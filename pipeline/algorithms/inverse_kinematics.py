@@ -957,9 +957,10 @@ def _suspects(Z: np.ndarray, objective: np.ndarray, rotational: np.ndarray) -> n
     return np.flatnonzero(suspect)
 
 
-def _solve_trial(setup: _Setup, *, keyframe_stride: int, solver: dict):
+def _solve_trial(setup: _Setup, *, keyframe_stride: int, solver: dict, progress=None):
     """Coarse-to-fine over the trial (module docstring). Returns Z (frames × free),
-    objective, iterations, converged and marker positions (frames × markers × 3)."""
+    objective, iterations, converged and marker positions (frames × markers × 3).
+    ``progress(n)`` is told of every n frames solved for the first time."""
     problem = setup.problem
     n_frames, n_free = setup.time.size, problem.free.size
     Z = np.zeros((n_frames, n_free))
@@ -988,7 +989,10 @@ def _solve_trial(setup: _Setup, *, keyframe_stride: int, solver: dict):
         objective[frames] = cost[better]
         converged[frames] = conv[better]
         positions[frames] = x[better]
+        fresh = int(np.count_nonzero(~solved[frames]))
         solved[frames] = True
+        if progress is not None and fresh:
+            progress(fresh)
 
     # 1. The first frame from the default pose, root first (as OpenSim's first assemble).
     solve(np.array([0]), setup.start[None, :], staged=True)
@@ -1112,9 +1116,12 @@ def inverse_kinematics(
         "step_tolerance": float(step_tolerance),
         "max_step": float(max_step),
     }
-    Z, objective, iterations, converged, positions = _solve_trial(
-        setup, keyframe_stride=keyframe_stride, solver=solver
-    )
+    from histact.progress import bar
+
+    with bar(setup.time.size, "ik", unit="frame") as shown:
+        Z, objective, iterations, converged, positions = _solve_trial(
+            setup, keyframe_stride=keyframe_stride, solver=solver, progress=shown.update
+        )
     n_frames = setup.time.size
     Q = complete_coordinates(model, setup.problem.full_independent(Z, np.arange(n_frames)))
     present = setup.present

@@ -112,6 +112,17 @@ class _Console(logging.StreamHandler):
     def stream(self, value) -> None:
         pass
 
+    def emit(self, record: logging.LogRecord) -> None:
+        from histact import progress
+
+        if not progress.active():
+            super().emit(record)
+            return
+        try:  # above the progress bar, which stays at the bottom
+            progress.write(self.format(record))
+        except Exception:
+            self.handleError(record)
+
 
 class _Format(logging.Formatter):
     def format(self, record: logging.LogRecord) -> str:
@@ -136,6 +147,9 @@ def configure_logging(verbose: bool = False, quiet: bool = False) -> logging.Han
     level = logging.DEBUG if verbose else (logging.WARNING if quiet else logging.INFO)
     handler.setLevel(level)
     logger.addHandler(handler)
+    from histact import progress
+
+    progress.set_quiet(quiet)
     logger.setLevel(logging.DEBUG)  # each handler (console, a study's log file) filters
     logger.propagate = False
     return handler
