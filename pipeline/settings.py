@@ -378,8 +378,8 @@ def add_arguments(
             words = [str(c) for c in spec.choices] + ([NONE_WORD] if kind.optional else [])
             options["metavar"] = spec.metavar or "{" + ",".join(words) + "}"
             options["type"] = _chooser(options["type"], spec.choices, kind.optional)
-        elif spec.metavar:
-            options["metavar"] = spec.metavar
+        else:  # not argparse's default, the dest (setting:<name>) upper-cased
+            options["metavar"] = spec.metavar or field.name.upper()
         if kind.optional and kind.base is tuple:
             options["type"] = _parser(kind.items, True)
         parser.add_argument(option_name(field), help=text, **options)

@@ -399,8 +399,8 @@ WORK_LENGTH = Parameter(
     str,
     "fiber",
     "",
-    "length whose velocity the work integrates: the fiber (l of seed 001 Eq. 1) or the "
-    "whole muscle-tendon unit",
+    "length whose velocity the work integrates: the fiber (l of Kosterina et al. 2013, Eq. 1) "
+    "or the whole muscle-tendon unit",
     choices=("fiber", "muscle_tendon"),
 )
 WORK_FORCE = Parameter(
@@ -408,8 +408,8 @@ WORK_FORCE = Parameter(
     str,
     "total",
     "",
-    "force in the work integral: 'total' = the muscle force F of the table (seed 001 Eq. 1, "
-    "passive part included), 'active' = A·F_lv·cos(alpha) only",
+    "force in the work integral: 'total' = the muscle force F of the table (Kosterina et al. "
+    "2013, Eq. 1; passive part included), 'active' = A·F_lv·cos(alpha) only",
     choices=("total", "active"),
 )
 INTEGRATION = Parameter(
@@ -426,9 +426,9 @@ BALANCE = Parameter(
     float,
     1.0,
     "1",
-    "balance between force and activation modification (seed 001 Eq. 7): 1 = the activation "
-    "absorbs the whole modification (total force stays F*), 0 = activation unchanged and the "
-    "force becomes F* + dF_mod",
+    "balance between force and activation modification (Kosterina et al. 2013, Eq. 7): 1 = "
+    "the activation absorbs the whole modification (total force stays F*), 0 = activation "
+    "unchanged and the force becomes F* + dF_mod",
     minimum=0.0,
     maximum=1.0,
 )

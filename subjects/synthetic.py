@@ -783,6 +783,9 @@ def write_trial_c3d(path: str | os.PathLike[str], trial: SyntheticTrial) -> None
     os.close(fd)
     try:
         c3d.write(temporary)
+        from histact.io.atomic import readable_mode
+
+        os.chmod(temporary, readable_mode())  # mkstemp made it private (0600)
         os.replace(temporary, target)
     except BaseException:
         Path(temporary).unlink(missing_ok=True)

@@ -64,6 +64,15 @@ def _common_options(parser: argparse.ArgumentParser, *, top: bool) -> None:
     )
 
 
+def _common_options_everywhere(parser: argparse.ArgumentParser) -> None:
+    """The global options on a command and on each of its actions (``plugins list -v``)."""
+    _common_options(parser, top=False)
+    for action in parser._actions:
+        if isinstance(action, argparse._SubParsersAction):
+            for child in action.choices.values():
+                _common_options_everywhere(child)
+
+
 def _command_of(argv: Sequence[str]) -> str | None:
     """The subcommand named in ``argv`` (the first argument that is not an option)."""
     for token in argv:
@@ -91,7 +100,7 @@ def build_parser(argv: Sequence[str] | None = None) -> argparse.ArgumentParser:
     for name, module, summary in COMMANDS:
         if name in wanted:
             import_module(f"histact.cli.{module}").register(subparsers)
-            _common_options(subparsers.choices[name], top=False)
+            _common_options_everywhere(subparsers.choices[name])
         else:
             subparsers.add_parser(name, help=summary, add_help=False)
     return parser

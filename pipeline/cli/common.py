@@ -67,7 +67,8 @@ def grf_options(parser: argparse.ArgumentParser) -> None:
         type=Path,
         metavar="grf.mot",
         help="ground reaction forces (.mot/.sto: force, centre of pressure and free moment "
-        "columns, as written by histact import or OpenSim); omit for no external loads",
+        "columns, as written by histact import or OpenSim) (default: none, no external "
+        "loads)",
     )
     parser.add_argument(
         "--loads",

@@ -30,7 +30,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         help="RMSE of normalized EMG - A and EMG - A_mod for one trial",
         description=(
             "Compare a trial's normalized EMG with its static-optimization activations A and "
-            "history-corrected activations A_mod (Kosterina et al. 2013, section 2.5): the "
+            "history-corrected activations A_mod (as Kosterina et al. 2013): the "
             "EMG is interpolated linearly onto the activations' time grid and the root mean "
             "square of the difference is taken over the trial, per muscle and side."
         ),

@@ -61,7 +61,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         type=Path,
         metavar="DIR",
         help="directory (or path prefix) of the OpenSim MuscleAnalysis outputs of the same "
-        "run; required with --opensim-so",
+        "run; required with --opensim-so (default: none)",
     )
     parser.add_argument(
         "--repair-muscle-analysis",

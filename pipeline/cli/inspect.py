@@ -281,7 +281,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         type=Path,
         metavar="OUT",
         default=None,
-        help="also write the whole table to OUT as CSV (written atomically)",
+        help="also write the whole table to OUT as CSV (written atomically; default: none, "
+        "only the summary is printed)",
     )
     parser.set_defaults(handler=run)
 

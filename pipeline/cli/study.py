@@ -55,14 +55,15 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "--subjects",
         type=int,
         metavar="N",
-        help="number of synthetic subjects (overrides subjects.n; synthetic source only)",
+        help="number of synthetic subjects (overrides subjects.n; synthetic source only; "
+        "default: the config's subjects.n)",
     )
     parser.add_argument(
         "--input",
         type=Path,
         metavar="FOLDER",
         help="analyse a folder of C3D files, FOLDER/<subject>/<trial>.c3d, instead of the "
-        "config's subjects",
+        "config's subjects (default: the config's [subjects])",
     )
     parser.add_argument(
         "--dask",
@@ -71,7 +72,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         default=None,
         metavar="ADDRESS",
         help="run on Dask distributed: the scheduler at ADDRESS, or a LocalCluster when no "
-        "address is given",
+        "address is given (default: the config's run.executor)",
     )
     parser.add_argument(
         "--executor",
@@ -79,7 +80,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         help="how trials run (overrides run.executor; default: the config's, 'process')",
     )
     parser.add_argument(
-        "--workers", type=int, metavar="N", help="parallel workers (overrides run.workers)"
+        "--workers",
+        type=int,
+        metavar="N",
+        help="parallel workers (overrides run.workers; default: the config's, 0 = one per CPU)",
     )
     parser.set_defaults(handler=run)
 

@@ -25,9 +25,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
             "the subjects. The same --seed always gives the same files."
         ),
         epilog=(
-            "Until the full synthetic-subject generator (with the default model) exists, these "
-            "trials are the project's demo data. Import one with: histact import "
-            "DIR/S01/heel_raise_01.c3d --out OUT"
+            "Import one with: histact import DIR/S01/heel_raise_01.c3d --out OUT; or run the "
+            "whole study on them: histact study --input DIR --out OUT"
         ),
     )
     parser.add_argument(

@@ -29,9 +29,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     targets = parser.add_subparsers(dest="validate_target", metavar="TARGET")
     seeds = targets.add_parser(
         "seeds",
-        help="run every seed paper's checks, print the table, write CSV and figures",
+        help="run every source paper's checks, print the table, write CSV and figures",
         description=(
-            "Simulate each seed's protocol with its Hill-type model and compare with the "
+            "Simulate each source paper's protocol with its Hill-type model and compare with the "
             "paper: McGowan et al. 2010 force depression on the cat-soleus ergometer "
             "(linear in distance, falling with speed, c·W_net at every step) and the knee "
             "extension from 100° to 60° with the default model's quadriceps; van Ingen "
@@ -55,8 +55,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "--only",
         nargs="+",
         choices=list(SEED_CHECKS),
-        metavar="SEED",
-        help=f"run only these seeds' checks ({', '.join(SEED_CHECKS)}; default: all)",
+        metavar="PAPER",
+        help=f"run only these papers' checks ({', '.join(SEED_CHECKS)}; default: all)",
     )
     seeds.set_defaults(handler=run)
     parser.set_defaults(handler=_usage(parser))

@@ -14,9 +14,28 @@ from histact.errors import HistactError
 
 
 def _current_umask() -> int:
-    mask = os.umask(0)
-    os.umask(mask)
-    return mask
+    """The process's umask, read without changing it: ``os.umask`` can only be read by setting
+    it, which for a moment changes it for every thread of the process. Linux states it in
+    /proc/self/status; elsewhere a probe file created with mode 0o777 shows it."""
+    try:
+        with open("/proc/self/status", encoding="ascii") as status:
+            for line in status:
+                if line.startswith("Umask:"):
+                    return int(line.split()[1], 8)
+    except (OSError, ValueError):
+        pass
+    probe = tempfile.mkdtemp(prefix=".histact-umask.")
+    try:
+        path = os.path.join(probe, "probe")
+        os.close(os.open(path, os.O_CREAT | os.O_WRONLY, 0o777))
+        return 0o777 & ~os.stat(path).st_mode
+    finally:
+        shutil.rmtree(probe, ignore_errors=True)
+
+
+def readable_mode() -> int:
+    """The mode ``open()`` gives a new file under the current umask (0o644 under 022)."""
+    return 0o666 & ~_current_umask()
 
 
 @contextlib.contextmanager
@@ -33,7 +52,7 @@ def atomic_write(path: str | os.PathLike[str], mode: str = "w", **open_kwargs) -
         with open(tmp_name, mode, **open_kwargs) as handle:
             yield handle
         # mkstemp makes the file private (0600); give it the permissions open() would have.
-        os.chmod(tmp_name, 0o666 & ~_current_umask())
+        os.chmod(tmp_name, readable_mode())
         os.replace(tmp_name, target)
     except BaseException:
         with contextlib.suppress(FileNotFoundError):
@@ -132,7 +151,7 @@ def write_together(writers: Mapping[Path, Callable[[Path], None]]) -> None:
     about a temporary file is re-raised naming its target.
     """
     staged: list[tuple[Path, Path]] = []
-    mode = 0o666 & ~_current_umask()
+    mode = readable_mode()
     try:
         for target, write in writers.items():
             target = Path(target)
