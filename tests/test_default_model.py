@@ -76,18 +76,66 @@ def default_model():
 # ----------------------------------------------------------------------------- the file itself
 
 
-def test_opensim_loads_the_model_without_errors_or_warnings():
+def _load_in_opensim(path: Path) -> str:
     script = (
         "import opensim\n"
-        f"model = opensim.Model({str(DEFAULT_MODEL)!r})\n"
+        f"model = opensim.Model({str(path)!r})\n"
         "model.initSystem()\n"
         "print('loaded', model.getName())\n"
     )
-    done = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True)
+    done = subprocess.run(
+        [sys.executable, "-c", script], capture_output=True, text=True, cwd=path.parent
+    )
     output = done.stdout + done.stderr
     assert done.returncode == 0, output
     assert "loaded histact_default" in output
+    return output
+
+
+# A valid VTK PolyData file of one triangle: what OpenSim reads for each referenced mesh.
+TRIANGLE_VTP = """<?xml version="1.0"?>
+<VTKFile type="PolyData" version="0.1" byte_order="LittleEndian"><PolyData>
+<Piece NumberOfPoints="3" NumberOfVerts="0" NumberOfLines="0" NumberOfStrips="0" NumberOfPolys="1">
+<Points><DataArray type="Float32" NumberOfComponents="3" format="ascii">0 0 0 0.01 0 0 0 0.01 0
+</DataArray></Points><Polys>
+<DataArray type="Int32" Name="connectivity" format="ascii">0 1 2</DataArray>
+<DataArray type="Int32" Name="offsets" format="ascii">3</DataArray>
+</Polys></Piece></PolyData></VTKFile>
+"""
+
+
+def test_opensim_loads_the_model_warning_only_of_the_bone_meshes_it_lacks():
+    """Without OpenSim's Geometry folder, the only warnings are one per bone mesh not found."""
+    output = _load_in_opensim(DEFAULT_MODEL)
+    warnings = re.findall(r"\[(?:warning|error|critical)\] (.*)", output, re.IGNORECASE)
+    missing = {re.fullmatch(r"Couldn't find file '(.+)'\.", w).group(1) for w in warnings}
+    assert missing == set(build.BONE_MESHES), warnings
+
+
+def test_the_bones_are_gait2354s_meshes_found_by_name(reference_dir, tmp_path):
+    """Every body keeps gait2354's bone meshes, referenced by the file names OpenSim ships; with
+    files of those names in Geometry/ beside the model (where the GUI looks, as in its own
+    Geometry folder) OpenSim reads every one and loads the model without a warning."""
+    ours = ET.parse(DEFAULT_MODEL).getroot().find("Model")
+    theirs = ET.parse(reference_dir / "models" / "gait2354.osim").getroot().find("Model")
+
+    def meshes(model):
+        return {
+            (body.get("name"), mesh.get("name"), mesh.findtext("mesh_file"))
+            for body in model.iter("Body")
+            for mesh in body.iter("Mesh")
+        }
+
+    assert meshes(ours) == meshes(theirs)  # every bone, same frame, same file
+    assert {m for _, _, m in meshes(ours)} == set(build.BONE_MESHES)
+    assert [m.findtext("mesh_file") for m in ours.find("Ground").iter("Mesh")] == []
+    (tmp_path / "Geometry").mkdir()
+    for name in build.BONE_MESHES:
+        (tmp_path / "Geometry" / name).write_text(TRIANGLE_VTP, encoding="utf-8")
+    (tmp_path / "default.osim").write_bytes(DEFAULT_MODEL.read_bytes())
+    output = _load_in_opensim(tmp_path / "default.osim")
     assert not re.search(r"\[(warning|error|critical)\]", output, re.IGNORECASE), output
+    assert "failed" not in output, output
 
 
 def test_the_file_says_where_it_came_from():

@@ -272,8 +272,6 @@ def test_report_renders_in_a_headless_browser(report, tmp_path):
 def test_refresh_keeps_the_evaluation(report, tmp_path):
     """A finished study's report rebuilt from study.json and its files (histact report DIR)
     keeps stats.csv, k_fit.csv and k_curves.csv and still shows them."""
-    from histact.evaluation.report import refresh_report
-
     study = tmp_path / "study"
     (study / "report").mkdir(parents=True)
     for name in ("results.csv", "failed.csv", "stats.csv", "k_fit.csv", "k_curves.csv"):
@@ -285,7 +283,13 @@ def test_refresh_keeps_the_evaluation(report, tmp_path):
         "subjects_source": {"truth": {"line": "plain law"}},
     }
     (study / "study.json").write_text(json.dumps(record), encoding="utf-8")
-    files = refresh_report(study)
+    from histact.cli import main
+
+    assert main(["report", str(study)]) == 0
+    assert main(["report", str(tmp_path / "nothing")]) == 2
+    files = tuple(
+        str(p.relative_to(study / "report")) for p in (study / "report").rglob("*") if p.is_file()
+    )
     assert {
         "stats.csv",
         "k_fit.csv",

@@ -168,6 +168,31 @@ def test_study_runs_end_to_end_and_records_the_corrupted_trial(study):
         assert int(s["n"]) == 2 and math.isfinite(float(s["rmse_Amod_std"]))
 
 
+def test_the_study_report_renders_in_a_headless_browser(study, tmp_path):
+    """The real study's report.html in Chromium: its activation, RMSE and force figures drawn,
+    nothing requested but the file (tests/test_report.py checks the report's other parts)."""
+    from browser import Browser, chromium_path
+
+    if chromium_path() is None:
+        pytest.skip("Chromium is not installed (make test installs Debian's chromium)")
+    page = study[1] / "report" / "report.html"
+    with Browser(chromium_path()) as browser:
+        requests = browser.open(page.resolve().as_uri())
+        drawn = browser.evaluate(
+            "Array.from(document.querySelectorAll('figure')).map(f => [f.dataset.figure,"
+            " f.querySelector('svg').getBoundingClientRect().height,"
+            " f.querySelectorAll('svg path').length])"
+        )
+        browser.screenshot(tmp_path / "study_report.png")
+    assert requests == [page.resolve().as_uri()]
+    names = {name for name, _, _ in drawn}
+    assert {
+        f"{k}_{m}" for k in ("activation", "rmse", "force") for m in ("heel_raise", "squat")
+    } <= names
+    assert names == {p.stem for p in (study[1] / "report" / "figures").glob("*.svg")}
+    assert all(height > 150 and paths > 20 for _, height, paths in drawn), drawn
+
+
 def test_rmse_recomputed_from_the_written_files(study):
     """results.csv against an independent computation from emg.sto, so/activation.sto and
     history/activation_mod.sto; and RMSE(EMG − A) within the EMG band of SO."""

@@ -4,8 +4,11 @@ The default model is OpenSim's generic 23-degree-of-freedom, 54-muscle gait mode
 (``gait2354.osim``, OpenSim 4 format, from opensim-core's test resources, Apache-2.0) with:
 
 * the model renamed ``histact_default``;
-* the visual ``Mesh`` references removed (the project does not ship the ``.vtp`` bone meshes;
-  geometry cannot change any computed result);
+* the bones' visual ``Mesh`` references kept, by the file names OpenSim ships with gait2354
+  (``pelvis.vtp``, ``femur.vtp``, ... :data:`BONE_MESHES`), so the OpenSim GUI, which looks for
+  them in its own Geometry folder (and in ``Geometry/`` beside the model), draws the bones; the
+  project ships no ``.vtp`` file, and geometry cannot change any computed result. The ground's
+  treadmill mesh is removed (not a bone, and not part of a lab's floor);
 * a Plug-in-Gait marker set of 22 markers added (``fixed=false``, as OpenSim marker sets have),
   each placed on the landmark Vicon's Plug-in-Gait guide defines, in its body's frame.
 
@@ -42,6 +45,13 @@ from histact.errors import HistactError  # noqa: E402
 from histact.io.atomic import atomic_write  # noqa: E402
 
 MODEL_NAME = "histact_default"
+#: The bone meshes of gait2354 (OpenSim's Geometry folder), referenced by name.
+BONE_MESHES = (
+    "sacrum.vtp", "pelvis.vtp", "l_pelvis.vtp", "femur.vtp", "tibia.vtp", "fibula.vtp",
+    "talus.vtp", "foot.vtp", "bofoot.vtp", "l_femur.vtp", "l_tibia.vtp", "l_fibula.vtp",
+    "l_talus.vtp", "l_foot.vtp", "l_bofoot.vtp", "hat_spine.vtp", "hat_jaw.vtp",
+    "hat_skull.vtp", "hat_ribs.vtp",
+)  # fmt: skip
 # The date the model definition below was fixed. It is a constant, not today's date, so that
 # re-running the script reproduces the committed file; change it when the definition changes.
 BUILD_DATE = "2026-12-13"
@@ -368,10 +378,12 @@ def build_default_model(source: Path) -> str:
 
     model.set("name", MODEL_NAME)
 
-    # Visual geometry only: removing it cannot change any computed quantity.
+    # Visual geometry only: the bones kept by name, anything else (the treadmill) removed;
+    # neither can change any computed quantity.
     for attached in model.iter("attached_geometry"):
         for mesh in attached.findall("Mesh"):
-            attached.remove(mesh)
+            if (mesh.findtext("mesh_file") or "").strip() not in BONE_MESHES:
+                attached.remove(mesh)
         if len(attached) == 0:
             attached.text = None
 

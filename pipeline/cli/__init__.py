@@ -41,6 +41,7 @@ COMMANDS: tuple[tuple[str, str, str], ...] = (
     ("history", "history", "correct static-optimization activations for muscle history"),
     ("compare", "compare", "RMSE of normalized EMG - A and EMG - A_mod for one trial"),
     ("study", "study", "a whole study: subjects through every stage to a report"),
+    ("report", "report", "rebuild a finished study's report (report.html, figures, tables)"),
     ("validate", "validate", "check the seed papers' muscle models against what they report"),
 )
 MODULES = {name: module for name, module, _ in COMMANDS}
