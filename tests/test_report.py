@@ -143,9 +143,11 @@ def report(tmp_path_factory) -> Path:
             }
         ],
         parameters={"name": "made-up", "so": {"emg_band": 0.1, "cost": "volume"}},
-        notes=["S02: scaled from static_01", "S01: scaled from static_01", "general note"],
+        notes=["S02: scaled from static_01", "S01: scaled from static_01", "general note",
+               "bounded to EMG ± 0.1 (Kosterina et al. 2013, section 2.3)"],
         title="a made-up study",
-        truth={"line": "history law, K_hist = 10 1/m, c = 1", "K_hist": 10.0, "c": 1.0},
+        truth={"line": "truth history: seed 001 Eqs. 4-7; K_hist = 10 1/m, c = 1",
+               "k_hist_per_muscle_1_per_m": {"med_gas_r": 10.0, "soleus_r": 10.0}, "c": 1.0},
         keep=evaluation,
     )
     assert "report.html" in files
@@ -200,7 +202,7 @@ def test_html_holds_the_tables_truth_failures_and_nothing_internal(report):
     assert "url(http" not in text and "@import" not in text
     assert text.count("<svg") == len(list((report / "figures").glob("*.svg")))
     assert "no marker LASI" in text and "squat_02" in text  # the failure and its reason
-    assert "K_hist = 10 1/m" in text  # the truth
+    assert "Kosterina et al. 2013 Eqs. 4-7; K_hist = 10 1/m" in text  # the truth, cited
     assert "leave-one-out" in text and "9.8" in text  # stats.csv and k_fit.csv
     assert "Kosterina et al. 2013" in text
     for word in ("seed 00", "section 2.", "issue "):

@@ -689,11 +689,39 @@ def _safe(name: str) -> str:
 
 
 def _truth_k(truth: Mapping[str, Any] | None) -> float | None:
-    for key in ("K_hist", "k_hist", "K_hist_per_m"):
+    """The truth's K_hist (1/m) when one value holds for every muscle."""
+    for key in ("K_hist", "k_hist", "K_hist_per_m", "k_hist_per_muscle_1_per_m"):
         value = (truth or {}).get(key)
+        if isinstance(value, Mapping) and value:
+            values = {float(v) for v in value.values()}
+            value = values.pop() if len(values) == 1 else None
         if isinstance(value, int | float) and not isinstance(value, bool):
             return float(value)
     return None
+
+
+#: The project's names for its source papers, as a reader knows them.
+PAPER_NAMES = {"seed 001": CITATION, "seed 000": "McGowan et al. 2010"}
+
+
+def public_text(text: str) -> str:
+    """``text`` with the project's internal names of papers and their section numbers replaced
+    by citations (notes and truth come from other modules' words)."""
+    text = re.sub(r"seed (00[01])'s", lambda m: f"{PAPER_NAMES[f'seed {m.group(1)}']}'s", text)
+    for internal, name in PAPER_NAMES.items():
+        text = text.replace(f"({internal}, section", f"({name}, section")
+        text = text.replace(internal, name)
+    return re.sub(r",? sections? \d+(\.\d+)*", "", text)
+
+
+def _public(value: Any) -> Any:
+    if isinstance(value, str):
+        return public_text(value)
+    if isinstance(value, Mapping):
+        return {k: _public(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [_public(v) for v in value]
+    return value
 
 
 def make_figures(
@@ -1039,7 +1067,13 @@ def _html(content: _Content) -> str:
             "<p>The subjects are synthetic: the law and parameters they were made "
             "with, against which the results above can be checked.</p>"
         )
-        parts.append(_html_table(("quantity", "value"), _flatten(content.truth), numeric=False))
+        rows = _flatten(content.truth)
+        table = _html_table(("quantity", "value"), rows, numeric=False)
+        parts.append(
+            table
+            if len(rows) <= 12
+            else f"<details open><summary>{len(rows)} entries</summary>{table}</details>"
+        )
     parts.append(f'<h2 id="diagnostics">{names["diagnostics"]}</h2>')
     if content.diagnostics:
         parts.append(
@@ -1212,7 +1246,8 @@ def write_report(
     config = dict(parameters or {})
     means = subject_means(rows)
     diagnostic_rows = diagnostics(trials)
-    ordered_notes = sorted(notes, key=_note_key)
+    ordered_notes = [public_text(n) for n in sorted(notes, key=_note_key)]
+    truth = _public(dict(truth)) if truth else None
     examples, forces, conditions = (
         _figure_data(trials, config, examples or {}, forces or {}) if figures else ({}, {}, {})
     )
