@@ -1131,6 +1131,7 @@ def _run_study(config, out: Path, started: float, resolved_params, progress) -> 
             "failed": sum(1 for r in ordered if r["status"] != OK),
         },
         "summary": [nan_free(s.as_dict()) for s in summary],
+        "notes": notes,
         "report": {"directory": str(out / REPORT_DIR), "files": list(report_files)},
         "timings_s": timings,
         "exit_code_rule": "0 if at least one movement trial succeeded (failures are warnings), "

@@ -143,11 +143,18 @@ def report(tmp_path_factory) -> Path:
             }
         ],
         parameters={"name": "made-up", "so": {"emg_band": 0.1, "cost": "volume"}},
-        notes=["S02: scaled from static_01", "S01: scaled from static_01", "general note",
-               "bounded to EMG ± 0.1 (Kosterina et al. 2013, section 2.3)"],
+        notes=[
+            "S02: scaled from static_01",
+            "S01: scaled from static_01",
+            "general note",
+            "bounded to EMG ± 0.1 (Kosterina et al. 2013, section 2.3)",
+        ],
         title="a made-up study",
-        truth={"line": "truth history: seed 001 Eqs. 4-7; K_hist = 10 1/m, c = 1",
-               "k_hist_per_muscle_1_per_m": {"med_gas_r": 10.0, "soleus_r": 10.0}, "c": 1.0},
+        truth={
+            "line": "truth history: seed 001 Eqs. 4-7; K_hist = 10 1/m, c = 1",
+            "k_hist_per_muscle_1_per_m": {"med_gas_r": 10.0, "soleus_r": 10.0},
+            "c": 1.0,
+        },
         keep=evaluation,
     )
     assert "report.html" in files
@@ -281,7 +288,7 @@ def test_refresh_keeps_the_evaluation(report, tmp_path):
     record = {
         "config": {"name": "made-up"},
         "trials": [],
-        "notes": ["S01: a note"],
+        "subjects": {"S01": {"notes": ["a note"]}},  # an older study.json: no report notes
         "subjects_source": {"truth": {"line": "plain law"}},
     }
     (study / "study.json").write_text(json.dumps(record), encoding="utf-8")

@@ -565,7 +565,7 @@ def rmse_figure(means: Sequence[SubjectMean], movement: str):
     right.set_ylabel("RMSE(EMG − A) − RMSE(EMG − A_mod) (1)")
     right.ticklabel_format(axis="y", style="sci", scilimits=(-2, 2))
     right.set_title("paired difference per subject", loc="left")
-    right.legend(frameon=False)
+    right.legend(frameon=True, framealpha=0.8, loc="best")
     figure.suptitle(f"{movement}: RMSE per muscle (difference > 0: A_mod closer to the EMG)")
     return figure
 
@@ -807,9 +807,10 @@ def _number(value: Any, digits: int = 4) -> str:
 
 
 def _small(value: Any) -> str:
-    """A number that may be tiny (a difference of 1e-4): 3 significant digits."""
+    """A number that may be tiny (a difference of 1e-4): 3 significant digits, in one notation
+    for a whole column."""
     value = _float(value) if not isinstance(value, float) else value
-    return "–" if math.isnan(value) else f"{value:.3g}"
+    return "–" if math.isnan(value) else f"{value:.2e}"
 
 
 def _summary_table(summary: Sequence[SummaryRow]) -> tuple[tuple[str, ...], list[tuple]]:
@@ -919,7 +920,10 @@ def _html_table(columns: Sequence[str], rows: Sequence[Sequence[Any]], numeric: 
         return f"<td{kind}>{html.escape(text)}</td>"
 
     body = "\n".join("<tr>" + "".join(cell(v) for v in row) + "</tr>" for row in rows)
-    return f"<table>\n<thead><tr>{head}</tr></thead>\n<tbody>\n{body}\n</tbody>\n</table>"
+    return (
+        f'<div class="table"><table>\n<thead><tr>{head}</tr></thead>\n<tbody>\n{body}\n'
+        "</tbody>\n</table></div>"
+    )
 
 
 CSS = """
@@ -930,6 +934,7 @@ h1 { font-size: 1.6em; margin-bottom: 0.2em; }
 h2 { font-size: 1.25em; border-bottom: 1px solid #ccc; padding-bottom: 0.15em; margin-top: 1.8em; }
 h3 { font-size: 1.05em; }
 .meta { color: #555; }
+div.table { overflow-x: auto; max-width: 100%; }
 table { border-collapse: collapse; margin: 0.6em 0 1em; font-size: 12.5px; }
 th, td { border: 1px solid #d4d4d4; padding: 0.2em 0.5em; text-align: left; vertical-align: top; }
 th { background: #f1f3f5; }
@@ -949,6 +954,7 @@ code { font-size: 12px; }
   details > * { display: block; }
   h2 { break-after: avoid; }
   figure, table { break-inside: avoid; }
+  div.table { overflow: visible; }
   a { color: inherit; text-decoration: none; }
 }
 """
@@ -1318,12 +1324,19 @@ def refresh_report(study_dir: PathLike, title: str | None = None) -> tuple[str, 
     failed = report_dir / FAILED_FILE
     failures = _read_csv(failed) if failed.is_file() else []
     config = record.get("config") or {}
+    notes = record.get("notes")
+    if notes is None:  # a study.json without the report's notes: its subjects' notes
+        notes = [
+            f"{subject}: {note}"
+            for subject, entry in (record.get("subjects") or {}).items()
+            for note in entry.get("notes", [])
+        ]
     return write_report(
         report_dir,
         rows=rows,
         failures=failures,
         parameters=config,
-        notes=record.get("notes", []),
+        notes=notes,
         timings=record.get("timings_s", {}),
         title=title or f"histact study {config.get('name', 'study')}: EMG vs A and A_mod",
         trials=record.get("trials", []),
