@@ -1138,8 +1138,30 @@ def _run_study(config, out: Path, started: float, resolved_params, progress) -> 
         "1 if none did",
     }
     write_json(out / STUDY_FILE, nan_free(record))
+    if config.compare.design and any(r["status"] == OK for r in ordered):
+        record["evaluation"] = _evaluate(out, config, report_progress)
+        write_json(out / STUDY_FILE, nan_free(record))
     result = StudyResult(out, tuple(ordered), tuple(rows), tuple(summary), report_files, record)
     return result
+
+
+def _evaluate(out: Path, config: StudyConfig, progress) -> dict[str, Any]:
+    """The study under ``compare.design`` (issue 13), after its trials: per-trial folders and
+    the report's stats.csv, evaluation.md and, with ``history.fit``, k_fit.csv."""
+    from histact.evaluation.study_evaluation import evaluate_study, write_study_evaluation
+
+    design = config.compare.design
+    workers = config.run.workers or os.cpu_count() or 1
+    try:
+        trials = evaluate_study(out, config.compare.design_settings(), workers=workers)
+        summary = write_study_evaluation(out, [design], fit=config.history.fit)
+    except HistactError as error:
+        if progress:
+            progress(f"evaluation under design {design} failed: {error.message}")
+        return {"design": design, "error": f"{error.source or ''}: {error.message}"}
+    if progress:
+        progress(f"evaluated under design {design}: {REPORT_DIR}/stats.csv, evaluation.md")
+    return {"design": design, "trials": trials, **summary}
 
 
 __all__ = [

@@ -52,6 +52,11 @@ def _help(path: list[str], capsys) -> str:
     return capsys.readouterr().out
 
 
+def _words(text: str) -> str:
+    """Help text without its line breaks (argparse may break a line after a hyphen)."""
+    return " ".join(text.split()).replace("- ", "-")
+
+
 def test_every_option_shows_its_default(capsys):
     """``histact <every command> --help``: each option that takes a value and may be left out
     says its default in the help the user sees."""
@@ -59,7 +64,7 @@ def test_every_option_shows_its_default(capsys):
     assert {p[0] for p, _ in commands} == {name for name, _, _ in COMMANDS}
     checked = 0
     for path, parser in commands:
-        shown = " ".join(_help(path, capsys).split())
+        shown = _words(_help(path, capsys))
         for action in parser._actions:
             if (
                 isinstance(action, NO_VALUE)
@@ -69,9 +74,12 @@ def test_every_option_shows_its_default(capsys):
                 continue
             if not action.option_strings and action.nargs not in ("?", "*"):
                 continue  # a required positional
-            text = " ".join(parser._get_formatter()._format_action(action).split())
+            text = _words(parser._get_formatter()._format_action(action))
             assert text in shown, (path, action.dest)
-            assert "default" in text, f"histact {' '.join(path)}: {text}"
+            # an option needed unless another is given says so instead of a default
+            assert "default" in text or "required unless" in text, (
+                f"histact {' '.join(path)}: {text}"
+            )
             checked += 1
     assert checked > 60
 
@@ -88,7 +96,9 @@ def test_one_meaning_per_option_name():
     shared = {o: u for o, u in uses.items() if len(u) > 1}
     assert {"--model", "--out", "--coordinates", "--time", "--emg", "--so"} <= set(shared)
     for option, actions in shared.items():
-        kinds = {(a.dest, str(a.nargs), type(a).__name__) for _, a in actions}
+        kinds = {
+            (a.dest.removeprefix("setting:"), str(a.nargs), type(a).__name__) for _, a in actions
+        }
         assert len(kinds) == 1, (option, kinds)
     for where, action in shared["--coordinates"]:
         assert "task" not in action.help and "coordinate" in action.help, where
