@@ -1072,6 +1072,9 @@ def _run_study(config, out: Path, started: float, resolved_params, progress) -> 
 
     phase = clock.perf_counter()
     timings_total = {**timings, "total_before_report": round(clock.perf_counter() - started, 3)}
+    from histact.evaluation.report import refresh_report, study_title
+
+    report_settings = dataclasses.replace(config.report, title=study_title(parameters))
     reporting = report.run(
         report.ReportInputs(
             rows=tuple(rows),
@@ -1083,11 +1086,7 @@ def _run_study(config, out: Path, started: float, resolved_params, progress) -> 
             trials=tuple(_public(r) for r in ordered),
             truth=subjects_info.get("truth"),
         ),
-        config.report
-        if config.report.title != report.ReportSettings().title
-        else dataclasses.replace(
-            config.report, title=f"histact study {config.name}: EMG vs A and A_mod"
-        ),
+        report_settings,
     )
     summary = list(reporting.summary)
     report_files = reporting.write(out / REPORT_DIR)
@@ -1140,6 +1139,9 @@ def _run_study(config, out: Path, started: float, resolved_params, progress) -> 
     write_json(out / STUDY_FILE, nan_free(record))
     if config.compare.design and any(r["status"] == OK for r in ordered):
         record["evaluation"] = _evaluate(out, config, report_progress)
+        if "error" not in record["evaluation"]:  # report.html shows the evaluation's tables
+            report_files = refresh_report(out, title=report_settings.title)
+            record["report"]["files"] = list(report_files)
         write_json(out / STUDY_FILE, nan_free(record))
     result = StudyResult(out, tuple(ordered), tuple(rows), tuple(summary), report_files, record)
     return result

@@ -9,6 +9,7 @@ import pytest
 
 from histact.cli import main
 from histact.evaluation.designs import DesignSettings
+from histact.evaluation.report import read_k_curves
 from histact.evaluation.study_evaluation import evaluate_study, write_study_evaluation
 from histact.io.sto import write_sto
 from histact.model.osim import load_model
@@ -84,6 +85,10 @@ def test_every_trial_is_evaluated_once_and_pooled(study):
     assert {s["n_subjects"] for s in summary["stats"]} == {2}
     assert (study / "report" / "stats.csv").is_file()
     assert (study / "report" / "k_fit.csv").is_file()
+    curves = read_k_curves(study / "report" / "k_curves.csv")  # the report's RMSE-vs-K figure
+    assert [(c.movement, c.muscle) for c in curves] == [
+        (f["movement"], f["muscle"]) for f in summary["k_fit"]
+    ]
     text = (study / "report" / "evaluation.md").read_text()
     assert "Only c*K_hist is identifiable" in text
     # One cycle only: the split design cannot be built, and says why.

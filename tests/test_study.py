@@ -139,6 +139,10 @@ def test_study_runs_end_to_end_and_records_the_corrupted_trial(study):
             assert figure.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
             assert f'data-figure="{kind}_{movement}"' in page
     assert "heel_raise_02" in page and "S01" in page
+    # The evaluation after the trials (compare.design) is in the report rebuilt after it.
+    assert "error" not in record["evaluation"], record["evaluation"]
+    assert {"stats.csv", "evaluation.csv"} <= set(record["report"]["files"])
+    assert "Statistics over subjects" in page and "leave-one-out" in page
     failed_rows = _read_csv(report / "failed.csv")
     assert [(r["trial"], r["stage"]) for r in failed_rows] == [("heel_raise_02", "import")]
     text = (report / "report.md").read_text(encoding="utf-8")

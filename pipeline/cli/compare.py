@@ -121,6 +121,9 @@ def run_study_design(args: argparse.Namespace, settings: CompareSettings) -> int
     records = [r.as_dict() for r in rows]
     write_together({Path(args.out): lambda p: _write_csv(p, list(records[0]), records)})
     log.info(f"wrote {args.out} ({len(records)} rows) and {args.study}/report/stats.csv")
+    from histact.cli.report import refresh_after_evaluation
+
+    refresh_after_evaluation(args.study)
     return 0
 
 

@@ -116,4 +116,8 @@ def run(args: argparse.Namespace) -> int:
             f"[{fit['ci_low']:.3g}, {fit['ci_high']:.3g}], regression {fit['k_regression']:.3g}"
         )
     print("only c*K_hist is identifiable from activations")
+    if args.out is None:
+        from histact.cli.report import refresh_after_evaluation
+
+        refresh_after_evaluation(args.study)
     return 0

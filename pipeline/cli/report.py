@@ -21,7 +21,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
             "figures/*.svg and *.png (300 dpi), results.csv, summary.csv, subjects.csv, "
             "diagnostics.csv, failed.csv and report.md. The evaluation's files in DIR/report "
             "(stats.csv, evaluation.csv, k_fit.csv, k_curves.csv, evaluation.md) are kept and "
-            "shown, so run it after evaluating a study."
+            "shown ('histact study', 'fit-k' and 'compare --study' rebuild it after their "
+            "evaluation; run it after changing the study's files)."
         ),
         epilog="The report is replaced all or none; on bad input nothing changes (exit 2).",
     )
@@ -43,3 +44,13 @@ def run(args: argparse.Namespace) -> int:
         f"wrote {args.study / 'report' / 'report.html'} ({figures} figures, {len(files)} files)"
     )
     return 0
+
+
+def refresh_after_evaluation(study: Path) -> None:
+    """After ``fit-k`` or ``compare --study`` wrote their tables into ``STUDY/report``: the
+    study's report.html rebuilt to show them (when the study wrote one)."""
+    from histact.evaluation.report import refresh_report
+
+    if (study / "report" / "report.html").is_file():
+        files = refresh_report(study)
+        log.info(f"rebuilt {study / 'report' / 'report.html'} ({len(files)} files)")

@@ -35,7 +35,8 @@ comparison rows, :class:`TrialForces`, :class:`KCurve`); the loaders build those
 files (:func:`trial_series`, :func:`trial_forces`, :func:`read_k_curves`), from the trial
 records of ``study.json`` whatever the protocol (one or several cycles per trial, pilot squats).
 :func:`refresh_report` rebuilds the report of a finished study from ``study.json`` and the
-files, keeping the evaluation's files (``histact report DIR``; run it after ``histact fit-k``).
+files, keeping the evaluation's files (``histact report DIR``; the study, ``fit-k`` and
+``compare --study`` call it after their evaluation).
 
 Everything is written into a hidden staging directory beside the target and renamed into
 place at the end, so a failure leaves no half-written report. Figures use matplotlib's canvas
@@ -602,7 +603,7 @@ def force_figure(forces: TrialForces, movement: str):
         if j // columns == rows - 1:
             bottom.set_xlabel("time (s)")
         if j == 0:
-            top.legend(loc="upper left", frameon=False)
+            top.legend(loc="best", frameon=True, framealpha=0.85)  # the forces fill the axes
     figure.suptitle(f"{movement}: {forces.subject} {forces.trial}, forces and fiber length")
     return figure
 
@@ -1308,6 +1309,16 @@ def write_report(
     return names
 
 
+def study_title(config: Mapping[str, Any]) -> str:
+    """The title a study's report had: its ``[report] title``, or one naming the study."""
+    from histact.stages.report import ReportSettings
+
+    title = (config.get("report") or {}).get("title")
+    if title and title != ReportSettings().title:
+        return str(title)
+    return f"histact study {config.get('name', 'study')}: EMG vs A and A_mod"
+
+
 def refresh_report(study_dir: PathLike, title: str | None = None) -> tuple[str, ...]:
     """Rebuild ``DIR/report`` of a finished study from ``DIR/study.json`` and the trials'
     files, keeping (and showing) the evaluation's files there; its file names."""
@@ -1338,7 +1349,7 @@ def refresh_report(study_dir: PathLike, title: str | None = None) -> tuple[str, 
         parameters=config,
         notes=notes,
         timings=record.get("timings_s", {}),
-        title=title or f"histact study {config.get('name', 'study')}: EMG vs A and A_mod",
+        title=title or study_title(config),
         trials=record.get("trials", []),
         truth=(record.get("subjects_source") or {}).get("truth"),
         keep=report_dir,
@@ -1360,6 +1371,7 @@ __all__ = [
     "refresh_report",
     "rmse_figure",
     "save_figure",
+    "study_title",
     "subject_means",
     "trial_forces",
     "trial_series",

@@ -208,7 +208,7 @@ def write_study_evaluation(
         k_fit_figure,
         write_k_fit_csv,
     )
-    from histact.evaluation.report import _write_csv
+    from histact.evaluation.report import _write_csv, write_k_curves_csv
     from histact.evaluation.statistics import subject_statistics, write_stats_csv
     from histact.io.atomic import write_together
 
@@ -250,6 +250,7 @@ def write_study_evaluation(
     if fit and fit_design in by_design and by_design[fit_design][1]:
         fits = fit_groups(by_design[fit_design][1], samples=bootstrap or BOOTSTRAP_SAMPLES)
         write_k_fit_csv(out / "k_fit.csv", fits)
+        write_k_curves_csv(out / "k_curves.csv", fits)  # the report's RMSE-vs-K figure
         (out / "figures").mkdir(parents=True, exist_ok=True)
         k_fit_figure(out / "figures" / "k_fit.png", fits, truth=truth_k)
         summary["k_fit"] = [f.as_dict() for f in fits]
