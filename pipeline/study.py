@@ -1074,7 +1074,13 @@ def _run_study(config, out: Path, started: float, resolved_params, progress) -> 
     timings_total = {**timings, "total_before_report": round(clock.perf_counter() - started, 3)}
     from histact.evaluation.report import refresh_report, study_title
 
-    report_settings = dataclasses.replace(config.report, title=study_title(parameters))
+    # With an evaluation to follow, the figures are drawn once, in the report rebuilt after it.
+    evaluate = bool(config.compare.design) and any(r["status"] == OK for r in ordered)
+    report_settings = dataclasses.replace(
+        config.report,
+        title=study_title(parameters),
+        figures=config.report.figures and not evaluate,
+    )
     reporting = report.run(
         report.ReportInputs(
             rows=tuple(rows),
@@ -1137,11 +1143,15 @@ def _run_study(config, out: Path, started: float, resolved_params, progress) -> 
         "1 if none did",
     }
     write_json(out / STUDY_FILE, nan_free(record))
-    if config.compare.design and any(r["status"] == OK for r in ordered):
+    if evaluate:
+        phase = clock.perf_counter()
         record["evaluation"] = _evaluate(out, config, report_progress)
-        if "error" not in record["evaluation"]:  # report.html shows the evaluation's tables
-            report_files = refresh_report(out, title=report_settings.title)
-            record["report"]["files"] = list(report_files)
+        # report.html rebuilt with the evaluation's tables (and its figures, drawn only now)
+        report_files = refresh_report(
+            out, title=report_settings.title, figures=config.report.figures
+        )
+        record["report"]["files"] = list(report_files)
+        timings["evaluation_and_report"] = round(clock.perf_counter() - phase, 3)
         write_json(out / STUDY_FILE, nan_free(record))
     result = StudyResult(out, tuple(ordered), tuple(rows), tuple(summary), report_files, record)
     return result

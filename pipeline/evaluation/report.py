@@ -513,6 +513,7 @@ def rmse_figure(means: Sequence[SubjectMean], movement: str):
     figure = _figure(max(7.0, 2.0 + 1.8 * len(muscles)), 3.2)
     left, right = figure.subplots(1, 2)
     x = np.arange(len(muscles), dtype=float)
+    highest = 0.0
     for i, muscle in enumerate(muscles):
         group = [m for m in rows if m.muscle == muscle]
         a = np.array([m.rmse_A for m in group])
@@ -521,6 +522,7 @@ def rmse_figure(means: Sequence[SubjectMean], movement: str):
         def sd(v):
             return float(np.std(v, ddof=1)) if v.size > 1 else 0.0
 
+        highest = float(np.nanmax([highest, a.mean() + sd(a), b.mean() + sd(b)]))
         left.errorbar(
             x[i] - 0.12,
             a.mean(),
@@ -556,7 +558,7 @@ def rmse_figure(means: Sequence[SubjectMean], movement: str):
     n = max((sum(1 for m in rows if m.muscle == u) for u in muscles), default=0)
     left.set_xticks(x, muscles)
     left.set_xlim(-0.6, len(muscles) - 0.4)
-    left.set_ylim(bottom=0.0)
+    left.set_ylim(0.0, 1.15 * highest if highest > 0 else None)  # every marker whole
     left.set_ylabel("RMSE (activation units, 0–1)")
     left.set_title(f"mean ± sd over {n} subject(s)", loc="left")
     left.legend(frameon=False, loc="lower right")
@@ -872,24 +874,33 @@ def _trials_table(rows: Sequence[ComparisonRow]) -> tuple[tuple[str, ...], list[
 
 
 def _csv_table(path: Path) -> tuple[tuple[str, ...], list[tuple]] | None:
+    """A CSV of the evaluation as a table: integers and words as written, NaN as "–", the
+    other numbers to 4 significant digits, in scientific notation for a whole column where
+    one of them is below 0.01 (differences of 1e-4 beside ones of 1e-2)."""
     if not path.is_file():
         return None
     rows = _read_csv(path)
     if not rows:
         return None
     columns = tuple(rows[0])
+    rows = [{c: r.get(c) or "" for c in columns} for r in rows]
 
-    def shown(value: str) -> str:
+    def decimal(value: str) -> bool:
+        return value not in ("True", "False") and ("." in value or "e" in value.lower())
+
+    small = {
+        c for c in columns if any(decimal(r[c]) and 0.0 < abs(_float(r[c])) < 0.01 for r in rows)
+    }
+
+    def shown(column: str, value: str) -> str:
         number = _float(value)
-        if (
-            value in ("True", "False")
-            or math.isnan(number)
-            or ("." not in value and "e" not in value)
-        ):
+        if value.lower() == "nan":
+            return "–"
+        if math.isnan(number) or not decimal(value):
             return value
-        return f"{number:.4g}"
+        return f"{number:.3e}" if column in small else f"{number:.4g}"
 
-    return columns, [tuple(shown(r[c]) for c in columns) for r in rows]
+    return columns, [tuple(shown(c, r[c]) for c in columns) for r in rows]
 
 
 def _flatten(value: Any, prefix: str = "") -> list[tuple[str, str]]:
@@ -1319,9 +1330,12 @@ def study_title(config: Mapping[str, Any]) -> str:
     return f"histact study {config.get('name', 'study')}: EMG vs A and A_mod"
 
 
-def refresh_report(study_dir: PathLike, title: str | None = None) -> tuple[str, ...]:
+def refresh_report(
+    study_dir: PathLike, title: str | None = None, figures: bool = True
+) -> tuple[str, ...]:
     """Rebuild ``DIR/report`` of a finished study from ``DIR/study.json`` and the trials'
-    files, keeping (and showing) the evaluation's files there; its file names."""
+    files, keeping (and showing) the evaluation's files there; its file names. ``figures``:
+    False for the tables only."""
     from histact.errors import HistactError
 
     study_dir = Path(study_dir)
@@ -1353,6 +1367,7 @@ def refresh_report(study_dir: PathLike, title: str | None = None) -> tuple[str, 
         trials=record.get("trials", []),
         truth=(record.get("subjects_source") or {}).get("truth"),
         keep=report_dir,
+        figures=figures,
     )
 
 
