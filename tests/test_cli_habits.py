@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import re
 import stat
 import subprocess
 import sys
@@ -20,9 +21,9 @@ from histact.cli import COMMANDS, build_parser, main
 NO_VALUE = (argparse._HelpAction, argparse._VersionAction, argparse._StoreTrueAction,
             argparse._StoreFalseAction, argparse._StoreConstAction, argparse._CountAction,
             argparse._SubParsersAction)  # fmt: skip
-#: Words of the project's own notes that mean nothing to a user.
-INTERNAL = ("seed 0", "seed paper", "section 2.", "section 3", "issue ", "Until the full",
-            "does not exist yet", "arrives with")  # fmt: skip
+#: Words of the project's own notes that mean nothing to a user ("issue 13", not "tissue").
+INTERNAL = re.compile(r"seed 0|seed paper|section [23]\b|\bissue \d|Until the full|"
+                      r"does not exist yet|arrives with")  # fmt: skip
 
 
 def _commands() -> list[tuple[list[str], argparse.ArgumentParser]]:
@@ -109,13 +110,11 @@ def test_one_meaning_per_option_name():
 def test_no_internal_words_in_help_or_plugins_list(capsys):
     for path, _ in _commands():
         text = " ".join(_help(path, capsys).split())
-        for word in INTERNAL:
-            assert word not in text, (path, word)
+        assert not INTERNAL.search(text), (path, INTERNAL.search(text))
     assert main(["plugins", "list"]) == 0
     listed = capsys.readouterr().out
     assert "Kosterina" in listed
-    for word in INTERNAL:
-        assert word not in listed, word
+    assert not INTERNAL.search(listed), INTERNAL.search(listed)
 
 
 def test_debug_verbose_quiet_anywhere(tmp_path, capsys):
@@ -162,12 +161,11 @@ import os, sys
 os.umask(int(sys.argv[1], 8))
 from pathlib import Path
 from histact.cli import main
-from histact.subjects.synthetic import make_subject, synthesize, write_trial_c3d, Timing
+from histact.subjects.settings import SubjectsSettings
+from histact.subjects.synthetic import generate_subjects
 out = Path(sys.argv[2])
-subject = make_subject(1, seed=0)
-trial = synthesize(subject, "static", seed=0, timing=Timing(0.5, 0.0, 0.0, 0.0, 0.0, 0, 0.0))
-write_trial_c3d(out / "raw" / "static_01.c3d", trial)
-c3d = str(out / "raw" / "static_01.c3d")
+generate_subjects(out / "raw", SubjectsSettings(subjects=1, workers=1), trials=["static_01"])
+c3d = str(out / "raw" / "S01" / "static_01.c3d")
 assert main(["-q", "import", c3d, "--out", str(out / "imported")]) == 0
 assert main(["-q", "plugins", "list"]) == 0
 """
@@ -175,8 +173,9 @@ assert main(["-q", "plugins", "list"]) == 0
 
 @pytest.mark.parametrize("umask", [0o022, 0o027])
 def test_outputs_honour_the_umask(tmp_path, umask):
-    """A synthetic C3D file and an import, made in a process with ``umask``: every file has
-    mode 0o666 & ~umask (0644 under 022), every directory 0o777 & ~umask."""
+    """A synthetic subject (C3D and truth files) and an import, made in a process with
+    ``umask``: every file has mode 0o666 & ~umask (0644 under 022), every directory
+    0o777 & ~umask."""
     done = subprocess.run([sys.executable, "-c", UMASK_SCRIPT, oct(umask), str(tmp_path)],
                           capture_output=True, text=True, timeout=300)  # fmt: skip
     assert done.returncode == 0, done.stderr
@@ -184,7 +183,7 @@ def test_outputs_honour_the_umask(tmp_path, umask):
     assert {p.name for p in files} >= {"static_01.c3d", "markers.trc", "grf.mot", "trial.json"}
     for path in files:
         assert stat.S_IMODE(path.stat().st_mode) == 0o666 & ~umask, path
-    for path in (tmp_path / "raw", tmp_path / "imported"):
+    for path in [p for p in tmp_path.rglob("*") if p.is_dir()]:
         assert stat.S_IMODE(path.stat().st_mode) == 0o777 & ~umask, path
     assert not [p for p in tmp_path.rglob(".*")]  # no staging left
 

@@ -1,61 +1,69 @@
-"""``histact subjects --out DIR``: synthetic lab trials (C3D + ground truth) for the demo."""
+"""``histact subjects --out DIR``: synthetic subjects with a known truth (C3D + truth files).
+
+Every option is a field of :class:`histact.subjects.settings.SubjectsSettings` (``--k-hist``
+is ``k_hist``); the command is the stage :mod:`histact.stages.subjects` (run, then write).
+"""
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
+import logging
 from pathlib import Path
 
 from histact.errors import HistactError
-from histact.subjects.synthetic import COHORT_SIZE, MOVEMENTS, TRIAL_FILES, generate_subjects
+from histact.settings import add_arguments, from_arguments
+from histact.subjects.settings import SubjectsSettings
+
+log = logging.getLogger(__name__)
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
     parser = subparsers.add_parser(
         "subjects",
-        help="synthetic subjects' C3D trials (static, heel raise, squat, MVIC) and their truth",
+        help="synthetic subjects with a known truth: C3D trials and the truth beside them",
         description=(
-            "Make synthetic lab sessions like those of Kosterina et al. (2013): for each subject "
-            "S01, S02, ... write DIR/Sxx/<trial>.c3d for the trials "
-            + ", ".join(TRIAL_FILES[movement] for movement in MOVEMENTS)
-            + ". Each C3D is Vicon-style: Plug-in-Gait markers in mm at 100 Hz (Z up, subject "
-            "facing +X), two type-2 force plates (Fx Fy Fz Mx My Mz) and EMG of RecFem, "
-            "TibAnt, MedGas and Sol on both sides (V) at 1000 Hz. Beside each C3D, "
-            "<trial>.truth.json records every parameter the trial was made from (subject size, "
-            "timing, the solved poses, EMG envelopes, plate geometry); DIR/subjects.json lists "
-            "the subjects. The same --seed always gives the same files."
+            "Make synthetic lab sessions like those of Kosterina et al. (2013), from the default "
+            "model scaled to each subject: DIR/Sxx/<trial>.c3d (static_01, three MVIC trials, "
+            "heel_raise_01 with 3 cycles and a 3 s hold on the toes, squat_01 with 3 cycles; "
+            "the pilot subject also squat_slow_01, squat_fast_01 and both with 2 x 20 kg at the "
+            "shoulders), Vicon-style (Plug-in-Gait markers from the model with soft-tissue "
+            "noise, two type-2 plates whose loads are the model's own inverse dynamics, raw EMG "
+            "of RecFem, TibAnt, MedGas and Sol made from the truth's excitation). The truth "
+            "beside: DIR/Sxx/truth/ (model.osim, truth.json, per trial coordinates, "
+            "generalized forces, muscle forces, activations with and without the history "
+            "effect, excitation, work and dF); DIR/subjects.json and DIR/study.toml (run "
+            "'histact study DIR/study.toml --out OUT'). The same options give the same bytes."
         ),
         epilog=(
-            "Import one with: histact import DIR/S01/heel_raise_01.c3d --out OUT; or run the "
-            "whole study on them: histact study --input DIR --out OUT"
+            "Truths: 'history' puts dF = K_hist*W*A (Kosterina et al. 2013) into the muscles "
+            "(the activation compensates c of it), 'plain' none, 'mcgowan' the force depression "
+            "of McGowan et al. 2010. Example: histact subjects --out raw --truth history "
+            "--k-hist 10; then import one with: histact import DIR/S01/heel_raise_01.c3d"
         ),
     )
     parser.add_argument(
         "--out", type=Path, required=True, metavar="DIR", help="directory to write into"
     )
-    parser.add_argument(
-        "--subjects",
-        type=int,
-        default=COHORT_SIZE,
-        metavar="N",
-        help="number of subjects (default %(default)s, the cohort size of the reference study)",
-    )
-    parser.add_argument(
-        "--seed", type=int, default=0, metavar="S", help="random seed (default %(default)s)"
-    )
+    one_of = ("k_hist", "k_hist_file")
+    others = tuple(f.name for f in dataclasses.fields(SubjectsSettings) if f.name not in one_of)
+    add_arguments(parser, SubjectsSettings, skip=one_of)
+    add_arguments(parser.add_mutually_exclusive_group(), SubjectsSettings, skip=others)
     parser.set_defaults(handler=run)
 
 
 def run(args: argparse.Namespace) -> int:
-    if args.subjects < 1:
-        raise HistactError("--subjects", f"must be at least 1, not {args.subjects}")
+    from histact.stages import subjects
+
     if args.out.exists() and not args.out.is_dir():
         raise HistactError(args.out, "exists and is not a directory")
-    written = generate_subjects(args.out, n_subjects=args.subjects, seed=args.seed)
-    trials = [path for path in written if path.suffix == ".c3d"]
-    print(
-        f"wrote {len(trials)} trials of {args.subjects} synthetic subjects (seed {args.seed}) "
-        f"to {args.out}"
+    settings = from_arguments(args, SubjectsSettings)
+    inputs = subjects.SubjectsInputs(scratch=args.out.absolute().parent)
+    result = subjects.run(inputs, settings).write(args.out)
+    log.info(
+        f"wrote {len(result.c3d_files)} trials of {settings.subjects} synthetic subjects (seed "
+        f"{settings.seed}; {result.manifest['truth']['line']}) to {args.out} in "
+        f"{result.seconds['total']:.1f} s"
     )
-    for path in trials:
-        print(f"  {path}")
+    log.info(f"  truth: {args.out}/Sxx/truth/; study config: {args.out / 'study.toml'}")
     return 0
