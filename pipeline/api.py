@@ -106,8 +106,8 @@ def import_trial(c3d: PathLike, settings=None, **overrides):
     Returns
     -------
     histact.stages.import_trial.ImportResult
-        ``markers``, ``grf``, ``analog``; ``write(dir)`` writes markers.trc, grf.mot, grf.xml,
-        analog.sto and trial.json.
+        ``markers``, ``grf``, ``analog``; ``write(dir)`` writes markers.trc, grf.mot,
+        analog.sto, trial.json and, with measured loads, grf.xml.
     """
     from histact.stages import import_trial as stage
 

@@ -6,7 +6,7 @@ per subject (section numbers of Kosterina et al. 2013, seed 001):
 1. **subjects**: synthetic ones (:func:`histact.subjects.synthetic.generate_subjects`, into
    ``DIR/raw``) or a folder ``<folder>/<subject>/<trial>.c3d``;
 2. **import** every trial (the movements and the MVIC trials): ``DIR/<subject>/<trial>/``
-   ``markers.trc``, ``grf.mot``, ``grf.xml``, ``analog.sto``, ``trial.json``
+   ``markers.trc``, ``grf.mot``, ``analog.sto``, ``trial.json``
    (:mod:`histact.importer`);
 3. **emg** (section 2.2): one subject's trials normalized together, ``emg.sto`` per trial and
    ``DIR/<subject>/emg.json`` (:func:`histact.emg.process_trials`);
@@ -71,6 +71,7 @@ import numpy as np
 
 from histact import __version__
 from histact.errors import HistactError
+from histact.progress import track
 from histact.provenance import nan_free, write_json
 from histact.resources import DEFAULT_STUDY_CONFIG
 from histact.settings import SettingError, Settings, setting
@@ -80,6 +81,7 @@ from histact.stages.history import HistorySettings
 from histact.stages.id import IDSettings
 from histact.stages.ik import IKSettings
 from histact.stages.import_trial import ImportSettings
+from histact.stages.report import ReportSettings
 from histact.stages.so import SOSettings
 from histact.subjects.settings import PILOT_TRIALS
 
@@ -134,7 +136,9 @@ class SubjectsConfig(Settings):
     section = "subjects"
 
     source: str = setting("synthetic", "synthetic or folder", choices=SUBJECT_SOURCES)
-    n: int = setting(7, "synthetic subjects to make (the cohort of seed 001)", minimum=1)
+    n: int = setting(
+        7, "synthetic subjects to make (the cohort size of Kosterina et al. 2013)", minimum=1
+    )
     seed: int = setting(0, "random seed of the synthetic subjects", minimum=0)
     folder: str = setting("", "the session folder, <folder>/<subject>/<trial>.c3d")
     only: tuple[str, ...] = setting((), "subject ids to keep (none given: all)")
@@ -251,6 +255,7 @@ SECTIONS: dict[str, type[Settings]] = {
     "so": SOSettings,
     "history": HistorySettings,
     "compare": CompareSettings,
+    "report": ReportSettings,
     "run": RunConfig,
 }
 #: Settings that hold file paths, resolved against the config file's folder.
@@ -282,6 +287,7 @@ class StudyConfig:
     so: SOSettings = field(default_factory=SOSettings)
     history: HistorySettings = field(default_factory=HistorySettings)
     compare: CompareSettings = field(default_factory=CompareSettings)
+    report: ReportSettings = field(default_factory=ReportSettings)
     run: RunConfig = field(default_factory=RunConfig)
 
     def section(self, name: str) -> Settings:
@@ -1116,7 +1122,8 @@ def _run_study(config, out: Path, started: float, resolved_params, progress) -> 
         report_progress(f"running on {runner.description}")
         phase = clock.perf_counter()
         calls = [(spec, config, str(out)) for spec in subjects]
-        for (spec, *_), result, error in runner.map_unordered(prepare_subject, calls):
+        tasks = track(runner.map_unordered(prepare_subject, calls), len(calls), "subjects")
+        for (spec, *_), result, error in tasks:
             if error is not None:
                 result = {"subject": spec.id, "model": None, "notes": [], "trials": {},
                           "scale": None}  # fmt: skip
@@ -1140,7 +1147,8 @@ def _run_study(config, out: Path, started: float, resolved_params, progress) -> 
                 elif trial:
                     records[(spec.id, name)] = trial
         report_progress(f"{len(calls)} trial(s) to run")
-        for (subject, name, *_), result, error in runner.map_unordered(process_trial, calls):
+        tasks = track(runner.map_unordered(process_trial, calls), len(calls), "trials")
+        for (subject, name, *_), result, error in tasks:
             if error is not None:
                 result = _failure(subject, name, "worker", error)
             before = prepared[subject]["trials"][name].get("timings_s", {})
@@ -1176,17 +1184,15 @@ def _run_study(config, out: Path, started: float, resolved_params, progress) -> 
         for name, t in prepared[spec.id]["trials"].items()
         if name in subject_config(spec, config).trials.mvic and t["status"] != OK
     ]
-    notes = [
-        f"{subject['subject']}: {note}"
-        for subject in prepared.values()
-        for note in subject["notes"]
+    notes = [  # in the subjects' order, not the order they finished in
+        f"{spec.id}: {note}" for spec in subjects for note in prepared[spec.id]["notes"]
     ]
     if subjects_info.get("truth"):
         notes.insert(0, f"synthetic subjects' {subjects_info['truth']['line']}")
     if config.so.emg_bounds:
         notes.append(
             f"static optimization bounded every mapped muscle's activation to EMG ± "
-            f"{config.so.emg_band:g} (Kosterina et al. 2013, section 2.3), so RMSE(EMG − A) is "
+            f"{config.so.emg_band:g} (as Kosterina et al. 2013), so RMSE(EMG − A) is "
             f"at most about {config.so.emg_band:g} wherever the band is feasible"
         )
     for record in ordered:
@@ -1210,6 +1216,15 @@ def _run_study(config, out: Path, started: float, resolved_params, progress) -> 
 
     phase = clock.perf_counter()
     timings_total = {**timings, "total_before_report": round(clock.perf_counter() - started, 3)}
+    from histact.evaluation.report import refresh_report, study_title
+
+    # With an evaluation to follow, the figures are drawn once, in the report rebuilt after it.
+    evaluate = bool(config.compare.design) and bool(rows)  # trials with EMG compared
+    report_settings = dataclasses.replace(
+        config.report,
+        title=study_title(parameters),
+        figures=config.report.figures and not evaluate,
+    )
     reporting = report.run(
         report.ReportInputs(
             rows=tuple(rows),
@@ -1218,8 +1233,10 @@ def _run_study(config, out: Path, started: float, resolved_params, progress) -> 
             parameters=parameters,
             notes=tuple(notes),
             timings=timings_total,
+            trials=tuple(_public(r) for r in ordered),
+            truth=subjects_info.get("truth"),
         ),
-        report.ReportSettings(title=f"histact study {config.name}: EMG vs A and A_mod"),
+        report_settings,
     )
     summary = list(reporting.summary)
     report_files = reporting.write(out / REPORT_DIR)
@@ -1265,14 +1282,23 @@ def _run_study(config, out: Path, started: float, resolved_params, progress) -> 
             "failed": sum(1 for r in ordered if r["status"] != OK),
         },
         "summary": [nan_free(s.as_dict()) for s in summary],
+        "notes": notes,
         "report": {"directory": str(out / REPORT_DIR), "files": list(report_files)},
         "timings_s": timings,
         "exit_code_rule": "0 if at least one movement trial succeeded (failures are warnings), "
         "1 if none did",
     }
     write_json(out / STUDY_FILE, nan_free(record))
-    if config.compare.design and rows:
+    if evaluate:
+        phase = clock.perf_counter()
         record["evaluation"] = _evaluate(out, config, report_progress)
+        # report.html rebuilt with the evaluation's tables (and its figures, drawn only now)
+        report_files = refresh_report(
+            out, title=report_settings.title, figures=config.report.figures
+        )
+        report_files = (*report_files, *write_session_report(out / REPORT_DIR, ordered))
+        record["report"]["files"] = list(report_files)
+        timings["evaluation_and_report"] = round(clock.perf_counter() - phase, 3)
         write_json(out / STUDY_FILE, nan_free(record))
     result = StudyResult(out, tuple(ordered), tuple(rows), tuple(summary), report_files, record)
     return result

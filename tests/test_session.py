@@ -230,8 +230,9 @@ def test_emg_of_one_side_compares_that_side(one_side):
         muscle, channel = row["model_muscle"], row["emg_channel"]
         e = np.interp(activation.time, emg.time, emg.data[:, emg.labels.index(channel)])
         a = activation.data[:, activation.labels.index(muscle)]
-        assert float(row["rmse_A_trial"]) == pytest.approx(np.sqrt(np.mean((e - a) ** 2)), abs=1e-6)
-        assert float(row["rmse_A_trial"]) <= 0.12 + 1e-6  # bounded by its own EMG ± band
+        assert row["window"] == "trial"  # the study's own comparison: the whole trial
+        assert float(row["rmse_A"]) == pytest.approx(np.sqrt(np.mean((e - a) ** 2)), abs=1e-6)
+        assert float(row["rmse_A"]) <= 0.12 + 1e-6  # bounded by its own EMG ± band
     # Static optimization held the right side's muscles to their EMG and left the left free.
     so_record = json.loads((trial_dir / "so" / "so_report.json").read_text(encoding="utf-8"))
     bounded = so_record["results"]["emg_bounded_muscles"]

@@ -18,6 +18,7 @@ import argparse
 from pathlib import Path
 
 from histact.evaluation.designs import DEFAULT_DESIGN, DESIGNS, SPLIT_SOURCES, DesignSettings
+from histact.evaluation.k_fit import BOOTSTRAP_SAMPLES
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -41,28 +42,51 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         ),
     )
     parser.add_argument("study", type=Path, metavar="STUDY_DIR", help="holds study.json")
-    parser.add_argument("--design", choices=DESIGNS, default=DEFAULT_DESIGN)
+    parser.add_argument(
+        "--design",
+        choices=DESIGNS,
+        default=DEFAULT_DESIGN,
+        help=f"the design K_hist is fitted on (default: {DEFAULT_DESIGN})",
+    )
     parser.add_argument(
         "--also",
         nargs="+",
         choices=DESIGNS,
         default=[],
         metavar="DESIGN",
-        help="further designs to evaluate and tabulate (K is fitted on --design)",
+        help="further designs to evaluate and tabulate (K is fitted on --design; default: none)",
     )
-    parser.add_argument("--split", choices=SPLIT_SOURCES, default=DesignSettings.split)
-    parser.add_argument("--workers", type=int, default=1, metavar="N")
     parser.add_argument(
-        "--bootstrap", type=int, default=None, metavar="N", help="bootstrap resamples of the K fit"
+        "--split",
+        choices=SPLIT_SOURCES,
+        default=DesignSettings.split,
+        help="design split: bounds from one half of the cycles, or from an independent EMG "
+        f"realisation (default: {DesignSettings.split})",
+    )
+    parser.add_argument(
+        "--workers", type=int, default=1, metavar="N", help="parallel trials (default: 1)"
+    )
+    parser.add_argument(
+        "--bootstrap",
+        type=int,
+        default=None,
+        metavar="N",
+        help=f"bootstrap resamples of the K fit (default: {BOOTSTRAP_SAMPLES})",
     )
     parser.add_argument(
         "--truth-k",
         type=float,
         default=None,
         metavar="K",
-        help="mark a known c*K on the figure (synthetic truth)",
+        help="mark a known c*K on the figure (synthetic truth; default: none)",
     )
-    parser.add_argument("--out", type=Path, default=None, metavar="DIR")
+    parser.add_argument(
+        "--out",
+        type=Path,
+        default=None,
+        metavar="DIR",
+        help="where the tables and figures go (default: STUDY_DIR/report)",
+    )
     parser.set_defaults(handler=run)
 
 
@@ -92,4 +116,8 @@ def run(args: argparse.Namespace) -> int:
             f"[{fit['ci_low']:.3g}, {fit['ci_high']:.3g}], regression {fit['k_regression']:.3g}"
         )
     print("only c*K_hist is identifiable from activations")
+    if args.out is None:
+        from histact.cli.report import refresh_after_evaluation
+
+        refresh_after_evaluation(args.study)
     return 0
