@@ -342,6 +342,10 @@ def test_walking5_residuals_against_body_weight(walking5):
     )
     moment_bwh = float(row["residual_moment_peak_bwh"])
     assert moment_bwh == pytest.approx(float(row["residual_moment_peak_nm"]) / (weight * 1.75))
+    (shown,) = _read_csv(out / "report" / "diagnostics.csv")  # report.html's trial table
+    assert float(shown["id_residual_force_peak_pct_BW"]) == pytest.approx(
+        100 * float(row["residual_force_peak_bw"]), abs=0.01
+    )
     # Inverse dynamics of a real walk without residual reduction: large residuals, warned.
     assert float(row["residual_force_peak_bw"]) > 0.05
     assert "of body weight (above 5 %)" in row["warnings"]

@@ -206,11 +206,17 @@ DIAGNOSTIC_COLUMNS = (
     "ik_marker_error_rms_max_mm",
     "id_residual_force_peak_N",
     "id_residual_moment_peak_Nm",
+    "id_residual_force_peak_pct_BW",
+    "id_residual_moment_peak_pct_BWh",
     "so_flagged_frames",
     "so_largest_reserve",
     "history_clip_fraction_max",
     "seconds",
 )
+
+
+def _percent(fraction: Any) -> Any:
+    return "" if fraction is None else round(100 * float(fraction), 2)
 
 
 def diagnostics(trials: Sequence[Mapping[str, Any]]) -> list[dict[str, Any]]:
@@ -223,6 +229,7 @@ def diagnostics(trials: Sequence[Mapping[str, Any]]) -> list[dict[str, Any]]:
             return abs(_float(value.get("peak") if isinstance(value, Mapping) else value))
 
         forces = [peak(v) for k, v in residuals.items() if "force" in k]
+        checks = t.get("checks") or {}
         moments = [peak(v) for k, v in residuals.items() if "moment" in k]
         reserves = t.get("so_largest_reserves_on_muscle_coordinates") or {}
         largest = next(iter(reserves.items()), None)
@@ -238,6 +245,9 @@ def diagnostics(trials: Sequence[Mapping[str, Any]]) -> list[dict[str, Any]]:
                 "ik_marker_error_rms_max_mm": "" if ik is None else round(1000 * float(ik), 3),
                 "id_residual_force_peak_N": round(max(forces), 3) if forces else "",
                 "id_residual_moment_peak_Nm": round(max(moments), 3) if moments else "",
+                # against body weight (× height): histact.session's checks, where recorded
+                "id_residual_force_peak_pct_BW": _percent(checks.get("residual_force_peak_bw")),
+                "id_residual_moment_peak_pct_BWh": _percent(checks.get("residual_moment_peak_bwh")),
                 "so_flagged_frames": t.get("so_flagged_frames", ""),
                 "so_largest_reserve": f"{largest[0]} {float(largest[1]):.2f}" if largest else "",
                 "history_clip_fraction_max": round(max(clip), 4) if clip else "",
