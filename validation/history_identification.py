@@ -1,30 +1,35 @@
 """Must-show of issue 13: is a history effect found when it is there, and only then?
 
-Runs, for every seed and truth condition, the synthetic-truth subjects of issue 12 through the
-whole study and the comparison designs, then pools over seeds:
+For every truth condition and seed, a cohort of synthetic-truth subjects (issue 12,
+:func:`histact.subjects.synthetic.generate_subjects`) goes through the whole study
+(``histact study``, which also evaluates it under design ``leave-one-out``), then under design
+``paper``, and c·K is fitted on ``leave-one-out``; the seeds are then pooled:
 
-* truth ``history`` with K_hist = 10 and 30 (c = 1), design ``leave-one-out``: the power of the
-  paired Wilcoxon test (p < 0.05 with A_mod closer) per movement and muscle, and the share of
-  seeds in which K̂ lies within 25 % of the truth;
-* truth ``plain`` (K = 0): the false-positive rate (p < 0.05) and the share of seeds whose K̂
-  CI contains 0; the same data under design ``paper`` (the old, predetermined pattern, with its
-  sign agreement);
-* a detection-limit curve: power against the truth's own history effect (RMS of
-  A − A_no_history over the trial, from ``truth/``), relative to the EMG noise level, with the
-  effect at 80 % power.
+* truth ``history`` with K_hist = 10 (and 30), c = 1, design ``leave-one-out``: the power of the
+  paired Wilcoxon test over subjects (p < 0.05 with A_mod closer to the EMG) per movement and
+  muscle, and the share of seeds in which K̂ lies within 25 % of the truth's c·K;
+* truth ``plain`` (K = 0): the false-positive rate (p < 0.05, either direction, and with A_mod
+  closer) and the share of seeds whose K̂ CI contains 0; the same data under design ``paper``
+  (the old, predetermined pattern, with its sign agreement);
+* a detection-limit curve: power against the truth's own history effect, the RMS over the
+  movement (the quiet standing before and after left out) of A − A_no_history (``truth/``),
+  divided by the EMG's own error, the RMS of the study's normalised EMG − the truth's A over
+  the same frames; with the effect at 80 % power.
 
-Usage (the lead runs it after merging the ``synth`` and ``eval`` branches)::
+Usage::
 
-    .venv/bin/python validation/history_identification.py --out validation_output \\
-        [--seeds 10] [--subjects 7] [--k-hist 10 30] [--parallel 2] [--quick]
+    .venv/bin/python validation/history_identification.py --out /work/validation_output/run \\
+        [--seeds 10] [--subjects 7] [--k-hist 10 30] [--parallel 1] [--bootstrap 500] \\
+        [--trials heel_raise_01 squat_01 squat_fast_01 squat_fast_loaded_01] [--quick]
 
-Resumable per seed: a seed whose ``done.json`` exists is not run again; ``--parallel`` seeds run
-at once (each study serial inside). ``--quick``: 2 seeds, 2 subjects, K = 10 and plain, 300
-bootstrap resamples (a smoke run). Cost: the study's IK dominates (about a minute per trial on
-this machine), so the full run is hours; run it in the background.
-
-It needs ``histact subjects --truth history|plain --k-hist K --seed S`` and the ``truth/``
-files of issue 12; without them it stops at once, naming what is missing.
+Resumable per seed: a seed whose ``done.json`` exists is not run again (and the generation and
+the study of a seed are kept when they finished); ``--parallel`` seeds run at once, each serial
+inside. Conditions run seed by seed across conditions (K = 10, plain, K = 30, ... for seed 1,
+then seed 2), so a run stopped early has the same seeds for each. ``--trials``: the movement
+trials every subject does (default: the generator's protocol, where only the pilot subject S01
+does the four pilot squats, so those have one subject and no subject-level test). ``--quick``:
+1 seed, 3 subjects, K = 10 and plain, the protocol's heel raise and squat, 200 resamples.
+``--report-only``: pool the seeds done so far without running any.
 """
 
 from __future__ import annotations
@@ -32,33 +37,28 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import os
 import subprocess
 import sys
+import time
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
+
+os.environ.setdefault("OMP_NUM_THREADS", "1")  # seeds in parallel, each on one thread
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 import numpy as np
 
 HISTACT = [sys.executable, "-m", "histact"]
-NEEDED_OPTIONS = ("--truth", "--k-hist")
 ALPHA = 0.05
 K_TOLERANCE = 0.25
 POWER_TARGET = 0.8
+DESIGNS = ("leave-one-out", "paper")
+FIT_DESIGN = "leave-one-out"
 
 
-def check_generator() -> None:
-    """Stop with a clear message when the generator lacks the issue-12 options."""
-    text = subprocess.run(
-        [*HISTACT, "subjects", "--help"], capture_output=True, text=True, check=True
-    ).stdout
-    missing = [option for option in NEEDED_OPTIONS if option not in text]
-    if missing:
-        raise SystemExit(
-            "error: histact subjects has no "
-            + ", ".join(missing)
-            + " option: the synthetic-truth generator of issue 12 (branch synth) is needed; "
-            "merge it first"
-        )
+def condition_name(k: float) -> str:
+    return "plain" if k == 0 else f"history_K{k:g}"
 
 
 def run(command: list[str], log: Path) -> None:
@@ -66,56 +66,81 @@ def run(command: list[str], log: Path) -> None:
         handle.write("$ " + " ".join(command) + "\n")
         handle.flush()
         done = subprocess.run(command, stdout=handle, stderr=subprocess.STDOUT)
-    if done.returncode not in (0,):
+    if done.returncode != 0:
         raise RuntimeError(f"{' '.join(command)} failed (exit {done.returncode}); see {log}")
 
 
-def truth_effects(raw: Path) -> dict[str, dict[str, float]]:
-    """Per movement and paper muscle: mean over subjects, sides and trials of the RMS of
-    A − A_no_history and the peak |dF|/F of the truth (``truth/<trial>/*.sto``)."""
+def _window(time_s: np.ndarray) -> np.ndarray:
+    """The movement frames of a synthetic trial: the generator's quiet standing
+    (:data:`histact.subjects.synthetic.QUIET` s) at either end left out."""
+    from histact.subjects.synthetic import QUIET
+
+    return (time_s >= time_s[0] + QUIET) & (time_s <= time_s[-1] - QUIET)
+
+
+def truth_effects(raw: Path, study: Path) -> dict[str, dict[str, dict[str, float]]]:
+    """Per movement and paper muscle, means over subjects, sides and trials of: the RMS of
+    A − A_no_history over the movement (``rms_dA``), the RMS of the study's normalised EMG − A
+    over the same frames (``emg_error``: the EMG's own error against the truth) and the peak
+    |dF|/F where the force is at least 10 % of its peak (``peak_dF_over_F``)."""
     from histact.emg_bounds import load_muscle_map
     from histact.evaluation.compare import movement_of
     from histact.io.sto import read_sto
     from histact.resources import DEFAULT_MUSCLE_MAP
 
-    by_model = {
-        m: key.rsplit("_", 1)[0] for key, m in load_muscle_map(DEFAULT_MUSCLE_MAP).muscles.items()
-    }
-    sums: dict[tuple[str, str], list[tuple[float, float]]] = {}
-    for trial_dir in sorted(raw.glob("*/truth/*")):
-        if not (trial_dir / "activation.sto").is_file():
-            continue
+    the_map = load_muscle_map(DEFAULT_MUSCLE_MAP)
+    paper_of = {m: key.rsplit("_", 1)[0] for key, m in the_map.muscles.items()}
+    values: dict[tuple[str, str], list[tuple[float, float, float]]] = {}
+    for trial_dir in sorted(raw.glob("S*/truth/*")):
+        emg_file = study / trial_dir.parts[-3] / trial_dir.name / "emg.sto"
+        if not (trial_dir / "dF.sto").is_file() or not emg_file.is_file():
+            continue  # MVIC trials, static, or a trial the study did not keep
         a = read_sto(trial_dir / "activation.sto")
         plain = read_sto(trial_dir / "activation_no_history.sto")
-        dF = read_sto(trial_dir / "dF.sto") if (trial_dir / "dF.sto").is_file() else None
-        force = read_sto(trial_dir / "force.sto") if (trial_dir / "force.sto").is_file() else None
+        dF, force = read_sto(trial_dir / "dF.sto"), read_sto(trial_dir / "force.sto")
+        emg = read_sto(emg_file)
+        window = _window(a.time)
+        channel_of = {the_map.muscle_for_channel(c): c for c in emg.labels}
         for label in a.labels:
-            if label not in by_model or label not in plain.labels:
+            if label not in paper_of or label not in channel_of:
                 continue
-            diff = a.column(label) - plain.column(label)
-            ratio = math.nan
-            if dF is not None and force is not None and label in dF.labels:
-                f = np.abs(force.column(label))
-                ratio = float(np.max(np.abs(dF.column(label))[f > 0] / f[f > 0], initial=0.0))
-            key = (movement_of(trial_dir.name), by_model[label])
-            sums.setdefault(key, []).append((float(np.sqrt(np.mean(diff**2))), ratio))
-    out: dict[str, dict[str, float]] = {}
-    for (movement, muscle), values in sums.items():
+            truth_a = a.column(label)
+            diff = (truth_a - plain.column(label))[window]
+            e = np.interp(a.time, emg.time, emg.column(channel_of[label]))
+            f = np.abs(force.column(label))
+            loaded = f >= 0.1 * f.max()
+            ratio = float(np.max(np.abs(dF.column(label))[loaded] / f[loaded], initial=0.0))
+            values.setdefault((movement_of(trial_dir.name), paper_of[label]), []).append(
+                (
+                    float(np.sqrt(np.mean(diff**2))),
+                    float(np.sqrt(np.mean((e - truth_a)[window] ** 2))),
+                    ratio,
+                )
+            )
+    out: dict[str, dict[str, dict[str, float]]] = {}
+    for (movement, muscle), v in values.items():
+        rms, error, ratio = (float(np.mean(column)) for column in zip(*v, strict=True))
         out.setdefault(movement, {})[muscle] = {
-            "rms_dA": float(np.mean([v[0] for v in values])),
-            "peak_dF_over_F": float(np.nanmean([v[1] for v in values])),
+            "rms_dA": rms,
+            "emg_error": error,
+            "peak_dF_over_F": ratio,
+            "n": len(v),
         }
     return out
 
 
-def noise_level(raw: Path) -> float:
-    """The EMG noise level the truth records (``truth.json`` ``emg_noise``), NaN if absent."""
-    for path in sorted(raw.glob("*/truth/*/truth.json")) + sorted(raw.glob("*/truth/truth.json")):
-        record = json.loads(path.read_text(encoding="utf-8"))
-        for key in ("emg_noise", "emg_noise_level", "noise"):
-            if isinstance(record.get(key), int | float):
-                return float(record[key])
-    return math.nan
+def generate(raw: Path, job: dict) -> None:
+    from histact.subjects.settings import SubjectsSettings
+    from histact.subjects.synthetic import TRIALS, generate_subjects
+
+    truth = {"truth": "plain"} if job["k"] == 0 else {"truth": "history", "k_hist": job["k"]}
+    settings = SubjectsSettings(
+        subjects=job["subjects"], seed=job["seed"], c=job["c"], workers=1, **truth
+    )
+    trials = None
+    if job["trials"]:  # the static and MVIC trials, then the movements asked for
+        trials = [name for name, spec in TRIALS.items() if not spec.moves] + list(job["trials"])
+    generate_subjects(raw, settings, trials=trials)
 
 
 def one_seed(job: dict) -> dict:
@@ -127,111 +152,117 @@ def one_seed(job: dict) -> dict:
     folder.mkdir(parents=True, exist_ok=True)
     log = folder / "log.txt"
     raw, study = folder / "raw", folder / "study"
-    truth = (
-        ["--truth", "plain"] if job["k"] == 0 else ["--truth", "history", "--k-hist", str(job["k"])]
-    )
+    seconds = {}
+    started = time.perf_counter()
     if not (raw / "subjects.json").is_file():
+        generate(raw, job)
+    seconds["generate"] = time.perf_counter() - started
+    if not (study / "study.json").is_file():
         run(
             [
                 *HISTACT,
-                "subjects",
+                "study",
+                str(raw / "study.toml"),
                 "--out",
-                str(raw),
-                "--subjects",
-                str(job["subjects"]),
-                "--seed",
-                str(job["seed"]),
-                *truth,
+                str(study),
+                "--executor",
+                "serial",
+                "--workers",
+                "1",
+                "-q",
             ],
             log,
         )
-    if not (study / "study.json").is_file():
-        config = raw / "study.toml"
-        command = [*HISTACT, "study"] + ([str(config)] if config.is_file() else [])
-        command += [
-            "--out",
-            str(study),
-            "--input",
-            str(raw),
-            "--executor",
-            "serial",
-            "--workers",
-            "1",
-        ]
-        run(command, log)
-    designs = ["leave-one-out", "paper"]
-    command = [
-        *HISTACT,
-        "fit-k",
-        str(study),
-        "--design",
-        "leave-one-out",
-        "--also",
-        "paper",
-        "--bootstrap",
-        str(job["bootstrap"]),
-    ]
-    if job["k"]:
-        command += ["--truth-k", str(job["k"])]
-    run(command, log)
-    from histact.evaluation.study_evaluation import write_study_evaluation
+    seconds["study"] = time.perf_counter() - started - sum(seconds.values())
+    from histact.evaluation.designs import DesignSettings
+    from histact.evaluation.study_evaluation import evaluate_study, write_study_evaluation
 
+    designs = job.get("designs", list(DESIGNS))
+    for design in designs:  # leave-one-out is kept from the study's own evaluation
+        evaluate_study(study, DesignSettings(design=design))
+    truth_k = job["k"] * job["c"]
     summary = write_study_evaluation(
         study,
         designs,
-        fit_design="leave-one-out",
+        fit_design=FIT_DESIGN,
         bootstrap=job["bootstrap"],
-        truth_k=job["k"] or None,
+        truth_k=truth_k or None,
     )
+    seconds["evaluate"] = time.perf_counter() - started - sum(seconds.values())
     record = {
         "condition": job["condition"],
         "k_true": job["k"],
+        "c": job["c"],
         "seed": job["seed"],
+        "subjects": job["subjects"],
+        "trials": job["trials"] or "protocol",
+        "bootstrap": job["bootstrap"],
+        "designs": designs,
         "stats": summary["stats"],
         "k_fit": summary.get("k_fit", []),
         "warnings": summary.get("warnings", []),
-        "truth": truth_effects(raw),
-        "emg_noise": noise_level(raw),
+        "truth": truth_effects(raw, study),
+        "seconds": {k: round(v, 1) for k, v in seconds.items()},
     }
     done.write_text(json.dumps(record, indent=1, default=float) + "\n", encoding="utf-8")
     return record
 
 
-def aggregate(records: list[dict]) -> dict:
-    """Power, K̂ accuracy, false positives and sign agreement over seeds (module docstring)."""
+def _finite(x) -> bool:
+    return isinstance(x, int | float) and math.isfinite(x)
+
+
+def aggregate(records: list[dict]) -> list[dict]:
+    """Per condition, design, movement and muscle over seeds: the share of seeds with p < 0.05
+    and A_mod closer (power, or the false positives under ``plain``), with p < 0.05 either way,
+    K̂ within 25 % of c·K and CI ∋ 0 (fit design), mean sign agreement and effect sizes."""
     table: dict[tuple, dict] = {}
     for record in records:
-        k = record["k_true"]
         fits = {(f["movement"], f["muscle"]): f for f in record["k_fit"]}
+        truth_ck = record["k_true"] * record.get("c", 1.0)
         for s in record["stats"]:
-            key = (record["condition"], k, s["design"], s["movement"], s["muscle"])
-            entry = table.setdefault(
+            key = (record["condition"], record["k_true"], s["design"], s["movement"], s["muscle"])
+            e = table.setdefault(
                 key,
                 {
                     "seeds": 0,
-                    "detected": 0,
+                    "favour": 0,
+                    "any": 0,
+                    "tested": 0,
+                    "k_hat": [],
                     "k_within": 0,
-                    "ci_has_zero": 0,
+                    "ci0": 0,
+                    "fits": 0,
                     "sign": [],
-                    "effect": [],
+                    "diff": [],
+                    "n": [],
+                    "truth": [],
                 },
             )
-            entry["seeds"] += 1
+            e["seeds"] += 1
+            e["n"].append(s["n_subjects"])
             p = s["p_wilcoxon"]
-            entry["detected"] += int(p == p and p < ALPHA and s["mean_diff"] > 0)
-            entry["sign"].append(s["sign_agreement"])
-            truth = record["truth"].get(s["movement"], {}).get(s["muscle"], {})
-            noise = record["emg_noise"]
-            scale = noise if noise == noise and noise > 0 else 1.0  # absolute when unknown
-            entry["effect"].append(truth.get("rms_dA", math.nan) / scale)
+            if _finite(p):
+                e["tested"] += 1
+                e["any"] += int(p < ALPHA)
+                e["favour"] += int(p < ALPHA and s["mean_diff"] > 0)
+            e["sign"].append(s["sign_agreement"])
+            e["diff"].append(s["mean_diff"])
+            e["truth"].append(record["truth"].get(s["movement"], {}).get(s["muscle"], {}))
             fit = fits.get((s["movement"], s["muscle"]))
-            if fit is not None and s["design"] == "leave-one-out":
-                if k and abs(fit["k_hat"] - k) <= K_TOLERANCE * k:
-                    entry["k_within"] += 1
-                if fit["ci_low"] <= 0.0:
-                    entry["ci_has_zero"] += 1
+            if fit is not None and s["design"] == FIT_DESIGN:
+                e["fits"] += 1
+                e["k_hat"].append(fit["k_hat"])
+                if truth_ck and abs(fit["k_hat"] - truth_ck) <= K_TOLERANCE * truth_ck:
+                    e["k_within"] += 1
+                if fit["ci_low"] <= 0.0 <= fit["ci_high"]:
+                    e["ci0"] += 1
     rows = []
     for (condition, k, design, movement, muscle), e in table.items():
+        truths = [t for t in e["truth"] if t]
+        rms = float(np.mean([t["rms_dA"] for t in truths])) if truths else math.nan
+        error = float(np.mean([t["emg_error"] for t in truths])) if truths else math.nan
+        fits = e["fits"]
         rows.append(
             {
                 "condition": condition,
@@ -240,25 +271,33 @@ def aggregate(records: list[dict]) -> dict:
                 "movement": movement,
                 "muscle": muscle,
                 "seeds": e["seeds"],
-                "power_or_fpr": e["detected"] / e["seeds"],
-                "k_within_25pct": e["k_within"] / e["seeds"] if k else math.nan,
-                "ci_contains_0": e["ci_has_zero"] / e["seeds"],
+                "n_subjects": int(np.median(e["n"])),
+                "seeds_tested": e["tested"],
+                "rate_p05_Amod_closer": e["favour"] / e["tested"] if e["tested"] else math.nan,
+                "rate_p05_either": e["any"] / e["tested"] if e["tested"] else math.nan,
+                "mean_diff": float(np.nanmean(e["diff"])),
                 "sign_agreement": float(np.nanmean(e["sign"])),
-                "effect_over_noise": float(np.nanmean(e["effect"])) if e["effect"] else math.nan,
+                "k_hat_median": float(np.median(e["k_hat"])) if e["k_hat"] else math.nan,
+                "k_within_25pct": e["k_within"] / fits if fits and k else math.nan,
+                "ci_contains_0": e["ci0"] / fits if fits else math.nan,
+                "truth_rms_dA": rms,
+                "emg_error": error,
+                "effect_over_error": rms / error if error > 0 else math.nan,
             }
         )
-    return {"rows": rows}
+    return rows
 
 
 def detection_limit(rows: list[dict]) -> tuple[np.ndarray, np.ndarray, float]:
-    """Power against the truth effect (leave-one-out, history conditions) and the effect at
-    80 % power by linear interpolation of the sorted points (NaN if never reached)."""
+    """Power against the truth effect (fit design; plain at effect 0) and the effect at 80 %
+    power: the first point of the running maximum of power to reach it, interpolated
+    linearly from the point before (NaN if never reached)."""
     points = sorted(
-        (r["effect_over_noise"], r["power_or_fpr"])
+        (r["effect_over_error"] if r["k_true"] else 0.0, r["rate_p05_Amod_closer"])
         for r in rows
-        if r["design"] == "leave-one-out"
-        and r["k_true"]
-        and r["effect_over_noise"] == r["effect_over_noise"]
+        if r["design"] == FIT_DESIGN
+        and _finite(r["rate_p05_Amod_closer"])
+        and (r["k_true"] == 0 or _finite(r["effect_over_error"]))
     )
     if not points:
         return np.zeros(0), np.zeros(0), math.nan
@@ -268,74 +307,145 @@ def detection_limit(rows: list[dict]) -> tuple[np.ndarray, np.ndarray, float]:
     if reached.size == 0:
         return x, y, math.nan
     i = reached[0]
-    limit = (
-        x[0] if i == 0 else float(np.interp(POWER_TARGET, y_mono[i - 1 : i + 1], x[i - 1 : i + 1]))
-    )
-    return x, y, limit
+    if i == 0:
+        return x, y, float(x[0])
+    return x, y, float(np.interp(POWER_TARGET, y_mono[i - 1 : i + 1], x[i - 1 : i + 1]))
 
 
-def write_outputs(out: Path, records: list[dict]) -> None:
+def _figures(out: Path, rows: list[dict], records: list[dict]) -> float:
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from histact.evaluation.report import _write_csv
-
-    summary = aggregate(records)
-    known = all(r["emg_noise"] == r["emg_noise"] and r["emg_noise"] > 0 for r in records)
-    unit = (
-        "× EMG noise level" if known else "(activation units: truth.json gave no EMG noise level)"
-    )
-    rows = summary["rows"]
-    _write_csv(out / "identification.csv", list(rows[0]) if rows else ["condition"], rows)
+    conditions = sorted({(r["k_true"], r["condition"]) for r in rows})
+    labels = sorted({(r["movement"], r["muscle"]) for r in rows})
+    for name, title, design in (
+        ("power.png", "Share of seeds with p < 0.05 and A_mod closer (leave-one-out)", FIT_DESIGN),
+        ("paper_design.png", "The same under design paper (circular)", "paper"),
+    ):
+        figure, axis = plt.subplots(figsize=(9, 4))
+        width = 0.8 / max(1, len(conditions))
+        for j, (_, condition) in enumerate(conditions):
+            by = {
+                (r["movement"], r["muscle"]): r
+                for r in rows
+                if r["condition"] == condition and r["design"] == design
+            }
+            heights = [by.get(label, {}).get("rate_p05_Amod_closer", math.nan) for label in labels]
+            axis.bar(np.arange(len(labels)) + j * width, heights, width, label=condition)
+        axis.axhline(POWER_TARGET, color="k", ls=":", lw=1)
+        axis.axhline(ALPHA, color="r", ls=":", lw=1)
+        axis.set_xticks(
+            np.arange(len(labels)) + 0.4 - width / 2, [f"{m}\n{u}" for m, u in labels], fontsize=7
+        )
+        axis.set(ylim=(0, 1.05), ylabel="share of seeds", title=title)
+        axis.legend(fontsize=7)
+        figure.tight_layout()
+        figure.savefig(out / name, dpi=110)
+        plt.close(figure)
     x, y, limit = detection_limit(rows)
     figure, axis = plt.subplots(figsize=(5.5, 4))
-    axis.plot(x, y, "o-")
+    axis.plot(x, y, "o", label="movement × muscle × K (plain at 0)")
+    if x.size:
+        axis.plot(x, np.maximum.accumulate(y), "-", color="C0", alpha=0.5)
     axis.axhline(POWER_TARGET, color="k", ls=":")
-    if limit == limit:
+    if math.isfinite(limit):
         axis.axvline(limit, color="r", ls="--", label=f"80 % power at {limit:.3g}")
-        axis.legend()
+    else:
+        axis.text(0.02, 0.9, "80 % power not reached", transform=axis.transAxes, color="r")
+    axis.legend(fontsize=7)
     axis.set(
-        xlabel="truth RMS(A - A_no_history) / EMG noise level",
-        ylabel="power (p < 0.05)",
+        xlabel="truth RMS(A − A_no_history) / RMS(EMG − A)  (movement frames)",
+        ylabel="power (p < 0.05, A_mod closer)",
         title="Detection limit, design leave-one-out",
+        ylim=(-0.02, 1.02),
     )
     figure.tight_layout()
     figure.savefig(out / "detection_limit.png", dpi=110)
     plt.close(figure)
-    k_rows = [(r, f) for r in records for f in r["k_fit"] if r["k_true"]]
-    if k_rows:
-        figure, axis = plt.subplots(figsize=(7, 4))
-        labels = sorted({(f["movement"], f["muscle"]) for _, f in k_rows})
-        for i, label in enumerate(labels):
-            for r, f in k_rows:
-                if (f["movement"], f["muscle"]) == label:
-                    axis.plot(i, f["k_hat"] / r["k_true"], "o", alpha=0.5)
-        axis.axhspan(1 - K_TOLERANCE, 1 + K_TOLERANCE, color="g", alpha=0.15)
-        axis.set_xticks(range(len(labels)), [f"{m}\n{u}" for m, u in labels], fontsize=7)
-        axis.set(ylabel="K̂ / K_true (c·K)", title="K̂ per seed (band: within 25 %)")
-        figure.tight_layout()
-        figure.savefig(out / "k_hat_per_seed.png", dpi=110)
-        plt.close(figure)
-    seeds = sorted({r["seed"] for r in records})
+    figure, axes = plt.subplots(1, 2, figsize=(11, 4))
+    for axis, history in zip(axes, (True, False), strict=True):
+        chosen = [r for r in records if bool(r["k_true"]) == history]
+        names = sorted({(f["movement"], f["muscle"]) for r in chosen for f in r["k_fit"]})
+        for i, name in enumerate(names):
+            for r in chosen:
+                for f in r["k_fit"]:
+                    if (f["movement"], f["muscle"]) != name:
+                        continue
+                    ck = r["k_true"] * r.get("c", 1.0)
+                    value = f["k_hat"] / ck if history else f["k_hat"]
+                    colour = "C0" if r["k_true"] in (0, 10) else "C1"
+                    axis.plot(
+                        i + (0.15 if colour == "C1" else 0),
+                        value,
+                        "o",
+                        color=colour,
+                        alpha=0.5,
+                        ms=4,
+                    )
+        if history:
+            axis.axhspan(1 - K_TOLERANCE, 1 + K_TOLERANCE, color="g", alpha=0.15)
+            axis.set(ylabel="K̂ / (c·K) (blue K = 10, orange K = 30)", yscale="symlog")
+            axis.set_title("truth history: K̂ per seed (band: within 25 %)")
+        else:
+            axis.axhline(0, color="g")
+            axis.set(ylabel="K̂ (1/m)", yscale="symlog")
+            axis.set_title("truth plain (K = 0): K̂ per seed")
+        axis.set_xticks(range(len(names)), [f"{m}\n{u}" for m, u in names], fontsize=6)
+    figure.tight_layout()
+    figure.savefig(out / "k_hat_per_seed.png", dpi=110)
+    plt.close(figure)
+    return limit
+
+
+def write_outputs(out: Path, records: list[dict]) -> None:
+    from histact.evaluation.report import _write_csv
+
+    rows = aggregate(records)
+    _write_csv(out / "identification.csv", list(rows[0]), rows)
+    limit = _figures(out, rows, records)
+    by_condition: dict[str, list[int]] = {}
+    for r in records:
+        by_condition.setdefault(r["condition"], []).append(r["seed"])
+    seconds = [sum(r.get("seconds", {}).values()) for r in records if r.get("seconds")]
     lines = [
         "# History identification on synthetic truth (issue 13)",
         "",
-        f"{len(seeds)} seed(s): {', '.join(map(str, seeds))}. Only c·K_hist is identifiable.",
-        f"Detection limit (80 % power): {limit:.3g} {unit}, the truth's RMS of A − A_no_history.",
+        "Seeds per condition: "
+        + "; ".join(
+            f"{c}: {len(s)} ({', '.join(map(str, sorted(s)))})"
+            for c, s in sorted(by_condition.items())
+        )
+        + f". Subjects per cohort: {records[0]['subjects']}; trials: {records[0]['trials']}; "
+        f"bootstrap resamples of the K fit: {records[0]['bootstrap']}. Mean wall time per seed: "
+        f"{np.mean(seconds):.0f} s."
+        if seconds
+        else ".",
         "",
-        "| condition | K | design | movement | muscle | seeds | power / FPR | K̂ within 25 % | "
-        "CI ∋ 0 | sign agreement | effect/noise |",
-        "|---|---|---|---|---|---|---|---|---|---|---|",
+        "Only c·K_hist is identifiable from activations (c = 1 in the truth here).",
+        f"Detection limit (80 % power, leave-one-out): effect/error = {limit:.3g}"
+        if math.isfinite(limit)
+        else "Detection limit: 80 % power was not reached by any movement and muscle.",
+        "",
+        "| condition | design | movement | muscle | seeds | n subj | p<0.05 & A_mod closer | "
+        "p<0.05 either | mean RMSE(A)−RMSE(A_mod) | sign agr. | median K̂ | K̂ ±25 % | "
+        "CI ∋ 0 | truth RMS dA | RMS(EMG−A) | effect/error |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
-    for r in rows:
+    for r in sorted(rows, key=lambda r: (r["k_true"], r["design"], r["movement"], r["muscle"])):
         lines.append(
-            f"| {r['condition']} | {r['k_true']:g} | {r['design']} | {r['movement']} | "
-            f"{r['muscle']} | {r['seeds']} | {r['power_or_fpr']:.2f} | {r['k_within_25pct']:.2f} | "
-            f"{r['ci_contains_0']:.2f} | {r['sign_agreement']:.2f} | {r['effect_over_noise']:.3g} |"
+            f"| {r['condition']} | {r['design']} | {r['movement']} | {r['muscle']} | "
+            f"{r['seeds']} | {r['n_subjects']} | {r['rate_p05_Amod_closer']:.2f} | "
+            f"{r['rate_p05_either']:.2f} | {r['mean_diff']:.2e} | {r['sign_agreement']:.2f} | "
+            f"{r['k_hat_median']:.3g} | {r['k_within_25pct']:.2f} | {r['ci_contains_0']:.2f} | "
+            f"{r['truth_rms_dA']:.2e} | {r['emg_error']:.3f} | {r['effect_over_error']:.3g} |"
         )
     lines += [
+        "",
+        "![power](power.png)",
+        "",
+        "![paper design](paper_design.png)",
         "",
         "![detection limit](detection_limit.png)",
         "",
@@ -351,38 +461,69 @@ def main(argv=None) -> int:
     parser.add_argument("--first-seed", type=int, default=1)
     parser.add_argument("--subjects", type=int, default=7)
     parser.add_argument("--k-hist", type=float, nargs="+", default=[10.0, 30.0])
-    parser.add_argument("--parallel", type=int, default=2, help="seeds run at once")
+    parser.add_argument("--c", type=float, default=1.0, help="the truth's compensation share")
+    parser.add_argument(
+        "--trials",
+        nargs="+",
+        default=None,
+        metavar="TRIAL",
+        help="movement trials every subject does (default: the protocol)",
+    )
+    parser.add_argument("--parallel", type=int, default=1, help="seeds run at once")
     parser.add_argument("--bootstrap", type=int, default=2000)
-    parser.add_argument("--quick", action="store_true", help="2 seeds, 2 subjects, K 10 + plain")
+    parser.add_argument(
+        "--paper-everywhere",
+        action="store_true",
+        help="also evaluate the history truths under design paper (default: plain only)",
+    )
+    parser.add_argument("--quick", action="store_true", help="a smoke run (module docstring)")
+    parser.add_argument("--report-only", action="store_true", help="pool the seeds done")
     args = parser.parse_args(argv)
     if args.quick:
-        args.seeds, args.subjects, args.k_hist, args.bootstrap = 2, 2, [10.0], 300
-    check_generator()
+        args.seeds, args.subjects, args.k_hist, args.bootstrap = 1, 3, [10.0], 200
+        args.trials = args.trials or ["heel_raise_01", "squat_01"]
     jobs = []
-    for k in [*args.k_hist, 0.0]:
-        condition = "plain" if k == 0 else f"history_K{k:g}"
-        for seed in range(args.first_seed, args.first_seed + args.seeds):
-            jobs.append(
-                {
-                    "condition": condition,
-                    "k": k,
-                    "seed": seed,
-                    "subjects": args.subjects,
-                    "bootstrap": args.bootstrap,
-                    "folder": str(args.out / condition / f"seed_{seed:03d}"),
-                }
-            )
+    seeds = list(range(args.first_seed, args.first_seed + args.seeds))
+    order = []  # seed by seed: the first K and plain; a further K every second seed
+    for i, seed in enumerate(seeds):
+        order += [(args.k_hist[0], seed), (0.0, seed)]
+        if i % 2 == 1:
+            order += [(k, seeds[i // 2]) for k in args.k_hist[1:]]
+    order += [(k, s) for k in args.k_hist[1:] for s in seeds[len(seeds) // 2 :]]
+    for k, seed in order:
+        jobs.append(
+            {
+                "condition": condition_name(k),
+                "k": k,
+                "c": args.c,
+                "seed": seed,
+                "subjects": args.subjects,
+                "trials": args.trials,
+                "bootstrap": args.bootstrap,
+                "designs": list(DESIGNS) if k == 0 or args.paper_everywhere else [FIT_DESIGN],
+                "folder": str(args.out / condition_name(k) / f"seed_{seed:03d}"),
+            }
+        )
     args.out.mkdir(parents=True, exist_ok=True)
     records, failures = [], []
-    with ProcessPoolExecutor(max_workers=max(1, args.parallel)) as pool:
-        futures = {pool.submit(one_seed, job): job for job in jobs}
-        for future, job in futures.items():
-            try:
-                records.append(future.result())
-                print(f"{job['condition']} seed {job['seed']}: done", flush=True)
-            except Exception as error:  # one seed's failure is recorded, the rest go on
-                failures.append(f"{job['condition']} seed {job['seed']}: {error}")
-                print(f"{job['condition']} seed {job['seed']}: FAILED {error}", flush=True)
+    if args.report_only:
+        records = [
+            json.loads(p.read_text(encoding="utf-8"))
+            for p in sorted(args.out.glob("*/seed_*/done.json"))
+        ]
+    else:
+        with ProcessPoolExecutor(max_workers=max(1, args.parallel)) as pool:
+            futures = {pool.submit(one_seed, job): job for job in jobs}
+            for future, job in futures.items():
+                try:
+                    records.append(future.result())
+                    print(
+                        f"{job['condition']} seed {job['seed']}: done {records[-1].get('seconds')}",
+                        flush=True,
+                    )
+                except Exception as error:  # one seed's failure is recorded, the rest go on
+                    failures.append(f"{job['condition']} seed {job['seed']}: {error}")
+                    print(f"{job['condition']} seed {job['seed']}: FAILED {error}", flush=True)
     if records:
         write_outputs(args.out, records)
         print(f"wrote {args.out / 'identification.md'}")
