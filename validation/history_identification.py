@@ -24,8 +24,9 @@ Usage::
 
 Resumable per seed: a seed whose ``done.json`` exists is not run again (and the generation and
 the study of a seed are kept when they finished); ``--parallel`` seeds run at once, each serial
-inside. Conditions run seed by seed across conditions (K = 10, plain, K = 30, ... for seed 1,
-then seed 2), so a run stopped early has the same seeds for each. ``--trials``: the movement
+inside. Jobs run in this order: the first K and plain seed by seed (K = 10 and plain for seed 1,
+then seed 2, ...), then the further K values seed by seed, so a run stopped early has the same
+seeds for the first K and plain. ``--trials``: the movement
 trials every subject does (default: the generator's protocol, where only the pilot subject S01
 does the four pilot squats, so those have one subject and no subject-level test). ``--quick``:
 1 seed, 3 subjects, K = 10 and plain, the protocol's heel raise and squat, 200 resamples.
@@ -203,6 +204,140 @@ def one_seed(job: dict) -> dict:
         "warnings": summary.get("warnings", []),
         "truth": truth_effects(raw, study),
         "seconds": {k: round(v, 1) for k, v in seconds.items()},
+    }
+    done.write_text(json.dumps(record, indent=1, default=float) + "\n", encoding="utf-8")
+    return record
+
+
+SO_OPTIONS = {"cost": "volume", "exponent": 2.0, "passive": "exclude", "specific_tension": 0.25e6}
+HISTORY = ("kosterina2013", {"K_hist": 10.0})  # the study's plug-in and its default parameters
+
+
+def _settings(job: dict):
+    from histact.subjects.settings import SubjectsSettings
+
+    truth = {"truth": "plain"} if job["k"] == 0 else {"truth": "history", "k_hist": job["k"]}
+    return SubjectsSettings(
+        subjects=job["subjects"], seed=job["seed"], c=job["c"], workers=1, **truth
+    )
+
+
+def evaluate_subject_from_truth(index: int, job: dict) -> tuple[list, list, dict]:
+    """``--inputs truth``: subject ``index`` made in memory by the generator and evaluated on
+    the truth's model, coordinates and generalized forces (no C3D, import, scaling, IK or ID),
+    its EMG processed as the study does (:func:`histact.emg.process_trials` over the MVIC and
+    movement trials, the study's band, SO options and plug-in), every ``job["stride"]``-th
+    frame. Returns the comparison rows and K units of every design, and the truth effects."""
+    from histact.emg import process_trials
+    from histact.emg_bounds import emg_activation_bounds, load_muscle_map
+    from histact.evaluation.compare import muscle_pairs
+    from histact.evaluation.designs import DesignSettings
+    from histact.evaluation.evaluate import evaluate_trial
+    from histact.resources import DEFAULT_MUSCLE_MAP
+    from histact.subjects.cohort import EMG_CHANNELS
+    from histact.subjects.synthetic import COMPARED, TRIALS, synthesize_subject
+    from histact.tables import TimeSeriesTable
+
+    settings = _settings(job)
+    names = [n for n, spec in TRIALS.items() if not spec.moves and n != "static_01"]
+    names += list(job["trials"] or ("heel_raise_01", "squat_01"))
+    data = synthesize_subject(index, settings, trials=names)
+    the_map = load_muscle_map(DEFAULT_MUSCLE_MAP)
+    analog = {
+        t.name: TimeSeriesTable(time=t.analog_time, data=t.emg, labels=EMG_CHANNELS, name="a")
+        for t in data.trials
+    }
+    emg = process_trials(analog, the_map, model_muscles=data.model.muscle_names)
+    rows, units, effects = [], [], []
+    stride = job["stride"]
+    model = data.model
+    for trial in data.trials:
+        if not trial.spec.moves:
+            continue
+        time_s = trial.point_time[::stride]
+        table = emg.trials[trial.name]
+        bounds = emg_activation_bounds(table, time_s, the_map, model.muscle_names, band=0.10)
+        channels = {label: the_map.muscle_for_channel(label) for label in table.labels}
+        movement = trial.name.rsplit("_", 1)[0]
+        pairs = muscle_pairs(the_map.muscles, channels, COMPARED[trial.spec.movement])
+        for design in job["designs"]:
+            evaluation = evaluate_trial(
+                model,
+                time_s,
+                trial.motion.q[::stride],
+                trial.motion.qdot[::stride],
+                trial.generalized_forces[::stride],
+                bounds,
+                table,
+                pairs,
+                settings=DesignSettings(design=design),
+                plugin=HISTORY[0],
+                params=HISTORY[1],
+                so_options=SO_OPTIONS,
+                subject=data.subject.id,
+                trial=trial.name,
+                movement=movement,
+            )
+            rows += evaluation.rows
+            if design == FIT_DESIGN:
+                units += evaluation.units
+        window = _window(trial.point_time)
+        for pair in pairs:
+            k = model.muscle_names.index(pair.muscle)
+            a = trial.muscles.activation[:, k]
+            diff = (a - trial.muscles.activation_no_history[:, k])[window]
+            e = np.interp(trial.point_time, table.time, table.column(pair.channel))
+            f = trial.muscles.force[:, k]
+            loaded = f >= 0.1 * f.max()
+            ratio = np.abs(trial.muscles.history_force[loaded, k]) / f[loaded]
+            effects.append(
+                (movement, pair.paper, float(np.sqrt(np.mean(diff**2))),
+                 float(np.sqrt(np.mean((e - a)[window] ** 2))), float(ratio.max()))
+            )  # fmt: skip
+    return rows, units, effects
+
+
+def one_seed_from_truth(job: dict) -> dict:
+    """One seed of one condition with ``--inputs truth`` (see
+    :func:`evaluate_subject_from_truth`); writes ``done.json``."""
+    from histact.evaluation.k_fit import fit_groups
+    from histact.evaluation.statistics import subject_statistics
+
+    folder = Path(job["folder"])
+    done = folder / "done.json"
+    if done.is_file():
+        return json.loads(done.read_text(encoding="utf-8"))
+    folder.mkdir(parents=True, exist_ok=True)
+    started = time.perf_counter()
+    rows, units, effects = [], [], []
+    for index in range(1, job["subjects"] + 1):
+        r, u, e = evaluate_subject_from_truth(index, job)
+        rows, units, effects = rows + r, units + u, effects + e
+    stats = subject_statistics(rows)
+    fits = fit_groups(units, samples=job["bootstrap"])
+    truth: dict[str, dict[str, dict]] = {}
+    grouped: dict[tuple[str, str], list] = {}
+    for movement, paper, *values in effects:
+        grouped.setdefault((movement, paper), []).append(values)
+    for (movement, paper), values in grouped.items():
+        rms, error, ratio = (float(np.mean(c)) for c in zip(*values, strict=True))
+        truth.setdefault(movement, {})[paper] = {
+            "rms_dA": rms, "emg_error": error, "peak_dF_over_F": ratio, "n": len(values)
+        }  # fmt: skip
+    record = {
+        "condition": job["condition"],
+        "k_true": job["k"],
+        "c": job["c"],
+        "seed": job["seed"],
+        "subjects": job["subjects"],
+        "trials": job["trials"] or "heel_raise_01, squat_01",
+        "inputs": f"truth (model, coordinates, generalized forces; every {job['stride']}. frame)",
+        "bootstrap": job["bootstrap"],
+        "designs": job["designs"],
+        "stats": [s.as_dict() for s in stats],
+        "k_fit": [f.as_dict() for f in fits],
+        "truth": truth,
+        "seconds": {"total": round(time.perf_counter() - started, 1)},
     }
     done.write_text(json.dumps(record, indent=1, default=float) + "\n", encoding="utf-8")
     return record
@@ -476,6 +611,14 @@ def main(argv=None) -> int:
         action="store_true",
         help="also evaluate the history truths under design paper (default: plain only)",
     )
+    parser.add_argument(
+        "--inputs",
+        choices=("pipeline", "truth"),
+        default="pipeline",
+        help="pipeline: C3D through histact study (import, scale, IK, ID, SO); truth: the "
+        "generator's model, coordinates and generalized forces in memory (no IK/ID errors)",
+    )
+    parser.add_argument("--stride", type=int, default=1, help="--inputs truth: every N-th frame")
     parser.add_argument("--quick", action="store_true", help="a smoke run (module docstring)")
     parser.add_argument("--report-only", action="store_true", help="pool the seeds done")
     args = parser.parse_args(argv)
@@ -484,12 +627,9 @@ def main(argv=None) -> int:
         args.trials = args.trials or ["heel_raise_01", "squat_01"]
     jobs = []
     seeds = list(range(args.first_seed, args.first_seed + args.seeds))
-    order = []  # seed by seed: the first K and plain; a further K every second seed
-    for i, seed in enumerate(seeds):
-        order += [(args.k_hist[0], seed), (0.0, seed)]
-        if i % 2 == 1:
-            order += [(k, seeds[i // 2]) for k in args.k_hist[1:]]
-    order += [(k, s) for k in args.k_hist[1:] for s in seeds[len(seeds) // 2 :]]
+    # seed by seed the first K and plain, then the further K values seed by seed
+    order = [(k, seed) for seed in seeds for k in (args.k_hist[0], 0.0)]
+    order += [(k, seed) for k in args.k_hist[1:] for seed in seeds]
     for k, seed in order:
         jobs.append(
             {
@@ -501,6 +641,7 @@ def main(argv=None) -> int:
                 "trials": args.trials,
                 "bootstrap": args.bootstrap,
                 "designs": list(DESIGNS) if k == 0 or args.paper_everywhere else [FIT_DESIGN],
+                "stride": args.stride,
                 "folder": str(args.out / condition_name(k) / f"seed_{seed:03d}"),
             }
         )
@@ -513,7 +654,8 @@ def main(argv=None) -> int:
         ]
     else:
         with ProcessPoolExecutor(max_workers=max(1, args.parallel)) as pool:
-            futures = {pool.submit(one_seed, job): job for job in jobs}
+            work = one_seed if args.inputs == "pipeline" else one_seed_from_truth
+            futures = {pool.submit(work, job): job for job in jobs}
             for future, job in futures.items():
                 try:
                     records.append(future.result())
