@@ -534,6 +534,39 @@ def _figures(out: Path, rows: list[dict], records: list[dict]) -> float:
     return limit
 
 
+def paired_k(records: list[dict]) -> list[dict]:
+    """K̂ of each history seed minus K̂ of the plain seed with the same number (the same
+    subjects, motions and EMG noise: only the truth's history effect differs), per movement and
+    muscle: its median over the seeds and the share within 25 % of c·K."""
+    plain = {
+        (r["seed"], f["movement"], f["muscle"]): f["k_hat"]
+        for r in records
+        if r["k_true"] == 0
+        for f in r["k_fit"]
+    }
+    groups: dict[tuple, list[float]] = {}
+    for r in records:
+        if not r["k_true"]:
+            continue
+        for f in r["k_fit"]:
+            base = plain.get((r["seed"], f["movement"], f["muscle"]))
+            if base is not None:
+                key = (r["condition"], r["k_true"] * r.get("c", 1.0), f["movement"], f["muscle"])
+                groups.setdefault(key, []).append(f["k_hat"] - base)
+    return [
+        {
+            "condition": condition,
+            "c_k": ck,
+            "movement": movement,
+            "muscle": muscle,
+            "seeds": len(d),
+            "median_k_hat_minus_plain": float(np.median(d)),
+            "within_25pct": float(np.mean(np.abs(np.array(d) - ck) <= K_TOLERANCE * ck)),
+        }
+        for (condition, ck, movement, muscle), d in sorted(groups.items())
+    ]
+
+
 def write_outputs(out: Path, records: list[dict]) -> None:
     from histact.evaluation.report import _write_csv
 
@@ -576,6 +609,22 @@ def write_outputs(out: Path, records: list[dict]) -> None:
             f"{r['k_hat_median']:.3g} | {r['k_within_25pct']:.2f} | {r['ci_contains_0']:.2f} | "
             f"{r['truth_rms_dA']:.2e} | {r['emg_error']:.3f} | {r['effect_over_error']:.3g} |"
         )
+    paired = paired_k(records)
+    if paired:
+        _write_csv(out / "k_paired.csv", list(paired[0]), paired)
+        lines += [
+            "",
+            "K̂ of a history seed minus K̂ of the plain seed with the same number (same subjects, "
+            "motions and EMG noise):",
+            "",
+            "| condition | c·K | movement | muscle | seeds | median K̂ − K̂_plain | within 25 % |",
+            "|---|---|---|---|---|---|---|",
+        ]
+        lines += [
+            f"| {p['condition']} | {p['c_k']:g} | {p['movement']} | {p['muscle']} | {p['seeds']} "
+            f"| {p['median_k_hat_minus_plain']:.3g} | {p['within_25pct']:.2f} |"
+            for p in paired
+        ]
     lines += [
         "",
         "![power](power.png)",
