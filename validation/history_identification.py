@@ -222,12 +222,15 @@ def _settings(job: dict):
     )
 
 
-def evaluate_subject_from_truth(index: int, job: dict) -> tuple[list, list, dict]:
+def evaluate_subject_from_truth(
+    index: int, job: dict, collect: list | None = None
+) -> tuple[list, list, list]:
     """``--inputs truth``: subject ``index`` made in memory by the generator and evaluated on
     the truth's model, coordinates and generalized forces (no C3D, import, scaling, IK or ID),
     its EMG processed as the study does (:func:`histact.emg.process_trials` over the MVIC and
     movement trials, the study's band, SO options and plug-in), every ``job["stride"]``-th
-    frame. Returns the comparison rows and K units of every design, and the truth effects."""
+    frame. Returns the comparison rows and K units of every design, and the truth effects;
+    ``collect`` (a list) receives ``(subject data, trial, design, evaluation)`` of each."""
     from histact.emg import process_trials
     from histact.emg_bounds import emg_activation_bounds, load_muscle_map
     from histact.evaluation.compare import muscle_pairs
@@ -279,6 +282,8 @@ def evaluate_subject_from_truth(index: int, job: dict) -> tuple[list, list, dict
                 movement=movement,
             )
             rows += evaluation.rows
+            if collect is not None:
+                collect.append((data, trial, design, evaluation))
             if design == FIT_DESIGN:
                 units += evaluation.units
         window = _window(trial.point_time)
