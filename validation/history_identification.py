@@ -296,9 +296,14 @@ def evaluate_subject_from_truth(
             loaded = f >= 0.1 * f.max()
             ratio = np.abs(trial.muscles.history_force[loaded, k]) / f[loaded]
             effects.append(
-                (movement, pair.paper, float(np.sqrt(np.mean(diff**2))),
-                 float(np.sqrt(np.mean((e - a)[window] ** 2))), float(ratio.max()))
-            )  # fmt: skip
+                (
+                    movement,
+                    pair.paper,
+                    float(np.sqrt(np.mean(diff**2))),
+                    float(np.sqrt(np.mean((e - a)[window] ** 2))),
+                    float(ratio.max()),
+                )
+            )
     return rows, units, effects
 
 
@@ -327,8 +332,11 @@ def one_seed_from_truth(job: dict) -> dict:
     for (movement, paper), values in grouped.items():
         rms, error, ratio = (float(np.mean(c)) for c in zip(*values, strict=True))
         truth.setdefault(movement, {})[paper] = {
-            "rms_dA": rms, "emg_error": error, "peak_dF_over_F": ratio, "n": len(values)
-        }  # fmt: skip
+            "rms_dA": rms,
+            "emg_error": error,
+            "peak_dF_over_F": ratio,
+            "n": len(values),
+        }
     record = {
         "condition": job["condition"],
         "k_true": job["k"],
@@ -428,28 +436,52 @@ def aggregate(records: list[dict]) -> list[dict]:
     return rows
 
 
-def detection_limit(rows: list[dict]) -> tuple[np.ndarray, np.ndarray, float]:
-    """Power against the truth effect (fit design; plain at effect 0) and the effect at 80 %
-    power: the first point of the running maximum of power to reach it, interpolated
-    linearly from the point before (NaN if never reached)."""
-    points = sorted(
-        (r["effect_over_error"] if r["k_true"] else 0.0, r["rate_p05_Amod_closer"])
+def false_positive_rates(rows: list[dict]) -> dict[tuple[str, str], float]:
+    """Per movement and muscle: the share of ``plain`` seeds with p < 0.05 and A_mod closer
+    under the fit design (the test's false-positive rate)."""
+    return {
+        (r["movement"], r["muscle"]): r["rate_p05_Amod_closer"]
         for r in rows
-        if r["design"] == FIT_DESIGN
-        and _finite(r["rate_p05_Amod_closer"])
-        and (r["k_true"] == 0 or _finite(r["effect_over_error"]))
-    )
-    if not points:
-        return np.zeros(0), np.zeros(0), math.nan
-    x, y = (np.array(v) for v in zip(*points, strict=True))
+        if r["k_true"] == 0 and r["design"] == FIT_DESIGN
+    }
+
+
+def detection_limit(rows: list[dict]) -> tuple[list[dict], float, float]:
+    """Power against the truth effect (fit design, history truths) and the effect at 80 %
+    power over the movements and muscles whose test is valid, i.e. whose false-positive rate
+    under ``plain`` is at most ALPHA: the first point of the running maximum of power to reach
+    it, interpolated linearly from the point before (NaN if never reached). Returns the points
+    (effect, power, valid, movement, muscle, K), the limit and the largest valid effect."""
+    fpr = false_positive_rates(rows)
+    points = []
+    for r in rows:
+        if r["design"] != FIT_DESIGN or not r["k_true"] or not _finite(r["effect_over_error"]):
+            continue
+        rate = fpr.get((r["movement"], r["muscle"]), math.nan)
+        points.append(
+            {
+                "effect": r["effect_over_error"],
+                "power": r["rate_p05_Amod_closer"],
+                "valid": _finite(rate) and rate <= ALPHA,
+                "movement": r["movement"],
+                "muscle": r["muscle"],
+                "k": r["k_true"],
+                "fpr": rate,
+            }
+        )
+    valid = sorted((p["effect"], p["power"]) for p in points if p["valid"])
+    if not valid:
+        return points, math.nan, math.nan
+    x, y = (np.array(v) for v in zip(*valid, strict=True))
     y_mono = np.maximum.accumulate(y)
     reached = np.flatnonzero(y_mono >= POWER_TARGET)
     if reached.size == 0:
-        return x, y, math.nan
+        return points, math.nan, float(x[-1])
     i = reached[0]
     if i == 0:
-        return x, y, float(x[0])
-    return x, y, float(np.interp(POWER_TARGET, y_mono[i - 1 : i + 1], x[i - 1 : i + 1]))
+        return points, float(x[0]), float(x[-1])
+    limit = float(np.interp(POWER_TARGET, y_mono[i - 1 : i + 1], x[i - 1 : i + 1]))
+    return points, limit, float(x[-1])
 
 
 def _figures(out: Path, rows: list[dict], records: list[dict]) -> float:
@@ -484,22 +516,39 @@ def _figures(out: Path, rows: list[dict], records: list[dict]) -> float:
         figure.tight_layout()
         figure.savefig(out / name, dpi=110)
         plt.close(figure)
-    x, y, limit = detection_limit(rows)
-    figure, axis = plt.subplots(figsize=(5.5, 4))
-    axis.plot(x, y, "o", label="movement × muscle × K (plain at 0)")
-    if x.size:
-        axis.plot(x, np.maximum.accumulate(y), "-", color="C0", alpha=0.5)
+    points, limit, largest = detection_limit(rows)
+    figure, axis = plt.subplots(figsize=(6.5, 4.5))
+    for p in points:
+        marker = ("o" if p["k"] <= 10 else "s") if p["valid"] else "x"
+        colour = "C0" if p["valid"] else "C3"
+        axis.plot(p["effect"], p["power"], marker, color=colour, ms=6)
+        axis.annotate(
+            f"{p['movement']} {p['muscle']}",
+            (p["effect"], p["power"]),
+            fontsize=5,
+            xytext=(3, 3),
+            textcoords="offset points",
+        )
+    axis.plot([], [], "o", color="C0", label="valid test, K = 10 (squares: K = 30)")
+    axis.plot([], [], "x", color="C3", label="not valid: plain false positives > 5 %")
     axis.axhline(POWER_TARGET, color="k", ls=":")
     if math.isfinite(limit):
         axis.axvline(limit, color="r", ls="--", label=f"80 % power at {limit:.3g}")
-    else:
-        axis.text(0.02, 0.9, "80 % power not reached", transform=axis.transAxes, color="r")
-    axis.legend(fontsize=7)
+    elif math.isfinite(largest):
+        axis.text(
+            0.02,
+            0.55,
+            f"80 % power not reached up to {largest:.3g}\n(valid tests)",
+            transform=axis.transAxes,
+            color="r",
+            fontsize=8,
+        )
+    axis.legend(fontsize=7, loc="center right")
     axis.set(
         xlabel="truth RMS(A − A_no_history) / RMS(EMG − A)  (movement frames)",
         ylabel="power (p < 0.05, A_mod closer)",
         title="Detection limit, design leave-one-out",
-        ylim=(-0.02, 1.02),
+        ylim=(-0.04, 1.04),
     )
     figure.tight_layout()
     figure.savefig(out / "detection_limit.png", dpi=110)
@@ -572,12 +621,29 @@ def paired_k(records: list[dict]) -> list[dict]:
     ]
 
 
+def detection_text(rows: list[dict]) -> str:
+    points, limit, largest = detection_limit(rows)
+    invalid = sorted({f"{p['movement']} {p['muscle']}" for p in points if not p["valid"]})
+    text = (
+        f"Detection limit (80 % power, leave-one-out, valid tests): effect/error = {limit:.3g}."
+        if math.isfinite(limit)
+        else "Detection limit: 80 % power was not reached by any valid test"
+        + (f" up to effect/error {largest:.3g}." if math.isfinite(largest) else ".")
+    )
+    if invalid:
+        text += (
+            " Not valid (false positives under plain above 5 %, so a 'detection' there says "
+            "nothing): " + ", ".join(invalid) + "."
+        )
+    return text
+
+
 def write_outputs(out: Path, records: list[dict]) -> None:
     from histact.evaluation.report import _write_csv
 
     rows = aggregate(records)
     _write_csv(out / "identification.csv", list(rows[0]), rows)
-    limit = _figures(out, rows, records)
+    _figures(out, rows, records)
     by_condition: dict[str, list[int]] = {}
     for r in records:
         by_condition.setdefault(r["condition"], []).append(r["seed"])
@@ -591,15 +657,12 @@ def write_outputs(out: Path, records: list[dict]) -> None:
             for c, s in sorted(by_condition.items())
         )
         + f". Subjects per cohort: {records[0]['subjects']}; trials: {records[0]['trials']}; "
-        f"bootstrap resamples of the K fit: {records[0]['bootstrap']}. Mean wall time per seed: "
-        f"{np.mean(seconds):.0f} s."
-        if seconds
-        else ".",
+        f"bootstrap resamples of the K fit: {records[0]['bootstrap']}; inputs: "
+        f"{records[0].get('inputs', 'pipeline (histact study)')}."
+        + (f" Mean wall time per seed: {np.mean(seconds):.0f} s." if seconds else ""),
         "",
         "Only c·K_hist is identifiable from activations (c = 1 in the truth here).",
-        f"Detection limit (80 % power, leave-one-out): effect/error = {limit:.3g}"
-        if math.isfinite(limit)
-        else "Detection limit: 80 % power was not reached by any movement and muscle.",
+        detection_text(rows),
         "",
         "| condition | design | movement | muscle | seeds | n subj | p<0.05 & A_mod closer | "
         "p<0.05 either | mean RMSE(A)−RMSE(A_mod) | sign agr. | median K̂ | K̂ ±25 % | "
@@ -673,6 +736,9 @@ def main(argv=None) -> int:
         "generator's model, coordinates and generalized forces in memory (no IK/ID errors)",
     )
     parser.add_argument("--stride", type=int, default=1, help="--inputs truth: every N-th frame")
+    parser.add_argument(
+        "--interleave", action="store_true", help="every condition seed by seed (K10, plain, K30)"
+    )
     parser.add_argument("--quick", action="store_true", help="a smoke run (module docstring)")
     parser.add_argument("--report-only", action="store_true", help="pool the seeds done")
     args = parser.parse_args(argv)
@@ -681,9 +747,11 @@ def main(argv=None) -> int:
         args.trials = args.trials or ["heel_raise_01", "squat_01"]
     jobs = []
     seeds = list(range(args.first_seed, args.first_seed + args.seeds))
-    # seed by seed the first K and plain, then the further K values seed by seed
-    order = [(k, seed) for seed in seeds for k in (args.k_hist[0], 0.0)]
-    order += [(k, seed) for k in args.k_hist[1:] for seed in seeds]
+    if args.interleave:  # seed by seed, every condition
+        order = [(k, seed) for seed in seeds for k in (args.k_hist[0], 0.0, *args.k_hist[1:])]
+    else:  # seed by seed the first K and plain, then the further K values seed by seed
+        order = [(k, seed) for seed in seeds for k in (args.k_hist[0], 0.0)]
+        order += [(k, seed) for k in args.k_hist[1:] for seed in seeds]
     for k, seed in order:
         jobs.append(
             {
