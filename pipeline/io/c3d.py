@@ -99,6 +99,7 @@ class ForcePlate:
     loaded: np.ndarray = field(repr=False)
     source_units: dict[str, str] = field(default_factory=dict)
     channel_units: tuple[str, ...] = ()
+    offset: dict[str, Any] | None = None  # what zeroing subtracted (read_c3d offset_window)
 
     def summary(self) -> dict[str, Any]:
         """The plate's description (no per-frame data), for trial.json."""
@@ -118,7 +119,7 @@ class ForcePlate:
             if self.type == 4
             else "ANALOG:SCALE (channels in force, moment and length units)",
             "loaded_fraction": float(np.mean(self.loaded)) if self.loaded.size else 0.0,
-        }
+        } | ({} if self.offset is None else {"offset_zeroed": self.offset})
 
 
 @dataclass(frozen=True)
@@ -210,8 +211,15 @@ def read_c3d(
     frame: str = "model",
     rotation: str | LabToModel = DEFAULT_ROTATION,
     unloaded_below_newtons: float = UNLOADED_BELOW_NEWTONS,
+    offset_window: tuple[float, float] | None = None,
 ) -> C3DTrial:
     """Read a C3D file's markers, analog channels and force plates (see the module docstring).
+
+    ``offset_window`` (A, B) s: zero each plate's offsets: its mean force and moment over the
+    window, where it must be unloaded (vertical force at most ``unloaded_below_newtons``
+    throughout), are subtracted from the whole trial and the centre of pressure and free moment
+    are found again from the corrected wrench (an amplifier's drift or a plate not zeroed before
+    the trial). None (the default, as OpenSim): kept as measured.
 
     ``frame`` is ``"model"`` (rotate by ``rotation``, a name from :mod:`histact.frames` or a
     :class:`LabToModel`) or ``"lab"`` (identity). ``unloaded_below_newtons`` (N, ≥ 0) is the
@@ -245,6 +253,11 @@ def read_c3d(
     analog, analog_units = _analog(c3d, analog_rate)
 
     plate_numbers = _supported_plates(source, parameters)
+    if not plate_numbers:
+        notes.append(
+            "no force plate (FORCE_PLATFORM:USED is 0 or absent): grf.mot holds no ground "
+            "reactions, so inverse dynamics and static optimization would run without them"
+        )
     plates: tuple[ForcePlate, ...] = ()
     if plate_numbers:
         with_plates = _open_ezc3d(source, extract_forceplat_data=True)
@@ -258,6 +271,7 @@ def read_c3d(
                 used_rotation,
                 unloaded_below_newtons,
                 notes,
+                _offset_samples(source, offset_window, analog_rate, analog),
             )
             for index in plate_numbers
         )
@@ -301,6 +315,104 @@ def _check_c3d_signature(source: Path) -> None:
         raise HistactError(
             source, f"is truncated: {size} bytes, shorter than a C3D header and parameter block"
         )
+    blocks = -(-size // _C3D_BLOCK_BYTES)
+    if not 2 <= head[0] <= blocks:
+        raise HistactError(
+            source,
+            f"is damaged: its header puts the parameter section at block {head[0]}, but the "
+            f"file has blocks 1 to {blocks}",
+        )
+    raw = _raw_header(source)
+    if raw["data_start"] <= head[0]:
+        raise HistactError(
+            source,
+            f"is damaged: its header puts the data at block {raw['data_start']}, not after the "
+            f"parameter section (block {head[0]})",
+        )
+    if raw["last_frame"] < raw["first_frame"]:
+        raise HistactError(
+            source,
+            f"holds no frames (its header's first frame is {raw['first_frame']}, its last "
+            f"{raw['last_frame']})",
+        )
+    _check_parameter_section(source, head[0], size, raw["analog_values_per_frame"])
+
+
+#: C3D parameter data types: -1 char, 1 byte, 2 16-bit integer, 4 float (their byte sizes).
+_PARAMETER_TYPES = (-1, 1, 2, 4)
+
+
+def _check_parameter_section(
+    source: Path, first_block: int, size: int, analog_per_frame: int
+) -> None:
+    """Walk the parameter section's chain of groups and parameters (C3D User Guide, ch. 3)
+    before ezc3d reads it: ezc3d trusts every length and pointer in it and may loop for ever
+    or read past the section on a damaged one. Every entry must lie inside the section (the
+    number of blocks its header gives), point forward to the next, and, for a parameter, have
+    a known data type and its data inside the entry; a file with analog samples
+    (``analog_per_frame``, header word 3) must have ANALOG:SCALE and ANALOG:OFFSET (ezc3d
+    dies of a segmentation fault without them)."""
+    start = (first_block - 1) * _C3D_BLOCK_BYTES
+    with open(source, "rb") as handle:
+        handle.seek(start)
+        section = handle.read(2 * _C3D_BLOCK_BYTES)  # the header words, then grown below
+        blocks = section[2] if len(section) > 2 else 0
+        if blocks:
+            handle.seek(start)
+            section = handle.read(blocks * _C3D_BLOCK_BYTES)
+    order = ">" if len(section) > 3 and section[3] == 0x56 else "<"
+    if blocks == 0 or len(section) < blocks * _C3D_BLOCK_BYTES:
+        raise HistactError(
+            source,
+            f"is {'damaged' if blocks == 0 else 'truncated'}: its parameter section claims "
+            f"{blocks} block(s) from byte {start} but the file has {size} bytes",
+        )
+
+    def damaged(at: int, what: str) -> HistactError:
+        return HistactError(source, f"is damaged: its parameter section, byte {start + at}: {what}")
+
+    end = len(section)
+    position = 4
+    groups: dict[int, str] = {}
+    names: list[tuple[int, str]] = []
+    while position + 2 <= end:
+        length, group = struct.unpack("bb", section[position : position + 2])
+        length = abs(length)  # negative: locked
+        if length == 0:
+            break  # the end of the chain
+        pointer_at = position + 2 + length
+        if pointer_at + 2 > end:
+            raise damaged(position, "an entry's name runs past the section")
+        label = section[position + 2 : pointer_at].decode("latin-1").upper()
+        if group < 0:
+            groups[-group] = label
+        else:
+            names.append((group, label))
+        (step,) = struct.unpack(f"{order}h", section[pointer_at : pointer_at + 2])
+        next_at = pointer_at + step
+        if step == 0 or next_at >= end:
+            break  # the last entry
+        if step < 0:
+            raise damaged(pointer_at, f"an entry points back {-step} bytes to the next one")
+        if group > 0:  # a parameter: type, dimensions, data
+            if pointer_at + 4 > next_at:
+                raise damaged(pointer_at, "a parameter shorter than its type and dimensions")
+            kind, n_dims = struct.unpack("bB", section[pointer_at + 2 : pointer_at + 4])
+            if kind not in _PARAMETER_TYPES:
+                raise damaged(pointer_at + 2, f"a parameter of unknown data type {kind}")
+            dims = section[pointer_at + 4 : pointer_at + 4 + n_dims]
+            values = abs(kind) * int(np.prod(np.frombuffer(dims, np.uint8), dtype=np.int64))
+            if pointer_at + 4 + n_dims + values > next_at:
+                raise damaged(pointer_at, "a parameter's data run past the next entry")
+        position = next_at
+    present = {f"{groups.get(g, '')}:{name}" for g, name in names}
+    if analog_per_frame:  # ezc3d crashes (a segmentation fault) without these
+        absent = [p for p in ("ANALOG:SCALE", "ANALOG:OFFSET") if p not in present]
+        if absent:
+            raise HistactError(
+                source,
+                f"is damaged: it holds analog samples but no {' or '.join(absent)} parameter",
+            )
 
 
 def _open_ezc3d(source: Path, *, extract_forceplat_data: bool):
@@ -322,6 +434,19 @@ def _rates(source: Path, c3d) -> tuple[float, float, int]:
     if not (np.isfinite(point_rate) and point_rate > 0):
         raise HistactError(source, f"has no valid point rate ({point_rate})")
     subframes = 0
+    # The header holds a whole number of analog samples per frame; the parameters may not.
+    stated_point = _number_values(c3d["parameters"], "POINT", "RATE").ravel()
+    stated_analog = _number_values(c3d["parameters"], "ANALOG", "RATE").ravel()
+    if n_channels > 0 and stated_point.size and stated_analog.size:
+        with np.errstate(all="ignore"):
+            ratio = float(np.float64(stated_analog[0]) / np.float64(stated_point[0]))
+        if np.isfinite(ratio) and ratio > 0 and abs(ratio - round(ratio)) > 1e-6 * ratio:
+            raise HistactError(
+                source,
+                f"ANALOG:RATE {stated_analog[0]:g} Hz is not a whole multiple of POINT:RATE "
+                f"{stated_point[0]:g} Hz: a point frame must hold a whole number of analog "
+                f"samples (the header says {analog_rate / point_rate:g})",
+            )
     if n_channels > 0:
         ratio = analog_rate / point_rate
         subframes = round(ratio)
@@ -640,6 +765,7 @@ def _plate(
     rotation: LabToModel,
     unloaded_below_newtons: float,
     notes: list[str],
+    offset_samples: np.ndarray | None = None,
 ) -> ForcePlate:
     """One plate from ezc3d's platform data, in SI.
 
@@ -709,17 +835,32 @@ def _plate(
         if mismatch != 0.0:
             lever = axes @ np.asarray(platform["origin"], dtype=float)
             moment = moment + mismatch * np.cross(force_e, lever)
-            normal = axes[:, 2]
-            with np.errstate(divide="ignore", invalid="ignore"):
-                arm = np.cross(normal, moment) / (force @ normal)[:, None]
-            centre_of_pressure = centre + arm
-            free_moment = ((moment - np.cross(arm, force)) @ normal)[:, None] * normal
+            centre_of_pressure, free_moment = _point_and_free_moment(centre, axes, force, moment)
         else:
             centre_of_pressure = cop_e * metres
             free_moment = free_e * s_moment
 
     # Upward plate normal: C3D plate axes have z into the plate.
     up = -axes[:, 2]
+    offset = None
+    if offset_samples is not None:
+        window_vertical = np.abs(force[offset_samples] @ up)
+        if not np.all(window_vertical <= unloaded_below_newtons):
+            raise HistactError(
+                source,
+                f"force plate {number} is loaded in the offset window (vertical force up to "
+                f"{np.nanmax(window_vertical):.1f} N, more than {unloaded_below_newtons:g} N): "
+                "choose a window where nobody is on it",
+            )
+        force_offset = force[offset_samples].mean(axis=0)
+        moment_offset = moment[offset_samples].mean(axis=0)
+        force, moment = force - force_offset, moment - moment_offset
+        centre_of_pressure, free_moment = _point_and_free_moment(centre, axes, force, moment)
+        offset = {"force_n": force_offset.tolist(), "moment_nm": moment_offset.tolist()}
+        notes.append(
+            f"force plate {number}: offsets zeroed (force {np.round(force_offset, 2).tolist()} N, "
+            f"moment {np.round(moment_offset, 3).tolist()} N·m subtracted)"
+        )
     vertical = force @ up
     loaded = vertical > unloaded_below_newtons
     unknown = np.isnan(vertical)
@@ -745,7 +886,35 @@ def _plate(
         loaded=loaded,
         source_units={"position": position_unit, "force": force_unit},
         channel_units=units,
+        offset=offset,
     )
+
+
+def _point_and_free_moment(centre, axes, force, moment):
+    """The centre of pressure ``centre + n × M / (n·F)`` on the plate surface and the free
+    moment ``((M − r × F)·n) n`` of a wrench (force, moment about ``centre``), n the plate
+    normal (``axes[:, 2]``)."""
+    normal = axes[:, 2]
+    with np.errstate(divide="ignore", invalid="ignore"):  # unloaded: replaced by the caller
+        arm = np.cross(normal, moment) / (force @ normal)[:, None]
+        free_moment = ((moment - np.cross(arm, force)) @ normal)[:, None] * normal
+    return centre + arm, free_moment
+
+
+def _offset_samples(source: Path, window, analog_rate: float, analog) -> np.ndarray | None:
+    """The analog samples of ``window`` (A, B) s (None: no window)."""
+    if window is None:
+        return None
+    start, end = (float(v) for v in window)
+    time = np.arange(len(analog.time)) / analog_rate
+    inside = np.flatnonzero((time >= start - 1e-9) & (time <= end + 1e-9))
+    if not (start <= end) or inside.size == 0:
+        raise HistactError(
+            source,
+            f"the plate offset window {start:g}-{end:g} s holds no sample (the analog data "
+            f"run 0-{time[-1] if time.size else 0:g} s)",
+        )
+    return inside
 
 
 # --- OpenSim's ground-reaction layout ------------------------------------------------------

@@ -170,7 +170,7 @@ def _activations(value, file_name: str, source_name: str):
 
 def run(inputs: CompareInputs, settings: CompareSettings = CompareSettings()) -> CompareResult:
     """RMSE of EMG − A and EMG − A_mod for the trial's compared muscles."""
-    from histact.emg_bounds import load_muscle_map, resolve_sides
+    from histact.emg_bounds import left_out_channels, load_muscle_map, resolve_sides
     from histact.errors import HistactError
     from histact.evaluation.compare import compare_trial, movement_of, muscle_pairs
     from histact.io.sto import read_sto
@@ -197,6 +197,7 @@ def run(inputs: CompareInputs, settings: CompareSettings = CompareSettings()) ->
         papers,
         resolve_sides(muscle_map, settings.sides),
         source=emg_path,
+        left_out=left_out_channels(emg),
     )
     missing = [p.muscle for p in pairs if p.muscle not in mod_muscles]
     if missing:
