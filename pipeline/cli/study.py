@@ -28,14 +28,17 @@ def register(subparsers: argparse._SubParsersAction) -> None:
             "trial); per movement trial, inverse "
             "kinematics, inverse dynamics (plates assigned to the feet), static optimization "
             "with EMG-bounded activations, the history plug-in, and the RMSE of EMG - A and "
-            "EMG - A_mod; then a report (CSV tables, figures, report.md). Trials run in "
-            "parallel (process pool, or Dask with --dask)."
+            "EMG - A_mod; then a report: report.html, one self-contained page to open offline, "
+            "print or send (figures inline), with its CSV tables and SVG/PNG figures beside it. "
+            "Trials run in parallel (process pool, or Dask with --dask); on a terminal a "
+            "progress bar shows the subjects and trials done and the time left (not with -q)."
         ),
         epilog=(
             "Outputs: DIR/<subject>/<trial>/ (markers.trc, grf.mot, emg.sto, ik.mot, id.sto, "
             "id_loads.xml, so/, history/: OpenSim files), DIR/<subject>/model/<subject>.osim, "
-            "DIR/report/ (results.csv, summary.csv, failed.csv, figures/, report.md) and "
-            "DIR/study.json (every parameter, each trial's status, stage, error and timings). "
+            "DIR/report/ (report.html, results.csv, summary.csv, subjects.csv, diagnostics.csv, "
+            "failed.csv, figures/, report.md), DIR/study.json (every parameter, each trial's "
+            "status, stage, error and timings) and DIR/study.log (every message). "
             "A failing trial is recorded and the others go on. Exit code: 0 when every trial "
             "succeeded; 0 with a warning on stderr when some failed but at least one "
             "succeeded; 1 when none succeeded; 2 for a bad config, model, muscle map or "
@@ -55,14 +58,15 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "--subjects",
         type=int,
         metavar="N",
-        help="number of synthetic subjects (overrides subjects.n; synthetic source only)",
+        help="number of synthetic subjects (overrides subjects.n; synthetic source only; "
+        "default: the config's subjects.n)",
     )
     parser.add_argument(
         "--input",
         type=Path,
         metavar="FOLDER",
         help="analyse a folder of C3D files, FOLDER/<subject>/<trial>.c3d, instead of the "
-        "config's subjects",
+        "config's subjects (default: the config's [subjects])",
     )
     parser.add_argument(
         "--dask",
@@ -71,7 +75,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         default=None,
         metavar="ADDRESS",
         help="run on Dask distributed: the scheduler at ADDRESS, or a LocalCluster when no "
-        "address is given",
+        "address is given (default: the config's run.executor)",
     )
     parser.add_argument(
         "--executor",
@@ -79,7 +83,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         help="how trials run (overrides run.executor; default: the config's, 'process')",
     )
     parser.add_argument(
-        "--workers", type=int, metavar="N", help="parallel workers (overrides run.workers)"
+        "--workers",
+        type=int,
+        metavar="N",
+        help="parallel workers (overrides run.workers; default: the config's, 0 = one per CPU)",
     )
     parser.set_defaults(handler=run)
 
