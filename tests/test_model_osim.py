@@ -344,3 +344,26 @@ def test_a_written_model_loads_in_opensim_and_matches(
     assert properties_again == properties
     # And writing what was read back is a fixed point.
     assert to_xml_string(load_model(written)) == to_xml_string(model)
+
+
+def test_a_model_read_without_muscles_has_the_same_skeleton_and_markers(arm26_text, tmp_path):
+    """load_model(muscles=False), what the IK stage reads: the muscles are left unread (and
+    listed as such), everything IK uses is as with them, and a muscle the reader would refuse
+    does not stop it."""
+
+    def edit(model):
+        model.find(".//PathWrap/wrap_object").text = "no_such_wrap"  # a muscle wraps nothing
+
+    path = edited(arm26_text, tmp_path, edit)
+    with pytest.raises(HistactError, match="which no body holds"):
+        load_model(path)
+    full = load_model(edited(arm26_text, tmp_path, lambda m: None))
+    skeleton = load_model(path, muscles=False)
+    assert full.muscles and skeleton.muscles == ()
+    assert f"{len(full.muscles)} muscles not read" in "\n".join(skeleton.ignored)
+    assert skeleton.body_names == full.body_names
+    assert skeleton.coordinate_names == full.coordinate_names
+    assert skeleton.marker_names == full.marker_names
+    assert [a.name for a in skeleton.actuators] == [a.name for a in full.actuators]
+    Q = np.random.default_rng(3).uniform(-0.5, 0.5, (5, len(full.coordinates)))
+    np.testing.assert_array_equal(marker_positions(skeleton, Q), marker_positions(full, Q))

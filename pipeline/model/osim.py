@@ -366,10 +366,15 @@ def _component_frames(reader: _Reader, element: ET.Element, owner: str) -> list[
 # =============================================================================================
 
 
-def load_model(path: str | os.PathLike[str]) -> Model:
+def load_model(path: str | os.PathLike[str], *, muscles: bool = True) -> Model:
     """Read an OpenSim ``.osim`` file: OpenSim 4.x (``Version >= 40000``), or 3.x
     (``Version >= 30000``), which is upgraded as OpenSim 4.6 upgrades it on load
     (:mod:`histact.model.upgrade`).
+
+    ``muscles=False`` leaves the muscles unread (``Model.muscles`` empty, a line in
+    ``ignored`` saying so): for what needs the skeleton and markers only (inverse kinematics),
+    which then neither pays for reading them (half the reading of a lower-limb model) nor
+    fails on a muscle it could not use.
 
     Raises :class:`~histact.errors.HistactError` naming the file for malformed XML, a file
     from before OpenSim 3, and any element it does not support that could change a result.
@@ -377,7 +382,7 @@ def load_model(path: str | os.PathLike[str]) -> Model:
     path = os.fspath(path)
     if Path(path).is_dir():
         raise HistactError(path, "is a directory, not an .osim file")
-    return _read_document(parse_file(path))
+    return _read_document(parse_file(path), muscles=muscles)
 
 
 def model_from_string(text: str, source: str = "<string>") -> Model:
@@ -394,7 +399,7 @@ def recompile(model: Model) -> Model:
     return model_from_string(to_xml_string(model), model.source or "<model>")
 
 
-def _read_document(document: Document) -> Model:
+def _read_document(document: Document, muscles: bool = True) -> Model:
     reader = _Reader(document)
     root = document.root
     if root.tag != "OpenSimDocument":
@@ -418,7 +423,7 @@ def _read_document(document: Document) -> Model:
     if version < upgrade.OPENSIM4_VERSION:
         for note in upgrade.upgrade_model(model_element, version):
             reader.ignore(note)
-    return _read_model(reader, model_element, version)
+    return _read_model(reader, model_element, version, muscles)
 
 
 MODEL_CHILDREN = {
@@ -442,7 +447,7 @@ MODEL_CHILDREN = {
 }
 
 
-def _read_model(reader: _Reader, element: ET.Element, version: int) -> Model:
+def _read_model(reader: _Reader, element: ET.Element, version: int, read_muscles=True) -> Model:
     _check_children(reader, element, MODEL_CHILDREN, "the Model")
     for set_tag in ("ControllerSet", "ProbeSet", "ContactGeometrySet"):
         contents = _objects(element.find(set_tag))
@@ -598,8 +603,10 @@ def _read_model(reader: _Reader, element: ET.Element, version: int) -> Model:
         )
 
     muscles, actuators = _read_forces(
-        reader, element.find("ForceSet"), frame_fields, coordinate_name
+        reader, element.find("ForceSet"), frame_fields, coordinate_name, read_muscles
     )
+    if not read_muscles:
+        unsupported_wraps = {}  # no muscle path read, none to check against them
     wrap_names = {w.name for body in bodies for w in body.wrap_objects}
     for muscle in muscles:
         for wrap in muscle.path.wraps:
@@ -1196,13 +1203,18 @@ PASSIVE_FORCES = {
 }
 
 
-def _read_forces(reader: _Reader, element: ET.Element | None, frame_fields, coordinate_name):
+def _read_forces(
+    reader: _Reader, element: ET.Element | None, frame_fields, coordinate_name, read_muscles=True
+):
     muscles: list[Muscle] = []
     actuators: list[CoordinateActuator] = []
+    unread = 0
     for force in _objects(element):
         name = force.get("name", "")
         applies = reader.flag(force, "appliesForce", True)
-        if force.tag in MUSCLE_PARAMETER_TYPES:
+        if force.tag in MUSCLE_PARAMETER_TYPES and not read_muscles:
+            unread += 1
+        elif force.tag in MUSCLE_PARAMETER_TYPES:
             muscles.append(_read_muscle(reader, force, frame_fields, coordinate_name))
         elif force.tag == "CoordinateActuator":
             _check_children(
@@ -1245,6 +1257,8 @@ def _read_forces(reader: _Reader, element: ET.Element | None, frame_fields, coor
                 f"unsupported force <{force.tag}> ({name}); supported: "
                 + ", ".join([*MUSCLE_PARAMETER_TYPES, "CoordinateActuator"])
             )
+    if unread:
+        reader.ignore(f"{unread} muscles not read (read without muscles)")
     return muscles, actuators
 
 

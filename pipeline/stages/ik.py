@@ -14,6 +14,7 @@ from __future__ import annotations
 import dataclasses
 import os
 from dataclasses import dataclass
+from functools import partial
 from pathlib import Path
 from typing import Any
 
@@ -281,7 +282,8 @@ def run(inputs: IKInputs, settings: IKSettings = IKSettings()) -> IKResult:
     if inputs.model is None or inputs.markers is None:
         what = "model" if inputs.model is None else "markers"
         raise HistactError(inputs.setup or f"--{what}", f"no {what} file given")
-    model, model_path = load_input(inputs.model, load_model)
+    # IK needs the skeleton and markers only: the muscles are left unread.
+    model, model_path = load_input(inputs.model, partial(load_model, muscles=False))
     model_path = inputs.model_path or model_path
     if not model.markers:
         raise HistactError(model_path, "the model has no markers")
