@@ -68,6 +68,7 @@ from __future__ import annotations
 import argparse
 import contextlib
 import io
+import json
 import logging
 import math
 import os
@@ -80,7 +81,13 @@ import opensim as osim
 
 ROOT = Path(__file__).resolve().parents[1]
 
-from common import comparison_row, median_time, print_rows, write_results  # noqa: E402
+from common import (  # noqa: E402
+    RESULTS_DIR,
+    comparison_row,
+    median_time,
+    print_rows,
+    write_results,
+)
 
 from histact.algorithms.inverse_kinematics import (  # noqa: E402
     inverse_kinematics,
@@ -480,15 +487,19 @@ def tool_cases(groups, args, directory: Path) -> list[dict]:
     return rows
 
 
+GROUPS = ("synthetic", "pipeline", "real")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--frames", type=int, default=1000)
     parser.add_argument("--repeats", type=int, default=5)
     parser.add_argument(
         "--only",
-        default="synthetic,pipeline,real",
+        default=",".join(GROUPS),
         help="comma-separated groups: synthetic (the smooth motion of the default model), "
-        "pipeline (a synthetic subject's trials), real (the gait2392 example walk)",
+        "pipeline (a synthetic subject's trials), real (the gait2392 example walk); the "
+        "results keep the last run's rows of the groups left out",
     )
     args = parser.parse_args()
     groups = set(args.only.split(","))
@@ -512,13 +523,29 @@ def main() -> None:
         )
     path = write_results(
         "ik",
-        rows,
+        rows + earlier_rows(rows, groups),
         repeats=args.repeats,
         noise_m=NOISE_M,
         soft_tissue_m=SOFT_TISSUE_M,
         rate_hz=RATE,
     )
     print(f"wrote {path}")
+
+
+def earlier_rows(rows: list[dict], groups: set[str]) -> list[dict]:
+    """With ``--only`` some groups, the last results' rows of the cases not run again, each
+    with the date and command of the run that measured it (``measured_in``)."""
+    path = RESULTS_DIR / "ik.json"
+    if groups >= set(GROUPS) or not path.exists():
+        return []
+    earlier = json.loads(path.read_text(encoding="utf-8"))
+    run = {"date": earlier.get("date"), "command": earlier.get("command")}
+    names = {row["case"] for row in rows}
+    return [
+        {**row, "measured_in": row.get("measured_in", run)}
+        for row in earlier.get("rows", ())
+        if row["case"] not in names
+    ]
 
 
 def synthetic_cases(args) -> list[dict]:
