@@ -504,6 +504,7 @@ def main() -> None:
     args = parser.parse_args()
     groups = set(args.only.split(","))
     osim.Logger.setLevelString("error")
+    load_before = os.getloadavg()
     with tempfile.TemporaryDirectory() as directory:
         rows = synthetic_cases(args) if "synthetic" in groups else []
         rows += tool_cases(groups, args, Path(directory))
@@ -528,6 +529,7 @@ def main() -> None:
         noise_m=NOISE_M,
         soft_tissue_m=SOFT_TISSUE_M,
         rate_hz=RATE,
+        load_average_1_5_15_min={"start": load_before, "end": os.getloadavg()},
     )
     print(f"wrote {path}")
 
