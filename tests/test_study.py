@@ -127,12 +127,19 @@ def test_study_runs_end_to_end_and_records_the_corrupted_trial(study):
     assert any("heel_raise_02" in note for note in record["subjects"]["S01"]["notes"])
 
     report = out / "report"
-    for name in ("results.csv", "summary.csv", "failed.csv", "report.md"):
+    for name in ("report.html", "results.csv", "summary.csv", "failed.csv", "report.md"):
         assert (report / name).is_file(), name
+    page = (report / "report.html").read_text(encoding="utf-8")
     for movement in ("heel_raise", "squat"):
-        for kind in ("example", "rmse"):
+        for kind in ("activation", "rmse", "force"):  # from the trials' files
             figure = report / "figures" / f"{kind}_{movement}.png"
             assert figure.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+            assert f'data-figure="{kind}_{movement}"' in page
+    assert "heel_raise_02" in page and "S01" in page
+    # The evaluation after the trials (compare.design) is in the report rebuilt after it.
+    assert "error" not in record["evaluation"], record["evaluation"]
+    assert {"stats.csv", "evaluation.csv"} <= set(record["report"]["files"])
+    assert "Statistics over subjects" in page and "leave-one-out" in page
     failed_rows = _read_csv(report / "failed.csv")
     assert [(r["trial"], r["stage"]) for r in failed_rows] == [("heel_raise_02", "import")]
     text = (report / "report.md").read_text(encoding="utf-8")
@@ -160,6 +167,31 @@ def test_study_runs_end_to_end_and_records_the_corrupted_trial(study):
     }
     for s in both:
         assert int(s["n"]) == 2 and math.isfinite(float(s["rmse_Amod_std"]))
+
+
+def test_the_study_report_renders_in_a_headless_browser(study, tmp_path):
+    """The real study's report.html in Chromium: its activation, RMSE and force figures drawn,
+    nothing requested but the file (tests/test_report.py checks the report's other parts)."""
+    from browser import Browser, chromium_path
+
+    if chromium_path() is None:
+        pytest.skip("Chromium is not installed (make test installs Debian's chromium)")
+    page = study[1] / "report" / "report.html"
+    with Browser(chromium_path()) as browser:
+        requests = browser.open(page.resolve().as_uri())
+        drawn = browser.evaluate(
+            "Array.from(document.querySelectorAll('figure')).map(f => [f.dataset.figure,"
+            " f.querySelector('svg').getBoundingClientRect().height,"
+            " f.querySelectorAll('svg path').length])"
+        )
+        browser.screenshot(tmp_path / "study_report.png")
+    assert requests == [page.resolve().as_uri()]
+    names = {name for name, _, _ in drawn}
+    assert {
+        f"{k}_{m}" for k in ("activation", "rmse", "force") for m in ("heel_raise", "squat")
+    } <= names
+    assert names == {p.stem for p in (study[1] / "report" / "figures").glob("*.svg")}
+    assert all(height > 150 and paths > 20 for _, height, paths in drawn), drawn
 
 
 def test_rmse_recomputed_from_the_written_files(study):

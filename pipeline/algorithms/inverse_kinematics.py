@@ -1084,10 +1084,12 @@ def _suspects(Z: np.ndarray, objective: np.ndarray, rotational: np.ndarray) -> n
     return np.flatnonzero(suspect)
 
 
-def _solve_trial(setup: _Setup, *, keyframe_stride: int, solver: dict, chunk_frames: int):
+def _solve_trial(
+    setup: _Setup, *, keyframe_stride: int, solver: dict, chunk_frames: int, progress=None
+):
     """Coarse-to-fine over the trial (module docstring), each batched solve at most
     ``chunk_frames`` frames at a time. Returns Z (frames × free), objective, iterations and
-    converged."""
+    converged. ``progress(n)`` is told of every n frames solved for the first time."""
     problem = setup.problem
     n_frames, n_free = setup.time.size, problem.free.size
     Z = np.zeros((n_frames, n_free))
@@ -1117,7 +1119,10 @@ def _solve_trial(setup: _Setup, *, keyframe_stride: int, solver: dict, chunk_fra
         Z[frames] = z[better]
         objective[frames] = cost[better]
         converged[frames] = conv[better]
+        fresh = int(np.count_nonzero(~solved[frames]))
         solved[frames] = True
+        if progress is not None and fresh:
+            progress(fresh)
 
     def resolve_from_neighbours(sequence: np.ndarray, suspects: np.ndarray) -> None:
         """Solve the frames ``sequence[suspects]`` again from the solutions of their
@@ -1262,9 +1267,16 @@ def inverse_kinematics(
         "step_tolerance": float(step_tolerance),
         "max_step": float(max_step),
     }
-    Z, _, iterations, converged = _solve_trial(
-        setup, keyframe_stride=keyframe_stride, solver=solver, chunk_frames=int(chunk_frames)
-    )
+    from histact.progress import bar
+
+    with bar(setup.time.size, "ik", unit="frame") as shown:
+        Z, _, iterations, converged = _solve_trial(
+            setup,
+            keyframe_stride=keyframe_stride,
+            solver=solver,
+            chunk_frames=int(chunk_frames),
+            progress=shown.update,
+        )
     n_frames = setup.time.size
     # The objective and marker errors at the solution, evaluated (the solver's last steps
     # are taken on its quadratic model).

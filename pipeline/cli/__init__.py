@@ -42,6 +42,7 @@ COMMANDS: tuple[tuple[str, str, str], ...] = (
     ("compare", "compare", "RMSE of normalized EMG - A and EMG - A_mod (a trial or a study)"),
     ("fit-k", "fit_k", "identify c*K_hist of a finished study from RMSE(EMG - A_mod(K))"),
     ("study", "study", "a whole study: subjects through every stage to a report"),
+    ("report", "report", "rebuild a finished study's report (report.html, figures, tables)"),
     ("validate", "validate", "check the seed papers' muscle models against what they report"),
 )
 MODULES = {name: module for name, module, _ in COMMANDS}
@@ -78,6 +79,15 @@ def _common_options(parser: argparse.ArgumentParser, *, top: bool) -> None:
     )
 
 
+def _common_options_everywhere(parser: argparse.ArgumentParser) -> None:
+    """The global options on a command and on each of its actions (``plugins list -v``)."""
+    _common_options(parser, top=False)
+    for action in parser._actions:
+        if isinstance(action, argparse._SubParsersAction):
+            for child in action.choices.values():
+                _common_options_everywhere(child)
+
+
 def _command_of(argv: Sequence[str]) -> str | None:
     """The subcommand named in ``argv`` (the first argument that is not an option)."""
     for token in argv:
@@ -106,7 +116,7 @@ def build_parser(argv: Sequence[str] | None = None) -> argparse.ArgumentParser:
     for name, module, summary in COMMANDS:
         if name in wanted:
             import_module(f"histact.cli.{module}").register(subparsers)
-            _common_options(subparsers.choices[name], top=False)
+            _common_options_everywhere(subparsers.choices[name])
         else:
             subparsers.add_parser(name, help=summary, add_help=False)
     return parser
@@ -126,6 +136,17 @@ class _Console(logging.StreamHandler):
     @stream.setter
     def stream(self, value) -> None:
         pass
+
+    def emit(self, record: logging.LogRecord) -> None:
+        from histact import progress
+
+        if not progress.active():
+            super().emit(record)
+            return
+        try:  # above the progress bar, which stays at the bottom
+            progress.write(self.format(record))
+        except Exception:
+            self.handleError(record)
 
 
 class _Format(logging.Formatter):
@@ -151,6 +172,9 @@ def configure_logging(verbose: bool = False, quiet: bool = False) -> logging.Han
     level = logging.DEBUG if verbose else (logging.WARNING if quiet else logging.INFO)
     handler.setLevel(level)
     logger.addHandler(handler)
+    from histact import progress
+
+    progress.set_quiet(quiet)
     logger.setLevel(logging.DEBUG)  # each handler (console, a study's log file) filters
     logger.propagate = False
     return handler

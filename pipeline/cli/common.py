@@ -115,7 +115,7 @@ def coordinates_option(parser: argparse.ArgumentParser, *, required: bool = True
         metavar="ik.mot",
         help="the motion: coordinates (.mot/.sto, e.g. histact ik or OpenSim IK output), a "
         "column per coordinate of the model, named by coordinate or "
-        "/jointset/<joint>/<coordinate>/value",
+        "/jointset/<joint>/<coordinate>/value" + ("" if required else "; required unless --setup"),
     )
 
 
@@ -125,7 +125,8 @@ def grf_options(parser: argparse.ArgumentParser) -> None:
         type=Path,
         metavar="grf.mot",
         help="ground reaction forces (.mot/.sto: force, centre of pressure and free moment "
-        "columns, as written by histact import or OpenSim); omit for no external loads",
+        "columns, as written by histact import or OpenSim) (default: none, no external "
+        "loads)",
     )
     parser.add_argument(
         "--loads",

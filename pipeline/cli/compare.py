@@ -46,18 +46,25 @@ def register(subparsers: argparse._SubParsersAction) -> None:
             "files whose times differ, is an error (exit code 2)."
         ),
     )
-    parser.add_argument("--emg", type=Path, metavar="emg.sto", help="normalized EMG (histact emg)")
+    parser.add_argument(
+        "--emg",
+        type=Path,
+        metavar="emg.sto",
+        help="normalized EMG (histact emg); required unless --study",
+    )
     parser.add_argument(
         "--so",
         type=Path,
         metavar="DIR",
-        help="static-optimization output directory holding activation.sto (or the file)",
+        help="static-optimization output directory holding activation.sto (or the file); "
+        "required unless --study",
     )
     parser.add_argument(
         "--history",
         type=Path,
         metavar="DIR",
-        help="history output directory holding activation_mod.sto (or the file)",
+        help="history output directory holding activation_mod.sto (or the file); required "
+        "unless --study",
     )
     parser.add_argument(
         "--study",
@@ -78,9 +85,15 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     group.add_argument(
         "--movement",
         metavar="NAME",
-        help=f"the movement, selecting its muscles ({', '.join(sorted(PAPER_PAIRS))} as the paper)",
+        help=f"the movement, selecting its muscles ({', '.join(sorted(PAPER_PAIRS))} as the "
+        "paper); this or --muscles required unless --study",
     )
-    group.add_argument("--muscles", nargs="+", metavar="NAME", help="paper muscle names")
+    group.add_argument(
+        "--muscles",
+        nargs="+",
+        metavar="NAME",
+        help="paper muscle names; this or --movement required unless --study",
+    )
     muscle_map_option(parser)
     parser.add_argument("--subject", default="", help="subject id for the rows (default: '')")
     parser.add_argument("--trial", default="", help="trial name for the rows (default: '')")
@@ -108,6 +121,9 @@ def run_study_design(args: argparse.Namespace, settings: CompareSettings) -> int
     records = [r.as_dict() for r in rows]
     write_together({Path(args.out): lambda p: _write_csv(p, list(records[0]), records)})
     log.info(f"wrote {args.out} ({len(records)} rows) and {args.study}/report/stats.csv")
+    from histact.cli.report import refresh_after_evaluation
+
+    refresh_after_evaluation(args.study)
     return 0
 
 

@@ -36,9 +36,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
             "'histact study DIR/study.toml --out OUT'). The same options give the same bytes."
         ),
         epilog=(
-            "Truths: 'history' puts seed 001's dF = K_hist*W*A into the muscles (the activation "
-            "compensates c of it), 'plain' none, 'mcgowan' seed 000's depression. Example: "
-            "histact subjects --out raw --truth history --k-hist 10"
+            "Truths: 'history' puts dF = K_hist*W*A (Kosterina et al. 2013) into the muscles "
+            "(the activation compensates c of it), 'plain' none, 'mcgowan' the force depression "
+            "of McGowan et al. 2010. Example: histact subjects --out raw --truth history "
+            "--k-hist 10; then import one with: histact import DIR/S01/heel_raise_01.c3d"
         ),
     )
     parser.add_argument(
