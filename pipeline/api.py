@@ -214,19 +214,24 @@ def read_config(path: PathLike | None = None):
     return read(DEFAULT_CONFIG if path is None else path)
 
 
-def run_study(config=None, out: PathLike = "study_output", **sections):
+def run_study(config=None, out: PathLike = "study_output", *, force=None, resume=False, **sections):
     """A whole study into ``out`` (:class:`~histact.study.StudyResult`). ``config``: a
     :class:`~histact.study.StudyConfig`, a .toml path or None (the default config);
     ``sections``: changes per section, e.g. ``subjects={"n": 2}, run={"executor": "serial"}``.
+    Incremental (stages whose inputs and settings are unchanged are reused); ``force``: True
+    or a stage name reruns everything or that stage and what follows; ``resume``: continue the
+    study interrupted in ``out`` (with ``config=None``, the config it recorded).
     """
-    from histact.study import StudyConfig
+    from histact.study import StudyConfig, resume_config
     from histact.study import run_study as run
 
-    if not isinstance(config, StudyConfig):
+    if resume and config is None:
+        config = resume_config(out)
+    elif not isinstance(config, StudyConfig):
         config = read_config(config)
     for section, changes in sections.items():
         config = config.replace(section, **changes)
-    return run(config, out)
+    return run(config, out, force=force, resume=resume)
 
 
 def _model(model):

@@ -36,29 +36,46 @@ then per movement trial, each trial an independent task:
 
 
 and finally the **report** (:mod:`histact.evaluation.report`) in ``DIR/report/`` and
-``DIR/study.json``
-(the config with every default filled in, the environment, each trial's status, stage, error
-message and timings).
+``DIR/study.json`` (the config with every default filled in, the environment, each trial's
+status, stage, error message, which stages ran and why, and timings: per stage and for the
+workers' start-up, in ``timings_s``, and in the report's Timings table).
+
+Incremental (issue 11): every stage above is keyed by its input files' content, its Settings
+and the histact version (:mod:`histact.incremental`), recorded in ``stages.json`` beside its
+outputs (``DIR``, ``DIR/<subject>``, ``DIR/<subject>/<trial>``); a rerun reuses every stage
+whose key is unchanged and whose outputs are as written, so changing ``[history]`` reruns
+history, compare and the report only. ``force`` reruns every stage or one and what is
+downstream of it; ``resume`` continues an interrupted run (``study.json`` says ``"state":
+"running"`` until a run finishes). Each trial's folder is rebuilt in a staging folder and
+swapped in when the trial ends (issue 16): a killed trial leaves its folder as it was; a failed
+one keeps its finished stages, a ``FAILED`` file and ``status: failed``.
 
 Failures: any error in a trial is caught, recorded (stage and message) and the batch goes on;
 a subject-level failure (EMG, scaling) fails that subject's movement trials. The MVIC trials
 only feed the EMG normalization; one that fails to import is left out of it (noted).
 
-Execution: the subjects' preparation (import, EMG, scaling) and then the trials run in
-``concurrent.futures`` process pools (``run.executor = "process"``, the default; ``thread`` and
-``serial`` too), or on a Dask distributed cluster (``executor = "dask"``: a
-``dask.distributed.Client`` on ``run.dask_address``, or a ``LocalCluster`` when it is empty).
-Tasks exchange only paths and small records; every worker reads its inputs from ``DIR``
-(shared by all workers of a LocalCluster; a remote cluster needs ``DIR`` on a shared disk).
+Execution: each subject's preparation (import, EMG, scaling) is a task, and each of its trials
+a task submitted as soon as the subject is prepared, on a ``concurrent.futures`` process pool
+(``run.executor = "process"``, the default: workers forked from a fork server that imported
+the pipeline once; ``thread`` and ``serial`` too), or on a Dask distributed cluster (``executor
+= "dask"``: a ``dask.distributed.Client`` on ``run.dask_address``, or a ``LocalCluster`` when
+it is empty). A task whose stages can all be reused is read back in this process, and the
+executor starts only for the first task that has something to run. Tasks exchange only paths
+and small records; every worker reads its inputs from ``DIR`` (shared by all workers of a
+LocalCluster; a remote cluster needs ``DIR`` on a shared disk, at the same path).
 """
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import json
 import logging
+import math
 import os
 import platform
+import re
+import shutil
 import sys
 import time as clock
 import traceback
@@ -71,6 +88,17 @@ import numpy as np
 
 from histact import __version__
 from histact.errors import HistactError
+from histact.incremental import (
+    FAILED_STATUS,
+    FINISHED,
+    MANIFEST,
+    STAGES,
+    Hashes,
+    Manifest,
+    StageKey,
+    forced_stages,
+    stage_key,
+)
 from histact.provenance import nan_free, write_json
 from histact.resources import DEFAULT_STUDY_CONFIG
 from histact.settings import SettingError, Settings, setting
@@ -97,6 +125,8 @@ REPORT_DIR = "report"
 RAW_DIR = "raw"
 MODEL_DIR = "model"
 OK, FAILED = "ok", "failed"
+#: Written into a trial's folder when a stage failed: the stage and the error.
+FAILED_MARKER = "FAILED"
 #: Thread-count variables of OpenBLAS, MKL and OpenMP, set to 1 for worker processes.
 THREAD_VARIABLES = ("OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "OMP_NUM_THREADS")
 log = logging.getLogger(__name__)
@@ -399,7 +429,7 @@ def find_subjects(folder: PathLike, config: StudyConfig) -> list[SubjectSpec]:
 
 
 # =============================================================================================
-# Task results
+# Task results, and each folder's stages run or reused (histact.incremental)
 # =============================================================================================
 
 
@@ -410,24 +440,161 @@ def _error_text(error: BaseException) -> str:
 
 
 class _Stages:
-    """Runs named stages, timing each; on failure remembers which stage failed."""
+    """A folder's stages, in order: each timed, and reused instead of run while its key is
+    unchanged (:mod:`histact.incremental`); on failure, which stage failed. Per stage::
 
-    def __init__(self) -> None:
-        self.timings: dict[str, float] = {}
+        if stages.needed("ik", {"markers": path, ...}, settings):   # False: reused
+            with stages("ik"):
+                result = ik.run(...)
+                stages.wrote(result.write(folder), {"what the study keeps": ...})
+        kept = stages.summary("ik")
+
+    ``old``: the folder's manifest as found (hits are looked up there); ``new``: the one being
+    written, in the trial's staging folder, into which a hit's outputs are linked from the old
+    folder (the same manifest when the folder is not staged). ``persist``: write ``new`` after
+    each stage that ran (a subject's folder, whose finished stages then survive a kill).
+    ``dry``: only see whether every stage can be reused (:class:`_MustRun` at the first that
+    cannot), writing nothing."""
+
+    def __init__(
+        self,
+        old=None,
+        new=None,
+        force: frozenset[str] = frozenset(),
+        persist: bool = False,
+        dry: bool = False,
+    ):
+        self.timings: dict[str, float] = {}  # seconds of the stages run now
+        self.status: dict[str, dict[str, Any]] = {}  # every stage: ran or reused, and why
         self.current = ""
+        self.force = frozenset(force)
+        self.persist = persist and not dry
+        self.dry = dry
+        self.hashes = Hashes()
+        self.bind(old, new)
+        self._key: tuple[str, Any] | None = None
+        self._wrote: tuple[list, dict] | None = None
+
+    def bind(self, old, new=None) -> None:
+        self.old = old
+        self.new = new if new is not None else old
+
+    def needed(self, name: str, inputs, settings, values=None) -> bool:
+        """Whether stage ``name`` (``stage`` or ``stage:unit``) has to run: no entry, another
+        key, forced, or an output missing or changed. When it need not, its entry goes into
+        the new manifest and its outputs into the new folder."""
+        stage = name.split(":")[0]
+        self.current = name
+        key = stage_key(stage, inputs, settings, self.hashes, values)
+        entry, why = self.old.lookup(name, key, self.hashes, forced=stage in self.force)
+        if entry is None:
+            if self.dry:
+                raise _MustRun(name)
+            self._key = (name, key)
+            self.status[name] = {"stage": stage, "ran": True, "why": why, "key": key.key}
+            return True
+        if self.new.folder != self.old.folder:
+            _link(self.old.folder, self.new.folder, entry["outputs"])
+        self.new.stages[name] = entry
+        self.status[name] = {"stage": stage, "ran": False, "computed_s": entry.get("seconds"),
+                             "key": key.key}  # fmt: skip
+        return False
+
+    def wrote(self, paths: Iterable[PathLike], summary: Mapping[str, Any] | None = None) -> None:
+        """The files the running stage wrote, and what of its results the study keeps."""
+        self._wrote = (list(paths), dict(summary or {}))
+
+    def summary(self, name: str) -> dict[str, Any]:
+        return self.new.stages[name].get("summary", {})
+
+    def outputs(self, name: str) -> dict[str, Path]:
+        """{relative path: path} of what stage ``name`` wrote (or reused)."""
+        return {rel: self.new.folder / rel for rel in self.new.stages[name]["outputs"]}
 
     def __call__(self, name: str):
         self.current = name
         return self
 
     def __enter__(self):
+        self._wrote = None
         self._started = clock.perf_counter()
         return self
 
     def __exit__(self, kind, error, tb):
         elapsed = clock.perf_counter() - self._started
-        self.timings[self.current] = round(self.timings.get(self.current, 0.0) + elapsed, 4)
+        name = self.current
+        self.timings[name] = round(self.timings.get(name, 0.0) + elapsed, 4)
+        if name in self.status:
+            self.status[name]["seconds"] = self.timings[name]
+        if kind is None and self._key and self._key[0] == name and self._wrote is not None:
+            paths, summary = self._wrote
+            self.new.record(name, self._key[1], paths, self.hashes, elapsed, summary)
+            if self.persist:
+                self.new.write()
+        self._key = self._wrote = None
         return False
+
+
+class _MustRun(BaseException):
+    """A dry pass (:class:`_Stages`) met a stage that has to run. Not an ``Exception``: the
+    tasks' handlers of stage failures let it through."""
+
+
+def _link(source: Path, target: Path, relatives: Iterable[str]) -> None:
+    """``source/<relative>`` hard-linked (copied where links fail) to ``target/<relative>``.
+    Safe: histact replaces files (atomic renames), it never rewrites one in place."""
+    for relative in relatives:
+        origin, copy = source / relative, target / relative
+        copy.parent.mkdir(parents=True, exist_ok=True)
+        if copy.exists():
+            copy.unlink()
+        try:
+            os.link(origin, copy)
+        except OSError:
+            shutil.copy2(origin, copy)
+
+
+def _carry_over(old: Manifest, work: Path) -> None:
+    """Every file of a trial's folder that no analysis stage wrote (the import's and the
+    EMG's outputs, anything a user put there) into its staging folder; the analysis stages'
+    files come over only when reused (:meth:`_Stages.needed`)."""
+    recorded = {rel for entry in old.stages.values() for rel in entry.get("outputs", {})}
+    if not old.folder.is_dir():
+        return
+    keep = []
+    for path in old.folder.rglob("*"):
+        relative = path.relative_to(old.folder).as_posix()
+        leftover = path.name.startswith(".") and path.name.endswith(".tmp")
+        if path.is_file() and not leftover and relative not in recorded:
+            if relative not in (MANIFEST, FAILED_MARKER):
+                keep.append(relative)
+    _link(old.folder, work, keep)
+
+
+def _relocate_records(staging: Path, final: Path) -> None:
+    """The records written in a staging folder name their inputs there; name them where the
+    folder is moved to (``final``), so they are what the stages write when run there."""
+    from histact.io.atomic import atomic_write
+    from histact.provenance import json_text
+
+    old, new = str(staging.resolve()), str(final.resolve())
+    needle = json.dumps(old)[1:-1]
+
+    def moved(value):
+        if isinstance(value, str) and (value == old or value.startswith(old + os.sep)):
+            return new + value[len(old) :]
+        if isinstance(value, dict):
+            return {k: moved(v) for k, v in value.items()}
+        if isinstance(value, list):
+            return [moved(v) for v in value]
+        return value
+
+    for path in sorted(staging.rglob("*.json")):
+        text = path.read_text(encoding="utf-8")
+        if needle in text:
+            # A new file (atomic rename): a hard-linked record of a reused stage stays as is.
+            with atomic_write(path, "w", encoding="utf-8", newline="\n") as handle:
+                handle.write(json_text(moved(json.loads(text))))
 
 
 def _failure(subject: str, trial: str, stage: str, error: BaseException, timings=None) -> dict:
@@ -435,11 +602,28 @@ def _failure(subject: str, trial: str, stage: str, error: BaseException, timings
         "subject": subject,
         "trial": trial,
         "status": FAILED,
-        "stage": stage,
+        "stage": stage.split(":")[0],
         "error": _error_text(error),
         "traceback": "".join(traceback.format_exception(error)).strip().splitlines()[-12:],
         "timings_s": dict(timings or {}),
     }
+
+
+_MODELS: dict[tuple[str, int, int], Any] = {}
+
+
+def _load_model(path: PathLike):
+    """The model at ``path``, read once per process while the file is unchanged (a worker
+    given several trials of a subject reads its scaled model once; models are immutable)."""
+    from histact.model.osim import load_model
+
+    status = os.stat(path)
+    key = (os.path.abspath(path), status.st_size, status.st_mtime_ns)
+    if key not in _MODELS:
+        while len(_MODELS) >= 4:
+            _MODELS.pop(next(iter(_MODELS)))
+        _MODELS[key] = load_model(path)
+    return _MODELS[key]
 
 
 # =============================================================================================
@@ -452,20 +636,48 @@ def _muscle_map(config: StudyConfig) -> str | None:
     return None if path == "default" else path
 
 
-def prepare_subject(spec: SubjectSpec, config: StudyConfig, out: str) -> dict[str, Any]:
+def _muscle_map_file(config: StudyConfig) -> str:
+    from histact.resources import DEFAULT_MUSCLE_MAP
+
+    return _muscle_map(config) or str(DEFAULT_MUSCLE_MAP)
+
+
+def prepare_subject(
+    spec: SubjectSpec,
+    config: StudyConfig,
+    out: str,
+    force: frozenset[str] = frozenset(),
+    *,
+    dry: bool = False,
+) -> dict[str, Any] | None:
     """Import every trial of a subject (movements, MVIC and static trials), normalize the EMG of
     the movement and MVIC trials and scale the model (a task): the stages' ``run`` and
-    ``write``, as ``histact import``, ``histact emg`` and ``histact scale`` do.
+    ``write``, as ``histact import``, ``histact emg`` and ``histact scale`` do, each skipped
+    while its key in ``<out>/<subject>/stages.json`` is unchanged (and not in ``force``).
 
-    Returns ``{"subject", "trials": {name: record}, "model", "notes", "timings_s"}``; a trial
-    that failed here has ``status = failed``; subject-level failures fail every movement."""
+    Returns ``{"subject", "trials": {name: record}, "model", "notes", "timings_s", "stages"}``;
+    a trial that failed here has ``status = failed``; subject-level failures fail every
+    movement. ``dry``: the record when every stage can be reused, else None (nothing run or
+    written). Either way, what an interrupted run left half-written in the subject's folders
+    (staging folders, temporary files) is removed first."""
+    subject_dir = Path(out) / spec.id
+    for folder in (subject_dir, subject_dir / MODEL_DIR, *(subject_dir / t for t in spec.trials)):
+        _remove_leftovers(folder)
+    stages = _Stages(Manifest.read(subject_dir), force=force, persist=True, dry=dry)
+    if not dry:
+        return _prepare_subject(spec, config, subject_dir, stages)
+    try:
+        return _prepare_subject(spec, config, subject_dir, stages)
+    except _MustRun:
+        return None
+
+
+def _prepare_subject(spec: SubjectSpec, config: StudyConfig, subject_dir: Path, stages: _Stages):
     from histact.stages import emg, import_trial
 
-    subject_dir = Path(out) / spec.id
     trials: dict[str, dict[str, Any]] = {}
     notes: list[str] = []
-    timings: dict[str, float] = {}
-    imported: dict[str, Any] = {}
+    imported: dict[str, dict[str, Any]] = {}  # the import's summary of each imported trial
     analysed = (*config.trials.mvic, *config.trials.movements)
     # Static trials that are only static (not movements): imported for scaling, nothing else.
     static_only = [t for t in config.scale.static_trials if t not in analysed]
@@ -480,18 +692,24 @@ def prepare_subject(spec: SubjectSpec, config: StudyConfig, out: str) -> dict[st
                 "error": f"no {name}.c3d for subject {spec.id}",
             }
     for name in order:
-        started = clock.perf_counter()
+        unit = f"import:{name}"
         try:
-            result = import_trial.run(spec.trials[name], config.import_)
-            result.write(subject_dir / name)
-            imported[name] = result
+            if stages.needed(unit, {"c3d": spec.trials[name]}, config.import_):
+                with stages(unit):
+                    result = import_trial.run(spec.trials[name], config.import_)
+                    time = result.markers.time
+                    summary = {"warnings": list(result.warnings),
+                               "time": [float(time[0]), float(time[-1])]}  # fmt: skip
+                    stages.wrote(result.write(subject_dir / name), summary)
+            imported[name] = stages.summary(unit)
             trials[name] = {
                 "subject": spec.id,
                 "trial": name,
                 "status": OK,
                 "source": spec.trials[name],
-                "warnings": list(result.warnings),
-                "timings_s": {"import": round(clock.perf_counter() - started, 4)},
+                "warnings": list(imported[name]["warnings"]),
+                "timings_s": {"import": stages.timings.get(unit, 0.0)},
+                "stages": {"import": stages.status[unit]},
             }
         except Exception as error:
             trials[name] = _failure(spec.id, name, "import", error)
@@ -505,14 +723,18 @@ def prepare_subject(spec: SubjectSpec, config: StudyConfig, out: str) -> dict[st
     record = {"subject": spec.id, "trials": trials, "model": None, "notes": notes, "scale": None}
     record["mass_kg"], record["height_m"] = spec.mass_kg, spec.height_m
     record["mass_source"] = spec.mass_source
-    if not any(trials[n]["status"] == OK for n in config.trials.movements if n in trials):
-        record["timings_s"] = timings
+
+    def finished() -> dict[str, Any]:
+        record["timings_s"] = {k: v for k, v in stages.timings.items() if ":" not in k}
+        record["stages"] = stages.status
         return record
+
+    if not any(trials[n]["status"] == OK for n in config.trials.movements if n in trials):
+        return finished()
 
     # EMG (section 2.2), normalized over every movement and MVIC trial that imported; a static
     # trial (quiet standing, EMG at baseline) is left out, so the normalization is the one of
     # the movement and MVIC trials alone, with or without a static trial in the session.
-    started = clock.perf_counter()
     try:
         missing = [n for n in analysed if n not in imported]
         if missing:
@@ -521,32 +743,50 @@ def prepare_subject(spec: SubjectSpec, config: StudyConfig, out: str) -> dict[st
                 "from the other trials"
             )
         files = {n: subject_dir / n / "analog.sto" for n in imported if n in analysed}
-        processed = emg.run(emg.EmgInputs(files, _muscle_map(config)), config.emg)
-        processed.write(subject_dir)
+        inputs = {f"analog:{n}": path for n, path in files.items()}
+        inputs["muscle_map"] = _muscle_map_file(config)
+        if stages.needed("emg", inputs, config.emg, {"trials": list(files)}):
+            with stages("emg"):
+                processed = emg.run(emg.EmgInputs(files, _muscle_map(config)), config.emg)
+                stages.wrote(processed.write(subject_dir))
     except Exception as error:
         fail_movements("emg", error)
-        record["timings_s"] = timings
-        return record
-    timings["emg"] = round(clock.perf_counter() - started, 4)
+        return finished()
 
     # Scaling from the static trial, or the quiet standing at the start of a movement trial.
-    started = clock.perf_counter()
     for name in static_only:
         trial = trials.get(name)
         if trial and trial["status"] != OK:
             notes.append(f"static trial {name} failed at {trial['stage']}: {trial['error']}")
     try:
-        record["model"], scale_notes, record["scale"] = _scale(spec, config, imported, subject_dir)
-        notes += scale_notes
+        plan = _scale_plan(spec, config, imported, subject_dir)
+        if stages.needed("scale", plan.inputs, plan.settings, plan.static_record):
+            with stages("scale"):
+                stages.wrote(*_scale(plan))
+        kept = stages.summary("scale")
+        record["model"], record["scale"] = str(plan.model_file), kept["scale"]
+        notes += kept["notes"]
     except Exception as error:
         fail_movements("scale", error)
-    timings["scale"] = round(clock.perf_counter() - started, 4)
-    record["timings_s"] = timings
-    return record
+    return finished()
 
 
-def _scale(spec: SubjectSpec, config: StudyConfig, imported, subject_dir: Path):
-    """The scale stage on the subject's static trial (or a movement's quiet standing)."""
+@dataclass(frozen=True)
+class _ScalePlan:
+    """What the scale stage of a subject runs on: the static trial, its window, the settings."""
+
+    settings: Any
+    inputs: dict[str, Any]
+    static_record: dict[str, Any]
+    note: str
+    model: str  # as the config gives it ("default" or a path)
+    model_file: Path
+
+
+def _scale_plan(spec: SubjectSpec, config: StudyConfig, imported, subject_dir: Path):
+    """The scale stage's inputs and settings: the subject's static trial (or a movement's quiet
+    standing) and its window."""
+    from histact.resources import DEFAULT_SCALE_SETUP, model_argument
     from histact.stages import scale
 
     static = next((n for n in config.scale.static_trials if n in imported), None)
@@ -562,9 +802,8 @@ def _scale(spec: SubjectSpec, config: StudyConfig, imported, subject_dir: Path):
             f"the mass of {spec.id} is unknown (no subjects.json or .truth.json; set "
             f"subjects.mass_kg.{spec.id} in the config)",
         )
-    markers = imported[static].markers
     window = config.scale.window(static)
-    first, last = window or (float(markers.time[0]), float(markers.time[-1]))
+    first, last = window or imported[static]["time"]
     if static in config.trials.movements:
         kind = "quiet standing before the first movement"
         why = "no static trial imported: the quiet standing before the first movement"
@@ -580,13 +819,6 @@ def _scale(spec: SubjectSpec, config: StudyConfig, imported, subject_dir: Path):
         time_range=(first, last),
         name=spec.id,
     )
-    model_path = config.resolve(config.model.path)
-    result = scale.run(
-        scale.ScaleInputs(model_path, subject_dir / static / "markers.trc"), settings
-    )
-    rms = None
-    if result.solution.placement is not None:
-        rms = float(np.sqrt(np.mean(result.solution.placement.marker_errors**2)))
     static_record = {
         "trial": static,
         "kind": kind,
@@ -594,22 +826,40 @@ def _scale(spec: SubjectSpec, config: StudyConfig, imported, subject_dir: Path):
         "whole_trial": window is None,
         "not_imported": list(skipped),
         "why": why,
-        "marker_placer_rms_m": rms,
     }
-    model_file = subject_dir / MODEL_DIR / f"{spec.id}.osim"
-    result = dataclasses.replace(result, extra={"static_trial": static_record})
-    result.write(model_file.parent, model_file.name)
-    notes = [
+    note = (
         f"scaled from {static} {first:g}–{last:g} s ({kind}"
         + (f"; {', '.join(skipped)} not imported" if skipped else "")
         + f"), mass {spec.mass_kg:g} kg ({spec.mass_source or 'config'})"
-    ]
+    )
+    inputs = {
+        "model": model_argument(config.resolve(config.model.path)),
+        "setup": settings.setup or DEFAULT_SCALE_SETUP,
+        "static": subject_dir / static / "markers.trc",
+    }
+    model_file = subject_dir / MODEL_DIR / f"{spec.id}.osim"
+    return _ScalePlan(settings, inputs, static_record, note, config.resolve(config.model.path),
+                      model_file)  # fmt: skip
+
+
+def _scale(plan: _ScalePlan) -> tuple[list[Path], dict[str, Any]]:
+    """The scale stage run and written: (its files, what the study keeps: notes, record)."""
+    from histact.stages import scale
+
+    result = scale.run(scale.ScaleInputs(plan.model, plan.inputs["static"]), plan.settings)
+    rms = None
+    if result.solution.placement is not None:
+        rms = float(np.sqrt(np.mean(result.solution.placement.marker_errors**2)))
+    static_record = {**plan.static_record, "marker_placer_rms_m": rms}
+    result = dataclasses.replace(result, extra={"static_trial": static_record})
+    files = result.write(plan.model_file.parent, plan.model_file.name)
+    notes = [plan.note]
     if rms is not None:
         notes[0] += (
             f"; marker placer: generic markers {1000 * rms:.1f} mm RMS from the measured ones "
             "in the fitted pose, then moved onto them"
         )
-    return str(model_file), notes + list(result.solution.notes), static_record
+    return files, {"notes": notes + list(result.solution.notes), "scale": static_record}
 
 
 # =============================================================================================
@@ -617,79 +867,218 @@ def _scale(spec: SubjectSpec, config: StudyConfig, imported, subject_dir: Path):
 # =============================================================================================
 
 
-def process_trial(subject: str, trial: str, model_file: str, config: StudyConfig, out: str):
-    """IK, ID, SO (EMG-bounded), history and compare for one imported trial (a task).
+def process_trial(
+    subject: str,
+    trial: str,
+    model_file: str,
+    config: StudyConfig,
+    out: str,
+    force: frozenset[str] = frozenset(),
+    *,
+    dry: bool = False,
+):
+    """IK, ID, SO (EMG-bounded), history and compare for one imported trial (a task), all or
+    none: the trial's folder is rebuilt in a staging folder beside it (the files of the stages
+    reused linked in, the others written) and swapped into place when the trial ends, so a
+    trial killed mid-stage leaves its folder as it was. A trial that fails keeps the stages
+    that finished, a ``FAILED`` file (stage and error) and ``status: failed`` in its
+    ``stages.json``.
 
-    Returns the trial record: status, timings, outputs and, when it succeeded, ``rows`` (the
-    :class:`histact.evaluation.compare.ComparisonRow` s) and ``series`` (for the figures)."""
-    stages = _Stages()
+    Returns the trial record: status, timings, which stages ran and why, outputs and, when it
+    succeeded, ``rows`` (the :class:`histact.evaluation.compare.ComparisonRow` s) and, when
+    compare ran, ``series`` (for the figures). A trial whose every stage can be reused is
+    read back without a staging folder; ``dry``: only that (None when something must run)."""
+    from histact.io.atomic import staged_directory
+
+    trial_dir = Path(out) / subject / trial
+    old = Manifest.read(trial_dir)
+    if old.status == FINISHED:
+        stages = _Stages(old, force=force, dry=True)
+        try:
+            record = _process_trial(subject, trial, model_file, config, trial_dir, stages)
+            record.update(stages=stages.status, outputs=str(trial_dir))
+            return record
+        except (_MustRun, Exception):
+            pass  # run it (the run says what fails)
+    if dry:
+        return None
+    stages = _Stages(force=force)
     try:
-        return _process_trial(subject, trial, model_file, config, Path(out), stages)
+        with staged_directory(trial_dir, replace_all=True) as work:
+            _carry_over(old, work)
+            stages.bind(old, Manifest(work))
+            try:
+                record = _process_trial(subject, trial, model_file, config, work, stages)
+                stages.new.status = FINISHED
+            except Exception as error:
+                record = _failure(subject, trial, stages.current, error, stages.timings)
+                stages.new.status = FAILED_STATUS
+                stages.new.extra = {"failed": {k: record[k] for k in ("stage", "error")}}
+                text = f"{record['stage']}: {record['error']}\n"
+                (work / FAILED_MARKER).write_text(text, encoding="utf-8")
+            _relocate_records(work, trial_dir)
+            ran = [name for name, status in stages.status.items() if status["ran"]]
+            stages.new.rehash(ran, stages.hashes)  # the records as relocated
+            stages.new.write()
     except Exception as error:
-        return _failure(subject, trial, stages.current, error, stages.timings)
+        record = _failure(subject, trial, stages.current or "stage", error, stages.timings)
+    record["stages"] = stages.status
+    record["outputs"] = str(trial_dir)
+    return record
 
 
-def _process_trial(subject, trial, model_file, config: StudyConfig, out: Path, stages: _Stages):
+def _process_trial(subject, trial, model_file, config: StudyConfig, work: Path, stages: _Stages):
     """The stages' ``run`` and ``write``, as the commands ``histact ik``, ``id``, ``so``,
-    ``history`` and ``compare`` call them, on the files of the trial's folder."""
-    from histact.model.osim import load_model
-    from histact.stages import compare, history, ik, so
+    ``history`` and ``compare`` call them, on the files of the trial's (staging) folder; each
+    skipped while its key is unchanged."""
+    from histact.plugins.base import get_plugin
+    from histact.stages import history, ik, so
     from histact.stages import id as inverse_dynamics
 
-    trial_dir = out / subject / trial
     muscle_map = _muscle_map(config)
-    with stages("ik"):
-        model = load_model(model_file)
-        kinematics = ik.run(
-            ik.IKInputs(model, trial_dir / "markers.trc", model_path=model_file),
-            config.resolved("ik"),
-        )
-        kinematics.write(trial_dir)
-    coordinates, grf = trial_dir / "ik.mot", trial_dir / "grf.mot"
+    model = _Lazy(lambda: _load_model(model_file))
+    markers = work / "markers.trc"
+    ik_settings = config.resolved("ik")
+    inputs = {"model": model_file, "markers": markers, "weights": ik_settings.weights or None}
+    if stages.needed("ik", inputs, ik_settings):
+        with stages("ik"):
+            kinematics = ik.run(ik.IKInputs(model(), markers, model_path=model_file), ik_settings)
+            rms = float(np.max(kinematics.solution.marker_error_rms))
+            stages.wrote(kinematics.write(work), {"marker_error_rms_max_m": rms})
+    coordinates, grf = work / "ik.mot", work / "grf.mot"
 
-    with stages("id"):
-        dynamics = inverse_dynamics.run(
-            inverse_dynamics.IDInputs(model, coordinates, grf, "auto", model_path=model_file),
-            config.id,
-        )
-        dynamics.write(trial_dir)
+    inputs = {"model": model_file, "coordinates": coordinates, "grf": grf}
+    if stages.needed("id", inputs, config.id):
+        with stages("id"):
+            dynamics = inverse_dynamics.run(
+                inverse_dynamics.IDInputs(model(), coordinates, grf, "auto",
+                                          model_path=model_file),
+                config.id,
+            )  # fmt: skip
+            residuals = dynamics.solution.residual_summary().items()
+            summary = {"residuals": {k: v for k, v in residuals if k.startswith("residual_")}}
+            stages.wrote(dynamics.write(work), summary)
 
-    emg_file = trial_dir / "emg.sto"
-    with stages("so"):
-        bounded = config.so.emg_bounds
-        optimization = so.run(
-            so.SOInputs(
-                model,
-                coordinates,
-                grf,
-                "auto",
-                emg=emg_file if bounded else None,
-                muscle_map=muscle_map,
-                model_path=model_file,
-            ),
-            config.resolved("so"),
-            config.id,
-        )
-        optimization.write(trial_dir / "so")
+    emg_file = work / "emg.sto"
+    so_settings = config.resolved("so")
+    bounded = so_settings.emg_bounds
+    reserves = so_settings.reserves
+    inputs = {
+        "model": model_file,
+        "coordinates": coordinates,
+        "grf": grf,
+        "emg": emg_file if bounded else None,
+        "muscle_map": _muscle_map_file(config) if bounded else None,
+        "reserves": None if reserves in ("auto", "none") else reserves,
+    }
+    if stages.needed("so", inputs, {"so": so_settings, "id": config.id}):
+        with stages("so"):
+            optimization = so.run(
+                so.SOInputs(
+                    model(),
+                    coordinates,
+                    grf,
+                    "auto",
+                    emg=emg_file if bounded else None,
+                    muscle_map=muscle_map,
+                    model_path=model_file,
+                ),
+                so_settings,
+                config.id,
+            )
+            stages.wrote(optimization.write(work / "so"), _so_summary(optimization.solution))
 
-    with stages("history"):
-        corrected = history.run(history.HistoryInputs(so=trial_dir / "so"), config.history)
-        corrected.write(trial_dir / "history")
+    plugin = get_plugin(config.history.plugin)
+    values = {"plugin": plugin.name, "plugin_version": plugin.version}
+    inputs = {name: work / "so" / f"{name}.sto" for name in ("activation", "force",
+                                                            "muscle_states")}  # fmt: skip
+    if stages.needed("history", inputs, config.history, values):
+        with stages("history"):
+            corrected = history.run(history.HistoryInputs(so=work / "so"), config.history)
+            clip = {m: float(v) for m, v in corrected.solution.clip_fraction.items()}
+            stages.wrote(corrected.write(work / "history"), {"clip_fraction": clip})
 
-    with stages("compare"):
-        comparison = compare.run(
-            compare.CompareInputs(
-                emg=emg_file,
-                activation=trial_dir / "so",
-                activation_mod=trial_dir / "history",
-                subject=subject,
-                trial=trial,
-                muscle_map=muscle_map,
-            ),
-            config.compare,
-        )
-    rows, series = list(comparison.rows), comparison.series
-    solution, id_solution = optimization.solution, dynamics.solution
+    inputs = {
+        "emg": emg_file,
+        "activation": work / "so" / "activation.sto",
+        "activation_mod": work / "history" / "activation_mod.sto",
+        "muscle_map": _muscle_map_file(config),
+    }
+    series = None
+    if stages.needed("compare", inputs, config.compare, {"subject": subject, "trial": trial}):
+        with stages("compare"):
+            comparison = _compare(subject, trial, config, work)
+            series = comparison.series
+            rows = [dataclasses.asdict(row) for row in comparison.rows]
+            labels = [pair.label for pair in series.pairs]
+            summary = {"movement": comparison.movement, "rows": rows, "labels": labels}
+            stages.wrote(comparison.write(work), summary)
+
+    kept = stages.summary("compare")
+    rows = [_comparison_row(row) for row in kept["rows"]]
+    solution = stages.summary("so")
+    clip = stages.summary("history")["clip_fraction"]
+    return {
+        "subject": subject,
+        "trial": trial,
+        "movement": kept["movement"],
+        "status": OK,
+        "frames": solution["frames"],
+        "timings_s": stages.timings,
+        "ik_marker_error_rms_max_m": stages.summary("ik")["marker_error_rms_max_m"],
+        "id_residuals": stages.summary("id")["residuals"],
+        "so_flagged_frames": solution["flagged_frames"],
+        "so_flag_reasons": solution["flag_reasons"],
+        "so_largest_reserves_on_muscle_coordinates": solution["largest_reserves"],
+        "history_clip_fraction": {row.muscle: clip[row.muscle] for row in rows},
+        "rmse": {
+            label: {"A": row.rmse_A, "A_mod": row.rmse_Amod}
+            for label, row in zip(kept["labels"], rows, strict=True)
+        },
+        "rows": rows,
+        "series": series,
+    }
+
+
+class _Lazy:
+    """A value made on first use (the model: read only when a stage that needs it runs)."""
+
+    def __init__(self, make: Callable[[], Any]) -> None:
+        self._make, self._value = make, None
+
+    def __call__(self):
+        if self._value is None:
+            self._value = self._make()
+        return self._value
+
+
+def _compare(subject: str, trial: str, config: StudyConfig, folder: Path):
+    """The compare stage on a trial folder's EMG, SO and history files (nothing written)."""
+    from histact.stages import compare
+
+    return compare.run(
+        compare.CompareInputs(
+            emg=folder / "emg.sto",
+            activation=folder / "so",
+            activation_mod=folder / "history",
+            subject=subject,
+            trial=trial,
+            muscle_map=_muscle_map(config),
+        ),
+        config.compare,
+    )
+
+
+def _comparison_row(values: Mapping[str, Any]):
+    """A :class:`~histact.evaluation.compare.ComparisonRow` from its fields as recorded."""
+    from histact.evaluation.compare import ComparisonRow
+
+    return ComparisonRow(**{k: math.nan if v is None else v for k, v in values.items()})
+
+
+def _so_summary(solution) -> dict[str, Any]:
+    """What the study keeps of a static optimization: frames, flagged frames and why, the
+    largest reserves on coordinates that muscles cross."""
     report = solution.report
     flagged = report.get("flagged_frames", [])
     without_muscles = set(report.get("coordinates_without_muscles", []))
@@ -701,31 +1090,11 @@ def _process_trial(subject, trial, model_file, config: StudyConfig, out: Path, s
         if getattr(reserve, "coordinate", None) not in without_muscles
         and solution.reserve_forces.size
     }
-    largest = dict(sorted(peaks.items(), key=lambda item: -item[1])[:3])
-    compared = [p.muscle for p in series.pairs]
-    clip = corrected.solution.clip_fraction
     return {
-        "subject": subject,
-        "trial": trial,
-        "movement": comparison.movement,
-        "status": OK,
         "frames": int(solution.table.time.size),
-        "timings_s": stages.timings,
-        "ik_marker_error_rms_max_m": float(np.max(kinematics.solution.marker_error_rms)),
-        "id_residuals": {
-            k: v for k, v in id_solution.residual_summary().items() if k.startswith("residual_")
-        },
-        "so_flagged_frames": len(flagged),
-        "so_flag_reasons": sorted({r for f in flagged for r in f.get("reasons", [])}),
-        "so_largest_reserves_on_muscle_coordinates": largest,
-        "history_clip_fraction": {m: clip[m] for m in compared},
-        "rmse": {
-            p.label: {"A": r.rmse_A, "A_mod": r.rmse_Amod}
-            for p, r in zip(series.pairs, rows, strict=True)
-        },
-        "outputs": str(trial_dir),
-        "rows": rows,
-        "series": series,
+        "flagged_frames": len(flagged),
+        "flag_reasons": sorted({r for f in flagged for r in f.get("reasons", [])}),
+        "largest_reserves": dict(sorted(peaks.items(), key=lambda item: -item[1])[:3]),
     }
 
 
@@ -733,9 +1102,48 @@ def _process_trial(subject, trial, model_file, config: StudyConfig, out: Path, s
 # Running tasks: concurrent.futures or Dask
 # =============================================================================================
 
+#: What a worker process needs for its tasks, imported once by the fork server the workers
+#: are forked from (instead of by every spawned worker: SciPy's import dominates a start).
+WORKER_MODULES = (
+    "histact.study",
+    "histact.importer",
+    "histact.emg",
+    "histact.model.osim",
+    "histact.algorithms.scale",
+    "histact.algorithms.inverse_kinematics",
+    "histact.algorithms.inverse_dynamics",
+    "histact.algorithms.static_optimization",
+    "histact.history",
+    "histact.plugins.kosterina2013",
+    "histact.evaluation.compare",
+    "histact.stages.import_trial",
+    "histact.stages.emg",
+    "histact.stages.scale",
+    "histact.stages.ik",
+    "histact.stages.id",
+    "histact.stages.so",
+    "histact.stages.history",
+    "histact.stages.compare",
+)
+_READY_UNIX: float | None = None  # when this process ran its first task
+
+
+def _task(function: Callable, *args):
+    """``function(*args)`` in a worker, with the worker's pid and when it became ready."""
+    global _READY_UNIX
+    if _READY_UNIX is None:
+        _READY_UNIX = clock.time()
+    return function(*args), {"pid": os.getpid(), "ready_unix": _READY_UNIX}
+
+
+def _ready() -> None:
+    """A task that does nothing: submitted first, so workers start while the study prepares."""
+
 
 class _Runner:
-    """Submit tasks and collect results as they finish, on the configured executor."""
+    """Submit tasks, also while earlier ones run, and collect them as they finish, on the
+    configured executor. Process pools fork their workers from a fork server that imported
+    :data:`WORKER_MODULES` once (spawned fresh where there is no fork server)."""
 
     def __init__(self, executor: str, workers: int, dask_address: str, dask_processes: bool):
         self.kind = executor
@@ -746,9 +1154,25 @@ class _Runner:
         self._client = None
         self._cluster = None
         self._saved_environment: dict[str, str | None] = {}
-        self.description = executor
+        self._queue: list[tuple[Callable, tuple]] = []
+        self._pending: dict[Any, tuple[Callable, tuple]] = {}
+        self._completed = None
+        self.started = False
+        self.started_unix = clock.time()
+        self.start_seconds = 0.0
+        if executor in ("process", "thread"):
+            self.description = f"{executor} pool, {self.workers} worker(s)"
+        elif executor == "dask" and dask_address:
+            self.description = f"Dask cluster at {dask_address}"
+        elif executor == "dask":
+            kind = "processes" if dask_processes else "threads, in process"
+            self.description = f"Dask LocalCluster, {self.workers} worker(s) ({kind})"
+        else:
+            self.description = executor
 
     def __enter__(self) -> _Runner:
+        started = clock.perf_counter()
+        self.started_unix = clock.time()
         # One BLAS/OpenMP thread per worker process: the workers already fill the CPUs.
         # Worker processes inherit the environment when they start (during this runner's
         # lifetime); this process's own numpy is loaded already and keeps its threads.
@@ -760,25 +1184,28 @@ class _Runner:
             import multiprocessing
             from concurrent.futures import ProcessPoolExecutor
 
-            # spawn: no fork of a process that may hold threads (BLAS, Dask, OpenSim).
-            context = multiprocessing.get_context("spawn")
+            # No fork of this process (it may hold threads: BLAS, Dask, OpenSim): workers come
+            # from a single-threaded fork server that has imported what they need.
+            method = "spawn"
+            if "forkserver" in multiprocessing.get_all_start_methods():
+                method = "forkserver"
+            context = multiprocessing.get_context(method)
+            if method == "forkserver":
+                context.set_forkserver_preload(list(WORKER_MODULES))
             self._pool = ProcessPoolExecutor(self.workers, mp_context=context)
-            self.description = f"process pool, {self.workers} worker(s)"
         elif self.kind == "thread":
             from concurrent.futures import ThreadPoolExecutor
 
             self._pool = ThreadPoolExecutor(self.workers)
-            self.description = f"thread pool, {self.workers} worker(s)"
         elif self.kind == "dask":
             try:
-                from dask.distributed import Client, LocalCluster
+                from dask.distributed import Client, LocalCluster, as_completed
             except ImportError as error:  # pragma: no cover - the dask extra is not installed
                 raise HistactError(
                     "--dask", "needs dask[distributed] (pip install 'histact[dask]')"
                 ) from error
             if self.dask_address:
                 self._client = Client(self.dask_address)
-                self.description = f"Dask cluster at {self.dask_address}"
             else:
                 self._cluster = LocalCluster(
                     n_workers=self.workers,
@@ -787,8 +1214,9 @@ class _Runner:
                     dashboard_address=None,
                 )
                 self._client = Client(self._cluster)
-                kind = "processes" if self.dask_processes else "threads, in process"
-                self.description = f"Dask LocalCluster, {self.workers} worker(s) ({kind})"
+            self._completed = as_completed()
+        self.started = True
+        self.start_seconds = round(clock.perf_counter() - started, 3)
         return self
 
     def __exit__(self, *exc) -> None:
@@ -806,37 +1234,67 @@ class _Runner:
                 else:
                     os.environ[name] = value
 
-    def map_unordered(
-        self, function: Callable, calls: Iterable[tuple]
-    ) -> Iterator[tuple[tuple, Any, BaseException | None]]:
-        """``function(*args)`` for each ``args``; yields ``(args, result, error)`` as each
-        finishes (``error`` is set when the task itself could not run or return)."""
-        calls = list(calls)
-        if self.kind == "serial" or not calls:
-            for args in calls:
+    @property
+    def busy(self) -> bool:
+        """Whether tasks are queued or running."""
+        return bool(self._queue or self._pending)
+
+    @property
+    def starts_processes(self) -> bool:
+        """Whether tasks run in worker processes that take time to start."""
+        return self.kind == "process" or (self.kind == "dask" and self.dask_processes)
+
+    def warm_up(self) -> None:
+        """Start the workers now (each takes a task that does nothing), so that their start
+        overlaps what this process does before the first real task."""
+        if self.starts_processes:
+            for _ in range(self.workers):
+                self.submit(_ready)
+
+    def submit(self, function: Callable, *args) -> None:
+        """Queue ``function(*args)``; :meth:`completed` yields it when it has finished."""
+        if self.kind == "serial":
+            self._queue.append((function, args))
+        elif self.kind == "dask":
+            future = self._client.submit(_task, function, *args, pure=False)
+            self._pending[future] = (function, args)
+            self._completed.add(future)
+        else:
+            self._pending[self._pool.submit(_task, function, *args)] = (function, args)
+
+    def completed(self) -> Iterator[tuple[Callable, tuple, Any, BaseException | None, dict]]:
+        """``(function, args, result, error, worker)`` of every task submitted, also of those
+        submitted meanwhile, as each finishes (``error``: the task itself could not run or
+        return; ``worker``: its pid and when it became ready)."""
+        if not self.started:
+            return
+        if self.kind == "serial":
+            while self._queue:
+                function, args = self._queue.pop(0)
                 try:
-                    yield args, function(*args), None
+                    result, worker = _task(function, *args)
+                    yield function, args, result, None, worker
                 except Exception as error:
-                    yield args, None, error
+                    yield function, args, None, error, {}
             return
         if self.kind == "dask":
-            from dask.distributed import as_completed
-
-            futures = {self._client.submit(function, *args, pure=False): args for args in calls}
-            for future in as_completed(list(futures)):
-                try:
-                    yield futures[future], future.result(), None
-                except Exception as error:
-                    yield futures[future], None, error
+            for future in self._completed:
+                yield (*self._pending.pop(future), *_outcome(future))
             return
-        from concurrent.futures import as_completed
+        from concurrent.futures import FIRST_COMPLETED, wait
 
-        futures = {self._pool.submit(function, *args): args for args in calls}
-        for future in as_completed(futures):
-            try:
-                yield futures[future], future.result(), None
-            except Exception as error:
-                yield futures[future], None, error
+        while self._pending:
+            done, _ = wait(list(self._pending), return_when=FIRST_COMPLETED)
+            for future in done:
+                yield (*self._pending.pop(future), *_outcome(future))
+
+
+def _outcome(future) -> tuple[Any, BaseException | None, dict]:
+    try:
+        result, worker = future.result()
+        return result, None, worker
+    except Exception as error:
+        return None, error, {}
 
 
 # =============================================================================================
@@ -869,14 +1327,25 @@ class StudyResult:
         return 0 if self.succeeded else 1
 
 
-def _subjects(config: StudyConfig, out: Path, progress) -> tuple[list[SubjectSpec], dict]:
+def _subjects(
+    config: StudyConfig, out: Path, progress, stages: _Stages, before_making=None
+) -> tuple[list[SubjectSpec], dict]:
+    """The study's subjects: made (synthetic ones, unless those of the last run are still
+    there; ``before_making`` called first) or found in the config's folder."""
     if config.subjects.source == "synthetic":
         from histact.subjects.synthetic import generate_subjects
 
         raw = out / RAW_DIR
-        generate_subjects(raw, n_subjects=config.subjects.n, seed=config.subjects.seed)
-        progress(f"generated {config.subjects.n} synthetic subject(s) (seed "
-                 f"{config.subjects.seed}) in {raw}")  # fmt: skip
+        n, seed = config.subjects.n, config.subjects.seed
+        _remove_leftovers(raw)
+        if stages.needed("subjects", {}, {"n": n, "seed": seed}):
+            if before_making is not None:
+                before_making()
+            with stages("subjects"):
+                stages.wrote(generate_subjects(raw, n_subjects=n, seed=seed))
+            progress(f"generated {n} synthetic subject(s) (seed {seed}) in {raw}")
+        else:
+            progress(f"the {n} synthetic subject(s) (seed {seed}) in {raw} are unchanged")
         info = {"source": "synthetic", "folder": str(raw)}
         # Only the subjects generated now (an earlier, larger run may have left others).
         generated = {f"S{index:02d}" for index in range(1, config.subjects.n + 1)}
@@ -886,13 +1355,13 @@ def _subjects(config: StudyConfig, out: Path, progress) -> tuple[list[SubjectSpe
 
 
 def _environment() -> dict[str, str]:
-    import scipy
+    from importlib.metadata import version
 
     return {
         "histact": __version__,
         "python": platform.python_version(),
         "numpy": np.__version__,
-        "scipy": scipy.__version__,
+        "scipy": version("scipy"),
         "platform": platform.platform(),
     }
 
@@ -902,47 +1371,145 @@ def _public(record: Mapping[str, Any]) -> dict[str, Any]:
     return {k: v for k, v in record.items() if k not in ("rows", "series")}
 
 
+#: ``.<name>.<8 random characters>.tmp``: the temporary files and staging folders of
+#: :mod:`histact.io.atomic` (tempfile's names).
+_LEFTOVER = re.compile(r"^\..+\.[a-z0-9_]{8}\.tmp$")
+
+
+def _remove_leftovers(folder: Path) -> int:
+    """Remove what an interrupted run left in ``folder`` (not below it): half-written files and
+    staging folders of :mod:`histact.io.atomic`. None is in use: a study holds its output
+    directory's lock. Returns how many were removed."""
+    removed = 0
+    if folder.is_dir():
+        for path in folder.iterdir():
+            if _LEFTOVER.match(path.name):
+                if path.is_dir() and not path.is_symlink():
+                    shutil.rmtree(path, ignore_errors=True)
+                else:
+                    path.unlink(missing_ok=True)
+                removed += 1
+    if removed:
+        log.info(f"{folder}: removed {removed} leftover(s) of an interrupted run")
+    return removed
+
+
+def _lock(out: Path) -> int | None:
+    """An exclusive lock on the output directory while this study runs into it (released
+    when the process ends, killed or not); None where ``fcntl`` is not available."""
+    try:
+        import fcntl
+    except ImportError:  # pragma: no cover - Windows
+        return None
+    handle = os.open(out, os.O_RDONLY)
+    try:
+        fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except OSError:
+        os.close(handle)
+        raise HistactError(out, "another histact study is running into this directory") from None
+    return handle
+
+
+def config_from_record(record: Mapping[str, Any], base: str = "") -> StudyConfig:
+    """The :class:`StudyConfig` a study recorded (``study.json``'s ``config``): the sections'
+    values as written, relative paths taken from ``base`` (the config file's folder)."""
+    sections = {name: dict(record[name]) for name in SECTIONS if name in record}
+    sections.get("history", {}).pop("resolved_params", None)
+    sections.get("run", {}).pop("description", None)
+    config = config_from_dict({"name": record.get("name", "study"), **sections})
+    return dataclasses.replace(config, base=base, source=str(record.get("config_file", "")))
+
+
+def resume_config(out: PathLike) -> StudyConfig:
+    """The config of the study last run into ``out`` (its ``study.json``), for ``--resume``."""
+    path = Path(out) / STUDY_FILE
+    try:
+        record = json.loads(path.read_text(encoding="utf-8"))
+        config = record["config"]
+    except FileNotFoundError:
+        raise HistactError(out, "no study to resume (no study.json)") from None
+    except (OSError, ValueError, KeyError, TypeError):
+        raise HistactError(path, "cannot be read as a study record: no study to resume") from None
+    return config_from_record(config, str(record.get("config_base", "")))
+
+
 def run_study(
     config: StudyConfig,
     out: PathLike,
     *,
     progress: Callable[[str], None] | None = None,
+    force: bool | str | Iterable[str] | None = None,
+    resume: bool = False,
 ) -> StudyResult:
     """Run the study (module docstring) into ``out``; returns a :class:`StudyResult`.
 
+    Incremental: a stage whose key (its inputs' content, its settings, histact's version) is
+    the one recorded in ``out`` is not run again (:mod:`histact.incremental`). ``force``:
+    ``True``/``"all"`` runs every stage, a stage name (or several) that stage and everything
+    downstream of it. ``resume``: continue an interrupted run (``out/study.json`` must exist;
+    :func:`resume_config` gives its config): the finished trials are kept, the half-written
+    ones redone, as on any rerun.
+
     Raises :class:`HistactError` only for what stops the whole study before it starts (a bad
-    config, model, muscle map or plug-in, no subjects); everything per subject or trial is
-    caught and recorded."""
-    from histact.algorithms.scale import resolve_model_path
+    config, model, muscle map or plug-in, no subjects, another study running into ``out``);
+    everything per subject or trial is caught and recorded."""
     from histact.emg_bounds import load_muscle_map
     from histact.model.osim import load_model
     from histact.plugins.base import get_plugin
-    from histact.resources import DEFAULT_MUSCLE_MAP
+    from histact.resources import DEFAULT_MUSCLE_MAP, model_argument
 
     started = clock.perf_counter()
     out = Path(out)
+    forced = forced_stages(force)
     check_config(config)
-    # Fail early, before anything is written, on what every trial needs.
-    model_path = resolve_model_path(config.resolve(config.model.path))
-    load_model(model_path)
+    # Fail early, before anything is written, on what every trial needs (unless this model
+    # and map, to the byte, were read by the last run into ``out``).
+    model_path = model_argument(config.resolve(config.model.path))
     map_path = config.resolve(config.model.muscle_map)
-    load_muscle_map(DEFAULT_MUSCLE_MAP if map_path == "default" else map_path)
+    map_path = DEFAULT_MUSCLE_MAP if map_path == "default" else map_path
+    checks = _checks_key(out, model_path, map_path)
+    if forced or checks is None or _recorded_key(out, "checks") != checks.key:
+        load_model(model_path)
+        load_muscle_map(map_path)
     plugin = get_plugin(config.history.plugin)
     resolved_params = plugin.resolve(dict(config.history.params))
     if out.exists() and not out.is_dir():
         raise HistactError(out, "exists and is not a directory")
+    if resume and not (out / STUDY_FILE).is_file():
+        raise HistactError(out, "no study to resume (no study.json)")
     out.mkdir(parents=True, exist_ok=True)
-    log_file = _log_to(out / LOG_FILE)
+    lock = _lock(out)
+    log_file = _log_to(out / LOG_FILE, append=resume)
     try:
-        return _run_study(config, out, started, resolved_params, progress)
+        run = _StudyRun(config, out, started, progress, forced, resume)
+        if checks is not None:
+            run.stages.new.record("checks", checks, [], run.stages.hashes, 0.0)
+        return run.execute(resolved_params)
     finally:
         logging.getLogger("histact").removeHandler(log_file)
         log_file.close()
+        if lock is not None:
+            os.close(lock)
 
 
-def _log_to(path: Path) -> logging.Handler:
-    """Every message of this run (debug included) into ``path`` (``study.log``)."""
-    handler = logging.FileHandler(path, mode="w", encoding="utf-8")
+def _checks_key(out: Path, model: Path, muscle_map) -> StageKey | None:
+    """The key of the checks before a study starts: the model's and the map's content."""
+    try:
+        return stage_key("checks", {"model": model, "muscle_map": muscle_map}, {}, Hashes())
+    except (HistactError, OSError):
+        return None  # the checks themselves say what is wrong
+
+
+def _recorded_key(folder: Path, name: str) -> str | None:
+    if not folder.is_dir():
+        return None
+    return Manifest.read(folder).stages.get(name, {}).get("key")
+
+
+def _log_to(path: Path, append: bool = False) -> logging.Handler:
+    """Every message of this run (debug included) into ``path`` (``study.log``; a resumed run
+    adds to the interrupted one's)."""
+    handler = logging.FileHandler(path, mode="a" if append else "w", encoding="utf-8")
     handler.setLevel(logging.DEBUG)
     handler.setFormatter(logging.Formatter("%(asctime)s %(levelname)s %(name)s: %(message)s"))
     logger = logging.getLogger("histact")
@@ -951,89 +1518,294 @@ def _log_to(path: Path) -> logging.Handler:
     return handler
 
 
-def _run_study(config, out: Path, started: float, resolved_params, progress) -> StudyResult:
-    from histact.stages import report
+#: The rows of the time table (study.json and the report), in the order of the pipeline.
+TIME_ROWS = ("process start-up", *STAGES)
 
-    def report_progress(message: str) -> None:
+
+class _StudyRun:
+    """One run of a study: the tasks, then the report and ``study.json``."""
+
+    def __init__(self, config: StudyConfig, out: Path, started: float, progress, forced, resume):
+        self.config, self.out, self.started = config, out, started
+        self.progress, self.forced, self.resume = progress, forced, resume
+        self.wall: dict[str, float] = {}
+        self.startup: dict[int, float] = {}  # worker pid -> seconds until its first task
+        # The study's own stages (synthetic subjects, report) in out/stages.json.
+        self.stages = _Stages(Manifest.read(out), force=forced, persist=True)
+
+    def say(self, message: str) -> None:
         log.info(message)
-        if progress is not None:
-            progress(message)
+        if self.progress is not None:
+            self.progress(message)
 
-    timings: dict[str, float] = {}
+    def _phase(self, name: str, since: float) -> None:
+        self.wall[name] = round(self.wall.get(name, 0.0) + clock.perf_counter() - since, 3)
 
-    subjects, subjects_info = _subjects(config, out, report_progress)
-    timings["subjects"] = round(clock.perf_counter() - started, 3)
-    report_progress(f"{len(subjects)} subject(s): {', '.join(s.id for s in subjects)}")
+    def execute(self, resolved_params) -> StudyResult:
+        config, out = self.config, self.out
+        _remove_leftovers(out)
+        parameters = config.record()
+        parameters["history"]["resolved_params"] = resolved_params.as_dict()
+        write_json(
+            out / STUDY_FILE,
+            nan_free({"state": "running", "histact_version": __version__,
+                      "started_unix_s": round(clock.time(), 3), "config": parameters,
+                      "config_base": config.base, "force": sorted(self.forced),
+                      "resume": self.resume}),
+        )  # fmt: skip
+        if self.resume:
+            self.say(f"resuming the study in {out}: finished stages are kept")
+        subjects = info = None
+        if config.subjects.source == "folder":
+            phase = clock.perf_counter()
+            subjects, info = _subjects(config, out, self.say, self.stages)
+            self._phase("subjects", phase)
+            expected = len(subjects) * len(config.trials.movements)
+        else:
+            expected = config.subjects.n * len(config.trials.movements)
+        workers = config.run.workers or min(os.cpu_count() or 1, max(expected, 1))
+        runner = _Runner(
+            config.run.executor, workers, config.run.dask_address, config.run.dask_processes
+        )
+        with contextlib.ExitStack() as stack:
 
-    n_tasks = len(subjects) * len(config.trials.movements)
-    workers = config.run.workers or min(os.cpu_count() or 1, max(n_tasks, 1))
-    prepared: dict[str, dict[str, Any]] = {}
-    records: dict[tuple[str, str], dict[str, Any]] = {}
-    runner = _Runner(
-        config.run.executor, workers, config.run.dask_address, config.run.dask_processes
-    )
-    with runner:
-        report_progress(f"running on {runner.description}")
-        phase = clock.perf_counter()
-        calls = [(spec, config, str(out)) for spec in subjects]
-        for (spec, *_), result, error in runner.map_unordered(prepare_subject, calls):
-            if error is not None:
-                result = {"subject": spec.id, "model": None, "notes": [], "trials": {},
-                          "scale": None}  # fmt: skip
-                for name in config.trials.movements:
-                    result["trials"][name] = _failure(spec.id, name, "prepare", error)
-            prepared[spec.id] = result
-            ok = [n for n, t in result["trials"].items() if t["status"] == OK]
-            scaled = "scaled" if result["model"] else "NOT scaled"
-            report_progress(f"{spec.id}: imported/prepared {len(ok)} trial(s); model {scaled}")
-        timings["prepare_subjects"] = round(clock.perf_counter() - phase, 3)
+            def start() -> None:
+                """The executor, started when the first task has to run (never on a rerun
+                that reuses everything); its workers start while the subjects are made."""
+                if not runner.started:
+                    stack.enter_context(runner)
+                    self.wall["runner_start"] = runner.start_seconds
+                    self.say(f"running on {runner.description}")
+                    runner.warm_up()
 
-        phase = clock.perf_counter()
-        calls = []
+            if subjects is None:
+                phase = clock.perf_counter()
+                subjects, info = _subjects(config, out, self.say, self.stages, start)
+                self._phase("subjects", phase)
+            self.say(f"{len(subjects)} subject(s): {', '.join(s.id for s in subjects)}")
+            phase = clock.perf_counter()
+            prepared, records = self._tasks(runner, subjects, start)
+            self._phase("tasks", phase)
+        parameters["run"]["description"] = runner.description
+        return self._finish(subjects, info, prepared, records, parameters)
+
+    def _tasks(self, runner: _Runner, subjects: list[SubjectSpec], start: Callable[[], None]):
+        """Each subject's preparation, and each of its trials as soon as it is prepared. Where
+        tasks run in worker processes, this process first sees whether a task has anything
+        to run (a dry pass: hashes, no writes); one that has not is read back here."""
+        config, out = self.config, str(self.out)
+        prepared: dict[str, dict[str, Any]] = {}
+        records: dict[tuple[str, str], dict[str, Any]] = {}
+        done: list[tuple] = []  # tasks read back here: (function, args, result, None, {})
+
+        def submit(function: Callable, *args) -> None:
+            if runner.starts_processes:
+                result = function(*args, dry=True)
+                if result is not None:
+                    done.append((function, args, result, None, {}))
+                    return
+            start()
+            runner.submit(function, *args)
+
+        def finished() -> Iterator[tuple]:
+            while done or runner.busy:
+                while done:
+                    yield done.pop(0)
+                yield from runner.completed()
+
         for spec in subjects:
-            subject = prepared[spec.id]
-            for name in config.trials.movements:
-                trial = subject["trials"].get(name)
-                if trial and trial["status"] == OK and subject["model"]:
-                    calls.append((spec.id, name, subject["model"], config, str(out)))
-                elif trial:
-                    records[(spec.id, name)] = trial
-        report_progress(f"{len(calls)} trial(s) to run")
-        for (subject, name, *_), result, error in runner.map_unordered(process_trial, calls):
-            if error is not None:
-                result = _failure(subject, name, "worker", error)
-            before = prepared[subject]["trials"][name].get("timings_s", {})
-            result["timings_s"] = {**before, **result.get("timings_s", {})}
-            records[(subject, name)] = result
-            if result["status"] == OK:
-                seconds = sum(result["timings_s"].values())
-                report_progress(f"{subject} {name}: ok ({seconds:.1f} s)")
-            else:
-                report_progress(f"{subject} {name}: FAILED at {result['stage']}: {result['error']}")
-        timings["trials"] = round(clock.perf_counter() - phase, 3)
+            submit(prepare_subject, spec, config, out, self.forced)
+        for function, args, result, error, worker in finished():
+            if worker.get("pid", os.getpid()) != os.getpid():
+                self.startup.setdefault(worker["pid"], worker["ready_unix"] - runner.started_unix)
+            if function is prepare_subject:
+                spec = args[0]
+                if error is not None:
+                    result = {"subject": spec.id, "model": None, "notes": [], "trials": {},
+                              "scale": None, "stages": {}}  # fmt: skip
+                    for name in config.trials.movements:
+                        result["trials"][name] = _failure(spec.id, name, "prepare", error)
+                prepared[spec.id] = result
+                ok = [n for n, t in result["trials"].items() if t["status"] == OK]
+                scaled = "scaled" if result["model"] else "NOT scaled"
+                self.say(f"{spec.id}: imported/prepared {len(ok)} trial(s); model {scaled}"
+                         f"{_reused(result['stages'])}")  # fmt: skip
+                for name in config.trials.movements:
+                    trial = result["trials"].get(name)
+                    if trial and trial["status"] == OK and result["model"]:
+                        submit(process_trial, spec.id, name, result["model"], config, out,
+                               self.forced)  # fmt: skip
+                    elif trial:
+                        records[(spec.id, name)] = trial
+            elif function is process_trial:
+                subject, name = args[0], args[1]
+                if error is not None:
+                    result = _failure(subject, name, "worker", error)
+                before = prepared[subject]["trials"][name]
+                ran_here = dict(result.get("stages", {}))
+                result["timings_s"] = {**before.get("timings_s", {}),
+                                       **result.get("timings_s", {})}  # fmt: skip
+                result["stages"] = {**before.get("stages", {}), **ran_here}
+                records[(subject, name)] = result
+                if result["status"] == OK:
+                    seconds = sum(result["timings_s"].values())
+                    self.say(f"{subject} {name}: ok ({seconds:.1f} s){_reused(ran_here)}")
+                else:
+                    self.say(f"{subject} {name}: FAILED at {result['stage']}: {result['error']}")
+        return prepared, records
 
-    ordered = [
-        records[(spec.id, name)]
-        for spec in subjects
-        for name in config.trials.movements
-        if (spec.id, name) in records
-    ]
-    rows = [row for record in ordered if record["status"] == OK for row in record["rows"]]
-    examples = {}
-    for record in ordered:
-        if record["status"] == OK and record["movement"] not in examples:
-            examples[record["movement"]] = record["series"]
-    failures = [
-        {k: record.get(k, "") for k in ("subject", "trial", "stage", "error")}
-        for record in ordered
-        if record["status"] != OK
-    ]
-    mvic_failures = [
-        {k: t.get(k, "") for k in ("subject", "trial", "stage", "error")}
-        for subject in prepared.values()
-        for name, t in subject["trials"].items()
-        if name in config.trials.mvic and t["status"] != OK
-    ]
+    def time_table(self, prepared, ordered) -> dict[str, dict[str, Any]]:
+        """Per stage: how many units ran and were reused, the seconds they took now (summed
+        over tasks) and the seconds the results cost when computed (reused ones included)."""
+        table = {row: {"ran": 0, "reused": 0, "seconds": 0.0, "computed_s": 0.0}
+                 for row in TIME_ROWS}  # fmt: skip
+        statuses = list(self.stages.status.values())
+        for subject in prepared.values():
+            statuses += subject.get("stages", {}).values()
+        for record in ordered:
+            statuses += [s for s in record.get("stages", {}).values()
+                         if s["stage"] not in ("import",)]  # fmt: skip
+        for status in statuses:
+            row = table[status["stage"]]
+            if status["ran"]:
+                row["ran"] += 1
+                row["seconds"] += status.get("seconds", 0.0)
+                row["computed_s"] += status.get("seconds", 0.0)
+            else:
+                row["reused"] += 1
+                row["computed_s"] += status.get("computed_s") or 0.0
+        startup = table["process start-up"]
+        startup["ran"] = len(self.startup)
+        startup["seconds"] = startup["computed_s"] = sum(self.startup.values())
+        for row in table.values():
+            row["seconds"] = round(row["seconds"], 3)
+            row["computed_s"] = round(row["computed_s"], 3)
+        return table
+
+    def _finish(self, subjects, subjects_info, prepared, records, parameters) -> StudyResult:
+        from histact.stages import report
+
+        config, out = self.config, self.out
+        ordered = [
+            records[(spec.id, name)]
+            for spec in subjects
+            for name in config.trials.movements
+            if (spec.id, name) in records
+        ]
+        rows = [row for record in ordered if record["status"] == OK for row in record["rows"]]
+        failures = [
+            {k: record.get(k, "") for k in ("subject", "trial", "stage", "error")}
+            for record in ordered
+            if record["status"] != OK
+        ]
+        mvic_failures = [
+            {k: t.get(k, "") for k in ("subject", "trial", "stage", "error")}
+            for subject in prepared.values()
+            for name, t in subject["trials"].items()
+            if name in config.trials.mvic and t["status"] != OK
+        ]
+        notes = _notes(config, prepared, ordered, mvic_failures)
+
+        phase = clock.perf_counter()
+        table = self.time_table(prepared, ordered)
+        shown = {  # the report's table (the report's own time: until the table is written)
+            row: {"ran": v["ran"], "reused": v["reused"], "seconds (this run)": v["seconds"],
+                  "seconds (when computed)": v["computed_s"]}
+            for row, v in table.items()
+        }  # fmt: skip
+        elapsed = lambda: clock.perf_counter() - phase  # noqa: E731
+        shown["report"].update({"ran": 1, "seconds (this run)": elapsed,
+                                "seconds (when computed)": elapsed})  # fmt: skip
+        example_trials = {}
+        for record in ordered:
+            if record["status"] == OK and record["movement"] not in example_trials:
+                example_trials[record["movement"]] = record
+        settings = report.ReportSettings(title=f"histact study {config.name}: EMG vs A and A_mod")
+        inputs = report.ReportInputs(
+            rows=tuple(rows),
+            failures=tuple(failures + mvic_failures),
+            parameters=parameters,
+            notes=tuple(notes),
+            timings=shown,
+        )
+        values = {
+            "rows": [dataclasses.asdict(row) for row in rows],
+            "failures": list(inputs.failures),
+            "notes": notes,
+            "parameters": parameters,
+            "examples": {
+                movement: [r["subject"], r["trial"], r["stages"]["compare"].get("key")]
+                for movement, r in example_trials.items()
+            },
+        }
+        reporting = report.run(inputs, settings)
+        if self.stages.needed("report", {}, settings, values):
+            with self.stages("report"):
+                examples = {
+                    movement: _example(record, config, out)
+                    for movement, record in example_trials.items()
+                }
+                reporting = report.run(dataclasses.replace(inputs, examples=examples), settings)
+                names = reporting.write(out / REPORT_DIR)
+                self.stages.wrote([out / REPORT_DIR / name for name in names])
+        report_files = tuple(
+            str(Path(rel).relative_to(REPORT_DIR)) for rel in self.stages.outputs("report")
+        )
+        self._phase("report", phase)
+        table = self.time_table(prepared, ordered)  # with the report's own time
+        self.wall["total"] = round(clock.perf_counter() - self.started, 3)
+        summary = list(reporting.summary)
+        record = {
+            "state": "finished",
+            "histact_version": __version__,
+            "created_unix_s": round(clock.time(), 3),
+            "environment": _environment(),
+            "config": parameters,
+            "config_base": config.base,
+            "force": sorted(self.forced),
+            "resume": self.resume,
+            "subjects_source": subjects_info,
+            "subjects": {
+                spec.id: _subject_record(spec, prepared[spec.id], config) for spec in subjects
+            },
+            "trials": [_public(r) for r in ordered],
+            "stages": self.stages.status,
+            "counts": {
+                "trials": len(ordered),
+                "succeeded": sum(1 for r in ordered if r["status"] == OK),
+                "failed": sum(1 for r in ordered if r["status"] != OK),
+            },
+            "summary": [nan_free(s.as_dict()) for s in summary],
+            "report": {"directory": str(out / REPORT_DIR), "files": list(report_files)},
+            "timings_s": {
+                "stages": table,
+                "process_startup": {str(pid): round(s, 3) for pid, s in self.startup.items()},
+                "wall": self.wall,
+            },
+            "exit_code_rule": "0 if at least one movement trial succeeded (failures are "
+            "warnings), 1 if none did",
+        }
+        write_json(out / STUDY_FILE, nan_free(record))
+        return StudyResult(out, tuple(ordered), tuple(rows), tuple(summary), report_files, record)
+
+
+def _reused(stages: Mapping[str, Mapping[str, Any]]) -> str:
+    """``"; 3 of 5 stages reused"`` for a progress line ("" when none was)."""
+    reused = sum(1 for status in stages.values() if not status["ran"])
+    return f"; {reused} of {len(stages)} stage(s) reused" if reused else ""
+
+
+def _example(record: Mapping[str, Any], config: StudyConfig, out: Path):
+    """A trial's compared series for the report's figure: as its task returned them, or read
+    back from its files when its compare stage was reused."""
+    if record.get("series") is not None:
+        return record["series"]
+    return _compare(record["subject"], record["trial"], config, out / record["subject"]
+                    / record["trial"]).series  # fmt: skip
+
+
+def _notes(config: StudyConfig, prepared, ordered, mvic_failures) -> list[str]:
+    """The report's notes: the subjects', the EMG band, flagged SO frames, failed MVICs."""
     notes = [
         f"{subject['subject']}: {note}"
         for subject in prepared.values()
@@ -1060,73 +1832,30 @@ def _run_study(config, out: Path, started: float, resolved_params, progress) -> 
             f"MVIC trial {failure['subject']} {failure['trial']} failed at {failure['stage']}: "
             f"{failure['error']}"
         )
-    parameters = config.record()
-    parameters["history"]["resolved_params"] = resolved_params.as_dict()
-    parameters["run"]["description"] = runner.description
+    return notes
 
-    phase = clock.perf_counter()
-    timings_total = {**timings, "total_before_report": round(clock.perf_counter() - started, 3)}
-    reporting = report.run(
-        report.ReportInputs(
-            rows=tuple(rows),
-            examples=examples,
-            failures=tuple(failures + mvic_failures),
-            parameters=parameters,
-            notes=tuple(notes),
-            timings=timings_total,
-        ),
-        report.ReportSettings(title=f"histact study {config.name}: EMG vs A and A_mod"),
-    )
-    summary = list(reporting.summary)
-    report_files = reporting.write(out / REPORT_DIR)
-    timings["report"] = round(clock.perf_counter() - phase, 3)
-    timings["total"] = round(clock.perf_counter() - started, 3)
 
-    record = {
-        "histact_version": __version__,
-        "created_unix_s": round(clock.time(), 3),
-        "environment": _environment(),
-        "config": parameters,
-        "subjects_source": subjects_info,
-        "subjects": {
-            spec.id: {
-                "mass_kg": spec.mass_kg,
-                "height_m": spec.height_m,
-                "mass_source": spec.mass_source,
-                "trials_found": spec.trials,
-                "model": prepared[spec.id].get("model"),
-                "scale": prepared[spec.id].get("scale"),
-                "static": {
-                    name: _public(t)
-                    for name, t in prepared[spec.id]["trials"].items()
-                    if name in config.scale.static_trials
-                    and name not in (*config.trials.movements, *config.trials.mvic)
-                },
-                "notes": prepared[spec.id].get("notes", []),
-                "timings_s": prepared[spec.id].get("timings_s", {}),
-                "mvic": {
-                    name: _public(t)
-                    for name, t in prepared[spec.id]["trials"].items()
-                    if name in config.trials.mvic
-                },
-            }
-            for spec in subjects
+def _subject_record(spec: SubjectSpec, prepared: Mapping[str, Any], config: StudyConfig):
+    """study.json's record of a subject."""
+    trials = prepared["trials"]
+    return {
+        "mass_kg": spec.mass_kg,
+        "height_m": spec.height_m,
+        "mass_source": spec.mass_source,
+        "trials_found": spec.trials,
+        "model": prepared.get("model"),
+        "scale": prepared.get("scale"),
+        "static": {
+            name: _public(t)
+            for name, t in trials.items()
+            if name in config.scale.static_trials
+            and name not in (*config.trials.movements, *config.trials.mvic)
         },
-        "trials": [_public(r) for r in ordered],
-        "counts": {
-            "trials": len(ordered),
-            "succeeded": sum(1 for r in ordered if r["status"] == OK),
-            "failed": sum(1 for r in ordered if r["status"] != OK),
-        },
-        "summary": [nan_free(s.as_dict()) for s in summary],
-        "report": {"directory": str(out / REPORT_DIR), "files": list(report_files)},
-        "timings_s": timings,
-        "exit_code_rule": "0 if at least one movement trial succeeded (failures are warnings), "
-        "1 if none did",
+        "notes": prepared.get("notes", []),
+        "timings_s": prepared.get("timings_s", {}),
+        "stages": prepared.get("stages", {}),
+        "mvic": {name: _public(t) for name, t in trials.items() if name in config.trials.mvic},
     }
-    write_json(out / STUDY_FILE, nan_free(record))
-    result = StudyResult(out, tuple(ordered), tuple(rows), tuple(summary), report_files, record)
-    return result
 
 
 __all__ = [
@@ -1134,9 +1863,11 @@ __all__ = [
     "StudyConfig",
     "StudyResult",
     "config_from_dict",
+    "config_from_record",
     "find_subjects",
     "prepare_subject",
     "process_trial",
     "read_config",
+    "resume_config",
     "run_study",
 ]

@@ -1,7 +1,10 @@
 """``histact study``: one synthetic subject (trials shortened to 2 s) through import, EMG,
-scale, IK, ID, SO, history and compare to a report; a corrupted C3D fails alone; Dask; the
-config file; the report written all or none; scaling from the static trial (static_01), and
-from a movement's quiet standing when there is none.
+scale, IK, ID, SO, history and compare to a report; a corrupted C3D fails alone; the config
+file; the report written all or none; scaling from the static trial (static_01), and from a
+movement's quiet standing when there is none. Incremental and interrupted runs (issues 11,
+16): a study killed during a trial's static optimization and resumed, a rerun with nothing
+changed, K_hist changed, a trial failing at a stage; Dask on a LocalCluster of two worker
+processes, with the process pool's results.
 
 Checks that do not trust the code under test: the RMSEs in results.csv are recomputed here
 from the OpenSim files the study wrote (numpy interpolation of emg.sto onto activation.sto's
@@ -13,9 +16,15 @@ from __future__ import annotations
 
 import csv
 import dataclasses
+import hashlib
 import json
 import math
+import os
 import shutil
+import signal
+import subprocess
+import sys
+import time
 from pathlib import Path
 
 import numpy as np
@@ -62,7 +71,9 @@ def session(tmp_path_factory) -> Path:
     return folder
 
 
-def _config_file(path: Path, session: Path, movements, executor="thread", static=None) -> Path:
+def _config_file(
+    path: Path, session: Path, movements, executor="thread", static=None, workers=2
+) -> Path:
     static = static or ["heel_raise_01", "squat_01"]
     path.write_text(
         "\n".join(
@@ -83,7 +94,7 @@ def _config_file(path: Path, session: Path, movements, executor="thread", static
                 f"emg_band = {BAND}",
                 "[run]",
                 f'executor = "{executor}"',
-                "workers = 2",
+                f"workers = {workers}",
             ]
         )
         + "\n",
@@ -210,35 +221,6 @@ def test_outputs_open_in_opensim(study):
         "calcn_r",
         "calcn_l",
     }
-
-
-@pytest.mark.parametrize(
-    ("executor", "described"),
-    [("dask", "Dask LocalCluster, 1 worker(s) (threads, in process)"),
-     ("process", "process pool, 1 worker(s)")],
-)  # fmt: skip
-def test_study_on_dask_and_process_pools(session, tmp_path, study, executor, described):
-    """The same trial on a Dask LocalCluster (in-process workers) and in a spawned worker
-    process gives the RMSEs of the threaded run (whose EMG normalization also saw squat_01:
-    the extremes of these channels are in the MVIC and heel-raise trials, so it is the same)."""
-    if executor == "dask":
-        pytest.importorskip("dask.distributed")
-    config = read_config(
-        _config_file(tmp_path / "run.toml", session, ["heel_raise_01"], executor=executor)
-    )
-    config = config.replace("run", dask_processes=False, workers=1)
-    result = run_study(config, tmp_path / "out")
-    assert [t["status"] for t in result.trials] == ["ok"], result.failed
-    assert result.exit_code == 0
-    assert result.record["config"]["run"]["description"] == described
-    threaded = {
-        (r["muscle"], r["side"]): float(r["rmse_Amod"])
-        for r in _read_csv(study[1] / "report" / "results.csv")
-        if r["trial"] == "heel_raise_01"
-    }
-    assert len(threaded) == len(result.rows) == 4
-    for row in result.rows:
-        assert row.rmse_Amod == pytest.approx(threaded[(row.paper, row.side)], rel=1e-12)
 
 
 def test_exit_code_1_when_every_trial_fails(session, tmp_path, capsys):
@@ -507,3 +489,209 @@ def test_scaling_falls_back_to_the_quiet_standing_of_a_movement(session, tmp_pat
         for run in ("bad", "good")
     ]
     assert normalization[0] == normalization[1]
+
+
+# ------------------------------------------------------------------ incremental and interrupted
+
+#: The files of the IK, ID and SO stages of a trial folder, compared by content.
+RESULT_FILES = (
+    *("ik.mot", "ik_marker_errors.sto", "id.sto", "id_loads.mot", "id_loads.xml"),
+    *("so/activation.sto", "so/force.sto", "so/muscle_states.sto", "so/reserves.sto"),
+)
+TRIALS = ("heel_raise_01", "squat_01")
+
+
+def _hashes(folder: Path, names=None) -> dict[str, str]:
+    """{relative path: SHA-256} of the files in ``folder`` (or of ``names`` in it)."""
+    paths = [folder / n for n in names] if names else sorted(folder.rglob("*"))
+    return {
+        p.relative_to(folder).as_posix(): hashlib.sha256(p.read_bytes()).hexdigest()
+        for p in paths
+        if p.is_file()
+    }
+
+
+def _results(out: Path) -> dict[str, str]:
+    return {
+        f"{t}/{k}": v for t in TRIALS for k, v in _hashes(out / "S01" / t, RESULT_FILES).items()
+    }
+
+
+def _stages_run(record) -> dict[str, int]:
+    """{stage: units run} of a study record (zeros left out)."""
+    return {k: v["ran"] for k, v in record["timings_s"]["stages"].items() if v["ran"]}
+
+
+@pytest.fixture(scope="module")
+def resumed(session, tmp_path_factory):
+    """A study (process pool, one worker) killed while squat_01's static optimization runs, in
+    its own process group (SIGKILL to all: the parent, the fork server and the worker), then
+    resumed: (out, the finished trial's files before the kill, the folders after the kill)."""
+    work = tmp_path_factory.mktemp("resumed")
+    config = _config_file(work / "study.toml", session, list(TRIALS), "process", workers=1)
+    out = work / "out"
+    command = [sys.executable, "-m", "histact", "study", str(config), "--out", str(out)]
+    process = subprocess.Popen(command, start_new_session=True, stdout=subprocess.DEVNULL,
+                               stderr=subprocess.DEVNULL)  # fmt: skip
+    deadline = time.monotonic() + 900
+    during_so = None
+    try:
+        while during_so is None and process.poll() is None and time.monotonic() < deadline:
+            for staging in (out / "S01").glob(".squat_01.*.tmp/new"):
+                if (staging / "id.sto").is_file() and not (staging / "so").exists():
+                    during_so = staging
+            time.sleep(0.02)
+        finished = _hashes(out / "S01" / "heel_raise_01")
+    finally:
+        os.killpg(process.pid, signal.SIGKILL)
+        process.wait()
+    assert during_so is not None, f"the study ended ({process.returncode}) before squat_01's SO"
+    killed = {
+        "squat_01": sorted(p.name for p in (out / "S01" / "squat_01").iterdir()),
+        "staging": during_so.parent.exists(),
+        "state": json.loads((out / "study.json").read_text(encoding="utf-8"))["state"],
+        "heel_raise_01": _hashes(out / "S01" / "heel_raise_01"),
+    }
+    assert main(["study", "--resume", "--out", str(out)]) == 0
+    return out, finished, killed
+
+
+def test_a_killed_study_resumes_to_the_results_of_an_uninterrupted_run(resumed, study):
+    """Issue 16: killed during squat_01's SO, the trial's folder is as before (its import and
+    EMG files only, no stages.json: unfinished) and the finished heel_raise_01's files are
+    untouched; issue 11: resumed, heel_raise_01 is kept (every stage reused, its files the same)
+    and squat_01 redone, ending with the IK/ID/SO files of the uninterrupted (threaded) study."""
+    out, finished, killed = resumed
+    assert killed["state"] == "running" and killed["staging"]
+    assert killed["squat_01"] == sorted(["analog.sto", "emg.sto", "grf.mot", "grf.xml",
+                                         "markers.trc", "trial.json"])  # fmt: skip
+    assert killed["heel_raise_01"] == finished and "stages.json" in finished
+    assert _hashes(out / "S01" / "heel_raise_01") == finished  # the resume kept them as well
+    record = json.loads((out / "study.json").read_text(encoding="utf-8"))
+    assert record["state"] == "finished" and record["resume"] is True
+    assert record["counts"] == {"trials": 2, "succeeded": 2, "failed": 0}
+    kept, redone = (next(t for t in record["trials"] if t["trial"] == n) for n in TRIALS)
+    assert not any(s["ran"] for s in kept["stages"].values())
+    analysis = ("ik", "id", "so", "history", "compare")
+    assert all(redone["stages"][s]["ran"] for s in analysis)
+    assert _stages_run(record) == {"process start-up": 1, **dict.fromkeys(analysis, 1),
+                                   "report": 1}  # fmt: skip
+    assert not [p for p in (out / "S01").iterdir() if p.name.startswith(".")]  # no staging
+    assert _results(out) == _results(study[1])
+    manifest = json.loads((out / "S01" / "squat_01" / "stages.json").read_text(encoding="utf-8"))
+    assert manifest["status"] == "finished" and list(manifest["stages"]) == list(analysis)
+    # The records name the trial's folder, not the staging folder the stages ran in.
+    ik_record = json.loads((out / "S01" / "squat_01" / "ik.mot.json").read_text(encoding="utf-8"))
+    assert ik_record["inputs"]["markers"]["path"] == str(out / "S01" / "squat_01" / "markers.trc")
+
+
+def _copy(out: Path, target: Path) -> Path:
+    shutil.copytree(out, target, copy_function=shutil.copy2)
+    return target
+
+
+def test_a_rerun_with_nothing_changed_runs_no_stage(resumed, tmp_path):
+    from histact.study import resume_config
+
+    out = _copy(resumed[0], tmp_path / "out")
+    report = _hashes(out / "report")
+    result = run_study(resume_config(out), out)  # the config as recorded (process pool)
+    assert _stages_run(result.record) == {}
+    assert result.record["timings_s"]["process_startup"] == {}  # no task: no worker started
+    for trial in result.trials:
+        assert {s: v["ran"] for s, v in trial["stages"].items()} == dict.fromkeys(
+            ("import", "ik", "id", "so", "history", "compare"), False
+        )
+    assert _hashes(out / "report") == report and _results(out) == _results(resumed[0])
+    # Two workers: the report (which shows the run's description) alone reruns, its example
+    # figures made from the trials' files (their compare stage reused).
+    result = run_study(resume_config(out).replace("run", workers=2), out)
+    assert _stages_run(result.record) == {"report": 1}
+    assert _hashes(out / "report", ["results.csv"]) == _hashes(
+        resumed[0] / "report", ["results.csv"]
+    )
+    assert (out / "report" / "figures" / "example_squat.png").stat().st_size > 1000
+
+
+def test_changing_k_hist_reruns_history_compare_and_the_report_only(resumed, session, tmp_path):
+    out = _copy(resumed[0], tmp_path / "out")
+    before = {n: _hashes(out / "S01" / n / "history") for n in TRIALS}
+    config = read_config(_config_file(tmp_path / "c.toml", session, list(TRIALS), "serial"))
+    result = run_study(config.replace("history", params={"K_hist": 20.0}), out)
+    assert _stages_run(result.record) == {"history": 2, "compare": 2, "report": 1}
+    for trial in result.trials:
+        why = trial["stages"]["history"]["why"]
+        assert why == "changed: settings", why
+        assert trial["stages"]["compare"]["why"] == "changed: activation_mod"
+    assert _results(out) == _results(resumed[0])  # IK, ID, SO files identical
+    for name in TRIALS:
+        assert (
+            _hashes(out / "S01" / name / "history")["activation_mod.sto"]
+            != (before[name]["activation_mod.sto"])
+        )
+    rows = {
+        (r["trial"], r["muscle"], r["side"]): r for r in _read_csv(out / "report" / "results.csv")
+    }
+    old = _read_csv(resumed[0] / "report" / "results.csv")
+    assert len(rows) == len(old) == 8
+    for row in old:
+        new = rows[(row["trial"], row["muscle"], row["side"])]
+        assert new["rmse_A"] == row["rmse_A"] and new["rmse_Amod"] != row["rmse_Amod"]
+    assert result.record["config"]["history"]["resolved_params"]["K_hist"] == 20.0
+
+
+def test_a_trial_failing_at_a_stage_is_marked_and_never_reused(resumed, session, tmp_path):
+    """A stage that fails (here SO, given a reserve file that does not exist) leaves the trial
+    folder with the stages before it, a FAILED file and status failed; its files are gone, so
+    the next run reruns SO and what follows, reusing IK and ID."""
+    out = _copy(resumed[0], tmp_path / "out")
+    config = read_config(_config_file(tmp_path / "c.toml", session, list(TRIALS), "serial"))
+    result = run_study(config.replace("so", reserves=str(tmp_path / "missing.xml")), out)
+    assert result.exit_code == 1 and [t["stage"] for t in result.trials] == ["so", "so"]
+    folder = out / "S01" / "squat_01"
+    assert "missing.xml" in (folder / "FAILED").read_text(encoding="utf-8")
+    manifest = json.loads((folder / "stages.json").read_text(encoding="utf-8"))
+    assert manifest["status"] == "failed" and list(manifest["stages"]) == ["ik", "id"]
+    assert manifest["failed"]["stage"] == "so"
+    assert not (folder / "so").exists() and not (folder / "history").exists()
+    assert (folder / "ik.mot").is_file()
+    result = run_study(config, out)
+    assert result.exit_code == 0 and not (folder / "FAILED").exists()
+    assert _stages_run(result.record) == {"so": 2, "history": 2, "compare": 2, "report": 1}
+    assert _results(out) == _results(resumed[0])
+
+
+def test_dask_local_cluster_gives_the_process_pools_results(resumed, session, tmp_path):
+    """Two Dask worker processes on a LocalCluster: the IK, ID and SO files of the process
+    pool's run, to the byte."""
+    pytest.importorskip("dask.distributed")
+    config = read_config(_config_file(tmp_path / "c.toml", session, list(TRIALS), "dask"))
+    result = run_study(config.replace("run", dask_processes=True, workers=2), tmp_path / "out")
+    assert [t["status"] for t in result.trials] == ["ok", "ok"], result.failed
+    description = result.record["config"]["run"]["description"]
+    assert description == "Dask LocalCluster, 2 worker(s) (processes)"
+    assert 1 <= len(result.record["timings_s"]["process_startup"]) <= 2  # workers that ran tasks
+    assert _results(tmp_path / "out") == _results(resumed[0])
+
+
+def test_forcing_a_stage_forces_what_is_downstream_of_it():
+    from histact.incremental import forced_stages
+
+    assert forced_stages(None) == frozenset()
+    assert forced_stages("all") == forced_stages(True) == forced_stages(["report", "all"])
+    assert forced_stages(["history"]) == {"history", "compare", "report"}
+    assert forced_stages("emg") == {"emg", "so", "history", "compare", "report"}
+    assert forced_stages("scale") == {"scale", "ik", "id", "so", "history", "compare", "report"}
+    with pytest.raises(HistactError, match="unknown stage"):
+        forced_stages("ikk")
+
+
+def test_resume_needs_a_study_and_takes_its_config(tmp_path, session, capsys):
+    assert main(["study", "--resume", "--out", str(tmp_path / "none")]) == 2
+    assert "no study to resume" in capsys.readouterr().err
+    config = read_config(_config_file(tmp_path / "c.toml", session, list(TRIALS), "serial"))
+    from histact.study import config_from_record
+
+    again = config_from_record(config.record(), config.base)
+    assert again.record() == config.record() and again.base == config.base
+    assert again.resolve("x.xml") == config.resolve("x.xml")

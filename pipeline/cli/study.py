@@ -11,6 +11,7 @@ import logging
 from pathlib import Path
 
 from histact.errors import HistactError
+from histact.incremental import STAGES
 from histact.resources import DEFAULT_STUDY_CONFIG as DEFAULT_CONFIG
 
 log = logging.getLogger(__name__)
@@ -36,6 +37,12 @@ def register(subparsers: argparse._SubParsersAction) -> None:
             "id_loads.xml, so/, history/: OpenSim files), DIR/<subject>/model/<subject>.osim, "
             "DIR/report/ (results.csv, summary.csv, failed.csv, figures/, report.md) and "
             "DIR/study.json (every parameter, each trial's status, stage, error and timings). "
+            "Reruns are incremental: a stage whose inputs (by content), settings and histact "
+            "version are those recorded in DIR (stages.json in each folder) is not run again, "
+            "so changing [history] reruns only history, compare and the report; --force "
+            "reruns everything or one stage and what depends on it; a trial's folder is "
+            "replaced only when the trial ends, so an interrupted run loses only the trials "
+            "under way (--resume continues it). "
             "A failing trial is recorded and the others go on. Exit code: 0 when every trial "
             "succeeded; 0 with a warning on stderr when some failed but at least one "
             "succeeded; 1 when none succeeded; 2 for a bad config, model, muscle map or "
@@ -46,9 +53,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "config",
         nargs="?",
         type=Path,
-        default=DEFAULT_CONFIG,
+        default=None,
         metavar="CONFIG.toml",
-        help="study config (default: configs/study_default.toml)",
+        help="study config (default: configs/study_default.toml; with --resume: the config the "
+        "interrupted run recorded)",
     )
     parser.add_argument("--out", type=Path, required=True, metavar="DIR", help="output directory")
     parser.add_argument(
@@ -81,13 +89,39 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument(
         "--workers", type=int, metavar="N", help="parallel workers (overrides run.workers)"
     )
+    parser.add_argument(
+        "--force",
+        nargs="?",
+        action="append",
+        const="all",
+        choices=("all", *STAGES),
+        metavar="STAGE",
+        help="run stages again even where their recorded outputs are up to date: every stage "
+        f"(no STAGE), or STAGE and every stage downstream of it ({', '.join(STAGES)}); "
+        "may be repeated",
+    )
+    parser.add_argument(
+        "--resume",
+        action="store_true",
+        help="continue the study interrupted in DIR with the config it recorded (study.json): "
+        "finished trials are kept, the trials that were under way are redone",
+    )
     parser.set_defaults(handler=run)
 
 
 def run(args: argparse.Namespace) -> int:
-    from histact.study import read_config, run_study
+    from histact.study import read_config, resume_config, run_study
 
-    config = read_config(args.config)
+    if args.resume:
+        for given, option in ((args.config, "CONFIG.toml"), (args.subjects, "--subjects"),
+                              (args.input, "--input")):  # fmt: skip
+            if given is not None:
+                raise HistactError(
+                    option, "does not go with --resume (the interrupted run's config is used)"
+                )
+        config = resume_config(args.out)
+    else:
+        config = read_config(args.config if args.config is not None else DEFAULT_CONFIG)
     if args.subjects is not None:
         if args.subjects < 1:
             raise HistactError("--subjects", f"must be at least 1, not {args.subjects}")
@@ -105,7 +139,7 @@ def run(args: argparse.Namespace) -> int:
             raise HistactError("--workers", f"must be >= 0, not {args.workers}")
         config = config.replace("run", workers=args.workers)
 
-    result = run_study(config, args.out)
+    result = run_study(config, args.out, force=args.force, resume=args.resume)
     ok, failed = result.succeeded, result.failed
     log.info(
         f"study {config.name}: {len(ok)} of {len(result.trials)} trial(s) succeeded; report in "

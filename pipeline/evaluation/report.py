@@ -163,6 +163,22 @@ def _markdown_table(columns: Sequence[str], rows: Sequence[Sequence[str]]) -> li
     return lines
 
 
+def _timings_table(timings: Mapping[str, Any]) -> list[str]:
+    """A step's seconds, or a row of columns per step ({step: {column: value}}); a value may
+    be a callable, evaluated as the table is written (a step that includes the report)."""
+
+    def cell(value: Any) -> str:
+        value = value() if callable(value) else value
+        return f"{value:.2f}" if isinstance(value, float) else str(value)
+
+    first = next(iter(timings.values()))
+    if not isinstance(first, Mapping):
+        return _markdown_table(("step", "seconds"), [(k, cell(v)) for k, v in timings.items()])
+    columns = list(first)
+    rows = [(name, *(cell(row.get(c, "")) for c in columns)) for name, row in timings.items()]
+    return _markdown_table(("step", *columns), rows)
+
+
 def _markdown(
     title: str,
     rows: Sequence[ComparisonRow],
@@ -171,7 +187,7 @@ def _markdown(
     failures: Sequence[Mapping[str, Any]],
     parameters: Mapping[str, Any],
     notes: Sequence[str],
-    timings: Mapping[str, float],
+    timings: Mapping[str, Any],
 ) -> str:
     lines = [f"# {title}", "", f"histact {__version__}. {len(rows)} comparisons"]
     trials = {(r.subject, r.trial) for r in rows}
@@ -227,9 +243,7 @@ def _markdown(
         lines += [f"- {note}" for note in notes]
     if timings:
         lines += ["", "## Timings", ""]
-        lines += _markdown_table(
-            ("step", "seconds"), [(name, f"{seconds:.2f}") for name, seconds in timings.items()]
-        )
+        lines += _timings_table(timings)
     lines += [
         "",
         "## Parameters",
@@ -256,7 +270,7 @@ def write_report(
     failures: Sequence[Mapping[str, Any]] = (),
     parameters: Mapping[str, Any] | None = None,
     notes: Sequence[str] = (),
-    timings: Mapping[str, float] | None = None,
+    timings: Mapping[str, Any] | None = None,
     title: str = "histact study report",
 ) -> tuple[str, ...]:
     """Write the report directory (module docstring), all or none; returns its file names

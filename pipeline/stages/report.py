@@ -28,14 +28,15 @@ class ReportSettings(Settings):
 class ReportInputs:
     """The comparison ``rows`` (:class:`~histact.evaluation.compare.ComparisonRow`), the
     movements' example series ({movement: TrialSeries}), failed trials (records with subject,
-    trial, stage, error), the study's parameters, notes and timings."""
+    trial, stage, error), the study's parameters, notes and timings (seconds per step, or a
+    row of columns per step)."""
 
     rows: tuple = ()
     examples: dict[str, Any] = field(default_factory=dict)
     failures: tuple = ()
     parameters: dict[str, Any] = field(default_factory=dict)
     notes: tuple[str, ...] = ()
-    timings: dict[str, float] = field(default_factory=dict)
+    timings: dict[str, Any] = field(default_factory=dict)
 
 
 @dataclass(frozen=True)
