@@ -58,6 +58,7 @@ DEPENDS: dict[str, tuple[str, ...]] = {
     "history": ("so",),
     "compare": ("emg", "history"),
     "report": ("compare",),
+    "evaluate": ("emg", "ik", "history", "compare"),
 }
 STAGES: tuple[str, ...] = tuple(DEPENDS)
 

@@ -554,10 +554,31 @@ def _link(source: Path, target: Path, relatives: Iterable[str]) -> None:
             shutil.copy2(origin, copy)
 
 
+@contextlib.contextmanager
+def _kept(folder: Path, relatives: Iterable[str]):
+    """The files ``folder/<relative>`` as they are, put back after the block (which replaces
+    the folder they are in): the evaluation's files in the report's folder."""
+    import tempfile
+
+    present = [rel for rel in relatives if (folder / rel).is_file()]
+    if not present:
+        yield
+        return
+    aside = Path(tempfile.mkdtemp(prefix=f".{folder.name}.", suffix=".tmp", dir=folder))
+    try:
+        _link(folder, aside, present)
+        yield
+        _link(aside, folder, [rel for rel in present if not (folder / rel).exists()])
+    finally:
+        shutil.rmtree(aside, ignore_errors=True)
+
+
 def _carry_over(old: Manifest, work: Path) -> None:
     """Every file of a trial's folder that no analysis stage wrote (the import's and the
     EMG's outputs, anything a user put there) into its staging folder; the analysis stages'
     files come over only when reused (:meth:`_Stages.needed`)."""
+    from histact.evaluation.evaluate import EVALUATION_DIR
+
     recorded = {rel for entry in old.stages.values() for rel in entry.get("outputs", {})}
     if not old.folder.is_dir():
         return
@@ -566,7 +587,10 @@ def _carry_over(old: Manifest, work: Path) -> None:
         relative = path.relative_to(old.folder).as_posix()
         leftover = path.name.startswith(".") and path.name.endswith(".tmp")
         if path.is_file() and not leftover and relative not in recorded:
-            if relative not in (MANIFEST, FAILED_MARKER):
+            # The evaluation's folders are the study's evaluate stage's: redone with the trial.
+            if relative not in (MANIFEST, FAILED_MARKER) and not relative.startswith(
+                f"{EVALUATION_DIR}/"
+            ):
                 keep.append(relative)
     _link(old.folder, work, keep)
 
@@ -992,7 +1016,7 @@ def _process_trial(subject, trial, model_file, config: StudyConfig, work: Path, 
     values = {"plugin": plugin.name, "plugin_version": plugin.version}
     inputs = {name: work / "so" / f"{name}.sto" for name in ("activation", "force",
                                                             "muscle_states")}  # fmt: skip
-    if stages.needed("history", inputs, config.history, values):
+    if stages.needed("history", inputs, _keyed(config.history, EVALUATION_ONLY), values):
         with stages("history"):
             corrected = history.run(history.HistoryInputs(so=work / "so"), config.history)
             clip = {m: float(v) for m, v in corrected.solution.clip_fraction.items()}
@@ -1005,7 +1029,8 @@ def _process_trial(subject, trial, model_file, config: StudyConfig, work: Path, 
         "muscle_map": _muscle_map_file(config),
     }
     series = None
-    if stages.needed("compare", inputs, config.compare, {"subject": subject, "trial": trial}):
+    keyed = _keyed(config.compare, EVALUATION_ONLY)
+    if stages.needed("compare", inputs, keyed, {"subject": subject, "trial": trial}):
         with stages("compare"):
             comparison = _compare(subject, trial, config, work)
             series = comparison.series
@@ -1038,6 +1063,16 @@ def _process_trial(subject, trial, model_file, config: StudyConfig, work: Path, 
         "rows": rows,
         "series": series,
     }
+
+
+#: Settings of the history and compare sections that only the study's evaluation reads (its
+#: stage's key has them): not in the keys of the trials' history and compare stages.
+EVALUATION_ONLY = frozenset({"fit", "design", "window", "split", "delay_bounds_s"})
+
+
+def _keyed(settings: Settings, leave_out: frozenset[str]) -> dict[str, Any]:
+    """``settings.to_dict()`` without the fields ``leave_out`` (for a stage's key)."""
+    return {k: v for k, v in settings.to_dict().items() if k not in leave_out}
 
 
 class _Lazy:
@@ -1518,6 +1553,10 @@ def _log_to(path: Path, append: bool = False) -> logging.Handler:
     return handler
 
 
+#: What the evaluation writes into the report's folder (beside the trials' evaluation folders).
+EVALUATION_FILES = ("stats.csv", "evaluation.csv", "evaluation.md", "k_fit.csv",
+                    "figures/k_fit.png")  # fmt: skip
+
 #: The rows of the time table (study.json and the report), in the order of the pipeline.
 TIME_ROWS = ("process start-up", *STAGES)
 
@@ -1712,6 +1751,7 @@ class _StudyRun:
             row: {"ran": v["ran"], "reused": v["reused"], "seconds (this run)": v["seconds"],
                   "seconds (when computed)": v["computed_s"]}
             for row, v in table.items()
+            if row != "evaluate"  # it runs after the report (study.json has its time)
         }  # fmt: skip
         elapsed = lambda: clock.perf_counter() - phase  # noqa: E731
         shown["report"].update({"ran": 1, "seconds (this run)": elapsed,
@@ -1746,7 +1786,9 @@ class _StudyRun:
                     for movement, record in example_trials.items()
                 }
                 reporting = report.run(dataclasses.replace(inputs, examples=examples), settings)
-                names = reporting.write(out / REPORT_DIR)
+                evaluated = self.stages.old.stages.get("evaluate", {}).get("outputs", {})
+                with _kept(out, [rel for rel in evaluated if rel.startswith(f"{REPORT_DIR}/")]):
+                    names = reporting.write(out / REPORT_DIR)  # replaces the folder
                 self.stages.wrote([out / REPORT_DIR / name for name in names])
         report_files = tuple(
             str(Path(rel).relative_to(REPORT_DIR)) for rel in self.stages.outputs("report")
@@ -1786,7 +1828,57 @@ class _StudyRun:
             "warnings), 1 if none did",
         }
         write_json(out / STUDY_FILE, nan_free(record))
+        if config.compare.design and record["counts"]["succeeded"]:
+            # After the report (which replaces report/), from study.json's trials.
+            phase = clock.perf_counter()
+            record["evaluation"] = self._evaluate(ordered)
+            self._phase("evaluate", phase)
+            record["timings_s"]["stages"] = self.time_table(prepared, ordered)
+            record["stages"] = self.stages.status
+            self.wall["total"] = round(clock.perf_counter() - self.started, 3)
+            write_json(out / STUDY_FILE, nan_free(record))
         return StudyResult(out, tuple(ordered), tuple(rows), tuple(summary), report_files, record)
+
+    def _evaluate(self, ordered) -> dict[str, Any]:
+        """The study under ``compare.design`` (issue 13), after its trials: per-trial folders
+        and the report's stats.csv, evaluation.md and, with ``history.fit``, k_fit.csv. A stage
+        of the study's own: its key holds the keys of every trial's stages, so it is reused
+        while no trial changed."""
+        from histact.evaluation.evaluate import EVALUATION_DIR
+        from histact.evaluation.study_evaluation import evaluate_study, write_study_evaluation
+
+        config, out = self.config, self.out
+        design = config.compare.design
+        trials = {
+            f"{r['subject']}/{r['trial']}": {s: v.get("key") for s, v in r["stages"].items()}
+            for r in ordered
+            if r["status"] == OK
+        }
+        settings = {name: config.section(name) for name in ("emg", "id", "so", "history")}
+        settings["compare"] = config.compare
+        settings["design"] = config.compare.design_settings().record()
+        if self.stages.needed("evaluate", {}, settings, {"trials": trials}):
+            with self.stages("evaluate"):
+                folders = [Path(r["outputs"]) / EVALUATION_DIR / design for r in ordered
+                           if r["status"] == OK]  # fmt: skip
+                if "evaluate" in self.forced:
+                    for folder in folders:
+                        shutil.rmtree(folder, ignore_errors=True)
+                workers = config.run.workers or os.cpu_count() or 1
+                try:
+                    done = evaluate_study(out, config.compare.design_settings(), workers=workers)
+                    summary = write_study_evaluation(out, [design], fit=config.history.fit)
+                except HistactError as error:
+                    self.say(f"evaluation under design {design} failed: {error.message}")
+                    return {"design": design, "error": f"{error.source or ''}: {error.message}"}
+                self.say(f"evaluated under design {design}: {REPORT_DIR}/stats.csv, evaluation.md")
+                written = [
+                    p for folder in folders for p in sorted(folder.rglob("*")) if p.is_file()
+                ]
+                report = out / REPORT_DIR
+                written += [report / name for name in EVALUATION_FILES if (report / name).is_file()]
+                self.stages.wrote(written, nan_free({"design": design, "trials": done, **summary}))
+        return self.stages.summary("evaluate")
 
 
 def _reused(stages: Mapping[str, Mapping[str, Any]]) -> str:

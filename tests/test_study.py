@@ -14,6 +14,7 @@ activations and loads open in OpenSim 4.6.
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import dataclasses
 import hashlib
@@ -72,8 +73,10 @@ def session(tmp_path_factory) -> Path:
 
 
 def _config_file(
-    path: Path, session: Path, movements, executor="thread", static=None, workers=2
+    path: Path, session: Path, movements, executor="thread", static=None, workers=2, design="none"
 ) -> Path:
+    """A study of ``session``; ``design``: the evaluation after the trials (none: skipped, as
+    most tests do not look at it)."""
     static = static or ["heel_raise_01", "squat_01"]
     path.write_text(
         "\n".join(
@@ -92,6 +95,8 @@ def _config_file(
                 "[so]",
                 'cost = "volume"',
                 f"emg_band = {BAND}",
+                "[compare]",
+                f'design = "{design}"',
                 "[run]",
                 f'executor = "{executor}"',
                 f"workers = {workers}",
@@ -499,6 +504,11 @@ RESULT_FILES = (
     *("so/activation.sto", "so/force.sto", "so/muscle_states.sto", "so/reserves.sto"),
 )
 TRIALS = ("heel_raise_01", "squat_01")
+LOO = "leave-one-out"
+
+
+def resumed_record(out: Path) -> dict:
+    return json.loads((out / "study.json").read_text(encoding="utf-8"))
 
 
 def _hashes(folder: Path, names=None) -> dict[str, str]:
@@ -526,9 +536,10 @@ def _stages_run(record) -> dict[str, int]:
 def resumed(session, tmp_path_factory):
     """A study (process pool, one worker) killed while squat_01's static optimization runs, in
     its own process group (SIGKILL to all: the parent, the fork server and the worker), then
-    resumed: (out, the finished trial's files before the kill, the folders after the kill)."""
+    resumed (evaluated under leave-one-out after the trials): (out, the finished trial's files
+    before the kill, the folders after the kill)."""
     work = tmp_path_factory.mktemp("resumed")
-    config = _config_file(work / "study.toml", session, list(TRIALS), "process", workers=1)
+    config = _config_file(work / "c.toml", session, list(TRIALS), "process", workers=1, design=LOO)
     out = work / "out"
     command = [sys.executable, "-m", "histact", "study", str(config), "--out", str(out)]
     process = subprocess.Popen(command, start_new_session=True, stdout=subprocess.DEVNULL,
@@ -543,7 +554,8 @@ def resumed(session, tmp_path_factory):
             time.sleep(0.02)
         finished = _hashes(out / "S01" / "heel_raise_01")
     finally:
-        os.killpg(process.pid, signal.SIGKILL)
+        with contextlib.suppress(ProcessLookupError):  # (the study ended before)
+            os.killpg(process.pid, signal.SIGKILL)
         process.wait()
     assert during_so is not None, f"the study ended ({process.returncode}) before squat_01's SO"
     killed = {
@@ -566,7 +578,10 @@ def test_a_killed_study_resumes_to_the_results_of_an_uninterrupted_run(resumed, 
     assert killed["squat_01"] == sorted(["analog.sto", "emg.sto", "grf.mot", "grf.xml",
                                          "markers.trc", "trial.json"])  # fmt: skip
     assert killed["heel_raise_01"] == finished and "stages.json" in finished
-    assert _hashes(out / "S01" / "heel_raise_01") == finished  # the resume kept them as well
+    after = _hashes(out / "S01" / "heel_raise_01")  # the resume kept them, evaluated the trial
+    assert {k: after[k] for k in finished} == finished
+    assert sorted(set(after) - set(finished)) == [f"evaluation/{LOO}/{name}" for name in (
+        "cycles.csv", "evaluation.json", "k_units.npz", "rows.csv")]  # fmt: skip
     record = json.loads((out / "study.json").read_text(encoding="utf-8"))
     assert record["state"] == "finished" and record["resume"] is True
     assert record["counts"] == {"trials": 2, "succeeded": 2, "failed": 0}
@@ -575,7 +590,8 @@ def test_a_killed_study_resumes_to_the_results_of_an_uninterrupted_run(resumed, 
     analysis = ("ik", "id", "so", "history", "compare")
     assert all(redone["stages"][s]["ran"] for s in analysis)
     assert _stages_run(record) == {"process start-up": 1, **dict.fromkeys(analysis, 1),
-                                   "report": 1}  # fmt: skip
+                                   "report": 1, "evaluate": 1}  # fmt: skip
+    assert {t["status"] for t in record["evaluation"]["trials"]} == {"ok"}
     assert not [p for p in (out / "S01").iterdir() if p.name.startswith(".")]  # no staging
     assert _results(out) == _results(study[1])
     manifest = json.loads((out / "S01" / "squat_01" / "stages.json").read_text(encoding="utf-8"))
@@ -603,10 +619,15 @@ def test_a_rerun_with_nothing_changed_runs_no_stage(resumed, tmp_path):
             ("import", "ik", "id", "so", "history", "compare"), False
         )
     assert _hashes(out / "report") == report and _results(out) == _results(resumed[0])
+    assert result.record["evaluation"] == resumed_record(resumed[0])["evaluation"]
     # Two workers: the report (which shows the run's description) alone reruns, its example
-    # figures made from the trials' files (their compare stage reused).
+    # figures made from the trials' files (their compare stage reused), the evaluation's files
+    # in its folder kept (the evaluation reused).
     result = run_study(resume_config(out).replace("run", workers=2), out)
     assert _stages_run(result.record) == {"report": 1}
+    assert (out / "report" / "stats.csv").read_bytes() == (
+        resumed[0] / "report" / "stats.csv"
+    ).read_bytes()
     assert _hashes(out / "report", ["results.csv"]) == _hashes(
         resumed[0] / "report", ["results.csv"]
     )
@@ -616,9 +637,11 @@ def test_a_rerun_with_nothing_changed_runs_no_stage(resumed, tmp_path):
 def test_changing_k_hist_reruns_history_compare_and_the_report_only(resumed, session, tmp_path):
     out = _copy(resumed[0], tmp_path / "out")
     before = {n: _hashes(out / "S01" / n / "history") for n in TRIALS}
-    config = read_config(_config_file(tmp_path / "c.toml", session, list(TRIALS), "serial"))
-    result = run_study(config.replace("history", params={"K_hist": 20.0}), out)
-    assert _stages_run(result.record) == {"history": 2, "compare": 2, "report": 1}
+    config = _config_file(tmp_path / "c.toml", session, list(TRIALS), "serial", design=LOO)
+    result = run_study(read_config(config).replace("history", params={"K_hist": 20.0}), out)
+    assert _stages_run(result.record) == {"history": 2, "compare": 2, "report": 1, "evaluate": 1}
+    assert {t["status"] for t in result.record["evaluation"]["trials"]} == {"ok"}  # not kept
+    assert result.record["stages"]["evaluate"]["why"] == "changed: settings"
     for trial in result.trials:
         why = trial["stages"]["history"]["why"]
         assert why == "changed: settings", why
@@ -679,9 +702,11 @@ def test_forcing_a_stage_forces_what_is_downstream_of_it():
 
     assert forced_stages(None) == frozenset()
     assert forced_stages("all") == forced_stages(True) == forced_stages(["report", "all"])
-    assert forced_stages(["history"]) == {"history", "compare", "report"}
-    assert forced_stages("emg") == {"emg", "so", "history", "compare", "report"}
-    assert forced_stages("scale") == {"scale", "ik", "id", "so", "history", "compare", "report"}
+    assert forced_stages(["history"]) == {"history", "compare", "report", "evaluate"}
+    assert forced_stages("report") == {"report"}
+    assert forced_stages("emg") == {"emg", "so", "history", "compare", "report", "evaluate"}
+    assert forced_stages("scale") == {"scale", "ik", "id", "so", "history", "compare", "report",
+                                      "evaluate"}  # fmt: skip
     with pytest.raises(HistactError, match="unknown stage"):
         forced_stages("ikk")
 

@@ -22,10 +22,18 @@ independent
 coordinates where couplers exist). Free coordinates are the independent, unlocked, unprescribed
 ones (:func:`free_coordinates`). OpenSim constrains the accelerations instead
 (``targetAcceleration − actualAcceleration``), which is the same feasible set because the mass
-matrix is invertible. OpenSim's target accelerations are the derivative of a spline through
-the speeds (``GCVSplineSet`` of its states); here they are the second derivative of the
-coordinates' spline, as ``histact id`` computes them: the activations still agree with
-OpenSim's to RMSE 0.001 (``tests/test_static_optimization.py``).
+matrix is invertible.
+
+The motion, in :func:`static_optimization_for_trial`, is the one OpenSim's AnalyzeTool gives
+StaticOptimization (:mod:`histact.algorithms.assembly`): positions assembled (locked
+coordinates at their defaults, coupled ones from their couplers), speeds as the file gives
+them, and target accelerations the derivative of a spline through the sampled speeds
+(``GCVSplineSet`` of its states), not the second derivative of the coordinates' spline that
+``histact id`` uses; ``τ`` is the inverse dynamics of the assembled motion plus what those
+speeds and accelerations change in it. :func:`static_optimization` itself assembles the
+positions it is given. Against OpenSim 4.6 the activations agree to RMSE 0.0002–0.0015
+(``tests/test_static_optimization*.py``: gait10dof18musc walking, a gait2354 squat,
+Rajagopal2016 walking, a small model with every kind of Millard2012 muscle).
 
 Passive fiber force: OpenSim's SO overrides each muscle's whole tension with ``a·C``, so the
 passive fiber force takes no part in it. ``passive="exclude"`` (default) does the same, and the
@@ -72,12 +80,19 @@ from typing import Any, Literal
 import numpy as np
 
 from histact import __version__
+from histact.algorithms.assembly import (
+    analyze_tool_accelerations,
+    analyze_tool_correction,
+    analyze_tool_speeds,
+    assemble_positions,
+    trial_coordinates,
+)
 from histact.algorithms.inverse_dynamics import (
     InverseDynamicsResult,
     generalized_forces_for_trial,
     project_to_independent,
 )
-from histact.algorithms.muscle_force import rigid_tendon_forces
+from histact.algorithms.muscle_force import MIN_NONZERO_DAMPING_COEFFICIENT, rigid_tendon_forces
 from histact.emg_bounds import EmgBounds
 from histact.errors import HistactError
 from histact.io import opensim_xml
@@ -372,6 +387,27 @@ def _reserve_columns(model: Model, q, reserves: Sequence[Reserve], coordinates) 
     return columns[:, rows, :] * optimal
 
 
+def _inert_actuators(actuators: Sequence[Reserve], columns: np.ndarray) -> list[dict[str, Any]]:
+    """The actuators whose generalized forces on every free coordinate are zero at every frame
+    (``columns`` frames × free coordinates × actuators), for so_report.json."""
+    inert = ~np.any(columns != 0.0, axis=(0, 1))
+    return [
+        {
+            "name": actuator.name,
+            "type": type(actuator).__name__,
+            **(
+                {"coordinate": actuator.coordinate}
+                if isinstance(actuator, CoordinateActuator)
+                else {}
+            ),
+            "reason": "acts on no free coordinate (locked, prescribed or not in the model's "
+            "free set); OpenSim gives it its cheapest control, here too",
+        }
+        for actuator, flag in zip(actuators, inert, strict=True)
+        if flag
+    ]
+
+
 def _per_frame(vector: np.ndarray, q: np.ndarray) -> np.ndarray:
     """A 3-vector (constant) or frames × 3 as frames × 3."""
     return np.broadcast_to(vector, (q.shape[0], 3))
@@ -609,10 +645,67 @@ def _describe_reserve(actuator: Reserve) -> dict[str, Any]:
     }
 
 
+def _opensim_refusal(muscle) -> str | None:
+    """What OpenSim 4.6 refuses in a muscle's activation limits (or a Thelen2003Muscle's
+    rigid tendon), or None.
+
+    ``Thelen2003Muscle::extendFinalizeFromProperties``: minimum_activation >= 0.01,
+    min_control >= minimum_activation, ignore_tendon_compliance false.
+    ``Millard2012EquilibriumMuscle``: minimum_activation >= 0.01 for the classic model
+    (elastic tendon, damping below 0.001), >= 0 otherwise, below 1
+    (``MuscleFirstOrderActivationDynamicModel``), and min_control >= minimum_activation.
+    (Measured: OpenSim's ``initSystem`` throws for each; DeGrooteFregly2016Muscle checks none.)
+    """
+    parameters = muscle.parameters
+    if muscle.kind == "Thelen2003Muscle":
+        if muscle.ignore_tendon_compliance:
+            return "ignore_tendon_compliance is true, which OpenSim does not implement for it"
+        least = 0.01
+    elif muscle.kind == "Millard2012EquilibriumMuscle":
+        classic = not muscle.ignore_tendon_compliance and not (
+            parameters.fiber_damping >= MIN_NONZERO_DAMPING_COEFFICIENT
+        )
+        least = 0.01 if classic else 0.0
+        if parameters.minimum_activation >= 1.0:
+            return f"minimum_activation {parameters.minimum_activation:g} is not below 1"
+    else:
+        return None
+    minimum = parameters.minimum_activation
+    if minimum < least:
+        return f"minimum_activation {minimum:g} is below {least:g}"
+    if muscle.min_control < minimum:
+        return f"min_control {muscle.min_control:g} is below minimum_activation {minimum:g}"
+    return None
+
+
+def muscle_control_limits(model: Model, source=None) -> tuple[np.ndarray, np.ndarray]:
+    """Each muscle's activation bounds in SO: OpenSim's ``getMinControl()`` and
+    ``getMaxControl()`` (``StaticOptimization::record`` bounds the parameters by them; the
+    muscle's ``minimum_activation`` enters only through the rules of
+    :func:`_opensim_refusal`, which OpenSim enforces when it loads the model). Raises
+    HistactError for a muscle OpenSim would refuse, or whose min_control exceeds its
+    max_control (which leaves SO nothing to choose)."""
+    for muscle in model.muscles:
+        problem = _opensim_refusal(muscle)
+        if problem is not None:
+            problem += " (OpenSim 4.6 refuses such a muscle)"
+        elif muscle.min_control > muscle.max_control:
+            problem = (
+                f"min_control {muscle.min_control:g} exceeds max_control "
+                f"{muscle.max_control:g}: no activation is within its bounds"
+            )
+        if problem is not None:
+            raise HistactError(model.source or source, f"{muscle.kind} {muscle.name}: {problem}")
+    lower = np.array([m.min_control for m in model.muscles], dtype=float)
+    upper = np.array([m.max_control for m in model.muscles], dtype=float)
+    return lower, upper
+
+
 def _bounds(model: Model, n_frames: int, emg: EmgBounds | None):
     muscles = model.muscle_names
-    lower = np.tile([m.min_control for m in model.muscles], (n_frames, 1)).astype(float)
-    upper = np.tile([m.max_control for m in model.muscles], (n_frames, 1)).astype(float)
+    low, high = muscle_control_limits(model)
+    lower = np.tile(low, (n_frames, 1))
+    upper = np.tile(high, (n_frames, 1))
     # A muscle that applies no force (appliesForce false) is held at zero, as if absent.
     off = np.array([not m.applies_force for m in model.muscles])
     lower[:, off] = 0.0
@@ -672,6 +765,10 @@ def static_optimization(
     tau = np.asarray(generalized_forces, dtype=float)
     n_frames = time.size
 
+    # Positions as OpenSim's AnalyzeTool assembles them (locked and coupled coordinates).
+    assembly = assemble_positions(model, q)
+    q = assembly.q
+
     # Muscle paths and rigid-tendon forces.
     paths = muscle_paths(model, q, qdot)
     forces = rigid_tendon_forces(model.muscles, paths.length, paths.speed, source=source)
@@ -699,15 +796,12 @@ def static_optimization(
             raise HistactError(source, f"reserves must be 'auto' or actuators, not {reserves!r}")
         reserves = auto_reserves(model)
     all_reserves = tuple(a for a in model.actuators if a.applies_force) + tuple(reserves)
-    for actuator in all_reserves:
-        if isinstance(actuator, CoordinateActuator) and actuator.coordinate not in coordinates:
-            raise HistactError(
-                source,
-                f"reserve {actuator.name} acts on {actuator.coordinate}, which is not a free "
-                "coordinate (it is coupled or locked)",
-            )
     # Each reserve's generalized forces per unit control: frames × coordinates × reserves.
     reserve_columns = _reserve_columns(model, q, all_reserves, coordinates)
+    # An actuator that moves no free coordinate (a CoordinateActuator on a locked one, such as
+    # Rajagopal2016's wrist actuators) is a parameter of OpenSim's problem that no constraint
+    # involves: its optimum is its cheapest control. It is kept out of the solve and listed.
+    ignored = _inert_actuators(all_reserves, reserve_columns)
     acts_on = np.any(reserve_columns != 0.0, axis=0)  # coordinates × reserves
     unactuated = [c for k, c in enumerate(coordinates) if not crossed[k] and not acts_on[k].any()]
     if unactuated:
@@ -882,6 +976,8 @@ def static_optimization(
         "emg_bounded_muscles": [] if emg is None else list(emg.muscles),
         "emg_channels": {} if emg is None else dict(zip(emg.muscles, emg.channels, strict=True)),
         "reserves": [_describe_reserve(a) for a in all_reserves],
+        "ignored_actuators": ignored,
+        "assembly": assembly.record(),
         "frames": n_frames,
         "time_range": [float(time[0]), float(time[-1])],
         "flagged_frames": [
@@ -940,9 +1036,10 @@ def static_optimization_for_trial(
     once they are known). Other keyword arguments go to :func:`static_optimization`.
     """
     started = clock.perf_counter()
+    trial = trial_coordinates(model, coordinates, coordinates_source)
     dynamics = generalized_forces_for_trial(
         model,
-        coordinates,
+        trial.table,
         grf,
         loads,
         lowpass_hz=lowpass_hz,
@@ -954,12 +1051,14 @@ def static_optimization_for_trial(
     id_seconds = clock.perf_counter() - started
     motion = dynamics.motion
     emg = emg_bounds(motion.time) if callable(emg_bounds) else emg_bounds
+    speeds = analyze_tool_speeds(model, trial, motion, lowpass_hz)
+    accelerations = analyze_tool_accelerations(model, trial, motion, lowpass_hz)
     result = static_optimization(
         model,
         motion.time,
         motion.q,
-        motion.qdot,
-        dynamics.forces,
+        speeds,
+        dynamics.forces + analyze_tool_correction(model, motion, speeds, accelerations),
         emg=emg,
         source=None if coordinates_source is None else os.fspath(coordinates_source),
         **options,
@@ -967,6 +1066,11 @@ def static_optimization_for_trial(
     result.report["timing"]["inverse_dynamics_s"] = id_seconds
     result.report["timing"]["total_s"] += id_seconds
     result.report["parameters"]["inverse_dynamics"] = dynamics.parameters
+    result.report["assembly"] = trial.assembly.record()
+    result.report["parameters"]["target_accelerations"] = (
+        "derivative of the natural quintic spline through the sampled speeds "
+        "(OpenSim StaticOptimizationTarget, GCVSplineSet of AnalyzeTool's states)"
+    )
     return result, dynamics
 
 
@@ -1030,6 +1134,7 @@ __all__ = [
     "actuator_generalized_forces",
     "auto_reserves",
     "free_coordinates",
+    "muscle_control_limits",
     "muscle_volumes",
     "output_tables",
     "read_reserves",

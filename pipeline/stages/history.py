@@ -35,6 +35,12 @@ class HistorySettings(Settings):
         "plug-in allows it); unset parameters take the plug-in's defaults",
         option="",
     )
+    fit: bool = setting(
+        False,
+        "in a study: identify c*K_hist from the EMG under compare.design "
+        "(histact.evaluation.k_fit; report/k_fit.csv)",
+        option="",
+    )
 
 
 @dataclass(frozen=True)
