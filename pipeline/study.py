@@ -109,6 +109,7 @@ from histact.stages.id import IDSettings
 from histact.stages.ik import IKSettings
 from histact.stages.import_trial import ImportSettings
 from histact.stages.so import SOSettings
+from histact.subjects.settings import PILOT_TRIALS
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -179,13 +180,18 @@ class SubjectsConfig(Settings):
 
 @dataclass(frozen=True)
 class TrialsConfig(Settings):
-    """Trial names (C3D file stems): the movements analysed and the MVIC trials that only
-    feed the EMG normalization."""
+    """Trial names (C3D file stems): the movements analysed, those of them a subject may lack
+    (``optional``: missing, they are not failures) and the MVIC trials that only feed the EMG
+    normalization."""
 
     section = "trials"
 
     movements: tuple[str, ...] = setting(
-        ("heel_raise_01", "squat_01"), "analysed: ik -> id -> so -> history -> compare"
+        ("heel_raise_01", "squat_01", *PILOT_TRIALS),
+        "analysed: ik -> id -> so -> history -> compare",
+    )
+    optional: tuple[str, ...] = setting(
+        PILOT_TRIALS, "movements a subject may lack (the pilot subject's squats): not failures"
     )
     mvic: tuple[str, ...] = setting(
         ("mvic_plantarflexion", "mvic_dorsiflexion", "mvic_knee_extension"),
@@ -707,7 +713,7 @@ def _prepare_subject(spec: SubjectSpec, config: StudyConfig, subject_dir: Path, 
     static_only = [t for t in config.scale.static_trials if t not in analysed]
     order = [t for t in dict.fromkeys((*analysed, *static_only)) if t in spec.trials]
     for name in (*config.trials.movements, *config.trials.mvic):
-        if name not in spec.trials:
+        if name not in spec.trials and name not in config.trials.optional:
             trials[name] = {
                 "subject": spec.id,
                 "trial": name,
@@ -760,7 +766,11 @@ def _prepare_subject(spec: SubjectSpec, config: StudyConfig, subject_dir: Path, 
     # trial (quiet standing, EMG at baseline) is left out, so the normalization is the one of
     # the movement and MVIC trials alone, with or without a static trial in the session.
     try:
-        missing = [n for n in analysed if n not in imported]
+        missing = [
+            n
+            for n in analysed
+            if n not in imported and (n in spec.trials or n not in config.trials.optional)
+        ]
         if missing:
             notes.append(
                 f"EMG normalized without {', '.join(missing)} (not imported): min and max come "
@@ -1368,25 +1378,34 @@ def _subjects(
     """The study's subjects: made (synthetic ones, unless those of the last run are still
     there; ``before_making`` called first) or found in the config's folder."""
     if config.subjects.source == "synthetic":
+        from histact.subjects.settings import SubjectsSettings
         from histact.subjects.synthetic import generate_subjects
 
         raw = out / RAW_DIR
         n, seed = config.subjects.n, config.subjects.seed
+        settings = SubjectsSettings(subjects=n, seed=seed)
         _remove_leftovers(raw)
-        if stages.needed("subjects", {}, {"n": n, "seed": seed}):
+        if stages.needed("subjects", {}, settings.record()):
             if before_making is not None:
                 before_making()
             with stages("subjects"):
-                stages.wrote(generate_subjects(raw, n_subjects=n, seed=seed))
+                made = generate_subjects(raw, settings)
+                stages.wrote(made.paths, {"truth": made.manifest["truth"]})
             progress(f"generated {n} synthetic subject(s) (seed {seed}) in {raw}")
         else:
             progress(f"the {n} synthetic subject(s) (seed {seed}) in {raw} are unchanged")
-        info = {"source": "synthetic", "folder": str(raw)}
+        truth = stages.summary("subjects").get("truth")
+        info = {"source": "synthetic", "folder": str(raw), "truth": truth}
         # Only the subjects generated now (an earlier, larger run may have left others).
         generated = {f"S{index:02d}" for index in range(1, config.subjects.n + 1)}
         return [s for s in find_subjects(raw, config) if s.id in generated], info
+    from histact.subjects.synthetic import truth_line
+
     folder = Path(config.resolve(config.subjects.folder))
-    return find_subjects(folder, config), {"source": "folder", "folder": str(folder)}
+    info = {"source": "folder", "folder": str(folder)}
+    if truth_line(folder):
+        info["truth"] = {"line": truth_line(folder)}
+    return find_subjects(folder, config), info
 
 
 def _environment() -> dict[str, str]:
@@ -1744,6 +1763,8 @@ class _StudyRun:
             if name in config.trials.mvic and t["status"] != OK
         ]
         notes = _notes(config, prepared, ordered, mvic_failures)
+        if subjects_info.get("truth"):
+            notes.insert(0, f"synthetic subjects' {subjects_info['truth']['line']}")
 
         phase = clock.perf_counter()
         table = self.time_table(prepared, ordered)

@@ -27,18 +27,22 @@ OpenSim tracks frame after frame, each starting from the previous frame's soluti
 strictly in sequence would cost one kinematics call per frame and iteration, so the warm start
 is organised coarse to fine instead:
 
-1. the first frame from the model's default pose (as OpenSim's first ``assemble``), staged
-   root first: the coordinates of the bodies nearest ground against their own markers, then
-   deeper ones, then all (:func:`_staged_solve`);
-2. key frames every ``keyframe_stride`` frames (and the last), together, staged, each from
-   the first frame's solution;
-3. the frames halfway between solved frames, together, each from the linear interpolation of
+1. the first frame and key frames every ``keyframe_stride`` frames (and the last), together,
+   each from the model's default pose (as OpenSim's first ``assemble``), staged root first:
+   the coordinates of the bodies nearest ground against their own markers, then deeper ones,
+   then all (:func:`_staged_solve`);
+2. the frames halfway between solved frames, together, each from the linear interpolation of
    its two solved neighbours; then halving the stride again, down to 1 (frames a pass leaves
    unconverged after :data:`PASS_ITERATIONS` go on with the next pass).
 
 A key frame whose objective is more than :data:`OUTLIER_RATIO` times the key frames' median
-is solved again from the key frame before it, in time order, and if still poor, tracked there
-through the frames between them, bisecting (so a trial that turns round is followed).
+is solved again from the key frames either side of it;
+where that lowers its objective, its neighbours are solved again from it in turn. A poor fit
+alone does not show a wrong branch: a trial's objective may rise a thousandfold and more where
+the markers move on the skin or the model does not match the subject, so a key frame is
+tracked on only where a re-solve improves it (tracking every poor key frame through the frames
+between, bisecting, cost one kinematics call per frame on such trials: 370 nested solves and
+1,800 Jacobian evaluations for a 400-frame heel raise, 14 s instead of 0.8 s).
 
 Last, a repair pass for local minima that OpenSim's frame-to-frame tracking would not reach:
 a frame in which a rotational coordinate jumps more than :data:`JUMP_LIMIT` from its
@@ -51,7 +55,6 @@ turns a joint axis (so q and q + 2π are the same pose) is unwrapped along the t
 
 from __future__ import annotations
 
-import itertools
 import math
 import os
 import sys
@@ -72,6 +75,7 @@ from histact.model.kinematics import (
     marker_positions,
     match_coordinate_columns,
     point_jacobians,
+    station_positions,
 )
 from histact.model.model import ROTATIONAL, TRANSLATIONAL, Model
 from histact.stages.ik import IKSettings
@@ -110,10 +114,20 @@ IMPROVEMENT = 1e-6
 # they only make a start.
 STAGE_STEP_TOLERANCE = 1e-3
 STAGE_ITERATIONS = 10
+# The most frames one batched solve holds (its Jacobians: about 50 kB a frame, with the
+# default model's 22 markers); longer passes are solved in chunks of this many frames.
+CHUNK_FRAMES = 2048
+# A solve's last step is the undamped one where it is below this many step tolerances.
+UNDAMPED_STEPS = 10
 # Iterations of one coarse-to-fine pass; frames still iterating go on with the next pass.
 PASS_ITERATIONS = 10
+# A pass whose solutions (this quantile of its frames) moved at most this many step
+# tolerances from their interpolated starts ends the halving: the frames left are solved in one
+# last pass (their starts are then within about one step tolerance).
+SMOOTH_STEPS = 16
+SMOOTH_QUANTILE = 0.9
 # Objectives (mean squared marker error, m²) below this never count as standing out: (1 µm)².
-OBJECTIVE_FLOOR = 1e-12
+OBJECTIVE_FLOOR = 1e-8
 # A from_file coordinate task's quintic spline (OpenSim's GCVSplineSet(5)) needs this many rows
 # of the coordinate file (Woltring's GCVSPL: N ≥ 2m = degree + 1).
 MIN_SPLINE_SAMPLES = 6
@@ -302,11 +316,15 @@ class IKResult:
     ``marker_errors`` frames × those markers (m, NaN where the marker is missing). The per-frame
     summary follows OpenSim's ``_ik_marker_errors.sto``: ``total_squared_error`` = Σ e² over
     present markers, ``marker_error_rms`` = sqrt(total / number of markers in use) (OpenSim
-    counts missing markers in the denominator, with error 0), ``marker_error_max`` = the largest
-    e. ``objective`` is f(q) of the module docstring at the solution. ``iterations`` counts the
-    Levenberg-Marquardt steps of each frame (all passes), ``status`` is one of
-    :data:`STATUS_MEANINGS`. ``markers_ignored`` are in the file but not in the model;
-    ``model_markers_unused`` in the model but not tracked (absent from the file or not weighted).
+    counts missing markers in the denominator, with error 0, also a marker of the file with no
+    position at all), ``marker_error_max`` = the largest e. ``objective`` is f(q) of the module
+    docstring at the solution. ``iterations`` counts the Levenberg-Marquardt steps of each frame
+    (all passes), ``status`` is one of :data:`STATUS_MEANINGS`. ``markers_ignored`` are in the
+    file but not in the model; ``model_markers_unused`` in the model but not tracked (absent
+    from the file, without any position or not weighted); ``markers_absent`` those of them that
+    would have been tracked (every model marker without weights, else those weighted > 0) but
+    are not in the file or have no position in any frame solved: skipped, as OpenSim's IK skips
+    them, and named in ``warnings`` (what OpenSim would warn about).
     """
 
     time: np.ndarray
@@ -324,6 +342,8 @@ class IKResult:
     status: np.ndarray
     markers_ignored: tuple[str, ...] = ()
     model_markers_unused: tuple[str, ...] = ()
+    markers_absent: tuple[str, ...] = ()
+    warnings: tuple[str, ...] = ()
     coordinate_tasks: tuple[CoordinateTask, ...] = ()
     parameters: dict = field(default_factory=dict)
 
@@ -391,10 +411,11 @@ class _Problem:
     def restricted(self, free_subset: np.ndarray, marker_subset: np.ndarray, Z, frames):
         """The same frames with only ``free_subset`` (mask over ``free``) solved, the others
         held at ``Z`` (k × free, for ``frames``), only ``marker_subset`` (mask over markers)
-        tracked (weights renormalised) and no coordinate task."""
+        tracked (weights renormalised; the others left out, so are the joints beyond them)
+        and no coordinate task."""
         base = self.base.copy()
         base[np.ix_(frames, self.free)] = Z
-        weight = self.marker_scale**2 * marker_subset[None, :]
+        weight = self.marker_scale[:, marker_subset] ** 2
         total = weight.sum(axis=1, keepdims=True)
         with np.errstate(invalid="ignore", divide="ignore"):
             scale = np.where(total > 0, np.sqrt(weight / total), 0.0)
@@ -405,6 +426,9 @@ class _Problem:
             base=base,
             lower=self.lower[free_subset],
             upper=self.upper[free_subset],
+            bodies=self.bodies[marker_subset],
+            locations=self.locations[marker_subset],
+            observed=self.observed[:, marker_subset],
             marker_scale=scale,
             task_coordinates=self.task_coordinates[:0],
             task_scale=self.task_scale[:0],
@@ -412,23 +436,34 @@ class _Problem:
             task_free_column=self.task_free_column[:0],
         )
 
-    def evaluate(self, Z: np.ndarray, frames: np.ndarray):
-        """Residuals (k × R), their Jacobian (k × R × free) and marker positions (k × M × 3)
-        at free-coordinate values ``Z`` (k × free) of trial frames ``frames`` (k,)."""
+    def evaluate(self, Z: np.ndarray, frames: np.ndarray, jacobians: bool = True):
+        """Residuals (k × R), their Jacobian (k × R × free; None without ``jacobians``) and
+        marker positions (k × M × 3) at free-coordinate values ``Z`` (k × free) of trial
+        frames ``frames`` (k,)."""
         values = self.full_independent(Z, frames)
         k, n = Z.shape
-        positions, jacobian = point_jacobians(
-            self.model, values, self.bodies, self.locations, independent=self.independent
-        )
-        jacobian = jacobian[..., self.free]
+        if jacobians:
+            positions, jacobian = point_jacobians(
+                self.model,
+                values,
+                self.bodies,
+                self.locations,
+                independent=self.independent,
+                columns=self.free,
+            )
+        else:
+            positions = station_positions(self.model, values, self.bodies, self.locations)
         scale = self.marker_scale[frames][:, :, None]
         marker_residual = (scale * (positions - self.observed[frames])).reshape(k, -1)
-        marker_jacobian = (scale[..., None] * jacobian).reshape(k, -1, n)
+        marker_jacobian = (scale[..., None] * jacobian).reshape(k, -1, n) if jacobians else None
         if self.task_coordinates.size == 0:
             return marker_residual, marker_jacobian, positions
         full = complete_coordinates(self.model, values)
         task_values = full[:, self.task_coordinates]
         task_residual = self.task_scale * (task_values - self.task_targets[frames])
+        residual = np.concatenate((marker_residual, task_residual), axis=1)
+        if not jacobians:
+            return residual, None, positions
         task_jacobian = np.zeros((k, self.task_coordinates.size, n))
         direct = self.task_free_column >= 0
         rows = np.flatnonzero(direct)
@@ -438,11 +473,7 @@ class _Problem:
             dependent_rows = np.flatnonzero(~direct)
             task_jacobian[:, dependent_rows] = chain[:, self.task_coordinates[dependent_rows]]
         task_jacobian *= self.task_scale[None, :, None]
-        return (
-            np.concatenate((marker_residual, task_residual), axis=1),
-            np.concatenate((marker_jacobian, task_jacobian), axis=1),
-            positions,
-        )
+        return residual, np.concatenate((marker_jacobian, task_jacobian), axis=1), positions
 
 
 def _levenberg_marquardt(
@@ -461,14 +492,14 @@ def _levenberg_marquardt(
     taken and λ shrinks; one that does not is refused and λ grows. A coordinate at a bound
     whose gradient points outwards is held there for the step (projected Gauss-Newton);
     steps are clipped into the box. A frame stops when its step is below ``step_tolerance``
-    (rad or m, largest component).
+    (rad or m, largest component); that last step is taken without evaluating the problem
+    there, its objective the quadratic model's (exact to second order in a step this small).
 
-    Returns ``Z`` (k × free), objective (k,), iterations (k,), converged (k,) and the marker
-    positions at ``Z`` (k × M × 3).
+    Returns ``Z`` (k × free), objective (k,), iterations (k,) and converged (k,).
     """
     Z = np.clip(np.array(Z0, dtype=float), problem.lower, problem.upper)
     k, n = Z.shape
-    residual, jacobian, positions = problem.evaluate(Z, frames)
+    residual, jacobian, _ = problem.evaluate(Z, frames)
     cost = 0.5 * np.einsum("fr,fr->f", residual, residual)
     damping = np.full(k, 1e-3)
     iterations = np.zeros(k, dtype=int)
@@ -478,7 +509,6 @@ def _levenberg_marquardt(
     second_order = np.zeros((k, n, n))  # S ≈ Σ r_i ∇²r_i, by secant updates
     use_second_order = np.zeros(k, dtype=bool)  # the model that last predicted better
     active = np.arange(k)
-    eye = np.eye(n)
     for _ in range(max_iterations):
         if active.size == 0:
             break
@@ -489,23 +519,40 @@ def _levenberg_marquardt(
         held = ((z <= problem.lower) & (g > 0)) | ((z >= problem.upper) & (g < 0))
         diagonal = np.einsum("fnn->fn", h)
         floor = 1e-9 * diagonal.mean(axis=1, keepdims=True) + 1e-20
-        model_hessian = h + second_order[active] * use_second_order[active, None, None]
-        system = model_hessian + (lam[:, None] * (diagonal + floor))[:, :, None] * eye
-        # Held coordinates: zero their coupling and make their equation δ = 0.
-        free_mask = (~held).astype(float)
-        system = system * free_mask[:, :, None] * free_mask[:, None, :]
-        system[held] = 0.0
-        system += (held.astype(float))[:, :, None] * eye
-        rhs = -g * free_mask
-        step = np.linalg.solve(system, rhs[..., None])[..., 0]
-        # A trust limit: far from the solution the Gauss-Newton model is poor, and one long
-        # step can cross into another basin (a twisted limb); shorten it instead.
-        longest = np.abs(step * problem.rotational_free).max(axis=1, keepdims=True)
-        step *= np.minimum(1.0, max_step / np.maximum(longest, 1e-300))
-        trial = np.clip(z + step, problem.lower, problem.upper)
-        taken = np.abs(trial - z).max(axis=1)
+        model_hessian = h.copy()
+        secant = use_second_order[active]
+        model_hessian[secant] += second_order[active[secant]]
+
+        parts = (model_hessian, diagonal, floor, g, held, z)
+        trial = _trial_point(problem, *parts, lam, max_step)
+        # Done: a step below the tolerance. The last step is the undamped one (λ = 1e-9: with
+        # the damping a fraction λ of the way to the minimum would be left), taken where the
+        # quadratic model says it lowers the objective, without evaluating the problem there
+        # (one kinematics call fewer per solve; so near the optimum the model is exact to
+        # far below the tolerance). Where λ has grown so that the undamped step is not small,
+        # the frame stops with the damped one (no step of the model lowers the objective).
+        small = np.abs(trial - z).max(axis=1) < step_tolerance
+        if small.any():
+            rows = np.flatnonzero(small)
+            part = (a[rows] for a in parts)
+            undamped = _trial_point(problem, *part, np.full(rows.size, 1e-9), max_step)
+            short = np.abs(undamped - z[rows]).max(axis=1) < UNDAMPED_STEPS * step_tolerance
+            trial[rows[short]] = undamped[short]
+            s_small = trial[small] - z[small]
+            predicted = cost[active[small]] + _dot(g[small], s_small)
+            predicted += 0.5 * _dot(s_small, _times(model_hessian[small], s_small))
+            lower = predicted < cost[active[small]]
+            done = active[small][lower]
+            Z[done] = trial[small][lower]
+            cost[done] = predicted[lower]
+            iterations[done] += 1
+            converged[active[small]] = True
+            keep = ~small
+            active, z, g, h, lam, trial = (a[keep] for a in (active, z, g, h, lam, trial))
+            if active.size == 0:
+                break
         trial_frames = frames[active]
-        r_new, j_new, x_new = problem.evaluate(trial, trial_frames)
+        r_new, j_new, _ = problem.evaluate(trial, trial_frames)
         cost_new = 0.5 * np.einsum("fr,fr->f", r_new, r_new)
         iterations[active] += 1
         better = cost_new < cost[active]
@@ -527,18 +574,47 @@ def _levenberg_marquardt(
         )
         Z[accept] = trial[better]
         cost[accept] = cost_new[better]
-        positions[accept] = x_new[better]
         gradient[accept] = g_new
         jacobian[accept] = j_accepted
         hessian[accept] = np.matmul(j_accepted.transpose(0, 2, 1), j_accepted)
         damping[accept] = np.maximum(lam[better] * 0.1, 1e-12)
         damping[active[~better]] = lam[~better] * 10.0
-        # Done: a small step (taken or not: near the optimum rounding refuses tiny steps), or
-        # no step lowers the objective even with very strong damping.
-        done = (taken < step_tolerance) | (damping[active] > 1e12)
+        # Done, too: no step lowers the objective even with very strong damping.
+        done = damping[active] > 1e12
         converged[active[done]] = True
         active = active[~done]
-    return Z, cost, iterations, converged, positions
+    return Z, cost, iterations, converged
+
+
+def _trial_point(problem, model_hessian, diagonal, floor, gradient, held, z, lam, max_step):
+    """Where each frame's damped (λ) step leads from ``z``: the step of
+    :func:`_damped_step`, shortened so that no rotation exceeds ``max_step`` (far from the
+    solution the Gauss-Newton model is poor, and one long step can cross into another basin,
+    a twisted limb), clipped into the box."""
+    step = _damped_step(model_hessian, diagonal, floor, lam, gradient, held)
+    longest = np.abs(step * problem.rotational_free).max(axis=1, keepdims=True)
+    step *= np.minimum(1.0, max_step / np.maximum(longest, 1e-300))
+    return np.clip(z + step, problem.lower, problem.upper)
+
+
+def _damped_step(model_hessian, diagonal, floor, lam, gradient, held) -> np.ndarray:
+    """The Levenberg-Marquardt step of each frame: (M + λ·diag(JᵀJ + floor))·δ = −g, with
+    the held coordinates' rows and columns replaced by δ = 0."""
+    n = gradient.shape[1]
+    eye = np.eye(n)
+    system = model_hessian + (lam[:, None] * (diagonal + floor))[:, :, None] * eye
+    rhs = -gradient
+    some = np.flatnonzero(held.any(axis=1))
+    if some.size:
+        hold = held[some]
+        free_mask = (~hold).astype(float)
+        part = system[some] * free_mask[:, :, None] * free_mask[:, None, :]
+        part[hold] = 0.0
+        part += hold.astype(float)[:, :, None] * eye
+        system[some] = part
+        rhs = rhs.copy()
+        rhs[some] *= free_mask
+    return np.linalg.solve(system, rhs[..., None])[..., 0]
 
 
 def _dot(a, b):
@@ -584,8 +660,11 @@ def _staged_solve(problem, Z0, frames, setup, solver):
     """Solve from a distant start (the default pose): first the coordinates of the bodies
     nearest ground against their own markers, then deeper bodies, then everything. Each
     stage is a small, nearly rigid fit, so a wrong limb configuration cannot be chosen while
-    the root is still far off. The stages before the last only bring the start near, so they
-    stop early (STAGE_STEP_TOLERANCE, STAGE_ITERATIONS)."""
+    the root is still far off. The root (the shallowest bodies with markers) is a stage of its
+    own, deeper bodies come two levels of markers at a time (pelvis; thighs, shanks and trunk;
+    feet: one stage per level cost a third more kinematics calls for no better start). The
+    stages before the last only bring the start near, so they stop early
+    (STAGE_STEP_TOLERANCE, STAGE_ITERATIONS)."""
     Z = np.clip(np.array(Z0, dtype=float), problem.lower, problem.upper)
     iterations = np.zeros(len(frames), dtype=int)
     coarse = {
@@ -593,17 +672,18 @@ def _staged_solve(problem, Z0, frames, setup, solver):
         "step_tolerance": max(solver["step_tolerance"], STAGE_STEP_TOLERANCE),
         "max_step": solver["max_step"],
     }
-    for depth in np.unique(setup.marker_depth):
+    depths = np.unique(setup.marker_depth)
+    for depth in np.unique(np.concatenate((depths[:1], depths[2::2], depths[-1:]))):
         free_subset = setup.free_depth <= depth
         marker_subset = setup.marker_depth <= depth
         if not free_subset.any() or not marker_subset.any() or free_subset.all():
             continue
         sub = problem.restricted(free_subset, marker_subset, Z, frames)
-        z, _, its, _, _ = _levenberg_marquardt(sub, Z[:, free_subset], frames, **coarse)
+        z, _, its, _ = _levenberg_marquardt(sub, Z[:, free_subset], frames, **coarse)
         Z[:, free_subset] = z
         iterations += its
-    z, cost, its, conv, x = _levenberg_marquardt(problem, Z, frames, **solver)
-    return z, cost, its + iterations, conv, x
+    z, cost, its, conv = _levenberg_marquardt(problem, Z, frames, **solver)
+    return z, cost, its + iterations, conv
 
 
 # ---------------------------------------------------------------------------------------------
@@ -686,6 +766,9 @@ class _Setup:
     total_weight: np.ndarray  # frames
     markers_ignored: tuple[str, ...]
     model_markers_unused: tuple[str, ...]
+    markers_absent: tuple[str, ...]  # needed, but not in the file or without any position
+    markers_without_data: int  # of those, in the file (OpenSim's RMS counts them)
+    warnings: tuple[str, ...]
     tasks: tuple[CoordinateTask, ...]
     marker_depth: np.ndarray  # joints between ground and each tracked marker's body
     free_depth: np.ndarray  # the same for the body each free coordinate moves
@@ -726,21 +809,35 @@ def _set_up(
     else:
         needed = list(model.marker_names)
         candidates = list(file_labels)
+    # Model markers the file lacks, or holds no position of in any frame solved, are skipped
+    # (OpenSim's IK leaves them out, with a warning); file markers the model lacks are ignored.
+    positions = np.asarray(markers.positions, dtype=float)[frames_kept]
+    has_data = np.isfinite(positions).all(axis=2).any(axis=0)
     absent = [name for name in needed if name not in file_labels]
+    empty = [
+        label
+        for label in candidates
+        if label in model_names and not has_data[file_labels.index(label)]
+    ]
+    warnings = []
+    how = f" weighted in {weights_source}" if weights and weights_source else ""
     if absent:
-        how = f"weighted in {weights_source}" if weights_source else "tracked"
-        raise HistactError(
-            source,
-            f"the marker file lacks {len(absent)} marker(s) of model {model.name!r} {how}: "
-            f"{', '.join(absent)} (give weights without them to track only the others)",
+        warnings.append(
+            f"{len(absent)} marker(s) of model {model.name!r}{how} not in the marker file, "
+            f"skipped (as OpenSim's IK skips them): {', '.join(absent)}"
+        )
+    if empty:
+        warnings.append(
+            f"{len(empty)} marker(s) with no position in any frame solved, skipped: "
+            f"{', '.join(empty)}"
         )
     markers_ignored = tuple(label for label in candidates if label not in model_names)
-    tracked = tuple(label for label in candidates if label in model_names)
+    tracked = tuple(label for label in candidates if label in model_names and label not in empty)
     if not tracked:
         raise HistactError(
             source,
-            f"no marker of the file is a marker of model {model.name!r} (file: "
-            f"{_some(file_labels)}; model: {_some(model.marker_names)})",
+            f"no marker of the file is a marker of model {model.name!r} with a position in the "
+            f"frames solved (file: {_some(file_labels)}; model: {_some(model.marker_names)})",
         )
     marker_weights = np.array([weights.get(name, 1.0) for name in tracked])
     if not (marker_weights > 0).any():
@@ -750,7 +847,7 @@ def _set_up(
     model_markers = [model.markers[model.marker_names.index(name)] for name in tracked]
     bodies = np.array([marker.body for marker in model_markers], dtype=int)
     locations = np.array([marker.location_in_body for marker in model_markers]).reshape(-1, 3)
-    observed = np.asarray(markers.positions, dtype=float)[frames_kept][:, file_index, :]
+    observed = positions[:, file_index, :]
     present = np.isfinite(observed).all(axis=2)
     if check_units:
         _check_units(model, bodies, locations, observed, present, tracked, source)
@@ -826,6 +923,9 @@ def _set_up(
         total_weight=total_weight,
         markers_ignored=markers_ignored,
         model_markers_unused=unused,
+        markers_absent=tuple(absent + empty),
+        markers_without_data=len(empty),
+        warnings=tuple(warnings),
         tasks=tuple(tasks),
         marker_depth=depth[bodies],
         free_depth=free_depth,
@@ -942,6 +1042,33 @@ def _interpolate_rows(file_time, values, time) -> np.ndarray:
     return np.repeat(values[:1], time.size, axis=0)
 
 
+def _interpolate_starts(new: np.ndarray, known: np.ndarray, values: np.ndarray) -> np.ndarray:
+    """Starts for frames ``new`` from the solutions ``values`` (known × free) of the frames
+    ``known`` (increasing): the cubic through the two solved frames either side (Lagrange,
+    error of order h⁴, so smooth motion needs about one Gauss-Newton step fewer per frame than
+    from a straight line), the straight line between the nearest two where a side has only
+    one."""
+    right = np.searchsorted(known, new)  # known[right - 1] < new < known[right]
+    right = np.clip(right, 1, known.size - 1)
+    cubic = (right >= 2) & (right + 1 < known.size)
+    starts = np.empty((new.size, values.shape[1]))
+    a, b = known[right - 1], known[right]
+    t = ((new - a) / (b - a))[:, None]
+    starts[:] = (1 - t) * values[right - 1] + t * values[right]
+    if cubic.any():
+        i = right[cubic]
+        nodes = np.stack([known[i - 2], known[i - 1], known[i], known[i + 1]], axis=1)
+        x = new[cubic].astype(float)[:, None]
+        weights = np.ones((x.shape[0], 4))
+        for j in range(4):
+            for m in range(4):
+                if m != j:
+                    weights[:, j] *= (x[:, 0] - nodes[:, m]) / (nodes[:, j] - nodes[:, m])
+        neighbours = np.stack([values[i - 2], values[i - 1], values[i], values[i + 1]], axis=1)
+        starts[cubic] = np.einsum("kj,kjn->kn", weights, neighbours)
+    return starts
+
+
 def _suspects(Z: np.ndarray, objective: np.ndarray, rotational: np.ndarray) -> np.ndarray:
     """Frames to check against their neighbours: both frames of a step in which a rotational
     coordinate moves more than JUMP_LIMIT, and every frame whose objective is more than
@@ -957,99 +1084,111 @@ def _suspects(Z: np.ndarray, objective: np.ndarray, rotational: np.ndarray) -> n
     return np.flatnonzero(suspect)
 
 
-def _solve_trial(setup: _Setup, *, keyframe_stride: int, solver: dict):
-    """Coarse-to-fine over the trial (module docstring). Returns Z (frames × free),
-    objective, iterations, converged and marker positions (frames × markers × 3)."""
+def _solve_trial(setup: _Setup, *, keyframe_stride: int, solver: dict, chunk_frames: int):
+    """Coarse-to-fine over the trial (module docstring), each batched solve at most
+    ``chunk_frames`` frames at a time. Returns Z (frames × free), objective, iterations and
+    converged."""
     problem = setup.problem
     n_frames, n_free = setup.time.size, problem.free.size
     Z = np.zeros((n_frames, n_free))
     objective = np.full(n_frames, np.inf)
     iterations = np.zeros(n_frames, dtype=int)
     converged = np.zeros(n_frames, dtype=bool)
-    positions = np.zeros((n_frames, len(setup.tracked), 3))
     solved = np.zeros(n_frames, dtype=bool)
 
     def solve(frames, start, staged=False, max_iterations=None):
-        if staged:
-            result = _staged_solve(problem, start, frames, setup, solver)
-        else:
-            limits = {**solver, "max_iterations": max_iterations or solver["max_iterations"]}
-            result = _levenberg_marquardt(problem, start, frames, **limits)
-        z, cost, its, conv, x = result
+        limits = {**solver, "max_iterations": max_iterations or solver["max_iterations"]}
+        parts = []
+        for first in range(0, frames.size, chunk_frames):  # frames are independent
+            chunk = slice(first, first + chunk_frames)
+            if staged:
+                parts.append(_staged_solve(problem, start[chunk], frames[chunk], setup, solver))
+            else:
+                parts.append(_levenberg_marquardt(problem, start[chunk], frames[chunk], **limits))
+        z, cost, its, conv = (np.concatenate(arrays) for arrays in zip(*parts, strict=True))
         np.add.at(iterations, frames, its)
         # A frame solved from several starts at once keeps its lowest objective.
         order = np.lexsort((cost, frames))
         frames, first = np.unique(frames[order], return_index=True)
         pick = order[first]
-        z, cost, conv, x = z[pick], cost[pick], conv[pick], x[pick]
+        z, cost, conv = z[pick], cost[pick], conv[pick]
         better = cost <= objective[frames]  # always true the first time a frame is solved
         frames = frames[better]
         Z[frames] = z[better]
         objective[frames] = cost[better]
         converged[frames] = conv[better]
-        positions[frames] = x[better]
         solved[frames] = True
 
-    # 1. The first frame from the default pose, root first (as OpenSim's first assemble).
-    solve(np.array([0]), setup.start[None, :], staged=True)
-    # 2. Key frames every `stride` frames (and the last), from the first frame's solution.
+    def resolve_from_neighbours(sequence: np.ndarray, suspects: np.ndarray) -> None:
+        """Solve the frames ``sequence[suspects]`` again from the solutions of their
+        neighbours in ``sequence`` (frames in time order), each keeping the better; where
+        that lowers a frame's objective, its neighbours are solved again from it, and so on:
+        a better branch spreads through the sequence as frame-to-frame tracking carries it.
+        All the frames of one round are one batched solve."""
+        for _ in range(sequence.size):
+            if suspects.size == 0:
+                break
+            previous = objective[sequence[suspects]].copy()
+            targets = np.concatenate((suspects, suspects))
+            sources = np.concatenate((suspects - 1, suspects + 1))
+            inside = (sources >= 0) & (sources < sequence.size)
+            solve(sequence[targets[inside]], Z[sequence[sources[inside]]])
+            improved = suspects[objective[sequence[suspects]] < previous * (1 - IMPROVEMENT)]
+            suspects = np.unique(np.concatenate((improved - 1, improved + 1)))
+            suspects = suspects[(suspects >= 0) & (suspects < sequence.size)]
+
+    # 1. The first frame and the key frames every `stride` frames (and the last), from the
+    #    default pose, root first (as OpenSim's first assemble).
     stride = 1 << max(0, int(keyframe_stride).bit_length() - 1)
-    keys = np.unique(np.append(np.arange(stride, n_frames, stride), n_frames - 1))
-    keys = keys[keys > 0]
-    if keys.size:
-        solve(keys, np.repeat(Z[:1], keys.size, axis=0), staged=True)
-    # A key frame fitting far worse than the others started too far from the first frame (a
-    # wrong pelvis or limb configuration): in time order, track it from the key frame before,
-    # through the frames between them if need be.
-    keys = np.append(0, keys)
+    keys = np.unique(np.append(np.arange(0, n_frames, stride), n_frames - 1))
+    solve(keys, np.repeat(setup.start[None, :], keys.size, axis=0), staged=True)
+    # A key frame fitting far worse than the others may have landed on a wrong branch (a
+    # wrong pelvis or limb configuration): solve it again from the key frames either side of
+    # it, and carry an improvement on to their neighbours in turn. A key frame whose fit is
+    # poor only because its markers are (soft-tissue motion, a model that does not match)
+    # costs one re-solve; the objective alone cannot tell the two apart.
     limit = OUTLIER_RATIO * np.median(objective[keys]) + OBJECTIVE_FLOOR
-
-    def follow(good: int, bad: int) -> None:
-        solve(np.array([bad]), Z[[good]])
-        if objective[bad] > limit and bad - good > 1:
-            middle = (good + bad) // 2
-            follow(good, middle)
-            follow(middle, bad)
-
-    for before, key in itertools.pairwise(keys):
-        if objective[key] > limit:
-            follow(before, key)
-    # 3. Halve the stride: new frames start from the interpolation of their solved neighbours.
+    resolve_from_neighbours(keys, np.flatnonzero(objective[keys] > limit))
+    # 2. Halve the stride: new frames start from the interpolation of their solved neighbours.
     #    A pass stops after PASS_ITERATIONS; the frames it leaves unconverged go on with the
     #    next pass (so the few slow frames do not cost a kinematics call each per pass).
+    #    Where the solutions of a pass moved less than SMOOTH_STEPS step tolerances from their
+    #    interpolated starts (most frames), the motion is smooth at this scale, and every
+    #    frame left is solved in one last pass (its starts, from solved frames half as far
+    #    apart, are some 16 times nearer still).
     pending = np.zeros(0, dtype=int)
     while stride > 1:
         stride //= 2
-        new = np.flatnonzero((np.arange(n_frames) % stride == 0) & ~solved)
+        last = stride == 1
+        new = np.flatnonzero((np.arange(n_frames) % (1 if last else stride) == 0) & ~solved)
         if new.size:
             known = np.flatnonzero(solved)
-            start = np.column_stack([np.interp(new, known, Z[known, c]) for c in range(n_free)])
+            start = _interpolate_starts(new, known, Z[known])
             frames = np.concatenate((new, pending))
-            solve(frames, np.vstack((start, Z[pending])), max_iterations=PASS_ITERATIONS)
+            solve(
+                frames,
+                np.vstack((start, Z[pending])),
+                max_iterations=None if last else PASS_ITERATIONS,
+            )
             pending = frames[~converged[frames]]
+            moved = np.abs(Z[new] - start).max(axis=1)
+            if (
+                not last
+                and np.quantile(moved, SMOOTH_QUANTILE) <= SMOOTH_STEPS * solver["step_tolerance"]
+            ):
+                stride = 2
     if pending.size:
         solve(pending, Z[pending])
-    # 4. Repair: a frame that jumps away from a neighbour, or fits far worse than one, may sit
+    # 3. Repair: a frame that jumps away from a neighbour, or fits far worse than one, may sit
     #    in a local minimum that frame-to-frame tracking would not reach. Solve it again from
     #    each neighbour's solution (keeping the better) and carry any improvement on to the
     #    next frames, as OpenSim's tracking would.
-    suspects = _suspects(Z, objective, problem.rotational_free)
-    for _ in range(n_frames):
-        if suspects.size == 0:
-            break
-        previous = objective[suspects].copy()
-        targets = np.concatenate((suspects, suspects))
-        sources = np.concatenate((suspects - 1, suspects + 1))
-        inside = (sources >= 0) & (sources < n_frames)
-        solve(targets[inside], Z[sources[inside]])
-        improved = suspects[objective[suspects] < previous * (1 - IMPROVEMENT)]
-        suspects = np.unique(np.concatenate((improved - 1, improved + 1)))
-        suspects = suspects[(suspects >= 0) & (suspects < n_frames)]
-    # 5. A periodic coordinate may have come out 2π from its neighbours' (the same pose):
+    resolve_from_neighbours(np.arange(n_frames), _suspects(Z, objective, problem.rotational_free))
+    # 4. A periodic coordinate may have come out 2π from its neighbours' (the same pose):
     #    unwrap it, so the motion is continuous as OpenSim's tracking leaves it.
     if setup.periodic.any():
         Z[:, setup.periodic] = np.unwrap(Z[:, setup.periodic], axis=0)
-    return Z, objective, iterations, converged, positions
+    return Z, objective, iterations, converged
 
 
 def inverse_kinematics(
@@ -1064,6 +1203,7 @@ def inverse_kinematics(
     step_tolerance: float = IKSettings.step_tolerance,
     max_step: float = 0.2,
     keyframe_stride: int = 32,
+    chunk_frames: int = CHUNK_FRAMES,
     check_units: bool = True,
     source: PathLike | None = None,
     weights_source: PathLike | None = None,
@@ -1073,12 +1213,12 @@ def inverse_kinematics(
     docstring for the objective, which is OpenSim 4.6 ``InverseKinematicsTool``'s).
 
     ``weights`` maps marker names to weights, as the applied ``IKMarkerTask`` of an OpenSim
-    task file: when given (and not empty) only those markers are tracked, and every model
-    marker with a weight > 0 must be in the marker file. Without weights every model marker
-    weighs 1 and must be in the file (a column may still be NaN in some or all frames: a
-    missing marker is skipped frame by frame). A marker file lacking a needed marker raises
-    :class:`HistactError` naming them. Markers in the file but not in the model are ignored
-    (``markers_ignored``).
+    task file: when given (and not empty) only those markers are tracked. Without weights every
+    model marker weighs 1. A marker missing in some frames (NaN) is left out of those frames;
+    a tracked model marker the file lacks, or holds no position of in any frame solved, is
+    skipped (``markers_absent``, with a warning in ``warnings``), as OpenSim's IK skips it.
+    Markers in the file but not in the model are ignored (``markers_ignored``); a file with no
+    model marker with a position raises :class:`HistactError`.
     ``coordinate_tasks`` adds Σ w_j (q_j − q̂_j)²; a ``from_file`` task needs
     ``coordinate_values`` (a .mot/.sto table, degrees converted as its header says), which is
     splined to the marker times as OpenSim's tool does (:func:`_task_targets`) and must cover
@@ -1089,12 +1229,22 @@ def inverse_kinematics(
     frame has converged when no coordinate moves more in a step; the defaults of both are
     :class:`~histact.stages.ik.IKSettings`'s), ``max_step`` (the longest
     rotation step, rad, a trust limit far from the solution), ``keyframe_stride`` (frames between
-    the key frames solved first; rounded down to a power of two). ``check_units`` refuses a
+    the key frames solved first; rounded down to a power of two), ``chunk_frames`` (the most
+    frames one batched solve holds: memory stays bounded on long trials, and as frames are
+    solved independently the result does not depend on it). ``check_units`` refuses a
     marker cloud 3× larger or smaller than the model's. ``source`` / ``weights_source`` /
     ``coordinates_source`` name the files in error messages.
     """
-    if max_iterations < 1 or not step_tolerance > 0 or not max_step > 0 or keyframe_stride < 1:
-        raise ValueError("max_iterations, step_tolerance, max_step, keyframe_stride must be > 0")
+    if (
+        max_iterations < 1
+        or not step_tolerance > 0
+        or not max_step > 0
+        or keyframe_stride < 1
+        or chunk_frames < 1
+    ):
+        raise ValueError(
+            "max_iterations, step_tolerance, max_step, keyframe_stride, chunk_frames must be > 0"
+        )
     setup = _set_up(
         model,
         markers,
@@ -1112,10 +1262,14 @@ def inverse_kinematics(
         "step_tolerance": float(step_tolerance),
         "max_step": float(max_step),
     }
-    Z, objective, iterations, converged, positions = _solve_trial(
-        setup, keyframe_stride=keyframe_stride, solver=solver
+    Z, _, iterations, converged = _solve_trial(
+        setup, keyframe_stride=keyframe_stride, solver=solver, chunk_frames=int(chunk_frames)
     )
     n_frames = setup.time.size
+    # The objective and marker errors at the solution, evaluated (the solver's last steps
+    # are taken on its quadratic model).
+    residual, _, positions = setup.problem.evaluate(Z, np.arange(n_frames), jacobians=False)
+    objective = 0.5 * np.einsum("fr,fr->f", residual, residual)
     Q = complete_coordinates(model, setup.problem.full_independent(Z, np.arange(n_frames)))
     present = setup.present
     errors = np.where(present, np.linalg.norm(positions - setup.problem.observed, axis=2), np.nan)
@@ -1129,6 +1283,7 @@ def inverse_kinematics(
         "step_tolerance": float(step_tolerance),
         "max_step": float(max_step),
         "keyframe_stride": int(keyframe_stride),
+        "chunk_frames": int(chunk_frames),
         "pass_iterations": PASS_ITERATIONS,
         "outlier_ratio": OUTLIER_RATIO,
         "jump_limit_rad": JUMP_LIMIT,
@@ -1152,13 +1307,44 @@ def inverse_kinematics(
         marker_weights=setup.marker_weights,
         marker_errors=errors,
         total_squared_error=total_squared,
-        marker_error_rms=np.sqrt(total_squared / len(setup.tracked)),
+        marker_error_rms=np.sqrt(total_squared / (len(setup.tracked) + setup.markers_without_data)),
         marker_error_max=np.sqrt(squared.max(axis=1)),
         objective=2.0 * objective,
         iterations=iterations,
         status=status.astype(str),
         markers_ignored=setup.markers_ignored,
         model_markers_unused=setup.model_markers_unused,
+        markers_absent=setup.markers_absent,
+        warnings=setup.warnings,
         coordinate_tasks=setup.tasks,
         parameters=parameters,
     )
+
+
+def objective_values(
+    model: Model,
+    markers: MarkerTable,
+    Q,
+    *,
+    weights: Mapping[str, float] | None = None,
+    coordinate_tasks: Sequence[CoordinateTask] = (),
+    time_range: tuple[float, float] | None = None,
+    coordinate_values: TimeSeriesTable | None = None,
+) -> np.ndarray:
+    """OpenSim's IK objective f(q) of the module docstring, per frame, at coordinates ``Q``
+    (frames × every model coordinate, rad and m; the frames of ``markers`` within
+    ``time_range``), with the markers, weights and coordinate tasks of
+    :func:`inverse_kinematics`: the measure by which two solutions of the same trial (histact's
+    and OpenSim's, say) compare. Locked coordinates count at their default value."""
+    setup = _set_up(
+        model, markers, weights, coordinate_tasks, time_range, coordinate_values, False, None, None
+    )
+    Q = np.asarray(Q, dtype=float)
+    if Q.shape != (setup.time.size, len(model.coordinates)):
+        raise ValueError(
+            f"Q is {Q.shape}; expected {setup.time.size} frames × {len(model.coordinates)}"
+        )
+    problem = setup.problem
+    Z = Q[:, ~model.dependent][:, problem.free]
+    residual, _, _ = problem.evaluate(Z, np.arange(setup.time.size), jacobians=False)
+    return np.einsum("fr,fr->f", residual, residual)
