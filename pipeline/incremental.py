@@ -88,10 +88,13 @@ def forced_stages(force: bool | str | Iterable[str] | None) -> frozenset[str]:
 
 
 def canonical(value: Any) -> str:
-    """The one JSON text of ``value`` a key is hashed from (sorted keys, no spaces)."""
-    from histact.provenance import json_default
+    """The one JSON text of ``value`` a key is hashed from (sorted keys, no spaces, NaN as
+    null: a value computed now and the same value read back from a record, where NaN is
+    written as null, give one key)."""
+    from histact.provenance import json_default, nan_free
 
-    return json.dumps(value, sort_keys=True, separators=(",", ":"), default=json_default)
+    plain = json.loads(json.dumps(value, default=json_default, allow_nan=True))
+    return json.dumps(nan_free(plain), sort_keys=True, separators=(",", ":"), allow_nan=False)
 
 
 def sha256_text(text: str) -> str:

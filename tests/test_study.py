@@ -715,6 +715,20 @@ def test_forcing_a_stage_forces_what_is_downstream_of_it():
         forced_stages("ikk")
 
 
+def test_a_key_is_the_same_for_a_value_and_its_record():
+    """NaN (a comparison row's on_bound where no frame is bounded) is null in the records a
+    reused stage is read back from: the report's key must not change on that."""
+    from histact.incremental import Hashes, stage_key
+    from histact.provenance import json_text
+
+    rows = {"rows": [{"rmse_A": 0.1, "on_bound": math.nan, "pairs": ("TibAnt", "RecFem")}]}
+    read_back = json.loads(json_text(rows))
+    assert read_back["rows"][0]["on_bound"] is None
+    key = stage_key("report", {}, {}, Hashes(), rows).key
+    assert stage_key("report", {}, {}, Hashes(), read_back).key == key
+    assert stage_key("report", {}, {}, Hashes(), {"rows": []}).key != key
+
+
 def test_resume_needs_a_study_and_takes_its_config(tmp_path, session, capsys):
     assert main(["study", "--resume", "--out", str(tmp_path / "none")]) == 2
     assert "no study to resume" in capsys.readouterr().err
