@@ -1379,7 +1379,6 @@ def _subjects(
     there; ``before_making`` called first) or found in the config's folder."""
     if config.subjects.source == "synthetic":
         from histact.subjects.settings import SubjectsSettings
-        from histact.subjects.synthetic import generate_subjects
 
         raw = out / RAW_DIR
         n, seed = config.subjects.n, config.subjects.seed
@@ -1389,6 +1388,9 @@ def _subjects(
             if before_making is not None:
                 before_making()
             with stages("subjects"):
+                # Imported only to make them (it loads scipy.signal: 1-2 s of a rerun).
+                from histact.subjects.synthetic import generate_subjects
+
                 made = generate_subjects(raw, settings)
                 stages.wrote(made.paths, {"truth": made.manifest["truth"]})
             progress(f"generated {n} synthetic subject(s) (seed {seed}) in {raw}")
