@@ -261,6 +261,18 @@ class Manifest:
             entry["outputs"][relative] = hashes(path)
             entry["stat"][relative] = [status.st_size, status.st_mtime_ns]
 
+    def replace_outputs(
+        self, name: str, outputs: Iterable[PathLike], hashes: Hashes, seconds: float = 0.0
+    ) -> None:
+        """Stage ``name``'s outputs replaced by ``outputs`` (paths in the folder), under the
+        key it was entered with, its seconds increased by ``seconds``: a stage whose files
+        are rebuilt later in the same run (the study's report, after the evaluation)."""
+        entry = self.stages[name]
+        entry["outputs"], entry["stat"] = {}, {}
+        entry["seconds"] = round(float(entry.get("seconds") or 0.0) + seconds, 4)
+        files = {Path(path).relative_to(self.folder).as_posix(): Path(path) for path in outputs}
+        self._enter_outputs(entry, files, hashes)
+
     def rehash(self, names: Iterable[str], hashes: Hashes) -> None:
         """Hash again the outputs of stages ``names`` (files changed after they were entered:
         records relocated from a staging folder)."""

@@ -6,7 +6,7 @@ per subject (section numbers of Kosterina et al. 2013, seed 001):
 1. **subjects**: synthetic ones (:func:`histact.subjects.synthetic.generate_subjects`, into
    ``DIR/raw``) or a folder ``<folder>/<subject>/<trial>.c3d``;
 2. **import** every trial (the movements and the MVIC trials): ``DIR/<subject>/<trial>/``
-   ``markers.trc``, ``grf.mot``, ``grf.xml``, ``analog.sto``, ``trial.json``
+   ``markers.trc``, ``grf.mot``, ``analog.sto``, ``trial.json``
    (:mod:`histact.importer`);
 3. **emg** (section 2.2): one subject's trials normalized together, ``emg.sto`` per trial and
    ``DIR/<subject>/emg.json`` (:func:`histact.emg.process_trials`);
@@ -99,6 +99,7 @@ from histact.incremental import (
     forced_stages,
     stage_key,
 )
+from histact.progress import bar
 from histact.provenance import nan_free, write_json
 from histact.resources import DEFAULT_STUDY_CONFIG
 from histact.settings import SettingError, Settings, setting
@@ -108,6 +109,7 @@ from histact.stages.history import HistorySettings
 from histact.stages.id import IDSettings
 from histact.stages.ik import IKSettings
 from histact.stages.import_trial import ImportSettings
+from histact.stages.report import ReportSettings
 from histact.stages.so import SOSettings
 from histact.subjects.settings import PILOT_TRIALS
 
@@ -164,7 +166,9 @@ class SubjectsConfig(Settings):
     section = "subjects"
 
     source: str = setting("synthetic", "synthetic or folder", choices=SUBJECT_SOURCES)
-    n: int = setting(7, "synthetic subjects to make (the cohort of seed 001)", minimum=1)
+    n: int = setting(
+        7, "synthetic subjects to make (the cohort size of Kosterina et al. 2013)", minimum=1
+    )
     seed: int = setting(0, "random seed of the synthetic subjects", minimum=0)
     folder: str = setting("", "the session folder, <folder>/<subject>/<trial>.c3d")
     only: tuple[str, ...] = setting((), "subject ids to keep (none given: all)")
@@ -270,6 +274,7 @@ SECTIONS: dict[str, type[Settings]] = {
     "so": SOSettings,
     "history": HistorySettings,
     "compare": CompareSettings,
+    "report": ReportSettings,
     "run": RunConfig,
 }
 #: Settings that hold file paths, resolved against the config file's folder.
@@ -301,6 +306,7 @@ class StudyConfig:
     so: SOSettings = field(default_factory=SOSettings)
     history: HistorySettings = field(default_factory=HistorySettings)
     compare: CompareSettings = field(default_factory=CompareSettings)
+    report: ReportSettings = field(default_factory=ReportSettings)
     run: RunConfig = field(default_factory=RunConfig)
 
     def section(self, name: str) -> Settings:
@@ -1677,7 +1683,17 @@ class _StudyRun:
 
         for spec in subjects:
             submit(prepare_subject, spec, config, out, self.forced)
-        for function, args, result, error, worker in finished():
+        # One bar (bars do not nest) over the study's trials, a trial counted when it is
+        # recorded; the subjects prepared and the last trial's status beside it.
+        with bar(len(subjects) * len(config.trials.movements), "trials", "trial") as shown:
+            self._collect(finished(), prepared, records, runner, submit, shown, len(subjects))
+        return prepared, records
+
+    def _collect(self, finished, prepared, records, runner, submit, shown, n_subjects) -> None:
+        """The tasks' results, as they finish, into ``prepared`` and ``records`` (submitting
+        each prepared subject's trials); ``shown``: the progress bar."""
+        config, out = self.config, str(self.out)
+        for function, args, result, error, worker in finished:
             if worker.get("pid", os.getpid()) != os.getpid():
                 self.startup.setdefault(worker["pid"], worker["ready_unix"] - runner.started_unix)
             if function is prepare_subject:
@@ -1699,6 +1715,8 @@ class _StudyRun:
                                self.forced)  # fmt: skip
                     elif trial:
                         records[(spec.id, name)] = trial
+                        shown.update()
+                shown.set_postfix_str(f"{len(prepared)}/{n_subjects} subjects prepared")
             elif function is process_trial:
                 subject, name = args[0], args[1]
                 if error is not None:
@@ -1714,7 +1732,10 @@ class _StudyRun:
                     self.say(f"{subject} {name}: ok ({seconds:.1f} s){_reused(ran_here)}")
                 else:
                     self.say(f"{subject} {name}: FAILED at {result['stage']}: {result['error']}")
-        return prepared, records
+                shown.update()
+                status = "ok" if result["status"] == OK else f"FAILED at {result['stage']}"
+                shown.set_postfix_str(f"{len(prepared)}/{n_subjects} subjects prepared; "
+                                      f"{subject} {name}: {status}")  # fmt: skip
 
     def time_table(self, prepared, ordered) -> dict[str, dict[str, Any]]:
         """Per stage: how many units ran and were reused, the seconds they took now (summed
@@ -1766,18 +1787,18 @@ class _StudyRun:
             for name, t in subject["trials"].items()
             if name in config.trials.mvic and t["status"] != OK
         ]
-        notes = _notes(config, prepared, ordered, mvic_failures)
+        notes = _notes(config, subjects, prepared, ordered, mvic_failures)
         if subjects_info.get("truth"):
             notes.insert(0, f"synthetic subjects' {subjects_info['truth']['line']}")
 
         phase = clock.perf_counter()
         table = self.time_table(prepared, ordered)
-        shown = {  # the report's table (the report's own time: until the table is written)
-            row: {"ran": v["ran"], "reused": v["reused"], "seconds (this run)": v["seconds"],
-                  "seconds (when computed)": v["computed_s"]}
-            for row, v in table.items()
-            if row != "evaluate"  # it runs after the report (study.json has its time)
-        }  # fmt: skip
+        from histact.evaluation.report import recorded_timings
+
+        # the report's table (the report's own time: until the table is written); the
+        # evaluation runs after it (in the report rebuilt after the evaluation, and study.json)
+        shown = recorded_timings({"stages": table})
+        del shown["evaluate"]
         elapsed = lambda: clock.perf_counter() - phase  # noqa: E731
         shown["report"].update({"ran": 1, "seconds (this run)": elapsed,
                                 "seconds (when computed)": elapsed})  # fmt: skip
@@ -1785,30 +1806,48 @@ class _StudyRun:
         for record in ordered:
             if record["status"] == OK and record["movement"] not in example_trials:
                 example_trials[record["movement"]] = record
-        settings = report.ReportSettings(title=f"histact study {config.name}: EMG vs A and A_mod")
+        from histact.evaluation.report import study_title
+
+        # With an evaluation to follow, the figures are drawn once, in the report rebuilt after
+        # it (_final_report); this report has the tables, there while the evaluation runs.
+        evaluate = bool(config.compare.design) and any(r["status"] == OK for r in ordered)
+        settings = dataclasses.replace(
+            config.report,
+            title=study_title(parameters),
+            figures=config.report.figures and not evaluate,
+        )
+        truth = subjects_info.get("truth")
         inputs = report.ReportInputs(
             rows=tuple(rows),
             failures=tuple(failures + mvic_failures),
             parameters=parameters,
             notes=tuple(notes),
             timings=shown,
+            trials=tuple(_public(r) for r in ordered),
+            truth=truth,
         )
         values = {
             "rows": [dataclasses.asdict(row) for row in rows],
             "failures": list(inputs.failures),
             "notes": notes,
             "parameters": parameters,
+            "truth": nan_free(truth) if truth else None,
             "examples": {
                 movement: [r["subject"], r["trial"], r["stages"]["compare"].get("key")]
                 for movement, r in example_trials.items()
             },
-        }
+            # what the figures and diagnostics are read from: each trial's stages, by key
+            "trials": {f"{r['subject']}/{r['trial']}": {s: v.get("key")
+                                                        for s, v in r["stages"].items()}
+                       for r in ordered if r["status"] == OK},
+        }  # fmt: skip
         reporting = report.run(inputs, settings)
         if self.stages.needed("report", {}, settings, values):
             with self.stages("report"):
-                examples = {
+                examples = {  # the figures' (none drawn here when an evaluation follows)
                     movement: _example(record, config, out)
                     for movement, record in example_trials.items()
+                    if settings.figures
                 }
                 reporting = report.run(dataclasses.replace(inputs, examples=examples), settings)
                 evaluated = self.stages.old.stages.get("evaluate", {}).get("outputs", {})
@@ -1843,6 +1882,7 @@ class _StudyRun:
                 "failed": sum(1 for r in ordered if r["status"] != OK),
             },
             "summary": [nan_free(s.as_dict()) for s in summary],
+            "notes": notes,  # the report's (histact report DIR reads them)
             "report": {"directory": str(out / REPORT_DIR), "files": list(report_files)},
             "timings_s": {
                 "stages": table,
@@ -1853,7 +1893,7 @@ class _StudyRun:
             "warnings), 1 if none did",
         }
         write_json(out / STUDY_FILE, nan_free(record))
-        if config.compare.design and record["counts"]["succeeded"]:
+        if evaluate:
             # After the report (which replaces report/), from study.json's trials.
             phase = clock.perf_counter()
             record["evaluation"] = self._evaluate(ordered)
@@ -1862,7 +1902,43 @@ class _StudyRun:
             record["stages"] = self.stages.status
             self.wall["total"] = round(clock.perf_counter() - self.started, 3)
             write_json(out / STUDY_FILE, nan_free(record))
+            rebuilt = self._final_report(settings.title, config.report.figures)
+            report_folder = out / REPORT_DIR
+            report_files = rebuilt or tuple(sorted(
+                str(p.relative_to(report_folder)) for p in report_folder.rglob("*") if p.is_file()
+            ))  # fmt: skip
+            record["report"]["files"] = list(report_files)
+            if rebuilt is not None:
+                record["timings_s"]["stages"] = self.time_table(prepared, ordered)
+                self.wall["total"] = round(clock.perf_counter() - self.started, 3)
+                write_json(out / STUDY_FILE, nan_free(record))
         return StudyResult(out, tuple(ordered), tuple(rows), tuple(summary), report_files, record)
+
+    def _final_report(self, title: str, figures: bool) -> tuple[str, ...] | None:
+        """report/ rebuilt from study.json after the evaluation, with its tables and the
+        figures (drawn only now, once), when the report or the evaluation ran in this run (not
+        when both were reused: the report there is this one). The report stage's recorded
+        outputs become the rebuilt files, so the next run reuses them. The report's file names
+        (the evaluation's there included), or None when not rebuilt."""
+        from histact.evaluation.report import refresh_report
+
+        status = self.stages.status
+        if not any(status.get(name, {}).get("ran") for name in ("report", "evaluate")):
+            return None
+        phase = clock.perf_counter()
+        names = refresh_report(self.out, title=title, figures=figures)
+        report = self.out / REPORT_DIR
+        evaluated = set(self.stages.new.stages.get("evaluate", {}).get("outputs", {}))
+        own = [report / n for n in names if f"{REPORT_DIR}/{n}" not in evaluated]
+        # the report's cost when computed includes this pass when the report ran now
+        seconds = clock.perf_counter() - phase if status["report"]["ran"] else 0.0
+        self.stages.new.replace_outputs("report", own, self.stages.hashes, seconds)
+        self.stages.new.rehash(["evaluate"], self.stages.hashes)
+        self.stages.new.write()
+        if status["report"]["ran"]:
+            status["report"]["seconds"] = round(status["report"].get("seconds", 0.0) + seconds, 4)
+        self._phase("report", phase)
+        return names
 
     def _evaluate(self, ordered) -> dict[str, Any]:
         """The study under ``compare.design`` (issue 13), after its trials: per-trial folders
@@ -1921,17 +1997,14 @@ def _example(record: Mapping[str, Any], config: StudyConfig, out: Path):
                     / record["trial"]).series  # fmt: skip
 
 
-def _notes(config: StudyConfig, prepared, ordered, mvic_failures) -> list[str]:
-    """The report's notes: the subjects', the EMG band, flagged SO frames, failed MVICs."""
-    notes = [
-        f"{subject['subject']}: {note}"
-        for subject in prepared.values()
-        for note in subject["notes"]
-    ]
+def _notes(config: StudyConfig, subjects, prepared, ordered, mvic_failures) -> list[str]:
+    """The report's notes: the subjects' (in the subjects' order, not the order they finished
+    in), the EMG band, flagged SO frames, failed MVICs."""
+    notes = [f"{spec.id}: {note}" for spec in subjects for note in prepared[spec.id]["notes"]]
     if config.so.emg_bounds:
         notes.append(
             f"static optimization bounded every mapped muscle's activation to EMG ± "
-            f"{config.so.emg_band:g} (Kosterina et al. 2013, section 2.3), so RMSE(EMG − A) is "
+            f"{config.so.emg_band:g} (as Kosterina et al. 2013), so RMSE(EMG − A) is "
             f"at most about {config.so.emg_band:g} wherever the band is feasible"
         )
     for record in ordered:

@@ -110,7 +110,8 @@ WORK_WINDOW = Parameter(
     "cumulative",
     "",
     "which work W remembers: 'cumulative' from the trial's first frame (the paper's), "
-    "'active' restarted whenever A <= activation_threshold (seed 000's W_net), 'moving' the "
+    "'active' restarted whenever A <= activation_threshold (W_net of McGowan et al. 2010), "
+    "'moving' the "
     "last work_window_s seconds",
     choices=WORK_WINDOWS,
 )

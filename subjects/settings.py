@@ -45,14 +45,15 @@ class SubjectsSettings(Settings):
     seed: int = setting(0, "random seed: the same seed gives the same bytes", metavar="S")
     truth: str = setting(
         "history",
-        "the muscles' truth: 'history' (seed 001 Eqs. 4-7: dF = K_hist*W*A, compensated by "
-        "the activation with balance c), 'plain' (no history effect), 'mcgowan' (seed 000's "
-        "shortening-induced depression, a truth the Kosterina plug-in does not model)",
+        "the muscles' truth: 'history' (Kosterina et al. 2013, Eqs. 4-7: dF = K_hist*W*A, "
+        "compensated by the activation with balance c), 'plain' (no history effect), 'mcgowan' "
+        "(the shortening-induced depression of McGowan et al. 2010, a truth the Kosterina "
+        "plug-in does not model)",
         choices=TRUTHS,
     )
     k_hist: float = setting(
         10.0,
-        "history coefficient of every muscle for --truth history (seed 001: 10 1/m)",
+        "history coefficient of every muscle for --truth history (Kosterina et al. 2013: 10 1/m)",
         unit="1/m",
         metavar="K",
         minimum=0.0,
@@ -65,8 +66,8 @@ class SubjectsSettings(Settings):
     )
     c: float = setting(
         1.0,
-        "share of the history effect the activation compensates (seed 001 Eq. 7; 1 = all, as "
-        "the paper assumed)",
+        "share of the history effect the activation compensates (Kosterina et al. 2013, Eq. 7; "
+        "1 = all, as the paper assumed)",
         metavar="C",
         minimum=0.0,
         maximum=1.0,

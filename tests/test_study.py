@@ -55,6 +55,7 @@ SHORT_TIMING = {
     "mvic_knee_extension": _MVIC,
 }  # static_01 as generated: 2 s of standing
 BAND = 0.10
+LOO = "leave-one-out"
 
 
 @pytest.fixture(scope="module")
@@ -107,10 +108,11 @@ def _config_file(
 
 @pytest.fixture(scope="module")
 def study(session, tmp_path_factory):
-    """The study run once through the CLI: two good trials and the corrupted one."""
+    """The study run once through the CLI: two good trials and the corrupted one, evaluated
+    under leave-one-out (the report rebuilt after the evaluation)."""
     work = tmp_path_factory.mktemp("study")
     config = _config_file(
-        work / "study.toml", session, ["heel_raise_01", "squat_01", "heel_raise_02"]
+        work / "study.toml", session, ["heel_raise_01", "squat_01", "heel_raise_02"], design=LOO
     )
     out = work / "out"
     code = main(["study", str(config), "--out", str(out)])
@@ -143,12 +145,19 @@ def test_study_runs_end_to_end_and_records_the_corrupted_trial(study):
     assert any("heel_raise_02" in note for note in record["subjects"]["S01"]["notes"])
 
     report = out / "report"
-    for name in ("results.csv", "summary.csv", "failed.csv", "report.md"):
+    for name in ("report.html", "results.csv", "summary.csv", "failed.csv", "report.md"):
         assert (report / name).is_file(), name
+    page = (report / "report.html").read_text(encoding="utf-8")
     for movement in ("heel_raise", "squat"):
-        for kind in ("example", "rmse"):
+        for kind in ("activation", "rmse", "force"):  # from the trials' files
             figure = report / "figures" / f"{kind}_{movement}.png"
             assert figure.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+            assert f'data-figure="{kind}_{movement}"' in page
+    assert "heel_raise_02" in page and "S01" in page
+    # The evaluation after the trials (compare.design) is in the report rebuilt after it.
+    assert "error" not in record["evaluation"], record["evaluation"]
+    assert {"stats.csv", "evaluation.csv"} <= set(record["report"]["files"])
+    assert "Statistics over subjects" in page and "leave-one-out" in page
     failed_rows = _read_csv(report / "failed.csv")
     assert [(r["trial"], r["stage"]) for r in failed_rows] == [("heel_raise_02", "import")]
     text = (report / "report.md").read_text(encoding="utf-8")
@@ -176,6 +185,31 @@ def test_study_runs_end_to_end_and_records_the_corrupted_trial(study):
     }
     for s in both:
         assert int(s["n"]) == 2 and math.isfinite(float(s["rmse_Amod_std"]))
+
+
+def test_the_study_report_renders_in_a_headless_browser(study, tmp_path):
+    """The real study's report.html in Chromium: its activation, RMSE and force figures drawn,
+    nothing requested but the file (tests/test_report.py checks the report's other parts)."""
+    from browser import Browser, chromium_path
+
+    if chromium_path() is None:
+        pytest.skip("Chromium is not installed (make test installs Debian's chromium)")
+    page = study[1] / "report" / "report.html"
+    with Browser(chromium_path()) as browser:
+        requests = browser.open(page.resolve().as_uri())
+        drawn = browser.evaluate(
+            "Array.from(document.querySelectorAll('figure')).map(f => [f.dataset.figure,"
+            " f.querySelector('svg').getBoundingClientRect().height,"
+            " f.querySelectorAll('svg path').length])"
+        )
+        browser.screenshot(tmp_path / "study_report.png")
+    assert requests == [page.resolve().as_uri()]
+    names = {name for name, _, _ in drawn}
+    assert {
+        f"{k}_{m}" for k in ("activation", "rmse", "force") for m in ("heel_raise", "squat")
+    } <= names
+    assert names == {p.stem for p in (study[1] / "report" / "figures").glob("*.svg")}
+    assert all(height > 150 and paths > 20 for _, height, paths in drawn), drawn
 
 
 def test_rmse_recomputed_from_the_written_files(study):
@@ -501,7 +535,6 @@ RESULT_FILES = (
     *("so/activation.sto", "so/force.sto", "so/muscle_states.sto", "so/reserves.sto"),
 )
 TRIALS = ("heel_raise_01", "squat_01")
-LOO = "leave-one-out"
 
 
 def resumed_record(out: Path) -> dict:
@@ -572,8 +605,8 @@ def test_a_killed_study_resumes_to_the_results_of_an_uninterrupted_run(resumed, 
     and squat_01 redone, ending with the IK/ID/SO files of the uninterrupted (threaded) study."""
     out, finished, killed = resumed
     assert killed["state"] == "running" and killed["staging"]
-    assert killed["squat_01"] == sorted(["analog.sto", "emg.sto", "grf.mot", "grf.xml",
-                                         "markers.trc", "trial.json"])  # fmt: skip
+    assert killed["squat_01"] == sorted(["analog.sto", "emg.sto", "grf.mot", "markers.trc",
+                                         "trial.json"])  # fmt: skip
     assert killed["heel_raise_01"] == finished and "stages.json" in finished
     after = _hashes(out / "S01" / "heel_raise_01")  # the resume kept them, evaluated the trial
     assert {k: after[k] for k in finished} == finished
@@ -628,7 +661,9 @@ def test_a_rerun_with_nothing_changed_runs_no_stage(resumed, tmp_path):
     assert _hashes(out / "report", ["results.csv"]) == _hashes(
         resumed[0] / "report", ["results.csv"]
     )
-    assert (out / "report" / "figures" / "example_squat.png").stat().st_size > 1000
+    assert (out / "report" / "figures" / "activation_squat.png").stat().st_size > 1000
+    page = (out / "report" / "report.html").read_text(encoding="utf-8")
+    assert "Statistics over subjects" in page  # rebuilt after the (reused) evaluation
 
 
 def test_changing_k_hist_reruns_history_compare_and_the_report_only(resumed, session, tmp_path):
