@@ -434,15 +434,22 @@ def read_config(path: PathLike | None = None):
     return read(DEFAULT_CONFIG if path is None else path)
 
 
-def run_study(config=None, out: PathLike = "study_output", **sections):
+def run_study(config=None, out: PathLike = "study_output", *, force=None, resume=False, **sections):
     """Run a whole study into ``out``.
 
     Parameters
     ----------
     config : StudyConfig, str or path-like, optional
-        A config, a .toml path or None (the default config).
+        A config, a .toml path or None (the default config; with ``resume``, the config the
+        interrupted study recorded).
     out : str or path-like, default "study_output"
-        The output folder (also the cache of an incremental rerun).
+        The output folder (also the cache of an incremental rerun: stages whose inputs and
+        settings are unchanged are reused).
+    force : bool, str or sequence of str, optional
+        True (or "all") reruns every stage; a stage name (or several) reruns that stage and
+        every stage downstream of it.
+    resume : bool, default False
+        Continue the study interrupted in ``out``: finished trials kept, the others redone.
     **sections
         Changes per config section, e.g. ``subjects={"n": 2}, run={"executor": "serial"}``.
 
@@ -450,14 +457,16 @@ def run_study(config=None, out: PathLike = "study_output", **sections):
     -------
     histact.study.StudyResult
     """
-    from histact.study import StudyConfig
+    from histact.study import StudyConfig, resume_config
     from histact.study import run_study as run
 
-    if not isinstance(config, StudyConfig):
+    if resume and config is None:
+        config = resume_config(out)
+    elif not isinstance(config, StudyConfig):
         config = read_config(config)
     for section, changes in sections.items():
         config = config.replace(section, **changes)
-    return run(config, out)
+    return run(config, out, force=force, resume=resume)
 
 
 def _model(model):

@@ -938,6 +938,23 @@ def _md_table(columns: Sequence[str], rows: Sequence[Sequence[str]]) -> list[str
     return lines
 
 
+def _timings_table(timings: Mapping[str, Any]) -> tuple[tuple[str, ...], list[tuple]]:
+    """The Timings table's columns and rows: a step's seconds, or a row of columns per step
+    ({step: {column: value}}); a value may be a callable, evaluated as the table is written
+    (a step that includes the report)."""
+
+    def cell(value: Any) -> str:
+        value = value() if callable(value) else value
+        return f"{value:.2f}" if isinstance(value, float) else str(value)
+
+    first = next(iter(timings.values()))
+    if not isinstance(first, Mapping):
+        return ("step", "seconds"), [(k, cell(v)) for k, v in timings.items()]
+    columns = list(first)
+    rows = [(name, *(cell(row.get(c, "")) for c in columns)) for name, row in timings.items()]
+    return ("step", *columns), rows
+
+
 def _html_table(columns: Sequence[str], rows: Sequence[Sequence[Any]], numeric: bool = True) -> str:
     head = "".join(f"<th>{html.escape(str(c))}</th>" for c in columns)
 
@@ -997,7 +1014,7 @@ class _Content:
     failures: Sequence[Mapping[str, Any]]
     parameters: Mapping[str, Any]
     notes: Sequence[str]
-    timings: Mapping[str, float]
+    timings: Mapping[str, Any]
     truth: Mapping[str, Any] | None
     diagnostics: Sequence[Mapping[str, Any]]
     figures: Sequence[Figure]
@@ -1142,9 +1159,7 @@ def _html(content: _Content) -> str:
     )
     if content.timings:
         parts.append("<h3>Timings</h3>")
-        parts.append(
-            _html_table(("step", "seconds"), [(k, f"{v:.2f}") for k, v in content.timings.items()])
-        )
+        parts.append(_html_table(*_timings_table(content.timings)))
     parts.append(f'<h2 id="parameters">{names["parameters"]}</h2>')
     parts.append("<p>Every parameter of the study (also in study.json):</p>")
     parts.append(_html_table(("parameter", "value"), _flatten(content.parameters), numeric=False))
@@ -1181,9 +1196,7 @@ def _markdown(content: _Content) -> str:
         lines += ["", "## Notes", ""] + [f"- {note}" for note in content.notes]
     if content.timings:
         lines += ["", "## Timings", ""]
-        lines += _md_table(
-            ("step", "seconds"), [(k, f"{v:.2f}") for k, v in content.timings.items()]
-        )
+        lines += _md_table(*_timings_table(content.timings))
     lines += [
         "",
         "## Parameters",
@@ -1258,7 +1271,7 @@ def write_report(
     failures: Sequence[Mapping[str, Any]] = (),
     parameters: Mapping[str, Any] | None = None,
     notes: Sequence[str] = (),
-    timings: Mapping[str, float] | None = None,
+    timings: Mapping[str, Any] | None = None,
     title: str = "histact study report",
     trials: Sequence[Mapping[str, Any]] = (),
     truth: Mapping[str, Any] | None = None,
@@ -1347,6 +1360,21 @@ def study_title(config: Mapping[str, Any]) -> str:
     return f"histact study {config.get('name', 'study')}: EMG vs A and A_mod"
 
 
+def recorded_timings(timings: Mapping[str, Any]) -> dict[str, Any]:
+    """study.json's ``timings_s`` as the report's Timings table: per stage (``stages``: ran,
+    reused, seconds now and when computed) where the study recorded them so, else as found
+    (seconds per step)."""
+    stages = timings.get("stages")
+    if not isinstance(stages, Mapping):
+        return {k: v for k, v in timings.items() if isinstance(v, int | float)}
+    return {
+        row: {"ran": v.get("ran", 0), "reused": v.get("reused", 0),
+              "seconds (this run)": v.get("seconds", 0.0),
+              "seconds (when computed)": v.get("computed_s", 0.0)}
+        for row, v in stages.items()
+    }  # fmt: skip
+
+
 def refresh_report(
     study_dir: PathLike, title: str | None = None, figures: bool = True
 ) -> tuple[str, ...]:
@@ -1379,7 +1407,7 @@ def refresh_report(
         failures=failures,
         parameters=config,
         notes=notes,
-        timings=record.get("timings_s", {}),
+        timings=recorded_timings(record.get("timings_s") or {}),
         title=title or study_title(config),
         trials=record.get("trials", []),
         truth=(record.get("subjects_source") or {}).get("truth"),
@@ -1400,6 +1428,7 @@ __all__ = [
     "make_figures",
     "read_k_curves",
     "read_results",
+    "recorded_timings",
     "refresh_report",
     "rmse_figure",
     "save_figure",

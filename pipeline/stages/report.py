@@ -34,18 +34,18 @@ class ReportSettings(Settings):
 class ReportInputs:
     """The comparison ``rows`` (:class:`~histact.evaluation.compare.ComparisonRow`), the
     movements' example series ({movement: TrialSeries}), failed trials (records with subject,
-    trial, stage, error), the study's parameters, notes and timings; ``trials``: the trial
-    records (``study.json``'s ``trials``) the figures and diagnostics are read from;
-    ``truth``: the synthetic subjects' truth, when the subjects are synthetic; ``keep``: a
-    report directory whose evaluation files (stats.csv, k_fit.csv, ...) the new report keeps
-    and shows."""
+    trial, stage, error), the study's parameters, notes and timings (seconds per step, or a
+    row of columns per step); ``trials``: the trial records (``study.json``'s ``trials``) the
+    figures and diagnostics are read from; ``truth``: the synthetic subjects' truth, when the
+    subjects are synthetic; ``keep``: a report directory whose evaluation files (stats.csv,
+    k_fit.csv, ...) the new report keeps and shows."""
 
     rows: tuple = ()
     examples: dict[str, Any] = field(default_factory=dict)
     failures: tuple = ()
     parameters: dict[str, Any] = field(default_factory=dict)
     notes: tuple[str, ...] = ()
-    timings: dict[str, float] = field(default_factory=dict)
+    timings: dict[str, Any] = field(default_factory=dict)
     trials: tuple = ()
     truth: dict[str, Any] | None = None
     keep: str | None = None
