@@ -395,6 +395,24 @@ def test_walking5_muscle_rows_without_emg(walking5):
     assert "| walker | walking5 | glut_max1_r |" not in report  # every muscle in the CSV only
 
 
+def test_walking5_rerun_reuses_every_stage(walking5):
+    """Run again unchanged into the same folder: every stage of the subject, the trial and the
+    report is reused, and the session tables are those of the first run."""
+    _, out = walking5
+    before = {name: (out / "report" / name).read_bytes() for name in ("residuals.csv",
+                                                                     "muscles.csv")}  # fmt: skip
+    folder = out.parent / "lab"
+    code = main(["study", "--input", str(folder), "--out", str(out), "--executor", "serial"])
+    assert code == 0
+    record = json.loads((out / "study.json").read_text(encoding="utf-8"))
+    (trial,) = record["trials"]
+    assert trial["stages"] and not any(s["ran"] for s in trial["stages"].values())
+    assert not record["stages"]["report"]["ran"]
+    assert trial["checks"]["warnings"]  # rebuilt from the stages' summaries
+    for name, content in before.items():
+        assert (out / "report" / name).read_bytes() == content
+
+
 def test_subject_config_keeps_the_study_sections(tmp_path):
     folder = _folder(tmp_path, MINIMAL.replace("[subjects.P07]", 'sides = ["l"]\n[subjects.P07]'))
     session = read_session(folder / "session.toml")
