@@ -773,3 +773,50 @@ def test_resume_needs_a_study_and_takes_its_config(tmp_path, session, capsys):
     again = config_from_record(config.record(), config.base)
     assert again.record() == config.record() and again.base == config.base
     assert again.resolve("x.xml") == config.resolve("x.xml")
+
+
+def test_a_batch_of_20_trials_with_3_corrupted_files_finishes_the_other_17(
+    study, session, tmp_path
+):
+    """Issue 16: 20 movement trials of one subject (copies of the session's heel raise and
+    squat under new names), 3 of them corrupted in different ways: the other 17 finish with the
+    files of a clean run (the ``study`` fixture's heel_raise_01 and squat_01: same inputs, and
+    the EMG normalization's extremes are the same over copies), and the report names the 3
+    with their reasons."""
+    folder = tmp_path / "batch" / "S01"
+    folder.mkdir(parents=True)
+    source = session / "S01"
+    shutil.copy(session / "subjects.json", folder.parent)  # the subject's mass
+    for path in source.glob("*.c3d"):
+        if not path.stem.startswith(("heel_raise", "squat")):
+            shutil.copy(path, folder / path.name)
+    kinds = {"heel_raise": "heel_raise_01", "squat": "squat_01"}
+    trials = [f"{kind}_{n:02d}" for kind in kinds for n in range(1, 11)]
+    for trial in trials:
+        shutil.copy(source / f"{kinds[trial.rsplit('_', 1)[0]]}.c3d", folder / f"{trial}.c3d")
+    good = (source / "heel_raise_01.c3d").read_bytes()
+    (folder / "heel_raise_04.c3d").write_bytes(good[:3000])  # truncated
+    (folder / "squat_07.c3d").write_bytes(b"not a C3D file\n" * 200)  # another format
+    broken = bytearray((source / "squat_01.c3d").read_bytes())
+    broken[512 : 512 + 4] = b"\xff\xff\xff\xff"  # the parameter section's header overwritten
+    (folder / "heel_raise_09.c3d").write_bytes(bytes(broken))
+    corrupted = {"heel_raise_04", "squat_07", "heel_raise_09"}
+    config = _config_file(tmp_path / "batch.toml", folder.parent, trials)  # as `study`
+    out = tmp_path / "out"
+    assert main(["study", str(config), "--out", str(out)]) == 0
+
+    record = json.loads((out / "study.json").read_text(encoding="utf-8"))
+    status = {t["trial"]: t for t in record["trials"]}
+    assert record["counts"] == {"trials": 20, "succeeded": 17, "failed": 3}
+    assert {t for t, s in status.items() if s["status"] == "failed"} == corrupted
+    clean = study[1] / "S01"
+    data = ("ik.mot", "id.sto", "so/activation.sto", "so/force.sto", "history/activation_mod.sto")
+    for trial in set(trials) - corrupted:
+        twin = kinds[trial.rsplit("_", 1)[0]]
+        assert _hashes(out / "S01" / trial, data) == _hashes(clean / twin, data), trial
+    failed = {r["trial"]: r for r in _read_csv(out / "report" / "failed.csv")}
+    assert set(failed) == corrupted
+    for trial, row in failed.items():
+        assert row["stage"] == "import" and f"{trial}.c3d" in row["error"], row
+    page = (out / "report" / "report.html").read_text(encoding="utf-8")
+    assert all(trial in page for trial in corrupted)
