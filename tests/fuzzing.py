@@ -128,6 +128,16 @@ def make_targets(folder: Path) -> dict[str, Target]:
     good = make_good(folder)
     imported = folder / "imported"
     assert main(["-q", "import", str(good.c3d), "--out", str(imported)]) == 0
+    # An ExternalLoads file for grf.mot (the import writes one only for measured loads).
+    from histact.io.external_loads import ExternalForce, ExternalLoads, write_external_loads
+
+    loads = folder / "grf_loads.xml"
+    plates = [
+        ExternalForce(f"plate{n}", f"calcn_{side}", f"{n}_ground_force_v", f"{n}_ground_force_p",
+                      f"{n}_ground_torque_", data_source_name="grf.mot")
+        for n, side in ((1, "l"), (2, "r"))
+    ]  # fmt: skip
+    write_external_loads(loads, ExternalLoads(tuple(plates), datafile="imported/grf.mot"))
     ik_tasks = folder / "ik_tasks.toml"
     ik_tasks.write_text(
         "[markers]\nRASI = 10.0\nLASI = 1.0\n[coordinates.pelvis_tilt]\nweight = 0.1\n"
@@ -140,7 +150,7 @@ def make_targets(folder: Path) -> dict[str, Target]:
         Target("mot", good.mot, True, _sto),
         Target("sto_grf", imported / "grf.mot", True, _sto),
         Target("osim", DEFAULT_MODEL, True, _osim),
-        Target("external_loads_xml", imported / "grf.xml", True, _external_loads),
+        Target("external_loads_xml", loads, True, _external_loads),
         Target("study_toml", DEFAULT_STUDY_CONFIG, True, _study_config),
         Target("muscle_map_toml", DEFAULT_MUSCLE_MAP, True, _muscle_map),
         Target("ik_tasks_toml", ik_tasks, True, _ik_tasks),

@@ -10,6 +10,7 @@ import json
 import pytest
 
 from histact.cli import main
+from histact.errors import HistactError
 from histact.muscle import validation
 from histact.muscle.validation import (
     CSV_COLUMNS,
@@ -220,14 +221,14 @@ def test_write_report_is_all_or_none(reports, tmp_path, monkeypatch):
         return real(self, data)
 
     monkeypatch.setattr(validation.Path, "write_bytes", failing)
-    with pytest.raises(OSError, match="disk full"):
+    with pytest.raises(HistactError, match="disk full"):  # one line naming the target
         validation.write_report(reports, out)
     assert not out.exists() and list(tmp_path.iterdir()) == []
     existing = tmp_path / "old"
     existing.mkdir()
     (existing / "validation.csv").write_text("old table")
     calls.clear()
-    with pytest.raises(OSError, match="disk full"):
+    with pytest.raises(HistactError, match="disk full"):
         validation.write_report(reports, existing)
     assert (existing / "validation.csv").read_text() == "old table"
     assert sorted(p.name for p in tmp_path.iterdir()) == ["old"]

@@ -4,7 +4,8 @@ pipeline reads, as OpenSim 4's C3DFileAdapter reads it (:mod:`histact.io.c3d`,
 
 Writes ``markers.trc`` (metres), ``grf.mot`` (per plate n: ``n_ground_force_v*`` N,
 ``n_ground_force_p*`` the centre of pressure in m, ``n_ground_torque_*`` the free moment in N·m,
-at the analog rate), ``grf.xml`` (OpenSim ExternalLoads for grf.mot), ``analog.sto`` (every
+at the analog rate), ``grf.xml`` (OpenSim ExternalLoads, only for measured loads: see
+:mod:`histact.importer`), ``analog.sto`` (every
 analog channel, raw, in the C3D's units) and ``trial.json`` (the record: rates, units, labels,
 plates, rotation, the source file).
 """
