@@ -21,6 +21,8 @@ import argparse
 import dataclasses
 import json
 import re
+import subprocess
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -963,7 +965,19 @@ def test_redundant_residuals_match_opensim_when_the_accelerations_agree(referenc
     reserve_file = tmp_path / "reserves.xml"
     reserve_file.write_text(text.replace("<objects>", "<objects>" + REDUNDANT_RESIDUALS, 1))
 
-    run_opensim_so(tmp_path / "opensim", model_path, motion, None, reserve_file, 0.0, duration)
+    # OpenSim in a fresh process: after tests/test_opensim_setups.py has run OpenSim's tools in
+    # this process, this AnalyzeTool run gives other residuals (F_thigh at the opposite bound,
+    # seen only in that order; not yet traced to the OpenSim state that carries over).
+    script = (
+        "import sys; from pathlib import Path; sys.path.insert(0, sys.argv[1]); "
+        "from test_static_optimization import run_opensim_so as run; "
+        "run(*map(Path, sys.argv[2:5]), None, Path(sys.argv[5]), 0.0, float(sys.argv[6]))"
+    )
+    folders = [Path(__file__).parent, tmp_path / "opensim", model_path, motion]
+    subprocess.run(
+        [sys.executable, "-c", script, *map(str, folders), str(reserve_file), str(duration)],
+        check=True,
+    )
     reserves = read_reserves(reserve_file, model)
     result, _ = static_optimization_for_trial(
         model, read_sto(motion), None, None, reserves=reserves
