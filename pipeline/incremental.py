@@ -111,6 +111,22 @@ class Hashes:
         """Take ``digest`` as the hash of ``path`` while it has ``status``'s size and time."""
         self._known[(os.fspath(path), status.st_size, status.st_mtime_ns)] = digest
 
+    def seed_inputs(self, inputs: Mapping[str, PathLike | None], entry: Mapping[str, Any]):
+        """Take the input hashes a stage's manifest ``entry`` recorded for the files
+        ``inputs`` ({name: path}) whose size and modification time are still the recorded ones
+        (``entry["input_stat"]``): a rerun then reads only the files that changed."""
+        stats, digests = entry.get("input_stat") or {}, entry.get("inputs") or {}
+        for name, path in inputs.items():
+            recorded, digest = stats.get(name), digests.get(name)
+            if path is None or not recorded or not digest:
+                continue
+            try:
+                status = os.stat(path)
+            except OSError:
+                continue
+            if list(recorded) == [status.st_size, status.st_mtime_ns]:
+                self.seed(path, status, digest)
+
     def __call__(self, path: PathLike) -> str | None:
         """The content hash of ``path``, or None when there is no such file."""
         try:
@@ -135,6 +151,9 @@ class StageKey:
     key: str
     settings_sha256: str
     inputs: dict[str, str | None]
+    #: [size, modification time in ns] of each input file when it was hashed (not in the key:
+    #: what lets a rerun trust a recorded hash, :meth:`Hashes.seed_inputs`).
+    input_stat: dict[str, list[int]] = field(default_factory=dict)
 
 
 def stage_key(
@@ -161,11 +180,17 @@ def stage_key(
         "inputs": file_hashes,
         "values": dict(values or {}),
     }
+    input_stat = {}
+    for name, path in inputs.items():
+        if path is not None:
+            status = os.stat(path)
+            input_stat[name] = [status.st_size, status.st_mtime_ns]
     return StageKey(
         stage,
         sha256_text(canonical(document)),
         sha256_text(canonical({"settings": settings_plain, "values": dict(values or {})})),
         file_hashes,
+        input_stat,
     )
 
 
@@ -245,6 +270,7 @@ class Manifest:
             "histact_version": __version__,
             "settings_sha256": key.settings_sha256,
             "inputs": key.inputs,
+            "input_stat": key.input_stat,
             "outputs": {},
             "stat": {},
             "seconds": round(float(seconds), 4),

@@ -512,7 +512,7 @@ class _Stages:
         self.force = frozenset(force)
         self.persist = persist and not dry
         self.dry = dry
-        self.hashes = Hashes()
+        self.hashes = _HASHES
         self.bind(old, new)
         self._key: tuple[str, Any] | None = None
         self._wrote: tuple[list, dict] | None = None
@@ -527,6 +527,9 @@ class _Stages:
         the new manifest and its outputs into the new folder."""
         stage = name.split(":")[0]
         self.current = name
+        recorded = self.old.stages.get(name)
+        if recorded:  # files unchanged since (size and time as recorded): not read again
+            self.hashes.seed_inputs(inputs, recorded)
         key = stage_key(stage, inputs, settings, self.hashes, values)
         entry, why = self.old.lookup(name, key, self.hashes, forced=stage in self.force)
         if entry is None:
@@ -577,6 +580,11 @@ class _Stages:
         return False
 
 
+#: The files hashed in this process, by (path, size, modification time): shared by every
+#: folder's stages (a subject's model is an input of each of its trials).
+_HASHES = Hashes()
+
+
 class _MustRun(BaseException):
     """A dry pass (:class:`_Stages`) met a stage that has to run. Not an ``Exception``: the
     tasks' handlers of stage failures let it through."""
@@ -619,6 +627,7 @@ def _carry_over(old: Manifest, work: Path) -> None:
     """Every file of a trial's folder that no analysis stage wrote (the import's and the
     EMG's outputs, anything a user put there) into its staging folder; the analysis stages'
     files come over only when reused (:meth:`_Stages.needed`)."""
+    from histact.evaluation.designs import SOLVES_FILE
     from histact.evaluation.evaluate import EVALUATION_DIR
 
     recorded = {rel for entry in old.stages.values() for rel in entry.get("outputs", {})}
@@ -629,9 +638,12 @@ def _carry_over(old: Manifest, work: Path) -> None:
         relative = path.relative_to(old.folder).as_posix()
         leftover = path.name.startswith(".") and path.name.endswith(".tmp")
         if path.is_file() and not leftover and relative not in recorded:
-            # The evaluation's folders are the study's evaluate stage's: redone with the trial.
-            if relative not in (MANIFEST, FAILED_MARKER) and not relative.startswith(
-                f"{EVALUATION_DIR}/"
+            # The evaluation's folders are the study's evaluate stage's: redone with the trial,
+            # except its static optimization solves, which carry their own content key (read
+            # again only for the same problem: a rerun with another K_hist solves nothing).
+            evaluation = relative.startswith(f"{EVALUATION_DIR}/")
+            if relative not in (MANIFEST, FAILED_MARKER) and (
+                not evaluation or path.name == SOLVES_FILE
             ):
                 keep.append(relative)
     _link(old.folder, work, keep)
@@ -1942,6 +1954,7 @@ class _StudyRun:
             timings=shown,
             trials=tuple(_public(r) for r in ordered),
             truth=truth,
+            workers=config.run.workers or os.cpu_count() or 1,
         )
         values = {
             "rows": [dataclasses.asdict(row) for row in rows],
@@ -2054,7 +2067,8 @@ class _StudyRun:
         phase = clock.perf_counter()
         from histact.session import write_session_report
 
-        names = refresh_report(self.out, title=title, figures=figures)
+        workers = self.config.run.workers or os.cpu_count() or 1
+        names = refresh_report(self.out, title=title, figures=figures, workers=workers)
         report = self.out / REPORT_DIR
         names = (*names, *write_session_report(report, ordered))  # residuals, muscles
         evaluated = set(self.stages.new.stages.get("evaluate", {}).get("outputs", {}))

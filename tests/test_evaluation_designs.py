@@ -11,7 +11,9 @@ from histact.emg_bounds import DEFAULT_MUSCLE_MAP, EmgBounds, emg_activation_bou
 from histact.errors import HistactError
 from histact.evaluation.designs import (
     PAPER_WARNING,
+    SOLVES_FILE,
     DesignSettings,
+    cached_solve_design,
     design_bounds,
     phase_averaged_split,
     solve_design,
@@ -166,3 +168,28 @@ def test_stacked_leave_one_out_equals_one_solve_per_muscle(squat):
         kept <= bounds.upper[:, others] + 1e-9
     )
     assert solution.tables[0].activation[:, i].shape == (motion.time.size,)
+
+
+def test_cached_solves_are_read_back_only_for_the_same_problem(squat, tmp_path):
+    model, motion, forces, bounds = squat
+    lower = [model.muscles[model.muscle_names.index(m)].min_control for m in bounds.muscles]
+    upper = [model.muscles[model.muscle_names.index(m)].max_control for m in bounds.muscles]
+    loo = design_bounds("leave-one-out", bounds, ("soleus_r",), lower, upper)
+    args = (model, motion.time, motion.q, motion.qdot, forces)
+    path = tmp_path / SOLVES_FILE
+    first, read = cached_solve_design(path, "m1", *args, loo, cost="volume")
+    assert not read and path.is_file()
+    again, read = cached_solve_design(path, "m1", *args, loo, cost="volume")
+    assert read and again.status == first.status
+    for name in ("activation", "force", "f_lv", "cos_alpha", "fiber_velocity", "passive_force"):
+        assert np.array_equal(getattr(again.tables[0], name), getattr(first.tables[0], name))
+    assert again.tables[0].muscles == first.tables[0].muscles
+    # Another band (other bounds), another model or other SO options: solved again.
+    wider = dataclasses.replace(bounds, lower=np.clip(bounds.emg - 0.2, 0, 1))
+    changed = design_bounds("leave-one-out", wider, ("soleus_r",), lower, upper)
+    assert not cached_solve_design(path, "m1", *args, changed, cost="volume")[1]
+    assert not cached_solve_design(path, "m2", *args, changed, cost="volume")[1]
+    assert not cached_solve_design(path, "m2", *args, changed, cost="volume", exponent=3.0)[1]
+    assert cached_solve_design(path, "m2", *args, changed, cost="volume", exponent=3.0)[1]
+    path.write_bytes(b"not a cache")  # unreadable: solved again, not an error
+    assert not cached_solve_design(path, "m2", *args, changed, cost="volume", exponent=3.0)[1]

@@ -611,7 +611,7 @@ def test_a_killed_study_resumes_to_the_results_of_an_uninterrupted_run(resumed, 
     after = _hashes(out / "S01" / "heel_raise_01")  # the resume kept them, evaluated the trial
     assert {k: after[k] for k in finished} == finished
     assert sorted(set(after) - set(finished)) == [f"evaluation/{LOO}/{name}" for name in (
-        "cycles.csv", "evaluation.json", "k_units.npz", "rows.csv")]  # fmt: skip
+        "cycles.csv", "evaluation.json", "k_units.npz", "rows.csv", "solves.npz")]  # fmt: skip
     record = json.loads((out / "study.json").read_text(encoding="utf-8"))
     assert record["state"] == "finished" and record["resume"] is True
     assert record["counts"] == {"trials": 2, "succeeded": 2, "failed": 0}
@@ -693,6 +693,16 @@ def test_changing_k_hist_reruns_history_compare_and_the_report_only(resumed, ses
         new = rows[(row["trial"], row["muscle"], row["side"])]
         assert new["rmse_A"] == row["rmse_A"] and new["rmse_Amod"] != row["rmse_Amod"]
     assert result.record["config"]["history"]["resolved_params"]["K_hist"] == 20.0
+    # The evaluation's leave-one-out solves do not depend on K_hist: read back, not redone,
+    # and the same A as the first run's.
+    for name in TRIALS:
+        folder = out / "S01" / name / "evaluation" / LOO
+        record = json.loads((folder / "evaluation.json").read_text(encoding="utf-8"))
+        assert record["solves_reused"] is True and record["params"]["K_hist"] == 20.0
+        first = resumed[0] / "S01" / name / "evaluation" / LOO
+        assert [r["rmse_A"] for r in _read_csv(folder / "rows.csv")] == [
+            r["rmse_A"] for r in _read_csv(first / "rows.csv")
+        ]
 
 
 def test_a_trial_failing_at_a_stage_is_marked_and_never_reused(resumed, session, tmp_path):

@@ -39,6 +39,8 @@ every design, so differences between designs are the designs'.
 from __future__ import annotations
 
 import dataclasses
+import hashlib
+import json
 import os
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
@@ -333,6 +335,81 @@ def solve_design(
             counts[value] = counts.get(value, 0) + 1
         status.append(counts)
     return DesignSolution(design_bounds_, tuple(tables), tuple(status))
+
+
+#: The evaluation's static optimization solves, kept beside its results under a key of
+#: everything they depend on (:func:`cached_solve_design`).
+SOLVES_FILE = "solves.npz"
+_TABLE_ARRAYS = tuple(
+    f.name for f in dataclasses.fields(MuscleTable) if f.name not in ("time", "muscles", "source")
+)
+
+
+def solve_key(model_key: str, time, q, qdot, generalized_forces, design_bounds_: DesignBounds,
+              so_options: Mapping[str, Any]) -> str:  # fmt: skip
+    """A content key of :func:`solve_design`'s problem: the model (``model_key``, e.g. its
+    file's hash), the motion and forces, every solve's bounds, the SO options and the histact
+    version. Nothing of the history plug-in enters: a rerun with another K_hist finds it."""
+    from histact import __version__
+
+    digest = hashlib.sha256()
+    head = {
+        "model": model_key,
+        "so": dict(so_options),
+        "design": design_bounds_.design,
+        "compared": list(design_bounds_.compared),
+        "solve_of": list(design_bounds_.solve_of),
+        "muscles": [list(b.muscles) for b in design_bounds_.solves],
+        "histact": __version__,
+    }
+    digest.update(json.dumps(head, sort_keys=True, default=str).encode())
+    arrays = [time, q, qdot, generalized_forces]
+    arrays += [a for b in design_bounds_.solves for a in (b.emg, b.lower, b.upper)]
+    for array in arrays:
+        array = np.ascontiguousarray(array, dtype=float)
+        digest.update(str(array.shape).encode())
+        digest.update(array.tobytes())
+    return digest.hexdigest()
+
+
+def cached_solve_design(
+    path: PathLike, model_key: str, model, time, q, qdot, generalized_forces,
+    design_bounds_: DesignBounds, *, source=None, **so_options,
+) -> tuple[DesignSolution, bool]:  # fmt: skip
+    """:func:`solve_design`, read from ``path`` (a :data:`SOLVES_FILE`) when it holds the
+    solves of the same problem (:func:`solve_key`), else solved and written there. Returns the
+    solution and whether it was read. The static optimization is the evaluation's costly part
+    and does not depend on the history plug-in's parameters."""
+    from histact.io.atomic import atomic_write
+
+    path = os.fspath(path)
+    time = np.asarray(time, dtype=float)
+    key = solve_key(model_key, time, q, qdot, generalized_forces, design_bounds_, so_options)
+    if os.path.isfile(path):
+        try:
+            with np.load(path, allow_pickle=False) as data:
+                if str(data["key"]) == key:
+                    tables, status = [], []
+                    for s in range(len(design_bounds_.solves)):
+                        fields = {n: np.asarray(data[f"{s}/{n}"]) for n in _TABLE_ARRAYS}
+                        muscles = tuple(str(m) for m in data[f"{s}/muscles"])
+                        tables.append(MuscleTable(time=time, muscles=muscles, source=source or "",
+                                                  **fields))  # fmt: skip
+                        status.append(json.loads(str(data[f"{s}/status"])))
+                    return DesignSolution(design_bounds_, tuple(tables), tuple(status)), True
+        except (OSError, KeyError, ValueError):
+            pass  # unreadable or of another layout: solved again below
+    solution = solve_design(model, time, q, qdot, generalized_forces, design_bounds_,
+                            source=source, **so_options)  # fmt: skip
+    arrays: dict[str, np.ndarray] = {"key": np.array(key)}
+    for s, (table, counts) in enumerate(zip(solution.tables, solution.status, strict=True)):
+        arrays[f"{s}/muscles"] = np.array(table.muscles, dtype=str)
+        arrays[f"{s}/status"] = np.array(json.dumps(counts))
+        arrays.update({f"{s}/{n}": getattr(table, n) for n in _TABLE_ARRAYS})
+    os.makedirs(os.path.dirname(path) or ".", exist_ok=True)
+    with atomic_write(path, "wb") as handle:
+        np.savez(handle, **arrays)
+    return solution, False
 
 
 def history_of_solves(

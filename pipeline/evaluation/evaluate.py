@@ -38,6 +38,7 @@ from histact.evaluation.compare import (
 from histact.evaluation.designs import (
     DEFAULT_DESIGN_SETTINGS,
     DesignSettings,
+    cached_solve_design,
     compared_columns,
     design_bounds,
     history_of_solves,
@@ -117,11 +118,17 @@ def evaluate_trial(
     coordinate_names: Sequence[str] | None = None,
     emg_source=None,
     align_units: bool = True,
+    solves_cache: PathLike | None = None,
+    model_key: str = "",
 ) -> TrialEvaluation:
     """A trial under ``settings.design``; ``emg`` is the normalized EMG table
     (:class:`histact.tables.TimeSeriesTable`), ``bounds`` its activation bounds at ``time``,
     ``q``/``qdot``/``generalized_forces`` the inverse dynamics' motion and forces (model
-    coordinate order unless ``coordinate_names`` is given)."""
+    coordinate order unless ``coordinate_names`` is given). With ``solves_cache`` (a file
+    path) and ``model_key`` (what identifies the model, e.g. its file's hash), the design's
+    static optimization is read from that file when it holds the same problem and written
+    there otherwise (:func:`histact.evaluation.designs.cached_solve_design`): a rerun with
+    other history parameters solves nothing."""
     settings.check()
     time = np.asarray(time, dtype=float)
     q = np.asarray(q, dtype=float)
@@ -149,16 +156,16 @@ def evaluate_trial(
         other=other,
     )
     notes.extend(chosen.notes)
-    solution = solve_design(
-        model,
-        time,
-        q,
-        qdot,
-        generalized_forces,
-        chosen,
-        source=trial or None,
-        **dict(so_options or {}),
-    )
+    if solves_cache is not None:
+        solution, reused = cached_solve_design(
+            solves_cache, model_key, model, time, q, qdot, generalized_forces, chosen,
+            source=trial or None, **dict(so_options or {}),
+        )  # fmt: skip
+    else:
+        solution, reused = solve_design(
+            model, time, q, qdot, generalized_forces, chosen,
+            source=trial or None, **dict(so_options or {}),
+        ), False  # fmt: skip
     histories = history_of_solves(solution, plugin, params)
     activation = solution.compared_activation()
     activation_mod = compared_columns(solution, [h.activation_mod for h in histories])
@@ -233,6 +240,7 @@ def evaluate_trial(
         "params": dict(params or {}),
         "windows": None if windows is None else windows.record(),
         "solves": len(chosen.solves),
+        "solves_reused": bool(reused),
         "status": list(solution.status),
         "notes": notes,
         "history_peaks": peak_ratio,

@@ -56,7 +56,7 @@ import math
 import os
 import re
 import shutil
-from collections.abc import Iterable, Mapping, Sequence
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -751,67 +751,64 @@ def make_figures(
     conditions: Mapping[str, TrialSeries],
     curves: Sequence[KCurve],
     truth: Mapping[str, Any] | None = None,
+    workers: int = 1,
 ) -> list[Figure]:
-    """Every figure the data allows, written into ``directory`` (SVG and 300 dpi PNG)."""
-    figures: list[Figure] = []
+    """Every figure the data allows, written into ``directory`` (SVG and 300 dpi PNG), drawn
+    by up to ``workers`` processes (each figure is drawn alone, the same bytes either way)."""
+    jobs: list[tuple[Callable[..., Any], tuple, str, str]] = []
     movements = list(dict.fromkeys([*(m.movement for m in means), *examples, *forces]))
+    for movement in movements:
+        if movement in examples and not (movement in CONDITIONS and len(conditions) >= 2):
+            s = examples[movement]
+            jobs.append((
+                activation_figure, (s, movement), f"activation_{_safe(movement)}",
+                f"{movement}, {s.subject} {s.trial}: normalized EMG, A and A_mod per "
+                f"muscle and side, A_mod − A below each (as {CITATION}, Figs. 2a and 4a)",
+            ))  # fmt: skip
+        if any(m.movement == movement for m in means):
+            jobs.append((
+                rmse_figure, (means, movement), f"rmse_{_safe(movement)}",
+                f"{movement}: RMSE(EMG − A) and RMSE(EMG − A_mod) per muscle over the "
+                f"subjects (sides and trials averaged per subject), and the paired "
+                f"per-subject differences (as {CITATION}, Figs. 2b and 4b)",
+            ))  # fmt: skip
+        if movement in forces:
+            f = forces[movement]
+            jobs.append((
+                force_figure, (f, movement), f"force_{_safe(movement)}",
+                f"{movement}, {f.subject} {f.trial}: static-optimization force F, "
+                f"F⁺ = F + dF_mod and normalized fiber length l/l_opt (as {CITATION}, Fig. 3)",
+            ))  # fmt: skip
+    if len(conditions) >= 2:
+        jobs.append((
+            conditions_figure, (conditions,), "conditions",
+            "the pilot squats, slow and fast, unloaded and loaded: normalized EMG, A and "
+            f"A_mod (as {CITATION}, Fig. 5)",
+        ))  # fmt: skip
+    if curves:
+        jobs.append((
+            k_curves_figure, (curves, _truth_k(truth)), "k_curves",
+            "RMSE(EMG − A_mod(K)) − RMSE(EMG − A) over c·K_hist per muscle (dot: the "
+            "grid minimum; band: bootstrap 95 %)",
+        ))  # fmt: skip
+    tasks = [(function, args, directory, name, caption) for function, args, name, caption in jobs]
+    if workers > 1 and len(tasks) > 2:
+        import multiprocessing
+        from concurrent.futures import ProcessPoolExecutor
+
+        # No fork of this process (it may hold threads): a fork server's, as the study's pool.
+        methods = multiprocessing.get_all_start_methods()
+        context = multiprocessing.get_context("forkserver" if "forkserver" in methods else "spawn")
+        with ProcessPoolExecutor(min(workers, len(tasks)), mp_context=context) as pool:
+            return list(pool.map(_draw, tasks))
+    return [_draw(task) for task in tasks]
+
+
+def _draw(task) -> Figure:
+    """One figure of :func:`make_figures`: made in the report's style and saved."""
+    function, args, directory, name, caption = task
     with _style():
-        for movement in movements:
-            if movement in examples and not (movement in CONDITIONS and len(conditions) >= 2):
-                s = examples[movement]
-                figures.append(
-                    save_figure(
-                        activation_figure(s, movement),
-                        directory,
-                        f"activation_{_safe(movement)}",
-                        f"{movement}, {s.subject} {s.trial}: normalized EMG, A and A_mod per "
-                        f"muscle and side, A_mod − A below each (as {CITATION}, Figs. 2a and 4a)",
-                    )
-                )
-            if any(m.movement == movement for m in means):
-                figures.append(
-                    save_figure(
-                        rmse_figure(means, movement),
-                        directory,
-                        f"rmse_{_safe(movement)}",
-                        f"{movement}: RMSE(EMG − A) and RMSE(EMG − A_mod) per muscle over the "
-                        f"subjects (sides and trials averaged per subject), and the paired "
-                        f"per-subject differences (as {CITATION}, Figs. 2b and 4b)",
-                    )
-                )
-            if movement in forces:
-                f = forces[movement]
-                figures.append(
-                    save_figure(
-                        force_figure(f, movement),
-                        directory,
-                        f"force_{_safe(movement)}",
-                        f"{movement}, {f.subject} {f.trial}: static-optimization force F, "
-                        f"F⁺ = F + dF_mod and normalized fiber length l/l_opt (as {CITATION}, "
-                        "Fig. 3)",
-                    )
-                )
-        if len(conditions) >= 2:
-            figures.append(
-                save_figure(
-                    conditions_figure(conditions),
-                    directory,
-                    "conditions",
-                    "the pilot squats, slow and fast, unloaded and loaded: normalized EMG, A and "
-                    f"A_mod (as {CITATION}, Fig. 5)",
-                )
-            )
-        if curves:
-            figures.append(
-                save_figure(
-                    k_curves_figure(curves, _truth_k(truth)),
-                    directory,
-                    "k_curves",
-                    "RMSE(EMG − A_mod(K)) − RMSE(EMG − A) over c·K_hist per muscle (dot: the "
-                    "grid minimum; band: bootstrap 95 %)",
-                )
-            )
-    return figures
+        return save_figure(function(*args), directory, name, caption)
 
 
 # =============================================================================================
@@ -1278,6 +1275,7 @@ def write_report(
     keep: PathLike | None = None,
     figures: bool = True,
     forces: Mapping[str, TrialForces] | None = None,
+    workers: int = 1,
 ) -> tuple[str, ...]:
     """Write the report directory (module docstring), all or none; returns its file names
     (relative to ``directory``).
@@ -1288,7 +1286,7 @@ def write_report(
     pilot squat's movement among the examples is also one of the conditions); ``truth``: the
     synthetic subjects' truth; ``keep``: a report directory whose evaluation files
     (:data:`EVALUATION_FILES`) are carried into the new report and shown; ``figures``: False
-    draws none."""
+    draws none; ``workers``: processes drawing the figures."""
     rows = list(rows)
     summary = list(summary) if summary is not None else summarize(rows)
     config = dict(parameters or {})
@@ -1328,6 +1326,7 @@ def write_report(
             conditions=conditions,
             curves=curves if figures else [],
             truth=truth,
+            workers=workers,
         )
         content = _Content(
             title,
@@ -1376,11 +1375,11 @@ def recorded_timings(timings: Mapping[str, Any]) -> dict[str, Any]:
 
 
 def refresh_report(
-    study_dir: PathLike, title: str | None = None, figures: bool = True
+    study_dir: PathLike, title: str | None = None, figures: bool = True, workers: int = 1
 ) -> tuple[str, ...]:
     """Rebuild ``DIR/report`` of a finished study from ``DIR/study.json`` and the trials'
     files, keeping (and showing) the evaluation's files there; its file names. ``figures``:
-    False for the tables only."""
+    False for the tables only; ``workers``: processes drawing the figures."""
     from histact.errors import HistactError
 
     study_dir = Path(study_dir)
@@ -1413,6 +1412,7 @@ def refresh_report(
         truth=(record.get("subjects_source") or {}).get("truth"),
         keep=report_dir,
         figures=figures,
+        workers=workers,
     )
 
 

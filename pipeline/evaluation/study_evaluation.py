@@ -24,6 +24,7 @@ from histact.errors import HistactError
 from histact.evaluation.designs import (
     DEFAULT_DESIGN_SETTINGS,
     PAPER_WARNING,
+    SOLVES_FILE,
     SPLIT_NOTE,
     DesignSettings,
 )
@@ -108,6 +109,8 @@ def evaluation_dir(trial_dir: PathLike, design: str) -> Path:
 
 def evaluate_study_trial(task: dict[str, Any]) -> dict[str, Any]:
     """Evaluate one trial task and write its folder; returns a small status record."""
+    from histact.incremental import Hashes
+
     settings: DesignSettings = task["settings"]
     out = evaluation_dir(task["trial_dir"], settings.design)
     record_path = out / RECORD_FILE
@@ -144,6 +147,8 @@ def evaluate_study_trial(task: dict[str, Any]) -> dict[str, Any]:
             trial=task["trial"],
             movement=task["movement"],
             emg_source=inputs.emg_source,
+            solves_cache=out / SOLVES_FILE,
+            model_key=Hashes()(task["model"]) or "",
         )
         write_trial_evaluation(out, evaluation)
     except HistactError as error:

@@ -49,6 +49,7 @@ class ReportInputs:
     trials: tuple = ()
     truth: dict[str, Any] | None = None
     keep: str | None = None
+    workers: int = 1  # processes drawing the figures (how, not what: the files are the same)
 
 
 @dataclass(frozen=True)
@@ -78,6 +79,7 @@ class ReportResult:
             truth=self.inputs.truth,
             keep=self.inputs.keep,
             figures=self.settings.figures,
+            workers=self.inputs.workers,
         )
 
 
