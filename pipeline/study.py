@@ -1954,7 +1954,7 @@ class _StudyRun:
             timings=shown,
             trials=tuple(_public(r) for r in ordered),
             truth=truth,
-            workers=config.run.workers or os.cpu_count() or 1,
+            workers=_figure_workers(config),
         )
         values = {
             "rows": [dataclasses.asdict(row) for row in rows],
@@ -2067,8 +2067,8 @@ class _StudyRun:
         phase = clock.perf_counter()
         from histact.session import write_session_report
 
-        workers = self.config.run.workers or os.cpu_count() or 1
-        names = refresh_report(self.out, title=title, figures=figures, workers=workers)
+        names = refresh_report(self.out, title=title, figures=figures,
+                               workers=_figure_workers(self.config))  # fmt: skip
         report = self.out / REPORT_DIR
         names = (*names, *write_session_report(report, ordered))  # residuals, muscles
         evaluated = set(self.stages.new.stages.get("evaluate", {}).get("outputs", {}))
@@ -2123,6 +2123,14 @@ class _StudyRun:
                 written += [report / name for name in EVALUATION_FILES if (report / name).is_file()]
                 self.stages.wrote(written, nan_free({"design": design, "trials": done, **summary}))
         return self.stages.summary("evaluate")
+
+
+def _figure_workers(config: StudyConfig) -> int:
+    """Processes drawing the report's figures: the run's workers when its trials ran on a
+    process pool (whose start method the main module then allows), else one."""
+    if config.run.executor != "process":
+        return 1
+    return config.run.workers or os.cpu_count() or 1
 
 
 def _normalize_checks(records, prepared) -> None:

@@ -93,8 +93,9 @@ class _Fit:  # what k_fit.KFit offers write_k_curves_csv
 
 
 @pytest.fixture(scope="module")
-def report(tmp_path_factory) -> Path:
-    """A report with every kind of figure, the evaluation's tables, truth and a failure."""
+def report_arguments(tmp_path_factory) -> dict:
+    """What :func:`write_report` is given for a report with every kind of figure, the
+    evaluation's tables, truth and a failure."""
     work = tmp_path_factory.mktemp("report")
     evaluation = work / "evaluation"
     evaluation.mkdir()
@@ -129,8 +130,7 @@ def report(tmp_path_factory) -> Path:
             0.9 + 0.1 * examples["squat"].activation,
         )
     }
-    files = write_report(
-        work / "report",
+    return dict(
         rows=_rows(),
         examples=examples,
         forces=forces,
@@ -157,8 +157,26 @@ def report(tmp_path_factory) -> Path:
         },
         keep=evaluation,
     )
+
+
+@pytest.fixture(scope="module")
+def report(report_arguments, tmp_path_factory) -> Path:
+    """The report of ``report_arguments``, its figures drawn by two processes."""
+    directory = tmp_path_factory.mktemp("report") / "report"
+    files = write_report(directory, **report_arguments, workers=2)
     assert "report.html" in files
-    return work / "report"
+    return directory
+
+
+def test_figures_drawn_by_a_pool_are_those_drawn_alone(report, report_arguments, tmp_path):
+    alone = tmp_path / "report"
+    write_report(alone, **report_arguments, workers=1)
+    names = sorted(p.name for p in (report / "figures").iterdir())
+    assert len(names) >= 10 and names == sorted(p.name for p in (alone / "figures").iterdir())
+    for name in names:
+        assert (alone / "figures" / name).read_bytes() == (report / "figures" / name).read_bytes()
+    html = (report / "report.html").read_text(encoding="utf-8")
+    assert html == (alone / "report.html").read_text(encoding="utf-8")
 
 
 def _png_dpi(path: Path) -> float:
@@ -310,3 +328,4 @@ def test_refresh_keeps_the_evaluation(report, tmp_path):
     text = (study / "report" / "report.html").read_text(encoding="utf-8")
     assert "plain law" in text and "leave-one-out" in text and "S01: a note" in text
     assert not math.isnan(read_results(study / "report" / "results.csv")[0].rmse_A)
+
