@@ -328,4 +328,3 @@ def test_refresh_keeps_the_evaluation(report, tmp_path):
     text = (study / "report" / "report.html").read_text(encoding="utf-8")
     assert "plain law" in text and "leave-one-out" in text and "S01: a note" in text
     assert not math.isnan(read_results(study / "report" / "results.csv")[0].rmse_A)
-
