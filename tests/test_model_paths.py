@@ -44,6 +44,10 @@ osim.Logger.setLevelString("error")
 from test_model_oracle import build_synthetic_model  # noqa: E402  (needs opensim)
 
 POSES = 200
+#: Fewer random poses for the two models of many muscles, whose OpenSim oracle (a Python loop
+#: over its moment-arm calls) is the suite's slowest: still every muscle in poses over the whole
+#: range of every coordinate.
+MODEL_POSES = {"gait2354": 60, "default": 60}
 TOLERANCE = 1e-9  # m, m/s: far inside the issue's 1e-5 m (length), 1e-4 m (moment arm)
 MODELS = ("gait2354", "gait10dof18musc", "arm26", "default")
 DEFAULT_MODEL = MODELS_DIR / "default.osim"
@@ -111,7 +115,7 @@ def case(request, reference_dir):
     """(name, path, model, Q, U, ours, OpenSim's length, speed, moment arms)."""
     path = _model_path(reference_dir, request.param)
     model = load_model(path)
-    Q = random_poses(model, POSES, seed=11 + len(request.param))
+    Q = random_poses(model, MODEL_POSES.get(request.param, POSES), seed=11 + len(request.param))
     U = np.random.default_rng(5).normal(0.0, 2.0, Q.shape)
     ours = muscle_paths(model, Q, U)
     oracle = OpenSimPaths(path, model.coordinate_names, ours.muscles)
@@ -120,7 +124,7 @@ def case(request, reference_dir):
 
 def test_lengths_equal_opensims(case):
     _, _, model, Q, _, ours, _, length, _, _ = case
-    assert ours.muscles == model.muscle_names and ours.length.shape == (POSES, len(model.muscles))
+    assert ours.muscles == model.muscle_names and ours.length.shape == (len(Q), len(model.muscles))
     np.testing.assert_allclose(ours.length, length, rtol=0, atol=TOLERANCE)
     # the lengths-only fast path gives the same numbers, for a chosen subset and order
     np.testing.assert_array_equal(path_lengths(model, Q), ours.length)
@@ -138,9 +142,9 @@ def test_lengthening_speeds_equal_opensims(case):
 
 
 def test_moment_arms_equal_opensims_compute_moment_arm(case):
-    name, _, model, _, _, ours, _, _, _, arms = case
+    name, _, model, Q, _, ours, _, _, _, arms = case
     crossed = np.broadcast_to(ours.crossed, arms.shape)
-    assert ours.moment_arms.shape == (POSES, len(model.muscles), len(model.coordinates))
+    assert ours.moment_arms.shape == (len(Q), len(model.muscles), len(model.coordinates))
     np.testing.assert_allclose(ours.moment_arms[crossed], arms[crossed], rtol=0, atol=TOLERANCE)
     np.testing.assert_array_equal(ours.moment_arms[~crossed], 0.0)
     # every muscle crosses something, and the arms are not trivially small
@@ -519,7 +523,7 @@ def test_exported_default_model_gives_opensim_the_same_lengths_and_moment_arms(t
     assert main(["model", "export", "--out", str(out)]) == 0  # --model defaults to default
     assert "23 coordinates, 54 muscles, 22 markers" in capsys.readouterr().out
     model = load_model(DEFAULT_MODEL)
-    Q = random_poses(model, POSES, seed=21)
+    Q = random_poses(model, 30, seed=21)  # the same file as the "default" case's, exported
     U = np.random.default_rng(9).normal(0.0, 1.0, Q.shape)
     ours = muscle_paths(model, Q, U)
     length, speed, arms = OpenSimPaths(out, model.coordinate_names, ours.muscles).evaluate(

@@ -110,13 +110,26 @@ def test_model_export_so_and_study_from_outside_the_checkout(installed):
          cwd=work)  # fmt: skip
     assert (work / "so" / "activation.sto").is_file()
 
+    # A study of one subject made by the package's generator, its trials shortened (as
+    # tests/test_study.py's) so that the study takes seconds: every stage, the report included.
+    make = (
+        "from pathlib import Path; from histact.subjects.settings import SubjectsSettings; "
+        "from histact.subjects.synthetic import Timing, generate_subjects; "
+        "t = {'heel_raise_01': Timing(0.5, 0.6, 0.0, 0.6, 0.3, 1, 0.3), "
+        "**{m: Timing(0.3, 0.3, 0.4, 0.3, 0.3, 1, 0.3) for m in ('mvic_plantarflexion', "
+        "'mvic_dorsiflexion', 'mvic_knee_extension')}}; "
+        "generate_subjects(Path('raw'), SubjectsSettings(subjects=1, workers=1), "
+        "trials=('static_01', *t), timings=t)"
+    )
+    _run([str(python), "-c", make], cwd=work)
     config = work / "one.toml"
     config.write_text(
-        '[trials]\nmovements = ["heel_raise_01"]\n[run]\nexecutor = "serial"\n',
+        '[subjects]\nsource = "folder"\nfolder = "raw"\n[trials]\nmovements = ["heel_raise_01"]\n'
+        '[scale]\ntime_range = [0.0, 0.4]\n[run]\nexecutor = "serial"\n',
         encoding="utf-8",
     )
-    done = _run([str(histact), "study", str(config), "--subjects", "1", "--out", "study"],
-                cwd=work, timeout=1200)  # fmt: skip
+    done = _run([str(histact), "study", str(config), "--out", "study"], cwd=work,
+                timeout=1200)  # fmt: skip
     record = json.loads((work / "study" / "study.json").read_text(encoding="utf-8"))
     assert record["counts"] == {"trials": 1, "succeeded": 1, "failed": 0}, done.stderr
     assert (work / "study" / "report" / "report.md").is_file()

@@ -71,10 +71,18 @@ def session(tmp_path_factory) -> Path:
 
 
 def _config_file(
-    path: Path, session: Path, movements, executor="thread", static=None, workers=2, design="none"
+    path: Path,
+    session: Path,
+    movements,
+    executor="thread",
+    static=None,
+    workers=2,
+    design="none",
+    figures=False,
 ) -> Path:
     """A study of ``session``; ``design``: the evaluation after the trials (none: skipped, as
-    most tests do not look at it)."""
+    most tests do not look at it); ``figures``: the report's figures (most tests do not look
+    at them either)."""
     static = static or ["heel_raise_01", "squat_01"]
     path.write_text(
         "\n".join(
@@ -95,6 +103,8 @@ def _config_file(
                 f"emg_band = {BAND}",
                 "[compare]",
                 f'design = "{design}"',
+                "[report]",
+                f"figures = {str(figures).lower()}",
                 "[run]",
                 f'executor = "{executor}"',
                 f"workers = {workers}",
@@ -112,7 +122,11 @@ def study(session, tmp_path_factory):
     under leave-one-out (the report rebuilt after the evaluation)."""
     work = tmp_path_factory.mktemp("study")
     config = _config_file(
-        work / "study.toml", session, ["heel_raise_01", "squat_01", "heel_raise_02"], design=LOO
+        work / "study.toml",
+        session,
+        ["heel_raise_01", "squat_01", "heel_raise_02"],
+        design=LOO,
+        figures=True,
     )
     out = work / "out"
     code = main(["study", str(config), "--out", str(out)])
@@ -569,7 +583,9 @@ def resumed(session, tmp_path_factory):
     resumed (evaluated under leave-one-out after the trials): (out, the finished trial's files
     before the kill, the folders after the kill)."""
     work = tmp_path_factory.mktemp("resumed")
-    config = _config_file(work / "c.toml", session, list(TRIALS), "process", workers=1, design=LOO)
+    config = _config_file(
+        work / "c.toml", session, list(TRIALS), "process", workers=1, design=LOO, figures=True
+    )
     out = work / "out"
     command = [sys.executable, "-m", "histact", "study", str(config), "--out", str(out)]
     process = subprocess.Popen(command, start_new_session=True, stdout=subprocess.DEVNULL,
