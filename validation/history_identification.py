@@ -56,6 +56,7 @@ K_TOLERANCE = 0.25
 POWER_TARGET = 0.8
 DESIGNS = ("leave-one-out", "paper")
 FIT_DESIGN = "leave-one-out"
+UNITS_FILE = "k_units.npz"  # a seed's K units (fit design), kept for --report-only
 
 
 def condition_name(k: float) -> str:
@@ -307,6 +308,30 @@ def evaluate_subject_from_truth(
     return rows, units, effects
 
 
+def save_units(path: Path, units: list) -> None:
+    """The seed's K units of the fit design, pooled (``k_units.npz``, the evaluation's format:
+    :func:`histact.evaluation.evaluate.units_arrays`), so an estimator can be re-run with
+    ``--report-only`` without solving SO again."""
+    from histact.evaluation.evaluate import units_arrays
+    from histact.io.atomic import write_together
+
+    arrays = units_arrays(units)
+
+    def npz(target: Path) -> None:
+        with open(target, "wb") as handle:
+            np.savez_compressed(handle, **arrays)
+
+    write_together({path: npz})
+
+
+def load_units(path: Path) -> list:
+    """The units :func:`save_units` wrote."""
+    from histact.evaluation.evaluate import units_from_arrays
+
+    with np.load(path) as data:
+        return units_from_arrays({k: data[k] for k in data.files})
+
+
 def one_seed_from_truth(job: dict) -> dict:
     """One seed of one condition with ``--inputs truth`` (see
     :func:`evaluate_subject_from_truth`); writes ``done.json``."""
@@ -323,6 +348,7 @@ def one_seed_from_truth(job: dict) -> dict:
     for index in range(1, job["subjects"] + 1):
         r, u, e = evaluate_subject_from_truth(index, job)
         rows, units, effects = rows + r, units + u, effects + e
+    save_units(folder / UNITS_FILE, units)
     stats = subject_statistics(rows)
     fits = fit_groups(units, samples=job["bootstrap"])
     truth: dict[str, dict[str, dict]] = {}
@@ -729,6 +755,11 @@ def main(argv=None) -> int:
         help="also evaluate the history truths under design paper (default: plain only)",
     )
     parser.add_argument(
+        "--no-paper",
+        action="store_true",
+        help="skip design paper on the plain truth too (only the fit design is solved)",
+    )
+    parser.add_argument(
         "--inputs",
         choices=("pipeline", "truth"),
         default="pipeline",
@@ -762,7 +793,11 @@ def main(argv=None) -> int:
                 "subjects": args.subjects,
                 "trials": args.trials,
                 "bootstrap": args.bootstrap,
-                "designs": list(DESIGNS) if k == 0 or args.paper_everywhere else [FIT_DESIGN],
+                "designs": (
+                    list(DESIGNS)
+                    if (k == 0 or args.paper_everywhere) and not args.no_paper
+                    else [FIT_DESIGN]
+                ),
                 "stride": args.stride,
                 "folder": str(args.out / condition_name(k) / f"seed_{seed:03d}"),
             }
