@@ -1,6 +1,7 @@
 """K_hist identification on hand-made units with a known minimum."""
 
 import csv
+import math
 
 import numpy as np
 import pytest
@@ -91,3 +92,77 @@ def test_k_fit_csv_and_figure(tmp_path):
     assert float(records[0]["k_hat"]) == pytest.approx(fits[0].k_hat)
     k_fit_figure(tmp_path / "k_fit.png", fits, truth=10.0)
     assert (tmp_path / "k_fit.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def cycled_units(k_true, rng, *, subjects=7, drift=0.3, cycles=3, bias=0.03, noise=0.005):
+    """Units of one muscle whose EMG − A holds a periodic "estimator error" shaped like x
+    (``bias``·sin(πφ), the same in every cycle) besides the history term −K·x; W, so x, grows
+    by ``drift`` of its first cycle's level from one cycle to the next. Cycles differ in
+    length (frames), so they must be phase-matched."""
+    out = []
+    for s in range(subjects):
+        level = 0.004 * (1 + 0.2 * rng.normal())
+        for side in ("r", "l"):
+            for cycle in range(1, cycles + 1):
+                phase = np.linspace(0, 1, 90 + 11 * cycle + s)
+                shape = np.sin(np.pi * phase)
+                a = 0.3 + 0.2 * shape**2
+                x = level * (1 + drift * (cycle - 1)) * shape
+                e = a + bias * shape - k_true * x + rng.normal(0, noise, phase.size)
+                out.append(
+                    KUnit(
+                        f"S{s}",
+                        "squat_01",
+                        "squat",
+                        "TibAnt",
+                        side,
+                        f"tib_ant_{side}",
+                        cycle,
+                        e,
+                        a,
+                        x,
+                    )
+                )
+    return out
+
+
+def test_within_cycle_estimate_is_not_fooled_by_a_periodic_estimator_error():
+    from scipy import stats
+
+    from histact.evaluation.k_fit import WITHIN_SUFFIX, within_cycle_groups, within_stats_rows
+
+    data = cycled_units(0.0, np.random.default_rng(4))
+    # The pooled regression and the RMSE minimiser read the periodic error as history.
+    assert regression_k(data) < -2.0  # bias·sin(πφ) looks like −K·x with K ≈ −5
+    (fit,) = fit_groups(data, samples=200)
+    within = fit.within
+    assert within.within_sets == 14 and within.within_subjects == 7
+    assert abs(within.k_within) < 1.0
+    assert within.k_within_ci_low <= 0.0 <= within.k_within_ci_high
+    assert within.p_within >= 0.05
+    k = np.array(list(within.subject_k.values()))
+    assert within.p_within == pytest.approx(stats.wilcoxon(k).pvalue)
+    assert within.p_within_ttest == pytest.approx(stats.ttest_1samp(k, 0.0).pvalue)
+    assert fit.as_dict()["k_within"] == within.k_within
+    (row,) = within_stats_rows(within_cycle_groups(data, samples=200), "leave-one-out")
+    assert row.design == "leave-one-out" + WITHIN_SUFFIX
+    assert row.mean_diff == pytest.approx(within.k_within) and row.p_holm == row.p_wilcoxon
+
+
+def test_within_cycle_estimate_recovers_a_known_k():
+    (fit,) = fit_groups(cycled_units(10.0, np.random.default_rng(5)), samples=200)
+    assert abs(fit.k_regression - 10.0) > 2.5  # the pooled estimate is off by the bias
+    assert fit.within.k_within == pytest.approx(10.0, rel=0.25)
+    assert fit.within.k_within_ci_low <= 10.0 <= fit.within.k_within_ci_high
+    assert fit.within.p_within < 0.05 and fit.within.k_within_ci_low > 0.0
+
+
+def test_within_cycle_estimate_refuses_one_cycle_or_an_x_that_does_not_vary():
+    from histact.evaluation.k_fit import within_cycle_fit
+
+    one = within_cycle_fit(cycled_units(10.0, np.random.default_rng(6), cycles=1))
+    assert math.isnan(one.k_within) and one.within_sets == 0
+    assert "fewer than 2 cycles" in one.within_note
+    same = within_cycle_fit(cycled_units(10.0, np.random.default_rng(7), drift=0.0))
+    assert math.isnan(same.k_within) and same.within_sets == 14
+    assert "the same in every cycle" in same.within_note

@@ -83,6 +83,9 @@ def test_every_trial_is_evaluated_once_and_pooled(study):
     assert record["solves"] == 4 and record["windows"]["cycles_s"]
     summary = write_study_evaluation(study, ["leave-one-out"], bootstrap=50)
     assert {s["n_subjects"] for s in summary["stats"]} == {2}
+    # One squat cycle per trial here: the within-cycle estimate refuses, and says why.
+    assert all(f["within_note"].startswith("fewer than 2 cycles") for f in summary["k_fit"])
+    assert not any(s["design"].endswith("+within-cycle") for s in summary["stats"])
     assert (study / "report" / "stats.csv").is_file()
     assert (study / "report" / "k_fit.csv").is_file()
     curves = read_k_curves(study / "report" / "k_curves.csv")  # the report's RMSE-vs-K figure

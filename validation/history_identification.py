@@ -57,6 +57,12 @@ POWER_TARGET = 0.8
 DESIGNS = ("leave-one-out", "paper")
 FIT_DESIGN = "leave-one-out"
 UNITS_FILE = "k_units.npz"  # a seed's K units (fit design), kept for --report-only
+WITHIN_DESIGN = FIT_DESIGN + "+within-cycle"  # histact.evaluation.k_fit.WITHIN_SUFFIX
+#: Which k_fit columns give K̂ and its CI for the rows of a design.
+FIT_COLUMNS = {
+    FIT_DESIGN: ("k_hat", "ci_low", "ci_high"),
+    WITHIN_DESIGN: ("k_within", "k_within_ci_low", "k_within_ci_high"),
+}
 
 
 def condition_name(k: float) -> str:
@@ -335,7 +341,7 @@ def load_units(path: Path) -> list:
 def one_seed_from_truth(job: dict) -> dict:
     """One seed of one condition with ``--inputs truth`` (see
     :func:`evaluate_subject_from_truth`); writes ``done.json``."""
-    from histact.evaluation.k_fit import fit_groups
+    from histact.evaluation.k_fit import fit_groups, within_stats_rows
     from histact.evaluation.statistics import subject_statistics
 
     folder = Path(job["folder"])
@@ -349,8 +355,9 @@ def one_seed_from_truth(job: dict) -> dict:
         r, u, e = evaluate_subject_from_truth(index, job)
         rows, units, effects = rows + r, units + u, effects + e
     save_units(folder / UNITS_FILE, units)
-    stats = subject_statistics(rows)
     fits = fit_groups(units, samples=job["bootstrap"])
+    within = {(f.movement, f.muscle): f.within for f in fits}
+    stats = subject_statistics(rows) + within_stats_rows(within, FIT_DESIGN, pooled=True)
     truth: dict[str, dict[str, dict]] = {}
     grouped: dict[tuple[str, str], list] = {}
     for movement, paper, *values in effects:
@@ -380,6 +387,42 @@ def one_seed_from_truth(job: dict) -> dict:
     }
     done.write_text(json.dumps(record, indent=1, default=float) + "\n", encoding="utf-8")
     return record
+
+
+def seed_units(folder: Path) -> list:
+    """A seed's K units of the fit design: its ``k_units.npz`` (``--inputs truth``) or those of
+    its study's trial folders (``--inputs pipeline``); [] when neither was kept."""
+    if (folder / UNITS_FILE).is_file():
+        return load_units(folder / UNITS_FILE)
+    if (folder / "study" / "study.json").is_file():
+        from histact.evaluation.study_evaluation import collect
+
+        return collect(folder / "study", FIT_DESIGN)[1]
+    return []
+
+
+def refit_within(record: dict, folder: Path) -> dict:
+    """``record`` with its within-cycle estimate recomputed from the seed's kept K units (so a
+    changed estimator is re-run offline, without SO): the ``+within-cycle`` stats rows and the
+    within columns of ``k_fit`` replaced. Unchanged when the units were not kept."""
+    from histact.evaluation.k_fit import WITHIN_SUFFIX, within_cycle_groups, within_stats_rows
+
+    units = seed_units(folder)
+    if not units:
+        return record
+    within = within_cycle_groups(units, samples=record.get("bootstrap") or 2000)
+    stats = [s for s in record["stats"] if not s["design"].endswith(WITHIN_SUFFIX)]
+    stats += [s.as_dict() for s in within_stats_rows(within, FIT_DESIGN, pooled=True)]
+    k_fit = []
+    for f in record["k_fit"]:
+        w = within.get((f["movement"], f["muscle"]))
+        k_fit.append(f | (w.as_dict() | {"subject_k": w.subject_k} if w else {}))
+    return record | {"stats": stats, "k_fit": k_fit}
+
+
+def _nanmean(values) -> float:
+    finite = [v for v in values if _finite(v)]
+    return float(np.mean(finite)) if finite else math.nan
 
 
 def _finite(x) -> bool:
@@ -424,12 +467,14 @@ def aggregate(records: list[dict]) -> list[dict]:
             e["diff"].append(s["mean_diff"])
             e["truth"].append(record["truth"].get(s["movement"], {}).get(s["muscle"], {}))
             fit = fits.get((s["movement"], s["muscle"]))
-            if fit is not None and s["design"] == FIT_DESIGN:
+            columns = FIT_COLUMNS.get(s["design"])
+            if fit is not None and columns is not None and _finite(fit.get(columns[0])):
+                k_hat, low, high = (fit[c] for c in columns)
                 e["fits"] += 1
-                e["k_hat"].append(fit["k_hat"])
-                if truth_ck and abs(fit["k_hat"] - truth_ck) <= K_TOLERANCE * truth_ck:
+                e["k_hat"].append(k_hat)
+                if truth_ck and abs(k_hat - truth_ck) <= K_TOLERANCE * truth_ck:
                     e["k_within"] += 1
-                if fit["ci_low"] <= 0.0 <= fit["ci_high"]:
+                if low <= 0.0 <= high:
                     e["ci0"] += 1
     rows = []
     for (condition, k, design, movement, muscle), e in table.items():
@@ -450,7 +495,7 @@ def aggregate(records: list[dict]) -> list[dict]:
                 "rate_p05_Amod_closer": e["favour"] / e["tested"] if e["tested"] else math.nan,
                 "rate_p05_either": e["any"] / e["tested"] if e["tested"] else math.nan,
                 "mean_diff": float(np.nanmean(e["diff"])),
-                "sign_agreement": float(np.nanmean(e["sign"])),
+                "sign_agreement": _nanmean(e["sign"]),
                 "k_hat_median": float(np.median(e["k_hat"])) if e["k_hat"] else math.nan,
                 "k_within_25pct": e["k_within"] / fits if fits and k else math.nan,
                 "ci_contains_0": e["ci0"] / fits if fits else math.nan,
@@ -462,26 +507,28 @@ def aggregate(records: list[dict]) -> list[dict]:
     return rows
 
 
-def false_positive_rates(rows: list[dict]) -> dict[tuple[str, str], float]:
+def false_positive_rates(
+    rows: list[dict], design: str = FIT_DESIGN
+) -> dict[tuple[str, str], float]:
     """Per movement and muscle: the share of ``plain`` seeds with p < 0.05 and A_mod closer
-    under the fit design (the test's false-positive rate)."""
+    (within-cycle: c·K̂ > 0) under ``design`` (the test's false-positive rate)."""
     return {
         (r["movement"], r["muscle"]): r["rate_p05_Amod_closer"]
         for r in rows
-        if r["k_true"] == 0 and r["design"] == FIT_DESIGN
+        if r["k_true"] == 0 and r["design"] == design
     }
 
 
-def detection_limit(rows: list[dict]) -> tuple[list[dict], float, float]:
-    """Power against the truth effect (fit design, history truths) and the effect at 80 %
+def detection_limit(rows: list[dict], design: str = FIT_DESIGN) -> tuple[list[dict], float, float]:
+    """Power against the truth effect (``design``, history truths) and the effect at 80 %
     power over the movements and muscles whose test is valid, i.e. whose false-positive rate
     under ``plain`` is at most ALPHA: the first point of the running maximum of power to reach
     it, interpolated linearly from the point before (NaN if never reached). Returns the points
     (effect, power, valid, movement, muscle, K), the limit and the largest valid effect."""
-    fpr = false_positive_rates(rows)
+    fpr = false_positive_rates(rows, design)
     points = []
     for r in rows:
-        if r["design"] != FIT_DESIGN or not r["k_true"] or not _finite(r["effect_over_error"]):
+        if r["design"] != design or not r["k_true"] or not _finite(r["effect_over_error"]):
             continue
         rate = fpr.get((r["movement"], r["muscle"]), math.nan)
         points.append(
@@ -521,7 +568,14 @@ def _figures(out: Path, rows: list[dict], records: list[dict]) -> float:
     for name, title, design in (
         ("power.png", "Share of seeds with p < 0.05 and A_mod closer (leave-one-out)", FIT_DESIGN),
         ("paper_design.png", "The same under design paper (circular)", "paper"),
+        (
+            "within_cycle.png",
+            "Within-cycle test of c·K (leave-one-out): share of seeds with p < 0.05, c·K̂ > 0",
+            WITHIN_DESIGN,
+        ),
     ):
+        if not any(r["design"] == design for r in rows):
+            continue
         figure, axis = plt.subplots(figsize=(9, 4))
         width = 0.8 / max(1, len(conditions))
         for j, (_, condition) in enumerate(conditions):
@@ -542,43 +596,49 @@ def _figures(out: Path, rows: list[dict], records: list[dict]) -> float:
         figure.tight_layout()
         figure.savefig(out / name, dpi=110)
         plt.close(figure)
-    points, limit, largest = detection_limit(rows)
-    figure, axis = plt.subplots(figsize=(6.5, 4.5))
-    for p in points:
-        marker = ("o" if p["k"] <= 10 else "s") if p["valid"] else "x"
-        colour = "C0" if p["valid"] else "C3"
-        axis.plot(p["effect"], p["power"], marker, color=colour, ms=6)
-        axis.annotate(
-            f"{p['movement']} {p['muscle']}",
-            (p["effect"], p["power"]),
-            fontsize=5,
-            xytext=(3, 3),
-            textcoords="offset points",
-        )
-    axis.plot([], [], "o", color="C0", label="valid test, K = 10 (squares: K = 30)")
+    figure, axis = plt.subplots(figsize=(7.5, 5.0))
+    limits = {}
+    for design, colour in ((FIT_DESIGN, "C0"), (WITHIN_DESIGN, "C2")):
+        points, limit, largest = detection_limit(rows, design)
+        limits[design] = limit
+        for p in points:
+            marker = ("o" if p["k"] <= 10 else "s") if p["valid"] else "x"
+            axis.plot(p["effect"], p["power"], marker, color=colour if p["valid"] else "C3", ms=6)
+            axis.annotate(
+                f"{p['movement']} {p['muscle']}",
+                (p["effect"], p["power"]),
+                fontsize=5,
+                xytext=(3, 3),
+                textcoords="offset points",
+            )
+        axis.plot([], [], "o", color=colour, label=f"{design}: valid test (squares: K = 30)")
+        if math.isfinite(limit):
+            axis.axvline(limit, color=colour, ls="--", label=f"80 % power at {limit:.3g}")
+        elif math.isfinite(largest):
+            axis.plot([], [], " ", label=f"  80 % power not reached up to {largest:.3g}")
     axis.plot([], [], "x", color="C3", label="not valid: plain false positives > 5 %")
     axis.axhline(POWER_TARGET, color="k", ls=":")
-    if math.isfinite(limit):
-        axis.axvline(limit, color="r", ls="--", label=f"80 % power at {limit:.3g}")
-    elif math.isfinite(largest):
-        axis.text(
-            0.02,
-            0.55,
-            f"80 % power not reached up to {largest:.3g}\n(valid tests)",
-            transform=axis.transAxes,
-            color="r",
-            fontsize=8,
-        )
-    axis.legend(fontsize=7, loc="center right")
+    axis.legend(fontsize=6, loc="center right")
     axis.set(
         xlabel="truth RMS(A − A_no_history) / RMS(EMG − A)  (movement frames)",
-        ylabel="power (p < 0.05, A_mod closer)",
-        title="Detection limit, design leave-one-out",
+        ylabel="power (p < 0.05; A_mod closer / c·K̂ > 0)",
+        title="Detection limit: leave-one-out paired test and within-cycle test of c·K",
         ylim=(-0.04, 1.04),
     )
     figure.tight_layout()
     figure.savefig(out / "detection_limit.png", dpi=110)
     plt.close(figure)
+    for name, design in (
+        ("k_hat_per_seed.png", FIT_DESIGN),
+        ("k_within_per_seed.png", WITHIN_DESIGN),
+    ):
+        _k_per_seed(out / name, records, FIT_COLUMNS[design][0], design)
+    return limits[FIT_DESIGN]
+
+
+def _k_per_seed(path: Path, records: list[dict], column: str, design: str) -> None:
+    import matplotlib.pyplot as plt
+
     figure, axes = plt.subplots(1, 2, figsize=(11, 4))
     for axis, history in zip(axes, (True, False), strict=True):
         chosen = [r for r in records if bool(r["k_true"]) == history]
@@ -589,7 +649,9 @@ def _figures(out: Path, rows: list[dict], records: list[dict]) -> float:
                     if (f["movement"], f["muscle"]) != name:
                         continue
                     ck = r["k_true"] * r.get("c", 1.0)
-                    value = f["k_hat"] / ck if history else f["k_hat"]
+                    if not _finite(f.get(column)):
+                        continue
+                    value = f[column] / ck if history else f[column]
                     colour = "C0" if r["k_true"] in (0, 10) else "C1"
                     axis.plot(
                         i + (0.15 if colour == "C1" else 0),
@@ -602,24 +664,23 @@ def _figures(out: Path, rows: list[dict], records: list[dict]) -> float:
         if history:
             axis.axhspan(1 - K_TOLERANCE, 1 + K_TOLERANCE, color="g", alpha=0.15)
             axis.set(ylabel="K̂ / (c·K) (blue K = 10, orange K = 30)", yscale="symlog")
-            axis.set_title("truth history: K̂ per seed (band: within 25 %)")
+            axis.set_title(f"{design}, truth history: K̂ per seed (band: within 25 %)")
         else:
             axis.axhline(0, color="g")
             axis.set(ylabel="K̂ (1/m)", yscale="symlog")
-            axis.set_title("truth plain (K = 0): K̂ per seed")
+            axis.set_title(f"{design}, truth plain (K = 0): K̂ per seed")
         axis.set_xticks(range(len(names)), [f"{m}\n{u}" for m, u in names], fontsize=6)
     figure.tight_layout()
-    figure.savefig(out / "k_hat_per_seed.png", dpi=110)
+    figure.savefig(path, dpi=110)
     plt.close(figure)
-    return limit
 
 
-def paired_k(records: list[dict]) -> list[dict]:
+def paired_k(records: list[dict], column: str = "k_hat") -> list[dict]:
     """K̂ of each history seed minus K̂ of the plain seed with the same number (the same
     subjects, motions and EMG noise: only the truth's history effect differs), per movement and
     muscle: its median over the seeds and the share within 25 % of c·K."""
     plain = {
-        (r["seed"], f["movement"], f["muscle"]): f["k_hat"]
+        (r["seed"], f["movement"], f["muscle"]): f.get(column, math.nan)
         for r in records
         if r["k_true"] == 0
         for f in r["k_fit"]
@@ -630,9 +691,9 @@ def paired_k(records: list[dict]) -> list[dict]:
             continue
         for f in r["k_fit"]:
             base = plain.get((r["seed"], f["movement"], f["muscle"]))
-            if base is not None:
+            if _finite(base) and _finite(f.get(column)):
                 key = (r["condition"], r["k_true"] * r.get("c", 1.0), f["movement"], f["muscle"])
-                groups.setdefault(key, []).append(f["k_hat"] - base)
+                groups.setdefault(key, []).append(f[column] - base)
     return [
         {
             "condition": condition,
@@ -647,13 +708,13 @@ def paired_k(records: list[dict]) -> list[dict]:
     ]
 
 
-def detection_text(rows: list[dict]) -> str:
-    points, limit, largest = detection_limit(rows)
+def detection_text(rows: list[dict], design: str = FIT_DESIGN) -> str:
+    points, limit, largest = detection_limit(rows, design)
     invalid = sorted({f"{p['movement']} {p['muscle']}" for p in points if not p["valid"]})
     text = (
-        f"Detection limit (80 % power, leave-one-out, valid tests): effect/error = {limit:.3g}."
+        f"Detection limit (80 % power, {design}, valid tests): effect/error = {limit:.3g}."
         if math.isfinite(limit)
-        else "Detection limit: 80 % power was not reached by any valid test"
+        else f"Detection limit ({design}): 80 % power was not reached by any valid test"
         + (f" up to effect/error {largest:.3g}." if math.isfinite(largest) else ".")
     )
     if invalid:
@@ -689,6 +750,11 @@ def write_outputs(out: Path, records: list[dict]) -> None:
         "",
         "Only c·K_hist is identifiable from activations (c = 1 in the truth here).",
         detection_text(rows),
+        detection_text(rows, WITHIN_DESIGN),
+        f"Rows of design {WITHIN_DESIGN}: the within-cycle test of c·K (phase-matched cycle "
+        "differencing, histact.evaluation.k_fit.within_cycle_fit): 'p<0.05 & A_mod closer' is "
+        "p < 0.05 with c·K̂ > 0, the mean column is the mean c·K̂ over subjects (1/m), K̂ "
+        "columns are the within-cycle c·K̂ and its CI.",
         "",
         "| condition | design | movement | muscle | seeds | n subj | p<0.05 & A_mod closer | "
         "p<0.05 either | mean RMSE(A)−RMSE(A_mod) | sign agr. | median K̂ | K̂ ±25 % | "
@@ -703,13 +769,15 @@ def write_outputs(out: Path, records: list[dict]) -> None:
             f"{r['k_hat_median']:.3g} | {r['k_within_25pct']:.2f} | {r['ci_contains_0']:.2f} | "
             f"{r['truth_rms_dA']:.2e} | {r['emg_error']:.3f} | {r['effect_over_error']:.3g} |"
         )
-    paired = paired_k(records)
-    if paired:
-        _write_csv(out / "k_paired.csv", list(paired[0]), paired)
+    for column, name in (("k_hat", "k_paired.csv"), ("k_within", "k_within_paired.csv")):
+        paired = paired_k(records, column)
+        if not paired:
+            continue
+        _write_csv(out / name, list(paired[0]), paired)
         lines += [
             "",
-            "K̂ of a history seed minus K̂ of the plain seed with the same number (same subjects, "
-            "motions and EMG noise):",
+            f"{column} of a history seed minus {column} of the plain seed with the same number "
+            "(same subjects, motions and EMG noise):",
             "",
             "| condition | c·K | movement | muscle | seeds | median K̂ − K̂_plain | within 25 % |",
             "|---|---|---|---|---|---|---|",
@@ -728,6 +796,10 @@ def write_outputs(out: Path, records: list[dict]) -> None:
         "![detection limit](detection_limit.png)",
         "",
         "![K per seed](k_hat_per_seed.png)",
+        "",
+        "![within-cycle test](within_cycle.png)",
+        "",
+        "![within-cycle K per seed](k_within_per_seed.png)",
     ]
     (out / "identification.md").write_text("\n".join(lines) + "\n", encoding="utf-8")
 
@@ -806,7 +878,7 @@ def main(argv=None) -> int:
     records, failures = [], []
     if args.report_only:
         records = [
-            json.loads(p.read_text(encoding="utf-8"))
+            refit_within(json.loads(p.read_text(encoding="utf-8")), p.parent)
             for p in sorted(args.out.glob("*/seed_*/done.json"))
         ]
     else:
@@ -815,7 +887,7 @@ def main(argv=None) -> int:
             futures = {pool.submit(work, job): job for job in jobs}
             for future, job in futures.items():
                 try:
-                    records.append(future.result())
+                    records.append(refit_within(future.result(), Path(job["folder"])))
                     print(
                         f"{job['condition']} seed {job['seed']}: done {records[-1].get('seconds')}",
                         flush=True,

@@ -36,8 +36,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         epilog=(
             "Outputs in STUDY_DIR/report (or --out): stats.csv (movement, muscle, design, "
             "n_subjects, mean_diff, ci_low, ci_high, p_wilcoxon, p_ttest, p_holm, "
-            "sign_agreement), evaluation.csv, k_fit.csv (movement, muscle, k_hat, ci_low, "
-            "ci_high, k_regression, n, ...), figures/k_fit.png, evaluation.md; per trial "
+            "sign_agreement; design '<design>+within-cycle' rows: the within-cycle test of "
+            "c*K, mean_diff in 1/m), evaluation.csv, k_fit.csv (movement, muscle, k_hat, "
+            "ci_low, ci_high, k_regression, n, ..., k_within, k_within_ci_low, "
+            "k_within_ci_high, p_within, ...), figures/k_fit.png, evaluation.md; per trial "
             "<trial>/evaluation/<design>/. Only c*K_hist is identifiable from activations."
         ),
     )

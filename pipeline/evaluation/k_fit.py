@@ -21,6 +21,30 @@ here is c·K (c = 1 reads it as K_hist).
 * Regression: least squares of the residual ``r = e − A`` on ``x`` with a free intercept per
   unit (each unit's mean removed from r and x): ``c·K = −Σ x̃·r̃ / Σ x̃²`` (unconstrained, so
   it can be negative where the data prefer the opposite sign).
+* Within-cycle estimate (:func:`within_cycle_fit`), the one whose null is not broken by an
+  estimator error that is a function of the movement's state. Static optimization's own error
+  against the true activation, ``ε(posture, velocity, moments)``, repeats in every cycle of a
+  repeated movement; with the paper's cumulative work window, W (so x) keeps changing from
+  cycle to cycle. So, for every *cycle set* (one subject, trial, side and muscle; its units
+  are the cycles), each cycle's ``r = e − A`` and ``x`` are resampled onto a common phase grid
+  of :data:`PHASE_POINTS` points (linear in time from the cycle's onset to its end), the
+  across-cycle mean at each phase is removed, ``r̃_k(φ) = r_k(φ) − mean_k r_k(φ)`` (the same
+  for x̃), and ``c·K̂_s = −Σ r̃·x̃ / Σ x̃²`` over the subject's sets (sides and trials pooled).
+  A periodic ε (and any periodic part of the EMG's error) drops out of r̃; what is left is
+  ``r̃ ≈ −c·K·x̃ + noise``. Over the subjects' c·K̂_s: the mean, a bootstrap 95 % CI over
+  subjects (:func:`histact.evaluation.statistics.bootstrap_mean_ci`), the one-sample Wilcoxon
+  signed-rank and t-test of c·K̂_s against 0 (SciPy); :func:`within_stats_rows` makes them
+  ``stats.csv`` rows (design ``<design>+within-cycle``, Holm over a movement's muscles).
+
+  What it needs: at least :data:`MIN_CYCLES` cycles per set, and a work window under which x
+  varies across cycles (under ``work_window = active`` with a reset in every cycle of
+  identical cycles x̃ = 0 and there is no estimate: NaN with the reason in ``note``). What it
+  cannot see: a history effect identical in every cycle (it is removed with ε), and an
+  estimator error that changes from cycle to cycle the way W does (a drift, fatigue, a
+  movement that grows or shrinks over the cycles). Identification rests on the cycle-to-cycle
+  change of W only (with three identical cycles of net work ΔW each, x̃ = (k − 2)·ΔW·A/(F_lv·
+  cos α)), so it has less data than the pooled fit. The clip of A_mod to [0, 1] is ignored
+  (linear in K).
 """
 
 from __future__ import annotations
@@ -42,6 +66,24 @@ BOOTSTRAP_SAMPLES = 2000
 CONFIDENCE = 0.95
 BOOTSTRAP_SEED = 10
 POOLED = "pooled"
+#: Phase points of the within-cycle estimate's common grid (cycle onset to end).
+PHASE_POINTS = 101
+#: Cycles a cycle set needs for the within-cycle estimate.
+MIN_CYCLES = 2
+#: Below this share of Σ x² left after removing the phase mean, x does not vary across cycles.
+VARIATION_FLOOR = 1e-6
+#: Appended to the design's name in the ``stats.csv`` rows of the within-cycle test.
+WITHIN_SUFFIX = "+within-cycle"
+WITHIN_COLUMNS = (
+    "k_within",
+    "k_within_ci_low",
+    "k_within_ci_high",
+    "p_within",
+    "p_within_ttest",
+    "within_subjects",
+    "within_sets",
+    "within_note",
+)
 K_FIT_COLUMNS = (
     "movement",
     "muscle",
@@ -55,6 +97,15 @@ K_FIT_COLUMNS = (
     "rmse_at_0",
     "rmse_at_k_hat",
     "at_grid_end",
+    *WITHIN_COLUMNS,
+)
+WITHIN_NOTE = (
+    "Within-cycle c*K: each cycle's EMG - A and x on a common phase grid minus their mean over "
+    "the cycles of the same subject, trial and side (a static-optimization error that repeats "
+    "in every cycle drops out), c*K_s = -sum(r*x)/sum(x*x) per subject, tests over subjects "
+    "against 0. It needs >= 2 cycles and an x that changes from cycle to cycle (the cumulative "
+    "work window); it cannot see a history effect that is the same in every cycle. In "
+    "stats.csv its rows (design '<design>+within-cycle') hold the mean c*K_s (1/m) in mean_diff."
 )
 IDENTIFIABILITY = (
     "Only c*K_hist is identifiable from activations (A_mod = A - c*K_hist*W*A/(F_lv*cos "
@@ -108,6 +159,105 @@ def regression_k(units: Sequence[KUnit]) -> float:
     return -numerator / denominator if denominator > 0 else math.nan
 
 
+def phase_resample(values, points: int = PHASE_POINTS) -> np.ndarray:
+    """``values`` of one cycle on ``points`` phases from its onset (0) to its end (1), linear
+    in time (the cycle's frames are equally spaced)."""
+    values = np.asarray(values, dtype=float)
+    if values.size == 1:
+        return np.full(points, values[0])
+    return np.interp(np.linspace(0.0, 1.0, points), np.linspace(0.0, 1.0, values.size), values)
+
+
+def cycle_sets(units: Sequence[KUnit]) -> dict[tuple[str, str, str, str], list[KUnit]]:
+    """The units grouped by subject, trial, side and muscle (a *cycle set*), each set's units
+    in cycle order."""
+    sets: dict[tuple[str, str, str, str], list[KUnit]] = {}
+    for unit in units:
+        sets.setdefault((unit.subject, unit.trial, unit.side, unit.muscle), []).append(unit)
+    return {key: sorted(members, key=lambda u: u.cycle) for key, members in sets.items()}
+
+
+def within_cycle_terms(
+    cycles: Sequence[KUnit], points: int = PHASE_POINTS
+) -> tuple[float, float, float]:
+    """``(Σ r̃·x̃, Σ x̃², Σ x²)`` of one cycle set on the phase grid (module docstring):
+    ``r = e − A`` and ``x`` of every cycle resampled, their across-cycle phase means removed."""
+    r = np.array([phase_resample(u.emg - u.activation, points) for u in cycles])
+    x = np.array([phase_resample(u.x, points) for u in cycles])
+    r_tilde = r - r.mean(axis=0)
+    x_tilde = x - x.mean(axis=0)
+    return float(np.sum(r_tilde * x_tilde)), float(np.sum(x_tilde**2)), float(np.sum(x**2))
+
+
+@dataclass(frozen=True, eq=False)
+class WithinFit:
+    """The within-cycle c·K of one group over its subjects (module docstring); NaN with the
+    reason in ``note`` where it cannot be estimated."""
+
+    k_within: float  # mean over subjects of c·K̂_s (1/m)
+    k_within_ci_low: float
+    k_within_ci_high: float
+    p_within: float  # one-sample Wilcoxon signed-rank of c·K̂_s against 0, two-sided
+    p_within_ttest: float  # one-sample t-test of c·K̂_s against 0, two-sided
+    within_subjects: int  # subjects with an estimate
+    within_sets: int  # cycle sets with at least MIN_CYCLES cycles
+    within_note: str
+    subject_k: dict[str, float]  # c·K̂_s per subject
+
+    def as_dict(self) -> dict:
+        return {c: getattr(self, c) for c in WITHIN_COLUMNS}
+
+
+def within_cycle_fit(
+    units: Sequence[KUnit],
+    *,
+    points: int = PHASE_POINTS,
+    samples: int = BOOTSTRAP_SAMPLES,
+    confidence: float = CONFIDENCE,
+    seed: int = BOOTSTRAP_SEED,
+) -> WithinFit:
+    """Phase-matched within-subject cycle differencing of one group of units (module
+    docstring): c·K̂_s per subject, their mean, bootstrap CI and one-sample tests."""
+    from histact.evaluation.statistics import bootstrap_mean_ci, ttest_p, wilcoxon_p
+
+    sums: dict[str, list[float]] = {}
+    used = 0
+    for (subject, *_), cycles in cycle_sets(units).items():
+        if len(cycles) < MIN_CYCLES:
+            continue
+        used += 1
+        terms = within_cycle_terms(cycles, points)
+        total = sums.setdefault(subject, [0.0, 0.0, 0.0])
+        for i, value in enumerate(terms):
+            total[i] += value
+    subject_k = {
+        s: -rx / xx for s, (rx, xx, x2) in sums.items() if xx > VARIATION_FLOOR * x2 and x2 > 0
+    }
+    note = ""
+    if not used:
+        note = f"fewer than {MIN_CYCLES} cycles in every trial and side: no within-cycle estimate"
+    elif not subject_k:
+        note = (
+            "x = W*A/(F_lv*cos alpha) is the same in every cycle (a work window that resets in "
+            "every cycle?): no within-cycle estimate"
+        )
+    elif len(subject_k) < 2:
+        note = "one subject: no test over subjects"
+    k = np.array(list(subject_k.values()), dtype=float)
+    low, high = bootstrap_mean_ci(k, samples, confidence, seed) if k.size >= 2 else (np.nan,) * 2
+    return WithinFit(
+        k_within=float(k.mean()) if k.size else math.nan,
+        k_within_ci_low=float(low),
+        k_within_ci_high=float(high),
+        p_within=wilcoxon_p(k),
+        p_within_ttest=ttest_p(k, np.zeros_like(k)),
+        within_subjects=int(k.size),
+        within_sets=used,
+        within_note=note,
+        subject_k=subject_k,
+    )
+
+
 @dataclass(frozen=True, eq=False)
 class KFit:
     """One group (a movement's muscle, or ``pooled``): the fit and its curves."""
@@ -124,6 +274,7 @@ class KFit:
     grid: np.ndarray
     rmse: np.ndarray  # RMSE(K) of the group on the grid
     rmse_band: np.ndarray  # 2 × grid: bootstrap percentile band of RMSE(K) − RMSE(0)
+    within: WithinFit | None = None  # the within-cycle estimate of the same units
 
     @property
     def rmse_at_0(self) -> float:
@@ -139,7 +290,9 @@ class KFit:
         return float(np.interp(self.k_hat, self.grid, self.rmse))
 
     def as_dict(self) -> dict:
-        return {c: getattr(self, c) for c in K_FIT_COLUMNS}
+        record = {c: getattr(self, c) for c in K_FIT_COLUMNS if c not in WITHIN_COLUMNS}
+        within = self.within.as_dict() if self.within is not None else {}
+        return record | {c: within.get(c, math.nan) for c in WITHIN_COLUMNS}
 
 
 def _bootstrap_weights(subjects: np.ndarray, samples: int, rng) -> np.ndarray:
@@ -197,6 +350,7 @@ def fit_group(
         grid=grid,
         rmse=np.sqrt(total / frames.sum()),
         rmse_band=band,
+        within=within_cycle_fit(units, samples=samples, confidence=confidence, seed=seed),
     )
 
 
@@ -212,28 +366,86 @@ def fit_groups(
     units = list(units)
     grid = np.asarray(grid, dtype=float)
     curves = sse_curves(units, grid)
+    return [
+        fit_group(
+            [units[i] for i in members],
+            movement,
+            muscle,
+            grid,
+            samples=samples,
+            confidence=confidence,
+            seed=seed,
+            curves=curves[members],
+        )
+        for (movement, muscle), members in unit_groups(units).items()
+    ]
+
+
+def unit_groups(units: Sequence[KUnit]) -> dict[tuple[str, str], list[int]]:
+    """Indices of the units of each group: per movement, each muscle (both sides), then the
+    muscles pooled (``pooled``, where a movement has more than one)."""
     by_movement: dict[str, dict[str, list[int]]] = {}
     for i, unit in enumerate(units):
         by_movement.setdefault(unit.movement, {}).setdefault(unit.paper, []).append(i)
-    fits = []
+    groups: dict[tuple[str, str], list[int]] = {}
     for movement, muscles in by_movement.items():
-        groups = dict(muscles)
+        for muscle, members in muscles.items():
+            groups[(movement, muscle)] = members
         if len(muscles) > 1:
-            groups[POOLED] = [i for members in muscles.values() for i in members]
-        for muscle, members in groups.items():
-            fits.append(
-                fit_group(
-                    [units[i] for i in members],
-                    movement,
-                    muscle,
-                    grid,
-                    samples=samples,
-                    confidence=confidence,
-                    seed=seed,
-                    curves=curves[members],
-                )
-            )
-    return fits
+            groups[(movement, POOLED)] = [i for members in muscles.values() for i in members]
+    return groups
+
+
+def within_cycle_groups(
+    units: Iterable[KUnit],
+    *,
+    samples: int = BOOTSTRAP_SAMPLES,
+    confidence: float = CONFIDENCE,
+    seed: int = BOOTSTRAP_SEED,
+) -> dict[tuple[str, str], WithinFit]:
+    """The within-cycle estimate alone (no K grid) of every group of :func:`unit_groups`."""
+    units = list(units)
+    return {
+        key: within_cycle_fit(
+            [units[i] for i in members], samples=samples, confidence=confidence, seed=seed
+        )
+        for key, members in unit_groups(units).items()
+    }
+
+
+def within_stats_rows(
+    within: dict[tuple[str, str], WithinFit], design: str, *, pooled: bool = False
+) -> list:
+    """``stats.csv`` rows (:class:`histact.evaluation.statistics.StatsRow`) of the within-cycle
+    test, one per movement and muscle (``pooled`` left out unless ``pooled``; its ``p_holm``
+    is its own p, outside the family), design ``design`` +
+    :data:`WITHIN_SUFFIX`: ``mean_diff``, ``ci_low`` and ``ci_high`` are the mean c·K̂_s over
+    subjects and its CI (1/m, > 0: the history direction), ``p_wilcoxon`` and ``p_ttest`` the
+    one-sample tests against 0, ``p_holm`` Holm over the movement's muscles, no sign
+    agreement (NaN). A group without any estimate has no row (``k_fit.csv`` says why)."""
+    from histact.evaluation.statistics import StatsRow, holm
+
+    keys = [k for k in within if (k[1] != POOLED or pooled) and within[k].within_subjects]
+    adjusted = {key: within[key].p_within for key in keys}
+    for movement in dict.fromkeys(m for m, _ in keys):
+        family = [key for key in keys if key[0] == movement and key[1] != POOLED]
+        adjusted.update(zip(family, holm([within[k].p_within for k in family]), strict=True))
+    return [
+        StatsRow(
+            movement=movement,
+            muscle=muscle,
+            design=design + WITHIN_SUFFIX,
+            n_subjects=within[(movement, muscle)].within_subjects,
+            mean_diff=within[(movement, muscle)].k_within,
+            ci_low=within[(movement, muscle)].k_within_ci_low,
+            ci_high=within[(movement, muscle)].k_within_ci_high,
+            p_wilcoxon=within[(movement, muscle)].p_within,
+            p_ttest=within[(movement, muscle)].p_within_ttest,
+            p_holm=adjusted[(movement, muscle)],
+            sign_agreement=math.nan,
+        )
+        for movement, muscle in keys
+    ]
 
 
 def write_k_fit_csv(path: PathLike, fits: Sequence[KFit]) -> None:

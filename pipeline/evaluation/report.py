@@ -1038,7 +1038,10 @@ METHOD = (
     "RMSE(EMG − A_mod): positive where A_mod is closer to the EMG."
 )
 EVALUATION_TITLES = {
-    "stats.csv": "Statistics over subjects (paired tests of RMSE(EMG − A) − RMSE(EMG − A_mod))",
+    "stats.csv": (
+        "Statistics over subjects (paired tests of RMSE(EMG − A) − RMSE(EMG − A_mod); "
+        "'+within-cycle' rows: the within-cycle test of c·K, mean_diff in 1/m)"
+    ),
     "k_fit.csv": "K_hist identified from the EMG (only c·K_hist is identifiable)",
     "evaluation.csv": "Every evaluated row, with its diagnostics",
 }

@@ -5,7 +5,9 @@ that succeeded in ``DIR/study.json`` (the study's own settings: EMG band, ID low
 history plug-in and parameters, compared muscles), writing ``<trial>/evaluation/<design>/``;
 a trial whose ``evaluation.json`` already records the same settings is skipped (resumable),
 trials run on a process pool. :func:`write_study_evaluation` pools the trials into
-``DIR/report/``: ``stats.csv`` (:mod:`histact.evaluation.statistics`), ``evaluation.csv``
+``DIR/report/``: ``stats.csv`` (:mod:`histact.evaluation.statistics`, and the rows of the
+within-cycle test of c·K, design ``<fit design>+within-cycle``,
+:func:`histact.evaluation.k_fit.within_stats_rows`), ``evaluation.csv``
 (every row), ``k_fit.csv`` and ``figures/k_fit.png`` (:mod:`histact.evaluation.k_fit`) and
 ``evaluation.md``, which states the design, the paper design's circularity where it was run,
 that only c·K is identifiable, and the plug-in's warnings.
@@ -210,8 +212,10 @@ def write_study_evaluation(
     from histact.evaluation.k_fit import (
         BOOTSTRAP_SAMPLES,
         IDENTIFIABILITY,
+        WITHIN_NOTE,
         fit_groups,
         k_fit_figure,
+        within_stats_rows,
         write_k_fit_csv,
     )
     from histact.evaluation.report import _write_csv, write_k_curves_csv
@@ -231,7 +235,13 @@ def write_study_evaluation(
             warnings.update(record.get("history_warnings", []))
     if not all_rows:
         raise HistactError(study_dir, f"no evaluated trial for design(s) {', '.join(designs)}")
-    stats = subject_statistics(all_rows)
+    fit_design = fit_design or (designs[0] if designs else None)
+    fits = []
+    if fit and fit_design in by_design and by_design[fit_design][1]:
+        fits = fit_groups(by_design[fit_design][1], samples=bootstrap or BOOTSTRAP_SAMPLES)
+    within = {(f.movement, f.muscle): f.within for f in fits if f.within is not None}
+    compared = subject_statistics(all_rows)
+    stats = compared + within_stats_rows(within, fit_design or "")
     write_stats_csv(out / "stats.csv", stats)
     records = [r.as_dict() for r in all_rows]
     write_together({out / "evaluation.csv": lambda p: _write_csv(p, list(records[0]), records)})
@@ -246,15 +256,13 @@ def write_study_evaluation(
         "p Wilcoxon | p t-test | p Holm | sign agreement |",
         "|---|---|---|---|---|---|---|---|---|---|",
     ]
-    for s in stats:
+    for s in compared:  # the within-cycle rows are in the K table below
         lines.append(
             f"| {s.movement} | {s.muscle} | {s.design} | {s.n_subjects} | {s.mean_diff:.2e} | "
             f"[{s.ci_low:.2e}, {s.ci_high:.2e}] | {s.p_wilcoxon:.3g} | {s.p_ttest:.3g} | "
             f"{s.p_holm:.3g} | {s.sign_agreement:.2f} |"
         )
-    fit_design = fit_design or (designs[0] if designs else None)
-    if fit and fit_design in by_design and by_design[fit_design][1]:
-        fits = fit_groups(by_design[fit_design][1], samples=bootstrap or BOOTSTRAP_SAMPLES)
+    if fits:
         write_k_fit_csv(out / "k_fit.csv", fits)
         write_k_curves_csv(out / "k_curves.csv", fits)  # the report's RMSE-vs-K figure
         (out / "figures").mkdir(parents=True, exist_ok=True)
@@ -266,14 +274,21 @@ def write_study_evaluation(
             "",
             IDENTIFIABILITY,
             "",
-            "| movement | muscle | c·K̂ (1/m) | 95% CI | regression c·K | units |",
-            "|---|---|---|---|---|---|",
+            WITHIN_NOTE,
+            "",
+            "| movement | muscle | c·K̂ (1/m) | 95% CI | regression c·K | units | "
+            "within-cycle c·K | 95% CI | p Wilcoxon | p t-test |",
+            "|---|---|---|---|---|---|---|---|---|---|",
         ]
         for f in fits:
             edge = " (grid end: not identified)" if f.at_grid_end else ""
+            w = f.as_dict()
+            note = f" ({w['within_note']})" if w["within_note"] else ""
             lines.append(
                 f"| {f.movement} | {f.muscle} | {f.k_hat:.3g}{edge} | [{f.ci_low:.3g}, "
-                f"{f.ci_high:.3g}] | {f.k_regression:.3g} | {f.n} |"
+                f"{f.ci_high:.3g}] | {f.k_regression:.3g} | {f.n} | {w['k_within']:.3g}{note} | "
+                f"[{w['k_within_ci_low']:.3g}, {w['k_within_ci_high']:.3g}] | "
+                f"{w['p_within']:.3g} | {w['p_within_ttest']:.3g} |"
             )
         lines += ["", "![RMSE vs K](figures/k_fit.png)"]
     if warnings:
