@@ -140,9 +140,11 @@ def test_within_cycle_estimate_is_not_fooled_by_a_periodic_estimator_error():
     assert abs(within.k_within) < 1.0
     assert within.k_within_ci_low <= 0.0 <= within.k_within_ci_high
     assert within.p_within >= 0.05
-    k = np.array(list(within.subject_k.values()))
-    assert within.p_within == pytest.approx(stats.wilcoxon(k).pvalue)
-    assert within.p_within_ttest == pytest.approx(stats.ttest_1samp(k, 0.0).pvalue)
+    n = np.array(list(within.subject_n.values()))
+    d = np.array(list(within.subject_d.values()))
+    assert within.k_within == pytest.approx(n.sum() / d.sum())
+    assert within.p_within == pytest.approx(stats.wilcoxon(n).pvalue)
+    assert within.p_within_ttest == pytest.approx(stats.ttest_1samp(n, 0.0).pvalue)
     assert fit.as_dict()["k_within"] == within.k_within
     (row,) = within_stats_rows(within_cycle_groups(data, samples=200), "leave-one-out")
     assert row.design == "leave-one-out" + WITHIN_SUFFIX

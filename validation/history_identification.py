@@ -416,7 +416,8 @@ def refit_within(record: dict, folder: Path) -> dict:
     k_fit = []
     for f in record["k_fit"]:
         w = within.get((f["movement"], f["muscle"]))
-        k_fit.append(f | (w.as_dict() | {"subject_k": w.subject_k} if w else {}))
+        terms = {"subject_n": w.subject_n, "subject_d": w.subject_d} if w else {}
+        k_fit.append(f | (w.as_dict() | terms if w else {}))
     return record | {"stats": stats, "k_fit": k_fit}
 
 
@@ -725,6 +726,142 @@ def detection_text(rows: list[dict], design: str = FIT_DESIGN) -> str:
     return text
 
 
+#: c·K values (1/m) of the within-cycle test's interpolated power curve.
+CURVE_K = (0.0, 5.0, 10.0, 20.0, 30.0, 50.0, 75.0, 100.0, 150.0, 200.0, 300.0)
+
+
+def within_power_curve(records: list[dict], curve_k=CURVE_K) -> list[dict]:
+    """Power of the within-cycle test against c·K, from paired seeds. The estimate is linear in
+    the residual ``r = e − A``, and a seed with the history truth differs from the plain seed
+    with the same number (same subjects, motions and EMG noise) by the history term of the EMG,
+    so each subject's ``N_s(K) = N_s,plain + (K/K_b)·(N_s,b − N_s,plain)`` (``N_s = −Σ r̃·x̃``,
+    :func:`histact.evaluation.k_fit.within_cycle_fit`; ``D_s`` the mean of the two) with ``K_b``
+    the smallest history K run (the static optimization's A, hence x, is taken as the same in
+    both: SO sees the EMG only through the other muscles' bounds). Per movement, muscle and
+    c·K: the share of seeds with p < 0.05 (Wilcoxon of the N_s) and Σ N_s > 0, the share with
+    Σ N_s / Σ D_s within 25 % of c·K, and the truth effect/error scaled from K_b linearly.
+    Checked against the runs at the further K values (``observed`` columns)."""
+    from histact.evaluation.statistics import wilcoxon_p
+
+    ks = sorted({r["k_true"] for r in records if r["k_true"]})
+    if not ks:
+        return []
+    base_k = ks[0]
+    fits: dict[tuple, dict] = {}
+    for r in records:
+        for f in r["k_fit"]:
+            if f.get("subject_n"):
+                fits[(r["k_true"], r["seed"], f["movement"], f["muscle"])] = f
+    effects = {
+        (r["movement"], r["muscle"]): r["effect_over_error"]
+        for r in aggregate([r for r in records if r["k_true"] == base_k])
+        if r["design"] == WITHIN_DESIGN
+    }
+    observed = {
+        (r["k_true"], r["movement"], r["muscle"]): r
+        for r in aggregate(records)
+        if r["design"] == WITHIN_DESIGN
+    }
+    groups: dict[tuple[str, str], list[tuple[np.ndarray, np.ndarray]]] = {}
+    for (k, seed, movement, muscle), f in fits.items():
+        plain = fits.get((0.0, seed, movement, muscle)) or fits.get((0, seed, movement, muscle))
+        if k != base_k or plain is None:
+            continue
+        subjects = sorted(set(f["subject_n"]) & set(plain["subject_n"]))
+        n0, nb, d0, db = (
+            np.array([fit[key][s] for s in subjects])
+            for fit, key in (
+                (plain, "subject_n"),
+                (f, "subject_n"),
+                (plain, "subject_d"),
+                (f, "subject_d"),
+            )
+        )
+        groups.setdefault((movement, muscle), []).append((n0, nb, (d0 + db) / 2))
+    curve = []
+    for (movement, muscle), pairs in sorted(groups.items()):
+        for ck in curve_k:
+            hits = within = 0
+            for n0, nb, d in pairs:
+                n = n0 + (ck / base_k) * (nb - n0)
+                p = wilcoxon_p(n)
+                hits += int(_finite(p) and p < ALPHA and n.sum() > 0)
+                within += int(ck > 0 and abs(n.sum() / d.sum() - ck) <= K_TOLERANCE * ck)
+            seen = observed.get((ck, movement, muscle), {})
+            curve.append(
+                {
+                    "movement": movement,
+                    "muscle": muscle,
+                    "c_k": ck,
+                    "seeds": len(pairs),
+                    "power": hits / len(pairs),
+                    "k_within_25pct": within / len(pairs) if ck else math.nan,
+                    "effect_over_error": effects.get((movement, muscle), math.nan) * ck / base_k,
+                    "observed_power": seen.get("rate_p05_Amod_closer", math.nan),
+                    "observed_k_within_25pct": seen.get("k_within_25pct", math.nan),
+                }
+            )
+    return curve
+
+
+def curve_limit(curve: list[dict], movement: str, muscle: str, key: str = "c_k") -> float:
+    """The ``key`` (c·K or effect/error) at which the interpolated power first reaches 80 %."""
+    points = [c for c in curve if c["movement"] == movement and c["muscle"] == muscle]
+    x = np.array([c[key] for c in points])
+    y = np.maximum.accumulate(np.array([c["power"] for c in points]))
+    reached = np.flatnonzero(y >= POWER_TARGET)
+    if reached.size == 0:
+        return math.nan
+    i = reached[0]
+    return (
+        float(x[0])
+        if i == 0
+        else float(np.interp(POWER_TARGET, y[i - 1 : i + 1], x[i - 1 : i + 1]))
+    )
+
+
+def _curve_figure(path: Path, curve: list[dict]) -> None:
+    import matplotlib.pyplot as plt
+
+    figure, axes = plt.subplots(1, 2, figsize=(12, 4.5))
+    names = sorted({(c["movement"], c["muscle"]) for c in curve})
+    for j, (movement, muscle) in enumerate(names):
+        points = [c for c in curve if (c["movement"], c["muscle"]) == (movement, muscle)]
+        colour = f"C{j % 10}"
+        style = "--" if muscle == "pooled" else "-"
+        for axis, key in zip(axes, ("c_k", "effect_over_error"), strict=True):
+            axis.plot(
+                [c[key] for c in points],
+                [c["power"] for c in points],
+                style,
+                color=colour,
+                marker=".",
+                label=f"{movement} {muscle}",
+            )
+            seen = [c for c in points if _finite(c["observed_power"]) and c["c_k"]]
+            axis.plot(
+                [c[key] for c in seen],
+                [c["observed_power"] for c in seen],
+                "s",
+                color=colour,
+                mfc="none",
+            )
+    for axis, label in zip(axes, ("c·K (1/m)", "truth effect / EMG error"), strict=True):
+        axis.axhline(POWER_TARGET, color="k", ls=":")
+        axis.axhline(ALPHA, color="r", ls=":")
+        axis.set(xlabel=label, ylabel="power (p < 0.05, c·K̂ > 0)", ylim=(-0.03, 1.03))
+        axis.set_xscale("symlog", linthresh=5.0 if label.startswith("c") else 0.05)
+    axes[0].legend(fontsize=6)
+    figure.suptitle(
+        "Within-cycle test: power from paired seeds (lines; N_s = plain + K/K_b × (K_b − plain) "
+        "per subject), runs at K (open squares)",
+        fontsize=9,
+    )
+    figure.tight_layout()
+    figure.savefig(path, dpi=110)
+    plt.close(figure)
+
+
 def write_outputs(out: Path, records: list[dict]) -> None:
     from histact.evaluation.report import _write_csv
 
@@ -753,7 +890,7 @@ def write_outputs(out: Path, records: list[dict]) -> None:
         detection_text(rows, WITHIN_DESIGN),
         f"Rows of design {WITHIN_DESIGN}: the within-cycle test of c·K (phase-matched cycle "
         "differencing, histact.evaluation.k_fit.within_cycle_fit): 'p<0.05 & A_mod closer' is "
-        "p < 0.05 with c·K̂ > 0, the mean column is the mean c·K̂ over subjects (1/m), K̂ "
+        "p < 0.05 with c·K̂ > 0, the mean column is the within-cycle c·K̂ (1/m), K̂ "
         "columns are the within-cycle c·K̂ and its CI.",
         "",
         "| condition | design | movement | muscle | seeds | n subj | p<0.05 & A_mod closer | "
@@ -787,6 +924,39 @@ def write_outputs(out: Path, records: list[dict]) -> None:
             f"| {p['median_k_hat_minus_plain']:.3g} | {p['within_25pct']:.2f} |"
             for p in paired
         ]
+    curve = within_power_curve(records)
+    if curve:
+        _write_csv(out / "within_power_curve.csv", list(curve[0]), curve)
+        _curve_figure(out / "within_power_curve.png", curve)
+        names = sorted({(c["movement"], c["muscle"]) for c in curve})
+        lines += [
+            "",
+            "Within-cycle test, power against c·K from the paired seeds (each subject's "
+            "N_s(K) = plain + K/K_b·(K_b − plain); `within_power_curve.csv`), with the runs "
+            "at K where there are any:",
+            "",
+            "| movement | muscle | seeds | c·K at 80 % power | effect/error at 80 % power | "
+            + " | ".join(f"power K={k:g}" for k in CURVE_K[1:6])
+            + " |",
+            "|---|---|---|---|---|" + "---|" * 5,
+        ]
+        for movement, muscle in names:
+            points = {
+                c["c_k"]: c for c in curve if (c["movement"], c["muscle"]) == (movement, muscle)
+            }
+            cells = []
+            for k in CURVE_K[1:6]:
+                c = points[k]
+                seen = c["observed_power"]
+                cells.append(f"{c['power']:.2f}" + (f" (run {seen:.2f})" if _finite(seen) else ""))
+            lines.append(
+                f"| {movement} | {muscle} | {points[0.0]['seeds']} | "
+                f"{curve_limit(curve, movement, muscle):.3g} | "
+                f"{curve_limit(curve, movement, muscle, 'effect_over_error'):.3g} | "
+                + " | ".join(cells)
+                + " |"
+            )
+        lines += ["", "![within power curve](within_power_curve.png)"]
     lines += [
         "",
         "![power](power.png)",

@@ -31,10 +31,12 @@ here is c·K (c = 1 reads it as K_hist).
   across-cycle mean at each phase is removed, ``r̃_k(φ) = r_k(φ) − mean_k r_k(φ)`` (the same
   for x̃), and ``c·K̂_s = −Σ r̃·x̃ / Σ x̃²`` over the subject's sets (sides and trials pooled).
   A periodic ε (and any periodic part of the EMG's error) drops out of r̃; what is left is
-  ``r̃ ≈ −c·K·x̃ + noise``. Over the subjects' c·K̂_s: the mean, a bootstrap 95 % CI over
-  subjects (:func:`histact.evaluation.statistics.bootstrap_mean_ci`), the one-sample Wilcoxon
-  signed-rank and t-test of c·K̂_s against 0 (SciPy); :func:`within_stats_rows` makes them
-  ``stats.csv`` rows (design ``<design>+within-cycle``, Holm over a movement's muscles).
+  ``r̃ ≈ −c·K·x̃ + noise``. Over the subjects: ``c·K̂ = Σ_s N_s / Σ_s D_s`` with
+  ``N_s = −Σ r̃·x̃`` and ``D_s = Σ x̃²`` (the subjects' c·K̂_s = N_s/D_s weighted by D_s), a
+  bootstrap 95 % CI over subjects (:func:`ratio_ci`), the one-sample Wilcoxon signed-rank and
+  t-test of the N_s against 0 (SciPy; N_s has the sign of c·K̂_s);
+  :func:`within_stats_rows` makes them ``stats.csv`` rows (design ``<design>+within-cycle``,
+  Holm over a movement's muscles).
 
   What it needs: at least :data:`MIN_CYCLES` cycles per set, and a work window under which x
   varies across cycles (under ``work_window = active`` with a reset in every cycle of
@@ -102,10 +104,11 @@ K_FIT_COLUMNS = (
 WITHIN_NOTE = (
     "Within-cycle c*K: each cycle's EMG - A and x on a common phase grid minus their mean over "
     "the cycles of the same subject, trial and side (a static-optimization error that repeats "
-    "in every cycle drops out), c*K_s = -sum(r*x)/sum(x*x) per subject, tests over subjects "
-    "against 0. It needs >= 2 cycles and an x that changes from cycle to cycle (the cumulative "
+    "in every cycle drops out); c*K = sum_s N_s / sum_s D_s with N_s = -sum(r*x), D_s = "
+    "sum(x*x) per subject; tests of the N_s over subjects against 0. It needs >= 2 cycles "
+    "and an x that changes from cycle to cycle (the cumulative "
     "work window); it cannot see a history effect that is the same in every cycle. In "
-    "stats.csv its rows (design '<design>+within-cycle') hold the mean c*K_s (1/m) in mean_diff."
+    "stats.csv its rows (design '<design>+within-cycle') hold c*K (1/m) in mean_diff."
 )
 IDENTIFIABILITY = (
     "Only c*K_hist is identifiable from activations (A_mod = A - c*K_hist*W*A/(F_lv*cos "
@@ -194,18 +197,43 @@ class WithinFit:
     """The within-cycle c·K of one group over its subjects (module docstring); NaN with the
     reason in ``note`` where it cannot be estimated."""
 
-    k_within: float  # mean over subjects of c·K̂_s (1/m)
+    k_within: float  # Σ_s N_s / Σ_s D_s over the subjects (1/m)
     k_within_ci_low: float
     k_within_ci_high: float
-    p_within: float  # one-sample Wilcoxon signed-rank of c·K̂_s against 0, two-sided
-    p_within_ttest: float  # one-sample t-test of c·K̂_s against 0, two-sided
+    p_within: float  # one-sample Wilcoxon signed-rank of the N_s against 0, two-sided
+    p_within_ttest: float  # one-sample t-test of the N_s against 0, two-sided
     within_subjects: int  # subjects with an estimate
     within_sets: int  # cycle sets with at least MIN_CYCLES cycles
     within_note: str
-    subject_k: dict[str, float]  # c·K̂_s per subject
+    subject_n: dict[str, float]  # N_s = −Σ r̃·x̃ per subject
+    subject_d: dict[str, float]  # D_s = Σ x̃² per subject
+
+    @property
+    def subject_k(self) -> dict[str, float]:
+        """c·K̂_s = N_s / D_s per subject."""
+        return {s: n / self.subject_d[s] for s, n in self.subject_n.items()}
 
     def as_dict(self) -> dict:
         return {c: getattr(self, c) for c in WITHIN_COLUMNS}
+
+
+def ratio_ci(
+    numerators,
+    denominators,
+    samples: int = BOOTSTRAP_SAMPLES,
+    confidence: float = CONFIDENCE,
+    seed: int = BOOTSTRAP_SEED,
+) -> tuple[float, float]:
+    """Percentile bootstrap interval of ``Σ N / Σ D`` with the subjects (pairs of N and D)
+    resampled with replacement."""
+    n, d = np.asarray(numerators, dtype=float), np.asarray(denominators, dtype=float)
+    if n.size < 2:
+        return math.nan, math.nan
+    draws = np.random.default_rng(seed).integers(0, n.size, size=(samples, n.size))
+    ratios = n[draws].sum(axis=1) / d[draws].sum(axis=1)
+    tail = 100 * (1 - confidence) / 2
+    low, high = np.percentile(ratios, [tail, 100 - tail])
+    return float(low), float(high)
 
 
 def within_cycle_fit(
@@ -217,8 +245,13 @@ def within_cycle_fit(
     seed: int = BOOTSTRAP_SEED,
 ) -> WithinFit:
     """Phase-matched within-subject cycle differencing of one group of units (module
-    docstring): c·K̂_s per subject, their mean, bootstrap CI and one-sample tests."""
-    from histact.evaluation.statistics import bootstrap_mean_ci, ttest_p, wilcoxon_p
+    docstring). Per subject ``N_s = −Σ r̃·x̃`` and ``D_s = Σ x̃²`` over its cycle sets (so
+    ``c·K̂_s = N_s / D_s``); the group's ``c·K̂ = Σ N_s / Σ D_s`` (the subjects' estimates
+    weighted by their cross-cycle variation of x, which on the synthetic cohorts gave 1.0–2.6
+    times smaller seed-to-seed spread than their plain mean in the heel raise, about the same
+    in the squats), its bootstrap CI over subjects (:func:`ratio_ci`), and the one-sample
+    Wilcoxon and t-test of the N_s against 0 (under K = 0 each N_s is centred on 0)."""
+    from histact.evaluation.statistics import ttest_p, wilcoxon_p
 
     sums: dict[str, list[float]] = {}
     used = 0
@@ -230,31 +263,31 @@ def within_cycle_fit(
         total = sums.setdefault(subject, [0.0, 0.0, 0.0])
         for i, value in enumerate(terms):
             total[i] += value
-    subject_k = {
-        s: -rx / xx for s, (rx, xx, x2) in sums.items() if xx > VARIATION_FLOOR * x2 and x2 > 0
-    }
+    kept = {s: t for s, t in sums.items() if t[2] > 0 and t[1] > VARIATION_FLOOR * t[2]}
     note = ""
     if not used:
         note = f"fewer than {MIN_CYCLES} cycles in every trial and side: no within-cycle estimate"
-    elif not subject_k:
+    elif not kept:
         note = (
             "x = W*A/(F_lv*cos alpha) is the same in every cycle (a work window that resets in "
             "every cycle?): no within-cycle estimate"
         )
-    elif len(subject_k) < 2:
+    elif len(kept) < 2:
         note = "one subject: no test over subjects"
-    k = np.array(list(subject_k.values()), dtype=float)
-    low, high = bootstrap_mean_ci(k, samples, confidence, seed) if k.size >= 2 else (np.nan,) * 2
+    n = np.array([-t[0] for t in kept.values()])
+    d = np.array([t[1] for t in kept.values()])
+    low, high = ratio_ci(n, d, samples, confidence, seed)
     return WithinFit(
-        k_within=float(k.mean()) if k.size else math.nan,
-        k_within_ci_low=float(low),
-        k_within_ci_high=float(high),
-        p_within=wilcoxon_p(k),
-        p_within_ttest=ttest_p(k, np.zeros_like(k)),
-        within_subjects=int(k.size),
+        k_within=float(n.sum() / d.sum()) if n.size else math.nan,
+        k_within_ci_low=low,
+        k_within_ci_high=high,
+        p_within=wilcoxon_p(n),
+        p_within_ttest=ttest_p(n, np.zeros_like(n)),
+        within_subjects=int(n.size),
         within_sets=used,
         within_note=note,
-        subject_k=subject_k,
+        subject_n=dict(zip(kept, n.tolist(), strict=True)),
+        subject_d=dict(zip(kept, d.tolist(), strict=True)),
     )
 
 
@@ -419,10 +452,11 @@ def within_stats_rows(
     """``stats.csv`` rows (:class:`histact.evaluation.statistics.StatsRow`) of the within-cycle
     test, one per movement and muscle (``pooled`` left out unless ``pooled``; its ``p_holm``
     is its own p, outside the family), design ``design`` +
-    :data:`WITHIN_SUFFIX`: ``mean_diff``, ``ci_low`` and ``ci_high`` are the mean c·K̂_s over
-    subjects and its CI (1/m, > 0: the history direction), ``p_wilcoxon`` and ``p_ttest`` the
-    one-sample tests against 0, ``p_holm`` Holm over the movement's muscles, no sign
-    agreement (NaN). A group without any estimate has no row (``k_fit.csv`` says why)."""
+    :data:`WITHIN_SUFFIX`: ``mean_diff``, ``ci_low`` and ``ci_high`` are the within-cycle c·K̂
+    and its CI (1/m, > 0: the history direction), ``p_wilcoxon`` and ``p_ttest`` the
+    one-sample tests of the subjects' N_s against 0, ``p_holm`` Holm over the movement's
+    muscles, no sign agreement (NaN). A group without any estimate has no row
+    (``k_fit.csv`` says why)."""
     from histact.evaluation.statistics import StatsRow, holm
 
     keys = [k for k in within if (k[1] != POOLED or pooled) and within[k].within_subjects]
