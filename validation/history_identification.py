@@ -498,6 +498,7 @@ def aggregate(records: list[dict]) -> list[dict]:
                 "mean_diff": float(np.nanmean(e["diff"])),
                 "sign_agreement": _nanmean(e["sign"]),
                 "k_hat_median": float(np.median(e["k_hat"])) if e["k_hat"] else math.nan,
+                "k_hat_sd": float(np.std(e["k_hat"], ddof=1)) if len(e["k_hat"]) > 1 else math.nan,
                 "k_within_25pct": e["k_within"] / fits if fits and k else math.nan,
                 "ci_contains_0": e["ci0"] / fits if fits else math.nan,
                 "truth_rms_dA": rms,
@@ -862,6 +863,46 @@ def _curve_figure(path: Path, curve: list[dict]) -> None:
     plt.close(figure)
 
 
+def within_summary(rows: list[dict]) -> list[str]:
+    """Markdown: the within-cycle test beside the leave-one-out one, per movement and muscle
+    (false positives under plain, power and K̂ per history K)."""
+    ks = sorted({r["k_true"] for r in rows if r["k_true"]})
+    by = {(r["design"], r["k_true"], r["movement"], r["muscle"]): r for r in rows}
+    names = sorted({(r["movement"], r["muscle"]) for r in rows if r["design"] == WITHIN_DESIGN})
+    if not names:
+        return []
+    head = ["movement", "muscle", "test", "plain: p<0.05 & c·K̂>0 / either", "plain: CI ∋ 0"]
+    head += ["plain: median (SD) K̂"]
+    for k in ks:
+        head += [f"K={k:g}: power", f"K={k:g}: median K̂", f"K={k:g}: K̂ ±25 %"]
+    lines = ["", "Within-cycle test beside the leave-one-out one (shares of seeds):", ""]
+    lines += ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+
+    def cell(r: dict | None, key: str, form: str = ".2f") -> str:
+        return format(r[key], form) if r and _finite(r.get(key)) else "–"
+
+    for movement, muscle in names:
+        for design in (FIT_DESIGN, WITHIN_DESIGN):
+            plain = by.get((design, 0, movement, muscle)) or by.get((design, 0.0, movement, muscle))
+            if plain is None and not any(by.get((design, k, movement, muscle)) for k in ks):
+                continue
+            row = [movement, muscle, "within-cycle" if design == WITHIN_DESIGN else design]
+            row += [
+                f"{cell(plain, 'rate_p05_Amod_closer')} / {cell(plain, 'rate_p05_either')}",
+                cell(plain, "ci_contains_0"),
+                f"{cell(plain, 'k_hat_median', '.3g')} ({cell(plain, 'k_hat_sd', '.3g')})",
+            ]
+            for k in ks:
+                r = by.get((design, k, movement, muscle))
+                row += [
+                    cell(r, "rate_p05_Amod_closer"),
+                    cell(r, "k_hat_median", ".3g"),
+                    cell(r, "k_within_25pct"),
+                ]
+            lines.append("| " + " | ".join(row) + " |")
+    return lines
+
+
 def write_outputs(out: Path, records: list[dict]) -> None:
     from histact.evaluation.report import _write_csv
 
@@ -924,6 +965,7 @@ def write_outputs(out: Path, records: list[dict]) -> None:
             f"| {p['median_k_hat_minus_plain']:.3g} | {p['within_25pct']:.2f} |"
             for p in paired
         ]
+    lines += within_summary(rows)
     curve = within_power_curve(records)
     if curve:
         _write_csv(out / "within_power_curve.csv", list(curve[0]), curve)
