@@ -666,11 +666,11 @@ def _k_per_seed(path: Path, records: list[dict], column: str, design: str) -> No
         if history:
             axis.axhspan(1 - K_TOLERANCE, 1 + K_TOLERANCE, color="g", alpha=0.15)
             axis.set(ylabel="K̂ / (c·K) (blue K = 10, orange K = 30)", yscale="symlog")
-            axis.set_title(f"{design}, truth history: K̂ per seed (band: within 25 %)")
+            axis.set_title(f"{design}\ntruth history: K̂ per seed (band: within 25 %)", fontsize=9)
         else:
             axis.axhline(0, color="g")
             axis.set(ylabel="K̂ (1/m)", yscale="symlog")
-            axis.set_title(f"{design}, truth plain (K = 0): K̂ per seed")
+            axis.set_title(f"{design}\ntruth plain (K = 0): K̂ per seed", fontsize=9)
         axis.set_xticks(range(len(names)), [f"{m}\n{u}" for m, u in names], fontsize=6)
     figure.tight_layout()
     figure.savefig(path, dpi=110)
@@ -852,6 +852,7 @@ def _curve_figure(path: Path, curve: list[dict]) -> None:
         axis.axhline(ALPHA, color="r", ls=":")
         axis.set(xlabel=label, ylabel="power (p < 0.05, c·K̂ > 0)", ylim=(-0.03, 1.03))
         axis.set_xscale("symlog", linthresh=5.0 if label.startswith("c") else 0.05)
+        axis.set_xlim(left=0.0)
     axes[0].legend(fontsize=6)
     figure.suptitle(
         "Within-cycle test: power from paired seeds (lines; N_s = plain + K/K_b × (K_b − plain) "
@@ -999,20 +1000,16 @@ def write_outputs(out: Path, records: list[dict]) -> None:
                 + " |"
             )
         lines += ["", "![within power curve](within_power_curve.png)"]
-    lines += [
-        "",
-        "![power](power.png)",
-        "",
-        "![paper design](paper_design.png)",
-        "",
-        "![detection limit](detection_limit.png)",
-        "",
-        "![K per seed](k_hat_per_seed.png)",
-        "",
-        "![within-cycle test](within_cycle.png)",
-        "",
-        "![within-cycle K per seed](k_within_per_seed.png)",
-    ]
+    for name, title in (
+        ("power.png", "power"),
+        ("paper_design.png", "paper design"),
+        ("detection_limit.png", "detection limit"),
+        ("k_hat_per_seed.png", "K per seed"),
+        ("within_cycle.png", "within-cycle test"),
+        ("k_within_per_seed.png", "within-cycle K per seed"),
+    ):
+        if any(r["design"] == "paper" for r in rows) or name != "paper_design.png":
+            lines += ["", f"![{title}]({name})"]
     (out / "identification.md").write_text("\n".join(lines) + "\n", encoding="utf-8")
 
 

@@ -9,7 +9,12 @@ part per subject, muscle, side and cycle, design ``leave-one-out``, on the truth
 coordinates and generalized forces (``--inputs truth`` of history_identification.py)::
 
     .venv/bin/python validation/k_bias.py [--seed 1] [--subjects 2] [--trial squat_01] \\
-        [--stride 4] [--k 0]
+        [--stride 4] [--k 0] [--within]
+
+``--within``: the same split of the within-cycle estimate
+(:func:`histact.evaluation.k_fit.within_cycle_fit`: each cycle on the phase grid minus the
+across-cycle phase mean), one line per subject, muscle and side, with the share of Σ x² that
+varies across cycles and each cycle's mean x.
 """
 
 from __future__ import annotations
@@ -30,6 +35,36 @@ def slope(x: np.ndarray, r: np.ndarray) -> float:
     return -float(np.dot(xc, r - r.mean()) / np.dot(xc, xc))
 
 
+def within_split(data, trial, evaluation, time, cycles, stride: int) -> None:
+    """Print the within-cycle estimate of each cycle set split into the EMG's part and static
+    optimization's part (module docstring)."""
+    from histact.evaluation.k_fit import cycle_sets, phase_resample
+
+    for (subject, _, side, muscle), units in cycle_sets(evaluation.units).items():
+        j = data.model.muscle_names.index(muscle)
+        parts = {"e-A_SO": [], "e-A_true": [], "A_true-A_SO": [], "x": []}
+        for u in units:
+            t0, t1 = cycles[u.cycle - 1]
+            frames = (time >= t0 - 1e-9) & (time <= t1 + 1e-9)
+            a_true = trial.muscles.activation[::stride, j][frames]
+            for name, values in (
+                ("e-A_SO", u.emg - u.activation),
+                ("e-A_true", u.emg - a_true),
+                ("A_true-A_SO", a_true - u.activation),
+                ("x", u.x),
+            ):
+                parts[name].append(phase_resample(values))
+        arrays = {name: np.array(v) for name, v in parts.items()}
+        tilde = {name: a - a.mean(axis=0) for name, a in arrays.items()}
+        xx = float(np.sum(tilde["x"] ** 2))
+        k = {name: -float(np.sum(tilde[name] * tilde["x"])) / xx for name in parts if name != "x"}
+        means = " ".join(f"{m:.3g}" for m in arrays["x"].mean(axis=1))
+        print(
+            f"{subject} {units[0].paper} {side} | {k['e-A_SO']:8.1f} = {k['e-A_true']:8.1f} + "
+            f"{k['A_true-A_SO']:8.1f} | {xx / float(np.sum(arrays['x'] ** 2)):.4f} | {means}"
+        )
+
+
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--seed", type=int, default=1)
@@ -37,6 +72,7 @@ def main(argv=None) -> int:
     parser.add_argument("--trial", default="squat_01")
     parser.add_argument("--stride", type=int, default=4)
     parser.add_argument("--k", type=float, default=0.0, help="truth K_hist (0: plain)")
+    parser.add_argument("--within", action="store_true", help="split the within-cycle estimate")
     args = parser.parse_args(argv)
     job = {
         "k": args.k,
@@ -48,8 +84,13 @@ def main(argv=None) -> int:
         "designs": [hi.FIT_DESIGN],
     }
     print(
-        "subject muscle side cycle | K(e-A_SO) = K(e-A_true) + K(A_true-A_SO) | "
-        "RMS(A_SO-A_true) RMS(e-A_true) | delay_s"
+        "subject muscle side " + ("" if args.within else "cycle ") + "| K(e-A_SO) = K(e-A_true) "
+        "+ K(A_true-A_SO) | "
+        + (
+            "share of sum x^2 across cycles | cycle means of x"
+            if args.within
+            else "RMS(A_SO-A_true) RMS(e-A_true) | delay_s"
+        )
     )
     for index in range(1, args.subjects + 1):
         collected: list = []
@@ -58,6 +99,9 @@ def main(argv=None) -> int:
             time = trial.point_time[:: args.stride]
             cycles = evaluation.record["windows"]["cycles_s"]
             delays = {r.muscle: r.delay_s for r in evaluation.rows}
+            if args.within:
+                within_split(data, trial, evaluation, time, cycles, args.stride)
+                continue
             for u in evaluation.units:
                 j = data.model.muscle_names.index(u.muscle)
                 t0, t1 = cycles[u.cycle - 1]
