@@ -981,3 +981,41 @@ def test_a_trial_solved_in_chunks_of_frames_equals_it_solved_at_once(default_cas
     np.testing.assert_array_equal(chunked.iterations, whole.iterations)
     np.testing.assert_allclose(chunked.objective, whole.objective, rtol=1e-9, atol=1e-18)
     assert chunked.parameters["chunk_frames"] == 7
+
+
+def test_a_still_trial_is_solved_from_its_first_frame_as_the_key_frames_solve_it(
+    default_case, monkeypatch
+):
+    """A still trial (every marker within STILL_DISTANCE of its first-frame place) is solved
+    from its first frame's solution by predicted Gauss-Newton starts: the angles of the
+    coarse-to-fine solve (key frames from the default pose) to step-tolerance level, in fewer
+    kinematics calls, and the same to 1e-12 in chunks of 7 frames (a marker missing in a few
+    frames, so their starts are predicted with the other markers' weights)."""
+    from histact.algorithms import inverse_kinematics as ik
+
+    names, model = default_case["names"], default_case["model"]
+    still = np.repeat(default_case["positions"][:1], 40, axis=0)
+    still += 0.004 * np.sin(np.linspace(0, 3, 40))[:, None, None]  # a slow 4 mm sway
+    markers = _marker_table(
+        default_case["time"][:40], names, _noisy(still, 21, [(3, slice(9, 14))])
+    )
+    calls = []
+    evaluate = ik._Problem.evaluate
+
+    def counted(self, Z, frames, jacobians=True):
+        calls.append(len(frames))
+        return evaluate(self, Z, frames, jacobians)
+
+    monkeypatch.setattr(ik._Problem, "evaluate", counted)
+    from_first = inverse_kinematics(model, markers)
+    still_calls = len(calls)
+    chunked = inverse_kinematics(model, markers, chunk_frames=7)
+    monkeypatch.setattr(ik, "STILL_DISTANCE", 0.001)  # not still: key frames, halving
+    calls.clear()
+    coarse = inverse_kinematics(model, markers)
+    assert still_calls < len(calls)
+    assert np.abs(from_first.Q - coarse.Q)[:, model.rotational].max() < 1e-6
+    np.testing.assert_allclose(from_first.objective, coarse.objective, rtol=1e-9)
+    assert (from_first.status == "converged").all()
+    np.testing.assert_allclose(chunked.Q, from_first.Q, rtol=0, atol=1e-12)
+    np.testing.assert_array_equal(chunked.iterations, from_first.iterations)

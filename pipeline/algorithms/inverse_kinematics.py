@@ -31,9 +31,9 @@ is organised coarse to fine instead:
    each from the model's default pose (as OpenSim's first ``assemble``), staged root first:
    the coordinates of the bodies nearest ground against their own markers, then deeper ones,
    then all (:func:`_staged_solve`);
-2. the frames halfway between solved frames, together, each from the linear interpolation of
-   its two solved neighbours; then halving the stride again, down to 1 (frames a pass leaves
-   unconverged after :data:`PASS_ITERATIONS` go on with the next pass).
+2. the frames halfway between solved frames, together, each from the interpolation of its
+   solved neighbours (:func:`_interpolate_starts`); then halving the stride again, down to 1
+   (frames a pass leaves unconverged after :data:`PASS_ITERATIONS` go on with the next pass).
 
 A key frame whose objective is more than :data:`OUTLIER_RATIO` times the key frames' median
 is solved again from the key frames either side of it;
@@ -44,7 +44,19 @@ tracked on only where a re-solve improves it (tracking every poor key frame thro
 between, bisecting, cost one kinematics call per frame on such trials: 370 nested solves and
 1,800 Jacobian evaluations for a 400-frame heel raise, 14 s instead of 0.8 s).
 
-Last, a repair pass for local minima that OpenSim's frame-to-frame tracking would not reach:
+A still trial (a static pose: no marker ever further than :data:`STILL_DISTANCE` from its
+place in the first frame, :func:`_still`) is solved from its first frame instead, as tracking
+would go on from it: the first frame staged from the default pose as above, then every
+:data:`STILL_STRIDE`-th frame, then the frames between, each batch at once and each frame from
+a start predicted from the last evaluation of the nearest solved frame (:func:`_predicted_starts`:
+at the same coordinates two frames differ only in their measured markers, so the
+Gauss-Newton step of the new frame needs no kinematics). The starts are then about 1e-5 rad
+from the solutions, and the trial takes 21 kinematics calls and 2.4 evaluations a frame (the
+coarse-to-fine solve of a 200-frame static trial: 36 calls, key frames and interpolated
+starts 0.03 rad off at the coarse strides).
+
+Last (on either path), a repair pass for local minima that OpenSim's frame-to-frame tracking
+would not reach:
 a frame in which a rotational coordinate jumps more than :data:`JUMP_LIMIT` from its
 neighbour, or whose objective is more than :data:`OUTLIER_RATIO` times a neighbour's, is
 solved again from each neighbour's solution and keeps the best; where that lowers the
@@ -126,6 +138,17 @@ PASS_ITERATIONS = 10
 # last pass (their starts are then within about one step tolerance).
 SMOOTH_STEPS = 16
 SMOOTH_QUANTILE = 0.9
+# A trial in which no marker moves further than this (m) from its place in the first frame is
+# still (a static trial): its first frame is solved as the one key frame, every other frame
+# from it (:func:`_still`).
+STILL_DISTANCE = 0.03
+# Its frames are solved from predicted starts (:func:`_predicted_starts`): first every
+# STILL_STRIDE-th frame from the first frame's solution, then the others from the nearest
+# solved frame's (starts about 1e-5 rad from the solution; 5e-4 from the first frame's alone);
+# each solve from a predicted start begins with the damping PREDICTED_DAMPING (1e-3 elsewhere:
+# the start is already near).
+STILL_STRIDE = 4
+PREDICTED_DAMPING = 1e-4
 # Objectives (mean squared marker error, m²) below this never count as standing out: (1 µm)².
 OBJECTIVE_FLOOR = 1e-8
 # A from_file coordinate task's quintic spline (OpenSim's GCVSplineSet(5)) needs this many rows
@@ -484,6 +507,8 @@ def _levenberg_marquardt(
     max_iterations: int,
     step_tolerance: float,
     max_step: float,
+    linearisation: bool = False,
+    damping: float = 1e-3,
 ):
     """Box-constrained Levenberg-Marquardt, all ``frames`` at once.
 
@@ -495,13 +520,15 @@ def _levenberg_marquardt(
     (rad or m, largest component); that last step is taken without evaluating the problem
     there, its objective the quadratic model's (exact to second order in a step this small).
 
-    Returns ``Z`` (k × free), objective (k,), iterations (k,) and converged (k,).
+    Returns ``Z`` (k × free), objective (k,), iterations (k,) and converged (k,); with
+    ``linearisation``, also each frame's last evaluation (a :class:`_Linearisation`).
     """
     Z = np.clip(np.array(Z0, dtype=float), problem.lower, problem.upper)
     k, n = Z.shape
-    residual, jacobian, _ = problem.evaluate(Z, frames)
+    residual, jacobian, positions = problem.evaluate(Z, frames)
+    evaluated = Z.copy()
     cost = 0.5 * np.einsum("fr,fr->f", residual, residual)
-    damping = np.full(k, 1e-3)
+    damping = np.full(k, float(damping))
     iterations = np.zeros(k, dtype=int)
     converged = np.zeros(k, dtype=bool)
     gradient = _transpose_times(jacobian, residual)
@@ -552,7 +579,7 @@ def _levenberg_marquardt(
             if active.size == 0:
                 break
         trial_frames = frames[active]
-        r_new, j_new, _ = problem.evaluate(trial, trial_frames)
+        r_new, j_new, p_new = problem.evaluate(trial, trial_frames)
         cost_new = 0.5 * np.einsum("fr,fr->f", r_new, r_new)
         iterations[active] += 1
         better = cost_new < cost[active]
@@ -572,7 +599,8 @@ def _levenberg_marquardt(
             gradient_change=g_new - g[better],
             target=g_new - _transpose_times(jacobian[accept], r_accepted),
         )
-        Z[accept] = trial[better]
+        Z[accept] = evaluated[accept] = trial[better]
+        residual[accept], positions[accept] = r_accepted, p_new[better]
         cost[accept] = cost_new[better]
         gradient[accept] = g_new
         jacobian[accept] = j_accepted
@@ -583,7 +611,78 @@ def _levenberg_marquardt(
         done = damping[active] > 1e12
         converged[active[done]] = True
         active = active[~done]
+    if linearisation:
+        return (
+            Z,
+            cost,
+            iterations,
+            converged,
+            _Linearisation(evaluated, residual, jacobian, positions),
+        )
     return Z, cost, iterations, converged
+
+
+def _joined(parts: list[_Linearisation]) -> _Linearisation:
+    """The linearisations of several solves, one after another."""
+    return _Linearisation(
+        *(
+            np.concatenate([getattr(p, name) for p in parts])
+            for name in _Linearisation.__annotations__
+        )
+    )
+
+
+def _rows(known, rows):
+    """The linearisations ``rows`` of ``known``."""
+    return _Linearisation(*(getattr(known, name)[rows] for name in _Linearisation.__annotations__))
+
+
+@dataclass(frozen=True)
+class _Linearisation:
+    """Frames' last evaluations in a solve: the point ``z`` (k × free), the residuals there
+    (k × R), their Jacobian (k × R × free) and the marker positions (k × M × 3)."""
+
+    z: np.ndarray
+    residual: np.ndarray
+    jacobian: np.ndarray
+    positions: np.ndarray
+
+
+def _predicted_starts(problem: _Problem, sources, known: _Linearisation, frames, max_step):
+    """Starts for ``frames`` (k,), each from the last evaluation of a solved frame ``sources``
+    (k,; ``known``, k rows, row i that of ``sources[i]``): one Gauss-Newton step each, with no
+    kinematics. At the same coordinates ``z`` only the measured markers (and coordinate
+    targets) differ between two frames, so frame ``f``'s residual and Jacobian there follow
+    from its source ``n``'s exactly: r_f(z) = s_f·(x(z) − x̂_f) (s_f the weights of ``f``'s
+    present markers) and J_f(z) = (s_f / s_n)·J_n(z), the coordinate tasks' rows unchanged but
+    for their targets (a marker present in ``f`` but not in ``n`` is left out). The step is
+    :func:`_trial_point`'s undamped one (λ = 1e-9: rotations at most ``max_step``, held at and
+    clipped into the bounds)."""
+    frames, sources = np.asarray(frames, dtype=int), np.asarray(sources, dtype=int)
+    k, n_markers = frames.size, problem.bodies.size
+    marker_rows = 3 * n_markers
+    scale = problem.marker_scale[frames]
+    source_scale = problem.marker_scale[sources]
+    with np.errstate(invalid="ignore", divide="ignore"):
+        ratio = np.where(source_scale > 0, scale / np.where(source_scale > 0, source_scale, 1), 0)
+    rows = np.ones(known.residual.shape)  # J_f = diag(rows) · J_n
+    rows[:, :marker_rows] = np.repeat(ratio, 3, axis=1)
+    residual = np.empty(known.residual.shape)
+    residual[:, :marker_rows] = (
+        scale[:, :, None] * (known.positions - problem.observed[frames])
+    ).reshape(k, -1)
+    residual[:, marker_rows:] = known.residual[:, marker_rows:] + problem.task_scale * (
+        problem.task_targets[sources] - problem.task_targets[frames]
+    )
+    jacobian = rows[:, :, None] * known.jacobian
+    gradient = _transpose_times(jacobian, residual)
+    hessian = np.matmul(jacobian.transpose(0, 2, 1), jacobian)
+    z = known.z
+    held = ((z <= problem.lower) & (gradient > 0)) | ((z >= problem.upper) & (gradient < 0))
+    diagonal = np.einsum("fnn->fn", hessian)
+    floor = 1e-9 * diagonal.mean(axis=1, keepdims=True) + 1e-20
+    lam = np.full(k, 1e-9)
+    return _trial_point(problem, hessian, diagonal, floor, gradient, held, z, lam, max_step)
 
 
 def _trial_point(problem, model_hessian, diagonal, floor, gradient, held, z, lam, max_step):
@@ -656,7 +755,7 @@ def _secant_update(S, step, gradient_change, target):
     )
 
 
-def _staged_solve(problem, Z0, frames, setup, solver):
+def _staged_solve(problem, Z0, frames, setup, solver, linearisation=False):
     """Solve from a distant start (the default pose): first the coordinates of the bodies
     nearest ground against their own markers, then deeper bodies, then everything. Each
     stage is a small, nearly rigid fit, so a wrong limb configuration cannot be chosen while
@@ -682,8 +781,10 @@ def _staged_solve(problem, Z0, frames, setup, solver):
         z, _, its, _ = _levenberg_marquardt(sub, Z[:, free_subset], frames, **coarse)
         Z[:, free_subset] = z
         iterations += its
-    z, cost, its, conv = _levenberg_marquardt(problem, Z, frames, **solver)
-    return z, cost, its + iterations, conv
+    z, cost, its, conv, *known = _levenberg_marquardt(
+        problem, Z, frames, **solver, linearisation=linearisation
+    )
+    return (z, cost, its + iterations, conv, *known)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -1084,6 +1185,25 @@ def _suspects(Z: np.ndarray, objective: np.ndarray, rotational: np.ndarray) -> n
     return np.flatnonzero(suspect)
 
 
+def _nearest(sorted_frames: np.ndarray, frames: np.ndarray) -> np.ndarray:
+    """For each of ``frames``, the index of the nearest of ``sorted_frames`` (increasing)."""
+    right = np.clip(np.searchsorted(sorted_frames, frames), 0, sorted_frames.size - 1)
+    left = np.clip(right - 1, 0, None)
+    nearer_left = np.abs(frames - sorted_frames[left]) <= np.abs(sorted_frames[right] - frames)
+    return np.where(nearer_left, left, right)
+
+
+def _still(setup: _Setup) -> bool:
+    """Whether no tracked marker is ever further than STILL_DISTANCE from where it is in the
+    first frame (nor present where the first frame lacks it): a static trial."""
+    present = setup.present
+    if (present & ~present[:1]).any():
+        return False
+    observed = setup.problem.observed
+    distance = np.linalg.norm(observed - observed[:1], axis=2)
+    return bool((np.where(present, distance, 0.0) <= STILL_DISTANCE).all())
+
+
 def _solve_trial(
     setup: _Setup, *, keyframe_stride: int, solver: dict, chunk_frames: int, progress=None
 ):
@@ -1098,16 +1218,28 @@ def _solve_trial(
     converged = np.zeros(n_frames, dtype=bool)
     solved = np.zeros(n_frames, dtype=bool)
 
-    def solve(frames, start, staged=False, max_iterations=None):
+    def solve(frames, start, staged=False, max_iterations=None, linearisation=False, damping=None):
+        """Solve ``frames`` from ``start``, each keeping its best solution so far; with
+        ``linearisation``, return the frames' last evaluations (frames solved once each)."""
         limits = {**solver, "max_iterations": max_iterations or solver["max_iterations"]}
+        if damping is not None:
+            limits["damping"] = damping
         parts = []
         for first in range(0, frames.size, chunk_frames):  # frames are independent
             chunk = slice(first, first + chunk_frames)
             if staged:
-                parts.append(_staged_solve(problem, start[chunk], frames[chunk], setup, solver))
+                part = _staged_solve(
+                    problem, start[chunk], frames[chunk], setup, solver, linearisation
+                )
             else:
-                parts.append(_levenberg_marquardt(problem, start[chunk], frames[chunk], **limits))
-        z, cost, its, conv = (np.concatenate(arrays) for arrays in zip(*parts, strict=True))
+                part = _levenberg_marquardt(
+                    problem, start[chunk], frames[chunk], **limits, linearisation=linearisation
+                )
+            parts.append(part)
+        known = _joined([part[4] for part in parts]) if linearisation else None
+        z, cost, its, conv = (
+            np.concatenate(arrays) for arrays in zip(*(p[:4] for p in parts), strict=True)
+        )
         np.add.at(iterations, frames, its)
         # A frame solved from several starts at once keeps its lowest objective.
         order = np.lexsort((cost, frames))
@@ -1123,6 +1255,7 @@ def _solve_trial(
         solved[frames] = True
         if progress is not None and fresh:
             progress(fresh)
+        return known
 
     def resolve_from_neighbours(sequence: np.ndarray, suspects: np.ndarray) -> None:
         """Solve the frames ``sequence[suspects]`` again from the solutions of their
@@ -1142,48 +1275,78 @@ def _solve_trial(
             suspects = np.unique(np.concatenate((improved - 1, improved + 1)))
             suspects = suspects[(suspects >= 0) & (suspects < sequence.size)]
 
-    # 1. The first frame and the key frames every `stride` frames (and the last), from the
-    #    default pose, root first (as OpenSim's first assemble).
-    stride = 1 << max(0, int(keyframe_stride).bit_length() - 1)
-    keys = np.unique(np.append(np.arange(0, n_frames, stride), n_frames - 1))
-    solve(keys, np.repeat(setup.start[None, :], keys.size, axis=0), staged=True)
-    # A key frame fitting far worse than the others may have landed on a wrong branch (a
-    # wrong pelvis or limb configuration): solve it again from the key frames either side of
-    # it, and carry an improvement on to their neighbours in turn. A key frame whose fit is
-    # poor only because its markers are (soft-tissue motion, a model that does not match)
-    # costs one re-solve; the objective alone cannot tell the two apart.
-    limit = OUTLIER_RATIO * np.median(objective[keys]) + OBJECTIVE_FLOOR
-    resolve_from_neighbours(keys, np.flatnonzero(objective[keys] > limit))
-    # 2. Halve the stride: new frames start from the interpolation of their solved neighbours.
-    #    A pass stops after PASS_ITERATIONS; the frames it leaves unconverged go on with the
-    #    next pass (so the few slow frames do not cost a kinematics call each per pass).
-    #    Where the solutions of a pass moved less than SMOOTH_STEPS step tolerances from their
-    #    interpolated starts (most frames), the motion is smooth at this scale, and every
-    #    frame left is solved in one last pass (its starts, from solved frames half as far
-    #    apart, are some 16 times nearer still).
-    pending = np.zeros(0, dtype=int)
-    while stride > 1:
-        stride //= 2
-        last = stride == 1
-        new = np.flatnonzero((np.arange(n_frames) % (1 if last else stride) == 0) & ~solved)
-        if new.size:
-            known = np.flatnonzero(solved)
-            start = _interpolate_starts(new, known, Z[known])
-            frames = np.concatenate((new, pending))
-            solve(
-                frames,
-                np.vstack((start, Z[pending])),
-                max_iterations=None if last else PASS_ITERATIONS,
-            )
-            pending = frames[~converged[frames]]
-            moved = np.abs(Z[new] - start).max(axis=1)
-            if (
-                not last
-                and np.quantile(moved, SMOOTH_QUANTILE) <= SMOOTH_STEPS * solver["step_tolerance"]
-            ):
-                stride = 2
-    if pending.size:
-        solve(pending, Z[pending])
+    def from_first_frame() -> None:
+        """A still trial (:func:`_still`): the first frame from the default pose, root
+        first (as OpenSim's first assemble); then every STILL_STRIDE-th frame, each from the
+        Gauss-Newton step its markers ask of the first frame's solution
+        (:func:`_predicted_starts`); then the frames between, each from the nearest solved
+        frame's."""
+        sources = np.array([0])
+        known = solve(sources, setup.start[None, :], staged=True, linearisation=True)
+        every = np.arange(STILL_STRIDE, n_frames, STILL_STRIDE)
+        for frames, last in ((every, False), (None, True)):
+            frames = np.flatnonzero(~solved) if last else frames
+            parts = []
+            for first in range(0, frames.size, chunk_frames):  # the predictions' memory bounded
+                chunk = frames[first : first + chunk_frames]
+                nearest = _nearest(sources, chunk)
+                start = _predicted_starts(
+                    problem, sources[nearest], _rows(known, nearest), chunk, solver["max_step"]
+                )
+                parts.append(solve(chunk, start, linearisation=not last, damping=PREDICTED_DAMPING))
+            if not last and parts:
+                sources, known = np.concatenate((sources, frames)), _joined([known, *parts])
+
+    def coarse_to_fine() -> None:
+        """Steps 1 and 2 of the module docstring: key frames, then halving strides."""
+        # 1. The first frame and the key frames every `stride` frames (and the last), from the
+        #    default pose, root first (as OpenSim's first assemble).
+        stride = 1 << max(0, int(keyframe_stride).bit_length() - 1)
+        keys = np.unique(np.append(np.arange(0, n_frames, stride), n_frames - 1))
+        solve(keys, np.repeat(setup.start[None, :], keys.size, axis=0), staged=True)
+        # A key frame fitting far worse than the others may have landed on a wrong branch (a
+        # wrong pelvis or limb configuration): solve it again from the key frames either side of
+        # it, and carry an improvement on to their neighbours in turn. A key frame whose fit is
+        # poor only because its markers are (soft-tissue motion, a model that does not match)
+        # costs one re-solve; the objective alone cannot tell the two apart.
+        limit = OUTLIER_RATIO * np.median(objective[keys]) + OBJECTIVE_FLOOR
+        resolve_from_neighbours(keys, np.flatnonzero(objective[keys] > limit))
+        # 2. Halve the stride: new frames start from the interpolation of their solved neighbours.
+        #    A pass stops after PASS_ITERATIONS; the frames it leaves unconverged go on with the
+        #    next pass (so the few slow frames do not cost a kinematics call each per pass).
+        #    Where the solutions of a pass moved less than SMOOTH_STEPS step tolerances from their
+        #    interpolated starts (most frames), the motion is smooth at this scale, and every
+        #    frame left is solved in one last pass (its starts, from solved frames half as far
+        #    apart, are some 16 times nearer still).
+        pending = np.zeros(0, dtype=int)
+        while stride > 1:
+            stride //= 2
+            last = stride == 1
+            new = np.flatnonzero((np.arange(n_frames) % (1 if last else stride) == 0) & ~solved)
+            if new.size:
+                known = np.flatnonzero(solved)
+                start = _interpolate_starts(new, known, Z[known])
+                frames = np.concatenate((new, pending))
+                solve(
+                    frames,
+                    np.vstack((start, Z[pending])),
+                    max_iterations=None if last else PASS_ITERATIONS,
+                )
+                pending = frames[~converged[frames]]
+                moved = np.abs(Z[new] - start).max(axis=1)
+                if (
+                    not last
+                    and np.quantile(moved, SMOOTH_QUANTILE)
+                    <= SMOOTH_STEPS * solver["step_tolerance"]
+                ):
+                    stride = 2
+        if pending.size:
+            solve(pending, Z[pending])
+
+    if n_frames > 1 and _still(setup):
+        from_first_frame()
+    else:
+        coarse_to_fine()
     # 3. Repair: a frame that jumps away from a neighbour, or fits far worse than one, may sit
     #    in a local minimum that frame-to-frame tracking would not reach. Solve it again from
     #    each neighbour's solution (keeping the better) and carry any improvement on to the
