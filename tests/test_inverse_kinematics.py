@@ -1014,6 +1014,8 @@ def test_a_still_trial_is_solved_from_its_first_frame_as_the_key_frames_solve_it
     calls.clear()
     coarse = inverse_kinematics(model, markers)
     assert still_calls < len(calls)
+    assert from_first.parameters["solved_as"].startswith("still")
+    assert coarse.parameters["solved_as"] == "key frames, halving"
     assert np.abs(from_first.Q - coarse.Q)[:, model.rotational].max() < 1e-6
     np.testing.assert_allclose(from_first.objective, coarse.objective, rtol=1e-9)
     assert (from_first.status == "converged").all()

@@ -546,9 +546,11 @@ def _levenberg_marquardt(
         held = ((z <= problem.lower) & (g > 0)) | ((z >= problem.upper) & (g < 0))
         diagonal = np.einsum("fnn->fn", h)
         floor = 1e-9 * diagonal.mean(axis=1, keepdims=True) + 1e-20
-        model_hessian = h.copy()
         secant = use_second_order[active]
-        model_hessian[secant] += second_order[active[secant]]
+        model_hessian = h
+        if secant.any():
+            model_hessian = h.copy()
+            model_hessian[secant] += second_order[active[secant]]
 
         parts = (model_hessian, diagonal, floor, g, held, z)
         trial = _trial_point(problem, *parts, lam, max_step)
@@ -700,8 +702,9 @@ def _damped_step(model_hessian, diagonal, floor, lam, gradient, held) -> np.ndar
     """The Levenberg-Marquardt step of each frame: (M + λ·diag(JᵀJ + floor))·δ = −g, with
     the held coordinates' rows and columns replaced by δ = 0."""
     n = gradient.shape[1]
-    eye = np.eye(n)
-    system = model_hessian + (lam[:, None] * (diagonal + floor))[:, :, None] * eye
+    eye, index = np.eye(n), np.arange(n)
+    system = model_hessian.copy()
+    system[:, index, index] += lam[:, None] * (diagonal + floor)
     rhs = -gradient
     some = np.flatnonzero(held.any(axis=1))
     if some.size:
@@ -1205,11 +1208,18 @@ def _still(setup: _Setup) -> bool:
 
 
 def _solve_trial(
-    setup: _Setup, *, keyframe_stride: int, solver: dict, chunk_frames: int, progress=None
+    setup: _Setup,
+    *,
+    keyframe_stride: int,
+    solver: dict,
+    chunk_frames: int,
+    still: bool = False,
+    progress=None,
 ):
-    """Coarse-to-fine over the trial (module docstring), each batched solve at most
-    ``chunk_frames`` frames at a time. Returns Z (frames × free), objective, iterations and
-    converged. ``progress(n)`` is told of every n frames solved for the first time."""
+    """Coarse-to-fine over the trial, or from its first frame where ``still`` (module
+    docstring), each batched solve at most ``chunk_frames`` frames at a time. Returns Z
+    (frames × free), objective, iterations and converged. ``progress(n)`` is told of every n
+    frames solved for the first time."""
     problem = setup.problem
     n_frames, n_free = setup.time.size, problem.free.size
     Z = np.zeros((n_frames, n_free))
@@ -1343,7 +1353,7 @@ def _solve_trial(
         if pending.size:
             solve(pending, Z[pending])
 
-    if n_frames > 1 and _still(setup):
+    if still:
         from_first_frame()
     else:
         coarse_to_fine()
@@ -1432,12 +1442,14 @@ def inverse_kinematics(
     }
     from histact.progress import bar
 
+    still = setup.time.size > 1 and _still(setup)
     with bar(setup.time.size, "ik", unit="frame") as shown:
         Z, _, iterations, converged = _solve_trial(
             setup,
             keyframe_stride=keyframe_stride,
             solver=solver,
             chunk_frames=int(chunk_frames),
+            still=still,
             progress=shown.update,
         )
     n_frames = setup.time.size
@@ -1460,6 +1472,8 @@ def inverse_kinematics(
         "keyframe_stride": int(keyframe_stride),
         "chunk_frames": int(chunk_frames),
         "pass_iterations": PASS_ITERATIONS,
+        "still_distance_m": STILL_DISTANCE,
+        "solved_as": "still trial, from its first frame" if still else "key frames, halving",
         "outlier_ratio": OUTLIER_RATIO,
         "jump_limit_rad": JUMP_LIMIT,
         "check_units": bool(check_units),
