@@ -1,0 +1,74 @@
+"""Stage keys and manifests (histact.incremental): a recorded input hash is trusted only while
+the file keeps the size and modification time it had when hashed; a file rewritten with other
+content (which changes its time) is read again and changes the key."""
+
+from __future__ import annotations
+
+import os
+
+from histact.incremental import Hashes, Manifest, stage_key
+
+
+def _entry(tmp_path, inputs):
+    """The manifest entry of a stage run on ``inputs``, written and read back."""
+    manifest = Manifest(tmp_path)
+    output = tmp_path / "out.txt"
+    output.write_text("result", encoding="utf-8")
+    key = stage_key("ik", inputs, {"a": 1}, Hashes())
+    manifest.record("ik", key, [output], Hashes(), 0.1)
+    manifest.write()
+    return Manifest.read(tmp_path).stages["ik"], key
+
+
+class _Counting(Hashes):
+    """Hashes that counts the files it reads."""
+
+    def __init__(self):
+        super().__init__()
+        self.read = []
+
+    def __call__(self, path):
+        status = os.stat(path)
+        if (os.fspath(path), status.st_size, status.st_mtime_ns) not in self._known:
+            self.read.append(os.path.basename(path))
+        return super().__call__(path)
+
+
+def test_a_recorded_hash_is_trusted_while_size_and_time_are_the_recorded_ones(tmp_path):
+    markers = tmp_path / "markers.trc"
+    markers.write_bytes(b"x" * 1000)
+    entry, key = _entry(tmp_path, {"markers": markers, "weights": None})
+    assert entry["input_stat"]["markers"] == [1000, os.stat(markers).st_mtime_ns]
+
+    hashes = _Counting()
+    hashes.seed_inputs({"markers": markers, "weights": None}, entry)
+    again = stage_key("ik", {"markers": markers, "weights": None}, {"a": 1}, hashes)
+    assert again.key == key.key and hashes.read == []  # not read again
+
+    # The same bytes, touched (another time): read again, the same key.
+    stamp = os.stat(markers)
+    os.utime(markers, ns=(stamp.st_atime_ns, stamp.st_mtime_ns + 10**9))
+    hashes = _Counting()
+    hashes.seed_inputs({"markers": markers}, entry)
+    assert stage_key("ik", {"markers": markers, "weights": None}, {"a": 1}, hashes).key == key.key
+    assert hashes.read == ["markers.trc"]
+
+    # Other content of the same size (written later: another time): another key.
+    markers.write_bytes(b"y" * 1000)
+    os.utime(markers, ns=(stamp.st_atime_ns, stamp.st_mtime_ns + 2 * 10**9))
+    hashes = _Counting()
+    hashes.seed_inputs({"markers": markers}, entry)
+    changed = stage_key("ik", {"markers": markers, "weights": None}, {"a": 1}, hashes)
+    assert changed.key != key.key and hashes.read == ["markers.trc"]
+
+
+def test_an_entry_without_recorded_stats_reads_every_input(tmp_path):
+    """A manifest written before the stats were recorded: nothing is trusted."""
+    markers = tmp_path / "markers.trc"
+    markers.write_bytes(b"x" * 10)
+    entry, key = _entry(tmp_path, {"markers": markers})
+    del entry["input_stat"]
+    hashes = _Counting()
+    hashes.seed_inputs({"markers": markers}, entry)
+    assert stage_key("ik", {"markers": markers}, {"a": 1}, hashes).key == key.key
+    assert hashes.read == ["markers.trc"]
