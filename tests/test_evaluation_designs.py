@@ -191,5 +191,8 @@ def test_cached_solves_are_read_back_only_for_the_same_problem(squat, tmp_path):
     assert not cached_solve_design(path, "m2", *args, changed, cost="volume")[1]
     assert not cached_solve_design(path, "m2", *args, changed, cost="volume", exponent=3.0)[1]
     assert cached_solve_design(path, "m2", *args, changed, cost="volume", exponent=3.0)[1]
+    whole = path.read_bytes()
+    path.write_bytes(whole[: len(whole) // 2])  # cut short (a zip without its directory)
+    assert not cached_solve_design(path, "m2", *args, changed, cost="volume", exponent=3.0)[1]
     path.write_bytes(b"not a cache")  # unreadable: solved again, not an error
     assert not cached_solve_design(path, "m2", *args, changed, cost="volume", exponent=3.0)[1]

@@ -42,6 +42,7 @@ import dataclasses
 import hashlib
 import json
 import os
+import zipfile
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -397,8 +398,8 @@ def cached_solve_design(
                                                   **fields))  # fmt: skip
                         status.append(json.loads(str(data[f"{s}/status"])))
                     return DesignSolution(design_bounds_, tuple(tables), tuple(status)), True
-        except (OSError, KeyError, ValueError):
-            pass  # unreadable or of another layout: solved again below
+        except (OSError, KeyError, ValueError, EOFError, zipfile.BadZipFile):
+            pass  # unreadable, cut short or of another layout: solved again below
     solution = solve_design(model, time, q, qdot, generalized_forces, design_bounds_,
                             source=source, **so_options)  # fmt: skip
     arrays: dict[str, np.ndarray] = {"key": np.array(key)}
