@@ -125,6 +125,11 @@ def truth_effects(raw: Path, study: Path) -> dict[str, dict[str, dict[str, float
                     ratio,
                 )
             )
+    return truth_summary(values)
+
+
+def truth_summary(values: dict) -> dict[str, dict[str, dict[str, float]]]:
+    """{movement: {muscle: means}} of {(movement, muscle): [(RMS dA, EMG error, peak dF/F)]}."""
     out: dict[str, dict[str, dict[str, float]]] = {}
     for (movement, muscle), v in values.items():
         rms, error, ratio = (float(np.mean(column)) for column in zip(*v, strict=True))
@@ -358,18 +363,10 @@ def one_seed_from_truth(job: dict) -> dict:
     fits = fit_groups(units, samples=job["bootstrap"])
     within = {(f.movement, f.muscle): f.within for f in fits}
     stats = subject_statistics(rows) + within_stats_rows(within, FIT_DESIGN, pooled=True)
-    truth: dict[str, dict[str, dict]] = {}
     grouped: dict[tuple[str, str], list] = {}
     for movement, paper, *values in effects:
         grouped.setdefault((movement, paper), []).append(values)
-    for (movement, paper), values in grouped.items():
-        rms, error, ratio = (float(np.mean(c)) for c in zip(*values, strict=True))
-        truth.setdefault(movement, {})[paper] = {
-            "rms_dA": rms,
-            "emg_error": error,
-            "peak_dF_over_F": ratio,
-            "n": len(values),
-        }
+    truth = truth_summary(grouped)
     record = {
         "condition": job["condition"],
         "k_true": job["k"],

@@ -174,7 +174,7 @@ def format_rows(
         rows = [row_format % tuple(row) for row in values.tolist()]
         return [row.replace("nan", "NaN") for row in rows]
     # "%r" of a float is its repr; one format per row is some 20 % faster than joining reprs.
-    row_format = delimiter.join(["%r"] * values.shape[1]) if values.ndim == 2 else ""
+    row_format = delimiter.join(["%r"] * values.shape[1])
     rows = [row_format % tuple(row) for row in values.tolist()]
     # repr writes NaN as "nan", and no other number's repr contains those letters.
     return [row.replace("nan", "NaN") for row in rows]
