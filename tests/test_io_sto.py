@@ -11,7 +11,7 @@ from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
 from histact.errors import HistactError
-from histact.io.sto import read_sto, write_sto
+from histact.io.sto import format_block, format_rows, read_sto, write_sto
 from histact.tables import TimeSeriesTable
 
 
@@ -381,6 +381,8 @@ def awkward_table():
     data = rng.normal(size=(9, 4)) * 10.0 ** rng.integers(-12, 12, size=(9, 4))
     data[0, 0] = 0.1 + 0.2
     data[1, 1] = -0.0
+    # Spelled by format_block otherwise than by repr ("1e-8", "0.00003", "1e+22"): read the same.
+    data[2, 2], data[3, 3], data[4, 0], data[5, 1] = 1e-8, 3.0e-5, 1e22, -2.5e-7
     return TimeSeriesTable(
         time=np.linspace(0.0, 0.08, 9),
         labels=("hip_flexion_r", "/jointset/knee_r/knee_angle_r/value", "ground_force_vx", "c"),
@@ -445,6 +447,46 @@ def test_we_read_what_opensim_writes(opensim, tmp_path):
     assert ours.header["DataType"] == "double"
     np.testing.assert_array_equal(ours.time, [0.0, 0.5])
     np.testing.assert_array_equal(ours.data, [[1.25, np.nan], [-3.0e-7, 2.0]])
+
+
+# --------------------------------------------------------------------------- number text
+
+
+def _significant(text: str) -> tuple[str, int]:
+    """The digit string and decimal exponent of a number's text ("1.5e-05" -> ("15", -6))."""
+    mantissa, _, exponent = text.lstrip("-").partition("e")
+    whole, _, fraction = mantissa.partition(".")
+    digits = (whole + fraction).lstrip("0")
+    leading = len(whole + fraction) - len((whole + fraction).lstrip("0"))
+    return digits.rstrip("0") or "0", int(exponent or 0) + len(whole) - leading - 1
+
+
+def test_format_block_is_exact_shortest_and_spells_nan_and_inf_as_before():
+    rng = np.random.default_rng(5)
+    bits = rng.integers(0, 2**64, size=3000, dtype=np.uint64).view(np.float64)
+    special = [np.nan, np.inf, -np.inf, -0.0, 0.0, 5e-324, 2.2250738585072014e-308, 1e-5,
+               3e-5, 1e-8, 1e16, 1e22, 1.7976931348623157e308, 0.1 + 0.2, 100.0, -1.0]  # fmt: skip
+    values = np.concatenate([bits[np.isfinite(bits)][:2984], special]).reshape(-1, 50)
+    strided = values[:, ::3]  # not contiguous
+    for array in (values, strided):
+        lines = format_rows(array)
+        cells = [line.split("\t") for line in lines]
+        assert len(cells) == array.shape[0] and {len(row) for row in cells} == {array.shape[1]}
+        for cell, value in zip((c for row in cells for c in row), array.ravel(), strict=True):
+            if np.isnan(value):
+                assert cell == "NaN"
+            elif np.isinf(value):
+                assert cell == ("inf" if value > 0 else "-inf")
+            else:
+                back = float(cell)
+                assert back == value and np.signbit(back) == np.signbit(value)
+                assert _significant(cell) == _significant(repr(float(value)))  # repr's digits
+    last_row = format_block(values, ",").decode().split("\n")[-1].split(",")
+    assert last_row[-len(special) :][:4] == ["NaN", "inf", "-inf", "-0.0"]
+    assert format_rows(np.arange(4).reshape(2, 2)) == ["0.0\t1.0", "2.0\t3.0"]  # integers
+    assert format_rows(np.empty((0, 3))) == [] and format_block(np.empty((0, 3))) == b""
+    assert format_rows(np.empty((2, 0))) == ["", ""]
+    assert format_rows(np.array([[np.nan, 1.23456]]), significant_digits=3) == ["NaN\t1.23"]
 
 
 # --------------------------------------------------------------------------- size

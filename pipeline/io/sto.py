@@ -163,21 +163,63 @@ def format_number(value: float) -> str:
 def format_rows(
     values: np.ndarray, delimiter: str = "\t", significant_digits: int | None = None
 ) -> list[str]:
-    """One text line per row of a 2-D float array, each number as :func:`format_number` writes
-    it: the shortest round-trip decimal (at most 17 significant digits), so reading the text
-    back gives the identical doubles; NaN is written ``NaN``, infinities ``inf``/``-inf``.
-    With ``significant_digits`` each number is ``%.<n>g`` instead (about three times faster
-    to write, and no longer exact)."""
+    """One text line per row of a 2-D float array: :func:`format_block`'s lines, as str."""
     values = np.asarray(values, dtype=float)
+    if values.shape[0] == 0:
+        return []
+    return format_block(values, delimiter, significant_digits).decode("ascii").split("\n")
+
+
+def format_block(
+    values: np.ndarray, delimiter: str = "\t", significant_digits: int | None = None
+) -> bytes:
+    """The rows of a 2-D float array as ASCII text, one line per row (joined by ``\n``, no
+    final line end; empty for no rows), the numbers separated by ``delimiter``.
+
+    Each number is the shortest decimal that reads back to the same double (at most 17
+    significant digits, the digits of Python's ``repr``), so reading the text back gives the
+    identical doubles; NaN is written ``NaN``, infinities ``inf``/``-inf``. The digits come
+    from orjson's shortest round-trip formatter (Ryu-style, in Rust: some ten times faster
+    than ``repr``), which spells a few numbers differently from ``repr`` with the same digits
+    (``1e-8`` for ``1e-08``, ``0.00001`` for ``1e-05``): OpenSim's ``STOFileAdapter``,
+    ``Storage`` and ``TRCFileAdapter`` read both. Rows holding an infinity (orjson writes it
+    ``null``, as NaN) are written with ``repr``. With ``significant_digits`` each number is
+    ``%.<n>g`` instead (no longer exact).
+    """
+    values = np.asarray(values, dtype=float)
+    if values.ndim != 2:
+        raise ValueError(f"format_block takes a 2-D array, not shape {values.shape}")
+    if values.shape[0] == 0:
+        return b""
     if significant_digits is not None:
-        row_format = delimiter.join([f"%.{int(significant_digits)}g"] * values.shape[1])
-        rows = [row_format % tuple(row) for row in values.tolist()]
-        return [row.replace("nan", "NaN") for row in rows]
-    # "%r" of a float is its repr; one format per row is some 20 % faster than joining reprs.
-    row_format = delimiter.join(["%r"] * values.shape[1])
-    rows = [row_format % tuple(row) for row in values.tolist()]
-    # repr writes NaN as "nan", and no other number's repr contains those letters.
-    return [row.replace("nan", "NaN") for row in rows]
+        return _printf_block(values, delimiter, f"%.{int(significant_digits)}g")
+    try:
+        import orjson
+    except ImportError:  # a declared dependency; without it, the same text (repr spelling)
+        return _printf_block(values, delimiter, "%r")
+    text = orjson.dumps(np.ascontiguousarray(values), option=orjson.OPT_SERIALIZE_NUMPY)
+    # "[[a,b],[c,d]]" -> "a<delimiter>b\nc<delimiter>d"; "null" is orjson's NaN or ±inf.
+    text = text[2:-2].replace(b"],[", b"\n")
+    if delimiter != ",":
+        text = text.replace(b",", delimiter.encode("ascii"))
+    text = text.replace(b"null", b"NaN")
+    infinite_rows = np.flatnonzero(np.isinf(values).any(axis=1))
+    if infinite_rows.size:
+        lines = text.split(b"\n")
+        patched = _printf_block(values[infinite_rows], delimiter, "%r").split(b"\n")
+        for row, line in zip(infinite_rows.tolist(), patched, strict=True):
+            lines[row] = line
+        text = b"\n".join(lines)
+    return text
+
+
+def _printf_block(values: np.ndarray, delimiter: str, number_format: str) -> bytes:
+    """Rows of ``values`` with one printf ``number_format`` per number (``%r``: repr, exact);
+    NaN as ``NaN``. One format per row is some 20 % faster than joining reprs."""
+    row_format = delimiter.join([number_format] * values.shape[1])
+    text = "\n".join([row_format % tuple(row) for row in values.tolist()])
+    # repr and %g write NaN as "nan", and no other number's text contains those letters.
+    return text.replace("nan", "NaN").encode("ascii")
 
 
 # --------------------------------------------------------------------------- reading
@@ -380,10 +422,10 @@ def write_sto(
     columns = np.column_stack([np.asarray(table.time, dtype=float), table.data]).reshape(
         len(table.time), len(table.labels) + 1
     )
-    lines.extend(format_rows(columns, significant_digits=significant_digits))
-    text = "\n".join(lines) + "\n"
-    with atomic_write(path, "w", encoding="utf-8", newline="\n") as handle:
-        handle.write(text)
+    head = ("\n".join(lines) + "\n").encode("utf-8")
+    rows = format_block(columns, significant_digits=significant_digits)
+    with atomic_write(path, "wb") as handle:
+        handle.write(head + rows + b"\n" if rows else head)
 
 
 def _header_lines(path: PathLike, table: TimeSeriesTable, version: int) -> list[str]:
