@@ -258,3 +258,55 @@ def test_reading_leaves_the_file_alone(c3d_dir, tmp_path):
     before = copy.read_bytes()
     read_c3d(copy)
     assert copy.read_bytes() == before
+
+
+def _ezc3d_platforms(path: Path) -> list[dict]:
+    import ezc3d
+
+    return ezc3d.c3d(str(path), extract_forceplat_data=True)["data"]["platform"]
+
+
+def _assert_same_platforms(ours: dict, theirs: list[dict]) -> None:
+    for index, platform in ours.items():
+        for key, value in theirs[index].items():
+            if isinstance(value, str):
+                assert platform[key] == value
+            else:  # bit for bit, in ezc3d's layout (3 × samples)
+                expected = np.asarray(value, dtype=float)
+                assert np.asarray(platform[key]).shape == expected.shape, key
+                assert np.ascontiguousarray(platform[key]).tobytes() == expected.tobytes(), key
+
+
+def test_plates_computed_whole_trial_are_ezc3d_s_values_bit_for_bit(c3d_dir, tmp_path, monkeypatch):
+    import ezc3d
+
+    from histact.io import c3d as c3d_module
+
+    source = c3d_dir / "walking5.c3d"
+    opened = ezc3d.c3d(str(source))
+
+    def no_sample_by_sample(platform):
+        raise AssertionError("type 2 plates are computed on the whole trial")
+
+    with monkeypatch.context() as patch:
+        patch.setattr(c3d_module, "_ezc3d_samples", no_sample_by_sample)
+        ours = c3d_module._platforms(source, opened, [0, 1])
+    _assert_same_platforms(ours, _ezc3d_platforms(source))
+
+    # A whole-trial result one unit in the last place off is caught, and ezc3d's taken.
+    exact = c3d_module._type2_samples
+
+    def off_by_one_ulp(*args):
+        samples = exact(*args)
+        samples["Tz"] = np.nextafter(samples["Tz"], np.inf)
+        return samples
+
+    monkeypatch.setattr(c3d_module, "_type2_samples", off_by_one_ulp)
+    _assert_same_platforms(c3d_module._platforms(source, opened, [0, 1]), _ezc3d_platforms(source))
+    # Other plate types: ezc3d's values, sample by sample.
+    type4 = _rewrite_plates(
+        source, tmp_path / "type4.c3d", [4, 1], np.repeat(np.eye(6)[:, :, None], 2, axis=2)
+    )
+    _assert_same_platforms(
+        c3d_module._platforms(type4, ezc3d.c3d(str(type4)), [0, 1]), _ezc3d_platforms(type4)
+    )

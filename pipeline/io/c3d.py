@@ -260,12 +260,12 @@ def read_c3d(
         )
     plates: tuple[ForcePlate, ...] = ()
     if plate_numbers:
-        with_plates = _open_ezc3d(source, extract_forceplat_data=True)
+        platforms = _platforms(source, c3d, plate_numbers)
         plates = tuple(
             _plate(
                 source,
                 parameters,
-                with_plates["data"]["platform"][index],
+                platforms[index],
                 index,
                 analog_units,
                 used_rotation,
@@ -424,6 +424,131 @@ def _open_ezc3d(source: Path, *, extract_forceplat_data: bool):
         message = str(error).replace(": iostream error", "").strip() or type(error).__name__
         what = "force plates cannot be read" if extract_forceplat_data else "cannot be read"
         raise HistactError(source, f"{what} as C3D (ezc3d: {message})") from error
+
+
+def _platforms(source: Path, c3d, plate_numbers) -> dict[int, dict]:
+    """ezc3d's force-platform data of the plates ``plate_numbers`` (0-based), as
+    ``ezc3d.c3d(..., extract_forceplat_data=True)["data"]["platform"][i]`` holds them, from
+    the file already open (read once, not twice).
+
+    ezc3d computes the plates in C++ (``Modules::ForcePlatforms``), but its Python wrapper
+    then copies the force, moment, centre of pressure and Tz sample by sample (four calls per
+    sample: some 1.7 s of a 19-second, two-plate trial at 1 kHz). For type 2 the same
+    arithmetic is done here on the whole trial (:func:`_type2_samples`), and taken only where
+    it equals ezc3d's own values bit for bit on :data:`_CHECKED_SAMPLES` samples spread over
+    the trial; any other type, or any difference, takes ezc3d's values sample by sample."""
+    from ezc3d import ezc3d as swig  # local: the C++ extension is only loaded when read
+
+    try:
+        all_platforms = swig.ForcePlatforms(c3d.c3d_swig).forcePlatforms()
+    except Exception as error:  # ezc3d turns its C++ exceptions into RuntimeError/...
+        message = str(error).strip() or type(error).__name__
+        what = f"force plates cannot be read as C3D (ezc3d: {message})"
+        raise HistactError(source, what) from error
+    analogs = np.asarray(c3d["data"]["analogs"], dtype=float)
+    channel_numbers = _number_values(c3d["parameters"], "FORCE_PLATFORM", "CHANNEL")
+    channel_numbers = channel_numbers.astype(int).reshape(channel_numbers.shape[0], -1)
+    platforms = {}
+    for index in plate_numbers:
+        platform = all_platforms[index]
+        record = {
+            "unit_force": platform.forceUnit(),
+            "unit_moment": platform.momentUnit(),
+            "unit_position": platform.positionUnit(),
+            "cal_matrix": platform.calMatrix().to_array(),
+            "corners": np.column_stack([c.to_array()[:, 0] for c in platform.corners()]),
+            "origin": platform.origin().to_array()[:, 0],
+        }
+        samples = None
+        if platform.type() == 2 and analogs.ndim == 3:
+            samples = _type2_samples(
+                analogs[0], channel_numbers[:6, index] - 1, record["corners"], record["origin"]
+            )
+        if samples is None or not _same_as_ezc3d(platform, samples):
+            samples = _ezc3d_samples(platform)
+        platforms[index] = {**record, **samples}
+    return platforms
+
+
+#: How many samples, spread over the trial, :func:`_platforms` checks against ezc3d's.
+_CHECKED_SAMPLES = 64
+#: ezc3d's names of a plate's per-sample arrays (3 × samples, lab frame, the file's units).
+_SAMPLE_KEYS = ("force", "moment", "center_of_pressure", "Tz")
+
+
+def _ezc3d_samples(platform) -> dict[str, np.ndarray]:
+    """A plate's per-sample arrays from ezc3d's C++ results, one sample at a time (as ezc3d's
+    Python wrapper copies them)."""
+    getters = (platform.forces, platform.moments, platform.CoP, platform.Tz)
+    return {
+        key: np.array([vector.to_array()[:, 0] for vector in getter()]).reshape(-1, 3).T
+        for key, getter in zip(_SAMPLE_KEYS, getters, strict=True)
+    }
+
+
+def _same_as_ezc3d(platform, samples: dict[str, np.ndarray]) -> bool:
+    """Whether ``samples`` equal ezc3d's own values, bit for bit, at checked samples."""
+    n_samples = int(platform.nbFrames())
+    if any(samples[key].shape != (3, n_samples) for key in _SAMPLE_KEYS):
+        return False
+    if n_samples == 0:
+        return True
+    checked = np.unique(np.linspace(0, n_samples - 1, _CHECKED_SAMPLES).astype(int))
+    getters = (platform.forces, platform.moments, platform.CoP, platform.Tz)
+    for key, getter in zip(_SAMPLE_KEYS, getters, strict=True):
+        vectors = getter()
+        theirs = np.array([vectors[int(i)].to_array()[:, 0] for i in checked])
+        if theirs.tobytes() != np.ascontiguousarray(samples[key][:, checked].T).tobytes():
+            return False
+    return True
+
+
+def _type2_samples(analogs, channels, corners, origin) -> dict[str, np.ndarray] | None:
+    """A type-2 plate's force, moment, centre of pressure and Tz (3 × samples, lab frame, the
+    file's units), with the operations of ezc3d's ``ForcePlatform::extractData`` in its order
+    (so the same doubles): the plate axes ``R`` from the corners (``x = c0 − c1``,
+    ``z = x × (c0 − c3)``, ``y = z × x``, each divided by its norm), the raw force ``f`` and
+    moment ``m + f × o`` from the channels (``o`` the origin), ``F = R·f``, ``M = R·m``, the
+    centre of pressure ``R·(−m_y/f_z, m_x/f_z, 0) + mean corner`` and
+    ``Tz = R·(m − f × (−cop))``. None when a channel is not in the file."""
+    if channels.shape != (6,) or channels.min() < 0 or channels.max() >= analogs.shape[0]:
+        return None
+    c0, c1, c3 = (corners[:, i] for i in (0, 1, 3))
+    mean_corner = ((((0.0 + corners[:, 0]) + corners[:, 1]) + corners[:, 2]) + corners[:, 3]) / 4
+    axis_x = c0 - c1
+    axis_z = _cross3(axis_x, c0 - c3)
+    axis_y = _cross3(axis_z, axis_x)
+    rotation = np.column_stack(
+        [axis / np.sqrt(axis[0] * axis[0] + axis[1] * axis[1] + axis[2] * axis[2])
+         for axis in (axis_x, axis_y, axis_z)]
+    )  # fmt: skip
+    force = analogs[channels[:3]]
+    moment = analogs[channels[3:]] + _cross3(force, origin[:, None])
+    with np.errstate(divide="ignore", invalid="ignore"):  # an unloaded plate: as ezc3d
+        cop = np.stack([-moment[1] / force[2], moment[0] / force[2], np.zeros(force.shape[1])])
+    free = moment - _cross3(force, -1.0 * cop)
+    return {
+        "force": _rotate3(rotation, force),
+        "moment": _rotate3(rotation, moment),
+        "center_of_pressure": _rotate3(rotation, cop) + mean_corner[:, None],
+        "Tz": _rotate3(rotation, free),
+    }
+
+
+def _cross3(a, b):
+    """``a × b`` along the first axis, each component as ezc3d's ``Vector3d::cross``."""
+    return np.stack(
+        [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
+    )
+
+
+def _rotate3(rotation, vectors):
+    """``rotation · vectors`` (3 × samples), each row summed left to right as ezc3d's
+    ``Matrix33 * Vector3d``."""
+    return np.stack(
+        [rotation[i, 0] * vectors[0] + rotation[i, 1] * vectors[1] + rotation[i, 2] * vectors[2]
+         for i in range(3)]
+    )  # fmt: skip
 
 
 def _rates(source: Path, c3d) -> tuple[float, float, int]:
