@@ -1522,7 +1522,7 @@ def _subjects(
         generated = {f"S{index:02d}" for index in range(1, config.subjects.n + 1)}
         return [s for s in find_subjects(raw, config) if s.id in generated], info
     from histact.session import SESSION_FILE, folder_subjects
-    from histact.subjects.synthetic import truth_line
+    from histact.subjects.manifest import truth_line
 
     folder = Path(config.resolve(config.subjects.folder))
     info = {"source": "folder", "folder": str(folder)}

@@ -72,6 +72,7 @@ from histact.subjects.dynamics import (
     model_to_lab,
 )
 from histact.subjects.emg import ANALOG_RATE_HZ, synthesize_emg
+from histact.subjects.manifest import truth_line
 from histact.subjects.motion import (
     POINT_RATE_HZ,
     Design,
@@ -913,20 +914,6 @@ def _parallel(indices, settings, staging: str, workers: int, trials, timings) ->
 
 
 _THREADS = ("OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "OMP_NUM_THREADS")
-
-
-def truth_line(folder) -> str | None:
-    """The truth of a folder made by :func:`generate_subjects` (its subjects.json), in one
-    line, or None for other folders."""
-    manifest = Path(folder) / "subjects.json"
-    if not manifest.is_file():
-        return None
-    try:
-        record = json.loads(manifest.read_text(encoding="utf-8"))
-    except (OSError, ValueError):
-        return None
-    truth = record.get("truth") if isinstance(record, dict) else None
-    return truth.get("line") if isinstance(truth, dict) else None
 
 
 __all__ = [
