@@ -453,7 +453,7 @@ def test_we_read_what_opensim_writes(opensim, tmp_path):
 
 
 def _significant(text: str) -> tuple[str, int]:
-    """The digit string and decimal exponent of a number's text ("1.5e-05" -> ("15", -6))."""
+    """The digit string and decimal exponent of a number's text ("1.5e-05" -> ("15", -5))."""
     mantissa, _, exponent = text.lstrip("-").partition("e")
     whole, _, fraction = mantissa.partition(".")
     digits = (whole + fraction).lstrip("0")
