@@ -374,6 +374,20 @@ def write_sto(
     Labels must be unique, non-empty, without tabs or line breaks (and, for version 1, without
     spaces, which ``Storage`` splits on); a violation raises :class:`HistactError`.
     """
+    text = sto_text(path, table, version=version, significant_digits=significant_digits)
+    with atomic_write(path, "w", encoding="utf-8", newline="\n") as handle:
+        handle.write(text)
+
+
+def sto_text(
+    path: PathLike,
+    table: TimeSeriesTable,
+    *,
+    version: int = 1,
+    significant_digits: int | None = None,
+) -> str:
+    """The text :func:`write_sto` writes (``path`` names the file in error messages): for a
+    writer that is already all or none (:func:`histact.io.atomic.write_together`)."""
     if version not in (1, 3):
         raise ValueError(f"version must be 1 or 3, not {version!r}")
     lines = _header_lines(path, table, version)
@@ -381,9 +395,7 @@ def write_sto(
         len(table.time), len(table.labels) + 1
     )
     lines.extend(format_rows(columns, significant_digits=significant_digits))
-    text = "\n".join(lines) + "\n"
-    with atomic_write(path, "w", encoding="utf-8", newline="\n") as handle:
-        handle.write(text)
+    return "\n".join(lines) + "\n"
 
 
 def _header_lines(path: PathLike, table: TimeSeriesTable, version: int) -> list[str]:

@@ -43,10 +43,16 @@ def text_writer(text: str) -> Writer:
 
 
 def table_writer(table, **options) -> Writer:
-    """A writer of a :class:`~histact.tables.TimeSeriesTable` as .sto/.mot."""
-    from histact.io.sto import write_sto
+    """A writer of a :class:`~histact.tables.TimeSeriesTable` as .sto/.mot, for
+    :func:`write_files` (which writes a temporary file and renames it: the text goes straight
+    into it, not through a second temporary file of :func:`~histact.io.sto.write_sto`)."""
+    from histact.io.sto import sto_text
 
-    return lambda path: write_sto(path, table, **options)
+    def write(path: Path) -> None:
+        with open(path, "w", encoding="utf-8", newline="\n") as handle:
+            handle.write(sto_text(path, table, **options))
+
+    return write
 
 
 def load_input(value, reader: Callable[[Any], Any]):

@@ -114,7 +114,10 @@ class IKResult:
     def coordinates_table(self):
         return self.solution.coordinates_table()
 
-    def record(self, name: str = "ik.mot") -> dict[str, Any]:
+    def record(self, name: str = "ik.mot", setup_files=None) -> dict[str, Any]:
+        """The provenance record of the run written as ``name``; ``setup_files``: the names
+        of the files written beside the OpenSim setup (:meth:`opensim_setup`; worked out when
+        not given)."""
         import numpy as np
 
         from histact.algorithms.inverse_kinematics import CONVERGED
@@ -161,7 +164,9 @@ class IKResult:
                 "motion": name,
                 "marker_errors": marker_errors_name(name),
                 "opensim_setup": setup_name(name),
-                "opensim_setup_files": sorted(self.opensim_setup(".", name)[1]),
+                "opensim_setup_files": sorted(
+                    self.opensim_setup(".", name)[1] if setup_files is None else setup_files
+                ),
             },
         )
 
@@ -229,7 +234,7 @@ class IKResult:
                 marker_errors_name(name): table_writer(self.solution.marker_errors_table()),
                 setup_name(name): text_writer(setup),
                 **extra,
-                f"{name}.json": json_writer(self.record(name)),
+                f"{name}.json": json_writer(self.record(name, setup_files=extra)),
             },
         )
 
