@@ -100,7 +100,8 @@ def _command_of(argv: Sequence[str]) -> str | None:
 
 def build_parser(argv: Sequence[str] | None = None) -> argparse.ArgumentParser:
     """The parser; only the module of the command named in ``argv`` is imported (all of them
-    when ``argv`` is None, e.g. for documentation and tests)."""
+    when ``argv`` is None, e.g. for documentation and tests), and only that command is added
+    (a known command's run needs no other: the rest are listed when none is named)."""
     parser = argparse.ArgumentParser(
         prog="histact",
         description=(
@@ -117,7 +118,7 @@ def build_parser(argv: Sequence[str] | None = None) -> argparse.ArgumentParser:
         if name in wanted:
             import_module(f"histact.cli.{module}").register(subparsers)
             _common_options_everywhere(subparsers.choices[name])
-        else:
+        elif None in wanted:  # the listing of `histact --help`, or an unknown command's
             subparsers.add_parser(name, help=summary, add_help=False)
     return parser
 
