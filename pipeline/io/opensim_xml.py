@@ -77,17 +77,40 @@ _INTEGER = re.compile(r"[+-]?\d+")
 _INTEGER_PREFIX = re.compile(r"[+-]?\d+")
 
 
-def _parse(text: str | bytes, source: str) -> tuple[ET.Element, dict[int, int]]:
+def _parse(
+    text: str | bytes, source: str, hollow: Iterable[str] = ()
+) -> tuple[ET.Element, dict[int, int]]:
     """Build an ElementTree from ``text`` with a namespace-unaware expat parser (element names
-    with ``:`` kept as written); also the line of every element."""
+    with ``:`` kept as written); also the line of every element. An element whose tag is in
+    ``hollow`` is kept with its attributes but nothing inside it (what it holds is parsed,
+    so the XML must still be well formed, but not built)."""
     builder = ET.TreeBuilder()
     lines: dict[int, int] = {}
     parser = expat.ParserCreate()
     parser.buffer_text = True
+    hollow = frozenset(hollow)
+    depth = 0  # inside a hollow element: how deep
 
     def start(tag, attributes):
+        nonlocal depth
         element = builder.start(tag, attributes)
         lines[id(element)] = parser.CurrentLineNumber
+        if tag in hollow:  # its contents only counted, until its end
+            depth = 1
+            parser.StartElementHandler, parser.EndElementHandler = inner_start, inner_end
+            parser.CharacterDataHandler = None
+
+    def inner_start(tag, attributes):
+        nonlocal depth
+        depth += 1
+
+    def inner_end(tag):
+        nonlocal depth
+        depth -= 1
+        if depth == 0:
+            builder.end(tag)
+            parser.StartElementHandler, parser.EndElementHandler = start, builder.end
+            parser.CharacterDataHandler = builder.data
 
     parser.StartElementHandler = start
     parser.EndElementHandler = builder.end
@@ -101,14 +124,16 @@ def _parse(text: str | bytes, source: str) -> tuple[ET.Element, dict[int, int]]:
     return builder.close(), lines
 
 
-def parse_file(path: str | os.PathLike[str]) -> Document:
+def parse_file(path: str | os.PathLike[str], *, hollow: Iterable[str] = ()) -> Document:
     """Parse an OpenSim XML file. A missing file raises :class:`FileNotFoundError`; a
-    directory or malformed XML a :class:`HistactError` naming the file."""
+    directory or malformed XML a :class:`HistactError` naming the file. The elements whose
+    tags are in ``hollow`` are read empty (their attributes kept): what the reader will not
+    look at (a model's muscles, for inverse kinematics) is not built."""
     path = Path(path)
     if path.is_dir():
         raise HistactError(path, "is a directory, not an XML file")
     data = path.read_bytes()
-    root, lines = _parse(data, str(path))
+    root, lines = _parse(data, str(path), hollow)
     return Document(root, str(path), lines)
 
 

@@ -382,7 +382,10 @@ def load_model(path: str | os.PathLike[str], *, muscles: bool = True) -> Model:
     path = os.fspath(path)
     if Path(path).is_dir():
         raise HistactError(path, "is a directory, not an .osim file")
-    return _read_document(parse_file(path), muscles=muscles)
+    # Without the muscles, their elements are not even built (two thirds of a lower-limb
+    # model's file): each is read as an empty element, which _read_forces counts.
+    hollow = () if muscles else MUSCLE_PARAMETER_TYPES
+    return _read_document(parse_file(path, hollow=hollow), muscles=muscles)
 
 
 def model_from_string(text: str, source: str = "<string>") -> Model:
@@ -804,12 +807,12 @@ def _read_spatial_transform(reader: _Reader, joint: ET.Element) -> list[Transfor
         else:
             function = parse_function(reader, function_element)
         axes.append(_axis(axis_name, coordinates, vector, function))
-    # CustomJoint::extendFinalizeFromProperties rejects collinear axes.
-    for start in (0, 3):
-        for i, j in ((0, 1), (0, 2), (1, 2)):
-            a, b = axes[start + i].axis_as_written, axes[start + j].axis_as_written
-            if np.linalg.norm(np.cross(a, b)) < 1e-5:
-                raise reader.error(f"CustomJoint {name} has collinear axes")
+    # CustomJoint::extendFinalizeFromProperties rejects collinear axes (of the rotations, of
+    # the translations: the pairs 0-1, 0-2, 1-2 of each, at once).
+    written = np.array([axis.axis_as_written for axis in axes])
+    first, second = [0, 0, 1, 3, 3, 4], [1, 2, 2, 4, 5, 5]
+    if (np.linalg.norm(np.cross(written[first], written[second]), axis=1) < 1e-5).any():
+        raise reader.error(f"CustomJoint {name} has collinear axes")
     return axes
 
 
