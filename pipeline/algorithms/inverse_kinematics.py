@@ -149,6 +149,10 @@ STILL_DISTANCE = 0.03
 # the start is already near).
 STILL_STRIDE = 4
 PREDICTED_DAMPING = 1e-4
+# A still trial's first frame is solved from the default pose with every coordinate at once
+# (6 kinematics calls on S01's static trial, 12 staged); where that leaves an objective (mean
+# squared marker error, m²) above this, (5 mm)², it is solved again staged, root first.
+DIRECT_OBJECTIVE = 0.005**2
 # Objectives (mean squared marker error, m²) below this never count as standing out: (1 µm)².
 OBJECTIVE_FLOOR = 1e-8
 # A from_file coordinate task's quintic spline (OpenSim's GCVSplineSet(5)) needs this many rows
@@ -823,17 +827,18 @@ def _check_units(model, bodies, locations, observed, present, names, source) -> 
     """Refuse markers whose scale disagrees with the model's by more than UNIT_RATIO_LIMIT
     (a file in mm labelled m, or the reverse): distances between markers on one body are
     fixed in the model, so compare them with the same distances in the file."""
-    ratios = []
-    for body in np.unique(bodies):
-        on_body = np.flatnonzero(bodies == body)
-        for a_pos, a in enumerate(on_body):
-            for b in on_body[a_pos + 1 :]:
-                model_distance = float(np.linalg.norm(locations[a] - locations[b]))
-                both = present[:, a] & present[:, b]
-                if model_distance < 1e-3 or not both.any():
-                    continue
-                measured = np.linalg.norm(observed[both, a] - observed[both, b], axis=1)
-                ratios.append(float(np.median(measured)) / model_distance)
+    # Every pair of markers on one body at once: the median over the frames holding both.
+    a, b = np.triu_indices(bodies.size, 1)
+    same = bodies[a] == bodies[b]
+    a, b = a[same], b[same]
+    model_distance = np.linalg.norm(locations[a] - locations[b], axis=1)
+    both = present[:, a] & present[:, b]
+    usable = (model_distance >= 1e-3) & both.any(axis=0)
+    a, b, both = a[usable], b[usable], both[:, usable]
+    measured = np.linalg.norm(observed[:, a] - observed[:, b], axis=2)
+    with np.errstate(invalid="ignore"):
+        medians = np.nanmedian(np.where(both, measured, np.nan), axis=0) if a.size else []
+    ratios = list(np.asarray(medians) / model_distance[usable])
     if not ratios:  # no two markers on one body: compare the spread about the centroid
         default_pose = marker_positions(model, model.default_values[None, :])[0]
         index = [model.marker_names.index(name) for name in names]
@@ -1292,7 +1297,15 @@ def _solve_trial(
         (:func:`_predicted_starts`); then the frames between, each from the nearest solved
         frame's."""
         sources = np.array([0])
-        known = solve(sources, setup.start[None, :], staged=True, linearisation=True)
+        # As OpenSim's first assemble: every coordinate at once from the default pose; only a
+        # fit that is not close (a wrong branch, or a poor model) is solved again root first,
+        # and the better of the two kept.
+        known = solve(sources, setup.start[None, :], linearisation=True)
+        if 2.0 * objective[0] > DIRECT_OBJECTIVE:
+            direct = Z[0].copy()
+            staged = solve(sources, setup.start[None, :], staged=True, linearisation=True)
+            if (Z[0] != direct).any():
+                known = staged
         every = np.arange(STILL_STRIDE, n_frames, STILL_STRIDE)
         for frames, last in ((every, False), (None, True)):
             frames = np.flatnonzero(~solved) if last else frames
