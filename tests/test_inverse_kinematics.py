@@ -1021,3 +1021,32 @@ def test_a_still_trial_is_solved_from_its_first_frame_as_the_key_frames_solve_it
     assert (from_first.status == "converged").all()
     np.testing.assert_allclose(chunked.Q, from_first.Q, rtol=0, atol=1e-12)
     np.testing.assert_array_equal(chunked.iterations, from_first.iterations)
+
+
+def test_a_still_trials_first_frame_is_solved_at_once_and_staged_only_where_it_fits_poorly(
+    default_case, monkeypatch
+):
+    """The first frame of a still trial is solved with every coordinate at once from the
+    default pose (as OpenSim's first assemble); only an objective above DIRECT_OBJECTIVE has it
+    solved again staged, root first, the better kept: the same angles either way, in fewer
+    kinematics calls without the staged solve."""
+    from histact.algorithms import inverse_kinematics as ik
+
+    model = default_case["model"]
+    pose = np.repeat(default_case["positions"][5:6], 12, axis=0)
+    markers = _marker_table(default_case["time"][:12], default_case["names"], _noisy(pose, 4))
+    sizes = []
+    evaluate = ik._Problem.evaluate
+    monkeypatch.setattr(
+        ik._Problem, "evaluate", lambda self, *a, **k: sizes.append(1) or evaluate(self, *a, **k)
+    )
+    direct = inverse_kinematics(model, markers)
+    direct_calls = len(sizes)
+    monkeypatch.setattr(ik, "DIRECT_OBJECTIVE", 0.0)  # every fit "poor": staged as well
+    sizes.clear()
+    both = inverse_kinematics(model, markers)
+    assert direct.parameters["solved_as"].startswith("still")
+    assert direct_calls < len(sizes) - 5  # the staged solve: several calls more
+    assert np.abs(direct.Q - both.Q)[:, model.rotational].max() < 1e-6
+    np.testing.assert_allclose(direct.objective, both.objective, rtol=1e-9)
+    assert (direct.status == "converged").all() and (both.status == "converged").all()

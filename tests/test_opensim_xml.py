@@ -11,7 +11,7 @@ import pytest
 from histact.algorithms.muscle_force import rigid_tendon_forces
 from histact.algorithms.scale import merge_marker_set
 from histact.errors import HistactError
-from histact.io.opensim_xml import parse_string
+from histact.io.opensim_xml import parse_file, parse_string
 from histact.model import load_model, marker_positions
 
 osim = pytest.importorskip("opensim")
@@ -66,6 +66,29 @@ def test_numbers_vectors_and_errors_name_file_line_and_path():
     assert caught.value.message == "line 2: <Thing name='t'>/<bad> 'abc' is not a number"
     with pytest.raises(HistactError, match="<v> has 3 numbers, expected 2"):
         document.doubles(element, "v", 2)
+
+
+def test_hollow_elements_keep_their_attributes_and_nothing_inside(tmp_path):
+    """parse_file(hollow=...), how the IK stage's model is read without its muscles: a hollow
+    element is kept with its attributes but nothing inside (nested tags of its own kind too),
+    the rest is built as before with the lines of its elements, and XML spoiled inside a
+    hollow element is still refused."""
+    path = tmp_path / "m.xml"
+    path.write_text(
+        "<Model name='m'>\n<Muscle name='a'><x>1</x>\n<Muscle><y>2</y></Muscle>\n</Muscle>"
+        "<Muscle name='b'/>\n<after>0.1 abc</after></Model>",
+        encoding="utf-8",
+    )
+    document = parse_file(path, hollow=("Muscle",))
+    muscles = document.root.findall("Muscle")
+    assert [m.get("name") for m in muscles] == ["a", "b"]
+    assert [len(m) for m in muscles] == [0, 0] and not (muscles[0].text or "").strip()
+    with pytest.raises(HistactError, match="line 5: <Model name='m'>/<after> 'abc'"):
+        document.doubles(document.root, "after")
+    assert len(parse_file(path).root.find("Muscle")) == 2  # not hollow: as written
+    path.write_text("<Model><Muscle><x></y></Muscle></Model>", encoding="utf-8")
+    with pytest.raises(HistactError, match="not a readable XML file"):
+        parse_file(path, hollow=("Muscle",))
 
 
 def _contact_model(path):

@@ -46,14 +46,20 @@ between, bisecting, cost one kinematics call per frame on such trials: 370 neste
 
 A still trial (a static pose: no marker ever further than :data:`STILL_DISTANCE` from its
 place in the first frame, :func:`_still`) is solved from its first frame instead, as tracking
-would go on from it: the first frame staged from the default pose as above, then every
-:data:`STILL_STRIDE`-th frame, then the frames between, each batch at once and each frame from
-a start predicted from the last evaluation of the nearest solved frame (:func:`_predicted_starts`:
-at the same coordinates two frames differ only in their measured markers, so the
-Gauss-Newton step of the new frame needs no kinematics). The starts are then about 1e-5 rad
-from the solutions, and the trial takes 21 kinematics calls and 2.4 evaluations a frame (the
-coarse-to-fine solve of a 200-frame static trial: 36 calls, key frames and interpolated
-starts 0.03 rad off at the coarse strides).
+would go on from it: the first frame from the default pose with every coordinate at once, as
+OpenSim's first ``assemble`` solves it (staged as above, and the better of the two kept, only
+where that leaves an objective above :data:`DIRECT_OBJECTIVE`: a wrong branch or a poor fit),
+then every :data:`STILL_STRIDE`-th frame, then the frames between, each batch at once and each
+frame from a start predicted from the last evaluation of the nearest solved frame
+(:func:`_predicted_starts`: at the same coordinates two frames differ only in their measured
+markers, so the Gauss-Newton step of the new frame needs no kinematics). The starts are then
+about 1e-5 rad from the solutions, and a 200-frame static trial takes 15 kinematics calls (6
+for the first frame; 12 staged) and 2.4 evaluations a frame (the coarse-to-fine solve: 36
+calls, key frames and interpolated starts 0.03 rad off at the coarse strides). A Newton start
+(the second-order term Σ r·∇²r from finite differences of the first frame's Jacobians) is not
+better: the frames of a static trial differ mostly along weakly determined coordinates (0.03
+rad across S01's static trial), where the objective's quadratic model is poor (measured there:
+starts from the first frame 6e-3 rad off instead of 5e-4, 689 frame evaluations, not 666).
 
 Last (on either path), a repair pass for local minima that OpenSim's frame-to-frame tracking
 would not reach:
@@ -623,7 +629,7 @@ def _levenberg_marquardt(
             cost,
             iterations,
             converged,
-            _Linearisation(evaluated, residual, jacobian, positions),
+            _Linearisation(evaluated, residual, jacobian, positions, hessian),
         )
     return Z, cost, iterations, converged
 
@@ -646,12 +652,14 @@ def _rows(known, rows):
 @dataclass(frozen=True)
 class _Linearisation:
     """Frames' last evaluations in a solve: the point ``z`` (k × free), the residuals there
-    (k × R), their Jacobian (k × R × free) and the marker positions (k × M × 3)."""
+    (k × R), their Jacobian (k × R × free), the marker positions (k × M × 3) and JᵀJ
+    (k × free × free)."""
 
     z: np.ndarray
     residual: np.ndarray
     jacobian: np.ndarray
     positions: np.ndarray
+    hessian: np.ndarray
 
 
 def _predicted_starts(problem: _Problem, sources, known: _Linearisation, frames, max_step):
@@ -671,8 +679,6 @@ def _predicted_starts(problem: _Problem, sources, known: _Linearisation, frames,
     source_scale = problem.marker_scale[sources]
     with np.errstate(invalid="ignore", divide="ignore"):
         ratio = np.where(source_scale > 0, scale / np.where(source_scale > 0, source_scale, 1), 0)
-    rows = np.ones(known.residual.shape)  # J_f = diag(rows) · J_n
-    rows[:, :marker_rows] = np.repeat(ratio, 3, axis=1)
     residual = np.empty(known.residual.shape)
     residual[:, :marker_rows] = (
         scale[:, :, None] * (known.positions - problem.observed[frames])
@@ -680,9 +686,14 @@ def _predicted_starts(problem: _Problem, sources, known: _Linearisation, frames,
     residual[:, marker_rows:] = known.residual[:, marker_rows:] + problem.task_scale * (
         problem.task_targets[sources] - problem.task_targets[frames]
     )
-    jacobian = rows[:, :, None] * known.jacobian
+    if (ratio == 1.0).all():  # the same markers as the sources: J_f = J_n, JᵀJ as solved
+        jacobian, hessian = known.jacobian, known.hessian
+    else:
+        rows = np.ones(known.residual.shape)  # J_f = diag(rows) · J_n
+        rows[:, :marker_rows] = np.repeat(ratio, 3, axis=1)
+        jacobian = rows[:, :, None] * known.jacobian
+        hessian = np.matmul(jacobian.transpose(0, 2, 1), jacobian)
     gradient = _transpose_times(jacobian, residual)
-    hessian = np.matmul(jacobian.transpose(0, 2, 1), jacobian)
     z = known.z
     held = ((z <= problem.lower) & (gradient > 0)) | ((z >= problem.upper) & (gradient < 0))
     diagonal = np.einsum("fnn->fn", hessian)
@@ -1291,8 +1302,9 @@ def _solve_trial(
             suspects = suspects[(suspects >= 0) & (suspects < sequence.size)]
 
     def from_first_frame() -> None:
-        """A still trial (:func:`_still`): the first frame from the default pose, root
-        first (as OpenSim's first assemble); then every STILL_STRIDE-th frame, each from the
+        """A still trial (:func:`_still`): the first frame from the default pose, every
+        coordinate at once (as OpenSim's first assemble; root first where that fits poorly,
+        DIRECT_OBJECTIVE); then every STILL_STRIDE-th frame, each from the
         Gauss-Newton step its markers ask of the first frame's solution
         (:func:`_predicted_starts`); then the frames between, each from the nearest solved
         frame's."""
