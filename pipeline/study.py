@@ -628,7 +628,7 @@ def _carry_over(old: Manifest, work: Path) -> None:
     EMG's outputs, anything a user put there) into its staging folder; the analysis stages'
     files come over only when reused (:meth:`_Stages.needed`)."""
     from histact.evaluation.designs import SOLVES_FILE
-    from histact.evaluation.evaluate import EVALUATION_DIR
+    from histact.evaluation.evaluate import DYNAMICS_FILE, EVALUATION_DIR
 
     recorded = {rel for entry in old.stages.values() for rel in entry.get("outputs", {})}
     if not old.folder.is_dir():
@@ -639,11 +639,12 @@ def _carry_over(old: Manifest, work: Path) -> None:
         leftover = path.name.startswith(".") and path.name.endswith(".tmp")
         if path.is_file() and not leftover and relative not in recorded:
             # The evaluation's folders are the study's evaluate stage's: redone with the trial,
-            # except its static optimization solves, which carry their own content key (read
-            # again only for the same problem: a rerun with another K_hist solves nothing).
+            # except its static optimization solves and inverse dynamics, which carry their own
+            # content keys (read again only for the same problem: a rerun with another K_hist
+            # solves nothing).
             evaluation = relative.startswith(f"{EVALUATION_DIR}/")
             if relative not in (MANIFEST, FAILED_MARKER) and (
-                not evaluation or path.name == SOLVES_FILE
+                not evaluation or path.name in (SOLVES_FILE, DYNAMICS_FILE)
             ):
                 keep.append(relative)
     _link(old.folder, work, keep)
@@ -1113,6 +1114,7 @@ def _process_trial(subject, trial, model_file, config: StudyConfig, work: Path, 
     values = {"plugin": plugin.name, "plugin_version": plugin.version}
     inputs = {name: work / "so" / f"{name}.sto" for name in ("activation", "force",
                                                             "muscle_states")}  # fmt: skip
+    corrected = None
     if stages.needed("history", inputs, _keyed(config.history, EVALUATION_ONLY), values):
         with stages("history"):
             corrected = history.run(history.HistoryInputs(so=work / "so"), config.history)
@@ -1154,13 +1156,18 @@ def _process_trial(subject, trial, model_file, config: StudyConfig, work: Path, 
         "activation_mod": work / "history" / "activation_mod.sto",
         "muscle_map": _muscle_map_file(config),
     }
-    series = None
+    series = forces = None
     keyed = _keyed(config.compare, EVALUATION_ONLY)
     if stages.needed("compare", inputs, keyed, {"subject": subject, "trial": trial,
                                                  "kind": kind}):  # fmt: skip
         with stages("compare"):
             comparison = _compare(subject, trial, config, work)
             series = comparison.series
+            if corrected is not None:  # the report's force figure of the trial, in memory
+                from histact.evaluation.report import force_tables
+
+                forces = force_tables(corrected.trial.table, corrected.solution,
+                                      [pair.muscle for pair in series.pairs])  # fmt: skip
             rows = [dataclasses.asdict(row) for row in comparison.rows]
             labels = [pair.label for pair in series.pairs]
             summary = {"movement": comparison.movement, "rows": rows, "labels": labels}
@@ -1181,6 +1188,7 @@ def _process_trial(subject, trial, model_file, config: StudyConfig, work: Path, 
         },
         "rows": rows,
         "series": series,
+        "forces": forces,
     }
 
 
@@ -1549,7 +1557,7 @@ def _environment() -> dict[str, str]:
 
 def _public(record: Mapping[str, Any]) -> dict[str, Any]:
     """A trial record without its in-memory arrays (for study.json)."""
-    return {k: v for k, v in record.items() if k not in ("rows", "series")}
+    return {k: v for k, v in record.items() if k not in ("rows", "series", "forces")}
 
 
 #: ``.<name>.<8 random characters>.tmp``: the temporary files and staging folders of
@@ -1988,7 +1996,10 @@ class _StudyRun:
                 }  # fmt: skip
                 reporting = report.run(dataclasses.replace(inputs, examples=examples), settings)
                 evaluated = self.stages.old.stages.get("evaluate", {}).get("outputs", {})
-                with _kept(out, [rel for rel in evaluated if rel.startswith(f"{REPORT_DIR}/")]):
+                kept = [rel for rel in evaluated if rel.startswith(f"{REPORT_DIR}/")]
+                if evaluate and config.report.figures:  # drawn after the evaluation, where
+                    kept += _figure_files(out / REPORT_DIR)  # unchanged ones are reused
+                with _kept(out, kept):
                     names = reporting.write(out / REPORT_DIR)  # replaces the folder
                     names = (*names, *write_session_report(out / REPORT_DIR, ordered))
                 self.stages.wrote([out / REPORT_DIR / name for name in names])
@@ -2067,8 +2078,10 @@ class _StudyRun:
         phase = clock.perf_counter()
         from histact.session import write_session_report
 
+        memory = {(r["subject"], r["trial"]): {"series": r.get("series"), "forces": r.get("forces")}
+                  for r in ordered if r.get("series") is not None}  # fmt: skip
         names = refresh_report(self.out, title=title, figures=figures,
-                               workers=_figure_workers(self.config))  # fmt: skip
+                               workers=_figure_workers(self.config), memory=memory)  # fmt: skip
         report = self.out / REPORT_DIR
         names = (*names, *write_session_report(report, ordered))  # residuals, muscles
         evaluated = set(self.stages.new.stages.get("evaluate", {}).get("outputs", {}))
@@ -2123,6 +2136,19 @@ class _StudyRun:
                 written += [report / name for name in EVALUATION_FILES if (report / name).is_file()]
                 self.stages.wrote(written, nan_free({"design": design, "trials": done, **summary}))
         return self.stages.summary("evaluate")
+
+
+def _figure_files(report: Path) -> list[str]:
+    """The figures of a report folder (relative to its parent), with their content keys
+    (:data:`histact.evaluation.report.FIGURE_KEYS_FILE`): kept while the report stage replaces
+    the folder, so that the report rebuilt after the evaluation reuses those unchanged."""
+    from histact.evaluation.report import FIGURES_DIR
+
+    folder = report / FIGURES_DIR
+    if not folder.is_dir():
+        return []
+    files = sorted(p for p in folder.iterdir() if p.is_file())
+    return [p.relative_to(report.parent).as_posix() for p in files]
 
 
 def _figure_workers(config: StudyConfig) -> int:

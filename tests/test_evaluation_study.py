@@ -124,3 +124,36 @@ def test_fit_k_and_compare_study_commands(study, tmp_path, capsys):
         rows = list(csv.DictReader(handle))
     assert len(rows) == 8 and {r["design"] for r in rows} == {"unbounded"}
     assert main(["compare", "--design", "paper", "--out", str(tmp_path / "x.csv")]) == 2
+
+
+def test_the_inverse_dynamics_is_read_back_under_its_key(study):
+    """evaluation/inverse_dynamics.npz: the arrays of the inverse dynamics as computed (the
+    same doubles), read back for the same model, motion, loads and low-pass, computed again for
+    another low-pass or an unreadable file; an evaluation from it writes the same rows."""
+    import shutil
+
+    from histact.evaluation.evaluate import DYNAMICS_FILE, trial_dynamics
+
+    folder = study / "S02" / "squat_01"
+    model = load_model(DEFAULT_MODEL)
+    computed = trial_dynamics(model, folder, DEFAULT_MODEL, 6.0)
+    cache = folder / "evaluation" / DYNAMICS_FILE
+    cache.unlink(missing_ok=True)
+    written = trial_dynamics(model, folder, DEFAULT_MODEL, 6.0, cache=cache)
+    assert cache.is_file()
+    read = trial_dynamics(model, folder, DEFAULT_MODEL, 6.0, cache=cache)
+    for a, b, c in zip(computed, written, read, strict=True):
+        assert np.array_equal(a, b) and np.array_equal(a, c)
+    other = trial_dynamics(model, folder, DEFAULT_MODEL, 3.0, cache=cache)
+    assert not np.array_equal(other[1], computed[1])  # another low-pass: computed again
+    cache.write_bytes(b"PK\x03\x04 cut short")
+    again = trial_dynamics(model, folder, DEFAULT_MODEL, 6.0, cache=cache)
+    assert all(np.array_equal(a, b) for a, b in zip(computed, again, strict=True))
+
+    design = folder / "evaluation" / "unbounded"
+    shutil.rmtree(design, ignore_errors=True)
+    evaluate_study(study, DesignSettings(design="unbounded"))  # the dynamics read back
+    rows = (design / "rows.csv").read_bytes()
+    shutil.rmtree(folder / "evaluation")  # nothing kept: computed
+    evaluate_study(study, DesignSettings(design="unbounded"))
+    assert (design / "rows.csv").read_bytes() == rows

@@ -328,3 +328,65 @@ def test_refresh_keeps_the_evaluation(report, tmp_path):
     text = (study / "report" / "report.html").read_text(encoding="utf-8")
     assert "plain law" in text and "leave-one-out" in text and "S01: a note" in text
     assert not math.isnan(read_results(study / "report" / "results.csv")[0].rmse_A)
+
+
+def test_a_figure_is_drawn_again_only_when_its_data_or_files_changed(
+    report_arguments, tmp_path, monkeypatch
+):
+    """figures/figures.json keys every figure by its data: a report rebuilt from the same data
+    links the figures in and draws none; a changed series redraws its figure only; a wrong key
+    or a changed file redraws that figure; the HTML shows the figures either way."""
+    import dataclasses
+
+    from histact.evaluation import report as module
+
+    drawn: list[str] = []
+    draw = module._draw
+    monkeypatch.setattr(module, "_draw", lambda task: (drawn.append(task[3]), draw(task))[1])
+    arguments = dict(report_arguments, keep=None)  # no K curves: six figures
+    directory = tmp_path / "report"
+    write_report(directory, **arguments)
+    first = {p.name: p.read_bytes() for p in (directory / "figures").iterdir()}
+    html = (directory / "report.html").read_text(encoding="utf-8")
+    assert len(drawn) == 6 and len(first) == 13  # SVG and PNG each, and figures.json
+
+    drawn.clear()
+    write_report(directory, **arguments)
+    assert drawn == []
+    assert {p.name: p.read_bytes() for p in (directory / "figures").iterdir()} == first
+    assert (directory / "report.html").read_text(encoding="utf-8") == html
+
+    squat = arguments["examples"]["squat"]
+    changed = dataclasses.replace(squat, activation_mod=squat.activation_mod + 1e-3)
+    keys = json.loads((directory / "figures" / "figures.json").read_text(encoding="utf-8"))
+    keys["rmse_squat"]["key"] = "0" * 64  # a wrong key
+    (directory / "figures" / "figures.json").write_text(json.dumps(keys), encoding="utf-8")
+    png = directory / "figures" / "rmse_heel_raise.png"
+    png.write_bytes(png.read_bytes()[:-10])  # a file cut short
+    drawn.clear()
+    write_report(directory, **dict(arguments, examples={**arguments["examples"], "squat": changed}))
+    assert sorted(drawn) == ["activation_squat", "rmse_heel_raise", "rmse_squat"]
+    assert png.read_bytes() == first["rmse_heel_raise.png"]  # drawn again: the same bytes
+    assert (directory / "figures" / "activation_squat.svg").read_bytes() != first[
+        "activation_squat.svg"
+    ]
+    text = (directory / "report.html").read_text(encoding="utf-8")
+    assert text.count("<svg ") == html.count("<svg ") == 6
+    assert 'aria-label="squat, S01 squat_01' in text
+
+
+def test_the_png_is_the_one_drawn_with_the_layout_placeholder(report_arguments, tmp_path):
+    """save_figure draws the PNG with no layout engine (no extra dry draw): the same bytes as
+    with matplotlib's placeholder engine, the layout being the SVG's."""
+    import io
+
+    from histact.evaluation import report as module
+
+    means = subject_means(report_arguments["rows"])
+    with module._style():
+        module.save_figure(module.rmse_figure(means, "squat"), tmp_path, "rmse", "caption")
+        figure = module.rmse_figure(means, "squat")
+        figure.savefig(io.StringIO(), format="svg", metadata={"Date": None})
+        figure.set_layout_engine("none")
+        figure.savefig(tmp_path / "old.png", dpi=300, metadata={"Software": None})
+    assert (tmp_path / "rmse.png").read_bytes() == (tmp_path / "old.png").read_bytes()

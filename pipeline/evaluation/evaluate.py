@@ -16,8 +16,10 @@ the product c·K enters, so only c·K is identifiable from activations.
 
 from __future__ import annotations
 
+import hashlib
 import json
 import os
+import zipfile
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -280,7 +282,6 @@ def load_trial(
 ) -> TrialInputs:
     """Rebuild a study trial's ID motion, forces, EMG and bounds from its folder (``ik.mot``,
     ``grf.mot``, ``emg.sto``; the model the study scaled, ``model_file``)."""
-    from histact.algorithms.inverse_dynamics import generalized_forces_for_trial
     from histact.emg_bounds import (
         DEFAULT_MUSCLE_MAP,
         emg_activation_bounds,
@@ -296,19 +297,12 @@ def load_trial(
     the_map = load_muscle_map(DEFAULT_MUSCLE_MAP if muscle_map is None else muscle_map)
     emg_path = trial_dir / "emg.sto"
     emg = read_sto(emg_path)
-    dynamics = generalized_forces_for_trial(
-        model,
-        read_sto(trial_dir / "ik.mot"),
-        read_sto(trial_dir / "grf.mot"),
-        "auto",
-        lowpass_hz=lowpass_hz,
-        coordinates_source=trial_dir / "ik.mot",
-        grf_source=trial_dir / "grf.mot",
+    time, q, qdot, forces = trial_dynamics(
+        model, trial_dir, model_file, lowpass_hz, cache=trial_dir / EVALUATION_DIR / DYNAMICS_FILE
     )
-    motion = dynamics.motion
     bounds = emg_activation_bounds(
         emg,
-        motion.time,
+        time,
         the_map,
         model.muscle_names,
         band=band,
@@ -325,15 +319,81 @@ def load_trial(
     )
     return TrialInputs(
         model,
-        motion.time,
-        motion.q,
-        motion.qdot,
-        dynamics.forces,
+        time,
+        q,
+        qdot,
+        forces,
         emg,
         bounds,
         pairs,
         os.fspath(emg_path),
     )
+
+
+#: ``<trial>/evaluation/inverse_dynamics.npz``: :func:`trial_dynamics`' arrays under their key.
+DYNAMICS_FILE = "inverse_dynamics.npz"
+_DYNAMICS_ARRAYS = ("time", "q", "qdot", "forces")
+
+
+def dynamics_key(trial_dir: PathLike, model_file: PathLike, lowpass_hz: float | None) -> str:
+    """A content key of :func:`trial_dynamics`' result: the content hashes of the model file,
+    ``ik.mot`` and ``grf.mot``, the low-pass and the histact version (what the inverse
+    dynamics reads; nothing of the history plug-in or the design)."""
+    from histact import __version__
+    from histact.incremental import Hashes
+
+    hashes, trial_dir = Hashes(), Path(trial_dir)
+    head = {
+        "model": hashes(model_file),
+        "coordinates": hashes(trial_dir / "ik.mot"),
+        "grf": hashes(trial_dir / "grf.mot"),
+        "lowpass_hz": lowpass_hz,
+        "external_loads": "auto",
+        "histact": __version__,
+    }
+    return hashlib.sha256(json.dumps(head, sort_keys=True).encode()).hexdigest()
+
+
+def trial_dynamics(
+    model, trial_dir: PathLike, model_file: PathLike, lowpass_hz: float | None, *, cache=None
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Time, q, qdot (the low-passed motion) and the generalized forces of a study trial's
+    inverse dynamics (:func:`histact.algorithms.inverse_dynamics.generalized_forces_for_trial`
+    on ``ik.mot`` and ``grf.mot``, the study's low-pass), as the ID stage computed them.
+    With ``cache`` (a :data:`DYNAMICS_FILE` path) the arrays are read from there when its key
+    (:func:`dynamics_key`) is the same, else computed and written there (binary: the same
+    doubles), so a rerun after a change of the history plug-in does not redo the inverse
+    dynamics."""
+    from histact.io.atomic import atomic_write
+
+    trial_dir = Path(trial_dir)
+    key = dynamics_key(trial_dir, model_file, lowpass_hz) if cache is not None else ""
+    if cache is not None and os.path.isfile(cache):
+        try:
+            with np.load(cache, allow_pickle=False) as data:
+                if str(data["key"]) == key:
+                    return tuple(np.asarray(data[name]) for name in _DYNAMICS_ARRAYS)
+        except (OSError, KeyError, ValueError, EOFError, zipfile.BadZipFile):
+            pass  # unreadable, cut short or of another layout: computed again below
+    from histact.algorithms.inverse_dynamics import generalized_forces_for_trial
+    from histact.io.sto import read_sto
+
+    dynamics = generalized_forces_for_trial(
+        model,
+        read_sto(trial_dir / "ik.mot"),
+        read_sto(trial_dir / "grf.mot"),
+        "auto",
+        lowpass_hz=lowpass_hz,
+        coordinates_source=trial_dir / "ik.mot",
+        grf_source=trial_dir / "grf.mot",
+    )
+    motion = dynamics.motion
+    arrays = (motion.time, motion.q, motion.qdot, dynamics.forces)
+    if cache is not None:
+        os.makedirs(os.path.dirname(cache) or ".", exist_ok=True)
+        with atomic_write(cache, "wb") as handle:
+            np.savez(handle, key=np.array(key), **dict(zip(_DYNAMICS_ARRAYS, arrays, strict=True)))
+    return arrays
 
 
 def units_arrays(units: Sequence[KUnit]) -> dict[str, np.ndarray]:

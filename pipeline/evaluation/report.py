@@ -48,6 +48,8 @@ from __future__ import annotations
 import contextlib
 import csv
 import dataclasses
+import functools
+import hashlib
 import html
 import io
 import json
@@ -321,24 +323,66 @@ def trial_series(record: Mapping[str, Any], config: Mapping[str, Any]) -> TrialS
     ).series
 
 
+#: The tables of :func:`trial_forces` (:func:`force_tables`).
+FORCE_TABLES = ("force", "dF_mod", "muscle_states")
+
+
+def _optimal_fiber_lengths(path: PathLike) -> dict[str, float]:
+    """{muscle: optimal fiber length (m)} of the model file ``path``, read once per file
+    version (its size and modification time): a report's force figures share a subject's
+    model."""
+    stat = os.stat(path)
+    return _read_optimal_fiber_lengths(os.fspath(path), stat.st_size, stat.st_mtime_ns)
+
+
+@functools.lru_cache(maxsize=16)
+def _read_optimal_fiber_lengths(path: str, size: int, mtime_ns: int) -> dict[str, float]:
+    from histact.model.osim import load_model
+
+    return {m.name: m.optimal_fiber_length for m in load_model(path).muscles}
+
+
+def force_tables(table, solution, muscles: Sequence[str]) -> dict[str, Any]:
+    """What :func:`trial_forces` reads of a trial's files, from its static optimization's
+    :class:`~histact.muscle_table.MuscleTable` and the history plug-in's result in memory (the
+    same numbers: the files hold every double exactly), for ``muscles`` only."""
+    from histact.tables import TimeSeriesTable
+
+    muscles = tuple(muscles)
+    own = [table.muscles.index(m) for m in muscles]
+    corrected = [solution.muscles.index(m) for m in muscles]
+    return {
+        "force": TimeSeriesTable(table.time, muscles, table.force[:, own]),
+        "dF_mod": TimeSeriesTable(solution.time, muscles, solution.dF_mod[:, corrected]),
+        "muscle_states": TimeSeriesTable(
+            table.time, tuple(f"{m}:fiber_length" for m in muscles), table.fiber_length[:, own]
+        ),
+    }
+
+
 def trial_forces(
-    record: Mapping[str, Any], muscles: Sequence[str], labels: Sequence[str] | None = None
+    record: Mapping[str, Any],
+    muscles: Sequence[str],
+    labels: Sequence[str] | None = None,
+    tables: Mapping[str, Any] | None = None,
 ) -> TrialForces:
     """F (``so/force.sto``), dF_mod (``history/dF_mod.sto``) and the fiber length
     (``so/muscle_states.sto``) normalized by the optimal fiber length of the model the static
-    optimization ran on (its path in ``so/so_report.json``)."""
+    optimization ran on (its path in ``so/so_report.json``). ``tables``: those three tables
+    already in memory (:func:`force_tables`), not read again."""
     from histact.io.sto import read_sto
-    from histact.model.osim import load_model
 
     outputs = Path(record["outputs"])
-    force, dforce = (
-        read_sto(outputs / "so" / "force.sto"),
-        read_sto(outputs / "history" / "dF_mod.sto"),
-    )
-    states = read_sto(outputs / "so" / "muscle_states.sto")
+    if tables is not None and all(tables.get(n) is not None for n in FORCE_TABLES):
+        force, dforce, states = (tables[n] for n in FORCE_TABLES)
+    else:
+        force, dforce = (
+            read_sto(outputs / "so" / "force.sto"),
+            read_sto(outputs / "history" / "dF_mod.sto"),
+        )
+        states = read_sto(outputs / "so" / "muscle_states.sto")
     so_record = json.loads((outputs / "so" / "so_report.json").read_text(encoding="utf-8"))
-    model = load_model(so_record["inputs"]["model"]["path"])
-    optimal = {m.name: m.optimal_fiber_length for m in model.muscles}
+    optimal = _optimal_fiber_lengths(so_record["inputs"]["model"]["path"])
 
     def columns(table, names):
         return table.data[:, [table.labels.index(n) for n in names]]
@@ -421,6 +465,10 @@ def _style():
             "ytick.labelsize": 7,
             "axes.spines.top": False,
             "axes.spines.right": False,
+            # the figures choose their layout (_figure); a matplotlibrc's default must not
+            # put one back when save_figure removes it for the PNG
+            "figure.autolayout": False,
+            "figure.constrained_layout.use": False,
         }
     ):
         yield
@@ -443,7 +491,13 @@ class Figure:
 
 def save_figure(figure, directory: Path, name: str, caption: str) -> Figure:
     """``directory/name.svg`` and ``name.png`` (300 dpi); the SVG text for inlining (its ids
-    made unique to the figure, so several can live in one page)."""
+    made unique to the figure, so several can live in one page).
+
+    The constrained layout is computed once, in the SVG's draw (with the SVG renderer's text
+    metrics, as before). The PNG is then drawn with no layout engine at all: with matplotlib's
+    placeholder engine (``set_layout_engine("none")``) ``savefig`` first draws the whole
+    figure once more without rendering, for nothing (about 0.4 s of a figure's 3 s); the
+    pixels are the same (tests/test_report.py)."""
     import matplotlib
 
     buffer = io.StringIO()
@@ -451,10 +505,16 @@ def save_figure(figure, directory: Path, name: str, caption: str) -> Figure:
         figure.savefig(buffer, format="svg", metadata={"Date": None})
     svg = buffer.getvalue()
     (directory / f"{name}.svg").write_text(svg, encoding="utf-8")
-    figure.set_layout_engine("none")  # the layout drawn for the SVG, not computed again
+    figure.set_layout_engine(None)  # the layout drawn for the SVG, not computed again
     figure.savefig(
         directory / f"{name}.png", format="png", dpi=PNG_DPI, metadata={"Software": None}
     )
+    return inline_figure(svg, name, caption)
+
+
+def inline_figure(svg: str, name: str, caption: str) -> Figure:
+    """The report's :class:`Figure` of an SVG file's text ``svg`` (its ids made unique to the
+    figure ``name``, its size a maximum width, ``caption`` its accessible label)."""
     inline = svg[svg.index("<svg") :]
     inline = re.sub(r'\bid="([^"]+)"', lambda m: f'id="{name}-{m.group(1)}"', inline)
     inline = re.sub(r"url\(#([^)]+)\)", lambda m: f"url(#{name}-{m.group(1)})", inline)
@@ -752,9 +812,12 @@ def make_figures(
     curves: Sequence[KCurve],
     truth: Mapping[str, Any] | None = None,
     workers: int = 1,
+    previous: Path | None = None,
 ) -> list[Figure]:
     """Every figure the data allows, written into ``directory`` (SVG and 300 dpi PNG), drawn
-    by up to ``workers`` processes (each figure is drawn alone, the same bytes either way)."""
+    by up to ``workers`` processes (each figure is drawn alone, the same bytes either way).
+    ``previous``: an earlier figures folder (with its :data:`FIGURE_KEYS_FILE`); a figure of
+    the same content key there, its files unchanged, is linked in instead of drawn."""
     jobs: list[tuple[Callable[..., Any], tuple, str, str]] = []
     movements = list(dict.fromkeys([*(m.movement for m in means), *examples, *forces]))
     for movement in movements:
@@ -791,7 +854,16 @@ def make_figures(
             "RMSE(EMG − A_mod(K)) − RMSE(EMG − A) over c·K_hist per muscle (dot: the "
             "grid minimum; band: bootstrap 95 %)",
         ))  # fmt: skip
-    tasks = [(function, args, directory, name, caption) for function, args, name, caption in jobs]
+    keys = [figure_key(function, args, name, caption) for function, args, name, caption in jobs]
+    known = _figure_keys(previous) if previous is not None else {}
+    drawn: dict[str, Figure] = {}
+    for (_, _, name, caption), key in zip(jobs, keys, strict=True):
+        if previous is not None and previous != directory:
+            kept = _reuse_figure(previous, directory, name, caption, key, known.get(name))
+            if kept is not None:
+                drawn[name] = kept
+    tasks = [(function, args, directory, name, caption)
+             for function, args, name, caption in jobs if name not in drawn]  # fmt: skip
     if workers > 1 and len(tasks) > 2:
         import multiprocessing
         from concurrent.futures import ProcessPoolExecutor
@@ -800,8 +872,113 @@ def make_figures(
         methods = multiprocessing.get_all_start_methods()
         context = multiprocessing.get_context("forkserver" if "forkserver" in methods else "spawn")
         with ProcessPoolExecutor(min(workers, len(tasks)), mp_context=context) as pool:
-            return list(pool.map(_draw, tasks))
-    return [_draw(task) for task in tasks]
+            drawn.update((figure.name, figure) for figure in pool.map(_draw, tasks))
+    else:
+        drawn.update((task[3], _draw(task)) for task in tasks)
+    if jobs:
+        _write_figure_keys(directory, {job[2]: key for job, key in zip(jobs, keys, strict=True)})
+    return [drawn[name] for _, _, name, _ in jobs]
+
+
+#: ``figures/figures.json``: per figure, the content key of what it was drawn from
+#: (:func:`figure_key`) and the SHA-256 of its SVG and PNG, as a stage's manifest records its
+#: outputs: a figure whose key and files are unchanged is not drawn again.
+FIGURE_KEYS_FILE = "figures.json"
+
+
+@functools.lru_cache(maxsize=1)
+def _drawing_code() -> bytes:
+    """This module's source: the figures' code (a change of it draws every figure again)."""
+    return Path(__file__).read_bytes()
+
+
+def _feed(digest, value: Any) -> None:
+    """``value`` (the figure functions' plain data: dataclasses, mappings, sequences, NumPy
+    arrays, numbers, strings) into ``digest``, every number exactly."""
+    if isinstance(value, np.ndarray):
+        array = np.ascontiguousarray(value)
+        digest.update(f"array:{array.dtype.str}:{array.shape}:".encode())
+        digest.update(array.tobytes() if array.dtype != object else repr(array.tolist()).encode())
+    elif dataclasses.is_dataclass(value) and not isinstance(value, type):
+        digest.update(f"{type(value).__qualname__}(".encode())
+        for item in dataclasses.fields(value):
+            digest.update(f"{item.name}=".encode())
+            _feed(digest, getattr(value, item.name))
+        digest.update(b")")
+    elif isinstance(value, Mapping):
+        digest.update(f"map:{len(value)}:".encode())
+        for key, item in value.items():
+            _feed(digest, key)
+            _feed(digest, item)
+    elif isinstance(value, list | tuple):
+        digest.update(f"seq:{len(value)}:".encode())
+        for item in value:
+            _feed(digest, item)
+    else:  # numbers (repr is exact), strings, None, booleans
+        digest.update(f"{type(value).__qualname__}:{value!r};".encode())
+
+
+def figure_key(function: Callable[..., Any], args: tuple, name: str, caption: str) -> str:
+    """A content key of one figure: the figure function and this module's code, its data
+    (``args``, every number), its name and caption, the PNG resolution, and the histact and
+    matplotlib versions."""
+    import matplotlib
+
+    digest = hashlib.sha256()
+    head = [__version__, matplotlib.__version__, PNG_DPI, function.__qualname__, name, caption]
+    digest.update(json.dumps(head).encode())
+    digest.update(hashlib.sha256(_drawing_code()).digest())
+    _feed(digest, args)
+    return digest.hexdigest()
+
+
+def _file_hash(path: Path) -> str | None:
+    try:
+        return hashlib.sha256(path.read_bytes()).hexdigest()
+    except OSError:
+        return None
+
+
+def _figure_keys(directory: Path) -> dict[str, dict[str, str]]:
+    """``directory/figures.json`` (empty when missing or unreadable)."""
+    try:
+        data = json.loads((directory / FIGURE_KEYS_FILE).read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return {}
+    return data if isinstance(data, dict) else {}
+
+
+def _reuse_figure(
+    previous: Path, directory: Path, name: str, caption: str, key: str, entry: Any
+) -> Figure | None:
+    """Figure ``name`` of the ``previous`` figures folder linked (or copied) into
+    ``directory`` when it was drawn from the same content (``key``) and its files are those
+    recorded; else None (drawn again)."""
+    if not isinstance(entry, Mapping) or entry.get("key") != key:
+        return None
+    files = {suffix: previous / f"{name}.{suffix}" for suffix in ("svg", "png")}
+    if any(_file_hash(path) != entry.get(suffix) for suffix, path in files.items()):
+        return None
+    for path in files.values():
+        target = directory / path.name
+        try:
+            os.link(path, target)
+        except OSError:
+            shutil.copy2(path, target)
+    return inline_figure(files["svg"].read_text(encoding="utf-8"), name, caption)
+
+
+def _write_figure_keys(directory: Path, keys: Mapping[str, str]) -> None:
+    entries = {
+        name: {
+            "key": key,
+            "svg": _file_hash(directory / f"{name}.svg"),
+            "png": _file_hash(directory / f"{name}.png"),
+        }
+        for name, key in keys.items()
+    }
+    text = json.dumps(entries, indent=1, sort_keys=True) + "\n"
+    (directory / FIGURE_KEYS_FILE).write_text(text, encoding="utf-8")
 
 
 def _draw(task) -> Figure:
@@ -1222,25 +1399,41 @@ def _note_key(note: str) -> tuple[int, str]:
     return (1, match.group(1)) if match else (0, "")
 
 
-def _figure_data(trials, config, examples, forces):
+def _figure_data(trials, config, examples, forces, memory=None):
     """Example series, forces and pilot conditions from the trials' files (the first trial
     that succeeded of each movement; the pilot subject's squat conditions), beside those given
-    in memory."""
+    in memory. ``memory``: {(subject, trial): {"series": TrialSeries, "forces": the tables of
+    :func:`force_tables`}} of trials whose comparison ran in this process's study (the same
+    numbers as their files): those are not read again."""
     examples, forces = dict(examples), dict(forces)
+    memory = memory or {}
+
+    def series_of(record):
+        kept = memory.get((record.get("subject"), record.get("trial"))) or {}
+        if kept.get("series") is not None:
+            return kept["series"]
+        return trial_series(record, config)
+
+    def forces_of(record):
+        return (memory.get((record.get("subject"), record.get("trial"))) or {}).get("forces")
+
     conditions = {m: s for m, s in examples.items() if m in CONDITIONS}
     succeeded = [  # a trial without EMG (histact.session) has no comparison to draw
         t for t in trials if t.get("status") == "ok" and t.get("outputs") and t.get("rmse")
     ]
+    read: dict[str, tuple[Mapping, TrialSeries]] = {}  # movement: the record read, its series
     for record in succeeded:
         movement = record.get("movement") or movement_of(str(record.get("trial", "")))
         try:
             if movement not in examples:
-                examples[movement] = trial_series(record, config)
+                examples[movement] = series_of(record)
+                read[movement] = (record, examples[movement])
             if movement not in forces and movement in examples:
                 pairs = examples[movement].pairs
                 forces[movement] = trial_forces(
-                    record, [p.muscle for p in pairs], [p.label for p in pairs]
-                )
+                    record, [p.muscle for p in pairs], [p.label for p in pairs],
+                    forces_of(record),
+                )  # fmt: skip
         except Exception as error:  # a figure is left out, the report goes on
             log.warning(
                 "report: no figure of %s %s: %s", record.get("subject"), record.get("trial"), error
@@ -1254,7 +1447,11 @@ def _figure_data(trials, config, examples, forces):
         subject, chosen = max(by_subject.items(), key=lambda item: len(item[1]))
         for movement, record in chosen.items():
             try:
-                conditions[movement] = trial_series(record, config)
+                same = read.get(movement)  # the example of this movement: not read again
+                if same is not None and same[0] is record:
+                    conditions[movement] = same[1]
+                    continue
+                conditions[movement] = series_of(record)
             except Exception as error:
                 log.warning(
                     "report: no condition figure of %s %s: %s", subject, record.get("trial"), error
@@ -1279,6 +1476,7 @@ def write_report(
     figures: bool = True,
     forces: Mapping[str, TrialForces] | None = None,
     workers: int = 1,
+    memory: Mapping[tuple[str, str], Mapping[str, Any]] | None = None,
 ) -> tuple[str, ...]:
     """Write the report directory (module docstring), all or none; returns its file names
     (relative to ``directory``).
@@ -1289,7 +1487,8 @@ def write_report(
     pilot squat's movement among the examples is also one of the conditions); ``truth``: the
     synthetic subjects' truth; ``keep``: a report directory whose evaluation files
     (:data:`EVALUATION_FILES`) are carried into the new report and shown; ``figures``: False
-    draws none; ``workers``: processes drawing the figures."""
+    draws none; ``workers``: processes drawing the figures; ``memory``: trials' series and
+    force tables in memory (:func:`_figure_data`)."""
     rows = list(rows)
     summary = list(summary) if summary is not None else summarize(rows)
     config = dict(parameters or {})
@@ -1298,7 +1497,9 @@ def write_report(
     ordered_notes = [public_text(n) for n in sorted(notes, key=_note_key)]
     truth = _public(dict(truth)) if truth else None
     examples, forces, conditions = (
-        _figure_data(trials, config, examples or {}, forces or {}) if figures else ({}, {}, {})
+        _figure_data(trials, config, examples or {}, forces or {}, memory)
+        if figures
+        else ({}, {}, {})
     )
     with staged_directory(directory, replace_all=True) as staging:
         evaluation: dict[str, Any] = {}
@@ -1321,8 +1522,10 @@ def write_report(
         (staging / FIGURES_DIR).mkdir()
         if keep is not None and (Path(keep) / FIGURES_DIR / "k_fit.png").is_file():
             shutil.copy2(Path(keep) / FIGURES_DIR / "k_fit.png", staging / FIGURES_DIR)
+        previous = Path(directory) / FIGURES_DIR  # replaced at the end: read before
         drawn = make_figures(
             staging / FIGURES_DIR,
+            previous=previous if previous.is_dir() else None,
             means=means if figures else [],
             examples=examples,
             forces=forces,
@@ -1378,11 +1581,16 @@ def recorded_timings(timings: Mapping[str, Any]) -> dict[str, Any]:
 
 
 def refresh_report(
-    study_dir: PathLike, title: str | None = None, figures: bool = True, workers: int = 1
+    study_dir: PathLike,
+    title: str | None = None,
+    figures: bool = True,
+    workers: int = 1,
+    memory: Mapping[tuple[str, str], Mapping[str, Any]] | None = None,
 ) -> tuple[str, ...]:
     """Rebuild ``DIR/report`` of a finished study from ``DIR/study.json`` and the trials'
     files, keeping (and showing) the evaluation's files there; its file names. ``figures``:
-    False for the tables only; ``workers``: processes drawing the figures."""
+    False for the tables only; ``workers``: processes drawing the figures; ``memory``: what
+    the study has in memory of its trials' files (:func:`_figure_data`)."""
     from histact.errors import HistactError
 
     study_dir = Path(study_dir)
@@ -1416,6 +1624,7 @@ def refresh_report(
         keep=report_dir,
         figures=figures,
         workers=workers,
+        memory=memory,
     )
 
 
@@ -1427,6 +1636,7 @@ __all__ = [
     "conditions_figure",
     "diagnostics",
     "force_figure",
+    "force_tables",
     "k_curves_figure",
     "make_figures",
     "read_k_curves",
