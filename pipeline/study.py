@@ -1161,7 +1161,7 @@ def _process_trial(subject, trial, model_file, config: StudyConfig, work: Path, 
     if stages.needed("compare", inputs, keyed, {"subject": subject, "trial": trial,
                                                  "kind": kind}):  # fmt: skip
         with stages("compare"):
-            comparison = _compare(subject, trial, config, work)
+            comparison = _compare(subject, trial, config, work, corrected)
             series = comparison.series
             if corrected is not None:  # the report's force figure of the trial, in memory
                 from histact.evaluation.report import force_tables
@@ -1214,10 +1214,13 @@ class _Lazy:
         return self._value
 
 
-def _compare(subject: str, trial: str, config: StudyConfig, folder: Path):
+def _compare(subject: str, trial: str, config: StudyConfig, folder: Path, corrected=None):
     """The compare stage on a trial folder's EMG, SO and history files (nothing written): the
     trial kind's muscles on the sides that have EMG of them all
-    (:func:`histact.session.compared_muscles`)."""
+    (:func:`histact.session.compared_muscles`). ``corrected``: the history stage's result
+    when it ran in this task, whose A (as read from ``so/``) and A_mod are used instead of
+    reading ``so/activation.sto`` and ``history/activation_mod.sto`` again (the same doubles:
+    the files hold them exactly)."""
     from histact.emg_bounds import load_muscle_map
     from histact.evaluation.compare import movement_of
     from histact.session import compared_muscles, sto_labels
@@ -1230,8 +1233,8 @@ def _compare(subject: str, trial: str, config: StudyConfig, folder: Path):
     return compare.run(
         compare.CompareInputs(
             emg=folder / "emg.sto",
-            activation=folder / "so",
-            activation_mod=folder / "history",
+            activation=folder / "so" if corrected is None else corrected.trial,
+            activation_mod=folder / "history" if corrected is None else corrected,
             movement=kind,
             muscles=papers,
             subject=subject,

@@ -376,8 +376,9 @@ def test_a_figure_is_drawn_again_only_when_its_data_or_files_changed(
 
 
 def test_the_png_is_the_one_drawn_with_the_layout_placeholder(report_arguments, tmp_path):
-    """save_figure draws the PNG with no layout engine (no extra dry draw): the same bytes as
-    with matplotlib's placeholder engine, the layout being the SVG's."""
+    """save_figure draws the PNG with no layout engine (no extra dry draw) and packs it at
+    zlib level 1: the same pixels as with matplotlib's placeholder engine and its default
+    compression, the layout being the SVG's."""
     import io
 
     from histact.evaluation import report as module
@@ -389,4 +390,8 @@ def test_the_png_is_the_one_drawn_with_the_layout_placeholder(report_arguments, 
         figure.savefig(io.StringIO(), format="svg", metadata={"Date": None})
         figure.set_layout_engine("none")
         figure.savefig(tmp_path / "old.png", dpi=300, metadata={"Software": None})
-    assert (tmp_path / "rmse.png").read_bytes() == (tmp_path / "old.png").read_bytes()
+    from PIL import Image
+
+    new, old = Image.open(tmp_path / "rmse.png"), Image.open(tmp_path / "old.png")
+    assert new.size == old.size and new.info["dpi"] == pytest.approx(old.info["dpi"])
+    assert np.array_equal(np.asarray(new), np.asarray(old))  # the same pixels, less packed

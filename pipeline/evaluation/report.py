@@ -92,6 +92,9 @@ SUBJECT_COLUMNS = ("movement", "muscle", "subject", "n", "rmse_A", "rmse_Amod", 
 EVALUATION_FILES = ("stats.csv", "evaluation.csv", "k_fit.csv", "k_curves.csv", "evaluation.md")
 K_CURVE_COLUMNS = ("movement", "muscle", "K_per_m", "rmse", "band_low", "band_high")
 PNG_DPI = 300
+#: zlib level of the PNGs (save_figure): 1 encodes a 300 dpi figure in 0.2-0.5 s where the
+#: default 6 takes 0.5-0.9 s, the same pixels in a file ~20 % larger (599 against 494 kB).
+PNG_COMPRESSION = 1
 #: The pilot's squat conditions (trial movement names) and their labels, in Fig. 5's order.
 CONDITIONS = {
     "squat_slow": "slow",
@@ -497,7 +500,9 @@ def save_figure(figure, directory: Path, name: str, caption: str) -> Figure:
     metrics, as before). The PNG is then drawn with no layout engine at all: with matplotlib's
     placeholder engine (``set_layout_engine("none")``) ``savefig`` first draws the whole
     figure once more without rendering, for nothing (about 0.4 s of a figure's 3 s); the
-    pixels are the same (tests/test_report.py)."""
+    pixels are the same (tests/test_report.py). The PNG is compressed at zlib level
+    :data:`PNG_COMPRESSION` (lossless: the same pixels as level 6, the default, in a file
+    about a fifth larger, encoded in half the time)."""
     import matplotlib
 
     buffer = io.StringIO()
@@ -507,7 +512,11 @@ def save_figure(figure, directory: Path, name: str, caption: str) -> Figure:
     (directory / f"{name}.svg").write_text(svg, encoding="utf-8")
     figure.set_layout_engine(None)  # the layout drawn for the SVG, not computed again
     figure.savefig(
-        directory / f"{name}.png", format="png", dpi=PNG_DPI, metadata={"Software": None}
+        directory / f"{name}.png",
+        format="png",
+        dpi=PNG_DPI,
+        metadata={"Software": None},
+        pil_kwargs={"compress_level": PNG_COMPRESSION},
     )
     return inline_figure(svg, name, caption)
 
