@@ -375,11 +375,14 @@ def test_a_figure_is_drawn_again_only_when_its_data_or_files_changed(
     assert 'aria-label="squat, S01 squat_01' in text
 
 
-def test_the_png_is_the_one_drawn_with_the_layout_placeholder(report_arguments, tmp_path):
-    """save_figure draws the PNG with no layout engine (no extra dry draw) and packs it at
-    zlib level 1: the same pixels as with matplotlib's placeholder engine and its default
-    compression, the layout being the SVG's."""
+def test_the_figures_are_those_of_matplotlibs_layout_engines(report_arguments, tmp_path):
+    """save_figure computes the constrained layout once (not again in the SVG's second draw)
+    and draws the PNG with no layout engine (no extra dry draw), packed at zlib level 1: the
+    same SVG as matplotlib's constrained engine, and the same pixels as with its placeholder
+    engine and its default compression."""
     import io
+
+    import matplotlib
 
     from histact.evaluation import report as module
 
@@ -387,9 +390,13 @@ def test_the_png_is_the_one_drawn_with_the_layout_placeholder(report_arguments, 
     with module._style():
         module.save_figure(module.rmse_figure(means, "squat"), tmp_path, "rmse", "caption")
         figure = module.rmse_figure(means, "squat")
-        figure.savefig(io.StringIO(), format="svg", metadata={"Date": None})
+        figure.set_layout_engine("constrained")  # matplotlib's own: the layout on every draw
+        svg = io.StringIO()
+        with matplotlib.rc_context({"svg.hashsalt": "rmse", "svg.fonttype": "none"}):
+            figure.savefig(svg, format="svg", metadata={"Date": None})
         figure.set_layout_engine("none")
         figure.savefig(tmp_path / "old.png", dpi=300, metadata={"Software": None})
+    assert (tmp_path / "rmse.svg").read_text(encoding="utf-8") == svg.getvalue()
     from PIL import Image
 
     new, old = Image.open(tmp_path / "rmse.png"), Image.open(tmp_path / "old.png")

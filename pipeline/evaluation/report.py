@@ -480,7 +480,27 @@ def _style():
 def _figure(width: float, height: float):
     from matplotlib.figure import Figure
 
-    return Figure(figsize=(width, height), dpi=100, layout="constrained")
+    return Figure(figsize=(width, height), dpi=100, layout=_constrained_once())
+
+
+def _constrained_once():
+    """matplotlib's constrained layout, computed on the first draw only. ``savefig`` draws a
+    figure twice, once without rendering (where the layout is computed) and then for the file
+    (where matplotlib computes the same layout again from the same state: about a third of a
+    figure's drawing time); this engine keeps the first one (the same bytes,
+    tests/test_report.py)."""
+    from matplotlib.layout_engine import ConstrainedLayoutEngine
+
+    class ConstrainedOnce(ConstrainedLayoutEngine):
+        done = False
+
+        def execute(self, fig):
+            if not self.done:
+                self.done = True
+                return super().execute(fig)
+            return None
+
+    return ConstrainedOnce()
 
 
 @dataclass(frozen=True)
