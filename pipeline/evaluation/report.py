@@ -28,7 +28,10 @@
   * ``conditions``: the pilot's slow/fast, unloaded/loaded squats (Fig. 5), when a subject has
     at least two of those trials;
   * ``k_curves``: RMSE(EMG − A_mod(K)) − RMSE at K = 0 over c·K, when a K fit is present;
-- ``report.md``: the same content as Markdown (figures linked as PNG), for quick reading.
+- ``report.md``: the same content as Markdown (figures linked as PNG), for quick reading;
+- ``figures/figures.json``: each figure's content key (:func:`figure_key`) and its files'
+  hashes; a rebuilt report links in the figures whose key and files are unchanged instead of
+  drawing them again.
 
 The figure functions take plain data (:class:`~histact.evaluation.compare.TrialSeries`,
 comparison rows, :class:`TrialForces`, :class:`KCurve`); the loaders build those from a study's
