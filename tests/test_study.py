@@ -626,8 +626,9 @@ def test_a_killed_study_resumes_to_the_results_of_an_uninterrupted_run(resumed, 
     assert killed["heel_raise_01"] == finished and "stages.json" in finished
     after = _hashes(out / "S01" / "heel_raise_01")  # the resume kept them, evaluated the trial
     assert {k: after[k] for k in finished} == finished
-    assert sorted(set(after) - set(finished)) == [f"evaluation/{LOO}/{name}" for name in (
-        "cycles.csv", "evaluation.json", "k_units.npz", "rows.csv", "solves.npz")]  # fmt: skip
+    assert sorted(set(after) - set(finished)) == ["evaluation/inverse_dynamics.npz"] + [
+        f"evaluation/{LOO}/{name}" for name in (
+            "cycles.csv", "evaluation.json", "k_units.npz", "rows.csv", "solves.npz")]  # fmt: skip
     record = json.loads((out / "study.json").read_text(encoding="utf-8"))
     assert record["state"] == "finished" and record["resume"] is True
     assert record["counts"] == {"trials": 2, "succeeded": 2, "failed": 0}
