@@ -46,14 +46,20 @@ between, bisecting, cost one kinematics call per frame on such trials: 370 neste
 
 A still trial (a static pose: no marker ever further than :data:`STILL_DISTANCE` from its
 place in the first frame, :func:`_still`) is solved from its first frame instead, as tracking
-would go on from it: the first frame staged from the default pose as above, then every
-:data:`STILL_STRIDE`-th frame, then the frames between, each batch at once and each frame from
-a start predicted from the last evaluation of the nearest solved frame (:func:`_predicted_starts`:
-at the same coordinates two frames differ only in their measured markers, so the
-Gauss-Newton step of the new frame needs no kinematics). The starts are then about 1e-5 rad
-from the solutions, and the trial takes 21 kinematics calls and 2.4 evaluations a frame (the
-coarse-to-fine solve of a 200-frame static trial: 36 calls, key frames and interpolated
-starts 0.03 rad off at the coarse strides).
+would go on from it: the first frame from the default pose with every coordinate at once, as
+OpenSim's first ``assemble`` solves it (staged as above, and the better of the two kept, only
+where that leaves an objective above :data:`DIRECT_OBJECTIVE`: a wrong branch or a poor fit),
+then every :data:`STILL_STRIDE`-th frame, then the frames between, each batch at once and each
+frame from a start predicted from the last evaluation of the nearest solved frame
+(:func:`_predicted_starts`: at the same coordinates two frames differ only in their measured
+markers, so the Gauss-Newton step of the new frame needs no kinematics). The starts are then
+about 1e-5 rad from the solutions, and a 200-frame static trial takes 15 kinematics calls (6
+for the first frame; 12 staged) and 2.4 evaluations a frame (the coarse-to-fine solve: 36
+calls, key frames and interpolated starts 0.03 rad off at the coarse strides). A Newton start
+(the second-order term Σ r·∇²r from finite differences of the first frame's Jacobians) is not
+better: the frames of a static trial differ mostly along weakly determined coordinates (0.03
+rad across S01's static trial), where the objective's quadratic model is poor (measured there:
+starts from the first frame 6e-3 rad off instead of 5e-4, 689 frame evaluations, not 666).
 
 Last (on either path), a repair pass for local minima that OpenSim's frame-to-frame tracking
 would not reach:
@@ -149,6 +155,10 @@ STILL_DISTANCE = 0.03
 # the start is already near).
 STILL_STRIDE = 4
 PREDICTED_DAMPING = 1e-4
+# A still trial's first frame is solved from the default pose with every coordinate at once
+# (6 kinematics calls on S01's static trial, 12 staged); where that leaves an objective (mean
+# squared marker error, m²) above this, (5 mm)², it is solved again staged, root first.
+DIRECT_OBJECTIVE = 0.005**2
 # Objectives (mean squared marker error, m²) below this never count as standing out: (1 µm)².
 OBJECTIVE_FLOOR = 1e-8
 # A from_file coordinate task's quintic spline (OpenSim's GCVSplineSet(5)) needs this many rows
@@ -619,7 +629,7 @@ def _levenberg_marquardt(
             cost,
             iterations,
             converged,
-            _Linearisation(evaluated, residual, jacobian, positions),
+            _Linearisation(evaluated, residual, jacobian, positions, hessian),
         )
     return Z, cost, iterations, converged
 
@@ -642,12 +652,14 @@ def _rows(known, rows):
 @dataclass(frozen=True)
 class _Linearisation:
     """Frames' last evaluations in a solve: the point ``z`` (k × free), the residuals there
-    (k × R), their Jacobian (k × R × free) and the marker positions (k × M × 3)."""
+    (k × R), their Jacobian (k × R × free), the marker positions (k × M × 3) and JᵀJ
+    (k × free × free)."""
 
     z: np.ndarray
     residual: np.ndarray
     jacobian: np.ndarray
     positions: np.ndarray
+    hessian: np.ndarray
 
 
 def _predicted_starts(problem: _Problem, sources, known: _Linearisation, frames, max_step):
@@ -667,8 +679,6 @@ def _predicted_starts(problem: _Problem, sources, known: _Linearisation, frames,
     source_scale = problem.marker_scale[sources]
     with np.errstate(invalid="ignore", divide="ignore"):
         ratio = np.where(source_scale > 0, scale / np.where(source_scale > 0, source_scale, 1), 0)
-    rows = np.ones(known.residual.shape)  # J_f = diag(rows) · J_n
-    rows[:, :marker_rows] = np.repeat(ratio, 3, axis=1)
     residual = np.empty(known.residual.shape)
     residual[:, :marker_rows] = (
         scale[:, :, None] * (known.positions - problem.observed[frames])
@@ -676,9 +686,14 @@ def _predicted_starts(problem: _Problem, sources, known: _Linearisation, frames,
     residual[:, marker_rows:] = known.residual[:, marker_rows:] + problem.task_scale * (
         problem.task_targets[sources] - problem.task_targets[frames]
     )
-    jacobian = rows[:, :, None] * known.jacobian
+    if (ratio == 1.0).all():  # the same markers as the sources: J_f = J_n, JᵀJ as solved
+        jacobian, hessian = known.jacobian, known.hessian
+    else:
+        rows = np.ones(known.residual.shape)  # J_f = diag(rows) · J_n
+        rows[:, :marker_rows] = np.repeat(ratio, 3, axis=1)
+        jacobian = rows[:, :, None] * known.jacobian
+        hessian = np.matmul(jacobian.transpose(0, 2, 1), jacobian)
     gradient = _transpose_times(jacobian, residual)
-    hessian = np.matmul(jacobian.transpose(0, 2, 1), jacobian)
     z = known.z
     held = ((z <= problem.lower) & (gradient > 0)) | ((z >= problem.upper) & (gradient < 0))
     diagonal = np.einsum("fnn->fn", hessian)
@@ -823,17 +838,18 @@ def _check_units(model, bodies, locations, observed, present, names, source) -> 
     """Refuse markers whose scale disagrees with the model's by more than UNIT_RATIO_LIMIT
     (a file in mm labelled m, or the reverse): distances between markers on one body are
     fixed in the model, so compare them with the same distances in the file."""
-    ratios = []
-    for body in np.unique(bodies):
-        on_body = np.flatnonzero(bodies == body)
-        for a_pos, a in enumerate(on_body):
-            for b in on_body[a_pos + 1 :]:
-                model_distance = float(np.linalg.norm(locations[a] - locations[b]))
-                both = present[:, a] & present[:, b]
-                if model_distance < 1e-3 or not both.any():
-                    continue
-                measured = np.linalg.norm(observed[both, a] - observed[both, b], axis=1)
-                ratios.append(float(np.median(measured)) / model_distance)
+    # Every pair of markers on one body at once: the median over the frames holding both.
+    a, b = np.triu_indices(bodies.size, 1)
+    same = bodies[a] == bodies[b]
+    a, b = a[same], b[same]
+    model_distance = np.linalg.norm(locations[a] - locations[b], axis=1)
+    both = present[:, a] & present[:, b]
+    usable = (model_distance >= 1e-3) & both.any(axis=0)
+    a, b, both = a[usable], b[usable], both[:, usable]
+    measured = np.linalg.norm(observed[:, a] - observed[:, b], axis=2)
+    with np.errstate(invalid="ignore"):
+        medians = np.nanmedian(np.where(both, measured, np.nan), axis=0) if a.size else []
+    ratios = list(np.asarray(medians) / model_distance[usable])
     if not ratios:  # no two markers on one body: compare the spread about the centroid
         default_pose = marker_positions(model, model.default_values[None, :])[0]
         index = [model.marker_names.index(name) for name in names]
@@ -1286,13 +1302,22 @@ def _solve_trial(
             suspects = suspects[(suspects >= 0) & (suspects < sequence.size)]
 
     def from_first_frame() -> None:
-        """A still trial (:func:`_still`): the first frame from the default pose, root
-        first (as OpenSim's first assemble); then every STILL_STRIDE-th frame, each from the
+        """A still trial (:func:`_still`): the first frame from the default pose, every
+        coordinate at once (as OpenSim's first assemble; root first where that fits poorly,
+        DIRECT_OBJECTIVE); then every STILL_STRIDE-th frame, each from the
         Gauss-Newton step its markers ask of the first frame's solution
         (:func:`_predicted_starts`); then the frames between, each from the nearest solved
         frame's."""
         sources = np.array([0])
-        known = solve(sources, setup.start[None, :], staged=True, linearisation=True)
+        # As OpenSim's first assemble: every coordinate at once from the default pose; only a
+        # fit that is not close (a wrong branch, or a poor model) is solved again root first,
+        # and the better of the two kept.
+        known = solve(sources, setup.start[None, :], linearisation=True)
+        if 2.0 * objective[0] > DIRECT_OBJECTIVE:
+            direct = Z[0].copy()
+            staged = solve(sources, setup.start[None, :], staged=True, linearisation=True)
+            if (Z[0] != direct).any():
+                known = staged
         every = np.arange(STILL_STRIDE, n_frames, STILL_STRIDE)
         for frames, last in ((every, False), (None, True)):
             frames = np.flatnonzero(~solved) if last else frames
