@@ -513,6 +513,14 @@ def _type2_samples(analogs, channels, corners, origin) -> dict[str, np.ndarray] 
     ``Tz = R·(m − f × (−cop))``. None when a channel is not in the file."""
     if channels.shape != (6,) or channels.min() < 0 or channels.max() >= analogs.shape[0]:
         return None
+    # A spoiled or unloaded plate gives inf/NaN (0/0, inf*0) as ezc3d's own arithmetic does:
+    # computed silently, then compared with ezc3d's values like any other sample.
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+        return _type2_arithmetic(analogs, channels, corners, origin)
+
+
+def _type2_arithmetic(analogs, channels, corners, origin) -> dict[str, np.ndarray]:
+    """:func:`_type2_samples`' operations, in ezc3d's order."""
     c0, c1, c3 = (corners[:, i] for i in (0, 1, 3))
     mean_corner = ((((0.0 + corners[:, 0]) + corners[:, 1]) + corners[:, 2]) + corners[:, 3]) / 4
     axis_x = c0 - c1
@@ -524,8 +532,7 @@ def _type2_samples(analogs, channels, corners, origin) -> dict[str, np.ndarray] 
     )  # fmt: skip
     force = analogs[channels[:3]]
     moment = analogs[channels[3:]] + _cross3(force, origin[:, None])
-    with np.errstate(divide="ignore", invalid="ignore"):  # an unloaded plate: as ezc3d
-        cop = np.stack([-moment[1] / force[2], moment[0] / force[2], np.zeros(force.shape[1])])
+    cop = np.stack([-moment[1] / force[2], moment[0] / force[2], np.zeros(force.shape[1])])
     free = moment - _cross3(force, -1.0 * cop)
     return {
         "force": _rotate3(rotation, force),
