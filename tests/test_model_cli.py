@@ -110,7 +110,10 @@ def test_analyze_markers_places_markers_where_opensim_does(reference_dir, tmp_pa
     np.testing.assert_allclose(written.positions, expected, rtol=0, atol=1e-12)
     np.testing.assert_array_equal(written.time, read_sto(motion_path).time)
     record = json.loads((tmp_path / "markers.trc.json").read_text())
-    assert record["model"]["path"] == str(model_path) and len(record["model"]["sha256"]) == 64
+    assert (
+        record["model"]["path"] == str(model_path.resolve())
+        and len(record["model"]["sha256"]) == 64
+    )
     assert record["parameters"] == {
         "units": "m",
         "in_degrees": "file",

@@ -441,7 +441,7 @@ def test_analyze_muscles_matches_opensims_muscle_analysis(reference_dir, tmp_pat
     assert loaded.sum() > 50
     np.testing.assert_allclose(speed.data[loaded], -power[loaded] / force[loaded], atol=1e-6)
     assert record["parameters"]["spline_degree"] == 5 and record["frames"] == 15
-    assert record["coordinates"]["path"] == str(motion)
+    assert record["coordinates"]["path"] == str(motion.resolve())
 
 
 def test_analyze_muscles_writes_nothing_on_bad_input(reference_dir, tmp_path, capsys):

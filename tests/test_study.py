@@ -485,7 +485,7 @@ def test_study_scales_from_the_static_trial(session, tmp_path):
     assert "static_01" not in normalized and "heel_raise_01" in normalized
     assert {r["trial"] for r in _read_csv(out / "report" / "results.csv")} == {"heel_raise_01"}
     record = json.loads((out / "S01" / "model" / "S01_scale.json").read_text(encoding="utf-8"))
-    assert record["inputs"]["static"]["path"] == str(static_dir / "markers.trc")
+    assert record["inputs"]["static"]["path"] == str((static_dir / "markers.trc").resolve())
     assert record["results"]["marker_placer"]["time_range"] == [0.2, 1.8]
     record = record["results"]
 
@@ -645,7 +645,9 @@ def test_a_killed_study_resumes_to_the_results_of_an_uninterrupted_run(resumed, 
     assert manifest["status"] == "finished" and list(manifest["stages"]) == list(analysis)
     # The records name the trial's folder, not the staging folder the stages ran in.
     ik_record = json.loads((out / "S01" / "squat_01" / "ik.mot.json").read_text(encoding="utf-8"))
-    assert ik_record["inputs"]["markers"]["path"] == str(out / "S01" / "squat_01" / "markers.trc")
+    assert ik_record["inputs"]["markers"]["path"] == str(
+        (out / "S01" / "squat_01" / "markers.trc").resolve()
+    )
 
 
 def _copy(out: Path, target: Path) -> Path:
