@@ -155,6 +155,12 @@ STILL_DISTANCE = 0.03
 # the start is already near).
 STILL_STRIDE = 4
 PREDICTED_DAMPING = 1e-4
+# The predicted starts go on from the Gauss-Newton step towards the minimum of the residual's
+# quadratic model (:func:`_predicted_starts`) by this many chord steps; its second derivatives
+# come from the first frame's Jacobians at steps of CURVATURE_STEP (rad or m) in each free
+# coordinate (:func:`_curvature`).
+CHORD_STEPS = 2
+CURVATURE_STEP = 1e-6
 # A still trial's first frame is solved from the default pose with every coordinate at once
 # (6 kinematics calls on S01's static trial, 12 staged); where that leaves an objective (mean
 # squared marker error, m²) above this, (5 mm)², it is solved again staged, root first.
@@ -519,6 +525,7 @@ def _levenberg_marquardt(
     max_step: float,
     linearisation: bool = False,
     damping: float = 1e-3,
+    curvature: _Curvature | None = None,
 ):
     """Box-constrained Levenberg-Marquardt, all ``frames`` at once.
 
@@ -546,6 +553,7 @@ def _levenberg_marquardt(
     second_order = np.zeros((k, n, n))  # S ≈ Σ r_i ∇²r_i, by secant updates
     use_second_order = np.zeros(k, dtype=bool)  # the model that last predicted better
     active = np.arange(k)
+    curvature_rows = None if curvature is None else curvature.rows(problem, frames)
     for _ in range(max_iterations):
         if active.size == 0:
             break
@@ -570,9 +578,30 @@ def _levenberg_marquardt(
         # (one kinematics call fewer per solve; so near the optimum the model is exact to
         # far below the tolerance). Where λ has grown so that the undamped step is not small,
         # the frame stops with the damped one (no step of the model lowers the objective).
-        small = np.abs(trial - z).max(axis=1) < step_tolerance
+        length = np.abs(trial - z).max(axis=1)
+        small = length < step_tolerance
+        curved = np.zeros(active.size, dtype=bool)
+        if curvature is not None:
+            # With the residual's second derivatives, a frame whose undamped step is short
+            # is done where the residual's quadratic model says that the step after it is
+            # below the tolerance too: its last step goes to the model's next point
+            # (:func:`_curved_end`), a confirmation evaluation fewer.
+            near = np.flatnonzero(length < UNDAMPED_STEPS * step_tolerance)
+            if near.size:
+                ends, point = _curved_end(
+                    problem,
+                    curvature,
+                    curvature_rows[active[near]],
+                    residual[active[near]],
+                    jacobian[active[near]],
+                    [a[near] for a in parts],
+                    step_tolerance,
+                    max_step,
+                )
+                near = near[ends]
+                curved[near], trial[near], small[near] = True, point[ends], True
         if small.any():
-            rows = np.flatnonzero(small)
+            rows = np.flatnonzero(small & ~curved)
             part = (a[rows] for a in parts)
             undamped = _trial_point(problem, *part, np.full(rows.size, 1e-9), max_step)
             short = np.abs(undamped - z[rows]).max(axis=1) < UNDAMPED_STEPS * step_tolerance
@@ -662,23 +691,33 @@ class _Linearisation:
     hessian: np.ndarray
 
 
-def _predicted_starts(problem: _Problem, sources, known: _Linearisation, frames, max_step):
+def _predicted_starts(
+    problem: _Problem, sources, known: _Linearisation, frames, max_step, curvature=None
+):
     """Starts for ``frames`` (k,), each from the last evaluation of a solved frame ``sources``
-    (k,; ``known``, k rows, row i that of ``sources[i]``): one Gauss-Newton step each, with no
-    kinematics. At the same coordinates ``z`` only the measured markers (and coordinate
-    targets) differ between two frames, so frame ``f``'s residual and Jacobian there follow
-    from its source ``n``'s exactly: r_f(z) = s_f·(x(z) − x̂_f) (s_f the weights of ``f``'s
-    present markers) and J_f(z) = (s_f / s_n)·J_n(z), the coordinate tasks' rows unchanged but
-    for their targets (a marker present in ``f`` but not in ``n`` is left out). The step is
-    :func:`_trial_point`'s undamped one (λ = 1e-9: rotations at most ``max_step``, held at and
-    clipped into the bounds)."""
+    (k,; ``known``, k rows, row i that of ``sources[i]``), with no kinematics. At the same
+    coordinates ``z`` only the measured markers (and coordinate targets) differ between two
+    frames, so frame ``f``'s residual and Jacobian there follow from its source ``n``'s
+    exactly: r_f(z) = s_f·(x(z) − x̂_f) (s_f the weights of ``f``'s present markers) and
+    J_f(z) = (s_f / s_n)·J_n(z), the coordinate tasks' rows unchanged but for their targets (a
+    marker present in ``f`` but not in ``n`` is left out).
+
+    The start is one Gauss-Newton step from ``z``, the minimum of the residual's linear model,
+    and with ``curvature`` (a :class:`_Curvature`: the residual's second derivatives at a
+    nearby point) :data:`CHORD_STEPS` more towards the minimum of its quadratic model
+    r_f(z + d) ≈ r + J·d + ½·∇²r[d, d] (:func:`_curved_step`). Two frames of a static trial
+    differ by about 1e-3 rad (marker noise moving the weakly determined coordinates), so the
+    linear model's start is off by its second-order term: on S01's static trial the first step
+    from it was 1e-5 rad (median; 4e-5 at the 90th percentile, from the nearest of every 4th
+    frame), two evaluations to the 1e-6 tolerance; from the quadratic model's, 5e-7 (2e-6,
+    at most 5e-6): one evaluation (:func:`_curved_end`). Each step is :func:`_trial_point`'s
+    undamped one (λ = 1e-9: rotations at most ``max_step``, held at and clipped into the
+    bounds)."""
     frames, sources = np.asarray(frames, dtype=int), np.asarray(sources, dtype=int)
     k, n_markers = frames.size, problem.bodies.size
     marker_rows = 3 * n_markers
     scale = problem.marker_scale[frames]
-    source_scale = problem.marker_scale[sources]
-    with np.errstate(invalid="ignore", divide="ignore"):
-        ratio = np.where(source_scale > 0, scale / np.where(source_scale > 0, source_scale, 1), 0)
+    ratio = _scale_ratio(scale, problem.marker_scale[sources])
     residual = np.empty(known.residual.shape)
     residual[:, :marker_rows] = (
         scale[:, :, None] * (known.positions - problem.observed[frames])
@@ -689,17 +728,128 @@ def _predicted_starts(problem: _Problem, sources, known: _Linearisation, frames,
     if (ratio == 1.0).all():  # the same markers as the sources: J_f = J_n, JᵀJ as solved
         jacobian, hessian = known.jacobian, known.hessian
     else:
-        rows = np.ones(known.residual.shape)  # J_f = diag(rows) · J_n
-        rows[:, :marker_rows] = np.repeat(ratio, 3, axis=1)
-        jacobian = rows[:, :, None] * known.jacobian
+        jacobian = _row_scale(ratio, residual.shape[1])[:, :, None] * known.jacobian
         hessian = np.matmul(jacobian.transpose(0, 2, 1), jacobian)
-    gradient = _transpose_times(jacobian, residual)
     z = known.z
+    gradient = _transpose_times(jacobian, residual)
+    parts = _step_parts(problem, hessian, gradient, z)
+    point = _trial_point(problem, *parts, np.full(k, 1e-9), max_step)
+    if curvature is None:
+        return point
+    rows = curvature.rows(problem, frames)
+    for _ in range(CHORD_STEPS):
+        point, _ = _curved_step(
+            problem, curvature, rows, residual, jacobian, parts, point, max_step
+        )
+    return point
+
+
+def _model(curvature, rows, residual, jacobian, d):
+    """The residual's quadratic model about a point where it is ``residual`` (k × R) with
+    Jacobian ``jacobian`` (k × R × n), at displacements ``d`` (k × n): r + J·d + ½·∇²r[d, d],
+    and the model's gradient J(d)ᵀ·r(d) with J(d) = J + ∇²r·d (∇²r the ``curvature``'s, each
+    frame's rows scaled by ``rows``: :meth:`_Curvature.rows`). Both through products with
+    ∇²r laid out as (free², R) and (R, free²), no k × R × n array formed, each frame's its own
+    (a stacked product: one product of all frames at once would be large enough for the BLAS
+    to split it between threads, which on a busy machine waits for a core, milliseconds)."""
+    k, n = d.shape
+    pairs = (d[:, :, None] * d[:, None, :]).reshape(k, 1, n * n)
+    bend = np.matmul(pairs, curvature.pairs)[:, 0]  # ∇²r[d, d] of the reference frame
+    model_residual = residual + _times(jacobian, d) + 0.5 * rows * bend
+    weighted = np.matmul((rows * model_residual)[:, None, :], curvature.stacked)  # Σ r ∇²r
+    gradient = _transpose_times(jacobian, model_residual) + _times(weighted.reshape(k, n, n), d)
+    return model_residual, gradient
+
+
+def _curved_step(problem, curvature, rows, residual, jacobian, parts, point, max_step):
+    """One chord step on the residual's quadratic model (:func:`_model`) about the point
+    ``parts[-1]`` (:func:`_step_parts`: its JᵀJ, held coordinates, ...) from ``point``: the
+    model's gradient there, the undamped system of the point about which the model is
+    (:func:`_trial_point`, λ = 1e-9), not the model's own J(d)ᵀJ(d) (so no new system to
+    solve per frame: the steps converge linearly, at a rate that grows with d; within 1e-3 rad
+    of the model's centre two steps did as well as Gauss-Newton's on the model). Returns the
+    new point and the model's objective ½|r|² at ``point``."""
+    hessian, diagonal, floor, _, held, z = parts
+    model_residual, gradient = _model(curvature, rows, residual, jacobian, point - z)
+    lam = np.full(point.shape[0], 1e-9)
+    step = _trial_point(problem, hessian, diagonal, floor, gradient, held, point, lam, max_step)
+    return step, 0.5 * np.einsum("fr,fr->f", model_residual, model_residual)
+
+
+def _curved_end(problem, curvature, rows, residual, jacobian, parts, step_tolerance, max_step):
+    """Which frames (at points ``parts[-1]``, evaluated: ``residual``, ``jacobian``) end with
+    their undamped step: those whose undamped Gauss-Newton step is below UNDAMPED_STEPS step
+    tolerances and after which the residual's quadratic model (:func:`_curved_step`) steps
+    less than the tolerance. Returns that mask and the model's point after both steps."""
+    z = parts[-1]
+    undamped = _trial_point(problem, *parts, np.full(z.shape[0], 1e-9), max_step)
+    short = np.abs(undamped - z).max(axis=1) < UNDAMPED_STEPS * step_tolerance
+    after, _ = _curved_step(problem, curvature, rows, residual, jacobian, parts, undamped, max_step)
+    ends = short & (np.abs(after - undamped).max(axis=1) < step_tolerance)
+    return ends, after
+
+
+def _scale_ratio(scale, reference):
+    """s_f / s_n per marker (frames × markers), 0 where the reference lacks the marker."""
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return np.where(reference > 0, scale / np.where(reference > 0, reference, 1), 0)
+
+
+def _row_scale(ratio, n_rows):
+    """Each residual row's factor (frames × rows): the marker's ratio on its three rows, 1 on
+    the coordinate tasks' rows."""
+    rows = np.ones((ratio.shape[0], n_rows))
+    rows[:, : 3 * ratio.shape[1]] = np.repeat(ratio, 3, axis=1)
+    return rows
+
+
+def _step_parts(problem, hessian, gradient, z):
+    """What :func:`_trial_point` takes before λ: the model Hessian, its diagonal and floor,
+    the gradient, the coordinates held at a bound and the point."""
     held = ((z <= problem.lower) & (gradient > 0)) | ((z >= problem.upper) & (gradient < 0))
     diagonal = np.einsum("fnn->fn", hessian)
     floor = 1e-9 * diagonal.mean(axis=1, keepdims=True) + 1e-20
-    lam = np.full(k, 1e-9)
-    return _trial_point(problem, hessian, diagonal, floor, gradient, held, z, lam, max_step)
+    return hessian, diagonal, floor, gradient, held, z
+
+
+@dataclass(frozen=True)
+class _Curvature:
+    """The residual's second derivatives ∂²r/∂z_i∂z_j at a solved frame, as ``pairs``
+    (free² × R, row i·n + j) and ``stacked`` (its transpose, contiguous: a product with either
+    is one BLAS call), and that frame's marker weights ``marker_scale`` (markers,), from which
+    another frame's follow (:meth:`rows`)."""
+
+    pairs: np.ndarray
+    stacked: np.ndarray
+    marker_scale: np.ndarray
+
+    def rows(self, problem: _Problem, frames) -> np.ndarray:
+        """The factor of each residual row of ``frames`` (frames × R) by which their second
+        derivatives are this frame's: a marker's weights over this frame's, 1 on the
+        coordinate tasks' rows."""
+        ratio = _scale_ratio(problem.marker_scale[frames], self.marker_scale)
+        return _row_scale(ratio, 3 * ratio.shape[1] + problem.task_coordinates.size)
+
+
+def _curvature(problem: _Problem, known: _Linearisation, frame: int) -> _Curvature:
+    """The residual's second derivatives at ``frame``'s last evaluation (``known``, one row):
+    forward differences of the analytic Jacobians, the point and all free coordinates' steps
+    (of :data:`CURVATURE_STEP`) in one kinematics call (so that its rounding is the same in
+    each), symmetrised. A coordinate that moves no tracked marker and no task (a zero
+    Jacobian column: a joint beyond every marker) has no second derivatives either: its rows
+    and columns are set to 0, not left at the differences' rounding (which the model's
+    undamped step would turn into a long step of a coordinate nothing holds)."""
+    z = known.z[0]
+    n = z.size
+    points = z + CURVATURE_STEP * np.vstack((np.zeros(n), np.eye(n)))
+    _, jacobians, _ = problem.evaluate(points, np.full(n + 1, frame))
+    second = (jacobians[1:] - jacobians[:1]) / CURVATURE_STEP  # i × R × j
+    second = 0.5 * (second + second.transpose(2, 1, 0))
+    unseen = ~(known.jacobian[0] != 0).any(axis=0)
+    second[unseen] = 0.0
+    second[:, :, unseen] = 0.0
+    pairs = np.ascontiguousarray(second.transpose(0, 2, 1).reshape(n * n, -1))
+    return _Curvature(pairs, np.ascontiguousarray(pairs.T), problem.marker_scale[frame].copy())
 
 
 def _trial_point(problem, model_hessian, diagonal, floor, gradient, held, z, lam, max_step):
@@ -1244,12 +1394,23 @@ def _solve_trial(
     converged = np.zeros(n_frames, dtype=bool)
     solved = np.zeros(n_frames, dtype=bool)
 
-    def solve(frames, start, staged=False, max_iterations=None, linearisation=False, damping=None):
+    def solve(
+        frames,
+        start,
+        staged=False,
+        max_iterations=None,
+        linearisation=False,
+        damping=None,
+        curvature=None,
+    ):
         """Solve ``frames`` from ``start``, each keeping its best solution so far; with
-        ``linearisation``, return the frames' last evaluations (frames solved once each)."""
+        ``linearisation``, return the frames' last evaluations (frames solved once each);
+        ``damping`` and ``curvature`` are :func:`_levenberg_marquardt`'s."""
         limits = {**solver, "max_iterations": max_iterations or solver["max_iterations"]}
         if damping is not None:
             limits["damping"] = damping
+        if curvature is not None:
+            limits["curvature"] = curvature
         parts = []
         for first in range(0, frames.size, chunk_frames):  # frames are independent
             chunk = slice(first, first + chunk_frames)
@@ -1318,6 +1479,7 @@ def _solve_trial(
             staged = solve(sources, setup.start[None, :], staged=True, linearisation=True)
             if (Z[0] != direct).any():
                 known = staged
+        curvature = _curvature(problem, known, 0) if n_frames > 1 else None
         every = np.arange(STILL_STRIDE, n_frames, STILL_STRIDE)
         for frames, last in ((every, False), (None, True)):
             frames = np.flatnonzero(~solved) if last else frames
@@ -1326,9 +1488,22 @@ def _solve_trial(
                 chunk = frames[first : first + chunk_frames]
                 nearest = _nearest(sources, chunk)
                 start = _predicted_starts(
-                    problem, sources[nearest], _rows(known, nearest), chunk, solver["max_step"]
+                    problem,
+                    sources[nearest],
+                    _rows(known, nearest),
+                    chunk,
+                    solver["max_step"],
+                    curvature,
                 )
-                parts.append(solve(chunk, start, linearisation=not last, damping=PREDICTED_DAMPING))
+                parts.append(
+                    solve(
+                        chunk,
+                        start,
+                        linearisation=not last,
+                        damping=PREDICTED_DAMPING,
+                        curvature=curvature,
+                    )
+                )
             if not last and parts:
                 sources, known = np.concatenate((sources, frames)), _joined([known, *parts])
 
