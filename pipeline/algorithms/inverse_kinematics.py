@@ -137,6 +137,10 @@ STAGE_ITERATIONS = 10
 CHUNK_FRAMES = 2048
 # A solve's last step is the undamped one where it is below this many step tolerances.
 UNDAMPED_STEPS = 10
+# With the residual's second derivatives (a still trial), a solve's last step may be up to
+# this many step tolerances, where the quadratic model says the step after it is below the
+# tolerance (:func:`_curved_end`).
+CURVED_STEPS = 100
 # Iterations of one coarse-to-fine pass; frames still iterating go on with the next pass.
 PASS_ITERATIONS = 10
 # A pass whose solutions (this quantile of its frames) moved at most this many step
@@ -526,6 +530,7 @@ def _levenberg_marquardt(
     linearisation: bool = False,
     damping: float = 1e-3,
     curvature: _Curvature | None = None,
+    evaluate_last: bool = True,
 ):
     """Box-constrained Levenberg-Marquardt, all ``frames`` at once.
 
@@ -536,6 +541,11 @@ def _levenberg_marquardt(
     steps are clipped into the box. A frame stops when its step is below ``step_tolerance``
     (rad or m, largest component); that last step is taken without evaluating the problem
     there, its objective the quadratic model's (exact to second order in a step this small).
+
+    With ``curvature`` (:class:`_Curvature`) a frame may also stop where the residual's
+    quadratic model says so (:func:`_curved_end`). Without ``evaluate_last`` the last of the
+    ``max_iterations`` evaluates nothing: the frames still iterating end at their last
+    evaluation, not converged (to go on from it).
 
     Returns ``Z`` (k × free), objective (k,), iterations (k,) and converged (k,); with
     ``linearisation``, also each frame's last evaluation (a :class:`_Linearisation`).
@@ -554,7 +564,7 @@ def _levenberg_marquardt(
     use_second_order = np.zeros(k, dtype=bool)  # the model that last predicted better
     active = np.arange(k)
     curvature_rows = None if curvature is None else curvature.rows(problem, frames)
-    for _ in range(max_iterations):
+    for iteration in range(max_iterations):
         if active.size == 0:
             break
         z = Z[active]
@@ -586,7 +596,7 @@ def _levenberg_marquardt(
             # is done where the residual's quadratic model says that the step after it is
             # below the tolerance too: its last step goes to the model's next point
             # (:func:`_curved_end`), a confirmation evaluation fewer.
-            near = np.flatnonzero(length < UNDAMPED_STEPS * step_tolerance)
+            near = np.flatnonzero(length < CURVED_STEPS * step_tolerance)
             if near.size:
                 ends, point = _curved_end(
                     problem,
@@ -619,6 +629,8 @@ def _levenberg_marquardt(
             active, z, g, h, lam, trial = (a[keep] for a in (active, z, g, h, lam, trial))
             if active.size == 0:
                 break
+        if not evaluate_last and iteration == max_iterations - 1:
+            break
         trial_frames = frames[active]
         r_new, j_new, p_new = problem.evaluate(trial, trial_frames)
         cost_new = 0.5 * np.einsum("fr,fr->f", r_new, r_new)
@@ -778,12 +790,12 @@ def _curved_step(problem, curvature, rows, residual, jacobian, parts, point, max
 
 def _curved_end(problem, curvature, rows, residual, jacobian, parts, step_tolerance, max_step):
     """Which frames (at points ``parts[-1]``, evaluated: ``residual``, ``jacobian``) end with
-    their undamped step: those whose undamped Gauss-Newton step is below UNDAMPED_STEPS step
+    their undamped step: those whose undamped Gauss-Newton step is below CURVED_STEPS step
     tolerances and after which the residual's quadratic model (:func:`_curved_step`) steps
     less than the tolerance. Returns that mask and the model's point after both steps."""
     z = parts[-1]
     undamped = _trial_point(problem, *parts, np.full(z.shape[0], 1e-9), max_step)
-    short = np.abs(undamped - z).max(axis=1) < UNDAMPED_STEPS * step_tolerance
+    short = np.abs(undamped - z).max(axis=1) < CURVED_STEPS * step_tolerance
     after, _ = _curved_step(problem, curvature, rows, residual, jacobian, parts, undamped, max_step)
     ends = short & (np.abs(after - undamped).max(axis=1) < step_tolerance)
     return ends, after
@@ -1400,17 +1412,13 @@ def _solve_trial(
         staged=False,
         max_iterations=None,
         linearisation=False,
-        damping=None,
-        curvature=None,
+        **options,
     ):
         """Solve ``frames`` from ``start``, each keeping its best solution so far; with
         ``linearisation``, return the frames' last evaluations (frames solved once each);
-        ``damping`` and ``curvature`` are :func:`_levenberg_marquardt`'s."""
+        ``options`` are :func:`_levenberg_marquardt`'s (damping, curvature, ...)."""
         limits = {**solver, "max_iterations": max_iterations or solver["max_iterations"]}
-        if damping is not None:
-            limits["damping"] = damping
-        if curvature is not None:
-            limits["curvature"] = curvature
+        limits.update(options)
         parts = []
         for first in range(0, frames.size, chunk_frames):  # frames are independent
             chunk = slice(first, first + chunk_frames)
@@ -1482,7 +1490,9 @@ def _solve_trial(
         curvature = _curvature(problem, known, 0) if n_frames > 1 else None
         every = np.arange(STILL_STRIDE, n_frames, STILL_STRIDE)
         for frames, last in ((every, False), (None, True)):
-            frames = np.flatnonzero(~solved) if last else frames
+            # The first pass evaluates its frames once: those its quadratic model does not
+            # end go on in the last, each from its own evaluation (its nearest source).
+            frames = np.flatnonzero(~solved | ~converged) if last else frames
             parts = []
             for first in range(0, frames.size, chunk_frames):  # the predictions' memory bounded
                 chunk = frames[first : first + chunk_frames]
@@ -1499,9 +1509,11 @@ def _solve_trial(
                     solve(
                         chunk,
                         start,
+                        max_iterations=None if last else 1,
                         linearisation=not last,
                         damping=PREDICTED_DAMPING,
                         curvature=curvature,
+                        evaluate_last=last,
                     )
                 )
             if not last and parts:
