@@ -48,18 +48,27 @@ A still trial (a static pose: no marker ever further than :data:`STILL_DISTANCE`
 place in the first frame, :func:`_still`) is solved from its first frame instead, as tracking
 would go on from it: the first frame from the default pose with every coordinate at once, as
 OpenSim's first ``assemble`` solves it (staged as above, and the better of the two kept, only
-where that leaves an objective above :data:`DIRECT_OBJECTIVE`: a wrong branch or a poor fit),
-then every :data:`STILL_STRIDE`-th frame, then the frames between, each batch at once and each
-frame from a start predicted from the last evaluation of the nearest solved frame
-(:func:`_predicted_starts`: at the same coordinates two frames differ only in their measured
-markers, so the Gauss-Newton step of the new frame needs no kinematics). The starts are then
-about 1e-5 rad from the solutions, and a 200-frame static trial takes 15 kinematics calls (6
-for the first frame; 12 staged) and 2.4 evaluations a frame (the coarse-to-fine solve: 36
-calls, key frames and interpolated starts 0.03 rad off at the coarse strides). A Newton start
-(the second-order term Σ r·∇²r from finite differences of the first frame's Jacobians) is not
-better: the frames of a static trial differ mostly along weakly determined coordinates (0.03
-rad across S01's static trial), where the objective's quadratic model is poor (measured there:
-starts from the first frame 6e-3 rad off instead of 5e-4, 689 frame evaluations, not 666).
+where that leaves an objective above :data:`DIRECT_OBJECTIVE`: a wrong branch or a poor fit);
+then the residual's second derivatives there, ∂²r/∂z_i∂z_j, by forward differences of the
+analytic Jacobians (:func:`_curvature`: the point and a step in each free coordinate, one
+kinematics call); then every :data:`STILL_STRIDE`-th frame, evaluated once, then the frames
+between (with those the first pass left unfinished), each batch at once. Each frame starts
+from the last evaluation of the nearest solved frame (:func:`_predicted_starts`: at the same
+coordinates two frames differ only in their measured markers, so the new frame's residual and
+Jacobian there need no kinematics): a Gauss-Newton step, then chord steps towards the minimum
+of the residual's quadratic model r + J·d + ½·∇²r[d, d] (the frames of a static trial differ
+by about 1e-3 rad, marker noise moving weakly determined coordinates, and the linear model's
+start is then off by its second-order term, 1e-5 rad, the quadratic model's by 5e-7). A frame
+stops where its undamped step is below :data:`CURVED_STEPS` step tolerances and the quadratic
+model's next step below one (:func:`_curved_end`), without evaluating the confirmation:
+S01's 200-frame static trial takes 10 kinematics calls (6 for the first frame) and 1.2
+evaluations with Jacobians a frame (before: 15 calls and 2.4 a frame from the linear model's
+starts, a second evaluation to confirm each; the coarse-to-fine solve: 36 calls), to angles
+within 4e-8 rad of a solve to a 1e-11 tolerance (5e-8 before). A Newton start from the first
+frame alone (the second-order term Σ r·∇²r only, in the objective's quadratic model) is not
+better: along the weakly determined coordinates, where the frames differ by 0.03 rad, it gave
+starts 6e-3 rad off instead of 5e-4; the quadratic model of the residual itself, 2e-5 to
+4e-5.
 
 Last (on either path), a repair pass for local minima that OpenSim's frame-to-frame tracking
 would not reach:
@@ -154,9 +163,9 @@ SMOOTH_QUANTILE = 0.9
 STILL_DISTANCE = 0.03
 # Its frames are solved from predicted starts (:func:`_predicted_starts`): first every
 # STILL_STRIDE-th frame from the first frame's solution, then the others from the nearest
-# solved frame's (starts about 1e-5 rad from the solution; 5e-4 from the first frame's alone);
-# each solve from a predicted start begins with the damping PREDICTED_DAMPING (1e-3 elsewhere:
-# the start is already near).
+# solved frame's (starts about 5e-7 rad from the solution; 2e-5 to 4e-5 from the first
+# frame's alone); each solve from a predicted start begins with the damping PREDICTED_DAMPING
+# (1e-3 elsewhere: the start is already near).
 STILL_STRIDE = 4
 PREDICTED_DAMPING = 1e-4
 # The predicted starts go on from the Gauss-Newton step towards the minimum of the residual's
@@ -1473,10 +1482,11 @@ def _solve_trial(
     def from_first_frame() -> None:
         """A still trial (:func:`_still`): the first frame from the default pose, every
         coordinate at once (as OpenSim's first assemble; root first where that fits poorly,
-        DIRECT_OBJECTIVE); then every STILL_STRIDE-th frame, each from the
-        Gauss-Newton step its markers ask of the first frame's solution
-        (:func:`_predicted_starts`); then the frames between, each from the nearest solved
-        frame's."""
+        DIRECT_OBJECTIVE), and the residual's second derivatives there (:func:`_curvature`);
+        then every STILL_STRIDE-th frame, evaluated once, each from the start its markers
+        ask of the first frame's solution (:func:`_predicted_starts`); then the frames
+        between and those the first pass did not end, each from the nearest solved frame's
+        last evaluation (an unfinished frame's own)."""
         sources = np.array([0])
         # As OpenSim's first assemble: every coordinate at once from the default pose; only a
         # fit that is not close (a wrong branch, or a poor model) is solved again root first,
