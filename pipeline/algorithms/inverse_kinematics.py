@@ -44,31 +44,32 @@ tracked on only where a re-solve improves it (tracking every poor key frame thro
 between, bisecting, cost one kinematics call per frame on such trials: 370 nested solves and
 1,800 Jacobian evaluations for a 400-frame heel raise, 14 s instead of 0.8 s).
 
-A still trial (a static pose: no marker ever further than :data:`STILL_DISTANCE` from its
-place in the first frame, :func:`_still`) is solved from its first frame instead, as tracking
-would go on from it: the first frame from the default pose with every coordinate at once, as
+A still trial (a static pose: no marker ever further than :data:`STILL_DISTANCE` from its place
+in the first frame, :func:`_still`) is solved from its first frame instead, as tracking would
+go on from it: the first frame from the default pose with every coordinate at once, as
 OpenSim's first ``assemble`` solves it (staged as above, and the better of the two kept, only
-where that leaves an objective above :data:`DIRECT_OBJECTIVE`: a wrong branch or a poor fit);
-then the residual's second derivatives there, ∂²r/∂z_i∂z_j, by forward differences of the
-analytic Jacobians (:func:`_curvature`: the point and a step in each free coordinate, one
-kinematics call); then every :data:`STILL_STRIDE`-th frame, evaluated once, then the frames
-between (with those the first pass left unfinished), each batch at once. Each frame starts
-from the last evaluation of the nearest solved frame (:func:`_predicted_starts`: at the same
-coordinates two frames differ only in their measured markers, so the new frame's residual and
-Jacobian there need no kinematics): a Gauss-Newton step, then chord steps towards the minimum
-of the residual's quadratic model r + J·d + ½·∇²r[d, d] (the frames of a static trial differ
-by about 1e-3 rad, marker noise moving weakly determined coordinates, and the linear model's
-start is then off by its second-order term, 1e-5 rad, the quadratic model's by 5e-7). A frame
-stops where its undamped step is below :data:`CURVED_STEPS` step tolerances and the quadratic
-model's next step below one (:func:`_curved_end`), without evaluating the confirmation:
-S01's 200-frame static trial takes 10 kinematics calls (6 for the first frame) and 1.2
-evaluations with Jacobians a frame (before: 15 calls and 2.4 a frame from the linear model's
-starts, a second evaluation to confirm each; the coarse-to-fine solve: 36 calls), to angles
-within 4e-8 rad of a solve to a 1e-11 tolerance (5e-8 before). A Newton start from the first
-frame alone (the second-order term Σ r·∇²r only, in the objective's quadratic model) is not
-better: along the weakly determined coordinates, where the frames differ by 0.03 rad, it gave
-starts 6e-3 rad off instead of 5e-4; the quadratic model of the residual itself, 2e-5 to
-4e-5.
+where that leaves an objective above :data:`DIRECT_OBJECTIVE`: a wrong branch or a poor fit),
+to :data:`FIRST_STEP_TOLERANCE` only, as a start; then the residual's second derivatives there,
+∂²r/∂z_i∂z_j, by forward differences of the analytic Jacobians (:func:`_curvature`: the point
+and a step in each free coordinate, one kinematics call); then the first and every
+:data:`STILL_STRIDE`-th frame, evaluated once, then the frames between (with those the first
+pass left unfinished), each batch at once. Each frame starts from the last evaluation of the
+nearest solved frame (:func:`_predicted_starts`: at the same coordinates two frames differ only
+in their measured markers, so the new frame's residual and Jacobian there need no kinematics):
+a Gauss-Newton step, then chord steps towards the minimum of the residual's quadratic model r +
+J·d + ½·∇²r[d, d] (the frames of a static trial differ by about 1e-3 rad, marker noise moving
+weakly determined coordinates, and the linear model's start is then off by its second-order
+term, 1e-5 rad, the quadratic model's by 5e-7). A frame stops where its undamped step is below
+:data:`CURVED_STEPS` step tolerances and the quadratic model's next step below one
+(:func:`_curved_end`), without evaluating the confirmation: S01's 200-frame static trial takes
+8 kinematics calls (4 for the first frame's start, one for the second derivatives, one a pass,
+one for the marker errors) and 1.2 evaluations with Jacobians a frame (before: 15 calls, 6 of
+them for the first frame, and 2.4 a frame from the linear model's starts, a second evaluation
+to confirm each; the coarse-to-fine solve: 36 calls), to angles within 4e-8 rad of a solve to a
+1e-11 tolerance (5e-8 before). A Newton start from the first frame alone (the second-order term
+Σ r·∇²r only, in the objective's quadratic model) is not better: along the weakly determined
+coordinates, where the frames differ by 0.03 rad, it gave starts 6e-3 rad off instead of 5e-4;
+the quadratic model of the residual itself, 2e-5 to 4e-5.
 
 Last (on either path), a repair pass for local minima that OpenSim's frame-to-frame tracking
 would not reach:
@@ -178,6 +179,11 @@ CURVATURE_STEP = 1e-6
 # (6 kinematics calls on S01's static trial, 12 staged); where that leaves an objective (mean
 # squared marker error, m²) above this, (5 mm)², it is solved again staged, root first.
 DIRECT_OBJECTIVE = 0.005**2
+# That first solve stops at this step (rad or m; 4 kinematics calls on S01's static trial,
+# to 6e-4 rad from the solution, instead of 6 to the step tolerance): the first frame is then
+# solved again with the every-STILL_STRIDE-th frames, from its own evaluation, where the
+# residual's quadratic model about it is exact to far below the step tolerance.
+FIRST_STEP_TOLERANCE = 1e-3
 # Objectives (mean squared marker error, m²) below this never count as standing out: (1 µm)².
 OBJECTIVE_FLOOR = 1e-8
 # A from_file coordinate task's quintic spline (OpenSim's GCVSplineSet(5)) needs this many rows
@@ -1433,7 +1439,7 @@ def _solve_trial(
             chunk = slice(first, first + chunk_frames)
             if staged:
                 part = _staged_solve(
-                    problem, start[chunk], frames[chunk], setup, solver, linearisation
+                    problem, start[chunk], frames[chunk], setup, limits, linearisation
                 )
             else:
                 part = _levenberg_marquardt(
@@ -1482,23 +1488,27 @@ def _solve_trial(
     def from_first_frame() -> None:
         """A still trial (:func:`_still`): the first frame from the default pose, every
         coordinate at once (as OpenSim's first assemble; root first where that fits poorly,
-        DIRECT_OBJECTIVE), and the residual's second derivatives there (:func:`_curvature`);
-        then every STILL_STRIDE-th frame, evaluated once, each from the start its markers
-        ask of the first frame's solution (:func:`_predicted_starts`); then the frames
-        between and those the first pass did not end, each from the nearest solved frame's
-        last evaluation (an unfinished frame's own)."""
+        DIRECT_OBJECTIVE), to FIRST_STEP_TOLERANCE, and the residual's second derivatives
+        there (:func:`_curvature`); then the first and every STILL_STRIDE-th frame,
+        evaluated once, each from the start its markers ask of the first frame's evaluation
+        (:func:`_predicted_starts`); then the frames between and those the first pass did not
+        end, each from the nearest solved frame's last evaluation (an unfinished frame's
+        own)."""
         sources = np.array([0])
         # As OpenSim's first assemble: every coordinate at once from the default pose; only a
         # fit that is not close (a wrong branch, or a poor model) is solved again root first,
-        # and the better of the two kept.
-        known = solve(sources, setup.start[None, :], linearisation=True)
+        # and the better of the two kept. Both only to FIRST_STEP_TOLERANCE: the first frame
+        # is finished with the first pass, from its own evaluation.
+        first = {"step_tolerance": max(solver["step_tolerance"], FIRST_STEP_TOLERANCE)}
+        known = solve(sources, setup.start[None, :], linearisation=True, **first)
         if 2.0 * objective[0] > DIRECT_OBJECTIVE:
             direct = Z[0].copy()
-            staged = solve(sources, setup.start[None, :], staged=True, linearisation=True)
+            staged = solve(sources, setup.start[None, :], staged=True, linearisation=True, **first)
             if (Z[0] != direct).any():
                 known = staged
-        curvature = _curvature(problem, known, 0) if n_frames > 1 else None
-        every = np.arange(STILL_STRIDE, n_frames, STILL_STRIDE)
+        curvature = _curvature(problem, known, 0)
+        objective[0], converged[0] = np.inf, False  # a start only: solved again below
+        every = np.arange(0, n_frames, STILL_STRIDE)
         for frames, last in ((every, False), (None, True)):
             # The first pass evaluates its frames once: those its quadratic model does not
             # end go on in the last, each from its own evaluation (its nearest source).
@@ -1526,8 +1536,8 @@ def _solve_trial(
                         evaluate_last=last,
                     )
                 )
-            if not last and parts:
-                sources, known = np.concatenate((sources, frames)), _joined([known, *parts])
+            if not last and parts:  # the first frame's new evaluation replaces its first
+                sources, known = frames, _joined(parts)
 
     def coarse_to_fine() -> None:
         """Steps 1 and 2 of the module docstring: key frames, then halving strides."""
