@@ -780,11 +780,15 @@ def _model(curvature, rows, residual, jacobian, d):
     (a stacked product: one product of all frames at once would be large enough for the BLAS
     to split it between threads, which on a busy machine waits for a core, milliseconds)."""
     k, n = d.shape
-    pairs = (d[:, :, None] * d[:, None, :]).reshape(k, 1, n * n)
+    first, second = curvature.first, curvature.second
+    pairs = (d[:, first] * d[:, second])[:, None, :]
     bend = np.matmul(pairs, curvature.pairs)[:, 0]  # ∇²r[d, d] of the reference frame
     model_residual = residual + _times(jacobian, d) + 0.5 * rows * bend
-    weighted = np.matmul((rows * model_residual)[:, None, :], curvature.stacked)  # Σ r ∇²r
-    gradient = _transpose_times(jacobian, model_residual) + _times(weighted.reshape(k, n, n), d)
+    weighted = np.matmul((rows * model_residual)[:, None, :], curvature.stacked)[:, 0]
+    total = np.zeros((k, n, n))  # Σ_r r_r ∇²r_r, symmetric
+    total[:, first, second] = weighted
+    total[:, second, first] = weighted
+    gradient = _transpose_times(jacobian, model_residual) + _times(total, d)
     return model_residual, gradient
 
 
@@ -841,11 +845,15 @@ def _step_parts(problem, hessian, gradient, z):
 
 @dataclass(frozen=True)
 class _Curvature:
-    """The residual's second derivatives ∂²r/∂z_i∂z_j at a solved frame, as ``pairs``
-    (free² × R, row i·n + j) and ``stacked`` (its transpose, contiguous: a product with either
-    is one BLAS call), and that frame's marker weights ``marker_scale`` (markers,), from which
-    another frame's follow (:meth:`rows`)."""
+    """The residual's second derivatives ∂²r/∂z_i∂z_j at a solved frame, for the pairs
+    i ≤ j (``first``, ``second``) on which some row depends (a marker moves with the
+    coordinates between ground and its body only: on S01's model 150 of the 529), as
+    ``stacked`` (R × pairs) and ``pairs`` (its transpose, contiguous, the pairs i < j doubled:
+    ∇²r[d, d] = pairs-products of d_i·d_j), and that frame's marker weights ``marker_scale``
+    (markers,), from which another frame's follow (:meth:`rows`)."""
 
+    first: np.ndarray
+    second: np.ndarray
     pairs: np.ndarray
     stacked: np.ndarray
     marker_scale: np.ndarray
@@ -875,8 +883,18 @@ def _curvature(problem: _Problem, known: _Linearisation, frame: int) -> _Curvatu
     unseen = ~(known.jacobian[0] != 0).any(axis=0)
     second[unseen] = 0.0
     second[:, :, unseen] = 0.0
-    pairs = np.ascontiguousarray(second.transpose(0, 2, 1).reshape(n * n, -1))
-    return _Curvature(pairs, np.ascontiguousarray(pairs.T), problem.marker_scale[frame].copy())
+    first, other = np.triu_indices(n)
+    values = second[first, :, other]  # pairs × R
+    used = (values != 0).any(axis=1)
+    first, other, values = first[used], other[used], values[used]
+    doubled = np.where(first < other, 2.0, 1.0)[:, None] * values
+    return _Curvature(
+        first,
+        other,
+        np.ascontiguousarray(doubled),
+        np.ascontiguousarray(values.T),
+        problem.marker_scale[frame].copy(),
+    )
 
 
 def _trial_point(problem, model_hessian, diagonal, floor, gradient, held, z, lam, max_step):
