@@ -760,15 +760,33 @@ def _predicted_starts(
     z = known.z
     gradient = _transpose_times(jacobian, residual)
     parts = _step_parts(problem, hessian, gradient, z)
-    point = _trial_point(problem, *parts, np.full(k, 1e-9), max_step)
+    # Frames predicted from one source with its markers and held coordinates share its system.
+    groups = None
+    if jacobian is known.jacobian:
+        groups = _groups(np.column_stack((sources, parts[4])))
+    point = _trial_point(problem, *parts, np.full(k, 1e-9), max_step, groups)
     if curvature is None:
         return point
     rows = curvature.rows(problem, frames)
     for _ in range(CHORD_STEPS):
         point, _ = _curved_step(
-            problem, curvature, rows, residual, jacobian, parts, point, max_step
+            problem, curvature, rows, residual, jacobian, parts, point, max_step, groups
         )
     return point
+
+
+def _groups(keys: np.ndarray):
+    """The frames (rows of ``keys``) with equal keys: for :func:`_damped_step`, the first
+    frame of each group, each frame's group and its rank in it, and the largest group's
+    size."""
+    _, first, group, counts = np.unique(
+        keys, axis=0, return_index=True, return_inverse=True, return_counts=True
+    )
+    group = group.reshape(-1)
+    order = np.argsort(group, kind="stable")
+    rank = np.empty(group.size, dtype=int)
+    rank[order] = np.arange(group.size) - np.repeat(np.cumsum(counts) - counts, counts)
+    return first, group, rank, int(counts.max())
 
 
 def _model(curvature, rows, residual, jacobian, d):
@@ -792,7 +810,7 @@ def _model(curvature, rows, residual, jacobian, d):
     return model_residual, gradient
 
 
-def _curved_step(problem, curvature, rows, residual, jacobian, parts, point, max_step):
+def _curved_step(problem, curvature, rows, residual, jacobian, parts, point, max_step, groups=None):
     """One chord step on the residual's quadratic model (:func:`_model`) about the point
     ``parts[-1]`` (:func:`_step_parts`: its JᵀJ, held coordinates, ...) from ``point``: the
     model's gradient there, the undamped system of the point about which the model is
@@ -803,8 +821,10 @@ def _curved_step(problem, curvature, rows, residual, jacobian, parts, point, max
     hessian, diagonal, floor, _, held, z = parts
     model_residual, gradient = _model(curvature, rows, residual, jacobian, point - z)
     lam = np.full(point.shape[0], 1e-9)
-    step = _trial_point(problem, hessian, diagonal, floor, gradient, held, point, lam, max_step)
-    return step, 0.5 * np.einsum("fr,fr->f", model_residual, model_residual)
+    system = (hessian, diagonal, floor, gradient, held, point, lam, max_step, groups)
+    return _trial_point(problem, *system), 0.5 * np.einsum(
+        "fr,fr->f", model_residual, model_residual
+    )
 
 
 def _curved_end(problem, curvature, rows, residual, jacobian, parts, step_tolerance, max_step):
@@ -897,25 +917,40 @@ def _curvature(problem: _Problem, known: _Linearisation, frame: int) -> _Curvatu
     )
 
 
-def _trial_point(problem, model_hessian, diagonal, floor, gradient, held, z, lam, max_step):
+def _trial_point(
+    problem, model_hessian, diagonal, floor, gradient, held, z, lam, max_step, groups=None
+):
     """Where each frame's damped (λ) step leads from ``z``: the step of
     :func:`_damped_step`, shortened so that no rotation exceeds ``max_step`` (far from the
     solution the Gauss-Newton model is poor, and one long step can cross into another basin,
     a twisted limb), clipped into the box."""
-    step = _damped_step(model_hessian, diagonal, floor, lam, gradient, held)
+    step = _damped_step(model_hessian, diagonal, floor, lam, gradient, held, groups)
     longest = np.abs(step * problem.rotational_free).max(axis=1, keepdims=True)
     step *= np.minimum(1.0, max_step / np.maximum(longest, 1e-300))
     return np.clip(z + step, problem.lower, problem.upper)
 
 
-def _damped_step(model_hessian, diagonal, floor, lam, gradient, held) -> np.ndarray:
+def _damped_step(model_hessian, diagonal, floor, lam, gradient, held, groups=None) -> np.ndarray:
     """The Levenberg-Marquardt step of each frame: (M + λ·diag(JᵀJ + floor))·δ = −g, with
-    the held coordinates' rows and columns replaced by δ = 0."""
-    n = gradient.shape[1]
+    the held coordinates' rows and columns replaced by δ = 0. ``groups`` (:func:`_groups`)
+    names frames whose systems are the same: each such system is solved once, for all its
+    frames' right-hand sides together."""
+    if groups is not None:
+        first, group, rank, width = groups
+        system = _damped_system(*(a[first] for a in (model_hessian, diagonal, floor, lam, held)))
+        rhs = np.zeros((first.size, gradient.shape[1], width))
+        rhs[group, :, rank] = -np.where(held, 0.0, gradient)
+        return np.linalg.solve(system, rhs)[group, :, rank]
+    system = _damped_system(model_hessian, diagonal, floor, lam, held)
+    return np.linalg.solve(system, np.where(held, 0.0, -gradient)[..., None])[..., 0]
+
+
+def _damped_system(model_hessian, diagonal, floor, lam, held) -> np.ndarray:
+    """The systems of :func:`_damped_step`."""
+    n = model_hessian.shape[1]
     eye, index = np.eye(n), np.arange(n)
     system = model_hessian.copy()
     system[:, index, index] += lam[:, None] * (diagonal + floor)
-    rhs = -gradient
     some = np.flatnonzero(held.any(axis=1))
     if some.size:
         hold = held[some]
@@ -924,9 +959,7 @@ def _damped_step(model_hessian, diagonal, floor, lam, gradient, held) -> np.ndar
         part[hold] = 0.0
         part += hold.astype(float)[:, :, None] * eye
         system[some] = part
-        rhs = rhs.copy()
-        rhs[some] *= free_mask
-    return np.linalg.solve(system, rhs[..., None])[..., 0]
+    return system
 
 
 def _dot(a, b):
