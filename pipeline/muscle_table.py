@@ -234,8 +234,69 @@ def write_muscle_table(directory: PathLike, table: MuscleTable) -> None:
         write_sto(directory / name, sto)
 
 
+#: Beside the three .sto files of a static-optimization directory: their numbers in NumPy's
+#: binary format and the SHA-256 of each text file they were written with (:func:`sidecar_writer`).
+#: :func:`read_muscle_table` takes the numbers from it when every text file still has its
+#: recorded hash (the text files stay what users open and edit; an edited, replaced or
+#: missing file makes the reader parse the text, as without a sidecar).
+SIDECAR_FILE = "muscle_table.npz"
+MUSCLE_TABLE_FILES = ("activation.sto", "force.sto", "muscle_states.sto")
+
+
+def _file_digest(path: Path) -> str:
+    import hashlib
+
+    with open(path, "rb") as handle:
+        return hashlib.file_digest(handle, "sha256").hexdigest()
+
+
+def sidecar_writer(table: MuscleTable, texts: dict[str, str]):
+    """A writer (for :func:`histact.stages.base.write_files`) of :data:`SIDECAR_FILE`: the
+    arrays of ``table`` and the SHA-256 of ``texts`` ({file name: the text written for it},
+    :data:`MUSCLE_TABLE_FILES`). The files hold ``table``'s numbers exactly (shortest
+    round-trip decimals), so the sidecar's arrays are those parsing the text gives."""
+    import hashlib
+
+    digests = {name: hashlib.sha256(texts[name].encode("utf-8")).hexdigest()
+               for name in MUSCLE_TABLE_FILES}  # fmt: skip
+    arrays = {
+        "time": np.asarray(table.time, dtype=float),
+        "muscles": np.array(table.muscles, dtype=str),
+        "digests": np.array([digests[name] for name in MUSCLE_TABLE_FILES], dtype=str),
+        **{q: np.asarray(getattr(table, q), dtype=float) for q in ("activation", "force",
+                                                                    *STATE_QUANTITIES)},
+    }  # fmt: skip
+
+    def write(path: Path) -> None:
+        with open(path, "wb") as handle:
+            np.savez(handle, **arrays)
+
+    return write
+
+
+def _read_sidecar(directory: Path, paths: dict[str, Path]) -> MuscleTable | None:
+    """The table of ``directory``'s :data:`SIDECAR_FILE` when its recorded hashes are those of
+    the text files ``paths`` now; None otherwise (missing, unreadable or out of date)."""
+    path = directory / SIDECAR_FILE
+    if not path.is_file():
+        return None
+    try:
+        with np.load(path, allow_pickle=False) as data:
+            recorded = [str(d) for d in data["digests"]]
+            current = [_file_digest(paths[name.removesuffix(".sto")])
+                       for name in MUSCLE_TABLE_FILES]  # fmt: skip
+            if recorded != current:
+                return None
+            arrays = {key: data[key] for key in data.files if key != "digests"}
+    except (OSError, ValueError, KeyError):
+        return None
+    muscles = tuple(str(m) for m in arrays.pop("muscles"))
+    return MuscleTable(muscles=muscles, source=os.fspath(directory), **arrays)
+
+
 def read_muscle_table(directory: PathLike) -> MuscleTable:
-    """Read a static-optimization output directory (the layout in the module docstring).
+    """Read a static-optimization output directory (the layout in the module docstring); its
+    numbers from :data:`SIDECAR_FILE` when that mirrors the text files as they are.
 
     Raises :class:`HistactError` naming the file for a missing file, muscles that differ
     between files, times that differ between files, and non-finite values.
@@ -251,6 +312,9 @@ def read_muscle_table(directory: PathLike) -> MuscleTable:
                 "no such file (a static-optimization output directory holds "
                 "activation.sto, force.sto and muscle_states.sto)",
             )
+    fast = _read_sidecar(directory, paths)
+    if fast is not None:
+        return fast
     activation = read_sto(paths["activation"])
     force = read_sto(paths["force"])
     states = read_sto(paths["muscle_states"])

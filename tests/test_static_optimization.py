@@ -401,6 +401,7 @@ def test_command_writes_what_the_history_plugins_read(squat, tmp_path):
         "activation.sto",
         "force.sto",
         "muscle_states.sto",
+        "muscle_table.npz",  # the three tables' numbers in binary, for the history stage
         "reserves.sto",
         "so_report.json",
         "so_reserves.xml",  # the automatic reserves, for so_setup.xml
@@ -425,6 +426,40 @@ def test_command_writes_what_the_history_plugins_read(squat, tmp_path):
     from histact.cli import COMMANDS
 
     assert "so" in {name for name, _, _ in COMMANDS}
+    _check_sidecar(out)
+
+
+def _check_sidecar(out):
+    """The binary sidecar gives the numbers parsing the text gives, bit for bit, and is not
+    used once a text file changed."""
+    import shutil
+
+    from histact.muscle_table import SIDECAR_FILE, read_muscle_table
+
+    fields = ("time", "activation", "force", "fiber_length", "fiber_velocity", "mt_length",
+              "mt_velocity", "f_lv", "cos_alpha", "passive_force")  # fmt: skip
+    fast = read_muscle_table(out)
+    text_only = out.parent / "text_only"
+    shutil.copytree(out, text_only)
+    (text_only / SIDECAR_FILE).unlink()
+    slow = read_muscle_table(text_only)
+    assert fast.muscles == slow.muscles
+    for name in fields:
+        a, b = getattr(fast, name), getattr(slow, name)
+        assert a.dtype == b.dtype and a.shape == b.shape and a.tobytes() == b.tobytes(), name
+    # one number of force.sto edited: the sidecar no longer mirrors it, the text is read
+    force = out / "force.sto"
+    lines = force.read_text(encoding="utf-8").splitlines(keepends=True)
+    row = next(i for i, line in enumerate(lines) if line.strip() == "endheader") + 2
+    cells = lines[row].split("\t")
+    cells[1] = "123.5"
+    lines[row] = "\t".join(cells)
+    force.write_text("".join(lines), encoding="utf-8")
+    edited = read_muscle_table(out)
+    assert edited.force[0, 0] == 123.5
+    np.testing.assert_array_equal(edited.force[1:], slow.force[1:])
+    (out / SIDECAR_FILE).write_bytes(b"not an npz")  # unreadable: the text
+    assert read_muscle_table(out).force[0, 0] == 123.5
 
 
 def test_opensim_names_feed_history_opensim_so(squat, tmp_path):

@@ -279,10 +279,18 @@ class SOResult:
     def write(self, directory: PathLike) -> list[Path]:
         """The output directory's files (:data:`~histact.algorithms.static_optimization.
         OUTPUT_FILES`, ``so_setup.xml`` and the files it needs; with ``opensim_names``, the
-        six OpenSim-named ones too), all or none."""
+        six OpenSim-named ones too), all or none; beside them the muscle table's numbers in
+        binary (:data:`histact.muscle_table.SIDECAR_FILE`, read by the history stage)."""
         from histact.algorithms.static_optimization import output_tables
+        from histact.io.sto import sto_text
+        from histact.muscle_table import MUSCLE_TABLE_FILES, SIDECAR_FILE, sidecar_writer
 
-        files = {name: table_writer(table) for name, table in output_tables(self.solution).items()}
+        tables = output_tables(self.solution)
+        texts = {name: sto_text(Path(directory) / name, tables[name])
+                 for name in MUSCLE_TABLE_FILES}  # fmt: skip
+        files = {name: text_writer(texts[name]) if name in texts else table_writer(table)
+                 for name, table in tables.items()}  # fmt: skip
+        files[SIDECAR_FILE] = sidecar_writer(self.solution.table, texts)
         setup, extra = self.opensim_setup(directory)
         files[SETUP_FILE] = text_writer(setup)
         files.update(extra)
