@@ -2047,10 +2047,26 @@ class _StudyRun:
         }
         write_json(out / STUDY_FILE, nan_free(record))
         if evaluate:
-            # After the report (which replaces report/), from study.json's trials.
+            # After the report (which replaces report/), from study.json's trials; the
+            # figures that do not depend on it are drawn meanwhile, by other processes
+            # (report.draw_figures_ahead), and found drawn by _final_report.
+            ahead = None
+            if config.report.figures and self.stages.status["report"]["ran"]:
+                from histact.evaluation.report import draw_figures_ahead
+
+                phase = clock.perf_counter()
+                ahead = draw_figures_ahead(out, _figure_workers(config), _memory(ordered))
+                self._phase("report", phase)
             phase = clock.perf_counter()
-            record["evaluation"] = self._evaluate(ordered)
-            self._phase("evaluate", phase)
+            try:
+                record["evaluation"] = self._evaluate(ordered)
+            finally:
+                self._phase("evaluate", phase)
+                if ahead is not None:
+                    phase = clock.perf_counter()
+                    drawn = ahead.finish()
+                    self._phase("report", phase)
+                    self.say(f"report: {drawn} figure(s) drawn while the evaluation ran")
             record["timings_s"]["stages"] = self.time_table(prepared, ordered)
             record["stages"] = self.stages.status
             self.wall["total"] = round(clock.perf_counter() - self.started, 3)
@@ -2081,10 +2097,9 @@ class _StudyRun:
         phase = clock.perf_counter()
         from histact.session import write_session_report
 
-        memory = {(r["subject"], r["trial"]): {"series": r.get("series"), "forces": r.get("forces")}
-                  for r in ordered if r.get("series") is not None}  # fmt: skip
         names = refresh_report(self.out, title=title, figures=figures,
-                               workers=_figure_workers(self.config), memory=memory)  # fmt: skip
+                               workers=_figure_workers(self.config),
+                               memory=_memory(ordered))  # fmt: skip
         report = self.out / REPORT_DIR
         names = (*names, *write_session_report(report, ordered))  # residuals, muscles
         evaluated = set(self.stages.new.stages.get("evaluate", {}).get("outputs", {}))
@@ -2139,6 +2154,13 @@ class _StudyRun:
                 written += [report / name for name in EVALUATION_FILES if (report / name).is_file()]
                 self.stages.wrote(written, nan_free({"design": design, "trials": done, **summary}))
         return self.stages.summary("evaluate")
+
+
+def _memory(ordered) -> dict[tuple[str, str], dict[str, Any]]:
+    """The trials' series and force tables this run's tasks returned (the report's figure
+    data, not read again from their files)."""
+    return {(r["subject"], r["trial"]): {"series": r.get("series"), "forces": r.get("forces")}
+            for r in ordered if r.get("series") is not None}  # fmt: skip
 
 
 def _figure_files(report: Path) -> list[str]:

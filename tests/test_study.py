@@ -21,6 +21,7 @@ import hashlib
 import json
 import math
 import os
+import re
 import shutil
 import signal
 import subprocess
@@ -722,6 +723,37 @@ def test_changing_k_hist_reruns_history_compare_and_the_report_only(resumed, ses
         assert [r["rmse_A"] for r in _read_csv(folder / "rows.csv")] == [
             r["rmse_A"] for r in _read_csv(first / "rows.csv")
         ]
+
+
+def test_figures_drawn_while_the_evaluation_runs_are_those_the_report_draws(
+    resumed, session, tmp_path
+):
+    """A K_hist rerun on a process pool draws the changed figures on two processes while the
+    evaluation runs (report.draw_figures_ahead); the report rebuilt after it links them in:
+    the same files, byte for byte, and the same figures in the HTML, as a report rebuilt alone
+    that draws every figure itself."""
+    from histact.evaluation.report import refresh_report
+
+    out = _copy(resumed[0], tmp_path / "out")
+    config = _config_file(tmp_path / "c.toml", session, list(TRIALS), "process", workers=2,
+                          design=LOO, figures=True)  # fmt: skip
+    run_study(read_config(config).replace("history", params={"K_hist": 20.0}), out)
+    figures = out / "report" / "figures"
+    names = sorted(p.name for p in figures.glob("*.svg"))
+    assert len(names) >= 4
+    log = (out / "study.log").read_text(encoding="utf-8")
+    assert f"report: {len(names)} figure(s) drawn while the evaluation ran" in log
+    assert not list(figures.glob(".ahead-*"))  # the staging folder is gone
+    alone = _copy(out, tmp_path / "alone")
+    shutil.rmtree(alone / "report" / "figures")
+    refresh_report(alone)  # the study's title, from study.json, as the study's own rebuild
+    for path in sorted(figures.iterdir()):
+        assert path.read_bytes() == (alone / "report" / "figures" / path.name).read_bytes(), path
+    shown = re.findall(r"<figure.*?</figure>", (out / "report" / "report.html").read_text(
+        encoding="utf-8"), flags=re.S)  # fmt: skip
+    assert len(shown) == len(names)  # (the timings table differs: the study's own seconds)
+    assert shown == re.findall(r"<figure.*?</figure>", (alone / "report" / "report.html")
+                               .read_text(encoding="utf-8"), flags=re.S)  # fmt: skip
 
 
 def test_a_trial_failing_at_a_stage_is_marked_and_never_reused(resumed, session, tmp_path):

@@ -117,7 +117,7 @@ def run_study_design(args: argparse.Namespace, settings: CompareSettings) -> int
         status = result["status"] + (f" ({result['error']})" if "error" in result else "")
         log.info(f"{result['subject']} {result['trial']}: {status}")
     write_study_evaluation(args.study, [design.design], fit=False)
-    rows, _, _ = collect(args.study, design.design)
+    rows, _, _ = collect(args.study, design.design, units=False)
     records = [r.as_dict() for r in rows]
     write_together({Path(args.out): lambda p: _write_csv(p, list(records[0]), records)})
     log.info(f"wrote {args.out} ({len(records)} rows) and {args.study}/report/stats.csv")

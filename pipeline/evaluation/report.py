@@ -61,6 +61,7 @@ import math
 import os
 import re
 import shutil
+import tempfile
 from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -76,7 +77,7 @@ from histact.evaluation.compare import (
     movement_of,
     summarize,
 )
-from histact.io.atomic import staged_directory
+from histact.io.atomic import staged_directory, write_together
 
 PathLike = str | os.PathLike[str]
 log = logging.getLogger(__name__)
@@ -530,7 +531,8 @@ def save_figure(figure, directory: Path, name: str, caption: str) -> Figure:
 
     buffer = io.StringIO()
     with matplotlib.rc_context({"svg.hashsalt": name, "svg.fonttype": "none"}):
-        figure.savefig(buffer, format="svg", metadata={"Date": None})
+        with _laid_out_in_draw(figure):
+            figure.savefig(buffer, format="svg", metadata={"Date": None})
     svg = buffer.getvalue()
     (directory / f"{name}.svg").write_text(svg, encoding="utf-8")
     figure.set_layout_engine(None)  # the layout drawn for the SVG, not computed again
@@ -542,6 +544,34 @@ def save_figure(figure, directory: Path, name: str, caption: str) -> Figure:
         pil_kwargs={"compress_level": PNG_COMPRESSION},
     )
     return inline_figure(svg, name, caption)
+
+
+@contextlib.contextmanager
+def _laid_out_in_draw(figure):
+    """``figure``'s layout computed at the start of its next draw, as ``Figure.draw`` does,
+    with no layout engine set meanwhile: ``savefig`` then draws the figure once, not first a
+    whole draw without rendering for the layout and then the real one (the layout engine
+    measures text with a renderer of the file's own kind either way: the same bytes,
+    tests/test_report.py; about a sixth of a figure's drawing time)."""
+    engine = figure.get_layout_engine()
+    if engine is None:
+        yield
+        return
+    figure.set_layout_engine(None)
+    draw = figure.draw
+
+    def draw_laid_out(renderer):
+        del figure.draw  # once: the class's draw again
+        if figure.axes:
+            with contextlib.suppress(ValueError):  # as Figure.draw (a window resized)
+                engine.execute(figure)
+        draw(renderer)
+
+    figure.draw = draw_laid_out
+    try:
+        yield
+    finally:
+        figure.__dict__.pop("draw", None)
 
 
 def inline_figure(svg: str, name: str, caption: str) -> Figure:
@@ -850,6 +880,47 @@ def make_figures(
     by up to ``workers`` processes (each figure is drawn alone, the same bytes either way).
     ``previous``: an earlier figures folder (with its :data:`FIGURE_KEYS_FILE`); a figure of
     the same content key there, its files unchanged, is linked in instead of drawn."""
+    jobs = figure_jobs(means, examples, forces, conditions, curves, truth)
+    keys = [figure_key(function, args, name, caption) for function, args, name, caption in jobs]
+    known = _figure_keys(previous) if previous is not None else {}
+    drawn: dict[str, Figure] = {}
+    for (_, _, name, caption), key in zip(jobs, keys, strict=True):
+        if previous is not None and previous != directory:
+            kept = _reuse_figure(previous, directory, name, caption, key, known.get(name))
+            if kept is not None:
+                drawn[name] = kept
+    tasks = [(function, args, directory, name, caption)
+             for function, args, name, caption in jobs if name not in drawn]  # fmt: skip
+    if workers > 1 and len(tasks) > 2:
+        with _figure_pool(min(workers, len(tasks))) as pool:
+            drawn.update((figure.name, figure) for figure in pool.map(_draw, tasks))
+    else:
+        drawn.update((task[3], _draw(task)) for task in tasks)
+    if jobs:
+        _write_figure_keys(directory, {job[2]: key for job, key in zip(jobs, keys, strict=True)})
+    return [drawn[name] for _, _, name, _ in jobs]
+
+
+def _figure_pool(workers: int):
+    """A process pool drawing figures: forked by a fork server (no fork of this process, which
+    may hold threads), as the study's pool."""
+    import multiprocessing
+    from concurrent.futures import ProcessPoolExecutor
+
+    methods = multiprocessing.get_all_start_methods()
+    context = multiprocessing.get_context("forkserver" if "forkserver" in methods else "spawn")
+    return ProcessPoolExecutor(workers, mp_context=context)
+
+
+def figure_jobs(
+    means: Sequence[SubjectMean],
+    examples: Mapping[str, TrialSeries],
+    forces: Mapping[str, TrialForces],
+    conditions: Mapping[str, TrialSeries],
+    curves: Sequence[KCurve],
+    truth: Mapping[str, Any] | None = None,
+) -> list[tuple[Callable[..., Any], tuple, str, str]]:
+    """The figures :func:`make_figures` draws: (function, its arguments, name, caption)."""
     jobs: list[tuple[Callable[..., Any], tuple, str, str]] = []
     movements = list(dict.fromkeys([*(m.movement for m in means), *examples, *forces]))
     for movement in movements:
@@ -886,30 +957,7 @@ def make_figures(
             "RMSE(EMG − A_mod(K)) − RMSE(EMG − A) over c·K_hist per muscle (dot: the "
             "grid minimum; band: bootstrap 95 %)",
         ))  # fmt: skip
-    keys = [figure_key(function, args, name, caption) for function, args, name, caption in jobs]
-    known = _figure_keys(previous) if previous is not None else {}
-    drawn: dict[str, Figure] = {}
-    for (_, _, name, caption), key in zip(jobs, keys, strict=True):
-        if previous is not None and previous != directory:
-            kept = _reuse_figure(previous, directory, name, caption, key, known.get(name))
-            if kept is not None:
-                drawn[name] = kept
-    tasks = [(function, args, directory, name, caption)
-             for function, args, name, caption in jobs if name not in drawn]  # fmt: skip
-    if workers > 1 and len(tasks) > 2:
-        import multiprocessing
-        from concurrent.futures import ProcessPoolExecutor
-
-        # No fork of this process (it may hold threads): a fork server's, as the study's pool.
-        methods = multiprocessing.get_all_start_methods()
-        context = multiprocessing.get_context("forkserver" if "forkserver" in methods else "spawn")
-        with ProcessPoolExecutor(min(workers, len(tasks)), mp_context=context) as pool:
-            drawn.update((figure.name, figure) for figure in pool.map(_draw, tasks))
-    else:
-        drawn.update((task[3], _draw(task)) for task in tasks)
-    if jobs:
-        _write_figure_keys(directory, {job[2]: key for job, key in zip(jobs, keys, strict=True)})
-    return [drawn[name] for _, _, name, _ in jobs]
+    return jobs
 
 
 #: ``figures/figures.json``: per figure, the content key of what it was drawn from
@@ -986,11 +1034,9 @@ def _reuse_figure(
     """Figure ``name`` of the ``previous`` figures folder linked (or copied) into
     ``directory`` when it was drawn from the same content (``key``) and its files are those
     recorded; else None (drawn again)."""
-    if not isinstance(entry, Mapping) or entry.get("key") != key:
+    if not _unchanged(previous, name, key, entry):
         return None
     files = {suffix: previous / f"{name}.{suffix}" for suffix in ("svg", "png")}
-    if any(_file_hash(path) != entry.get(suffix) for suffix, path in files.items()):
-        return None
     for path in files.values():
         target = directory / path.name
         try:
@@ -998,6 +1044,16 @@ def _reuse_figure(
         except OSError:
             shutil.copy2(path, target)
     return inline_figure(files["svg"].read_text(encoding="utf-8"), name, caption)
+
+
+def _unchanged(folder: Path, name: str, key: str, entry: Any) -> bool:
+    """Whether figure ``name`` of ``folder`` was drawn from content ``key`` and its files are
+    those its :data:`FIGURE_KEYS_FILE` ``entry`` records."""
+    if not isinstance(entry, Mapping) or entry.get("key") != key:
+        return False
+    return all(
+        _file_hash(folder / f"{name}.{suffix}") == entry.get(suffix) for suffix in ("svg", "png")
+    )
 
 
 def _write_figure_keys(directory: Path, keys: Mapping[str, str]) -> None:
@@ -1623,6 +1679,22 @@ def refresh_report(
     files, keeping (and showing) the evaluation's files there; its file names. ``figures``:
     False for the tables only; ``workers``: processes drawing the figures; ``memory``: what
     the study has in memory of its trials' files (:func:`_figure_data`)."""
+    inputs = _study_inputs(study_dir)
+    report_dir = Path(study_dir) / "report"
+    return write_report(
+        report_dir,
+        **inputs,
+        title=title or study_title(inputs["parameters"]),
+        keep=report_dir,
+        figures=figures,
+        workers=workers,
+        memory=memory,
+    )
+
+
+def _study_inputs(study_dir: PathLike) -> dict[str, Any]:
+    """The arguments of :func:`write_report` a finished study's ``study.json`` and report
+    tables give (rows, failures, parameters, notes, timings, trials, truth)."""
     from histact.errors import HistactError
 
     study_dir = Path(study_dir)
@@ -1632,10 +1704,7 @@ def refresh_report(
     record = json.loads(path.read_text(encoding="utf-8"))
     report_dir = study_dir / "report"
     results = report_dir / RESULTS_FILE
-    rows = read_results(results) if results.is_file() else []
     failed = report_dir / FAILED_FILE
-    failures = _read_csv(failed) if failed.is_file() else []
-    config = record.get("config") or {}
     notes = record.get("notes")
     if notes is None:  # a study.json without the report's notes: its subjects' notes
         notes = [
@@ -1643,21 +1712,88 @@ def refresh_report(
             for subject, entry in (record.get("subjects") or {}).items()
             for note in entry.get("notes", [])
         ]
-    return write_report(
-        report_dir,
-        rows=rows,
-        failures=failures,
-        parameters=config,
-        notes=notes,
-        timings=recorded_timings(record.get("timings_s") or {}),
-        title=title or study_title(config),
-        trials=record.get("trials", []),
-        truth=(record.get("subjects_source") or {}).get("truth"),
-        keep=report_dir,
-        figures=figures,
-        workers=workers,
-        memory=memory,
+    return {
+        "rows": read_results(results) if results.is_file() else [],
+        "failures": _read_csv(failed) if failed.is_file() else [],
+        "parameters": record.get("config") or {},
+        "notes": notes,
+        "timings": recorded_timings(record.get("timings_s") or {}),
+        "trials": record.get("trials", []),
+        "truth": (record.get("subjects_source") or {}).get("truth"),
+    }
+
+
+class FiguresAhead:
+    """Figures of a study's report being drawn by a process pool (:func:`draw_figures_ahead`)
+    into a staging folder inside ``report/figures``; :meth:`finish` waits for them and puts
+    them in place with their keys, so that the report rebuilt next links them in."""
+
+    def __init__(self, folder: Path, staging: Path, todo, pool, futures) -> None:
+        self.folder, self.staging, self.todo = folder, staging, todo
+        self.pool, self.futures = pool, futures
+
+    def finish(self) -> int:
+        """Wait for the figures; the number put in place (a figure that failed is left to the
+        report rebuilt next, which draws it again)."""
+        placed = 0
+        try:
+            entries = _figure_keys(self.folder)
+            for (_, _, name, _, key), future in zip(self.todo, self.futures, strict=True):
+                try:
+                    future.result()
+                except Exception as error:  # drawn again by the rebuild
+                    log.warning("report: figure %s not drawn ahead: %s", name, error)
+                    continue
+                for suffix in ("svg", "png"):
+                    os.replace(self.staging / f"{name}.{suffix}", self.folder / f"{name}.{suffix}")
+                entries[name] = {"key": key,
+                                 **{suffix: _file_hash(self.folder / f"{name}.{suffix}")
+                                    for suffix in ("svg", "png")}}  # fmt: skip
+                placed += 1
+            text = json.dumps(entries, indent=1, sort_keys=True) + "\n"
+            write_together({self.folder / FIGURE_KEYS_FILE:
+                            lambda p: p.write_text(text, encoding="utf-8")})  # fmt: skip
+        finally:
+            self.pool.shutdown(wait=True, cancel_futures=True)
+            shutil.rmtree(self.staging, ignore_errors=True)
+        return placed
+
+
+def draw_figures_ahead(
+    study_dir: PathLike,
+    workers: int,
+    memory: Mapping[tuple[str, str], Mapping[str, Any]] | None = None,
+) -> FiguresAhead | None:
+    """Start drawing, on ``workers`` processes, the figures of ``DIR/report`` whose content
+    key changed and that do not depend on the study's evaluation (every figure but the
+    RMSE-vs-K curves), from ``study.json`` and the report's tables as they are now: the
+    study's evaluation runs meanwhile, and :func:`refresh_report` after it finds them drawn
+    (the same figures, keys and bytes it would draw itself). None when there is nothing to
+    draw or no pool (``workers`` < 2)."""
+    if workers < 2:
+        return None
+    inputs = _study_inputs(study_dir)
+    examples, forces, conditions = _figure_data(
+        inputs["trials"], dict(inputs["parameters"]), {}, {}, memory
     )
+    truth = _public(dict(inputs["truth"])) if inputs["truth"] else None
+    jobs = figure_jobs(subject_means(inputs["rows"]), examples, forces, conditions, [], truth)
+    folder = Path(study_dir) / "report" / FIGURES_DIR
+    known = _figure_keys(folder)
+    todo = []
+    for function, args, name, caption in jobs:
+        key = figure_key(function, args, name, caption)
+        if _unchanged(folder, name, key, known.get(name)):
+            continue
+        todo.append((function, args, name, caption, key))
+    if not todo:
+        return None
+    folder.mkdir(parents=True, exist_ok=True)
+    staging = Path(tempfile.mkdtemp(prefix=".ahead-", dir=folder))
+    pool = _figure_pool(min(workers, len(todo)))
+    futures = [pool.submit(_draw, (function, args, staging, name, caption))
+               for function, args, name, caption, _ in todo]  # fmt: skip
+    return FiguresAhead(folder, staging, todo, pool, futures)
 
 
 __all__ = [
@@ -1667,6 +1803,8 @@ __all__ = [
     "activation_figure",
     "conditions_figure",
     "diagnostics",
+    "draw_figures_ahead",
+    "figure_jobs",
     "force_figure",
     "force_tables",
     "k_curves_figure",

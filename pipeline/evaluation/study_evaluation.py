@@ -175,7 +175,13 @@ def evaluate_study(
     tasks = trial_tasks(study_dir, settings)
     results = []
     if workers > 1 and len(tasks) > 1:
-        with ProcessPoolExecutor(max_workers=min(workers, len(tasks))) as pool:
+        import multiprocessing
+
+        # No fork of this process (a study's may hold threads: the report's figure pool
+        # drawing meanwhile): a fork server's workers, as the study's own pool.
+        methods = multiprocessing.get_all_start_methods()
+        context = multiprocessing.get_context("forkserver" if "forkserver" in methods else "spawn")
+        with ProcessPoolExecutor(min(workers, len(tasks)), mp_context=context) as pool:
             for result in pool.map(evaluate_study_trial, tasks):
                 results.append(result)
                 if progress:
@@ -189,17 +195,19 @@ def evaluate_study(
     return results
 
 
-def collect(study_dir: PathLike, design: str):
-    """Rows, K units and records of every evaluated trial of ``design``."""
-    rows, units, records = [], [], []
+def collect(study_dir: PathLike, design: str, units: bool = True):
+    """Rows, K units (none read unless ``units``) and records of every evaluated trial of
+    ``design``."""
+    rows, read, records = [], [], []
     for task in trial_tasks(study_dir, DesignSettings(design=design)):
         folder = evaluation_dir(task["trial_dir"], design)
         if not (folder / RECORD_FILE).is_file():
             continue
         rows.extend(read_rows(folder))
-        units.extend(read_units(folder))
+        if units:
+            read.extend(read_units(folder))
         records.append(json.loads((folder / RECORD_FILE).read_text(encoding="utf-8")))
-    return rows, units, records
+    return rows, read, records
 
 
 def write_study_evaluation(
@@ -231,7 +239,7 @@ def write_study_evaluation(
     all_rows, warnings, notes = [], set(), []
     by_design = {}
     for design in designs:
-        rows, units, records = collect(study_dir, design)
+        rows, units, records = collect(study_dir, design, units=fit)
         if not rows:
             continue
         all_rows.extend(rows)
