@@ -375,11 +375,13 @@ def test_a_figure_is_drawn_again_only_when_its_data_or_files_changed(
     assert 'aria-label="squat, S01 squat_01' in text
 
 
-def test_the_figures_are_those_of_matplotlibs_layout_engines(report_arguments, tmp_path):
-    """save_figure computes the constrained layout once (not again in the SVG's second draw)
-    and draws the PNG with no layout engine (no extra dry draw), packed at zlib level 1: the
-    same SVG as matplotlib's constrained engine, and the same pixels as with its placeholder
-    engine and its default compression."""
+@pytest.mark.parametrize("kind", ["rmse", "activation"])
+def test_the_figures_are_those_of_matplotlibs_layout_engines(report_arguments, tmp_path, kind):
+    """save_figure computes the constrained layout once (not again in the SVG's second draw),
+    each axis's ticks once per state, and draws the PNG with no layout engine (no extra dry
+    draw), packed at zlib level 1: the same SVG as matplotlib's constrained engine, and the
+    same pixels as with its placeholder engine and its default compression (a figure of two
+    panels sharing y, and one of eight sharing x)."""
     import io
 
     import matplotlib
@@ -387,18 +389,26 @@ def test_the_figures_are_those_of_matplotlibs_layout_engines(report_arguments, t
     from histact.evaluation import report as module
 
     means = subject_means(report_arguments["rows"])
+    series = report_arguments["examples"]["squat"]
+
+    def make():
+        if kind == "rmse":
+            return module.rmse_figure(means, "squat")
+        return module.activation_figure(series, "squat")
+
     with module._style():
-        module.save_figure(module.rmse_figure(means, "squat"), tmp_path, "rmse", "caption")
-        figure = module.rmse_figure(means, "squat")
+        module.save_figure(make(), tmp_path, kind, "caption")
+        figure = make()
         figure.set_layout_engine("constrained")  # matplotlib's own: the layout on every draw
         svg = io.StringIO()
-        with matplotlib.rc_context({"svg.hashsalt": "rmse", "svg.fonttype": "none"}):
+        with matplotlib.rc_context({"svg.hashsalt": kind, "svg.fonttype": "none"}):
             figure.savefig(svg, format="svg", metadata={"Date": None})
         figure.set_layout_engine("none")
         figure.savefig(tmp_path / "old.png", dpi=300, metadata={"Software": None})
-    assert (tmp_path / "rmse.svg").read_text(encoding="utf-8") == svg.getvalue()
+    assert len(figure.axes) == (2 if kind == "rmse" else 4)
+    assert (tmp_path / f"{kind}.svg").read_text(encoding="utf-8") == svg.getvalue()
     from PIL import Image
 
-    new, old = Image.open(tmp_path / "rmse.png"), Image.open(tmp_path / "old.png")
+    new, old = Image.open(tmp_path / f"{kind}.png"), Image.open(tmp_path / "old.png")
     assert new.size == old.size and new.info["dpi"] == pytest.approx(old.info["dpi"])
     assert np.array_equal(np.asarray(new), np.asarray(old))  # the same pixels, less packed

@@ -526,24 +526,64 @@ def save_figure(figure, directory: Path, name: str, caption: str) -> Figure:
     figure once more without rendering, for nothing (about 0.4 s of a figure's 3 s); the
     pixels are the same (tests/test_report.py). The PNG is compressed at zlib level
     :data:`PNG_COMPRESSION` (lossless: the same pixels as level 6, the default, in a file
-    about a fifth larger, encoded in half the time)."""
+    about a fifth larger, encoded in half the time). Each axis's ticks are computed once per
+    state (:func:`_ticks_computed_once`)."""
     import matplotlib
 
     buffer = io.StringIO()
     with matplotlib.rc_context({"svg.hashsalt": name, "svg.fonttype": "none"}):
-        with _laid_out_in_draw(figure):
+        with _laid_out_in_draw(figure), _ticks_computed_once(figure):
             figure.savefig(buffer, format="svg", metadata={"Date": None})
     svg = buffer.getvalue()
     (directory / f"{name}.svg").write_text(svg, encoding="utf-8")
     figure.set_layout_engine(None)  # the layout drawn for the SVG, not computed again
-    figure.savefig(
-        directory / f"{name}.png",
-        format="png",
-        dpi=PNG_DPI,
-        metadata={"Software": None},
-        pil_kwargs={"compress_level": PNG_COMPRESSION},
-    )
+    with _ticks_computed_once(figure):
+        figure.savefig(
+            directory / f"{name}.png",
+            format="png",
+            dpi=PNG_DPI,
+            metadata={"Software": None},
+            pil_kwargs={"compress_level": PNG_COMPRESSION},
+        )
     return inline_figure(svg, name, caption)
+
+
+@contextlib.contextmanager
+def _ticks_computed_once(figure):
+    """While saving ``figure``, each axis's ticks computed once per state of the axis (its
+    view interval, its axes' place in pixels, the figure's dpi), not again on every call.
+
+    Matplotlib recomputes an axis's ticks (locator, formatter, tick artists) each time its
+    extent is asked for: by the constrained layout's passes, by every spine's extent and by
+    the axis label's placement, besides the draw; in the report's figures that was 10 calls
+    for every one that draws. With the same view interval and place the locator and formatter
+    give the same ticks, so the first call's ticks are returned again (the same bytes in the
+    SVG and the same pixels in the PNG: tests/test_report.py). The memo lives on the figure's
+    own axis objects for the one save (nothing shared between figures or threads)."""
+    patched = []
+    for axes in figure.axes:
+        for axis in axes._axis_map.values():
+            update = type(axis)._update_ticks.__get__(axis)
+            memo: dict = {}
+
+            def update_once(axis=axis, update=update, memo=memo):
+                key = (
+                    tuple(axis.get_view_interval()),
+                    axis.axes.bbox.bounds,
+                    axis.get_figure(root=True).dpi,
+                )
+                if key not in memo:
+                    memo.clear()  # only the latest state is asked for again
+                    memo[key] = update()
+                return memo[key]
+
+            axis._update_ticks = update_once
+            patched.append(axis)
+    try:
+        yield
+    finally:
+        for axis in patched:
+            axis.__dict__.pop("_update_ticks", None)
 
 
 @contextlib.contextmanager
