@@ -91,25 +91,51 @@ def canonical(value: Any) -> str:
     """The one JSON text of ``value`` a key is hashed from (sorted keys, no spaces, NaN as
     null: a value computed now and the same value read back from a record, where NaN is
     written as null, give one key)."""
-    from histact.provenance import json_default, nan_free
+    from histact.provenance import plain_json
 
-    plain = json.loads(json.dumps(value, default=json_default, allow_nan=True))
-    return json.dumps(nan_free(plain), sort_keys=True, separators=(",", ":"), allow_nan=False)
+    return json.dumps(plain_json(value), sort_keys=True, separators=(",", ":"), allow_nan=False)
 
 
 def sha256_text(text: str) -> str:
     return hashlib.sha256(text.encode("utf-8")).hexdigest()
 
 
+#: SHA-256 of the files this process has read, by (device, inode, size, modification time):
+#: a file renamed (a staging folder swapped into place) keeps its entry, so it is not read
+#: again; every :class:`Hashes` and :func:`file_sha256` share it.
+_COMPUTED: dict[tuple[int, int, int, int], str] = {}
+
+
+def _signature(status: os.stat_result) -> tuple[int, int, int, int]:
+    return (status.st_dev, status.st_ino, status.st_size, status.st_mtime_ns)
+
+
+def file_sha256(path: PathLike, status: os.stat_result | None = None) -> str:
+    """The SHA-256 of the file ``path`` (``status``: its ``os.stat``), read once per process
+    while its device, inode, size and modification time are unchanged."""
+    status = status or os.stat(path)
+    signature = _signature(status)
+    digest = _COMPUTED.get(signature)
+    if digest is None:
+        hasher = hashlib.sha256()
+        with open(path, "rb") as handle:
+            for block in iter(lambda: handle.read(1 << 20), b""):
+                hasher.update(block)
+        digest = _COMPUTED[signature] = hasher.hexdigest()
+    return digest
+
+
 class Hashes:
-    """SHA-256 of files, each file read once per (path, size, modification time)."""
+    """SHA-256 of files, each file read once per (file, size, modification time): a file's
+    hash is kept while its device, inode, size and modification time are unchanged, also when
+    it is renamed (:func:`file_sha256`), or taken as recorded (:meth:`seed`)."""
 
     def __init__(self) -> None:
-        self._known: dict[tuple[str, int, int], str] = {}
+        self._known: dict[tuple[int, int, int, int], str] = {}
 
     def seed(self, path: PathLike, status: os.stat_result, digest: str) -> None:
         """Take ``digest`` as the hash of ``path`` while it has ``status``'s size and time."""
-        self._known[(os.fspath(path), status.st_size, status.st_mtime_ns)] = digest
+        self._known[_signature(status)] = digest
 
     def seed_inputs(self, inputs: Mapping[str, PathLike | None], entry: Mapping[str, Any]):
         """Take the input hashes a stage's manifest ``entry`` recorded for the files
@@ -133,14 +159,8 @@ class Hashes:
             status = os.stat(path)
         except FileNotFoundError:
             return None
-        signature = (os.fspath(path), status.st_size, status.st_mtime_ns)
-        if signature not in self._known:
-            digest = hashlib.sha256()
-            with open(path, "rb") as handle:
-                for block in iter(lambda: handle.read(1 << 20), b""):
-                    digest.update(block)
-            self._known[signature] = digest.hexdigest()
-        return self._known[signature]
+        known = self._known.get(_signature(status))
+        return known if known is not None else file_sha256(path, status)
 
 
 @dataclass(frozen=True)
@@ -347,6 +367,7 @@ __all__ = [
     "Manifest",
     "StageKey",
     "canonical",
+    "file_sha256",
     "forced_stages",
     "stage_key",
 ]

@@ -19,7 +19,6 @@ study's ``study.json``): the same inputs and settings give the same bytes.
 
 from __future__ import annotations
 
-import hashlib
 import json
 import math
 import os
@@ -37,14 +36,12 @@ def file_record(path: PathLike | None) -> dict | None:
     None)."""
     if path is None:
         return None
+    from histact.incremental import file_sha256  # the hashes this process already read
+
     path = Path(path)
-    digest = hashlib.sha256()
-    size = 0
-    with open(path, "rb") as handle:
-        for block in iter(lambda: handle.read(1 << 20), b""):
-            digest.update(block)
-            size += len(block)
-    return {"path": str(path.resolve()), "bytes": size, "sha256": digest.hexdigest()}
+    status = os.stat(path)
+    return {"path": str(path.resolve()), "bytes": status.st_size,
+            "sha256": file_sha256(path, status)}  # fmt: skip
 
 
 def input_record(value: Any, path: PathLike | None = None) -> dict | None:
@@ -109,10 +106,49 @@ def nan_free(value):
     return value
 
 
+def plain_json(value):
+    """``value`` as the plain JSON values ``nan_free(json.loads(json.dumps(value,
+    default=json_default)))`` gives, in one pass: tuples as lists, NumPy values and paths
+    through :func:`json_default`, subclasses of str/int/float as those, NaN and infinities as
+    None, dictionary keys as ``json.dumps`` writes them (``1`` -> ``"1"``, ``None`` ->
+    ``"null"``)."""
+    kind = type(value)
+    if kind is str or kind is int or kind is bool or value is None:
+        return value
+    if kind is float:
+        return value if math.isfinite(value) else None
+    if isinstance(value, str):
+        return str(value)
+    if isinstance(value, int):
+        return int(value)
+    if isinstance(value, float):
+        value = float(value)
+        return value if math.isfinite(value) else None
+    if isinstance(value, list | tuple):
+        return [plain_json(item) for item in value]
+    if isinstance(value, dict):
+        return {_json_key(key): plain_json(item) for key, item in value.items()}
+    return plain_json(json_default(value))
+
+
+def _json_key(key) -> str:
+    """A dictionary key as ``json.dumps`` writes it."""
+    if isinstance(key, str):
+        return str(key)
+    if key is None or key is True or key is False:
+        return {None: "null", True: "true", False: "false"}[key]
+    if isinstance(key, int):
+        return int.__repr__(key)
+    if isinstance(key, float):
+        if math.isfinite(key):
+            return float.__repr__(key)
+        return "NaN" if key != key else ("Infinity" if key > 0 else "-Infinity")
+    raise TypeError(f"keys must be str, int, float, bool or None, not {type(key).__name__}")
+
+
 def json_text(record: Mapping[str, Any]) -> str:
     """The one JSON form of histact's records: indented, NaN as null, a final newline."""
-    plain = json.loads(json.dumps(record, default=json_default, allow_nan=True))
-    return json.dumps(nan_free(plain), indent=2, allow_nan=False) + "\n"
+    return json.dumps(plain_json(record), indent=2, allow_nan=False) + "\n"
 
 
 def write_json(path: PathLike, record: Mapping[str, Any]) -> Path:
@@ -130,6 +166,7 @@ __all__ = [
     "json_default",
     "json_text",
     "nan_free",
+    "plain_json",
     "stage_record",
     "write_json",
 ]

@@ -439,16 +439,27 @@ def _platforms(source: Path, c3d, plate_numbers) -> dict[int, dict]:
     the trial; any other type, or any difference, takes ezc3d's values sample by sample."""
     from ezc3d import ezc3d as swig  # local: the C++ extension is only loaded when read
 
+    analogs = np.asarray(c3d["data"]["analogs"], dtype=float)
+    channel_numbers = _number_values(c3d["parameters"], "FORCE_PLATFORM", "CHANNEL")
+    channel_numbers = channel_numbers.astype(int).reshape(channel_numbers.shape[0], -1)
+    key = _plate_key(c3d, analogs, plate_numbers)
+    checked = _CHECKED_PLATES.get(key)
+    if checked is not None:  # this geometry's arithmetic already equalled ezc3d's
+        platforms = {}
+        for index, record in checked.items():
+            corners, origin = record["corners"].copy(), record["origin"].copy()
+            samples = _type2_samples(analogs[0], channel_numbers[:6, index] - 1, corners, origin)
+            platforms[index] = {**record, "corners": corners, "origin": origin,
+                                "cal_matrix": record["cal_matrix"].copy(), **samples}  # fmt: skip
+        return platforms
     try:
         all_platforms = swig.ForcePlatforms(c3d.c3d_swig).forcePlatforms()
     except Exception as error:  # ezc3d turns its C++ exceptions into RuntimeError/...
         message = str(error).strip() or type(error).__name__
         what = f"force plates cannot be read as C3D (ezc3d: {message})"
         raise HistactError(source, what) from error
-    analogs = np.asarray(c3d["data"]["analogs"], dtype=float)
-    channel_numbers = _number_values(c3d["parameters"], "FORCE_PLATFORM", "CHANNEL")
-    channel_numbers = channel_numbers.astype(int).reshape(channel_numbers.shape[0], -1)
     platforms = {}
+    records, same = {}, True
     for index in plate_numbers:
         platform = all_platforms[index]
         record = {
@@ -465,13 +476,45 @@ def _platforms(source: Path, c3d, plate_numbers) -> dict[int, dict]:
                 analogs[0], channel_numbers[:6, index] - 1, record["corners"], record["origin"]
             )
         if samples is None or not _same_as_ezc3d(platform, samples):
-            samples = _ezc3d_samples(platform)
-        platforms[index] = {**record, **samples}
+            samples, same = _ezc3d_samples(platform), False
+        platforms[index], records[index] = {**record, **samples}, record
+    if same and len(_CHECKED_PLATES) < _CHECKED_PLATES_KEPT:
+        _CHECKED_PLATES[key] = records
     return platforms
+
+
+def _plate_key(c3d, analogs: np.ndarray, plate_numbers) -> bytes:
+    """What ezc3d's force-platform arithmetic depends on besides the analog samples: every
+    FORCE_PLATFORM parameter, the point and analog units, the analog channels' labels and
+    count, and the plates read (a key of :data:`_CHECKED_PLATES`)."""
+    parameters = c3d["parameters"]
+    parts = [repr(tuple(plate_numbers)), repr(analogs.shape[:2])]
+    for group, names in (("FORCE_PLATFORM", None), ("POINT", ("UNITS",)),
+                         ("ANALOG", ("UNITS", "USED", "LABELS"))):  # fmt: skip
+        entries = parameters.get(group, {})
+        for name in sorted(entries) if names is None else names:
+            if name == "__METADATA__":
+                continue
+            value = entries.get(name, {}).get("value")
+            array = np.asarray(value) if value is not None else None
+            parts.append(f"{group}:{name}")
+            if array is None or array.dtype == object:
+                parts.append(repr(value))
+            else:
+                parts.append(f"{array.dtype.str}{array.shape}{array.tobytes().hex()}")
+    return "\n".join(parts).encode()
 
 
 #: How many samples, spread over the trial, :func:`_platforms` checks against ezc3d's.
 _CHECKED_SAMPLES = 64
+#: The plate geometries (:func:`_plate_key`) whose whole-trial type-2 arithmetic equalled
+#: ezc3d's in this process, with their units, corners and origin as ezc3d gave them: a trial of
+#: the same lab set-up takes the same arithmetic without ezc3d's plates (its C++ computation
+#: and the per-sample copies of four arrays to Python cost some 0.7 s of a 19 s, two-plate
+#: trial). The operations, in ezc3d's order, do not depend on the samples' values, so equality
+#: on one trial's checked samples is equality on any other's.
+_CHECKED_PLATES: dict[bytes, dict[int, dict]] = {}
+_CHECKED_PLATES_KEPT = 64
 #: ezc3d's names of a plate's per-sample arrays (3 × samples, lab frame, the file's units).
 _SAMPLE_KEYS = ("force", "moment", "center_of_pressure", "Tz")
 
