@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import os
 
+from histact import incremental
 from histact.incremental import Hashes, Manifest, stage_key
 
 
@@ -28,16 +29,19 @@ class _Counting(Hashes):
         self.read = []
 
     def __call__(self, path):
-        status = os.stat(path)
-        if (os.fspath(path), status.st_size, status.st_mtime_ns) not in self._known:
+        signature = incremental._signature(os.stat(path))
+        if signature not in self._known and signature not in incremental._COMPUTED:
             self.read.append(os.path.basename(path))
         return super().__call__(path)
 
 
-def test_a_recorded_hash_is_trusted_while_size_and_time_are_the_recorded_ones(tmp_path):
+def test_a_recorded_hash_is_trusted_while_size_and_time_are_the_recorded_ones(
+    tmp_path, monkeypatch
+):
     markers = tmp_path / "markers.trc"
     markers.write_bytes(b"x" * 1000)
     entry, key = _entry(tmp_path, {"markers": markers, "weights": None})
+    monkeypatch.setattr(incremental, "_COMPUTED", {})  # another process: only the record
     assert entry["input_stat"]["markers"] == [1000, os.stat(markers).st_mtime_ns]
 
     hashes = _Counting()
@@ -62,13 +66,29 @@ def test_a_recorded_hash_is_trusted_while_size_and_time_are_the_recorded_ones(tm
     assert changed.key != key.key and hashes.read == ["markers.trc"]
 
 
-def test_an_entry_without_recorded_stats_reads_every_input(tmp_path):
+def test_an_entry_without_recorded_stats_reads_every_input(tmp_path, monkeypatch):
     """A manifest written before the stats were recorded: nothing is trusted."""
     markers = tmp_path / "markers.trc"
     markers.write_bytes(b"x" * 10)
     entry, key = _entry(tmp_path, {"markers": markers})
+    monkeypatch.setattr(incremental, "_COMPUTED", {})  # another process: only the record
     del entry["input_stat"]
     hashes = _Counting()
     hashes.seed_inputs({"markers": markers}, entry)
     assert stage_key("ik", {"markers": markers}, {"a": 1}, hashes).key == key.key
     assert hashes.read == ["markers.trc"]
+
+
+def test_a_file_renamed_keeps_its_hash_without_being_read_again(tmp_path):
+    """A staging folder swapped into place: its files' hashes are not computed again."""
+    staged = tmp_path / "staging" / "id.sto"
+    staged.parent.mkdir()
+    staged.write_bytes(b"z" * 5000)
+    digest = Hashes()(staged)
+    final = tmp_path / "trial"
+    (tmp_path / "staging").rename(final)
+    hashes = _Counting()
+    assert hashes(final / "id.sto") == digest and hashes.read == []
+    (final / "id.sto").write_bytes(b"w" * 5000)  # rewritten in place: read again
+    os.utime(final / "id.sto", ns=(0, os.stat(final / "id.sto").st_mtime_ns + 10**9))
+    assert hashes(final / "id.sto") != digest and hashes.read == ["id.sto"]

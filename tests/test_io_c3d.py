@@ -288,12 +288,26 @@ def test_plates_computed_whole_trial_are_ezc3d_s_values_bit_for_bit(c3d_dir, tmp
     def no_sample_by_sample(platform):
         raise AssertionError("type 2 plates are computed on the whole trial")
 
+    monkeypatch.setattr(c3d_module, "_CHECKED_PLATES", {})
     with monkeypatch.context() as patch:
         patch.setattr(c3d_module, "_ezc3d_samples", no_sample_by_sample)
         ours = c3d_module._platforms(source, opened, [0, 1])
     _assert_same_platforms(ours, _ezc3d_platforms(source))
+    # The geometry checked, a second read of it (another trial of the lab) takes the same
+    # arithmetic without ezc3d's plates, with the same bits.
+    assert len(c3d_module._CHECKED_PLATES) == 1
+    from ezc3d import ezc3d as swig
+
+    def no_ezc3d_plates(*args):
+        raise AssertionError("a checked geometry is not computed by ezc3d again")
+
+    with monkeypatch.context() as patch:
+        patch.setattr(swig, "ForcePlatforms", no_ezc3d_plates)
+        again = c3d_module._platforms(source, opened, [0, 1])
+    _assert_same_platforms(again, _ezc3d_platforms(source))
 
     # A whole-trial result one unit in the last place off is caught, and ezc3d's taken.
+    monkeypatch.setattr(c3d_module, "_CHECKED_PLATES", {})
     exact = c3d_module._type2_samples
 
     def off_by_one_ulp(*args):
