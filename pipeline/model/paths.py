@@ -430,7 +430,7 @@ def _trace_paths(model: Model, compiled: _Compiled, chosen: list[int], Q, R, p) 
             keys = np.where(active, np.arange(n_points)[None, :], n_points)
             local = np.sort(keys, axis=1)
             local = np.where(local < n_points, local, -1)
-            ends = np.take_along_axis(points, np.maximum(local, 0)[..., None], axis=1)
+            ends = _take_nodes(points, np.maximum(local, 0))
             segment = np.linalg.norm(np.diff(ends, axis=1), axis=2)
             length[:, j] = np.where(local[:, 1:] >= 0, segment, 0.0).sum(axis=1)
         order[:, j, : local.shape[1]] = np.where(local >= 0, local + start, -1)
@@ -440,8 +440,28 @@ def _trace_paths(model: Model, compiled: _Compiled, chosen: list[int], Q, R, p) 
 def _gather(nodes_xyz: np.ndarray, order: np.ndarray) -> np.ndarray:
     """Per-node values (frames × nodes × 3) at the path positions (frames × muscles × K × 3)."""
     frames, muscles, longest = order.shape
-    flat = np.maximum(order, 0).reshape(frames, -1, 1)
-    return np.take_along_axis(nodes_xyz, flat, axis=1).reshape(frames, muscles, longest, 3)
+    flat = np.maximum(order, 0).reshape(frames, -1)
+    return _take_nodes(nodes_xyz, flat).reshape(frames, muscles, longest, 3)
+
+
+def _by_rank(groups: np.ndarray) -> list[np.ndarray]:
+    """The positions of ``groups`` (a group number each) by rank within their group: the first
+    of each group, then the second, ...; adding them rank by rank adds each group's values in
+    the order ``np.add.at`` adds them, without its per-element loop."""
+    order = np.argsort(groups, kind="stable")
+    starts = np.flatnonzero(np.r_[True, groups[order][1:] != groups[order][:-1]])
+    rank = np.empty(groups.size, dtype=int)
+    rank[order] = np.arange(groups.size) - np.repeat(starts, np.diff(np.r_[starts, groups.size]))
+    return [np.flatnonzero(rank == r) for r in range(int(rank.max(initial=-1)) + 1)]
+
+
+def _take_nodes(nodes_xyz: np.ndarray, index: np.ndarray) -> np.ndarray:
+    """``nodes_xyz[f, index[f, j]]`` (frames × j × 3) for ``index`` ≥ 0: what
+    ``np.take_along_axis(nodes_xyz, index[..., None], axis=1)`` gives, as one ``np.take`` of
+    rows (some five times faster)."""
+    frames, n_nodes = nodes_xyz.shape[:2]
+    rows = index + (np.arange(frames) * n_nodes)[:, None]
+    return np.take(nodes_xyz.reshape(frames * n_nodes, 3), rows, axis=0)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -606,8 +626,10 @@ def _moment_arms(model, Q, R, p, Jw, Jv, paths: _Paths, moved_by) -> np.ndarray:
         owners, which = np.unique(paths.node_muscle[on_body], return_inverse=True)
         resultant = np.zeros((frames, owners.size, 3))
         moment = np.zeros((frames, owners.size, 3))
-        np.add.at(resultant, (slice(None), which), node_force[:, on_body])
-        np.add.at(moment, (slice(None), which), node_moment[:, on_body])
+        forces, moments = node_force[:, on_body], node_moment[:, on_body]
+        for nodes in _by_rank(which):  # as np.add.at: each muscle's nodes added in order
+            resultant[:, which[nodes]] += forces[:, nodes]
+            moment[:, which[nodes]] += moments[:, nodes]
         work = resultant @ Jv[:, b][..., columns] + moment @ Jw[:, b][..., columns]
         generalized[:, owners[:, None], columns[None, :]] += work
     # MovingPathPoint: the work of the point's motion relative to its body, put on its x
