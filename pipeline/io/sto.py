@@ -202,8 +202,11 @@ def format_block(
     text = text[2:-2].replace(b"],[", b"\n")
     if delimiter != ",":
         text = text.replace(b",", delimiter.encode("ascii"))
+    finite = np.isfinite(values)
+    if finite.all():
+        return text  # no "null" to spell "NaN", no infinity to write with repr
     text = text.replace(b"null", b"NaN")
-    infinite_rows = np.flatnonzero(np.isinf(values).any(axis=1))
+    infinite_rows = np.flatnonzero((~finite & ~np.isnan(values)).any(axis=1))
     if infinite_rows.size:
         lines = text.split(b"\n")
         patched = _printf_block(values[infinite_rows], delimiter, "%r").split(b"\n")
