@@ -19,10 +19,10 @@ study's ``study.json``): the same inputs and settings give the same bytes.
 
 from __future__ import annotations
 
-import json
 import math
 import os
 from collections.abc import Mapping
+from json.encoder import encode_basestring_ascii
 from pathlib import Path
 from typing import Any
 
@@ -147,8 +147,43 @@ def _json_key(key) -> str:
 
 
 def json_text(record: Mapping[str, Any]) -> str:
-    """The one JSON form of histact's records: indented, NaN as null, a final newline."""
-    return json.dumps(plain_json(record), indent=2, allow_nan=False) + "\n"
+    """The one JSON form of histact's records: indented, NaN as null, a final newline (the
+    text of ``json.dumps(plain_json(record), indent=2, allow_nan=False)``)."""
+    return _indented(plain_json(record), "\n") + "\n"
+
+
+_SCALAR_TEXT = {type(None): lambda _: "null", bool: lambda v: "true" if v else "false",
+                int: int.__repr__, float: float.__repr__}  # fmt: skip
+
+
+def _indented(value, newline: str) -> str:
+    """``json.dumps(value, indent=2)`` of a :func:`plain_json` value (``newline``: a line end
+    and the indentation of ``value``'s own level), without the standard library's per-item
+    generators: a list of numbers is one join (what makes a record with per-frame arrays some
+    five times faster to write)."""
+    kind = type(value)
+    if kind is str:
+        return encode_basestring_ascii(value)
+    if kind is list:
+        if not value:
+            return "[]"
+        inner = newline + "  "
+        kinds = {type(item) for item in value}
+        if kinds <= {int, float}:
+            items = [repr(item) for item in value]  # int and float repr, as json writes them
+        else:
+            items = [_indented(item, inner) for item in value]
+        return "[" + inner + ("," + inner).join(items) + newline + "]"
+    if kind is dict:
+        if not value:
+            return "{}"
+        inner = newline + "  "
+        items = [encode_basestring_ascii(key) + ": " + _indented(item, inner)
+                 for key, item in value.items()]  # fmt: skip
+        return "{" + inner + ("," + inner).join(items) + newline + "}"
+    if kind is float and not math.isfinite(value):
+        raise ValueError("Out of range float values are not JSON compliant")
+    return _SCALAR_TEXT[kind](value)
 
 
 def write_json(path: PathLike, record: Mapping[str, Any]) -> Path:
