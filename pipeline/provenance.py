@@ -19,11 +19,10 @@ study's ``study.json``): the same inputs and settings give the same bytes.
 
 from __future__ import annotations
 
-import hashlib
-import json
 import math
 import os
 from collections.abc import Mapping
+from json.encoder import encode_basestring_ascii
 from pathlib import Path
 from typing import Any
 
@@ -37,14 +36,12 @@ def file_record(path: PathLike | None) -> dict | None:
     None)."""
     if path is None:
         return None
+    from histact.incremental import file_sha256  # the hashes this process already read
+
     path = Path(path)
-    digest = hashlib.sha256()
-    size = 0
-    with open(path, "rb") as handle:
-        for block in iter(lambda: handle.read(1 << 20), b""):
-            digest.update(block)
-            size += len(block)
-    return {"path": str(path.resolve()), "bytes": size, "sha256": digest.hexdigest()}
+    status = os.stat(path)
+    return {"path": str(path.resolve()), "bytes": status.st_size,
+            "sha256": file_sha256(path, status)}  # fmt: skip
 
 
 def input_record(value: Any, path: PathLike | None = None) -> dict | None:
@@ -109,10 +106,84 @@ def nan_free(value):
     return value
 
 
+def plain_json(value):
+    """``value`` as the plain JSON values ``nan_free(json.loads(json.dumps(value,
+    default=json_default)))`` gives, in one pass: tuples as lists, NumPy values and paths
+    through :func:`json_default`, subclasses of str/int/float as those, NaN and infinities as
+    None, dictionary keys as ``json.dumps`` writes them (``1`` -> ``"1"``, ``None`` ->
+    ``"null"``)."""
+    kind = type(value)
+    if kind is str or kind is int or kind is bool or value is None:
+        return value
+    if kind is float:
+        return value if math.isfinite(value) else None
+    if isinstance(value, str):
+        return str(value)
+    if isinstance(value, int):
+        return int(value)
+    if isinstance(value, float):
+        value = float(value)
+        return value if math.isfinite(value) else None
+    if isinstance(value, list | tuple):
+        return [plain_json(item) for item in value]
+    if isinstance(value, dict):
+        return {_json_key(key): plain_json(item) for key, item in value.items()}
+    return plain_json(json_default(value))
+
+
+def _json_key(key) -> str:
+    """A dictionary key as ``json.dumps`` writes it."""
+    if isinstance(key, str):
+        return str(key)
+    if key is None or key is True or key is False:
+        return {None: "null", True: "true", False: "false"}[key]
+    if isinstance(key, int):
+        return int.__repr__(key)
+    if isinstance(key, float):
+        if math.isfinite(key):
+            return float.__repr__(key)
+        return "NaN" if key != key else ("Infinity" if key > 0 else "-Infinity")
+    raise TypeError(f"keys must be str, int, float, bool or None, not {type(key).__name__}")
+
+
 def json_text(record: Mapping[str, Any]) -> str:
-    """The one JSON form of histact's records: indented, NaN as null, a final newline."""
-    plain = json.loads(json.dumps(record, default=json_default, allow_nan=True))
-    return json.dumps(nan_free(plain), indent=2, allow_nan=False) + "\n"
+    """The one JSON form of histact's records: indented, NaN as null, a final newline (the
+    text of ``json.dumps(plain_json(record), indent=2, allow_nan=False)``)."""
+    return _indented(plain_json(record), "\n") + "\n"
+
+
+_SCALAR_TEXT = {type(None): lambda _: "null", bool: lambda v: "true" if v else "false",
+                int: int.__repr__, float: float.__repr__}  # fmt: skip
+
+
+def _indented(value, newline: str) -> str:
+    """``json.dumps(value, indent=2)`` of a :func:`plain_json` value (``newline``: a line end
+    and the indentation of ``value``'s own level), without the standard library's per-item
+    generators: a list of numbers is one join (what makes a record with per-frame arrays some
+    five times faster to write)."""
+    kind = type(value)
+    if kind is str:
+        return encode_basestring_ascii(value)
+    if kind is list:
+        if not value:
+            return "[]"
+        inner = newline + "  "
+        kinds = {type(item) for item in value}
+        if kinds <= {int, float}:
+            items = [repr(item) for item in value]  # int and float repr, as json writes them
+        else:
+            items = [_indented(item, inner) for item in value]
+        return "[" + inner + ("," + inner).join(items) + newline + "]"
+    if kind is dict:
+        if not value:
+            return "{}"
+        inner = newline + "  "
+        items = [encode_basestring_ascii(key) + ": " + _indented(item, inner)
+                 for key, item in value.items()]  # fmt: skip
+        return "{" + inner + ("," + inner).join(items) + newline + "}"
+    if kind is float and not math.isfinite(value):
+        raise ValueError("Out of range float values are not JSON compliant")
+    return _SCALAR_TEXT[kind](value)
 
 
 def write_json(path: PathLike, record: Mapping[str, Any]) -> Path:
@@ -130,6 +201,7 @@ __all__ = [
     "json_default",
     "json_text",
     "nan_free",
+    "plain_json",
     "stage_record",
     "write_json",
 ]
