@@ -365,6 +365,11 @@ def tool_case(name, directory: Path, model_path, trc_path, args, setup=None, tim
         command += ["--time", *(str(t) for t in time_range)]
 
     def histact_run() -> None:
+        # Each repeat as a fresh `histact ik` process would run it: the SHA-256 of the input
+        # files that this process remembers (histact.incremental.file_sha256) forgotten.
+        from histact import incremental
+
+        incremental._COMPUTED.clear()
         with quiet():
             if histact_main(command) != 0:
                 raise SystemExit(f"{name}: histact ik failed")
