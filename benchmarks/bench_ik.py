@@ -56,9 +56,10 @@ where histact's solution is not at a bound of a clamped coordinate); the differe
 timed OpenSim run (which stops short on clamped models) and histact's objective over OpenSim's
 are recorded.
 
-Each side runs once to warm up, then ``--repeats`` times (:func:`common.median_time`); the
-medians and the ratio OpenSim / histact are printed and written, with the agreement figures,
-the machine and the versions, to ``benchmarks/results/ik.json``.
+Each side runs once to warm up, then ``--repeats`` times, the two sides in turn
+(:func:`common.paired_median_times`: both see the same moments of a shared machine whose
+speed changes); the medians and the ratio OpenSim / histact are printed and written, with the
+agreement figures, the machine and the versions, to ``benchmarks/results/ik.json``.
 
     .venv/bin/python benchmarks/bench_ik.py [--frames 1000] [--repeats 5] [--only pipeline]
 """
@@ -84,7 +85,7 @@ ROOT = Path(__file__).resolve().parents[1]
 from common import (  # noqa: E402
     RESULTS_DIR,
     comparison_row,
-    median_time,
+    paired_median_times,
     print_rows,
     write_results,
 )
@@ -230,10 +231,11 @@ def case(name, path, time, names, positions, accuracy, args, check_angles=False)
         raise SystemExit(f"{name}: histact's objective is above OpenSim's; not timing")
     if check_angles and not rms_deg <= AGREEMENT_DEG:
         raise SystemExit(f"{name}: joint angles differ by {rms_deg:.3g}° RMS; not timing")
-    histact_s = median_time(
-        lambda: inverse_kinematics(model, markers, step_tolerance=STEP_TOLERANCE), args.repeats
+    histact_s, opensim_s = paired_median_times(
+        lambda: inverse_kinematics(model, markers, step_tolerance=STEP_TOLERANCE),
+        opensim.solve,
+        args.repeats,
     )
-    opensim_s = median_time(opensim.solve, args.repeats)
     return comparison_row(
         name,
         len(time),
@@ -411,12 +413,12 @@ def tool_case(name, directory: Path, model_path, trc_path, args, setup=None, tim
     ratio = objective_values(model, markers, ours, **terms) / objective_values(
         model, markers, theirs, **terms
     )
-    histact_s = median_time(histact_run, args.repeats)
-    opensim_s = median_time(opensim_run, args.repeats)
+    histact_s, opensim_s = paired_median_times(histact_run, opensim_run, args.repeats)
     # The solvers alone, on the model and markers already in memory (as the synthetic cases).
     solver = solver_pair(model, model_path, markers, terms)
-    histact_solver_s = median_time(solver[0], args.repeats)
-    opensim_solver_s = median_time(solver[1].solve, args.repeats)
+    histact_solver_s, opensim_solver_s = paired_median_times(
+        solver[0], solver[1].solve, args.repeats
+    )
     errors = read_sto(out.with_name("ik_marker_errors.sto")).column("marker_error_RMS")
     return comparison_row(
         name,

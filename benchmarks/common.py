@@ -45,6 +45,24 @@ def median_time(function: Callable[[], object], repeats: int) -> float:
     return statistics.median(times)
 
 
+def paired_median_times(
+    first: Callable[[], object], second: Callable[[], object], repeats: int
+) -> tuple[float, float]:
+    """Median wall times of ``repeats`` calls each of ``first`` and ``second``, called in
+    turn (first, second, first, ...) after one untimed warm-up call of each, so that both see
+    the same moments of a machine whose speed changes (on this shared one, a process's CPU
+    time for the same work moved by up to 1.7x from minute to minute)."""
+    first()
+    second()
+    times: tuple[list[float], list[float]] = ([], [])
+    for _ in range(repeats):
+        for function, kept in zip((first, second), times, strict=True):
+            start = time.perf_counter()
+            function()
+            kept.append(time.perf_counter() - start)
+    return statistics.median(times[0]), statistics.median(times[1])
+
+
 def comparison_row(case: str, frames: int, histact_s: float, opensim_s: float, **extra) -> dict:
     """One row of the table: medians, frames per second, ratio = OpenSim time / histact time."""
     return {
