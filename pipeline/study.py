@@ -1357,16 +1357,14 @@ class _Runner:
             for name in THREAD_VARIABLES:
                 os.environ.setdefault(name, "1")
         if self.kind == "process":
-            import multiprocessing
             from concurrent.futures import ProcessPoolExecutor
+
+            from histact.processes import fork_server_context
 
             # No fork of this process (it may hold threads: BLAS, Dask, OpenSim): workers come
             # from a single-threaded fork server that has imported what they need.
-            method = "spawn"
-            if "forkserver" in multiprocessing.get_all_start_methods():
-                method = "forkserver"
-            context = multiprocessing.get_context(method)
-            if method == "forkserver":
+            context = fork_server_context()
+            if context.get_start_method() == "forkserver":
                 context.set_forkserver_preload(list(WORKER_MODULES))
             self._pool = ProcessPoolExecutor(self.workers, mp_context=context)
         elif self.kind == "thread":

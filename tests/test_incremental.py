@@ -4,7 +4,10 @@ content (which changes its time) is read again and changes the key."""
 
 from __future__ import annotations
 
+import math
 import os
+
+import numpy as np
 
 from histact import incremental
 from histact.incremental import Hashes, Manifest, stage_key
@@ -92,3 +95,30 @@ def test_a_file_renamed_keeps_its_hash_without_being_read_again(tmp_path):
     (final / "id.sto").write_bytes(b"w" * 5000)  # rewritten in place: read again
     os.utime(final / "id.sto", ns=(0, os.stat(final / "id.sto").st_mtime_ns + 10**9))
     assert hashes(final / "id.sto") != digest and hashes.read == ["id.sto"]
+
+
+def test_record_text_is_the_standard_librarys():
+    """json_text writes records without json's indenting encoder (a list of numbers in one
+    join): the text must be the standard library's, NaN as null, for every kind of value a
+    record holds (empty and nested containers, numbers of every spelling, NumPy values,
+    non-string keys, escapes)."""
+    import json
+
+    from histact.provenance import json_default, json_text, nan_free
+
+    record = {
+        "empty": [[], {}, [[]], {"x": []}],
+        "numbers": [1, 2.5, -0.0, 1e-8, 1e22, 10**20, 0.1, -3],
+        "mixed": [True, None, 1, 2.0, "s", False],
+        "non_finite": [math.nan, math.inf, -math.inf, 1.0],
+        "numpy": {"scalar": np.float64(0.1), "int": np.int64(7), "array": np.arange(3.0)},
+        "tuple": (1, [2, {"y": (3,)}]),
+        "text": 'ünï\u2028"q\\\n\t',
+        3: "int key",
+        1.5: "float key",
+        None: math.nan,
+        True: False,
+    }
+    plain = nan_free(json.loads(json.dumps(record, default=json_default, allow_nan=True)))
+    assert json_text(record) == json.dumps(plain, indent=2, allow_nan=False) + "\n"
+    assert json.loads(json_text(record))["non_finite"] == [None, None, None, 1.0]

@@ -942,14 +942,10 @@ def make_figures(
 
 
 def _figure_pool(workers: int):
-    """A process pool drawing figures: forked by a fork server (no fork of this process, which
-    may hold threads), as the study's pool."""
-    import multiprocessing
-    from concurrent.futures import ProcessPoolExecutor
+    """A process pool drawing figures (:func:`histact.processes.fork_server_pool`)."""
+    from histact.processes import fork_server_pool
 
-    methods = multiprocessing.get_all_start_methods()
-    context = multiprocessing.get_context("forkserver" if "forkserver" in methods else "spawn")
-    return ProcessPoolExecutor(workers, mp_context=context)
+    return fork_server_pool(workers)
 
 
 def figure_jobs(

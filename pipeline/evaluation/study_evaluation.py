@@ -18,7 +18,6 @@ from __future__ import annotations
 import json
 import os
 from collections.abc import Callable, Sequence
-from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 from typing import Any
 
@@ -175,13 +174,11 @@ def evaluate_study(
     tasks = trial_tasks(study_dir, settings)
     results = []
     if workers > 1 and len(tasks) > 1:
-        import multiprocessing
+        from histact.processes import fork_server_pool
 
         # No fork of this process (a study's may hold threads: the report's figure pool
         # drawing meanwhile): a fork server's workers, as the study's own pool.
-        methods = multiprocessing.get_all_start_methods()
-        context = multiprocessing.get_context("forkserver" if "forkserver" in methods else "spawn")
-        with ProcessPoolExecutor(min(workers, len(tasks)), mp_context=context) as pool:
+        with fork_server_pool(min(workers, len(tasks))) as pool:
             for result in pool.map(evaluate_study_trial, tasks):
                 results.append(result)
                 if progress:
