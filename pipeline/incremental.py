@@ -141,8 +141,23 @@ class Hashes:
         """Take the input hashes a stage's manifest ``entry`` recorded for the files
         ``inputs`` ({name: path}) whose size and modification time are still the recorded ones
         (``entry["input_stat"]``): a rerun then reads only the files that changed."""
-        stats, digests = entry.get("input_stat") or {}, entry.get("inputs") or {}
-        for name, path in inputs.items():
+        self._seed_recorded(inputs, entry.get("inputs"), entry.get("input_stat"))
+
+    def seed_outputs(self, folder: PathLike, entry: Mapping[str, Any]) -> None:
+        """Take the output hashes a stage's manifest ``entry`` recorded for its files in
+        ``folder`` whose size and modification time are still the recorded ones (as
+        :meth:`Manifest.lookup` does): a stage run again that leaves some of its outputs as
+        they were (the evaluation's static-optimization solves on a rerun with another
+        K_hist) does not read them again to enter them."""
+        outputs = entry.get("outputs") or {}
+        paths = {relative: Path(folder) / relative for relative in outputs}
+        self._seed_recorded(paths, outputs, entry.get("stat"))
+
+    def _seed_recorded(self, paths, digests, stats) -> None:
+        """Seed ``digests[name]`` for each file ``paths[name]`` whose [size, modification
+        time] is ``stats[name]``."""
+        digests, stats = digests or {}, stats or {}
+        for name, path in paths.items():
             recorded, digest = stats.get(name), digests.get(name)
             if path is None or not recorded or not digest:
                 continue

@@ -534,6 +534,7 @@ class _Stages:
         entry, why = self.old.lookup(name, key, self.hashes, forced=stage in self.force)
         if entry is None:
             if self.dry:
+                _MustRun.last_stage = stage
                 raise _MustRun(name)
             self._key = (name, key)
             self.status[name] = {"stage": stage, "ran": True, "why": why, "key": key.key}
@@ -573,6 +574,9 @@ class _Stages:
             self.status[name]["seconds"] = self.timings[name]
         if kind is None and self._key and self._key[0] == name and self._wrote is not None:
             paths, summary = self._wrote
+            previous = self.old.stages.get(name)
+            if previous:  # outputs left as they were are not read again to enter them
+                self.hashes.seed_outputs(self.old.folder, previous)
             self.new.record(name, self._key[1], paths, self.hashes, elapsed, summary)
             if self.persist:
                 self.new.write()
@@ -587,7 +591,11 @@ _HASHES = Hashes()
 
 class _MustRun(BaseException):
     """A dry pass (:class:`_Stages`) met a stage that has to run. Not an ``Exception``: the
-    tasks' handlers of stage failures let it through."""
+    tasks' handlers of stage failures let it through. ``last_stage``: the stage the latest
+    dry pass of this process stopped at (what the first task to run needs first: the worker
+    pool's preload, :func:`worker_modules`)."""
+
+    last_stage = ""
 
 
 def _link(source: Path, target: Path, relatives: Iterable[str]) -> None:
@@ -1301,6 +1309,45 @@ WORKER_MODULES = (
     "histact.stages.history",
     "histact.stages.compare",
 )
+#: What the study's other pools, forked by the same fork server, import: the evaluation's
+#: workers (a trial's files read back: pandas for the tables, the model) and the report's
+#: figure workers (matplotlib's figure and its SVG and PNG renderers), about 1.7 CPU s on
+#: this machine that each of those workers would otherwise spend again.
+LATER_POOL_MODULES = (
+    "histact.evaluation.study_evaluation",
+    "histact.model.osim",
+    "histact.emg_bounds",
+    "histact.io.sto",
+    "pandas",
+    "histact.evaluation.report",
+    "matplotlib.figure",
+    "matplotlib.backends.backend_agg",
+    "matplotlib.backends.backend_svg",
+)
+#: What a task that starts at the history or compare stage imports (a rerun after a change
+#: of ``[history]`` only): the fork server preloads just these (and
+#: :data:`LATER_POOL_MODULES`) when the first task to run starts there, not the modules of
+#: IK, ID and SO (scipy.signal among them: about 2.2 CPU s of the server's start on this
+#: machine). A later task that needs more imports it in its worker.
+LATE_STAGE_MODULES = (
+    "histact.study",
+    "histact.history",
+    "histact.plugins.kosterina2013",
+    "histact.evaluation.compare",
+    "histact.stages.history",
+    "histact.stages.compare",
+)
+
+
+def worker_modules(first_stage: str = "") -> tuple[str, ...]:
+    """The modules the fork server imports once for the workers it forks: those of the
+    tasks (all of :data:`WORKER_MODULES`, or only :data:`LATE_STAGE_MODULES` when the first
+    task to run starts at ``first_stage`` history or compare), then
+    :data:`LATER_POOL_MODULES`."""
+    tasks = LATE_STAGE_MODULES if first_stage in ("history", "compare") else WORKER_MODULES
+    return (*tasks, *LATER_POOL_MODULES)
+
+
 _READY_UNIX: float | None = None  # when this process ran its first task
 
 
@@ -1336,6 +1383,7 @@ class _Runner:
         self.started = False
         self.started_unix = clock.time()
         self.start_seconds = 0.0
+        self.preload = worker_modules()  # the fork server's (what the first task needs)
         if executor in ("process", "thread"):
             self.description = f"{executor} pool, {self.workers} worker(s)"
         elif executor == "dask" and dask_address:
@@ -1365,7 +1413,7 @@ class _Runner:
             # from a single-threaded fork server that has imported what they need.
             context = fork_server_context()
             if context.get_start_method() == "forkserver":
-                context.set_forkserver_preload(list(WORKER_MODULES))
+                context.set_forkserver_preload(list(self.preload))
             self._pool = ProcessPoolExecutor(self.workers, mp_context=context)
         elif self.kind == "thread":
             from concurrent.futures import ThreadPoolExecutor
@@ -1766,12 +1814,17 @@ class _StudyRun:
         runner = _Runner(
             config.run.executor, workers, config.run.dask_address, config.run.dask_processes
         )
+        importing: list = []
         with contextlib.ExitStack() as stack:
 
             def start() -> None:
                 """The executor, started when the first task has to run (never on a rerun
                 that reuses everything); its workers start while the subjects are made."""
                 if not runner.started:
+                    runner.preload = worker_modules(_MustRun.last_stage)
+                    if config.compare.design != "none":
+                        # the evaluation's statistics, joined before this run returns
+                        importing.append(_import_meanwhile("scipy.stats"))
                     stack.enter_context(runner)
                     self.wall["runner_start"] = runner.start_seconds
                     self.say(f"running on {runner.description}")
@@ -1786,7 +1839,11 @@ class _StudyRun:
             prepared, records = self._tasks(runner, subjects, start)
             self._phase("tasks", phase)
         parameters["run"]["description"] = runner.description
-        return self._finish(subjects, info, prepared, records, parameters)
+        try:
+            return self._finish(subjects, info, prepared, records, parameters)
+        finally:
+            for thread in importing:
+                thread.join()
 
     def _tasks(self, runner: _Runner, subjects: list[SubjectSpec], start: Callable[[], None]):
         """Each subject's preparation, and each of its trials as soon as it is prepared. Where
@@ -2152,6 +2209,23 @@ class _StudyRun:
                 written += [report / name for name in EVALUATION_FILES if (report / name).is_file()]
                 self.stages.wrote(written, nan_free({"design": design, "trials": done, **summary}))
         return self.stages.summary("evaluate")
+
+
+def _import_meanwhile(name: str):
+    """Import module ``name`` on a thread of this process while it waits for its workers
+    (scipy.stats, which the evaluation's statistics need here: some 2.5 CPU s on this
+    machine, otherwise spent after the trials, in the evaluation's critical path); returns
+    the thread. A failed import is left to the code that needs it, which imports it again."""
+    import importlib
+    import threading
+
+    def load() -> None:
+        with contextlib.suppress(Exception):
+            importlib.import_module(name)
+
+    thread = threading.Thread(target=load, name=f"import {name}", daemon=True)
+    thread.start()
+    return thread
 
 
 def _memory(ordered) -> dict[tuple[str, str], dict[str, Any]]:

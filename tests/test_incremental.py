@@ -97,6 +97,40 @@ def test_a_file_renamed_keeps_its_hash_without_being_read_again(tmp_path):
     assert hashes(final / "id.sto") != digest and hashes.read == ["id.sto"]
 
 
+def test_a_stage_run_again_reads_only_the_outputs_it_rewrote(tmp_path, monkeypatch):
+    """A stage whose key changed runs again and may leave some of its outputs as they were
+    (the evaluation's solves on a rerun with another K_hist): entering its new outputs takes
+    the recorded hash of a file with its recorded size and time (Hashes.seed_outputs), reads
+    the ones rewritten, and records every hash right."""
+    import hashlib
+
+    kept, rewritten = tmp_path / "solves.npz", tmp_path / "rows.csv"
+    kept.write_bytes(b"s" * 4000)
+    rewritten.write_bytes(b"r" * 100)
+    manifest = Manifest(tmp_path)
+    manifest.record("evaluate", stage_key("evaluate", {}, {"K": 10}, Hashes()), [kept, rewritten],
+                    Hashes(), 0.1)  # fmt: skip
+    manifest.write()
+    entry = Manifest.read(tmp_path).stages["evaluate"]
+    monkeypatch.setattr(incremental, "_COMPUTED", {})  # another process: only the record
+    rewritten.write_bytes(b"R" * 100)  # the same size, rewritten later
+    stamp = os.stat(rewritten)
+    os.utime(rewritten, ns=(stamp.st_atime_ns, stamp.st_mtime_ns + 10**9))
+    hashes = _Counting()
+    hashes.seed_outputs(tmp_path, entry)
+    again = Manifest(tmp_path)
+    new = again.record("evaluate", stage_key("evaluate", {}, {"K": 20}, hashes),
+                       [kept, rewritten], hashes, 0.1)  # fmt: skip
+    assert hashes.read == ["rows.csv"]  # the solves not read again
+    for path in (kept, rewritten):
+        assert new["outputs"][path.name] == hashlib.sha256(path.read_bytes()).hexdigest()
+    hashes = _Counting()
+    kept.write_bytes(b"t" * 4000)  # a kept file changed after all: read
+    os.utime(kept, ns=(0, os.stat(kept).st_mtime_ns + 10**9))
+    hashes.seed_outputs(tmp_path, entry)
+    assert hashes(kept) == hashlib.sha256(b"t" * 4000).hexdigest() and hashes.read == [kept.name]
+
+
 def test_record_text_is_the_standard_librarys():
     """json_text writes records without json's indenting encoder (a list of numbers in one
     join): the text must be the standard library's, NaN as null, for every kind of value a

@@ -723,6 +723,33 @@ def test_changing_k_hist_reruns_history_compare_and_the_report_only(resumed, ses
         assert [r["rmse_A"] for r in _read_csv(folder / "rows.csv")] == [
             r["rmse_A"] for r in _read_csv(first / "rows.csv")
         ]
+    # The outputs the evaluation left as they were (its solves) were not hashed again, and
+    # every hash recorded is the file's.
+    entry = json.loads((out / "stages.json").read_text(encoding="utf-8"))["stages"]["evaluate"]
+    assert any(rel.endswith("solves.npz") for rel in entry["outputs"])
+    for rel, digest in entry["outputs"].items():
+        assert hashlib.sha256((out / rel).read_bytes()).hexdigest() == digest, rel
+
+
+def test_a_rerun_from_history_preloads_neither_ik_id_nor_so():
+    """The fork server of a rerun whose first task starts at history (a K_hist change)
+    imports the history and compare stages and what the evaluation's and the figures' pools
+    need, not the modules of IK, ID and SO (scipy.signal, the solvers): measured in a fresh
+    interpreter."""
+    from histact.study import WORKER_MODULES, worker_modules
+
+    light = worker_modules("history")
+    assert worker_modules("compare") == light and set(worker_modules("ik")) >= set(WORKER_MODULES)
+    assert "histact.stages.history" in light and "matplotlib.figure" in light
+    code = (
+        "import importlib, sys\n"
+        f"for name in {list(light)!r}: importlib.import_module(name)\n"
+        "print(sorted(m for m in ('scipy.signal', 'histact.algorithms.static_optimization', "
+        "'histact.algorithms.inverse_kinematics', 'histact.algorithms.inverse_dynamics') "
+        "if m in sys.modules))"
+    )
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert done.stdout.strip() == "[]"
 
 
 def test_figures_drawn_while_the_evaluation_runs_are_those_the_report_draws(
