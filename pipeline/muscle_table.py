@@ -244,10 +244,12 @@ MUSCLE_TABLE_FILES = ("activation.sto", "force.sto", "muscle_states.sto")
 
 
 def _file_digest(path: Path) -> str:
-    import hashlib
+    """The SHA-256 of ``path``, read once per process while the file is unchanged
+    (:func:`histact.incremental.file_sha256`: a study's history stage has just hashed these
+    files for its key)."""
+    from histact.incremental import file_sha256
 
-    with open(path, "rb") as handle:
-        return hashlib.file_digest(handle, "sha256").hexdigest()
+    return file_sha256(path)
 
 
 def sidecar_writer(table: MuscleTable, texts: dict[str, str]):
