@@ -379,9 +379,9 @@ def test_a_figure_is_drawn_again_only_when_its_data_or_files_changed(
 def test_the_figures_are_those_of_matplotlibs_layout_engines(report_arguments, tmp_path, kind):
     """save_figure computes the constrained layout once (not again in the SVG's second draw),
     each axis's ticks once per state, and draws the PNG with no layout engine (no extra dry
-    draw), packed at zlib level 1: the same SVG as matplotlib's constrained engine, and the
-    same pixels as with its placeholder engine and its default compression (a figure of two
-    panels sharing y, and one of eight sharing x)."""
+    draw), packed at zlib level 1 as RGB: the same SVG as matplotlib's constrained engine, and
+    the same pixels as with its placeholder engine and its default compression (a figure of
+    two panels sharing y, and one of eight sharing x)."""
     import io
 
     import matplotlib
@@ -411,4 +411,7 @@ def test_the_figures_are_those_of_matplotlibs_layout_engines(report_arguments, t
 
     new, old = Image.open(tmp_path / f"{kind}.png"), Image.open(tmp_path / "old.png")
     assert new.size == old.size and new.info["dpi"] == pytest.approx(old.info["dpi"])
-    assert np.array_equal(np.asarray(new), np.asarray(old))  # the same pixels, less packed
+    # the same pixels, less packed, stored as RGB: matplotlib's alpha is 255 everywhere
+    assert new.mode == "RGB" and old.mode == "RGBA" and "Software" not in new.info
+    rgba = np.asarray(old)
+    assert np.all(rgba[..., 3] == 255) and np.array_equal(np.asarray(new), rgba[..., :3])

@@ -531,27 +531,45 @@ def save_figure(figure, directory: Path, name: str, caption: str) -> Figure:
     import matplotlib
 
     buffer = io.StringIO()
-    with matplotlib.rc_context({"svg.hashsalt": name, "svg.fonttype": "none"}):
-        with _laid_out_in_draw(figure), _ticks_computed_once(figure):
-            figure.savefig(buffer, format="svg", metadata={"Date": None})
-    svg = buffer.getvalue()
-    (directory / f"{name}.svg").write_text(svg, encoding="utf-8")
-    figure.set_layout_engine(None)  # the layout drawn for the SVG, not computed again
-    with _ticks_computed_once(figure):
-        figure.savefig(
-            directory / f"{name}.png",
-            format="png",
-            dpi=PNG_DPI,
-            metadata={"Software": None},
-            pil_kwargs={"compress_level": PNG_COMPRESSION},
-        )
+    with _ticks_computed_once(figure):  # for both files: the PNG's ticks are the SVG's
+        with matplotlib.rc_context({"svg.hashsalt": name, "svg.fonttype": "none"}):
+            with _laid_out_in_draw(figure):
+                figure.savefig(buffer, format="svg", metadata={"Date": None})
+        svg = buffer.getvalue()
+        (directory / f"{name}.svg").write_text(svg, encoding="utf-8")
+        figure.set_layout_engine(None)  # the layout drawn for the SVG, not computed again
+        _save_png(figure, directory / f"{name}.png")
     return inline_figure(svg, name, caption)
+
+
+def _save_png(figure, path: Path) -> None:
+    """``figure`` as a :data:`PNG_DPI` PNG: matplotlib's Agg pixels, stored as RGB where every
+    pixel is opaque (the report's figures: an opaque background), else as RGBA. The same
+    pixels as ``savefig(format="png")`` (tests/test_report.py), whose RGBA file carries an
+    alpha channel of 255 everywhere: a quarter less to pack (about 0.13 s of a figure)."""
+    from PIL import Image, PngImagePlugin
+
+    raw = io.BytesIO()
+    figure.savefig(raw, format="rgba", dpi=PNG_DPI)  # the drawing of format="png"
+    width, height = (int(v * PNG_DPI) for v in figure.get_size_inches())
+    data = raw.getbuffer()
+    if len(data) != 4 * width * height:  # not the size expected: matplotlib's own PNG
+        figure.savefig(path, format="png", dpi=PNG_DPI, metadata={"Software": None},
+                       pil_kwargs={"compress_level": PNG_COMPRESSION})  # fmt: skip
+        return
+    image = Image.frombuffer("RGBA", (width, height), data, "raw", "RGBA", 0, 1)
+    if image.getextrema()[3][0] == 255:
+        image = image.convert("RGB")
+    image.save(path, format="png", dpi=(PNG_DPI, PNG_DPI), compress_level=PNG_COMPRESSION,
+               pnginfo=PngImagePlugin.PngInfo())  # fmt: skip
 
 
 @contextlib.contextmanager
 def _ticks_computed_once(figure):
     """While saving ``figure``, each axis's ticks computed once per state of the axis (its
-    view interval, its axes' place in pixels, the figure's dpi), not again on every call.
+    view interval and its axes' place in inches), not again on every call, nor again for the
+    PNG after the SVG (the same figure at another dpi: the locators count ticks by the axis's
+    length in points, and which ticks lie in the view does not depend on the scale).
 
     Matplotlib recomputes an axis's ticks (locator, formatter, tick artists) each time its
     extent is asked for: by the constrained layout's passes, by every spine's extent and by
@@ -567,10 +585,10 @@ def _ticks_computed_once(figure):
             memo: dict = {}
 
             def update_once(axis=axis, update=update, memo=memo):
+                dpi = axis.get_figure(root=True).dpi
                 key = (
                     tuple(axis.get_view_interval()),
-                    axis.axes.bbox.bounds,
-                    axis.get_figure(root=True).dpi,
+                    tuple(round(b / dpi, 9) for b in axis.axes.bbox.bounds),  # inches
                 )
                 if key not in memo:
                     memo.clear()  # only the latest state is asked for again
