@@ -5,8 +5,12 @@ spawned fresh where the platform has no fork server (Windows, macOS' default).""
 
 from __future__ import annotations
 
+import importlib
 import multiprocessing
 from concurrent.futures import ProcessPoolExecutor
+
+#: Pools started ahead by :func:`start_warm_pool`, not yet taken: (workers, pool).
+_WARM: list[tuple[int, ProcessPoolExecutor]] = []
 
 
 def fork_server_context():
@@ -20,4 +24,43 @@ def fork_server_pool(workers: int) -> ProcessPoolExecutor:
     return ProcessPoolExecutor(workers, mp_context=fork_server_context())
 
 
-__all__ = ["fork_server_context", "fork_server_pool"]
+def import_modules(*names: str) -> None:
+    """Import ``names`` (a pool's warm-up task)."""
+    for name in names:
+        importlib.import_module(name)
+
+
+def start_warm_pool(workers: int, modules: tuple[str, ...]) -> None:
+    """Start a pool of ``workers`` processes now, each importing ``modules`` (a task each),
+    for the next :func:`warm_pool` of this process to take: so that the processes start and
+    import while something else finishes (the study's last trials), not after it."""
+    pool = fork_server_pool(workers)
+    for _ in range(workers):
+        pool.submit(import_modules, *modules)
+    _WARM.append((workers, pool))
+
+
+def warm_pool(workers: int) -> ProcessPoolExecutor:
+    """A pool of at least ``workers`` processes: one :func:`start_warm_pool` started (taken:
+    the caller shuts it down), else a new :func:`fork_server_pool`."""
+    for index, (size, pool) in enumerate(_WARM):
+        if size >= workers:
+            del _WARM[index]
+            return pool
+    return fork_server_pool(workers)
+
+
+def close_warm_pools() -> None:
+    """Shut down the pools started ahead that nothing took."""
+    while _WARM:
+        _WARM.pop()[1].shutdown(wait=False, cancel_futures=True)
+
+
+__all__ = [
+    "close_warm_pools",
+    "fork_server_context",
+    "fork_server_pool",
+    "import_modules",
+    "start_warm_pool",
+    "warm_pool",
+]

@@ -69,6 +69,8 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
+import heapq
+import itertools
 import json
 import logging
 import math
@@ -1307,9 +1309,16 @@ _READY_UNIX: float | None = None  # when this process ran its first task
 def _task(function: Callable, *args):
     """``function(*args)`` in a worker, with the worker's pid and when it became ready."""
     global _READY_UNIX
+    began = clock.time()
     if _READY_UNIX is None:
-        _READY_UNIX = clock.time()
-    return function(*args), {"pid": os.getpid(), "ready_unix": _READY_UNIX}
+        _READY_UNIX = began
+    result = function(*args)
+    return result, {
+        "pid": os.getpid(),
+        "ready_unix": _READY_UNIX,
+        "began_unix": began,
+        "ended_unix": clock.time(),
+    }
 
 
 def _ready() -> None:
@@ -1332,6 +1341,8 @@ class _Runner:
         self._saved_environment: dict[str, str | None] = {}
         self._queue: list[tuple[Callable, tuple]] = []
         self._pending: dict[Any, tuple[Callable, tuple]] = {}
+        self._held: list[tuple[float, int, Callable, tuple]] = []  # process pool: a heap
+        self._submitted = itertools.count()
         self._completed = None
         self.started = False
         self.started_unix = clock.time()
@@ -1411,7 +1422,15 @@ class _Runner:
     @property
     def busy(self) -> bool:
         """Whether tasks are queued or running."""
-        return bool(self._queue or self._pending)
+        return bool(self._queue or self._pending or self._held)
+
+    @property
+    def idle_workers(self) -> int:
+        """Workers of a process pool with no task to run now, nor one waiting (0 elsewhere:
+        Dask's and threads' own queues are not seen from here)."""
+        if self.kind != "process" or self._held:
+            return 0
+        return max(self.workers - len(self._pending), 0)
 
     @property
     def starts_processes(self) -> bool:
@@ -1425,15 +1444,27 @@ class _Runner:
             for _ in range(self.workers):
                 self.submit(_ready)
 
-    def submit(self, function: Callable, *args) -> None:
-        """Queue ``function(*args)``; :meth:`completed` yields it when it has finished."""
+    def submit(self, function: Callable, *args, priority: float = math.inf) -> None:
+        """Queue ``function(*args)``; :meth:`completed` yields it when it has finished. On a
+        process pool, tasks wait here and each worker that frees up takes the waiting task of
+        the highest ``priority`` (then the first submitted): the longest trials first, so that
+        the study does not end on one worker with a long trial while the others idle
+        (longest-processing-time-first scheduling). Elsewhere tasks run in submission order."""
         if self.kind == "serial":
             self._queue.append((function, args))
         elif self.kind == "dask":
-            future = self._client.submit(_task, function, *args, pure=False)
+            rank = {} if math.isinf(priority) else {"priority": int(priority)}
+            future = self._client.submit(_task, function, *args, pure=False, **rank)
             self._pending[future] = (function, args)
             self._completed.add(future)
         else:
+            heapq.heappush(self._held, (-priority, next(self._submitted), function, args))
+            self._feed()
+
+    def _feed(self) -> None:
+        """Hand the pool's workers the held tasks of highest priority, one task per worker."""
+        while self._held and len(self._pending) < self.workers:
+            _, _, function, args = heapq.heappop(self._held)
             self._pending[self._pool.submit(_task, function, *args)] = (function, args)
 
     def completed(self) -> Iterator[tuple[Callable, tuple, Any, BaseException | None, dict]]:
@@ -1460,7 +1491,28 @@ class _Runner:
         while self._pending:
             done, _ = wait(list(self._pending), return_when=FIRST_COMPLETED)
             for future in done:
-                yield (*self._pending.pop(future), *_outcome(future))
+                finished = self._pending.pop(future)
+                self._feed()  # the freed worker starts its next task before this one is read
+                yield (*finished, *_outcome(future))
+
+
+def _trial_size(spec: SubjectSpec, name: str) -> float:
+    """A trial's priority in the task queue: its C3D file's size, which grows with its frames
+    and so with the time its IK, ID and SO take (0 when the file cannot be seen)."""
+    try:
+        return float(os.path.getsize(spec.trials[name]))
+    except (KeyError, OSError, TypeError):
+        return 0.0
+
+
+def _timeline_entry(function: Callable, args: tuple, worker: Mapping[str, Any], origin: float):
+    """Where and when a task ran (seconds from the runner's start), for study.json."""
+    subject = args[0].id if function is prepare_subject else args[0]
+    entry = {"task": "prepare" if function is prepare_subject else "trial", "subject": subject}
+    if function is process_trial:
+        entry["trial"] = args[1]
+    return {**entry, "worker": worker["pid"], "start_s": round(worker["began_unix"] - origin, 3),
+            "end_s": round(worker["ended_unix"] - origin, 3)}  # fmt: skip
 
 
 def _outcome(future) -> tuple[Any, BaseException | None, dict]:
@@ -1681,6 +1733,9 @@ def run_study(
             run.stages.new.record("checks", checks, [], run.stages.hashes, 0.0)
         return run.execute(resolved_params)
     finally:
+        from histact.processes import close_warm_pools
+
+        close_warm_pools()  # a figure pool started ahead that the report did not take
         logging.getLogger("histact").removeHandler(log_file)
         log_file.close()
         if lock is not None:
@@ -1729,6 +1784,8 @@ class _StudyRun:
         self.progress, self.forced, self.resume = progress, forced, resume
         self.wall: dict[str, float] = {}
         self.startup: dict[int, float] = {}  # worker pid -> seconds until its first task
+        self.timeline: list[dict[str, Any]] = []  # the tasks, where and when each ran
+        self._figure_pool_started = False
         # The study's own stages (synthetic subjects, report) in out/stages.json.
         self.stages = _Stages(Manifest.read(out), force=forced, persist=True)
 
@@ -1797,14 +1854,14 @@ class _StudyRun:
         records: dict[tuple[str, str], dict[str, Any]] = {}
         done: list[tuple] = []  # tasks read back here: (function, args, result, None, {})
 
-        def submit(function: Callable, *args) -> None:
+        def submit(function: Callable, *args, priority: float = math.inf) -> None:
             if runner.starts_processes:
                 result = function(*args, dry=True)
                 if result is not None:
                     done.append((function, args, result, None, {}))
                     return
             start()
-            runner.submit(function, *args)
+            runner.submit(function, *args, priority=priority)
 
         def finished() -> Iterator[tuple]:
             while done or runner.busy:
@@ -1827,6 +1884,10 @@ class _StudyRun:
         for function, args, result, error, worker in finished:
             if worker.get("pid", os.getpid()) != os.getpid():
                 self.startup.setdefault(worker["pid"], worker["ready_unix"] - runner.started_unix)
+                if function is prepare_subject or function is process_trial:
+                    self.timeline.append(
+                        _timeline_entry(function, args, worker, runner.started_unix)
+                    )
             if function is prepare_subject:
                 spec = args[0]
                 if error is not None:
@@ -1844,7 +1905,7 @@ class _StudyRun:
                     trial = result["trials"].get(name)
                     if trial and trial["status"] == OK and result["model"]:
                         submit(process_trial, spec.id, name, result["model"], own, out,
-                               self.forced)  # fmt: skip
+                               self.forced, priority=_trial_size(spec, name))  # fmt: skip
                     elif trial:
                         records[(spec.id, name)] = trial
                         shown.update()
@@ -1865,9 +1926,31 @@ class _StudyRun:
                 else:
                     self.say(f"{subject} {name}: FAILED at {result['stage']}: {result['error']}")
                 shown.update()
+                self._figures_ahead(runner, len(prepared) == n_subjects)
                 status = "ok" if result["status"] == OK else f"FAILED at {result['stage']}"
                 shown.set_postfix_str(f"{len(prepared)}/{n_subjects} subjects prepared; "
                                       f"{subject} {name}: {status}")  # fmt: skip
+
+    def _figures_ahead(self, runner: _Runner, all_prepared: bool) -> None:
+        """Once the last trials run and a worker idles, start the processes that will draw the
+        report's figures, so that they import matplotlib meanwhile
+        (:func:`histact.processes.start_warm_pool`; shut down at the end if the report does
+        not take them)."""
+        workers = _figure_workers(self.config)
+        if (
+            self._figure_pool_started
+            or not runner.started  # nothing ran in worker processes: no pool to start
+            or not all_prepared
+            or workers < 2
+            or not self.config.report.figures
+            or runner.idle_workers == 0
+        ):
+            return
+        from histact.evaluation.report import FIGURE_MODULES
+        from histact.processes import start_warm_pool
+
+        self._figure_pool_started = True
+        start_warm_pool(workers, FIGURE_MODULES)
 
     def time_table(self, prepared, ordered) -> dict[str, dict[str, Any]]:
         """Per stage: how many units ran and were reused, the seconds they took now (summed
@@ -1964,6 +2047,7 @@ class _StudyRun:
             trials=tuple(_public(r) for r in ordered),
             truth=truth,
             workers=_figure_workers(config),
+            memory=_memory(ordered),
         )
         values = {
             "rows": [dataclasses.asdict(row) for row in rows],
@@ -2038,6 +2122,7 @@ class _StudyRun:
             "timings_s": {
                 "stages": table,
                 "process_startup": {str(pid): round(s, 3) for pid, s in self.startup.items()},
+                "timeline": self.timeline,
                 "wall": self.wall,
             },
             "exit_code_rule": "0 if at least one movement trial succeeded (failures are "

@@ -640,6 +640,12 @@ def test_a_killed_study_resumes_to_the_results_of_an_uninterrupted_run(resumed, 
     assert _stages_run(record) == {"process start-up": 1, **dict.fromkeys(analysis, 1),
                                    "report": 1, "evaluate": 1}  # fmt: skip
     assert {t["status"] for t in record["evaluation"]["trials"]} == {"ok"}
+    # where and when the resumed run's one task ran (its worker, seconds from the pool's start)
+    (task,) = record["timings_s"]["timeline"]
+    assert {k: task[k] for k in ("task", "subject", "trial")} == {
+        "task": "trial", "subject": "S01", "trial": "squat_01"}  # fmt: skip
+    assert str(task["worker"]) in record["timings_s"]["process_startup"]
+    assert 0 <= task["start_s"] <= task["end_s"]
     assert not [p for p in (out / "S01").iterdir() if p.name.startswith(".")]  # no staging
     assert _results(out) == _results(study[1])
     manifest = json.loads((out / "S01" / "squat_01" / "stages.json").read_text(encoding="utf-8"))

@@ -942,10 +942,20 @@ def make_figures(
 
 
 def _figure_pool(workers: int):
-    """A process pool drawing figures (:func:`histact.processes.fork_server_pool`)."""
-    from histact.processes import fork_server_pool
+    """A process pool drawing figures (:func:`histact.processes.warm_pool`: one the study
+    started while its last trials ran, :data:`FIGURE_MODULES` imported, or a new one)."""
+    from histact.processes import warm_pool
 
-    return fork_server_pool(workers)
+    return warm_pool(workers)
+
+
+#: What a figure-drawing process imports before its first figure.
+FIGURE_MODULES = (
+    "histact.evaluation.report",
+    "matplotlib.figure",
+    "matplotlib.backends.backend_svg",
+    "matplotlib.backends.backend_agg",
+)
 
 
 def figure_jobs(

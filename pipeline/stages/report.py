@@ -38,7 +38,8 @@ class ReportInputs:
     row of columns per step); ``trials``: the trial records (``study.json``'s ``trials``) the
     figures and diagnostics are read from; ``truth``: the synthetic subjects' truth, when the
     subjects are synthetic; ``keep``: a report directory whose evaluation files (stats.csv,
-    k_fit.csv, ...) the new report keeps and shows."""
+    k_fit.csv, ...) the new report keeps and shows; ``memory``: the figure data of trials
+    whose comparison ran in this process (``write_report``'s ``memory``)."""
 
     rows: tuple = ()
     examples: dict[str, Any] = field(default_factory=dict)
@@ -50,6 +51,9 @@ class ReportInputs:
     truth: dict[str, Any] | None = None
     keep: str | None = None
     workers: int = 1  # processes drawing the figures (how, not what: the files are the same)
+    # {(subject, trial): {"series", "forces"}} of trials whose comparison ran in this process's
+    # study: the figures' data, not read again from their files (the same numbers)
+    memory: dict[tuple[str, str], Any] = field(default_factory=dict)
 
 
 @dataclass(frozen=True)
@@ -80,6 +84,7 @@ class ReportResult:
             keep=self.inputs.keep,
             figures=self.settings.figures,
             workers=self.inputs.workers,
+            memory=self.inputs.memory,
         )
 
 
