@@ -676,6 +676,47 @@ def _relocate_records(staging: Path, final: Path) -> None:
             # A new file (atomic rename): a hard-linked record of a reused stage stays as is.
             with atomic_write(path, "w", encoding="utf-8", newline="\n") as handle:
                 handle.write(json_text(moved(json.loads(text))))
+    _relocate_setups(staging, final)
+
+
+#: An OpenSim setup's elements that name files (relative to the setup's folder).
+_SETUP_FILE_ELEMENT = re.compile(r"<(\w*_files?|datafile)>([^<]*)</\1>")
+
+
+def _relocate_setups(staging: Path, final: Path) -> None:
+    """The OpenSim setups a trial's stages wrote in its staging folder name the files outside
+    it (the subject's scaled model) relative to the staging folder, one level deeper than the
+    trial's: name them relative to where the setup is moved to, so that OpenSim opens the
+    trial's setups in place. Names of files inside the folder move with it and stay; a setup
+    carried over from the trial's last run (its names already the final ones, which name no
+    file from the staging folder) stays as is."""
+    from histact.io.atomic import atomic_write
+
+    for path in sorted(staging.rglob("*.xml")):
+        folders = (path.parent, final / path.parent.relative_to(staging), staging.resolve())
+        text = path.read_text(encoding="utf-8")
+        fixed = _SETUP_FILE_ELEMENT.sub(
+            lambda match, folders=folders: "<{0}>{1}</{0}>".format(
+                match.group(1), " ".join(_moved_name(n, *folders) for n in match.group(2).split())
+            ),
+            text,
+        )
+        if fixed != text:  # a new file (atomic rename), as the records above
+            with atomic_write(path, "w", encoding="utf-8", newline="\n") as handle:
+                handle.write(fixed)
+
+
+def _moved_name(name: str, folder: Path, moved_folder: Path, inside: Path) -> str:
+    """A setup's file ``name`` (relative to ``folder``) as named from ``moved_folder``, where
+    it names an existing file outside ``inside`` (else as it is)."""
+    from histact.io.opensim_setup import relative_name
+
+    if not name or Path(name).is_absolute():
+        return name
+    target = (folder / name).resolve()
+    if target.is_relative_to(inside) or not target.exists():
+        return name
+    return relative_name(target, moved_folder)
 
 
 def _failure(subject: str, trial: str, stage: str, error: BaseException, timings=None) -> dict:

@@ -139,6 +139,35 @@ def _read_csv(path: Path) -> list[dict[str, str]]:
         return list(csv.DictReader(handle))
 
 
+#: The elements of an OpenSim setup that name an input file.
+_SETUP_INPUTS = re.compile(
+    r"<(model_file|marker_file|coordinates_file|coordinate_file|external_loads_file|"
+    r"force_set_files|datafile)>([^<]*)</\1>"
+)
+
+
+def test_a_trials_opensim_setups_name_their_files_from_where_they_are(study):
+    """The setups a trial's stages write in its staging folder are moved with it: every file
+    they name (the subject's scaled model outside the trial's folder included) is there,
+    relative to the setup's own folder, as OpenSim reads it."""
+    _, out = study
+    trial = out / "S01" / "heel_raise_01"
+    setups = [trial / "ik_setup.xml", trial / "id_setup.xml", trial / "id_loads.xml",
+              trial / "so" / "so_setup.xml", trial / "so" / "so_loads.xml"]  # fmt: skip
+    named = {}
+    for setup in setups:
+        for tag, names in _SETUP_INPUTS.findall(setup.read_text(encoding="utf-8")):
+            for name in names.split():
+                if name == "Unassigned":  # OpenSim's "none"
+                    continue
+                named[(setup.relative_to(trial).as_posix(), tag)] = (setup.parent / name).resolve()
+    assert {k: p.exists() for k, p in named.items()} == dict.fromkeys(named, True)
+    model = (out / "S01" / "model" / "S01.osim").resolve()
+    assert named[("ik_setup.xml", "model_file")] == model
+    assert named[("so/so_setup.xml", "model_file")] == model
+    assert named[("so/so_setup.xml", "coordinates_file")] == (trial / "ik.mot").resolve()
+
+
 def test_study_runs_end_to_end_and_records_the_corrupted_trial(study):
     code, out = study
     record = json.loads((out / "study.json").read_text(encoding="utf-8"))
