@@ -1913,6 +1913,7 @@ class _StudyRun:
             config.run.executor, workers, config.run.dask_address, config.run.dask_processes
         )
         importing: list = []
+        _MustRun.last_stage = ""  # this run's dry passes say what the first task needs
         with contextlib.ExitStack() as stack:
 
             def start() -> None:

@@ -415,3 +415,14 @@ def test_the_figures_are_those_of_matplotlibs_layout_engines(report_arguments, t
     assert new.mode == "RGB" and old.mode == "RGBA" and "Software" not in new.info
     rgba = np.asarray(old)
     assert np.all(rgba[..., 3] == 255) and np.array_equal(np.asarray(new), rgba[..., :3])
+
+
+def test_a_figure_pool_draws_the_costly_figures_first():
+    """The RMSE bar charts (the cheapest figures) go to a pool last, the others in their
+    order: the pool's processes end about together."""
+    from histact.evaluation import report as module
+
+    tasks = [(module.activation_figure, "a"), (module.rmse_figure, "b"),
+             (module.force_figure, "c"), (module.rmse_figure, "d"),
+             (module.conditions_figure, "e")]  # fmt: skip
+    assert [t[1] for t in module._costly_first(tasks)] == ["a", "c", "e", "b", "d"]

@@ -775,7 +775,9 @@ def test_a_rerun_from_history_preloads_neither_ik_id_nor_so():
 
     light = worker_modules("history")
     assert worker_modules("compare") == light and set(worker_modules("ik")) >= set(WORKER_MODULES)
-    assert "histact.stages.history" in light and "matplotlib.figure" in light
+    from histact.evaluation.report import FIGURE_MODULES
+
+    assert "histact.stages.history" in light and set(FIGURE_MODULES) <= set(light)
     code = (
         "import importlib, sys\n"
         f"for name in {list(light)!r}: importlib.import_module(name)\n"

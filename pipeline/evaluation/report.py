@@ -951,12 +951,21 @@ def make_figures(
              for function, args, name, caption in jobs if name not in drawn]  # fmt: skip
     if workers > 1 and len(tasks) > 2:
         with _figure_pool(min(workers, len(tasks))) as pool:
-            drawn.update((figure.name, figure) for figure in pool.map(_draw, tasks))
+            drawn.update((figure.name, figure) for figure in pool.map(_draw, _costly_first(tasks)))
     else:
         drawn.update((task[3], _draw(task)) for task in tasks)
     if jobs:
         _write_figure_keys(directory, {job[2]: key for job, key in zip(jobs, keys, strict=True)})
     return [drawn[name] for _, _, name, _ in jobs]
+
+
+def _costly_first(tasks: Sequence[tuple]) -> list[tuple]:
+    """Figure tasks (their drawing function first) with the costly figures first and the RMSE
+    bar charts last (about 0.7-1.0 CPU s each on this machine against 1.6-2.1 s for the
+    activation, force and conditions figures): a pool's processes then end about together,
+    not one of them drawing a long figure alone at the end. Each figure is drawn alone: the
+    order changes no file."""
+    return sorted(tasks, key=lambda task: task[0] is rmse_figure)
 
 
 def _figure_pool(workers: int):
@@ -1855,6 +1864,7 @@ def draw_figures_ahead(
     folder.mkdir(parents=True, exist_ok=True)
     staging = Path(tempfile.mkdtemp(prefix=".ahead-", dir=folder))
     pool = _figure_pool(min(workers, len(todo)))
+    todo = _costly_first(todo)
     futures = [pool.submit(_draw, (function, args, staging, name, caption))
                for function, args, name, caption, _ in todo]  # fmt: skip
     return FiguresAhead(folder, staging, todo, pool, futures)
