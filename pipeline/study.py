@@ -1036,6 +1036,7 @@ def process_trial(
     compare ran, ``series`` (for the figures). A trial whose every stage can be reused is
     read back without a staging folder; ``dry``: only that (None when something must run)."""
     from histact.io.atomic import staged_directory
+    from histact.io.sto import parsed_once
 
     trial_dir = Path(out) / subject / trial
     old = Manifest.read(trial_dir)
@@ -1055,7 +1056,8 @@ def process_trial(
             _carry_over(old, work)
             stages.bind(old, Manifest(work))
             try:
-                record = _process_trial(subject, trial, model_file, config, work, stages)
+                with parsed_once():  # ik.mot, grf.mot and emg.sto: each read by two stages
+                    record = _process_trial(subject, trial, model_file, config, work, stages)
                 stages.new.status = FINISHED
             except Exception as error:
                 record = _failure(subject, trial, stages.current, error, stages.timings)

@@ -518,3 +518,34 @@ def test_an_absent_inDegrees_is_read_as_OpenSim_reads_it(tmp_path, header, suffi
     path = tmp_path / f"motion{suffix}"
     path.write_text(f"motion\n{header}nRows=1\nnColumns=2\nendheader\ntime\tq\n0\t1\n")
     assert read_sto(path).in_degrees is opensim.Storage(str(path)).isInDegrees()
+
+
+def test_parsed_once_parses_an_unchanged_file_once_and_hands_out_copies(tmp_path, monkeypatch):
+    """Inside ``parsed_once`` a file is parsed once while it is unchanged (the study's trial
+    task); each caller gets its own arrays; a file written anew is parsed again; outside the
+    block every read parses."""
+    from histact.io import sto
+
+    path = tmp_path / "a.sto"
+    table = TimeSeriesTable(np.arange(4) * 0.01, ("x", "y"), np.arange(8.0).reshape(4, 2))
+    write_sto(path, table)
+    parsed = []
+    real = sto._read_sto
+    monkeypatch.setattr(sto, "_read_sto", lambda p: parsed.append(p) or real(p))
+    with sto.parsed_once():
+        first, second = read_sto(path), read_sto(path)
+        assert len(parsed) == 1 and first is not second and first.data is not second.data
+        first.data[0, 0] = 99.0  # a caller changing its copy changes no other
+        assert read_sto(path).data[0, 0] == 0.0 and len(parsed) == 1
+        np.testing.assert_array_equal(second.data, table.data)
+        assert second.labels == ("x", "y") and second.header == first.header
+        write_sto(path, TimeSeriesTable(table.time, ("x", "y"), table.data + 1.0))
+        assert read_sto(path).data[0, 0] == 1.0 and len(parsed) == 2  # a new file: read
+        with sto.parsed_once():  # nested: the same tables
+            read_sto(path)
+        assert len(parsed) == 2
+    read_sto(path)
+    read_sto(path)
+    assert len(parsed) == 4 and sto._PARSED is None
+    with sto.parsed_once(), pytest.raises(FileNotFoundError):  # as outside the block
+        read_sto(tmp_path / "missing.sto")

@@ -22,12 +22,14 @@ module writes), never value by value in Python.
 
 from __future__ import annotations
 
+import contextlib
 import csv
+import dataclasses
 import io
 import itertools
 import os
 import re
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from pathlib import Path
 
 import numpy as np
@@ -228,8 +230,36 @@ def _printf_block(values: np.ndarray, delimiter: str, number_format: str) -> byt
 # --------------------------------------------------------------------------- reading
 
 
+#: While :func:`parsed_once` is active: the tables :func:`read_sto` read, by the identity of
+#: the file they were read from (device, inode, size, modification time in ns).
+_PARSED: dict[tuple[int, int, int, int], TimeSeriesTable] | None = None
+
+
+@contextlib.contextmanager
+def parsed_once() -> Iterator[None]:
+    """Within this block :func:`read_sto` parses a file once while it is unchanged (the same
+    device, inode, size and modification time): a study's trial task, whose ID and SO read the
+    ik.mot and grf.mot that IK and the import wrote, and whose SO and compare read the same
+    emg.sto. Each call returns its own copy of the table (a caller that changes its arrays
+    changes no other's). Outside the block every call parses the file."""
+    global _PARSED
+    outer = _PARSED
+    _PARSED = {} if outer is None else outer
+    try:
+        yield
+    finally:
+        _PARSED = outer
+
+
+def _copy(table: TimeSeriesTable) -> TimeSeriesTable:
+    return dataclasses.replace(
+        table, time=table.time.copy(), data=table.data.copy(), header=dict(table.header)
+    )
+
+
 def read_sto(path: PathLike) -> TimeSeriesTable:
-    """Read an OpenSim .sto or .mot file (header version 1 or 3, or the SIMM/Storage header).
+    """Read an OpenSim .sto or .mot file (header version 1 or 3, or the SIMM/Storage header);
+    parsed once per unchanged file inside :func:`parsed_once`.
 
     Returns the table with ``time``, the column ``labels`` after ``time``, ``data`` (rows ×
     columns, as in the file: no degree/radian conversion), ``name`` (the first free-text
@@ -240,6 +270,20 @@ def read_sto(path: PathLike) -> TimeSeriesTable:
     too few or too many cells, a cell that is not a number, a missing time, and ``nRows`` /
     ``datarows`` / ``nColumns`` / ``datacolumns`` that disagree with the data.
     """
+    if _PARSED is None:
+        return _read_sto(path)
+    try:
+        stat = os.stat(path)
+    except OSError:
+        return _read_sto(path)  # it says what is wrong with the path
+    identity = (stat.st_dev, stat.st_ino, stat.st_size, stat.st_mtime_ns)
+    if identity not in _PARSED:
+        _PARSED[identity] = _read_sto(path)
+    return _copy(_PARSED[identity])
+
+
+def _read_sto(path: PathLike) -> TimeSeriesTable:
+    """:func:`read_sto`'s parse of the file."""
     lines = read_text_lines(path)
     if not any(line.strip() for line in lines):
         raise HistactError(path, "empty file")
