@@ -787,7 +787,10 @@ def prepare_subject(
         _remove_leftovers(folder)
     stages = _Stages(Manifest.read(subject_dir), force=force, persist=True, dry=dry)
     if not dry:
-        return _prepare_subject(spec, config, subject_dir, stages)
+        from histact.io.sto import parsed_once
+
+        with parsed_once():  # the EMG stage reads the analog.sto files the import just wrote
+            return _prepare_subject(spec, config, subject_dir, stages)
     try:
         return _prepare_subject(spec, config, subject_dir, stages)
     except _MustRun:
@@ -1056,7 +1059,7 @@ def process_trial(
             _carry_over(old, work)
             stages.bind(old, Manifest(work))
             try:
-                with parsed_once():  # ik.mot, grf.mot and emg.sto: each read by two stages
+                with parsed_once():  # ik.mot by ID and SO (as IK wrote it), grf.mot, emg.sto
                     record = _process_trial(subject, trial, model_file, config, work, stages)
                 stages.new.status = FINISHED
             except Exception as error:

@@ -310,7 +310,16 @@ def time_series_tables(draw):
     start = draw(st.floats(-100.0, 100.0))
     data = draw(arrays(np.float64, (n_rows, len(labels)), elements=VALUES))
     header = draw(st.dictionaries(SAFE_TEXT, SAFE_TEXT, max_size=3)).copy()
-    for key in ("version", "nRows", "nColumns", "inDegrees", "name", "range", "datarows"):
+    for key in (
+        "version",
+        "nRows",
+        "nColumns",
+        "inDegrees",
+        "name",
+        "range",
+        "datarows",
+        "datacolumns",
+    ):
         header.pop(key, None)
     header = {k: v for k, v in header.items() if not k.lower().startswith("endheader")}
     return TimeSeriesTable(
@@ -540,12 +549,90 @@ def test_parsed_once_parses_an_unchanged_file_once_and_hands_out_copies(tmp_path
         np.testing.assert_array_equal(second.data, table.data)
         assert second.labels == ("x", "y") and second.header == first.header
         write_sto(path, TimeSeriesTable(table.time, ("x", "y"), table.data + 1.0))
-        assert read_sto(path).data[0, 0] == 1.0 and len(parsed) == 2  # a new file: read
+        assert read_sto(path).data[0, 0] == 1.0 and len(parsed) == 1  # written here: known
+        edited = path.read_text(encoding="utf-8").replace("\n0.0\t1.0\t", "\n0.0\t7.0\t")
+        other = tmp_path / "edited.sto"
+        other.write_text(edited, encoding="utf-8")
+        other.replace(path)  # edited outside histact's writers: a new file, parsed
+        assert read_sto(path).data[0, 0] == 7.0 and len(parsed) == 2
         with sto.parsed_once():  # nested: the same tables
             read_sto(path)
         assert len(parsed) == 2
     read_sto(path)
     read_sto(path)
-    assert len(parsed) == 4 and sto._PARSED is None
+    assert len(parsed) == 4 and sto._PARSED.tables is None
     with sto.parsed_once(), pytest.raises(FileNotFoundError):  # as outside the block
         read_sto(tmp_path / "missing.sto")
+
+
+@settings(
+    max_examples=80, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture]
+)
+@given(
+    table=time_series_tables(),
+    version=st.sampled_from([1, 3]),
+    padded=st.sampled_from(["", "name", "header", "label"]),
+)
+def test_a_table_written_inside_parsed_once_reads_back_as_its_parse(
+    tmp_path, table, version, padded
+):
+    """A table written inside ``parsed_once`` (by ``write_sto`` or a stage's ``table_writer``
+    through ``write_files``) is read back without parsing where its text reads back as the
+    table itself, and whatever is read equals what parsing the file gives, to the last bit;
+    a name, label or header item with blanks around it (which the reader strips) is parsed."""
+    import dataclasses
+
+    from histact.io import sto
+    from histact.stages.base import table_writer, write_files
+
+    if padded == "name":
+        table = dataclasses.replace(table, name=" trial 1")
+    elif padded == "header":
+        table = dataclasses.replace(table, header={**table.header, "Units": " N "})
+    elif padded == "label" and version == 3 and table.labels:
+        table = dataclasses.replace(table, labels=(table.labels[0] + " ", *table.labels[1:]))
+    regular = padded in ("", "label" if version == 1 or not table.labels else "-")
+    with sto.parsed_once():
+        write_sto(tmp_path / "a.sto", table, version=version)
+        write_files(tmp_path, {"b.sto": table_writer(table, version=version)})
+        parses = len(sto._PARSED.tables)
+        read = [read_sto(tmp_path / n) for n in ("a.sto", "b.sto")]
+        new_parses = len(sto._PARSED.tables) - parses
+    for name, table_read in zip(("a.sto", "b.sto"), read, strict=True):
+        assert_same_table(table_read, sto._read_sto(tmp_path / name))
+    if regular and len(table.time):
+        assert new_parses == 0  # both remembered when written
+    elif padded in ("name", "header"):
+        assert new_parses == 2
+
+
+def test_parsed_once_is_per_thread(tmp_path):
+    """The study's thread executor runs trial tasks on threads: each thread's block is its
+    own, and none is left active when they end in any order."""
+    import threading
+
+    from histact.io import sto
+
+    path = tmp_path / "a.sto"
+    write_sto(path, TimeSeriesTable(np.arange(3.0), ("x",), np.ones((3, 1))))
+    entered, leave_first = threading.Barrier(2), threading.Event()
+    seen = {}
+
+    def task(name: str) -> None:
+        with sto.parsed_once():
+            read_sto(path)
+            seen[name] = id(sto._PARSED.tables)
+            entered.wait()
+            if name == "b":
+                leave_first.set()  # b leaves its block while a is still in its own
+            else:
+                leave_first.wait()
+        seen[f"{name} after"] = sto._PARSED.tables
+
+    threads = [threading.Thread(target=task, args=(n,)) for n in "ab"]
+    for thread in threads:
+        thread.start()
+    for thread in threads:
+        thread.join()
+    assert seen["a"] != seen["b"] and seen["a after"] is None and seen["b after"] is None
+    assert sto._PARSED.tables is None

@@ -29,6 +29,7 @@ import io
 import itertools
 import os
 import re
+import threading
 from collections.abc import Iterator, Sequence
 from pathlib import Path
 
@@ -230,9 +231,15 @@ def _printf_block(values: np.ndarray, delimiter: str, number_format: str) -> byt
 # --------------------------------------------------------------------------- reading
 
 
-#: While :func:`parsed_once` is active: the tables :func:`read_sto` read, by the identity of
-#: the file they were read from (device, inode, size, modification time in ns).
-_PARSED: dict[tuple[int, int, int, int], TimeSeriesTable] | None = None
+class _Parsed(threading.local):
+    """Per thread (a study's tasks may run on threads), while :func:`parsed_once` is active:
+    the tables :func:`read_sto` read or :func:`remember_written` was given, by the identity of
+    their file (device, inode, size, modification time in ns)."""
+
+    tables: dict[tuple[int, int, int, int], TimeSeriesTable] | None = None
+
+
+_PARSED = _Parsed()
 
 
 @contextlib.contextmanager
@@ -242,13 +249,58 @@ def parsed_once() -> Iterator[None]:
     ik.mot and grf.mot that IK and the import wrote, and whose SO and compare read the same
     emg.sto. Each call returns its own copy of the table (a caller that changes its arrays
     changes no other's). Outside the block every call parses the file."""
-    global _PARSED
-    outer = _PARSED
-    _PARSED = {} if outer is None else outer
+    outer = _PARSED.tables
+    _PARSED.tables = {} if outer is None else outer
     try:
         yield
     finally:
-        _PARSED = outer
+        _PARSED.tables = outer
+
+
+def remember_written(
+    path: PathLike, table: TimeSeriesTable, significant_digits: int | None = None
+) -> None:
+    """Inside :func:`parsed_once`: the table :func:`read_sto` reads back from ``path``, which
+    :func:`sto_text` of ``table`` has just been written to, taken from ``table`` itself (every
+    number written reads back to the same double), so that the file is not parsed when a
+    later stage of the task reads it. Only a table whose text reads back without change is
+    remembered (numbers written exactly; a name, labels and header items without surrounding
+    blanks, which the reader strips; finite times); any other is parsed when read."""
+    tables = _PARSED.tables
+    if tables is None or significant_digits is not None:
+        return
+    back = _read_back(table)
+    if back is not None:
+        stat = os.stat(path)
+        tables[(stat.st_dev, stat.st_ino, stat.st_size, stat.st_mtime_ns)] = back
+
+
+#: Words that open a header line the reader takes for something other than a name or an item.
+_READER_KEYWORDS = ("datacolumns", "datarows", "range", "name")
+
+
+def _read_back(table: TimeSeriesTable) -> TimeSeriesTable | None:
+    """What :func:`read_sto` reads from ``sto_text(table)``, where that is ``table``'s own
+    content (see :func:`remember_written`), else None."""
+
+    def plain(text: str) -> bool:
+        return text == text.strip() and text.split(" ", 1)[0] not in _READER_KEYWORDS
+
+    time = np.asarray(table.time, dtype=float)
+    data = np.asarray(table.data, dtype=float)
+    items = table.header.items()
+    if (
+        not (table.name == "" or plain(table.name))
+        or not all(plain(key) and "=" not in key and value == value.strip() for key, value in items)
+        or not all(label == label.strip() for label in table.labels)
+        or time.size == 0
+        or not np.isfinite(time).all()
+    ):
+        return None
+    return TimeSeriesTable(
+        time.copy(), tuple(table.labels), data.copy(), table.name, bool(table.in_degrees),
+        dict(table.header),
+    )  # fmt: skip
 
 
 def _copy(table: TimeSeriesTable) -> TimeSeriesTable:
@@ -270,16 +322,17 @@ def read_sto(path: PathLike) -> TimeSeriesTable:
     too few or too many cells, a cell that is not a number, a missing time, and ``nRows`` /
     ``datarows`` / ``nColumns`` / ``datacolumns`` that disagree with the data.
     """
-    if _PARSED is None:
+    tables = _PARSED.tables
+    if tables is None:
         return _read_sto(path)
     try:
         stat = os.stat(path)
     except OSError:
         return _read_sto(path)  # it says what is wrong with the path
     identity = (stat.st_dev, stat.st_ino, stat.st_size, stat.st_mtime_ns)
-    if identity not in _PARSED:
-        _PARSED[identity] = _read_sto(path)
-    return _copy(_PARSED[identity])
+    if identity not in tables:
+        tables[identity] = _read_sto(path)
+    return _copy(tables[identity])
 
 
 def _read_sto(path: PathLike) -> TimeSeriesTable:
@@ -466,6 +519,7 @@ def write_sto(
     text = sto_text(path, table, version=version, significant_digits=significant_digits)
     with atomic_write(path, "w", encoding="utf-8", newline="\n") as handle:
         handle.write(text)
+    remember_written(path, table, significant_digits)
 
 
 def sto_text(

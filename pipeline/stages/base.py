@@ -46,11 +46,12 @@ def table_writer(table, **options) -> Writer:
     """A writer of a :class:`~histact.tables.TimeSeriesTable` as .sto/.mot, for
     :func:`write_files` (which writes a temporary file and renames it: the text goes straight
     into it, not through a second temporary file of :func:`~histact.io.sto.write_sto`)."""
-    from histact.io.sto import sto_text
+    from histact.io.sto import remember_written, sto_text
 
     def write(path: Path) -> None:
         with open(path, "w", encoding="utf-8", newline="\n") as handle:
             handle.write(sto_text(path, table, **options))
+        remember_written(path, table, options.get("significant_digits"))  # (renamed: same file)
 
     return write
 
