@@ -91,6 +91,57 @@ def test_hollow_elements_keep_their_attributes_and_nothing_inside(tmp_path):
         parse_file(path, hollow=("Muscle",))
 
 
+def _tree(root, lines):
+    return [(e.tag, e.attrib, e.text, e.tail, lines.get(id(e))) for e in root.iter()]
+
+
+def test_hollow_elements_found_by_the_byte_scan_give_the_tree_and_errors_of_a_full_parse(
+    monkeypatch,
+):
+    """The hollow elements a byte scan finds are fed to expat without handlers
+    (opensim_xml._hollow_spans); the tree and lines are those of the parse that handles every
+    event: where the scan reads the file right (a comment inside, a start tag inside a
+    comment, '>' in an attribute, a self-closing element) and where it does not (an end tag
+    inside CDATA or a comment, a nested element of the same tag: parsed again in full), and
+    spoiled XML inside a skipped element is the same error."""
+    from histact.io import opensim_xml
+
+    builds = []
+    build = opensim_xml._build
+    monkeypatch.setattr(
+        opensim_xml, "_build", lambda *args: builds.append(len(args[3])) or build(*args)
+    )
+    text = (
+        b'<?xml version="1.0" encoding="UTF-8"?>\n<Model name="m">\n'
+        b'<Muscle name="a" note="x > y"><p>1</p>\n<q>2</q></Muscle>\n'
+        b"<!-- <Muscle name='commented'> --><Muscle name='b'><!-- c --><p>3</p></Muscle>\n"
+        b"<Muscle name='d'/>\n<Muscle name='f'>\n<p>5</p></Muscle>\n<after>0.1</after></Model>"
+    )
+    hollow = frozenset({"Muscle"})
+    d = b"<Muscle name='d'/>"
+    cases = (
+        (text, [3]),  # a, b and f skipped
+        (text.replace(d, b"<Muscle name='d'><![CDATA[</Muscle>]]></Muscle>"), [4, 0]),
+        (text.replace(d, b"<Muscle name='d'><!-- </Muscle> --></Muscle>"), [4, 0]),
+        (text.replace(d, b"<Muscle name='d'><Muscle><p/></Muscle></Muscle>"), [4, 0]),
+    )
+    for document, parses in cases:
+        builds.clear()
+        root, lines = opensim_xml._parse(document, "m.xml", hollow)
+        assert builds == parses
+        assert _tree(root, lines) == _tree(*build(document, "m.xml", hollow, ()))
+        assert [m.get("name") for m in root.findall("Muscle")] == list("abdf")
+        assert all(len(m) == 0 and m.text is None for m in root.findall("Muscle"))
+    spoiled = text.replace(b"<q>2</q>", b"<q>2</r>")
+    with pytest.raises(HistactError) as scanned_error:
+        opensim_xml._parse(spoiled, "m.xml", hollow)
+    assert builds[-2:] == [3, 0]  # the scanned parse failed: the full one names the error
+    with pytest.raises(HistactError) as full_error:
+        build(spoiled, "m.xml", hollow, ())
+    assert scanned_error.value.message == full_error.value.message
+    assert "mismatched tag: line 4" in full_error.value.message
+
+
 def _contact_model(path):
     """A one-body model with a muscle, a CoordinateActuator, a HuntCrossleyForce (written with
     a '::' element), a spring and an expression-based force, as OpenSim writes them."""

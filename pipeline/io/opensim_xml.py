@@ -83,20 +83,51 @@ def _parse(
     """Build an ElementTree from ``text`` with a namespace-unaware expat parser (element names
     with ``:`` kept as written); also the line of every element. An element whose tag is in
     ``hollow`` is kept with its attributes but nothing inside it (what it holds is parsed,
-    so the XML must still be well formed, but not built)."""
+    so the XML must still be well formed, but not built).
+
+    The hollow elements that a scan of the bytes finds (:func:`_hollow_spans`) have their
+    contents fed to expat with no handlers at all (it still parses them), checked: expat must
+    report the element's start where the scan found its start tag and, as the next event
+    after the contents, its end where the scan found its end tag. Where the scan was wrong,
+    or the file is not well formed, the whole file is parsed again with every element's events
+    handled, which gives the same tree and the same error messages."""
+    hollow = frozenset(hollow)
+    spans = _hollow_spans(text, hollow)
+    if spans:
+        try:
+            return _build(text, source, hollow, spans)
+        except (_ScanMissed, expat.ExpatError, LookupError, UnicodeError):
+            pass  # parsed again below, as without the scan
+    return _build(text, source, hollow, ())
+
+
+class _ScanMissed(Exception):
+    """Expat did not report a hollow element where the byte scan found its tags."""
+
+
+def _build(text, source: str, hollow: frozenset[str], spans) -> tuple[ET.Element, dict[int, int]]:
+    """:func:`_parse`'s tree and lines, the contents of the ``spans`` (:func:`_hollow_spans`)
+    fed without handlers."""
     builder = ET.TreeBuilder()
     lines: dict[int, int] = {}
     parser = expat.ParserCreate()
     parser.buffer_text = True
-    hollow = frozenset(hollow)
     depth = 0  # inside a hollow element: how deep
+    opened = -1  # the byte at which the next skipped hollow element starts
+    closed = -1  # the byte at which the skipped element's end tag was found
+    reached = False
 
     def start(tag, attributes):
-        nonlocal depth
+        nonlocal depth, reached
+        if closed >= 0:  # an element starts before the skipped one's end: not its end tag
+            raise _ScanMissed
         element = builder.start(tag, attributes)
         lines[id(element)] = parser.CurrentLineNumber
-        if tag in hollow:  # its contents only counted, until its end
-            depth = 1
+        if tag in hollow:
+            if parser.CurrentByteIndex == opened:  # its contents are fed without handlers
+                reached = True
+                return
+            depth = 1  # its contents only counted, until its end
             parser.StartElementHandler, parser.EndElementHandler = inner_start, inner_end
             parser.CharacterDataHandler = None
 
@@ -112,16 +143,91 @@ def _parse(
             parser.StartElementHandler, parser.EndElementHandler = start, builder.end
             parser.CharacterDataHandler = builder.data
 
+    def skipped_end(tag):
+        nonlocal closed
+        if parser.CurrentByteIndex != closed or tag not in hollow:
+            raise _ScanMissed
+        closed = -1
+        builder.end(tag)
+        parser.EndElementHandler = builder.end
+
     parser.StartElementHandler = start
     parser.EndElementHandler = builder.end
     parser.CharacterDataHandler = builder.data
     try:
-        parser.Parse(text, True)
+        done = 0
+        for tag_at, body, close in spans:
+            opened, reached = tag_at, False
+            parser.Parse(text[done:body], False)
+            if not reached or closed >= 0:
+                raise _ScanMissed
+            parser.StartElementHandler = parser.EndElementHandler = None
+            parser.CharacterDataHandler = None
+            parser.Parse(text[body:close], False)
+            closed = close
+            parser.StartElementHandler, parser.EndElementHandler = start, skipped_end
+            parser.CharacterDataHandler = builder.data
+            done = close
+        parser.Parse(text[done:] if spans else text, True)
+        if closed >= 0:
+            raise _ScanMissed
     except expat.ExpatError as error:
+        if spans:
+            raise
         raise HistactError(source, f"not a readable XML file ({error})") from None
     except (LookupError, UnicodeError) as error:  # an unknown or wrong encoding declaration
+        if spans:
+            raise
         raise HistactError(source, f"not a readable XML file (encoding: {error})") from None
     return builder.close(), lines
+
+
+#: Encodings in which a byte scan for tags reads what expat reads (ASCII bytes are ASCII).
+_SCANNED_ENCODINGS = {"utf-8", "utf8", "us-ascii", "ascii", "iso-8859-1", "latin-1", "latin1"}
+_ENCODING = re.compile(rb"<\?xml[^>]*?encoding\s*=\s*[\"']([^\"']*)[\"']")
+#: The rest of a start tag after its name: attributes, then ``>`` or ``/>`` (group 1).
+_START_TAG_REST = re.compile(rb"""(?:\s+[^\s=/>]+\s*=\s*(?:"[^"]*"|'[^']*'))*\s*(/?)>""")
+
+
+def _hollow_spans(text, hollow: frozenset[str]) -> list[tuple[int, int, int]]:
+    """Where a scan of the file's bytes finds hollow elements: for each, where its start tag
+    begins, where its contents begin (after the start tag) and where the first end tag of its
+    name after that begins, in file order; only elements whose contents hold no start tag of
+    the same name (there that end tag, if not in a comment or CDATA, is the element's own:
+    :func:`_build` checks that expat agrees). None in a file with a DOCTYPE (entities) or in
+    an encoding whose bytes are not ASCII's."""
+    if not hollow or not isinstance(text, bytes):
+        return []
+    declared = _ENCODING.match(text)
+    if declared and declared.group(1).decode("latin-1").lower() not in _SCANNED_ENCODINGS:
+        return []
+    found = []
+    for name in hollow:
+        opening = b"<" + name.encode("utf-8")
+        closing = b"</" + opening[1:]
+        at = text.find(opening)
+        while at >= 0:
+            rest = _START_TAG_REST.match(text, at + len(opening))
+            following = text.find(opening, at + 1)
+            if rest is not None and not rest.group(1):  # <Tag ...> (not <Tag/>, not <TagX)
+                body = rest.end()
+                close = text.find(closing, body)
+                if close < 0:
+                    break
+                if not 0 <= following < close:  # no start tag of the name inside
+                    found.append((at, body, close))
+            at = following
+    if not found:
+        return []
+    found.sort()
+    if text.find(b"<!DOCTYPE", 0, found[0][0]) >= 0:  # entities: not scanned
+        return []
+    spans, done = [], 0
+    for span in found:
+        if span[0] >= done:  # not inside the one before
+            spans.append(span)
+            done = span[2]
+    return spans
 
 
 def parse_file(path: str | os.PathLike[str], *, hollow: Iterable[str] = ()) -> Document:
@@ -356,8 +462,24 @@ class Document:
         return default
 
     def _numbers(self, child: ET.Element, text: str) -> list[float]:
+        if "," in text:
+            text = text.replace(",", " ")
+        tokens = text.split()
+        # Fast path: Python's float() reads exactly the spellings _NUMBER accepts once the
+        # text is ASCII without "_" (no Unicode digits, no digit separators) and every value
+        # is finite (no nan/inf spellings, which OpenSim spells differently); anything else
+        # goes token by token below.
+        if text.isascii() and "_" not in text:
+            try:
+                values = [float(token) for token in tokens]
+            except ValueError:
+                pass
+            else:
+                total = sum(values)
+                if total - total == 0.0:
+                    return values
         values = []
-        for token in text.replace(",", " ").split():
+        for token in tokens:
             value = _to_double(token)
             if value is None:
                 raise self._bad(child, f"{token!r} is not a number")

@@ -42,6 +42,7 @@ static optimization here does not include (OpenSim's adds them to the dynamics).
 
 from __future__ import annotations
 
+import itertools
 import math
 import os
 import posixpath
@@ -213,14 +214,14 @@ def parse_function(reader: _Reader, element: ET.Element) -> fn.Function:
         coefficients = reader.floats(element, "coefficients", default=[])
         return fn.PolynomialFunction(tuple(float(v) for v in coefficients))
     if kind in ("SimmSpline", "PiecewiseLinearFunction"):
-        x = reader.floats(element, "x")
-        y = reader.floats(element, "y")
-        if x.size != y.size or x.size < 2:
+        x = reader.document.doubles(element, "x")
+        y = reader.document.doubles(element, "y")
+        if len(x) != len(y) or len(x) < 2:
             raise reader.error(f"{_describe(element)} needs two or more x and y values")
-        if np.any(np.diff(x) < 0):
+        if any(b - a < 0 for a, b in itertools.pairwise(x)):
             raise reader.error(f"{_describe(element)}: x values must increase")
         cls = fn.SimmSpline if kind == "SimmSpline" else fn.PiecewiseLinearFunction
-        return cls(tuple(float(v) for v in x), tuple(float(v) for v in y))
+        return cls(tuple(x), tuple(y))
     # MultiplierFunction
     holder = element.find("function")
     inner = None if holder is None else _function_element(holder)
@@ -728,6 +729,12 @@ def _read_coordinate(reader: _Reader, element: ET.Element, joint: str, motion: s
     )
 
 
+def _norm(vector: np.ndarray) -> float:
+    """The Euclidean norm of a 3-vector as ``numpy.linalg.norm`` computes it (the square root
+    of its dot product with itself), without that function's generic set-up."""
+    return math.sqrt(vector.dot(vector))
+
+
 AXIS_NAMES = ("rotation1", "rotation2", "rotation3", "translation1", "translation2", "translation3")
 DEFAULT_AXES = np.eye(3).tolist() * 2
 
@@ -737,7 +744,7 @@ def _axis(name: str, coordinates: tuple[str, ...], vector, function: fn.Function
     return TransformAxis(
         name=name,
         coordinates=coordinates,
-        axis=_frozen_array(vector / np.linalg.norm(vector)),
+        axis=_frozen_array(vector / _norm(vector)),
         function=function,
         axis_as_written=_frozen_array(vector),
     )
@@ -790,7 +797,7 @@ def _read_spatial_transform(reader: _Reader, joint: ET.Element) -> list[Transfor
             continue
         coordinates = tuple(reader.text(element, "coordinates", "").split())
         vector = reader.floats(element, "axis", 3, default_vector)
-        if np.linalg.norm(vector) == 0:
+        if _norm(vector) == 0:
             raise reader.error(f"CustomJoint {name}: {axis_name} has a zero axis")
         function_holder = element.find("function")
         function_element = _function_element(
@@ -810,10 +817,16 @@ def _read_spatial_transform(reader: _Reader, joint: ET.Element) -> list[Transfor
     # CustomJoint::extendFinalizeFromProperties rejects collinear axes (of the rotations, of
     # the translations: the pairs 0-1, 0-2, 1-2 of each, at once).
     written = np.array([axis.axis_as_written for axis in axes])
-    first, second = [0, 0, 1, 3, 3, 4], [1, 2, 2, 4, 5, 5]
-    if (np.linalg.norm(np.cross(written[first], written[second]), axis=1) < 1e-5).any():
+    a, b = written[_PAIR_FIRST], written[_PAIR_SECOND]
+    cross = a[:, _NEXT] * b[:, _AFTER] - a[:, _AFTER] * b[:, _NEXT]  # a × b, row by row
+    if (np.sqrt((cross * cross).sum(axis=1)) < 1e-5).any():
         raise reader.error(f"CustomJoint {name} has collinear axes")
     return axes
+
+
+# The axis pairs checked for collinearity, and the index rotations of a cross product.
+_PAIR_FIRST, _PAIR_SECOND = [0, 0, 1, 3, 3, 4], [1, 2, 2, 4, 5, 5]
+_NEXT, _AFTER = [1, 2, 0], [2, 0, 1]
 
 
 def _custom_motion_types(axes: list[TransformAxis], names: list[str]) -> dict[str, str]:
