@@ -121,19 +121,19 @@ def parse_numeric_rows(
     if delimiter is not None and " " in text:
         # Cells padded with spaces ("       NaN", " 1.5 "): OpenSim's readers take them.
         text = _PADDED_DELIMITER.sub(delimiter, text)
+    if delimiter == "\t" and blank_is_missing:
+        # One cell a line: the same tokenizer and number converter, one column (pandas' cost
+        # grows with the columns: a TRC file's 68 took 0.7x as long read this way). An empty
+        # cell is an empty line, NaN (skip_blank_lines=False), as an empty cell of a row.
+        try:
+            column = _read_csv(text.replace("\t", "\n") + "\n", "\t", [0], na_values)[0]
+        except (ValueError, pd.errors.ParserError):
+            pass  # the full parse below names the cell
+        else:
+            if column.size == len(lines) * width:
+                return column.to_numpy(dtype=np.float64, copy=True).reshape(len(lines), width)
     try:
-        frame = pd.read_csv(
-            io.BytesIO(text.encode("utf-8")),  # bytes: some 30 % faster to tokenize than str
-            sep=r"\s+" if delimiter is None else delimiter,
-            header=None,
-            names=range(width),
-            dtype=np.float64,
-            na_values=na_values,
-            keep_default_na=False,
-            quoting=csv.QUOTE_NONE,
-            skip_blank_lines=False,
-            engine="c",
-        )
+        frame = _read_csv(text, r"\s+" if delimiter is None else delimiter, range(width), na_values)
     except (ValueError, pd.errors.ParserError) as error:
         _raise_first_bad_cell(path, lines, line_numbers, delimiter, column_names, blank_is_missing)
         raise HistactError(path, f"cannot read the numbers: {error}") from None
@@ -141,6 +141,25 @@ def parse_numeric_rows(
     if values.shape != (len(lines), width):  # defensive: the tokenizer disagreed with our count
         raise HistactError(path, f"data block parsed as {values.shape}, expected {len(lines)} rows")
     return values
+
+
+def _read_csv(text: str, separator: str, names, na_values: list[str]):
+    """pandas' C parser on ``text``: cells split at ``separator``, columns ``names``, every
+    cell a float64, only ``na_values`` missing, no quoting, blank lines kept (as NaN)."""
+    import pandas as pd
+
+    return pd.read_csv(
+        io.BytesIO(text.encode("utf-8")),  # bytes: some 30 % faster to tokenize than str
+        sep=separator,
+        header=None,
+        names=names,
+        dtype=np.float64,
+        na_values=na_values,
+        keep_default_na=False,
+        quoting=csv.QUOTE_NONE,
+        skip_blank_lines=False,
+        engine="c",
+    )
 
 
 def _raise_first_bad_cell(path, lines, line_numbers, delimiter, column_names, blank_is_missing):
