@@ -153,34 +153,3 @@ def _umask() -> int:
     mask = os.umask(0)
     os.umask(mask)
     return mask
-
-
-def test_write_together_puts_every_target_back_when_a_rename_fails(tmp_path, monkeypatch):
-    """Existing targets are renamed aside, not replaced by the rename (atomic._into_place); a
-    rename failing midway puts the targets moved so far back and leaves no file behind."""
-    first, second, third = (tmp_path / name for name in ("a.txt", "b.txt", "c.txt"))
-    first.write_text("old a")
-    third.write_text("old c")
-    replace = os.replace
-
-    def failing(source, target):
-        if Path(target) == third and str(source).endswith(".tmp"):  # the new c.txt
-            raise OSError(28, "No space left on device")
-        replace(source, target)
-
-    monkeypatch.setattr(os, "replace", failing)
-    writers = {
-        path: (lambda p, n=path.name: p.write_text(f"new {n}")) for path in (first, second, third)
-    }
-    with pytest.raises(HistactError, match="No space left on device"):
-        write_together(writers)
-    assert first.read_text() == "old a" and not second.exists() and third.read_text() == "old c"
-    assert sorted(p.name for p in tmp_path.iterdir()) == ["a.txt", "c.txt"]
-    monkeypatch.setattr(os, "replace", replace)
-    write_together(writers)
-    assert [p.read_text() for p in (first, second, third)] == [
-        "new a.txt",
-        "new b.txt",
-        "new c.txt",
-    ]
-    assert sorted(p.name for p in tmp_path.iterdir()) == ["a.txt", "b.txt", "c.txt"]

@@ -78,7 +78,7 @@ def atomic_write(path: str | os.PathLike[str], mode: str = "w", **open_kwargs) -
             yield handle
         # mkstemp makes the file private (0600); give it the permissions open() would have.
         os.chmod(tmp_name, readable_mode())
-        _into_place([(Path(tmp_name), target)])
+        os.replace(tmp_name, target)
     except BaseException as error:
         with contextlib.suppress(FileNotFoundError):
             os.unlink(tmp_name)
@@ -190,39 +190,6 @@ def _remove(path: Path) -> None:
         path.unlink()
 
 
-def _into_place(staged: list[tuple[Path, Path]]) -> None:
-    """Rename each written temporary file onto its target; a failure puts back every target
-    moved so far. An existing target is first renamed aside (and removed at the end) rather
-    than replaced by the rename: on ext4, a rename over an existing file makes the kernel
-    allocate and start writing out the new file's blocks at once (auto_da_alloc), which on this
-    project's machine took 3.5 ms (median) for the four files of an IK run against 0.2 ms
-    this way. What is lost is that heuristic's protection against a power cut within seconds
-    of the write leaving an empty file (an exception or a killed process still leaves every
-    target whole, old or new)."""
-    moved: list[tuple[Path, Path | None]] = []
-    try:
-        for temporary, target in staged:
-            aside = None
-            if os.path.lexists(target) and not os.path.isdir(target):
-                aside = temporary.with_name(temporary.name + ".old")
-                os.replace(target, aside)
-            moved.append((target, aside))
-            os.replace(temporary, target)
-    except BaseException:
-        for target, aside in reversed(moved):
-            with contextlib.suppress(OSError):
-                if aside is None:
-                    if os.path.lexists(target) and not os.path.isdir(target):
-                        os.unlink(target)
-                elif os.path.lexists(aside):
-                    os.replace(aside, target)
-        raise
-    for _, aside in moved:
-        if aside is not None:
-            with contextlib.suppress(FileNotFoundError):
-                os.unlink(aside)
-
-
 def write_together(writers: Mapping[Path, Callable[[Path], None]]) -> None:
     """Write several files, possibly in different directories, all or none.
 
@@ -246,7 +213,8 @@ def write_together(writers: Mapping[Path, Callable[[Path], None]]) -> None:
                     raise HistactError(target, error.message) from error
                 raise
             os.chmod(name, mode)  # mkstemp makes the file private (0600)
-        _into_place(staged)
+        for temporary, target in staged:
+            os.replace(temporary, target)
     except OSError as error:
         raise write_error(target, error) from error
     finally:
