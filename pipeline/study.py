@@ -1387,13 +1387,17 @@ LATE_STAGE_MODULES = (
 )
 
 
-def worker_modules(first_stage: str = "") -> tuple[str, ...]:
+def worker_modules(first_stage: str = "", evaluation: bool = True) -> tuple[str, ...]:
     """The modules the fork server imports once for the workers it forks: those of the
     tasks (all of :data:`WORKER_MODULES`, or only :data:`LATE_STAGE_MODULES` when the first
     task to run starts at ``first_stage`` history or compare), then
-    :data:`LATER_POOL_MODULES`."""
-    tasks = LATE_STAGE_MODULES if first_stage in ("history", "compare") else WORKER_MODULES
-    return (*tasks, *LATER_POOL_MODULES)
+    :data:`LATER_POOL_MODULES` where an ``evaluation`` follows the tasks or they start late.
+    Without an evaluation, a first run's figure workers import matplotlib while its last
+    trials run (:meth:`_StudyRun._figures_ahead`) instead of the server before the first task
+    (about 1 s more before any worker starts)."""
+    late = first_stage in ("history", "compare")
+    tasks = LATE_STAGE_MODULES if late else WORKER_MODULES
+    return (*tasks, *LATER_POOL_MODULES) if evaluation or late else tasks
 
 
 _READY_UNIX: float | None = None  # when this process ran its first task
@@ -1925,8 +1929,9 @@ class _StudyRun:
                 """The executor, started when the first task has to run (never on a rerun
                 that reuses everything); its workers start while the subjects are made."""
                 if not runner.started:
-                    runner.preload = worker_modules(_MustRun.last_stage)
-                    if config.compare.design != "none":
+                    evaluation = bool(config.compare.design)  # None: design "none"
+                    runner.preload = worker_modules(_MustRun.last_stage, evaluation)
+                    if evaluation:
                         # the evaluation's statistics, joined before this run returns
                         importing.append(_import_meanwhile("scipy.stats"))
                     stack.enter_context(runner)

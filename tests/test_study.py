@@ -778,6 +778,11 @@ def test_a_rerun_from_history_preloads_neither_ik_id_nor_so():
     from histact.evaluation.report import FIGURE_MODULES
 
     assert "histact.stages.history" in light and set(FIGURE_MODULES) <= set(light)
+    # a first run without an evaluation: the tasks' modules only (its figure workers import
+    # matplotlib while the last trials run); with one, the later pools' too
+    assert worker_modules("ik", evaluation=False) == WORKER_MODULES
+    assert worker_modules("history", evaluation=False) == light
+    assert set(FIGURE_MODULES) <= set(worker_modules("ik", evaluation=True))
     code = (
         "import importlib, sys\n"
         f"for name in {list(light)!r}: importlib.import_module(name)\n"
