@@ -289,6 +289,10 @@ def test_unwritable_table_raises_and_leaves_the_old_file(tmp_path):
                 time=np.zeros(1), labels=("a",), data=np.zeros((1, 1)), header={"nRows": "1"}
             ),
         )
+    for keyword in ("datarows\t7", "range 0 1"):  # a bare item the reader takes for its own
+        with pytest.raises(HistactError, match="written from the table itself"):
+            table = TimeSeriesTable(np.zeros(1), ("a",), np.zeros((1, 1)), header={keyword: ""})
+            write_sto(path, table)
     assert path.read_text() == "old content\n"
     assert sorted(p.name for p in tmp_path.iterdir()) == ["keep.sto", "v3.sto"]
 

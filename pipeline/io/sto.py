@@ -303,7 +303,8 @@ def _read_back(table: TimeSeriesTable) -> TimeSeriesTable | None:
     content (see :func:`remember_written`), else None."""
 
     def plain(text: str) -> bool:
-        return text == text.strip() and text.split(" ", 1)[0] not in _READER_KEYWORDS
+        first = text.replace("\t", " ").split(" ", 1)[0]  # as the reader splits the line
+        return text == text.strip() and first not in _READER_KEYWORDS
 
     time = np.asarray(table.time, dtype=float)
     data = np.asarray(table.data, dtype=float)
@@ -585,7 +586,7 @@ def _header_lines(path: PathLike, table: TimeSeriesTable, version: int) -> list[
         f"inDegrees={'yes' if table.in_degrees else 'no'}",
     ]
     for key, value in table.header.items():
-        if key in STRUCTURAL_KEYS or key.split(" ", 1)[0] in SIMM_KEYWORDS:
+        if key in STRUCTURAL_KEYS or key.replace("\t", " ").split(" ", 1)[0] in SIMM_KEYWORDS:
             raise HistactError(path, f"header item {key!r} is written from the table itself")
         if not key or any(c in key + value for c in "\n\r") or key.lower().startswith("endheader"):
             raise HistactError(path, f"header item {key!r} cannot be written")
