@@ -9,6 +9,13 @@ import importlib
 import multiprocessing
 from concurrent.futures import ProcessPoolExecutor
 
+#: What a process drawing the report's figures imports before its first figure.
+FIGURE_MODULES = (
+    "histact.evaluation.report",
+    "matplotlib.figure",
+    "matplotlib.backends.backend_svg",
+    "matplotlib.backends.backend_agg",
+)
 #: Pools started ahead by :func:`start_warm_pool`, not yet taken: (workers, pool).
 _WARM: list[tuple[int, ProcessPoolExecutor]] = []
 
@@ -57,6 +64,7 @@ def close_warm_pools() -> None:
 
 
 __all__ = [
+    "FIGURE_MODULES",
     "close_warm_pools",
     "fork_server_context",
     "fork_server_pool",

@@ -101,6 +101,7 @@ from histact.incremental import (
     forced_stages,
     stage_key,
 )
+from histact.processes import FIGURE_MODULES
 from histact.progress import bar
 from histact.provenance import nan_free, write_json
 from histact.resources import DEFAULT_STUDY_CONFIG
@@ -1367,10 +1368,7 @@ LATER_POOL_MODULES = (
     "histact.emg_bounds",
     "histact.io.sto",
     "pandas",
-    "histact.evaluation.report",
-    "matplotlib.figure",
-    "matplotlib.backends.backend_agg",
-    "matplotlib.backends.backend_svg",
+    *FIGURE_MODULES,
 )
 #: What a task that starts at the history or compare stage imports (a rerun after a change
 #: of ``[history]`` only): the fork server preloads just these (and
@@ -2055,7 +2053,6 @@ class _StudyRun:
             or runner.idle_workers == 0
         ):
             return
-        from histact.evaluation.report import FIGURE_MODULES
         from histact.processes import start_warm_pool
 
         self._figure_pool_started = True

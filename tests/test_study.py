@@ -775,7 +775,7 @@ def test_a_rerun_from_history_preloads_neither_ik_id_nor_so():
 
     light = worker_modules("history")
     assert worker_modules("compare") == light and set(worker_modules("ik")) >= set(WORKER_MODULES)
-    from histact.evaluation.report import FIGURE_MODULES
+    from histact.processes import FIGURE_MODULES
 
     assert "histact.stages.history" in light and set(FIGURE_MODULES) <= set(light)
     # a first run without an evaluation: the tasks' modules only (its figure workers import

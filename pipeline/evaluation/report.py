@@ -970,19 +970,11 @@ def _costly_first(tasks: Sequence[tuple]) -> list[tuple]:
 
 def _figure_pool(workers: int):
     """A process pool drawing figures (:func:`histact.processes.warm_pool`: one the study
-    started while its last trials ran, :data:`FIGURE_MODULES` imported, or a new one)."""
+    started while its last trials ran, :data:`histact.processes.FIGURE_MODULES` imported, or a
+    new one)."""
     from histact.processes import warm_pool
 
     return warm_pool(workers)
-
-
-#: What a figure-drawing process imports before its first figure.
-FIGURE_MODULES = (
-    "histact.evaluation.report",
-    "matplotlib.figure",
-    "matplotlib.backends.backend_svg",
-    "matplotlib.backends.backend_agg",
-)
 
 
 def figure_jobs(
