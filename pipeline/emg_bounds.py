@@ -26,6 +26,7 @@ omit ``words`` and ``model_suffix`` for those names (``["r", "right"]`` and ``_r
 
 from __future__ import annotations
 
+import functools
 import os
 from dataclasses import dataclass, replace
 from pathlib import Path
@@ -48,8 +49,10 @@ KNOWN_SIDES: dict[str, tuple[tuple[str, ...], str]] = {
 _SIDE_NAMES = {"r": "right", "right": "right", "l": "left", "left": "left"}
 
 
+@functools.lru_cache(maxsize=8192)
 def fold(label: str) -> str:
-    """Lower case, with spaces, ``_``, ``-`` and ``.`` deleted (the map's matching rule)."""
+    """Lower case, with spaces, ``_``, ``-`` and ``.`` deleted (the map's matching rule);
+    remembered (a trial's channels are matched against every muscle of the map and model)."""
     return "".join(c for c in label.lower() if c not in " _-.")
 
 

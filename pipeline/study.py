@@ -1233,11 +1233,18 @@ def _process_trial(subject, trial, model_file, config: StudyConfig, work: Path, 
     kept = stages.summary("compare")
     rows = [_comparison_row(row) for row in kept["rows"]]
     clip = stages.summary("history")["clip_fraction"]
+    compared = {
+        "compared_muscles": list(dict.fromkeys(row.paper for row in rows)),
+        "compared_sides": list(dict.fromkeys(row.side for row in rows)),
+    }
+    if not stages.dry and config.compare.design:
+        record["timings_s"]["evaluate"] = _evaluate_in_task(
+            subject, trial, kept["movement"], compared, model_file, config, work, model
+        )
     return {
         **record,
         "movement": kept["movement"],
-        "compared_muscles": list(dict.fromkeys(row.paper for row in rows)),
-        "compared_sides": list(dict.fromkeys(row.side for row in rows)),
+        **compared,
         "history_clip_fraction": {row.muscle: clip[row.muscle] for row in rows},
         "rmse": {
             label: {"A": row.rmse_A, "A_mod": row.rmse_Amod}
@@ -1247,6 +1254,27 @@ def _process_trial(subject, trial, model_file, config: StudyConfig, work: Path, 
         "series": series,
         "forces": forces,
     }
+
+
+def _evaluate_in_task(subject, trial, movement, compared, model_file, config, work, model):
+    """The trial under the study's comparison design (``<trial>/evaluation/<design>/``,
+    :func:`histact.evaluation.study_evaluation.evaluate_study_trial`), in its task: its files
+    and model are at hand here (``emg.sto`` parsed once for both), and the study's evaluation
+    then finds it evaluated. Its seconds; a failure is left to the study's evaluation, which
+    evaluates the trial again and records why it fails."""
+    from histact.evaluation.study_evaluation import evaluate_study_trial, trial_task
+
+    started = clock.perf_counter()
+    described = {"subject": subject, "trial": trial, "movement": movement,
+                 "outputs": str(work), **compared}  # fmt: skip
+    task = trial_task(config.record(), described, model_file, config.compare.design_settings())
+    try:
+        status = evaluate_study_trial(task, model=model())
+    except Exception as error:  # the study's evaluation evaluates it again and says why
+        status = {"status": "failed", "error": str(error)}
+    if status["status"] == "failed":
+        log.info("%s %s: evaluated after the trials (%s)", subject, trial, status.get("error"))
+    return round(clock.perf_counter() - started, 4)
 
 
 #: Settings of the history and compare sections that only the study's evaluation reads (its
@@ -2078,6 +2106,10 @@ class _StudyRun:
             else:
                 row["reused"] += 1
                 row["computed_s"] += status.get("computed_s") or 0.0
+        for record in ordered:  # evaluated in the trial's task (_evaluate_in_task)
+            seconds = (record.get("timings_s") or {}).get("evaluate", 0.0)
+            table["evaluate"]["seconds"] += seconds
+            table["evaluate"]["computed_s"] += seconds
         startup = table["process start-up"]
         startup["ran"] = len(self.startup)
         startup["seconds"] = startup["computed_s"] = sum(self.startup.values())
@@ -2244,7 +2276,8 @@ class _StudyRun:
                 from histact.evaluation.report import draw_figures_ahead
 
                 phase = clock.perf_counter()
-                ahead = draw_figures_ahead(out, _figure_workers(config), _memory(ordered))
+                ahead = draw_figures_ahead(out, _figure_workers(config), _memory(ordered),
+                                           png=config.report.png)  # fmt: skip
                 self._phase("report", phase)
             phase = clock.perf_counter()
             try:
@@ -2287,8 +2320,8 @@ class _StudyRun:
         from histact.session import write_session_report
 
         names = refresh_report(self.out, title=title, figures=figures,
-                               workers=_figure_workers(self.config),
-                               memory=_memory(ordered))  # fmt: skip
+                               workers=_figure_workers(self.config), memory=_memory(ordered),
+                               png=self.config.report.png)  # fmt: skip
         report = self.out / REPORT_DIR
         names = (*names, *write_session_report(report, ordered))  # residuals, muscles
         evaluated = set(self.stages.new.stages.get("evaluate", {}).get("outputs", {}))
@@ -2323,11 +2356,12 @@ class _StudyRun:
         settings["design"] = config.compare.design_settings().record()
         if self.stages.needed("evaluate", {}, settings, {"trials": trials}):
             with self.stages("evaluate"):
-                folders = [Path(r["outputs"]) / EVALUATION_DIR / design for r in ordered
-                           if r["status"] == OK]  # fmt: skip
-                if "evaluate" in self.forced:
-                    for folder in folders:
-                        shutil.rmtree(folder, ignore_errors=True)
+                evaluated = [r for r in ordered if r["status"] == OK]
+                folders = [Path(r["outputs"]) / EVALUATION_DIR / design for r in evaluated]
+                if "evaluate" in self.forced:  # but not what the trials' tasks evaluated now
+                    for record, folder in zip(evaluated, folders, strict=True):
+                        if "evaluate" not in (record.get("timings_s") or {}):
+                            shutil.rmtree(folder, ignore_errors=True)
                 workers = config.run.workers or os.cpu_count() or 1
                 try:
                     done = evaluate_study(out, config.compare.design_settings(), workers=workers)

@@ -279,9 +279,11 @@ def load_trial(
     band: float = 0.10,
     lowpass_hz: float | None = 6.0,
     muscle_map: PathLike | None = None,
+    model=None,
 ) -> TrialInputs:
     """Rebuild a study trial's ID motion, forces, EMG and bounds from its folder (``ik.mot``,
-    ``grf.mot``, ``emg.sto``; the model the study scaled, ``model_file``)."""
+    ``grf.mot``, ``emg.sto``; the model the study scaled, ``model_file``, or ``model`` when
+    already read from it)."""
     from histact.emg_bounds import (
         DEFAULT_MUSCLE_MAP,
         emg_activation_bounds,
@@ -293,7 +295,7 @@ def load_trial(
     from histact.model.osim import load_model
 
     trial_dir = Path(trial_dir)
-    model = load_model(model_file)
+    model = load_model(model_file) if model is None else model
     the_map = load_muscle_map(DEFAULT_MUSCLE_MAP if muscle_map is None else muscle_map)
     emg_path = trial_dir / "emg.sto"
     emg = read_sto(emg_path)
@@ -399,14 +401,19 @@ def trial_dynamics(
 def units_arrays(units: Sequence[KUnit]) -> dict[str, np.ndarray]:
     """The units as flat arrays (one row per frame) for ``k_units.npz``."""
     keys = ("subject", "trial", "movement", "paper", "side", "muscle")
+    framed = [u for u in units if u.x.size]  # a unit without frames has no row
+    sizes = [u.x.size for u in framed]
+
+    def per_frame(values, dtype) -> np.ndarray:
+        return np.repeat(np.array(values, dtype=dtype), sizes)
+
     out: dict[str, np.ndarray] = {
-        key: np.array([getattr(u, key) for u in units for _ in range(u.x.size)], dtype=str)
-        for key in keys
+        key: per_frame([getattr(u, key) for u in framed], str) for key in keys
     }
-    out["cycle"] = np.array([u.cycle for u in units for _ in range(u.x.size)], dtype=int)
+    out["cycle"] = per_frame([u.cycle for u in framed], int)
     for key in ("emg", "activation", "x"):
         out[key] = np.concatenate([getattr(u, key) for u in units]) if units else np.zeros(0)
-    out["aligned"] = np.array([u.aligned for u in units for _ in range(u.x.size)], dtype=bool)
+    out["aligned"] = per_frame([u.aligned for u in framed], bool)
     return out
 
 

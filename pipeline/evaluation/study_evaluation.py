@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import json
 import os
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -57,48 +57,53 @@ def _papers(config: dict, movement: str) -> tuple[str, ...]:
     return tuple(pairs.get(movement) or DEFAULT_PAIRS.get(movement) or ())
 
 
-def trial_tasks(study_dir: PathLike, settings: DesignSettings) -> list[dict[str, Any]]:
-    """One task per trial that succeeded: what :func:`evaluate_study_trial` needs (paths and
-    the study's settings, all plain data)."""
-    study = read_study(study_dir)
-    config = study["config"]
+def trial_task(
+    config: Mapping[str, Any],
+    trial: Mapping[str, Any],
+    model: PathLike,
+    settings: DesignSettings,
+) -> dict[str, Any]:
+    """What :func:`evaluate_study_trial` needs of one trial (paths and the study's settings,
+    all plain data): ``config`` the study's recorded config (``study.json``'s ``config``),
+    ``trial`` its record (subject, trial, movement, outputs, and compared_muscles and
+    compared_sides where recorded), ``model`` the subject's scaled model."""
     lowpass = config.get("id", {}).get("lowpass_hz", 6.0)
     so = config.get("so", {})
     muscle_map = config.get("model", {}).get("muscle_map", "default")
-    tasks = []
-    for trial in study.get("trials", []):
-        if trial.get("status") != "ok":
-            continue
-        subject = trial["subject"]
-        tasks.append(
-            {
-                "subject": subject,
-                "trial": trial["trial"],
-                "movement": trial["movement"],
-                "trial_dir": trial["outputs"],
-                "model": study["subjects"][subject]["model"],
-                # A session's trial records its own (one-side EMG, a kind without pairs).
-                "papers": tuple(
-                    trial.get("compared_muscles") or _papers(config, trial["movement"])
-                ),
-                "sides": tuple(
-                    trial.get("compared_sides")
-                    or config.get("compare", {}).get("sides", ("r", "l"))
-                ),
-                "band": so.get("emg_band", 0.10),  # [so] emg_band (there is no [emg] band)
-                "lowpass_hz": lowpass if lowpass and lowpass > 0 else None,
-                "muscle_map": None if muscle_map == "default" else muscle_map,
-                "so_options": {
-                    "cost": so.get("cost", "volume"),
-                    "exponent": so.get("exponent", 2.0),
-                    "passive": so.get("passive", "exclude"),
-                    "specific_tension": so.get("specific_tension", 0.25e6),
-                },
-                "plugin": config.get("history", {}).get("plugin", "kosterina2013"),
-                "params": dict(config.get("history", {}).get("params", {})),
-                "settings": settings,
-            }
-        )
+    return {
+        "subject": trial["subject"],
+        "trial": trial["trial"],
+        "movement": trial["movement"],
+        "trial_dir": trial["outputs"],
+        "model": os.fspath(model),
+        # A session's trial records its own (one-side EMG, a kind without pairs).
+        "papers": tuple(trial.get("compared_muscles") or _papers(config, trial["movement"])),
+        "sides": tuple(
+            trial.get("compared_sides") or config.get("compare", {}).get("sides", ("r", "l"))
+        ),
+        "band": so.get("emg_band", 0.10),  # [so] emg_band (there is no [emg] band)
+        "lowpass_hz": lowpass if lowpass and lowpass > 0 else None,
+        "muscle_map": None if muscle_map == "default" else muscle_map,
+        "so_options": {
+            "cost": so.get("cost", "volume"),
+            "exponent": so.get("exponent", 2.0),
+            "passive": so.get("passive", "exclude"),
+            "specific_tension": so.get("specific_tension", 0.25e6),
+        },
+        "plugin": config.get("history", {}).get("plugin", "kosterina2013"),
+        "params": dict(config.get("history", {}).get("params", {})),
+        "settings": settings,
+    }
+
+
+def trial_tasks(study_dir: PathLike, settings: DesignSettings) -> list[dict[str, Any]]:
+    """One task (:func:`trial_task`) per trial that succeeded."""
+    study = read_study(study_dir)
+    tasks = [
+        trial_task(study["config"], trial, study["subjects"][trial["subject"]]["model"], settings)
+        for trial in study.get("trials", [])
+        if trial.get("status") == "ok"
+    ]
     if not tasks:
         raise HistactError(Path(study_dir) / STUDY_FILE, "records no trial that succeeded")
     return tasks
@@ -108,17 +113,31 @@ def evaluation_dir(trial_dir: PathLike, design: str) -> Path:
     return Path(trial_dir) / EVALUATION_DIR / design
 
 
-def evaluate_study_trial(task: dict[str, Any]) -> dict[str, Any]:
-    """Evaluate one trial task and write its folder; returns a small status record."""
+def _kept(task: dict[str, Any]) -> dict[str, Any] | None:
+    """The status record of a trial task whose folder already holds its evaluation under the
+    same design settings and history parameters (else None)."""
+    settings: DesignSettings = task["settings"]
+    record_path = evaluation_dir(task["trial_dir"], settings.design) / RECORD_FILE
+    if record_path.is_file():
+        try:
+            done = json.loads(record_path.read_text(encoding="utf-8"))
+        except ValueError:  # cut short: evaluated again
+            return None
+        if done.get("settings") == settings.record() and done.get("params") == task["params"]:
+            return {"trial": task["trial"], "subject": task["subject"], "status": "kept"}
+    return None
+
+
+def evaluate_study_trial(task: dict[str, Any], model=None) -> dict[str, Any]:
+    """Evaluate one trial task and write its folder; returns a small status record.
+    ``model``: the subject's model already read from ``task["model"]`` (else read here)."""
     from histact.incremental import Hashes
 
     settings: DesignSettings = task["settings"]
     out = evaluation_dir(task["trial_dir"], settings.design)
-    record_path = out / RECORD_FILE
-    if record_path.is_file():
-        done = json.loads(record_path.read_text(encoding="utf-8"))
-        if done.get("settings") == settings.record() and done.get("params") == task["params"]:
-            return {"trial": task["trial"], "subject": task["subject"], "status": "kept"}
+    kept = _kept(task)
+    if kept is not None:
+        return kept
     try:
         if settings.design == "split" and settings.split == "realisation":
             raise HistactError(None, "split by realisation needs the second EMG (not in a study)")
@@ -130,6 +149,7 @@ def evaluate_study_trial(task: dict[str, Any]) -> dict[str, Any]:
             band=task["band"],
             lowpass_hz=task["lowpass_hz"],
             muscle_map=task["muscle_map"],
+            model=model,
         )
         evaluation = evaluate_trial(
             inputs.model,
@@ -171,24 +191,31 @@ def evaluate_study(
 ) -> list[dict[str, Any]]:
     """Every trial of a study under ``settings`` (see the module docstring)."""
     settings.check()
-    tasks = trial_tasks(study_dir, settings)
-    results = []
-    if workers > 1 and len(tasks) > 1:
+    every = trial_tasks(study_dir, settings)
+    # Trials evaluated already (a study's trial tasks evaluate their trials) need no process.
+    results: list[dict[str, Any] | None] = [_kept(task) for task in every]
+    todo = [i for i, kept in enumerate(results) if kept is None]
+
+    def done(i: int, result: dict[str, Any]) -> None:
+        results[i] = result
+        if progress:
+            progress(f"{result['subject']} {result['trial']}: {result['status']}")
+
+    for i, kept in enumerate(results):
+        if kept is not None:
+            done(i, kept)
+    if workers > 1 and len(todo) > 1:
         from histact.processes import fork_server_pool
 
         # No fork of this process (a study's may hold threads: the report's figure pool
         # drawing meanwhile): a fork server's workers, as the study's own pool.
-        with fork_server_pool(min(workers, len(tasks))) as pool:
-            for result in pool.map(evaluate_study_trial, tasks):
-                results.append(result)
-                if progress:
-                    progress(f"{result['subject']} {result['trial']}: {result['status']}")
+        with fork_server_pool(min(workers, len(todo))) as pool:
+            computed = pool.map(evaluate_study_trial, [every[i] for i in todo])
+            for i, result in zip(todo, computed, strict=True):
+                done(i, result)
     else:
-        for task in tasks:
-            result = evaluate_study_trial(task)
-            results.append(result)
-            if progress:
-                progress(f"{result['subject']} {result['trial']}: {result['status']}")
+        for i in todo:
+            done(i, evaluate_study_trial(every[i]))
     return results
 
 
