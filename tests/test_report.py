@@ -1,6 +1,7 @@
 """The study report: report.html is one self-contained file whose every figure renders in a real
 headless browser (Debian's Chromium, which ``make test`` installs when it is missing) and which
-fetches nothing; each figure is written as SVG and as a 300 dpi PNG; the evaluation's tables and
+fetches nothing; each figure is written as SVG and, with ``png``, as a 300 dpi PNG (none by
+default); the evaluation's tables and
 K curves, the truth, the failures and the pilot conditions appear when the data has them; the
 report can be rebuilt from a finished study's files, keeping the evaluation's.
 
@@ -156,6 +157,7 @@ def report_arguments(tmp_path_factory) -> dict:
             "c": 1.0,
         },
         keep=evaluation,
+        png=True,  # every file kind (the default, SVG only: test_svg_only_by_default)
     )
 
 
@@ -312,7 +314,7 @@ def test_refresh_keeps_the_evaluation(report, tmp_path):
     (study / "study.json").write_text(json.dumps(record), encoding="utf-8")
     from histact.cli import main
 
-    assert main(["report", str(study)]) == 0
+    assert main(["report", str(study), "--png"]) == 0
     assert main(["report", str(tmp_path / "nothing")]) == 2
     files = tuple(
         str(p.relative_to(study / "report")) for p in (study / "report").rglob("*") if p.is_file()
@@ -328,6 +330,47 @@ def test_refresh_keeps_the_evaluation(report, tmp_path):
     text = (study / "report" / "report.html").read_text(encoding="utf-8")
     assert "plain law" in text and "leave-one-out" in text and "S01: a note" in text
     assert not math.isnan(read_results(study / "report" / "results.csv")[0].rmse_A)
+
+
+def test_svg_only_by_default(report_arguments, tmp_path, monkeypatch):
+    """Without ``png`` (``[report] png``'s default) every figure is an SVG and nothing else:
+    no PNG file, no PNG link in report.html, report.md showing the SVGs, no PNG hash in
+    figures.json. Asking for PNGs later draws each figure again, with the same SVG bytes;
+    dropping them again links the SVGs in (nothing drawn) and removes the PNGs."""
+    from histact.evaluation import report as module
+
+    drawn: list[str] = []
+    draw = module._draw
+    monkeypatch.setattr(module, "_draw", lambda task: (drawn.append(task[3]), draw(task))[1])
+    arguments = dict(report_arguments, keep=None, png=False)
+    directory = tmp_path / "report"
+    write_report(directory, **arguments)
+    names = sorted(p.name for p in (directory / "figures").iterdir())
+    assert len(drawn) == 6 and len(names) == 7 and "figures.json" in names
+    assert all(name.endswith(".svg") for name in names if name != "figures.json")
+    html = (directory / "report.html").read_text(encoding="utf-8")
+    assert ".png" not in html and html.count('.svg">SVG</a>.</figcaption>') == 6
+    markdown = (directory / "report.md").read_text(encoding="utf-8")
+    assert markdown.count("(figures/") == markdown.count(".svg)") == 6
+    keys = json.loads((directory / "figures" / "figures.json").read_text(encoding="utf-8"))
+    assert all(entry["png"] is None and len(entry["svg"]) == 64 for entry in keys.values())
+    svgs = {n: (directory / "figures" / n).read_bytes() for n in names if n.endswith(".svg")}
+
+    drawn.clear()
+    write_report(directory, **dict(arguments, png=True))
+    assert len(drawn) == 6
+    for name, data in svgs.items():
+        assert (directory / "figures" / name).read_bytes() == data
+        png = directory / "figures" / name.replace(".svg", ".png")
+        assert _png_dpi(png) == pytest.approx(300, abs=0.1)
+    assert (directory / "report.html").read_text(encoding="utf-8").count("PNG, 300 dpi") == 6
+
+    drawn.clear()
+    write_report(directory, **arguments)
+    assert drawn == [] and not list((directory / "figures").glob("*.png"))
+    for name, data in svgs.items():
+        assert (directory / "figures" / name).read_bytes() == data
+    assert (directory / "report.html").read_text(encoding="utf-8") == html
 
 
 def test_a_figure_is_drawn_again_only_when_its_data_or_files_changed(

@@ -18,6 +18,7 @@ import contextlib
 import csv
 import dataclasses
 import hashlib
+import io
 import json
 import math
 import os
@@ -194,9 +195,10 @@ def test_study_runs_end_to_end_and_records_the_corrupted_trial(study):
     page = (report / "report.html").read_text(encoding="utf-8")
     for movement in ("heel_raise", "squat"):
         for kind in ("activation", "rmse", "force"):  # from the trials' files
-            figure = report / "figures" / f"{kind}_{movement}.png"
-            assert figure.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+            figure = report / "figures" / f"{kind}_{movement}.svg"
+            assert b"<svg" in figure.read_bytes()[:1000]
             assert f'data-figure="{kind}_{movement}"' in page
+    assert not list((report / "figures").glob("*.png"))  # [report] png = false: SVG only
     assert "heel_raise_02" in page and "S01" in page
     # The evaluation after the trials (compare.design) is in the report rebuilt after it.
     assert "error" not in record["evaluation"], record["evaluation"]
@@ -368,7 +370,7 @@ def test_report_is_written_all_or_none(tmp_path):
                           3, 0.1, 0.05)]  # fmt: skip
     target = tmp_path / "report"
     files = write_report(target, rows=rows, summary=summarize(rows))
-    assert "results.csv" in files and "figures/rmse_heel_raise.png" in files
+    assert "results.csv" in files and "figures/rmse_heel_raise.svg" in files
     before = (target / "results.csv").read_text(encoding="utf-8")
     # An example whose arrays do not match its time fails inside the figure: nothing changes.
     broken = TrialSeries(
@@ -654,11 +656,13 @@ def test_a_killed_study_resumes_to_the_results_of_an_uninterrupted_run(resumed, 
     assert killed["squat_01"] == sorted(["analog.sto", "emg.sto", "grf.mot", "markers.trc",
                                          "trial.json"])  # fmt: skip
     assert killed["heel_raise_01"] == finished and "stages.json" in finished
-    after = _hashes(out / "S01" / "heel_raise_01")  # the resume kept them, evaluated the trial
-    assert {k: after[k] for k in finished} == finished
-    assert sorted(set(after) - set(finished)) == ["evaluation/inverse_dynamics.npz"] + [
+    # The trial's task evaluated it before the kill (its evaluation is part of the finished
+    # folder); the resume kept every file.
+    assert {"evaluation/inverse_dynamics.npz"} | {
         f"evaluation/{LOO}/{name}" for name in (
-            "cycles.csv", "evaluation.json", "k_units.npz", "rows.csv", "solves.npz")]  # fmt: skip
+            "cycles.csv", "evaluation.json", "k_units.npz", "rows.csv", "solves.npz")
+    } <= set(finished)  # fmt: skip
+    assert _hashes(out / "S01" / "heel_raise_01") == finished
     record = json.loads((out / "study.json").read_text(encoding="utf-8"))
     assert record["state"] == "finished" and record["resume"] is True
     assert record["counts"] == {"trials": 2, "succeeded": 2, "failed": 0}
@@ -668,7 +672,8 @@ def test_a_killed_study_resumes_to_the_results_of_an_uninterrupted_run(resumed, 
     assert all(redone["stages"][s]["ran"] for s in analysis)
     assert _stages_run(record) == {"process start-up": 1, **dict.fromkeys(analysis, 1),
                                    "report": 1, "evaluate": 1}  # fmt: skip
-    assert {t["status"] for t in record["evaluation"]["trials"]} == {"ok"}
+    # both evaluated in their tasks (heel_raise_01 before the kill): the evaluation pooled them
+    assert {t["status"] for t in record["evaluation"]["trials"]} == {"kept"}
     # where and when the resumed run's one task ran (its worker, seconds from the pool's start)
     (task,) = record["timings_s"]["timeline"]
     assert {k: task[k] for k in ("task", "subject", "trial")} == {
@@ -716,7 +721,7 @@ def test_a_rerun_with_nothing_changed_runs_no_stage(resumed, tmp_path):
     assert _hashes(out / "report", ["results.csv"]) == _hashes(
         resumed[0] / "report", ["results.csv"]
     )
-    assert (out / "report" / "figures" / "activation_squat.png").stat().st_size > 1000
+    assert (out / "report" / "figures" / "activation_squat.svg").stat().st_size > 1000
     page = (out / "report" / "report.html").read_text(encoding="utf-8")
     assert "Statistics over subjects" in page  # rebuilt after the (reused) evaluation
 
@@ -727,7 +732,10 @@ def test_changing_k_hist_reruns_history_compare_and_the_report_only(resumed, ses
     config = _config_file(tmp_path / "c.toml", session, list(TRIALS), "serial", design=LOO)
     result = run_study(read_config(config).replace("history", params={"K_hist": 20.0}), out)
     assert _stages_run(result.record) == {"history": 2, "compare": 2, "report": 1, "evaluate": 1}
-    assert {t["status"] for t in result.record["evaluation"]["trials"]} == {"ok"}  # not kept
+    # Each trial evaluated in its own task (its files and model at hand): the study's
+    # evaluation finds them evaluated under the new K_hist and only pools them.
+    assert {t["status"] for t in result.record["evaluation"]["trials"]} == {"kept"}
+    assert all(t["timings_s"]["evaluate"] > 0 for t in result.trials)
     assert result.record["stages"]["evaluate"]["why"] == "changed: settings"
     for trial in result.trials:
         why = trial["stages"]["history"]["why"]
@@ -764,6 +772,33 @@ def test_changing_k_hist_reruns_history_compare_and_the_report_only(resumed, ses
     assert any(rel.endswith("solves.npz") for rel in entry["outputs"])
     for rel, digest in entry["outputs"].items():
         assert hashlib.sha256((out / rel).read_bytes()).hexdigest() == digest, rel
+    # What the tasks wrote is what the study's own evaluation writes from the trials' files.
+    from histact.evaluation.study_evaluation import evaluate_study, write_study_evaluation
+
+    in_task = {}
+    for name in TRIALS:
+        folder = out / "S01" / name / "evaluation" / LOO
+        in_task[name] = {p.name: p.read_bytes() for p in folder.iterdir()
+                         if p.name not in ("solves.npz", "inverse_dynamics.npz")}  # fmt: skip
+        for file in in_task[name]:
+            (folder / file).unlink()
+    stats = (out / "report" / "stats.csv").read_bytes()
+    settings = read_config(config).compare.design_settings()
+    assert {r["status"] for r in evaluate_study(out, settings)} == {"ok"}
+    for name in TRIALS:
+        folder = out / "S01" / name / "evaluation" / LOO
+        for file, data in in_task[name].items():
+            if file == "evaluation.json":  # the same record (solves read back either way)
+                assert json.loads((folder / file).read_bytes()) == json.loads(data)
+            elif file.endswith(".npz"):  # the same arrays (a zip's entries carry their time)
+                with np.load(folder / file) as now, np.load(io.BytesIO(data)) as then:
+                    assert now.files == then.files
+                    for key in now.files:
+                        np.testing.assert_array_equal(now[key], then[key])
+            else:
+                assert (folder / file).read_bytes() == data, (name, file)
+    write_study_evaluation(out, [LOO], fit=False)
+    assert (out / "report" / "stats.csv").read_bytes() == stats
 
 
 def test_a_rerun_from_history_preloads_neither_ik_id_nor_so():

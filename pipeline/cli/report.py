@@ -18,7 +18,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
             "Rebuild DIR/report of a finished 'histact study' from DIR/study.json and the "
             "trials' files: report.html (one self-contained page: figures as inline SVG, "
             "tables, parameters, the synthetic subjects' truth, failed trials, diagnostics), "
-            "figures/*.svg and *.png (300 dpi), results.csv, summary.csv, subjects.csv, "
+            "figures/*.svg (and *.png, 300 dpi, with --png), results.csv, summary.csv, "
+            "subjects.csv, "
             "diagnostics.csv, failed.csv and report.md. The evaluation's files in DIR/report "
             "(stats.csv, evaluation.csv, k_fit.csv, k_curves.csv, evaluation.md) are kept and "
             "shown ('histact study', 'fit-k' and 'compare --study' rebuild it after their "
@@ -32,13 +33,20 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         default=None,
         help="the report's title (default: 'histact study <name>: EMG vs A and A_mod')",
     )
+    parser.add_argument(
+        "--png",
+        action=argparse.BooleanOptionalAction,
+        default=None,
+        help="a 300 dpi PNG of each figure beside its SVG, or none (default: as the study's "
+        "[report] png)",
+    )
     parser.set_defaults(handler=run)
 
 
 def run(args: argparse.Namespace) -> int:
     from histact.evaluation.report import refresh_report
 
-    files = refresh_report(args.study, title=args.title)
+    files = refresh_report(args.study, title=args.title, png=args.png)
     figures = sum(1 for name in files if name.endswith(".svg"))
     log.info(
         f"wrote {args.study / 'report' / 'report.html'} ({figures} figures, {len(files)} files)"

@@ -30,7 +30,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
             "kinematics, inverse dynamics (plates assigned to the feet), static optimization "
             "with EMG-bounded activations, the history plug-in, and the RMSE of EMG - A and "
             "EMG - A_mod; then a report: report.html, one self-contained page to open offline, "
-            "print or send (figures inline), with its CSV tables and SVG/PNG figures beside it. "
+            "print or send (figures inline), with its CSV tables and SVG figures beside it "
+            "(PNGs too with [report] png). "
             "Trials run in parallel (process pool, or Dask with --dask); on a terminal a "
             "progress bar shows the subjects and trials done and the time left (not with -q)."
         ),

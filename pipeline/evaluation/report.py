@@ -16,7 +16,8 @@
   and sides and their paired difference (what the RMSE figures plot);
 - ``diagnostics.csv``: per trial, IK, ID, SO and history diagnostics from the study record;
 - ``failed.csv``: the trials that failed (subject, trial, stage, error);
-- ``figures/<name>.svg`` and ``figures/<name>.png`` (300 dpi) of every figure:
+- ``figures/<name>.svg`` of every figure (and ``figures/<name>.png``, 300 dpi, with
+  ``[report] png``):
 
   * ``activation_<movement>``: one example trial, per compared muscle and side, normalized
     EMG, A and A_mod over time with A_mod − A in its own panel (Kosterina et al. 2013,
@@ -28,7 +29,8 @@
   * ``conditions``: the pilot's slow/fast, unloaded/loaded squats (Fig. 5), when a subject has
     at least two of those trials;
   * ``k_curves``: RMSE(EMG − A_mod(K)) − RMSE at K = 0 over c·K, when a K fit is present;
-- ``report.md``: the same content as Markdown (figures linked as PNG), for quick reading;
+- ``report.md``: the same content as Markdown (figures linked as PNG where there is one, else
+  SVG), for quick reading;
 - ``figures/figures.json``: each figure's content key (:func:`figure_key`) and its files'
   hashes; a rebuilt report links in the figures whose key and files are unchanged instead of
   drawing them again.
@@ -514,11 +516,21 @@ class Figure:
     name: str
     caption: str
     svg: str
+    png: bool = False  # a PNG file beside the SVG (``[report] png``)
+
+    @property
+    def suffixes(self) -> tuple[str, ...]:
+        return _suffixes(self.png)
 
 
-def save_figure(figure, directory: Path, name: str, caption: str) -> Figure:
-    """``directory/name.svg`` and ``name.png`` (300 dpi); the SVG text for inlining (its ids
-    made unique to the figure, so several can live in one page).
+def _suffixes(png: bool) -> tuple[str, ...]:
+    """The files of a figure: its SVG, and its PNG when ``png``."""
+    return ("svg", "png") if png else ("svg",)
+
+
+def save_figure(figure, directory: Path, name: str, caption: str, png: bool = True) -> Figure:
+    """``directory/name.svg`` and, with ``png``, ``name.png`` (300 dpi); the SVG text for
+    inlining (its ids made unique to the figure, so several can live in one page).
 
     The constrained layout is computed once, in the SVG's draw (with the SVG renderer's text
     metrics, as before). The PNG is then drawn with no layout engine at all: with matplotlib's
@@ -537,9 +549,10 @@ def save_figure(figure, directory: Path, name: str, caption: str) -> Figure:
                 figure.savefig(buffer, format="svg", metadata={"Date": None})
         svg = buffer.getvalue()
         (directory / f"{name}.svg").write_text(svg, encoding="utf-8")
-        figure.set_layout_engine(None)  # the layout drawn for the SVG, not computed again
-        _save_png(figure, directory / f"{name}.png")
-    return inline_figure(svg, name, caption)
+        if png:
+            figure.set_layout_engine(None)  # the layout drawn for the SVG, not computed again
+            _save_png(figure, directory / f"{name}.png")
+    return inline_figure(svg, name, caption, png)
 
 
 def _save_png(figure, path: Path) -> None:
@@ -632,9 +645,10 @@ def _laid_out_in_draw(figure):
         figure.__dict__.pop("draw", None)
 
 
-def inline_figure(svg: str, name: str, caption: str) -> Figure:
+def inline_figure(svg: str, name: str, caption: str, png: bool = False) -> Figure:
     """The report's :class:`Figure` of an SVG file's text ``svg`` (its ids made unique to the
-    figure ``name``, its size a maximum width, ``caption`` its accessible label)."""
+    figure ``name``, its size a maximum width, ``caption`` its accessible label; ``png``:
+    whether a PNG file of it is beside the SVG)."""
     inline = svg[svg.index("<svg") :]
     inline = re.sub(r'\bid="([^"]+)"', lambda m: f'id="{name}-{m.group(1)}"', inline)
     inline = re.sub(r"url\(#([^)]+)\)", lambda m: f"url(#{name}-{m.group(1)})", inline)
@@ -646,7 +660,7 @@ def inline_figure(svg: str, name: str, caption: str) -> Figure:
     if size:  # as wide as drawn, narrower on a narrow page
         inline = inline.replace("<svg ", f'<svg style="max-width: {size.group(1)}" ', 1)
     inline = inline.replace("<svg ", f'<svg role="img" aria-label="{html.escape(caption)}" ', 1)
-    return Figure(name, caption, inline)
+    return Figure(name, caption, inline, png)
 
 
 def activation_figure(series: TrialSeries, movement: str):
@@ -933,21 +947,23 @@ def make_figures(
     truth: Mapping[str, Any] | None = None,
     workers: int = 1,
     previous: Path | None = None,
+    png: bool = False,
 ) -> list[Figure]:
-    """Every figure the data allows, written into ``directory`` (SVG and 300 dpi PNG), drawn
-    by up to ``workers`` processes (each figure is drawn alone, the same bytes either way).
-    ``previous``: an earlier figures folder (with its :data:`FIGURE_KEYS_FILE`); a figure of
-    the same content key there, its files unchanged, is linked in instead of drawn."""
+    """Every figure the data allows, written into ``directory`` (SVG, and with ``png`` a
+    300 dpi PNG), drawn by up to ``workers`` processes (each figure is drawn alone, the same
+    bytes either way). ``previous``: an earlier figures folder (with its
+    :data:`FIGURE_KEYS_FILE`); a figure of the same content key there, its files unchanged,
+    is linked in instead of drawn."""
     jobs = figure_jobs(means, examples, forces, conditions, curves, truth)
     keys = [figure_key(function, args, name, caption) for function, args, name, caption in jobs]
     known = _figure_keys(previous) if previous is not None else {}
     drawn: dict[str, Figure] = {}
     for (_, _, name, caption), key in zip(jobs, keys, strict=True):
         if previous is not None and previous != directory:
-            kept = _reuse_figure(previous, directory, name, caption, key, known.get(name))
+            kept = _reuse_figure(previous, directory, name, caption, key, known.get(name), png)
             if kept is not None:
                 drawn[name] = kept
-    tasks = [(function, args, directory, name, caption)
+    tasks = [(function, args, directory, name, caption, png)
              for function, args, name, caption in jobs if name not in drawn]  # fmt: skip
     if workers > 1 and len(tasks) > 2:
         with _figure_pool(min(workers, len(tasks))) as pool:
@@ -955,7 +971,9 @@ def make_figures(
     else:
         drawn.update((task[3], _draw(task)) for task in tasks)
     if jobs:
-        _write_figure_keys(directory, {job[2]: key for job, key in zip(jobs, keys, strict=True)})
+        _write_figure_keys(
+            directory, {job[2]: key for job, key in zip(jobs, keys, strict=True)}, png
+        )
     return [drawn[name] for _, _, name, _ in jobs]
 
 
@@ -1026,8 +1044,8 @@ def figure_jobs(
 
 
 #: ``figures/figures.json``: per figure, the content key of what it was drawn from
-#: (:func:`figure_key`) and the SHA-256 of its SVG and PNG, as a stage's manifest records its
-#: outputs: a figure whose key and files are unchanged is not drawn again.
+#: (:func:`figure_key`) and the SHA-256 of its SVG and PNG (None without one), as a stage's
+#: manifest records its outputs: a figure whose key and files are unchanged is not drawn again.
 FIGURE_KEYS_FILE = "figures.json"
 
 
@@ -1094,51 +1112,54 @@ def _figure_keys(directory: Path) -> dict[str, dict[str, str]]:
 
 
 def _reuse_figure(
-    previous: Path, directory: Path, name: str, caption: str, key: str, entry: Any
+    previous: Path, directory: Path, name: str, caption: str, key: str, entry: Any, png: bool
 ) -> Figure | None:
     """Figure ``name`` of the ``previous`` figures folder linked (or copied) into
     ``directory`` when it was drawn from the same content (``key``) and its files are those
     recorded; else None (drawn again)."""
-    if not _unchanged(previous, name, key, entry):
+    if not _unchanged(previous, name, key, entry, png):
         return None
-    files = {suffix: previous / f"{name}.{suffix}" for suffix in ("svg", "png")}
+    files = {suffix: previous / f"{name}.{suffix}" for suffix in _suffixes(png)}
     for path in files.values():
         target = directory / path.name
         try:
             os.link(path, target)
         except OSError:
             shutil.copy2(path, target)
-    return inline_figure(files["svg"].read_text(encoding="utf-8"), name, caption)
+    return inline_figure(files["svg"].read_text(encoding="utf-8"), name, caption, png)
 
 
-def _unchanged(folder: Path, name: str, key: str, entry: Any) -> bool:
-    """Whether figure ``name`` of ``folder`` was drawn from content ``key`` and its files are
-    those its :data:`FIGURE_KEYS_FILE` ``entry`` records."""
+def _unchanged(folder: Path, name: str, key: str, entry: Any, png: bool) -> bool:
+    """Whether figure ``name`` of ``folder`` was drawn from content ``key`` and its files
+    (its SVG, and with ``png`` its PNG) are those its :data:`FIGURE_KEYS_FILE` ``entry``
+    records (a figure drawn without a PNG is drawn again for one)."""
     if not isinstance(entry, Mapping) or entry.get("key") != key:
         return False
     return all(
-        _file_hash(folder / f"{name}.{suffix}") == entry.get(suffix) for suffix in ("svg", "png")
+        entry.get(suffix) is not None
+        and _file_hash(folder / f"{name}.{suffix}") == entry.get(suffix)
+        for suffix in _suffixes(png)
     )
 
 
-def _write_figure_keys(directory: Path, keys: Mapping[str, str]) -> None:
-    entries = {
-        name: {
-            "key": key,
-            "svg": _file_hash(directory / f"{name}.svg"),
-            "png": _file_hash(directory / f"{name}.png"),
-        }
-        for name, key in keys.items()
-    }
+def _figure_entry(directory: Path, name: str, key: str, png: bool) -> dict[str, Any]:
+    """A figure's :data:`FIGURE_KEYS_FILE` entry: its key and its files' hashes."""
+    hashes = {suffix: _file_hash(directory / f"{name}.{suffix}") for suffix in _suffixes(png)}
+    return {"key": key, "svg": hashes["svg"], "png": hashes.get("png")}
+
+
+def _write_figure_keys(directory: Path, keys: Mapping[str, str], png: bool) -> None:
+    entries = {name: _figure_entry(directory, name, key, png) for name, key in keys.items()}
     text = json.dumps(entries, indent=1, sort_keys=True) + "\n"
     (directory / FIGURE_KEYS_FILE).write_text(text, encoding="utf-8")
 
 
 def _draw(task) -> Figure:
-    """One figure of :func:`make_figures`: made in the report's style and saved."""
-    function, args, directory, name, caption = task
+    """One figure of :func:`make_figures` (function, its arguments, folder, name, caption,
+    whether a PNG too): made in the report's style and saved."""
+    function, args, directory, name, caption, png = task
     with _style():
-        return save_figure(function(*args), directory, name, caption)
+        return save_figure(function(*args), directory, name, caption, png)
 
 
 # =============================================================================================
@@ -1425,9 +1446,13 @@ def _html(content: _Content) -> str:
         parts.append(
             f'<figure id="figure-{e(figure.name)}" data-figure="{e(figure.name)}">\n{figure.svg}\n'
             f"<figcaption><b>Figure {number}.</b> {e(figure.caption)}. Files: "
-            f'<a href="{FIGURES_DIR}/{e(figure.name)}.svg">SVG</a>, '
-            f'<a href="{FIGURES_DIR}/{e(figure.name)}.png">PNG, {PNG_DPI} dpi</a>.</figcaption>'
-            "</figure>"
+            f'<a href="{FIGURES_DIR}/{e(figure.name)}.svg">SVG</a>'
+            + (
+                f', <a href="{FIGURES_DIR}/{e(figure.name)}.png">PNG, {PNG_DPI} dpi</a>'
+                if figure.png
+                else ""
+            )
+            + ".</figcaption></figure>"
         )
     if content.evaluation:
         parts.append(f'<h2 id="evaluation">{names["evaluation"]}</h2>')
@@ -1506,7 +1531,8 @@ def _markdown(content: _Content) -> str:
     lines += _md_table(*_summary_table(content.summary))
     if content.figures:
         lines += ["", "## Figures", ""]
-        lines += [f"![{f.caption}]({FIGURES_DIR}/{f.name}.png)" for f in content.figures]
+        lines += [f"![{f.caption}]({FIGURES_DIR}/{f.name}.{f.suffixes[-1]})"
+                  for f in content.figures]  # fmt: skip
     for name, table in content.evaluation.items():
         if name != "evaluation.csv":
             lines += ["", f"## {EVALUATION_TITLES.get(name, name)}", "", *_md_table(*table)]
@@ -1630,6 +1656,7 @@ def write_report(
     forces: Mapping[str, TrialForces] | None = None,
     workers: int = 1,
     memory: Mapping[tuple[str, str], Mapping[str, Any]] | None = None,
+    png: bool = False,
 ) -> tuple[str, ...]:
     """Write the report directory (module docstring), all or none; returns its file names
     (relative to ``directory``).
@@ -1641,7 +1668,8 @@ def write_report(
     synthetic subjects' truth; ``keep``: a report directory whose evaluation files
     (:data:`EVALUATION_FILES`) are carried into the new report and shown; ``figures``: False
     draws none; ``workers``: processes drawing the figures; ``memory``: trials' series and
-    force tables in memory (:func:`_figure_data`)."""
+    force tables in memory (:func:`_figure_data`); ``png``: a 300 dpi PNG of each figure
+    beside its SVG (``[report] png``)."""
     rows = list(rows)
     summary = list(summary) if summary is not None else summarize(rows)
     config = dict(parameters or {})
@@ -1686,6 +1714,7 @@ def write_report(
             curves=curves if figures else [],
             truth=truth,
             workers=workers,
+            png=png,
         )
         content = _Content(
             title,
@@ -1739,11 +1768,13 @@ def refresh_report(
     figures: bool = True,
     workers: int = 1,
     memory: Mapping[tuple[str, str], Mapping[str, Any]] | None = None,
+    png: bool | None = None,
 ) -> tuple[str, ...]:
     """Rebuild ``DIR/report`` of a finished study from ``DIR/study.json`` and the trials'
     files, keeping (and showing) the evaluation's files there; its file names. ``figures``:
     False for the tables only; ``workers``: processes drawing the figures; ``memory``: what
-    the study has in memory of its trials' files (:func:`_figure_data`)."""
+    the study has in memory of its trials' files (:func:`_figure_data`); ``png``: PNGs of the
+    figures too (None: as the study's ``[report] png``)."""
     inputs = _study_inputs(study_dir)
     report_dir = Path(study_dir) / "report"
     return write_report(
@@ -1754,7 +1785,17 @@ def refresh_report(
         figures=figures,
         workers=workers,
         memory=memory,
+        png=recorded_png(inputs["parameters"]) if png is None else png,
     )
+
+
+def recorded_png(parameters: Mapping[str, Any]) -> bool:
+    """A study's ``[report] png`` as its ``study.json`` records it (the setting's default
+    where it records none: a study run before the setting)."""
+    from histact.stages.report import ReportSettings
+
+    value = (parameters.get("report") or {}).get("png")
+    return ReportSettings().png if value is None else bool(value)
 
 
 def _study_inputs(study_dir: PathLike) -> dict[str, Any]:
@@ -1793,9 +1834,9 @@ class FiguresAhead:
     into a staging folder inside ``report/figures``; :meth:`finish` waits for them and puts
     them in place with their keys, so that the report rebuilt next links them in."""
 
-    def __init__(self, folder: Path, staging: Path, todo, pool, futures) -> None:
+    def __init__(self, folder: Path, staging: Path, todo, pool, futures, png: bool) -> None:
         self.folder, self.staging, self.todo = folder, staging, todo
-        self.pool, self.futures = pool, futures
+        self.pool, self.futures, self.png = pool, futures, png
 
     def finish(self) -> int:
         """Wait for the figures; the number put in place (a figure that failed is left to the
@@ -1809,11 +1850,9 @@ class FiguresAhead:
                 except Exception as error:  # drawn again by the rebuild
                     log.warning("report: figure %s not drawn ahead: %s", name, error)
                     continue
-                for suffix in ("svg", "png"):
+                for suffix in _suffixes(self.png):
                     os.replace(self.staging / f"{name}.{suffix}", self.folder / f"{name}.{suffix}")
-                entries[name] = {"key": key,
-                                 **{suffix: _file_hash(self.folder / f"{name}.{suffix}")
-                                    for suffix in ("svg", "png")}}  # fmt: skip
+                entries[name] = _figure_entry(self.folder, name, key, self.png)
                 placed += 1
             text = json.dumps(entries, indent=1, sort_keys=True) + "\n"
             write_together({self.folder / FIGURE_KEYS_FILE:
@@ -1828,8 +1867,10 @@ def draw_figures_ahead(
     study_dir: PathLike,
     workers: int,
     memory: Mapping[tuple[str, str], Mapping[str, Any]] | None = None,
+    png: bool = False,
 ) -> FiguresAhead | None:
-    """Start drawing, on ``workers`` processes, the figures of ``DIR/report`` whose content
+    """Start drawing, on ``workers`` processes, the figures of ``DIR/report`` (with ``png``,
+    their PNGs too) whose content
     key changed and that do not depend on the study's evaluation (every figure but the
     RMSE-vs-K curves), from ``study.json`` and the report's tables as they are now: the
     study's evaluation runs meanwhile, and :func:`refresh_report` after it finds them drawn
@@ -1848,7 +1889,7 @@ def draw_figures_ahead(
     todo = []
     for function, args, name, caption in jobs:
         key = figure_key(function, args, name, caption)
-        if _unchanged(folder, name, key, known.get(name)):
+        if _unchanged(folder, name, key, known.get(name), png):
             continue
         todo.append((function, args, name, caption, key))
     if not todo:
@@ -1857,9 +1898,9 @@ def draw_figures_ahead(
     staging = Path(tempfile.mkdtemp(prefix=".ahead-", dir=folder))
     pool = _figure_pool(min(workers, len(todo)))
     todo = _costly_first(todo)
-    futures = [pool.submit(_draw, (function, args, staging, name, caption))
+    futures = [pool.submit(_draw, (function, args, staging, name, caption, png))
                for function, args, name, caption, _ in todo]  # fmt: skip
-    return FiguresAhead(folder, staging, todo, pool, futures)
+    return FiguresAhead(folder, staging, todo, pool, futures, png)
 
 
 __all__ = [

@@ -2,8 +2,8 @@
 (:mod:`histact.evaluation.report`): ``report.html`` (one self-contained file: inline SVG
 figures, tables, parameters, truth, failures, diagnostics), ``results.csv`` (a row per trial,
 muscle and side), ``summary.csv`` (mean ± std per movement, muscle and side), ``subjects.csv``,
-``diagnostics.csv``, ``failed.csv``, ``figures/*.svg`` and ``*.png`` (300 dpi) and
-``report.md``.
+``diagnostics.csv``, ``failed.csv``, ``figures/*.svg`` (and ``*.png``, 300 dpi, with
+``png``) and ``report.md``.
 """
 
 from __future__ import annotations
@@ -25,8 +25,11 @@ class ReportSettings(Settings):
     section = "report"
 
     title: str = setting("histact study report", "the report's title", option="")
-    figures: bool = setting(
-        True, "draw the figures (SVG inline in report.html, SVG and 300 dpi PNG files)"
+    figures: bool = setting(True, "draw the figures (SVG inline in report.html and figures/*.svg)")
+    png: bool = setting(
+        False,
+        "also write each figure as a 300 dpi PNG (figures/*.png, for slides; the SVGs are "
+        "vector and open in browsers, Inkscape, Word and PowerPoint): about 0.7 CPU s a figure",
     )
 
 
@@ -83,6 +86,7 @@ class ReportResult:
             truth=self.inputs.truth,
             keep=self.inputs.keep,
             figures=self.settings.figures,
+            png=self.settings.png,
             workers=self.inputs.workers,
             memory=self.inputs.memory,
         )
