@@ -11,6 +11,8 @@ report shows, not about a study's numbers (tests/test_study.py runs a real one).
 
 from __future__ import annotations
 
+import dataclasses
+import io
 import json
 import math
 import re
@@ -418,13 +420,15 @@ def test_a_figure_is_drawn_again_only_when_its_data_or_files_changed(
     assert 'aria-label="squat, S01 squat_01' in text
 
 
-@pytest.mark.parametrize("kind", ["rmse", "activation"])
-def test_the_figures_are_those_of_matplotlibs_layout_engines(report_arguments, tmp_path, kind):
-    """save_figure computes the constrained layout once (not again in the SVG's second draw),
-    each axis's ticks once per state, and draws the PNG with no layout engine (no extra dry
-    draw), packed at zlib level 1 as RGB: the same SVG as matplotlib's constrained engine, and
-    the same pixels as with its placeholder engine and its default compression (a figure of
-    two panels sharing y, and one of eight sharing x)."""
+@pytest.mark.parametrize("kind", ["rmse", "activation", "k_curves"])
+def test_the_figures_are_those_matplotlib_draws(report_arguments, tmp_path, kind):
+    """save_figure computes each axis's ticks once per state, checks the report's grid layout
+    (nothing to widen here: drawn once), computes the constrained layout of a figure that has
+    one once (not again in the SVG's second draw), and draws the PNG with no layout engine
+    (no extra dry draw), packed at zlib level 1 as RGB: the same SVG as matplotlib's own
+    savefig (with its constrained engine for the K curves), and the same pixels as with its
+    placeholder engine and its default compression (a figure of two panels, one of four
+    sharing x, and the K curves)."""
     import io
 
     import matplotlib
@@ -433,22 +437,26 @@ def test_the_figures_are_those_of_matplotlibs_layout_engines(report_arguments, t
 
     means = subject_means(report_arguments["rows"])
     series = report_arguments["examples"]["squat"]
+    curves = read_k_curves(report_arguments["keep"] / "k_curves.csv")
 
     def make():
         if kind == "rmse":
             return module.rmse_figure(means, "squat")
+        if kind == "k_curves":
+            return module.k_curves_figure(curves, 10.0)
         return module.activation_figure(series, "squat")
 
     with module._style():
         module.save_figure(make(), tmp_path, kind, "caption")
         figure = make()
-        figure.set_layout_engine("constrained")  # matplotlib's own: the layout on every draw
+        if kind == "k_curves":  # matplotlib's own: the layout on every draw
+            figure.set_layout_engine("constrained")
         svg = io.StringIO()
         with matplotlib.rc_context({"svg.hashsalt": kind, "svg.fonttype": "none"}):
             figure.savefig(svg, format="svg", metadata={"Date": None})
         figure.set_layout_engine("none")
         figure.savefig(tmp_path / "old.png", dpi=300, metadata={"Software": None})
-    assert len(figure.axes) == (2 if kind == "rmse" else 4)
+    assert len(figure.axes) == {"rmse": 2, "activation": 4, "k_curves": 1}[kind]
     assert (tmp_path / f"{kind}.svg").read_text(encoding="utf-8") == svg.getvalue()
     from PIL import Image
 
@@ -458,6 +466,32 @@ def test_the_figures_are_those_of_matplotlibs_layout_engines(report_arguments, t
     assert new.mode == "RGB" and old.mode == "RGBA" and "Software" not in new.info
     rgba = np.asarray(old)
     assert np.all(rgba[..., 3] == 255) and np.array_equal(np.asarray(new), rgba[..., :3])
+
+
+def test_a_figure_grid_widens_where_its_texts_need_room(report_arguments, tmp_path):
+    """The report's grid layout measures nothing to place the axes; where a drawing's text
+    would leave the figure or run into other axes (the tick labels of forces near a million newtons,
+    a title longer than its column), save_figure widens that margin or gap and draws again,
+    until nothing needs room: the widened figure's own check finds nothing more."""
+    from histact.evaluation import report as module
+
+    forces = report_arguments["forces"]["squat"]
+    long = "tibialis anterior of the right side, with a very long model name"  # 4 in at 8 pt
+    wide = dataclasses.replace(forces, force=forces.force * 2000 + 1e5, labels=(long, "TA l"))
+    with module._style():
+        figure = module.force_figure(wide, "squat")
+        grid = figure._histact_grid
+        margins, column_gap = dict(grid.margins), grid.column_gap
+        module.save_figure(figure, tmp_path, "force", "caption", png=False)
+        assert grid.margins["left"] > margins["left"]  # the force tick labels
+        assert grid.column_gap > column_gap + 0.2  # the left column's title
+        outcome = {"changed": True}
+        with module._widened_in_draw(figure, outcome):
+            figure.savefig(io.StringIO(), format="svg")
+        assert outcome == {"changed": False}
+        plain = module.force_figure(forces, "squat")
+        module.save_figure(plain, tmp_path, "plain", "caption", png=False)
+        assert plain._histact_grid.margins == module.MARGINS  # the usual figure: as laid out
 
 
 def test_a_figure_pool_draws_the_costly_figures_first():

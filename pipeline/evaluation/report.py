@@ -483,10 +483,164 @@ def _style():
         yield
 
 
-def _figure(width: float, height: float):
+def _figure(width: float, height: float, layout: bool = True):
+    """A figure of ``width`` × ``height`` inches: with ``layout``, matplotlib's constrained
+    layout (computed once: :func:`_constrained_once`); without, for axes placed on a
+    :class:`_Grid`."""
     from matplotlib.figure import Figure
 
-    return Figure(figsize=(width, height), dpi=100, layout=_constrained_once())
+    engine = _constrained_once() if layout else None
+    return Figure(figsize=(width, height), dpi=100, layout=engine)
+
+
+#: The report's figure margins (inches) around a :class:`_Grid`: y tick labels (7 pt, up to six
+#: characters) and the y label on the left, the x tick labels and x label below, the suptitle
+#: and the first row's titles above.
+MARGINS = {"left": 0.62, "right": 0.15, "top": 0.46, "bottom": 0.44}
+#: Gaps (inches) between a grid's rows: under a panel whose x tick labels are hidden, for the
+#: next panel's title (``TITLE_GAP``) or for no title, only an axis offset text such as
+#: ``1e-3`` (``PANEL_GAP``); under x tick labels, for the next title (``LABELLED_GAP``). And
+#: between columns: for the next column's y tick labels and label (``COLUMN_GAP``), or for
+#: none (``SHARED_COLUMN_GAP``: y shared, inner tick labels hidden).
+TITLE_GAP, PANEL_GAP, LABELLED_GAP = 0.34, 0.2, 0.5
+COLUMN_GAP, SHARED_COLUMN_GAP = 0.8, 0.2
+#: Space (inches) kept between two texts, or a text and other axes, where a grid is widened.
+_LAYOUT_PAD = 0.08
+
+
+class _Grid:
+    """Axes on a grid of fixed distances (inches), the report's layout: drawing measures no
+    text to place them (matplotlib's constrained layout, which does, took about half of a
+    figure's drawing time). :func:`save_figure` checks the drawing: where a text leaves the
+    figure or runs into other axes or another axes' text (a long label, wide tick labels),
+    the margin or gap it needs is widened by as much and the figure drawn again.
+
+    ``ratios``: the rows' height ratios; ``row_gaps``: the gaps between rows; ``columns``:
+    the number of columns, ``column_gap`` between them; ``margins``: :data:`MARGINS` and
+    any changed."""
+
+    def __init__(self, figure, ratios, row_gaps, columns: int, column_gap: float, **margins):
+        self.figure = figure
+        self.ratios = [float(r) for r in ratios]
+        self.row_gaps = [float(g) for g in row_gaps]
+        if len(self.row_gaps) != len(self.ratios) - 1:
+            raise ValueError("a grid needs one gap between each two rows")
+        self.columns, self.column_gap = int(columns), float(column_gap)
+        self.margins = {**MARGINS, **{k: float(v) for k, v in margins.items()}}
+        self.cells: dict[Any, tuple[int, int]] = {}  # axes: (row, column)
+        figure._histact_grid = self  # save_figure's check
+
+    def rect(self, row: int, column: int) -> list[float]:
+        """[left, bottom, width, height] of a cell, in figure fractions."""
+        width, height = self.figure.get_size_inches()
+        m = self.margins
+        free_width = width - m["left"] - m["right"] - self.column_gap * (self.columns - 1)
+        free_height = height - m["top"] - m["bottom"] - sum(self.row_gaps)
+        cell_width = max(free_width, 0.1) / self.columns
+        heights = [max(free_height, 0.1) * r / sum(self.ratios) for r in self.ratios]
+        top = height - m["top"] - sum(heights[:row]) - sum(self.row_gaps[:row])
+        left = m["left"] + column * (cell_width + self.column_gap)
+        return [left / width, (top - heights[row]) / height, cell_width / width,
+                heights[row] / height]  # fmt: skip
+
+    def add(self, row: int, column: int, **options):
+        """Axes in a cell (``options``: :meth:`matplotlib.figure.Figure.add_axes`'s, e.g.
+        sharex)."""
+        axes = self.figure.add_axes(self.rect(row, column), **options)
+        self.cells[axes] = (row, column)
+        return axes
+
+    def place(self) -> None:
+        for axes, (row, column) in self.cells.items():
+            axes.set_position(self.rect(row, column))
+
+    def widen(self, renderer) -> bool:
+        """After a draw with ``renderer``: widen what a text needs more of (see the class
+        docstring); whether anything changed."""
+        texts = _grid_texts(self.figure)
+        if not texts:
+            return False
+        scale = self.figure.dpi  # display units per inch in this draw
+        pad = _LAYOUT_PAD * scale
+        boxes = np.array([t.get_window_extent(renderer).extents for t, _ in texts])
+        owners = [owner for _, owner in texts]
+        gaps, column = [0.0] * len(self.row_gaps), 0.0
+        width, height = self.figure.bbox.width, self.figure.bbox.height
+        beyond = {  # how far the texts reach past each edge of the figure
+            "left": float(np.max(-boxes[:, 0])),
+            "bottom": float(np.max(-boxes[:, 1])),
+            "right": float(np.max(boxes[:, 2] - width)),
+            "top": float(np.max(boxes[:, 3] - height)),
+        }
+        need = {side: amount + pad / 2 if amount > 0 else 0.0 for side, amount in beyond.items()}
+        # Overlaps of each text with the other axes' areas and the other axes' texts (the
+        # axes as boxes after the texts, each its own owner): boxes × boxes, at once.
+        cells = list(self.cells)
+        every = np.vstack([boxes, [axes.bbox.extents for axes in cells]]) if cells else boxes
+        owner_of = [id(o) for o in owners] + [id(a) for a in cells]
+        same = np.equal.outer(owner_of, owner_of)
+        across = np.minimum.outer(every[:, 2], every[:, 2]) - np.maximum.outer(
+            every[:, 0], every[:, 0]
+        )
+        up = np.minimum.outer(every[:, 3], every[:, 3]) - np.maximum.outer(every[:, 1], every[:, 1])
+        hits = np.triu((across > 0) & (up > 0) & ~same, k=1)  # each pair once
+        hits[len(texts) :, :] = False  # axes against axes: not a text's
+        everyone = [*owners, *cells]
+        for i, j in zip(*np.nonzero(hits), strict=True):
+            mine, theirs = self.cells.get(everyone[i]), self.cells.get(everyone[j])
+            if mine is None or theirs is None:  # the suptitle: room above the grid
+                need["top"] = max(need["top"], up[i, j] + pad)
+            elif mine[0] != theirs[0]:  # rows apart: the gap above the lower one
+                lower = max(mine[0], theirs[0])
+                gaps[lower - 1] = max(gaps[lower - 1], up[i, j] + pad)
+            else:  # a wider gap moves the next column by 1/columns of it (its cells narrow)
+                column = max(column, (across[i, j] + pad) * self.columns)
+        changed = False
+        for side, amount in need.items():
+            if amount > 0:
+                self.margins[side] += amount / scale
+                changed = True
+        for k, amount in enumerate(gaps):
+            if amount > 0:
+                self.row_gaps[k] += amount / scale
+                changed = True
+        if column > 0:
+            self.column_gap += column / scale
+            changed = True
+        if changed:
+            self.place()
+        return changed
+
+
+def _grid_texts(figure) -> list[tuple[Any, Any]]:
+    """The texts a figure drew that can need room, each with its axes (None: the figure's
+    own): each axis's tick labels as drawn (:func:`_ticks_computed_once`), its label and
+    offset text, each axes' titles, and the figure's texts (its suptitle). Not legends: they
+    lie inside their axes."""
+    found = []
+
+    def keep(text, owner) -> None:
+        if text.get_visible() and text.get_text():
+            found.append((text, owner))
+
+    for axes in figure.axes:
+        if not axes.get_visible():
+            continue
+        for axis in (axes.xaxis, axes.yaxis):
+            if not axis.get_visible():
+                continue
+            for tick in axis._update_ticks():
+                if tick.get_visible():
+                    keep(tick.label1, axes)
+                    keep(tick.label2, axes)
+            keep(axis.label, axes)
+            keep(axis.offsetText, axes)
+        for title in (axes.title, axes._left_title, axes._right_title):
+            keep(title, axes)
+    for text in (*figure.texts, getattr(figure, "_suptitle", None)):
+        if text is not None and all(text is not t for t, _ in found):
+            keep(text, None)
+    return found
 
 
 def _constrained_once():
@@ -532,8 +686,10 @@ def save_figure(figure, directory: Path, name: str, caption: str, png: bool = Tr
     """``directory/name.svg`` and, with ``png``, ``name.png`` (300 dpi); the SVG text for
     inlining (its ids made unique to the figure, so several can live in one page).
 
-    The constrained layout is computed once, in the SVG's draw (with the SVG renderer's text
-    metrics, as before). The PNG is then drawn with no layout engine at all: with matplotlib's
+    A figure on a :class:`_Grid` (the report's) is checked after the SVG's draw, with that
+    draw's text metrics, and widened and drawn again where a text needs room (at most
+    :data:`_WIDEN_PASSES` times). A figure with the constrained layout has it computed once,
+    in the SVG's draw. The PNG is then drawn with no layout engine at all: with matplotlib's
     placeholder engine (``set_layout_engine("none")``) ``savefig`` first draws the whole
     figure once more without rendering, for nothing (about 0.4 s of a figure's 3 s); the
     pixels are the same (tests/test_report.py). The PNG is compressed at zlib level
@@ -542,11 +698,15 @@ def save_figure(figure, directory: Path, name: str, caption: str, png: bool = Tr
     state (:func:`_ticks_computed_once`)."""
     import matplotlib
 
-    buffer = io.StringIO()
     with _ticks_computed_once(figure):  # for both files: the PNG's ticks are the SVG's
         with matplotlib.rc_context({"svg.hashsalt": name, "svg.fonttype": "none"}):
-            with _laid_out_in_draw(figure):
-                figure.savefig(buffer, format="svg", metadata={"Date": None})
+            for attempt in range(_WIDEN_PASSES + 1):
+                buffer, outcome = io.StringIO(), {"changed": False}
+                check = attempt < _WIDEN_PASSES
+                with _laid_out_in_draw(figure), _widened_in_draw(figure, outcome, check):
+                    figure.savefig(buffer, format="svg", metadata={"Date": None})
+                if not outcome["changed"]:
+                    break
         svg = buffer.getvalue()
         (directory / f"{name}.svg").write_text(svg, encoding="utf-8")
         if png:
@@ -617,6 +777,33 @@ def _ticks_computed_once(figure):
             axis.__dict__.pop("_update_ticks", None)
 
 
+#: How many times a :class:`_Grid` figure is widened and drawn again at most (then drawn as
+#: it is).
+_WIDEN_PASSES = 4
+
+
+@contextlib.contextmanager
+def _widened_in_draw(figure, outcome: dict[str, bool], check: bool = True):
+    """After ``figure``'s next draw, its :class:`_Grid` (if it has one and ``check``) widened
+    where a text needs room (:meth:`_Grid.widen`, with the draw's renderer: its text
+    metrics); ``outcome["changed"]``: whether it was, and the figure must be drawn again."""
+    grid = getattr(figure, "_histact_grid", None)
+    if grid is None or not check:
+        yield
+        return
+    draw = figure.draw
+
+    def draw_checked(renderer):
+        draw(renderer)
+        outcome["changed"] = grid.widen(renderer)
+
+    figure.draw = draw_checked
+    try:
+        yield
+    finally:
+        figure.__dict__.pop("draw", None)
+
+
 @contextlib.contextmanager
 def _laid_out_in_draw(figure):
     """``figure``'s layout computed at the start of its next draw, as ``Figure.draw`` does,
@@ -669,14 +856,14 @@ def activation_figure(series: TrialSeries, movement: str):
     change of 1e-3 is visible)."""
     papers = list(dict.fromkeys(pair.paper for pair in series.pairs))
     sides = list(dict.fromkeys(pair.side for pair in series.pairs))
-    figure = _figure(3.6 * len(sides) + 0.4, 2.5 * len(papers) + 0.5)
-    grid = figure.add_gridspec(2 * len(papers), len(sides), height_ratios=[2.2, 1] * len(papers))
+    figure = _figure(3.6 * len(sides) + 0.4, 2.5 * len(papers) + 0.5, layout=False)
+    grid = _Grid(figure, [2.2, 1] * len(papers), _panel_gaps(len(papers)), len(sides), COLUMN_GAP)
     first = None
     for j, pair in enumerate(series.pairs):
         row, column = papers.index(pair.paper), sides.index(pair.side)
-        top = figure.add_subplot(grid[2 * row, column], sharex=first)
+        top = grid.add(2 * row, column, sharex=first)
         first = first or top
-        bottom = figure.add_subplot(grid[2 * row + 1, column], sharex=first)
+        bottom = grid.add(2 * row + 1, column, sharex=first)
         a, a_mod = series.activation[:, j], series.activation_mod[:, j]
         top.fill_between(
             series.time,
@@ -713,14 +900,24 @@ def activation_figure(series: TrialSeries, movement: str):
     return figure
 
 
+def _panel_gaps(pairs: int) -> list[float]:
+    """The row gaps of ``pairs`` pairs of panels (each a titled panel over an untitled one)."""
+    gaps = []
+    for pair in range(pairs):
+        gaps += [TITLE_GAP, PANEL_GAP] if pair else [PANEL_GAP]
+    return gaps
+
+
 def rmse_figure(means: Sequence[SubjectMean], movement: str):
     """Kosterina et al. 2013, Figs. 2b/4b: per muscle, RMSE(EMG − A) and RMSE(EMG − A_mod),
     mean ± sd over the subjects (left), and each subject's paired difference RMSE(EMG − A) −
     RMSE(EMG − A_mod) with its mean (right: positive where A_mod is closer to the EMG)."""
     rows = [m for m in means if m.movement == movement]
     muscles = list(dict.fromkeys(m.muscle for m in rows))
-    figure = _figure(max(7.0, 2.0 + 1.8 * len(muscles)), 3.2)
-    left, right = figure.subplots(1, 2)
+    figure = _figure(max(7.0, 2.0 + 1.8 * len(muscles)), 3.2, layout=False)
+    # no x label; above, the right panel's title over its axis's offset text (1e-2)
+    grid = _Grid(figure, [1.0], [], 2, COLUMN_GAP, bottom=0.3, top=0.58)
+    left, right = grid.add(0, 0), grid.add(0, 1)
     x = np.arange(len(muscles), dtype=float)
     highest = 0.0
     for i, muscle in enumerate(muscles):
@@ -788,15 +985,16 @@ def force_figure(forces: TrialForces, movement: str):
     n = len(forces.muscles)
     columns = min(2, n)
     rows = -(-n // columns)
-    figure = _figure(3.6 * columns + 0.4, 3.0 * rows + 0.5)
-    axes = figure.subplots(
-        2 * rows, columns, squeeze=False, sharex=True, height_ratios=[2, 1] * rows
-    )
+    figure = _figure(3.6 * columns + 0.4, 3.0 * rows + 0.5, layout=False)
+    grid = _Grid(figure, [2, 1] * rows, _panel_gaps(rows), columns, COLUMN_GAP)
+    first = None
     for j in range(n):
-        top, bottom = (
-            axes[2 * (j // columns), j % columns],
-            axes[2 * (j // columns) + 1, j % columns],
-        )
+        top = grid.add(2 * (j // columns), j % columns, sharex=first)
+        first = first or top
+        bottom = grid.add(2 * (j // columns) + 1, j % columns, sharex=first)
+        top.tick_params(labelbottom=False)  # x shared: tick labels under the last row only
+        if j // columns != rows - 1:
+            bottom.tick_params(labelbottom=False)
         f = forces.force[:, j]
         top.plot(forces.time, f, color=COLORS["A"], linewidth=1.6, label="F (static optimization)")
         top.plot(
@@ -826,8 +1024,15 @@ def conditions_figure(series: Mapping[str, TrialSeries]):
     first = series[conditions[0]]
     side = first.pairs[0].side
     papers = [p.paper for p in first.pairs if p.side == side]
-    figure = _figure(2.6 * len(conditions) + 0.4, 2.0 * len(papers) + 0.6)
-    axes = figure.subplots(len(papers), len(conditions), squeeze=False, sharey=True)
+    figure = _figure(2.6 * len(conditions) + 0.4, 2.0 * len(papers) + 0.6, layout=False)
+    grid = _Grid(figure, [1.0] * len(papers), [LABELLED_GAP] * (len(papers) - 1),
+                 len(conditions), SHARED_COLUMN_GAP)  # fmt: skip
+    axes = np.empty((len(papers), len(conditions)), dtype=object)
+    for r in range(len(papers)):
+        for c in range(len(conditions)):
+            axes[r, c] = grid.add(r, c, sharey=axes[0, 0] if r or c else None)
+            if c:  # y shared: tick labels left of the first column only
+                axes[r, c].tick_params(labelleft=False)
     for c, condition in enumerate(conditions):
         s = series[condition]
         for r, paper in enumerate(papers):
