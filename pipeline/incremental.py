@@ -63,6 +63,12 @@ DEPENDS: dict[str, tuple[str, ...]] = {
 STAGES: tuple[str, ...] = tuple(DEPENDS)
 
 
+#: The stages a rerun after a change of ``[history]`` runs (a fork server started early for
+#: a rerun imports what tasks from history on need: :func:`histact.processes.
+#: start_rerun_fork_server`; not where a stage before these is forced).
+RERUN_STAGES = frozenset({"history", "compare", "report", "evaluate"})
+
+
 def forced_stages(force: bool | str | Iterable[str] | None) -> frozenset[str]:
     """The stages to recompute whatever their keys: ``True``/``"all"`` every stage; a stage
     name (or several) that stage and every stage downstream of it (:data:`DEPENDS`)."""
@@ -100,9 +106,12 @@ def sha256_text(text: str) -> str:
     return hashlib.sha256(text.encode("utf-8")).hexdigest()
 
 
-#: SHA-256 of the files this process has read, by (device, inode, size, modification time):
-#: a file renamed (a staging folder swapped into place) keeps its entry, so it is not read
-#: again; every :class:`Hashes` and :func:`file_sha256` share it.
+#: SHA-256 of the files this process has read, or whose hash a stage's record gave while they
+#: have the recorded size and modification time (:meth:`Hashes.seed`), by (device, inode,
+#: size, modification time): a file renamed (a staging folder swapped into place) keeps its
+#: entry, so it is not read again; every :class:`Hashes` and :func:`file_sha256` share it
+#: (the static-optimization sidecar's check of its ``.sto`` files on a rerun after a
+#: ``K_hist`` change reads none of them).
 _COMPUTED: dict[tuple[int, int, int, int], str] = {}
 
 
@@ -134,8 +143,10 @@ class Hashes:
         self._known: dict[tuple[int, int, int, int], str] = {}
 
     def seed(self, path: PathLike, status: os.stat_result, digest: str) -> None:
-        """Take ``digest`` as the hash of ``path`` while it has ``status``'s size and time."""
+        """Take ``digest`` as the hash of ``path`` while it has ``status``'s size and time
+        (for this process's :func:`file_sha256` too)."""
         self._known[_signature(status)] = digest
+        _COMPUTED.setdefault(_signature(status), digest)
 
     def seed_inputs(self, inputs: Mapping[str, PathLike | None], entry: Mapping[str, Any]):
         """Take the input hashes a stage's manifest ``entry`` recorded for the files

@@ -7,6 +7,8 @@ from __future__ import annotations
 
 import importlib
 import multiprocessing
+import os
+from collections.abc import Mapping, Sequence
 from concurrent.futures import ProcessPoolExecutor
 
 #: What a process drawing the report's figures imports before its first figure.
@@ -16,6 +18,35 @@ FIGURE_MODULES = (
     "matplotlib.backends.backend_svg",
     "matplotlib.backends.backend_agg",
 )
+#: What the study's other pools, forked by the same fork server as its tasks, import: the
+#: evaluation's workers (a trial's files read back: pandas for the tables, the model; a
+#: study's trial tasks evaluate their trials too) and the report's figure workers
+#: (matplotlib's figure and its SVG and PNG renderers), about 1.7 CPU s on this machine that
+#: each of those workers would otherwise spend again.
+LATER_POOL_MODULES = (
+    "histact.evaluation.study_evaluation",
+    "histact.model.osim",
+    "histact.emg_bounds",
+    "histact.io.sto",
+    "pandas",
+    *FIGURE_MODULES,
+)
+#: What a task that starts at the history or compare stage imports (a rerun after a change
+#: of ``[history]`` only): the fork server preloads just these (and
+#: :data:`LATER_POOL_MODULES`) when the first task to run starts there, not the modules of
+#: IK, ID and SO (scipy.signal among them: about 2.2 CPU s of the server's start on this
+#: machine). A later task that needs more imports it in its worker.
+LATE_STAGE_MODULES = (
+    "histact.study",
+    "histact.history",
+    "histact.plugins.kosterina2013",
+    "histact.evaluation.compare",
+    "histact.stages.history",
+    "histact.stages.compare",
+)
+#: One BLAS/OpenMP thread per worker process (the workers already fill the CPUs): set for
+#: the fork server and the workers it forks.
+THREAD_VARIABLES = ("OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "OMP_NUM_THREADS")
 #: Pools started ahead by :func:`start_warm_pool`, not yet taken: (workers, pool).
 _WARM: list[tuple[int, ProcessPoolExecutor]] = []
 
@@ -24,6 +55,44 @@ def fork_server_context():
     """The ``forkserver`` multiprocessing context where the platform has one, else ``spawn``."""
     methods = multiprocessing.get_all_start_methods()
     return multiprocessing.get_context("forkserver" if "forkserver" in methods else "spawn")
+
+
+def start_fork_server(preload: Sequence[str], environment: Mapping[str, str]) -> bool:
+    """Start multiprocessing's fork server now, importing ``preload``, with ``environment``'s
+    variables set (where not set already) for it and the workers it forks, so that it
+    imports while this process does other work (a rerun's checks of what it can reuse).
+    Whether it was started: False where the platform has no fork server or it runs already
+    (its preload then stays what it was)."""
+    from multiprocessing import forkserver
+
+    if fork_server_context().get_start_method() != "forkserver":
+        return False
+    server = forkserver._forkserver
+    if getattr(server, "_forkserver_pid", None) is not None:
+        return False
+    saved = {name: os.environ.get(name) for name in environment}
+    try:
+        for name, value in environment.items():
+            os.environ.setdefault(name, value)
+        server.set_forkserver_preload(list(preload))
+        server.ensure_running()  # spawns the server: it imports on its own
+    finally:
+        for name, value in saved.items():
+            if value is None:
+                os.environ.pop(name, None)
+            else:
+                os.environ[name] = value
+    return True
+
+
+def start_rerun_fork_server() -> bool:
+    """:func:`start_fork_server` for a study's rerun (its tasks start at history: the
+    :data:`LATE_STAGE_MODULES` and :data:`LATER_POOL_MODULES`, one BLAS thread a worker), as
+    soon as the command knows it reruns a study: the server imports while the command imports
+    the study and checks what it can reuse."""
+    return start_fork_server(
+        (*LATE_STAGE_MODULES, *LATER_POOL_MODULES), dict.fromkeys(THREAD_VARIABLES, "1")
+    )
 
 
 def fork_server_pool(workers: int) -> ProcessPoolExecutor:
@@ -65,10 +134,15 @@ def close_warm_pools() -> None:
 
 __all__ = [
     "FIGURE_MODULES",
+    "LATER_POOL_MODULES",
+    "LATE_STAGE_MODULES",
+    "THREAD_VARIABLES",
     "close_warm_pools",
     "fork_server_context",
     "fork_server_pool",
     "import_modules",
+    "start_fork_server",
+    "start_rerun_fork_server",
     "start_warm_pool",
     "warm_pool",
 ]

@@ -94,6 +94,7 @@ from histact.incremental import (
     FAILED_STATUS,
     FINISHED,
     MANIFEST,
+    RERUN_STAGES,
     STAGES,
     Hashes,
     Manifest,
@@ -101,7 +102,12 @@ from histact.incremental import (
     forced_stages,
     stage_key,
 )
-from histact.processes import FIGURE_MODULES
+from histact.processes import (  # the pools' names, also histact.study's
+    FIGURE_MODULES,
+    LATE_STAGE_MODULES,
+    LATER_POOL_MODULES,
+    THREAD_VARIABLES,
+)
 from histact.progress import bar
 from histact.provenance import nan_free, write_json
 from histact.resources import DEFAULT_STUDY_CONFIG
@@ -134,7 +140,6 @@ OK, FAILED = "ok", "failed"
 #: Written into a trial's folder when a stage failed: the stage and the error.
 FAILED_MARKER = "FAILED"
 #: Thread-count variables of OpenBLAS, MKL and OpenMP, set to 1 for worker processes.
-THREAD_VARIABLES = ("OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "OMP_NUM_THREADS")
 log = logging.getLogger(__name__)
 
 
@@ -1386,31 +1391,6 @@ WORKER_MODULES = (
     "histact.stages.history",
     "histact.stages.compare",
 )
-#: What the study's other pools, forked by the same fork server, import: the evaluation's
-#: workers (a trial's files read back: pandas for the tables, the model) and the report's
-#: figure workers (matplotlib's figure and its SVG and PNG renderers), about 1.7 CPU s on
-#: this machine that each of those workers would otherwise spend again.
-LATER_POOL_MODULES = (
-    "histact.evaluation.study_evaluation",
-    "histact.model.osim",
-    "histact.emg_bounds",
-    "histact.io.sto",
-    "pandas",
-    *FIGURE_MODULES,
-)
-#: What a task that starts at the history or compare stage imports (a rerun after a change
-#: of ``[history]`` only): the fork server preloads just these (and
-#: :data:`LATER_POOL_MODULES`) when the first task to run starts there, not the modules of
-#: IK, ID and SO (scipy.signal among them: about 2.2 CPU s of the server's start on this
-#: machine). A later task that needs more imports it in its worker.
-LATE_STAGE_MODULES = (
-    "histact.study",
-    "histact.history",
-    "histact.plugins.kosterina2013",
-    "histact.evaluation.compare",
-    "histact.stages.history",
-    "histact.stages.compare",
-)
 
 
 def worker_modules(first_stage: str = "", evaluation: bool = True) -> tuple[str, ...]:
@@ -1828,6 +1808,8 @@ def run_study(
     out = Path(out)
     forced = forced_stages(force)
     check_config(config)
+    if not resume:  # a resumed run's tasks start at whatever stage was cut short
+        _fork_server_early(config, out, forced)
     # Fail early, before anything is written, on what every trial needs (unless this model
     # and map, to the byte, were read by the last run into ``out``).
     model_path = model_argument(config.resolve(config.model.path))
@@ -1864,6 +1846,22 @@ def run_study(
         log_file.close()
         if lock is not None:
             os.close(lock)
+
+
+def _fork_server_early(config: StudyConfig, out: Path, forced: frozenset[str]) -> None:
+    """On a rerun into ``out`` on a process pool, the fork server started now, importing what
+    tasks from the history stage on need (:func:`worker_modules`), while this process checks
+    what it can reuse: a rerun after a change of ``[history]`` then starts its tasks about a
+    second sooner. Not where a stage before history is forced (its tasks need IK, ID and SO:
+    the pool starts the server with those when its first task runs). A rerun whose tasks do
+    start earlier imports the rest in its workers."""
+    if config.run.executor != "process" or not (out / STUDY_FILE).is_file():
+        return
+    if forced and not forced <= RERUN_STAGES:
+        return
+    from histact.processes import start_rerun_fork_server
+
+    start_rerun_fork_server()
 
 
 def _checks_key(out: Path, model: Path, muscle_map) -> StageKey | None:

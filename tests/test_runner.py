@@ -1,10 +1,12 @@
 """The study's task runner (histact.study._Runner) and the pools started ahead
-(histact.processes): the order in which a process pool's workers take waiting tasks, and a
-warm pool handed to the next caller."""
+(histact.processes): the order in which a process pool's workers take waiting tasks, a warm
+pool handed to the next caller, and a fork server started early."""
 
 from __future__ import annotations
 
 import math
+import subprocess
+import sys
 import time
 
 from histact import processes
@@ -52,3 +54,25 @@ def test_a_warm_pool_is_taken_once_with_its_modules_imported():
     finally:
         processes.close_warm_pools()
     assert processes._WARM == []
+
+
+def test_a_fork_server_started_early_gives_its_workers_one_blas_thread():
+    """processes.start_fork_server (a rerun's, started before the study's modules are
+    imported): the server's workers get the environment it was started with, this process
+    keeps its own, and a second start leaves the running server alone."""
+    code = (
+        "import multiprocessing, os\n"
+        "from concurrent.futures import ProcessPoolExecutor\n"
+        "from multiprocessing import forkserver\n"
+        "from histact.processes import start_fork_server\n"
+        "os.environ.pop('OMP_NUM_THREADS', None)\n"
+        "assert start_fork_server(['json'], {'OMP_NUM_THREADS': '1'})\n"
+        "assert 'OMP_NUM_THREADS' not in os.environ\n"
+        "assert forkserver._forkserver._forkserver_pid is not None\n"
+        "assert not start_fork_server(['json'], {'OMP_NUM_THREADS': '4'})\n"
+        "context = multiprocessing.get_context('forkserver')\n"
+        "with ProcessPoolExecutor(1, mp_context=context) as pool:\n"
+        "    print(pool.submit(os.getenv, 'OMP_NUM_THREADS').result())\n"
+    )
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert done.stdout.strip() == "1"

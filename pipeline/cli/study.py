@@ -118,7 +118,27 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.set_defaults(handler=run)
 
 
+def _fork_server_early(args: argparse.Namespace) -> None:
+    """A rerun into ``--out`` (its study.json there) on the default process pool: the fork
+    server started before the study's modules are imported (histact.study's
+    ``_fork_server_early``, half a second sooner), unless it resumes or forces a stage before
+    history (its tasks need IK, ID and SO: the pool starts the server with those)."""
+    from histact.incremental import RERUN_STAGES, forced_stages
+
+    if args.resume or args.dask is not None or args.executor not in (None, "process"):
+        return
+    if not (args.out / "study.json").is_file():
+        return
+    forced = forced_stages(args.force)
+    if forced and not forced <= RERUN_STAGES:
+        return
+    from histact.processes import start_rerun_fork_server
+
+    start_rerun_fork_server()
+
+
 def run(args: argparse.Namespace) -> int:
+    _fork_server_early(args)
     from histact.session import base_config, read_session, session_file
     from histact.study import read_config, resume_config, run_study
 
