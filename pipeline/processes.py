@@ -5,6 +5,7 @@ spawned fresh where the platform has no fork server (Windows, macOS' default).""
 
 from __future__ import annotations
 
+import contextlib
 import importlib
 import multiprocessing
 import os
@@ -70,19 +71,27 @@ def start_fork_server(preload: Sequence[str], environment: Mapping[str, str]) ->
     server = forkserver._forkserver
     if getattr(server, "_forkserver_pid", None) is not None:
         return False
-    saved = {name: os.environ.get(name) for name in environment}
-    try:
-        for name, value in environment.items():
-            os.environ.setdefault(name, value)
+    with environment_defaults(environment):
         server.set_forkserver_preload(list(preload))
         server.ensure_running()  # spawns the server: it imports on its own
+    return True
+
+
+@contextlib.contextmanager
+def environment_defaults(values: Mapping[str, str]):
+    """``values`` in this process's environment where not set already (for processes started
+    meanwhile), the environment as it was afterwards."""
+    saved = {name: os.environ.get(name) for name in values}
+    try:
+        for name, value in values.items():
+            os.environ.setdefault(name, value)
+        yield
     finally:
         for name, value in saved.items():
             if value is None:
                 os.environ.pop(name, None)
             else:
                 os.environ[name] = value
-    return True
 
 
 def start_rerun_fork_server() -> bool:
@@ -138,6 +147,7 @@ __all__ = [
     "LATE_STAGE_MODULES",
     "THREAD_VARIABLES",
     "close_warm_pools",
+    "environment_defaults",
     "fork_server_context",
     "fork_server_pool",
     "import_modules",

@@ -895,25 +895,15 @@ def _parallel(indices, settings, staging: str, workers: int, trials, timings) ->
     import multiprocessing
     from concurrent.futures import ProcessPoolExecutor
 
+    from histact.processes import THREAD_VARIABLES, environment_defaults
+
     context = multiprocessing.get_context("spawn")
-    saved = {name: os.environ.get(name) for name in _THREADS}
-    for name in _THREADS:
-        os.environ.setdefault(name, "1")
-    try:
+    with environment_defaults(dict.fromkeys(THREAD_VARIABLES, "1")):  # one BLAS thread each
         with ProcessPoolExecutor(workers, mp_context=context) as pool:
             futures = [
                 pool.submit(_make_and_write, i, settings, staging, trials, timings) for i in indices
             ]
             return [future.result() for future in futures]
-    finally:
-        for name, value in saved.items():
-            if value is None:
-                os.environ.pop(name, None)
-            else:
-                os.environ[name] = value
-
-
-_THREADS = ("OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "OMP_NUM_THREADS")
 
 
 __all__ = [
