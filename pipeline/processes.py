@@ -9,6 +9,7 @@ import contextlib
 import importlib
 import multiprocessing
 import os
+import signal
 from collections.abc import Mapping, Sequence
 from concurrent.futures import ProcessPoolExecutor
 
@@ -52,8 +53,15 @@ THREAD_VARIABLES = ("OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "OMP_NUM_THREADS"
 _WARM: list[tuple[int, ProcessPoolExecutor]] = []
 
 
+#: The fork server :func:`start_fork_server` started, until a pool takes the context
+#: (:func:`fork_server_context`): {"pid": its process id}.
+_EARLY: dict[str, int] = {}
+
+
 def fork_server_context():
-    """The ``forkserver`` multiprocessing context where the platform has one, else ``spawn``."""
+    """The ``forkserver`` multiprocessing context where the platform has one, else ``spawn``
+    (for a pool: a fork server started early is then in use)."""
+    _EARLY.clear()
     methods = multiprocessing.get_all_start_methods()
     return multiprocessing.get_context("forkserver" if "forkserver" in methods else "spawn")
 
@@ -66,7 +74,7 @@ def start_fork_server(preload: Sequence[str], environment: Mapping[str, str]) ->
     (its preload then stays what it was)."""
     from multiprocessing import forkserver
 
-    if fork_server_context().get_start_method() != "forkserver":
+    if "forkserver" not in multiprocessing.get_all_start_methods():
         return False
     server = forkserver._forkserver
     if getattr(server, "_forkserver_pid", None) is not None:
@@ -74,6 +82,25 @@ def start_fork_server(preload: Sequence[str], environment: Mapping[str, str]) ->
     with environment_defaults(environment):
         server.set_forkserver_preload(list(preload))
         server.ensure_running()  # spawns the server: it imports on its own
+    _EARLY["pid"] = server._forkserver_pid
+    return True
+
+
+def stop_unused_fork_server() -> bool:
+    """Stop the fork server :func:`start_fork_server` started when no pool took it (a rerun
+    that reused everything): killed, not left importing after the command is done (it holds
+    the command's output, which a pipe's reader waits for). Whether one was stopped."""
+    from multiprocessing import forkserver
+
+    pid = _EARLY.pop("pid", None)
+    server = forkserver._forkserver
+    if pid is None or getattr(server, "_forkserver_pid", None) != pid:
+        return False
+    try:
+        os.kill(pid, signal.SIGKILL)
+    except ProcessLookupError:
+        pass
+    server._stop()  # reaps it and forgets it: a later pool starts a new one
     return True
 
 
@@ -154,5 +181,6 @@ __all__ = [
     "start_fork_server",
     "start_rerun_fork_server",
     "start_warm_pool",
+    "stop_unused_fork_server",
     "warm_pool",
 ]

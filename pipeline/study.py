@@ -1839,9 +1839,10 @@ def run_study(
             run.stages.new.record("checks", checks, [], run.stages.hashes, 0.0)
         return run.execute(resolved_params)
     finally:
-        from histact.processes import close_warm_pools
+        from histact.processes import close_warm_pools, stop_unused_fork_server
 
         close_warm_pools()  # a figure pool started ahead that the report did not take
+        stop_unused_fork_server()  # one started early for a rerun that had nothing to run
         logging.getLogger("histact").removeHandler(log_file)
         log_file.close()
         if lock is not None:

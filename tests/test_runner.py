@@ -59,20 +59,28 @@ def test_a_warm_pool_is_taken_once_with_its_modules_imported():
 def test_a_fork_server_started_early_gives_its_workers_one_blas_thread():
     """processes.start_fork_server (a rerun's, started before the study's modules are
     imported): the server's workers get the environment it was started with, this process
-    keeps its own, and a second start leaves the running server alone."""
+    keeps its own, and a second start leaves the running server alone; one that no pool took
+    is stopped (a rerun with nothing to run: not left importing, holding the command's
+    output), one a pool took is not, and a pool after a stop starts a new server."""
     code = (
-        "import multiprocessing, os\n"
+        "import os\n"
         "from concurrent.futures import ProcessPoolExecutor\n"
         "from multiprocessing import forkserver\n"
-        "from histact.processes import start_fork_server\n"
+        "from histact.processes import fork_server_context, start_fork_server, "
+        "stop_unused_fork_server\n"
         "os.environ.pop('OMP_NUM_THREADS', None)\n"
         "assert start_fork_server(['json'], {'OMP_NUM_THREADS': '1'})\n"
         "assert 'OMP_NUM_THREADS' not in os.environ\n"
-        "assert forkserver._forkserver._forkserver_pid is not None\n"
+        "first = forkserver._forkserver._forkserver_pid\n"
+        "assert first is not None\n"
         "assert not start_fork_server(['json'], {'OMP_NUM_THREADS': '4'})\n"
-        "context = multiprocessing.get_context('forkserver')\n"
-        "with ProcessPoolExecutor(1, mp_context=context) as pool:\n"
+        "assert stop_unused_fork_server() and forkserver._forkserver._forkserver_pid is None\n"
+        "assert not stop_unused_fork_server()\n"
+        "assert start_fork_server(['json'], {'OMP_NUM_THREADS': '1'})\n"
+        "with ProcessPoolExecutor(1, mp_context=fork_server_context()) as pool:\n"
         "    print(pool.submit(os.getenv, 'OMP_NUM_THREADS').result())\n"
+        "assert not stop_unused_fork_server()  # taken by the pool\n"
+        "print(forkserver._forkserver._forkserver_pid not in (None, first))\n"
     )
     done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
-    assert done.stdout.strip() == "1"
+    assert done.stdout.split() == ["1", "True"]

@@ -139,6 +139,15 @@ def _fork_server_early(args: argparse.Namespace) -> None:
 
 def run(args: argparse.Namespace) -> int:
     _fork_server_early(args)
+    try:
+        return _run(args)
+    finally:
+        from histact.processes import stop_unused_fork_server
+
+        stop_unused_fork_server()  # a study that failed before its tasks, or ran none
+
+
+def _run(args: argparse.Namespace) -> int:
     from histact.session import base_config, read_session, session_file
     from histact.study import read_config, resume_config, run_study
 
