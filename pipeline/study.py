@@ -644,7 +644,7 @@ def _carry_over(old: Manifest, work: Path) -> None:
     EMG's outputs, anything a user put there) into its staging folder; the analysis stages'
     files come over only when reused (:meth:`_Stages.needed`)."""
     from histact.evaluation.designs import SOLVES_FILE
-    from histact.evaluation.evaluate import DYNAMICS_FILE, EVALUATION_DIR
+    from histact.evaluation.evaluate import DELAYS_FILE, DYNAMICS_FILE, EVALUATION_DIR
 
     recorded = {rel for entry in old.stages.values() for rel in entry.get("outputs", {})}
     if not old.folder.is_dir():
@@ -655,12 +655,12 @@ def _carry_over(old: Manifest, work: Path) -> None:
         leftover = path.name.startswith(".") and path.name.endswith(".tmp")
         if path.is_file() and not leftover and relative not in recorded:
             # The evaluation's folders are the study's evaluate stage's: redone with the trial,
-            # except its static optimization solves and inverse dynamics, which carry their own
-            # content keys (read again only for the same problem: a rerun with another K_hist
-            # solves nothing).
+            # except its static optimization solves, inverse dynamics and delays, which carry
+            # their own content keys (read again only for the same problem: a rerun with
+            # another K_hist solves nothing and searches no delay).
             evaluation = relative.startswith(f"{EVALUATION_DIR}/")
             if relative not in (MANIFEST, FAILED_MARKER) and (
-                not evaluation or path.name in (SOLVES_FILE, DYNAMICS_FILE)
+                not evaluation or path.name in (SOLVES_FILE, DYNAMICS_FILE, DELAYS_FILE)
             ):
                 keep.append(relative)
     _link(old.folder, work, keep)
@@ -1220,10 +1220,11 @@ def _process_trial(subject, trial, model_file, config: StudyConfig, work: Path, 
     }
     series = forces = None
     keyed = _keyed(config.compare, EVALUATION_ONLY)
+    delays = _Lazy(lambda: _delay_memo(work))  # the delays of compare and the evaluation
     if stages.needed("compare", inputs, keyed, {"subject": subject, "trial": trial,
                                                  "kind": kind}):  # fmt: skip
         with stages("compare"):
-            comparison = _compare(subject, trial, config, work, corrected)
+            comparison = _compare(subject, trial, config, work, corrected, delays())
             series = comparison.series
             if corrected is not None:  # the report's force figure of the trial, in memory
                 from histact.evaluation.report import force_tables
@@ -1244,8 +1245,10 @@ def _process_trial(subject, trial, model_file, config: StudyConfig, work: Path, 
     }
     if not stages.dry and config.compare.design:
         record["timings_s"]["evaluate"] = _evaluate_in_task(
-            subject, trial, kept["movement"], compared, model_file, config, work, model
+            subject, trial, kept["movement"], compared, model_file, config, work, model, delays()
         )
+    if delays.made:
+        delays().save()
     return {
         **record,
         "movement": kept["movement"],
@@ -1261,7 +1264,15 @@ def _process_trial(subject, trial, model_file, config: StudyConfig, work: Path, 
     }
 
 
-def _evaluate_in_task(subject, trial, movement, compared, model_file, config, work, model):
+def _delay_memo(folder: Path):
+    """The trial's :class:`~histact.evaluation.evaluate.DelayMemo`
+    (``<trial>/evaluation/delays.json``)."""
+    from histact.evaluation.evaluate import DELAYS_FILE, EVALUATION_DIR, DelayMemo
+
+    return DelayMemo(folder / EVALUATION_DIR / DELAYS_FILE)
+
+
+def _evaluate_in_task(subject, trial, movement, compared, model_file, config, work, model, delays):
     """The trial under the study's comparison design (``<trial>/evaluation/<design>/``,
     :func:`histact.evaluation.study_evaluation.evaluate_study_trial`), in its task: its files
     and model are at hand here (``emg.sto`` parsed once for both), and the study's evaluation
@@ -1274,7 +1285,7 @@ def _evaluate_in_task(subject, trial, movement, compared, model_file, config, wo
                  "outputs": str(work), **compared}  # fmt: skip
     task = trial_task(config.record(), described, model_file, config.compare.design_settings())
     try:
-        status = evaluate_study_trial(task, model=model())
+        status = evaluate_study_trial(task, model=model(), delays=delays)
     except Exception as error:  # the study's evaluation evaluates it again and says why
         status = {"status": "failed", "error": str(error)}
     if status["status"] == "failed":
@@ -1298,13 +1309,19 @@ class _Lazy:
     def __init__(self, make: Callable[[], Any]) -> None:
         self._make, self._value = make, None
 
+    @property
+    def made(self) -> bool:
+        return self._value is not None
+
     def __call__(self):
         if self._value is None:
             self._value = self._make()
         return self._value
 
 
-def _compare(subject: str, trial: str, config: StudyConfig, folder: Path, corrected=None):
+def _compare(
+    subject: str, trial: str, config: StudyConfig, folder: Path, corrected=None, delays=None
+):
     """The compare stage on a trial folder's EMG, SO and history files (nothing written): the
     trial kind's muscles on the sides that have EMG of them all
     (:func:`histact.session.compared_muscles`). ``corrected``: the history stage's result
@@ -1330,6 +1347,7 @@ def _compare(subject: str, trial: str, config: StudyConfig, folder: Path, correc
             subject=subject,
             trial=trial,
             muscle_map=_muscle_map(config),
+            delays=delays,
         ),
         dataclasses.replace(config.compare, sides=sides),
     )

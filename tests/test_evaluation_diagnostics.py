@@ -45,6 +45,44 @@ def test_delay_recovers_a_known_shift_within_its_bounds():
     )
 
 
+def test_a_delay_memo_gives_the_delay_searched_and_keeps_only_those_asked_for(
+    tmp_path, monkeypatch
+):
+    """estimate_delay with a memo (a study's trial: delays.json): the same delay as searched,
+    entered by content key; asked again (the same A and EMG, as after a K_hist change), taken
+    from the memo without a search; another A searches again. The file written back holds
+    the delays asked for or entered since it was read, NaN (a flat A) included."""
+    from histact.evaluation import compare as module
+    from histact.evaluation.evaluate import DelayMemo
+
+    emg_time = np.arange(0, 4.0, 0.001)
+    emg = np.exp(-(((emg_time - 2.0) / 0.3) ** 2))
+    time = np.arange(0.5, 3.5, 0.01)
+    activation = np.exp(-(((time - 2.0 - 0.047) / 0.3) ** 2))
+    path = tmp_path / "evaluation" / "delays.json"
+    memo = DelayMemo(path)
+    memo["stale"] = 0.1  # a delay no longer asked for
+    memo.used.clear()
+    searched = estimate_delay(time, activation, emg_time, emg)
+    assert estimate_delay(time, activation, emg_time, emg, memo=memo) == searched
+    assert math.isnan(estimate_delay(time, np.ones(time.size), emg_time, emg, memo=memo))
+    memo.save()
+    again = DelayMemo(path)
+    assert "stale" not in again and len(again) == 2
+
+    def no_search(*args):
+        raise AssertionError("searched again")
+
+    monkeypatch.setattr(module, "_search_delay", no_search)
+    assert estimate_delay(time, activation, emg_time, emg, memo=again) == searched
+    assert math.isnan(estimate_delay(time, np.ones(time.size), emg_time, emg, memo=again))
+    with pytest.raises(AssertionError, match="searched again"):
+        estimate_delay(time, activation * 1.01, emg_time, emg, memo=again)
+    mtime = path.stat().st_mtime_ns
+    DelayMemo(path).save()  # read and nothing asked for: none kept
+    assert path.stat().st_mtime_ns != mtime and DelayMemo(path) == {}
+
+
 def test_rows_over_the_movement_window_keep_the_whole_trial_and_the_cycles():
     time = np.arange(0, 3.0, 0.01)
     emg_time = np.arange(-0.1, 3.1, 0.001)

@@ -772,7 +772,8 @@ def test_changing_k_hist_reruns_history_compare_and_the_report_only(resumed, ses
     assert any(rel.endswith("solves.npz") for rel in entry["outputs"])
     for rel, digest in entry["outputs"].items():
         assert hashlib.sha256((out / rel).read_bytes()).hexdigest() == digest, rel
-    # What the tasks wrote is what the study's own evaluation writes from the trials' files.
+    # What the tasks wrote (their delays taken from the first run's, the same A and EMG) is
+    # what the study's own evaluation writes from the trials' files, every delay searched.
     from histact.evaluation.study_evaluation import evaluate_study, write_study_evaluation
 
     in_task = {}
@@ -782,6 +783,7 @@ def test_changing_k_hist_reruns_history_compare_and_the_report_only(resumed, ses
                          if p.name not in ("solves.npz", "inverse_dynamics.npz")}  # fmt: skip
         for file in in_task[name]:
             (folder / file).unlink()
+        (out / "S01" / name / "evaluation" / "delays.json").unlink()  # searched afresh
     stats = (out / "report" / "stats.csv").read_bytes()
     settings = read_config(config).compare.design_settings()
     assert {r["status"] for r in evaluate_study(out, settings)} == {"ok"}

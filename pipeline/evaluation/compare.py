@@ -38,10 +38,11 @@ Pure functions of arrays; reading and writing files is the study's and the repor
 
 from __future__ import annotations
 
+import hashlib
 import logging
 import math
 import re
-from collections.abc import Iterable, Mapping, Sequence
+from collections.abc import Iterable, Mapping, MutableMapping, Sequence
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING
 
@@ -293,6 +294,16 @@ def shifted_emg(time, emg_time, emg, delays) -> np.ndarray:
     return np.interp(time[None, :] - delays[:, None], emg_time, emg)
 
 
+def delay_key(time, activation, emg_time, emg, bounds, step) -> str:
+    """A content key of :func:`estimate_delay`'s arguments (every number exactly)."""
+    digest = hashlib.sha256(repr((float(bounds[0]), float(bounds[1]), float(step))).encode())
+    for values in (time, activation, emg_time, emg):
+        array = np.ascontiguousarray(values, dtype=float)
+        digest.update(f"{array.shape}".encode())
+        digest.update(array.tobytes())
+    return digest.hexdigest()
+
+
 def estimate_delay(
     time,
     activation,
@@ -300,12 +311,27 @@ def estimate_delay(
     emg,
     bounds: tuple[float, float] = DELAY_BOUNDS_S,
     step: float = DELAY_STEP_S,
+    memo: MutableMapping[str, float] | None = None,
 ) -> float:
     """The delay d in ``bounds`` (s, grid of ``step``) that maximises the correlation of
-    ``EMG(t − d)`` with the activation at ``time`` (NaN when the activation is constant)."""
+    ``EMG(t − d)`` with the activation at ``time`` (NaN when the activation is constant).
+    ``memo``: delays already estimated, by :func:`delay_key` (the one taken where the key is
+    there, this one entered): a rerun after a change of K_hist has the same A and EMG, and
+    the search over the grid of delays is most of a comparison's time."""
     low, high = float(bounds[0]), float(bounds[1])
     if not high >= low:
         raise ValueError(f"delay bounds must be (low, high) with low <= high, not {bounds}")
+    key = delay_key(time, activation, emg_time, emg, bounds, step) if memo is not None else ""
+    known = memo.get(key) if memo is not None else None
+    if known is not None:
+        return float(known)
+    delay = _search_delay(time, activation, emg_time, emg, low, high, step)
+    if memo is not None:
+        memo[key] = delay
+    return delay
+
+
+def _search_delay(time, activation, emg_time, emg, low, high, step) -> float:
     delays = low + step * np.arange(round((high - low) / step) + 1)
     shifted = shifted_emg(time, emg_time, emg, delays)
     a = np.asarray(activation, dtype=float) - np.mean(activation)
@@ -351,6 +377,7 @@ def compare_trial(
     upper=None,
     design: str = "",
     delay_bounds: tuple[float, float] = DELAY_BOUNDS_S,
+    delay_memo: MutableMapping[str, float] | None = None,
 ) -> tuple[list[ComparisonRow], TrialSeries]:
     """RMSE of EMG − A and EMG − A_mod for each pair, on the activation time grid ``time``.
 
@@ -360,7 +387,8 @@ def compare_trial(
     ``emg_time`` (normalized 0..1), interpolated linearly onto ``time``. ``windows``: the
     trial's windows (the RMSE over ``window`` of them, ``movement`` or ``trial``; without
     windows, the whole trial). ``lower``/``upper``: frames × pairs, the bounds the compared A
-    had (for ``on_bound``; without them it is NaN). See the module docstring.
+    had (for ``on_bound``; without them it is NaN). ``delay_memo``: delays estimated before
+    (:func:`estimate_delay`). See the module docstring.
     """
     time = np.asarray(time, dtype=float)
     activation = np.asarray(activation, dtype=float)
@@ -398,7 +426,9 @@ def compare_trial(
     rows = []
     for j, pair in enumerate(pairs):
         e, aj, mj = emg_on_grid[:, j], a[:, j], a_mod[:, j]
-        delay = estimate_delay(span, aj[mask], emg_time, emg[:, columns[j]], delay_bounds)
+        delay = estimate_delay(
+            span, aj[mask], emg_time, emg[:, columns[j]], delay_bounds, memo=delay_memo
+        )
         if math.isnan(delay):
             aligned_A = aligned_Amod = math.nan
         else:

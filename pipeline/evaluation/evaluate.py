@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import math
 import os
 import zipfile
 from collections.abc import Mapping, Sequence
@@ -122,6 +123,7 @@ def evaluate_trial(
     align_units: bool = True,
     solves_cache: PathLike | None = None,
     model_key: str = "",
+    delay_memo=None,
 ) -> TrialEvaluation:
     """A trial under ``settings.design``; ``emg`` is the normalized EMG table
     (:class:`histact.tables.TimeSeriesTable`), ``bounds`` its activation bounds at ``time``,
@@ -130,7 +132,8 @@ def evaluate_trial(
     path) and ``model_key`` (what identifies the model, e.g. its file's hash), the design's
     static optimization is read from that file when it holds the same problem and written
     there otherwise (:func:`histact.evaluation.designs.cached_solve_design`): a rerun with
-    other history parameters solves nothing."""
+    other history parameters solves nothing; with ``delay_memo`` (a :class:`DelayMemo`),
+    it searches no delay it has searched before."""
     settings.check()
     time = np.asarray(time, dtype=float)
     q = np.asarray(q, dtype=float)
@@ -191,6 +194,7 @@ def evaluate_trial(
         upper=upper,
         design=settings.design,
         delay_bounds=settings.delay_bounds_s,
+        delay_memo=delay_memo,
     )
     units = []
     spans = windows.cycles if windows is not None else ((0, time.size - 1),)
@@ -330,6 +334,54 @@ def load_trial(
         pairs,
         os.fspath(emg_path),
     )
+
+
+#: ``<trial>/evaluation/delays.json``: the EMG-to-activation delays estimated in a trial, by
+#: content key (:class:`DelayMemo`).
+DELAYS_FILE = "delays.json"
+
+
+class DelayMemo(dict):
+    """The delays a trial's comparisons estimated (:func:`histact.evaluation.compare.
+    estimate_delay`'s memo, by :func:`~histact.evaluation.compare.delay_key`), read from
+    ``path`` and written back by :meth:`save`: a rerun with the same A and EMG (after a change
+    of K_hist) searches no delay again. Only the delays asked for or entered since it was
+    read are written back (the file does not grow with delays no longer asked for)."""
+
+    def __init__(self, path: PathLike) -> None:
+        super().__init__()
+        self.path, self.used = Path(path), set()
+        try:
+            data = json.loads(self.path.read_text(encoding="utf-8"))
+        except (OSError, ValueError):
+            data = {}
+        if isinstance(data, dict):
+            self.update({str(k): float(v) for k, v in data.items() if isinstance(v, int | float)})
+        self._read = dict(self)
+
+    def get(self, key, default=None):
+        if key in self:
+            self.used.add(key)
+        return super().get(key, default)
+
+    def __setitem__(self, key, value) -> None:
+        self.used.add(key)
+        super().__setitem__(key, value)
+
+    def save(self) -> None:
+        """Write the delays asked for or entered (nothing when they are those read)."""
+        from histact.io.atomic import atomic_write
+
+        kept = {key: self[key] for key in sorted(self.used)}
+        if kept.keys() == self._read.keys() and all(
+            kept[k] == self._read[k] or (math.isnan(kept[k]) and math.isnan(self._read[k]))
+            for k in kept
+        ):
+            return
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        with atomic_write(self.path, "w", encoding="utf-8") as handle:
+            handle.write(json.dumps(kept, indent=0, sort_keys=True) + "\n")
+        self._read = dict(kept)
 
 
 #: ``<trial>/evaluation/inverse_dynamics.npz``: :func:`trial_dynamics`' arrays under their key.

@@ -30,8 +30,10 @@ from histact.evaluation.designs import (
     DesignSettings,
 )
 from histact.evaluation.evaluate import (
+    DELAYS_FILE,
     EVALUATION_DIR,
     RECORD_FILE,
+    DelayMemo,
     evaluate_trial,
     load_trial,
     read_rows,
@@ -128,9 +130,11 @@ def _kept(task: dict[str, Any]) -> dict[str, Any] | None:
     return None
 
 
-def evaluate_study_trial(task: dict[str, Any], model=None) -> dict[str, Any]:
+def evaluate_study_trial(task: dict[str, Any], model=None, delays=None) -> dict[str, Any]:
     """Evaluate one trial task and write its folder; returns a small status record.
-    ``model``: the subject's model already read from ``task["model"]`` (else read here)."""
+    ``model``: the subject's model already read from ``task["model"]`` (else read here);
+    ``delays``: the trial's :class:`~histact.evaluation.evaluate.DelayMemo` (else its
+    ``evaluation/delays.json`` read, and written back, here)."""
     from histact.incremental import Hashes
 
     settings: DesignSettings = task["settings"]
@@ -138,6 +142,8 @@ def evaluate_study_trial(task: dict[str, Any], model=None) -> dict[str, Any]:
     kept = _kept(task)
     if kept is not None:
         return kept
+    memo = delays if delays is not None else DelayMemo(Path(task["trial_dir"]) / EVALUATION_DIR
+                                                       / DELAYS_FILE)  # fmt: skip
     try:
         if settings.design == "split" and settings.split == "realisation":
             raise HistactError(None, "split by realisation needs the second EMG (not in a study)")
@@ -170,8 +176,11 @@ def evaluate_study_trial(task: dict[str, Any], model=None) -> dict[str, Any]:
             emg_source=inputs.emg_source,
             solves_cache=out / SOLVES_FILE,
             model_key=Hashes()(task["model"]) or "",
+            delay_memo=memo,
         )
         write_trial_evaluation(out, evaluation)
+        if delays is None:
+            memo.save()
     except HistactError as error:
         return {
             "trial": task["trial"],

@@ -115,6 +115,9 @@ class CompareInputs:
     subject: str = ""
     trial: str = ""
     muscle_map: Any = None
+    #: delays estimated before, by content key (a mutable mapping: a study's cache,
+    #: :func:`histact.evaluation.compare.estimate_delay`'s memo), or None
+    delays: Any = None
 
 
 @dataclass(frozen=True)
@@ -218,6 +221,7 @@ def run(inputs: CompareInputs, settings: CompareSettings = CompareSettings()) ->
         trial=inputs.trial,
         movement=movement,
         emg_source=emg_path,
+        delay_memo=inputs.delays,
     )
     return CompareResult(tuple(rows), series, settings, movement)
 
