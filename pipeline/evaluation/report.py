@@ -1286,14 +1286,27 @@ def _feed(digest, value: Any) -> None:
         digest.update(f"{type(value).__qualname__}:{value!r};".encode())
 
 
+@functools.lru_cache(maxsize=1)
+def _matplotlib_version() -> str:
+    """matplotlib's version, from its installed metadata: the study's process keys the
+    figures that other processes draw, and importing matplotlib for its version cost it about
+    half a second before the first figure could start."""
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        return version("matplotlib")
+    except PackageNotFoundError:  # not installed as a distribution
+        import matplotlib
+
+        return matplotlib.__version__
+
+
 def figure_key(function: Callable[..., Any], args: tuple, name: str, caption: str) -> str:
     """A content key of one figure: the figure function and this module's code, its data
     (``args``, every number), its name and caption, the PNG resolution, and the histact and
     matplotlib versions."""
-    import matplotlib
-
     digest = hashlib.sha256()
-    head = [__version__, matplotlib.__version__, PNG_DPI, function.__qualname__, name, caption]
+    head = [__version__, _matplotlib_version(), PNG_DPI, function.__qualname__, name, caption]
     digest.update(json.dumps(head).encode())
     digest.update(hashlib.sha256(_drawing_code()).digest())
     _feed(digest, args)
