@@ -101,7 +101,7 @@ def test_command_line_options_show_every_default_and_keep_unset_ones():
 
 
 def _stage_settings():
-    from histact.stages import compare, emg, history, id, ik, import_trial, scale, so
+    from histact.stages import compare, emg, history, id, ik, import_trial, report, scale, so
 
     return (
         import_trial.ImportSettings,
@@ -112,6 +112,7 @@ def _stage_settings():
         so.SOSettings,
         history.HistorySettings,
         compare.CompareSettings,
+        report.ReportSettings,
     )
 
 

@@ -25,11 +25,14 @@ class ReportSettings(Settings):
     section = "report"
 
     title: str = setting("histact study report", "the report's title", option="")
-    figures: bool = setting(True, "draw the figures (SVG inline in report.html and figures/*.svg)")
+    figures: bool = setting(
+        True, "draw the figures (SVG inline in report.html and figures/*.svg)", option=""
+    )
     png: bool = setting(
         False,
         "also write each figure as a 300 dpi PNG (figures/*.png, for slides; the SVGs are "
         "vector and open in browsers, Inkscape, Word and PowerPoint): about 0.7 CPU s a figure",
+        option="",  # histact report DIR --png / --no-png (cli/report.py)
     )
 
 
