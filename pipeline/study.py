@@ -139,7 +139,6 @@ MODEL_DIR = "model"
 OK, FAILED = "ok", "failed"
 #: Written into a trial's folder when a stage failed: the stage and the error.
 FAILED_MARKER = "FAILED"
-#: Thread-count variables of OpenBLAS, MKL and OpenMP, set to 1 for worker processes.
 log = logging.getLogger(__name__)
 
 
@@ -1826,8 +1825,6 @@ def run_study(
     out = Path(out)
     forced = forced_stages(force)
     check_config(config)
-    if not resume:  # a resumed run's tasks start at whatever stage was cut short
-        _fork_server_early(config, out, forced)
     # Fail early, before anything is written, on what every trial needs (unless this model
     # and map, to the byte, were read by the last run into ``out``).
     model_path = model_argument(config.resolve(config.model.path))
@@ -1852,6 +1849,8 @@ def run_study(
     lock = _lock(out)
     log_file = _log_to(out / LOG_FILE, append=resume)
     try:
+        if not resume:  # a resumed run's tasks start at whatever stage was cut short
+            _fork_server_early(config, out, forced)
         run = _StudyRun(config, out, started, progress, forced, resume)
         if checks is not None:
             run.stages.new.record("checks", checks, [], run.stages.hashes, 0.0)
