@@ -1,5 +1,6 @@
 """Diagnostics of every comparison: sign agreement, frames on a bound, delay, windows."""
 
+import json
 import math
 
 import numpy as np
@@ -122,3 +123,36 @@ def test_rows_over_the_movement_window_keep_the_whole_trial_and_the_cycles():
     assert [c["cycle"] for c in cycles] == [1, 2]
     assert cycles[0]["rmse_A"] == pytest.approx(rmse(grid[100:150], a[100:150]))
     assert row.as_dict()["n_cycles"] == 2
+
+
+def test_a_cut_short_delays_file_or_evaluation_record_is_redone(tmp_path):
+    """A delays.json cut short (a killed write of an older version, an edited file) is read
+    as empty: the delay is searched and the file written whole again; an evaluation.json cut
+    short is not taken as the trial's evaluation (study_evaluation._kept: evaluated again)."""
+    from histact.evaluation.designs import DesignSettings
+    from histact.evaluation.evaluate import DelayMemo
+    from histact.evaluation.study_evaluation import _kept, evaluation_dir
+
+    path = tmp_path / "evaluation" / "delays.json"
+    path.parent.mkdir()
+    path.write_text('{"abc": 0.0', encoding="utf-8")
+    memo = DelayMemo(path)
+    assert memo == {}
+    emg_time = np.arange(0, 4.0, 0.001)
+    emg = np.exp(-(((emg_time - 2.0) / 0.3) ** 2))
+    time = np.arange(0.5, 3.5, 0.01)
+    activation = np.exp(-(((time - 2.0 - 0.047) / 0.3) ** 2))
+    assert estimate_delay(time, activation, emg_time, emg, memo=memo) == pytest.approx(0.047)
+    memo.save()
+    assert list(DelayMemo(path).values()) == [pytest.approx(0.047)]
+
+    settings = DesignSettings(design="leave-one-out")
+    task = {"trial_dir": str(tmp_path), "settings": settings, "params": {"K_hist": 10.0},
+            "trial": "t", "subject": "S"}  # fmt: skip
+    record = evaluation_dir(tmp_path, "leave-one-out") / "evaluation.json"
+    record.parent.mkdir(parents=True)
+    whole = json.dumps({"settings": settings.record(), "params": {"K_hist": 10.0}})
+    record.write_text(whole, encoding="utf-8")
+    assert _kept(task) == {"trial": "t", "subject": "S", "status": "kept"}
+    record.write_text(whole[:-5], encoding="utf-8")
+    assert _kept(task) is None
