@@ -146,7 +146,7 @@ def test_within_cycle_estimate_is_not_fooled_by_a_periodic_estimator_error():
     assert within.p_within == pytest.approx(stats.wilcoxon(n).pvalue)
     assert within.p_within_ttest == pytest.approx(stats.ttest_1samp(n, 0.0).pvalue)
     assert fit.as_dict()["k_within"] == within.k_within
-    (row,) = within_stats_rows(within_cycle_groups(data, samples=200), "leave-one-out")
+    (row,) = within_stats_rows(within_cycle_groups(data), "leave-one-out")
     assert row.design == "leave-one-out" + WITHIN_SUFFIX
     assert row.mean_diff == pytest.approx(within.k_within) and row.p_holm == row.p_wilcoxon
 
@@ -168,3 +168,42 @@ def test_within_cycle_estimate_refuses_one_cycle_or_an_x_that_does_not_vary():
     same = within_cycle_fit(cycled_units(10.0, np.random.default_rng(7), drift=0.0))
     assert math.isnan(same.k_within) and same.within_sets == 14
     assert "the same in every cycle" in same.within_note
+
+
+def test_within_cycle_ci_is_the_jackknife_t_interval_of_the_subjects_ratio():
+    from scipy import stats
+
+    from histact.evaluation.k_fit import ratio_ci
+
+    n = np.array([3.0, -1.0, 4.0, 1.5, 9.0, 2.0, 0.5])
+    d = np.array([1.0, 0.5, 2.0, 0.7, 3.0, 1.1, 0.4])
+    estimate = n.sum() / d.sum()
+    left_out = np.array([np.delete(n, i).sum() / np.delete(d, i).sum() for i in range(7)])
+    se = np.sqrt(6 / 7 * np.sum((left_out - left_out.mean()) ** 2))
+    half = stats.t.ppf(0.975, 6) * se
+    assert ratio_ci(n, d) == pytest.approx((estimate - half, estimate + half), rel=1e-12)
+    low, high = ratio_ci(n, d, confidence=0.5)
+    assert estimate - half < low < estimate < high < estimate + half
+    assert all(math.isnan(v) for v in ratio_ci(n[:1], d[:1]))
+
+
+def test_within_cycle_ci_covers_the_truth_where_a_percentile_bootstrap_of_7_subjects_does_not():
+    """Cohorts of 7 subjects whose N_s = K·D_s + noise (D_s log-normal, noise growing with
+    D_s, as the cycle sets' sums): the jackknife-t interval holds K in about 95 % of 400
+    cohorts; the percentile interval of the subjects resampled (what the library used before)
+    in clearly fewer."""
+    from histact.evaluation.k_fit import ratio_ci
+
+    rng = np.random.default_rng(12)
+    k, cohorts, covered, percentile_covered = 10.0, 400, 0, 0
+    for _ in range(cohorts):
+        d = rng.lognormal(0.0, 0.6, 7)
+        n = k * d + rng.normal(0.0, 4.0, 7) * np.sqrt(d)
+        low, high = ratio_ci(n, d)
+        covered += low <= k <= high
+        draws = rng.integers(0, 7, (1000, 7))
+        ratios = n[draws].sum(axis=1) / d[draws].sum(axis=1)
+        p_low, p_high = np.percentile(ratios, [2.5, 97.5])
+        percentile_covered += p_low <= k <= p_high
+    assert 0.90 <= covered / cohorts <= 0.99
+    assert percentile_covered / cohorts < covered / cohorts - 0.04

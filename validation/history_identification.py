@@ -363,6 +363,11 @@ def one_seed_from_truth(job: dict) -> dict:
     fits = fit_groups(units, samples=job["bootstrap"])
     within = {(f.movement, f.muscle): f.within for f in fits}
     stats = subject_statistics(rows) + within_stats_rows(within, FIT_DESIGN, pooled=True)
+    bound = on_bound_shares(rows)
+    stats = [
+        s.as_dict() | {"on_bound": bound.get((s.design, s.movement, s.muscle), math.nan)}
+        for s in stats
+    ]
     grouped: dict[tuple[str, str], list] = {}
     for movement, paper, *values in effects:
         grouped.setdefault((movement, paper), []).append(values)
@@ -377,13 +382,25 @@ def one_seed_from_truth(job: dict) -> dict:
         "inputs": f"truth (model, coordinates, generalized forces; every {job['stride']}. frame)",
         "bootstrap": job["bootstrap"],
         "designs": job["designs"],
-        "stats": [s.as_dict() for s in stats],
+        "stats": stats,
         "k_fit": [f.as_dict() for f in fits],
         "truth": truth,
         "seconds": {"total": round(time.perf_counter() - started, 1)},
     }
     done.write_text(json.dumps(record, indent=1, default=float) + "\n", encoding="utf-8")
     return record
+
+
+def on_bound_shares(rows) -> dict[tuple[str, str, str], float]:
+    """(design, movement, muscle) -> the mean over the comparison rows (subjects, sides) of
+    the share of frames on which the compared A sits on a bound (the diagnostic
+    ``on_bound`` of :mod:`histact.evaluation.compare`; under design ``paper`` an A held on the
+    EMG's lower bound, EMG − 0.10, makes EMG − A positive in advance)."""
+    shares: dict[tuple[str, str, str], list[float]] = {}
+    for r in rows:
+        if not math.isnan(r.on_bound):
+            shares.setdefault((r.design, r.movement, r.paper), []).append(r.on_bound)
+    return {key: float(np.mean(values)) for key, values in shares.items()}
 
 
 def seed_units(folder: Path) -> list:
@@ -407,7 +424,7 @@ def refit_within(record: dict, folder: Path) -> dict:
     units = seed_units(folder)
     if not units:
         return record
-    within = within_cycle_groups(units, samples=record.get("bootstrap") or 2000)
+    within = within_cycle_groups(units)
     stats = [s for s in record["stats"] if not s["design"].endswith(WITHIN_SUFFIX)]
     stats += [s.as_dict() for s in within_stats_rows(within, FIT_DESIGN, pooled=True)]
     k_fit = []
@@ -449,6 +466,7 @@ def aggregate(records: list[dict]) -> list[dict]:
                     "ci0": 0,
                     "fits": 0,
                     "sign": [],
+                    "bound": [],
                     "diff": [],
                     "n": [],
                     "truth": [],
@@ -462,6 +480,7 @@ def aggregate(records: list[dict]) -> list[dict]:
                 e["any"] += int(p < ALPHA)
                 e["favour"] += int(p < ALPHA and s["mean_diff"] > 0)
             e["sign"].append(s["sign_agreement"])
+            e["bound"].append(s.get("on_bound", math.nan))
             e["diff"].append(s["mean_diff"])
             e["truth"].append(record["truth"].get(s["movement"], {}).get(s["muscle"], {}))
             fit = fits.get((s["movement"], s["muscle"]))
@@ -494,6 +513,7 @@ def aggregate(records: list[dict]) -> list[dict]:
                 "rate_p05_either": e["any"] / e["tested"] if e["tested"] else math.nan,
                 "mean_diff": float(np.nanmean(e["diff"])),
                 "sign_agreement": _nanmean(e["sign"]),
+                "on_bound": _nanmean(e["bound"]),
                 "k_hat_median": float(np.median(e["k_hat"])) if e["k_hat"] else math.nan,
                 "k_hat_sd": float(np.std(e["k_hat"], ddof=1)) if len(e["k_hat"]) > 1 else math.nan,
                 "k_within_25pct": e["k_within"] / fits if fits and k else math.nan,
@@ -933,16 +953,17 @@ def write_outputs(out: Path, records: list[dict]) -> None:
         "columns are the within-cycle c·K̂ and its CI.",
         "",
         "| condition | design | movement | muscle | seeds | n subj | p<0.05 & A_mod closer | "
-        "p<0.05 either | mean RMSE(A)−RMSE(A_mod) | sign agr. | median K̂ | K̂ ±25 % | "
-        "CI ∋ 0 | truth RMS dA | RMS(EMG−A) | effect/error |",
-        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
+        "p<0.05 either | mean RMSE(A)−RMSE(A_mod) | sign agr. | A on a bound | median K̂ | "
+        "K̂ ±25 % | CI ∋ 0 | truth RMS dA | RMS(EMG−A) | effect/error |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in sorted(rows, key=lambda r: (r["k_true"], r["design"], r["movement"], r["muscle"])):
         lines.append(
             f"| {r['condition']} | {r['design']} | {r['movement']} | {r['muscle']} | "
             f"{r['seeds']} | {r['n_subjects']} | {r['rate_p05_Amod_closer']:.2f} | "
             f"{r['rate_p05_either']:.2f} | {r['mean_diff']:.2e} | {r['sign_agreement']:.2f} | "
-            f"{r['k_hat_median']:.3g} | {r['k_within_25pct']:.2f} | {r['ci_contains_0']:.2f} | "
+            f"{r['on_bound']:.2f} | {r['k_hat_median']:.3g} | {r['k_within_25pct']:.2f} | "
+            f"{r['ci_contains_0']:.2f} | "
             f"{r['truth_rms_dA']:.2e} | {r['emg_error']:.3f} | {r['effect_over_error']:.3g} |"
         )
     for column, name in (("k_hat", "k_paired.csv"), ("k_within", "k_within_paired.csv")):

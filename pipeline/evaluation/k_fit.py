@@ -33,8 +33,8 @@ here is c·K (c = 1 reads it as K_hist).
   A periodic ε (and any periodic part of the EMG's error) drops out of r̃; what is left is
   ``r̃ ≈ −c·K·x̃ + noise``. Over the subjects: ``c·K̂ = Σ_s N_s / Σ_s D_s`` with
   ``N_s = −Σ r̃·x̃`` and ``D_s = Σ x̃²`` (the subjects' c·K̂_s = N_s/D_s weighted by D_s), a
-  bootstrap 95 % CI over subjects (:func:`ratio_ci`), the one-sample Wilcoxon signed-rank and
-  t-test of the N_s against 0 (SciPy; N_s has the sign of c·K̂_s);
+  jackknife 95 % CI over subjects with Student's t (:func:`ratio_ci`), the one-sample Wilcoxon
+  signed-rank and t-test of the N_s against 0 (SciPy; N_s has the sign of c·K̂_s);
   :func:`within_stats_rows` makes them ``stats.csv`` rows (design ``<design>+within-cycle``,
   Holm over a movement's muscles).
 
@@ -105,7 +105,8 @@ WITHIN_NOTE = (
     "Within-cycle c*K: each cycle's EMG - A and x on a common phase grid minus their mean over "
     "the cycles of the same subject, trial and side (a static-optimization error that repeats "
     "in every cycle drops out); c*K = sum_s N_s / sum_s D_s with N_s = -sum(r*x), D_s = "
-    "sum(x*x) per subject; tests of the N_s over subjects against 0. It needs >= 2 cycles "
+    "sum(x*x) per subject; its 95% CI the subjects' jackknife with Student's t; tests of the "
+    "N_s over subjects against 0. It needs >= 2 cycles "
     "and an x that changes from cycle to cycle (the cumulative "
     "work window); it cannot see a history effect that is the same in every cycle. In "
     "stats.csv its rows (design '<design>+within-cycle') hold c*K (1/m) in mean_diff."
@@ -217,39 +218,40 @@ class WithinFit:
         return {c: getattr(self, c) for c in WITHIN_COLUMNS}
 
 
-def ratio_ci(
-    numerators,
-    denominators,
-    samples: int = BOOTSTRAP_SAMPLES,
-    confidence: float = CONFIDENCE,
-    seed: int = BOOTSTRAP_SEED,
-) -> tuple[float, float]:
-    """Percentile bootstrap interval of ``Σ N / Σ D`` with the subjects (pairs of N and D)
-    resampled with replacement."""
+def ratio_ci(numerators, denominators, confidence: float = CONFIDENCE) -> tuple[float, float]:
+    """Jackknife interval of ``Σ N / Σ D`` over the subjects (pairs of N and D): the estimate
+    ± t(m − 1)·SE, SE² = (m − 1)/m · Σ_i (θ₍ᵢ₎ − θ̄)² over the m leave-one-subject-out estimates
+    θ₍ᵢ₎ (Tukey's jackknife, Efron & Tibshirani 1993, §11.2), t Student's quantile with m − 1
+    degrees of freedom. NaN for fewer than 2 subjects.
+
+    Not a percentile bootstrap: on the synthetic cohorts of 7 subjects (validation run 3, 20
+    seeds each of c·K = 0, 10 and 30, 9 groups: 540 intervals; `validation/README.md`) the
+    percentile interval of the subjects resampled held the truth in 79 %, this one in 92 %
+    (1.4 times as wide): a resample of 7 subjects holds 4.6 different ones on average, so the
+    resampled ratios spread less than the estimate varies from cohort to cohort, and the t
+    quantile widens the interval for the few subjects."""
+    from scipy import stats
+
     n, d = np.asarray(numerators, dtype=float), np.asarray(denominators, dtype=float)
-    if n.size < 2:
+    m = n.size
+    if m < 2:
         return math.nan, math.nan
-    draws = np.random.default_rng(seed).integers(0, n.size, size=(samples, n.size))
-    ratios = n[draws].sum(axis=1) / d[draws].sum(axis=1)
-    tail = 100 * (1 - confidence) / 2
-    low, high = np.percentile(ratios, [tail, 100 - tail])
-    return float(low), float(high)
+    estimate = n.sum() / d.sum()
+    left_out = (n.sum() - n) / (d.sum() - d)
+    se = math.sqrt((m - 1) / m * float(np.sum((left_out - left_out.mean()) ** 2)))
+    half = float(stats.t.ppf(0.5 + confidence / 2, m - 1)) * se
+    return float(estimate - half), float(estimate + half)
 
 
 def within_cycle_fit(
-    units: Sequence[KUnit],
-    *,
-    points: int = PHASE_POINTS,
-    samples: int = BOOTSTRAP_SAMPLES,
-    confidence: float = CONFIDENCE,
-    seed: int = BOOTSTRAP_SEED,
+    units: Sequence[KUnit], *, points: int = PHASE_POINTS, confidence: float = CONFIDENCE
 ) -> WithinFit:
     """Phase-matched within-subject cycle differencing of one group of units (module
     docstring). Per subject ``N_s = −Σ r̃·x̃`` and ``D_s = Σ x̃²`` over its cycle sets (so
     ``c·K̂_s = N_s / D_s``); the group's ``c·K̂ = Σ N_s / Σ D_s`` (the subjects' estimates
     weighted by their cross-cycle variation of x, which on the synthetic cohorts gave 1.0–2.6
     times smaller seed-to-seed spread than their plain mean in the heel raise, about the same
-    in the squats), its bootstrap CI over subjects (:func:`ratio_ci`), and the one-sample
+    in the squats), its jackknife CI over subjects (:func:`ratio_ci`), and the one-sample
     Wilcoxon and t-test of the N_s against 0 (under K = 0 each N_s is centred on 0)."""
     from histact.evaluation.statistics import ttest_p, wilcoxon_p
 
@@ -276,7 +278,7 @@ def within_cycle_fit(
         note = "one subject: no test over subjects"
     n = np.array([-t[0] for t in kept.values()])
     d = np.array([t[1] for t in kept.values()])
-    low, high = ratio_ci(n, d, samples, confidence, seed)
+    low, high = ratio_ci(n, d, confidence)
     return WithinFit(
         k_within=float(n.sum() / d.sum()) if n.size else math.nan,
         k_within_ci_low=low,
@@ -383,7 +385,7 @@ def fit_group(
         grid=grid,
         rmse=np.sqrt(total / frames.sum()),
         rmse_band=band,
-        within=within_cycle_fit(units, samples=samples, confidence=confidence, seed=seed),
+        within=within_cycle_fit(units, confidence=confidence),
     )
 
 
@@ -430,18 +432,12 @@ def unit_groups(units: Sequence[KUnit]) -> dict[tuple[str, str], list[int]]:
 
 
 def within_cycle_groups(
-    units: Iterable[KUnit],
-    *,
-    samples: int = BOOTSTRAP_SAMPLES,
-    confidence: float = CONFIDENCE,
-    seed: int = BOOTSTRAP_SEED,
+    units: Iterable[KUnit], *, confidence: float = CONFIDENCE
 ) -> dict[tuple[str, str], WithinFit]:
     """The within-cycle estimate alone (no K grid) of every group of :func:`unit_groups`."""
     units = list(units)
     return {
-        key: within_cycle_fit(
-            [units[i] for i in members], samples=samples, confidence=confidence, seed=seed
-        )
+        key: within_cycle_fit([units[i] for i in members], confidence=confidence)
         for key, members in unit_groups(units).items()
     }
 
