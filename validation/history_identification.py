@@ -748,38 +748,19 @@ def detection_text(rows: list[dict], design: str = FIT_DESIGN) -> str:
 CURVE_K = (0.0, 5.0, 10.0, 20.0, 30.0, 50.0, 75.0, 100.0, 150.0, 200.0, 300.0)
 
 
-def within_power_curve(records: list[dict], curve_k=CURVE_K) -> list[dict]:
-    """Power of the within-cycle test against c·K, from paired seeds. The estimate is linear in
-    the residual ``r = e − A``, and a seed with the history truth differs from the plain seed
-    with the same number (same subjects, motions and EMG noise) by the history term of the EMG,
-    so each subject's ``N_s(K) = N_s,plain + (K/K_b)·(N_s,b − N_s,plain)`` (``N_s = −Σ r̃·x̃``,
-    :func:`histact.evaluation.k_fit.within_cycle_fit`; ``D_s`` the mean of the two) with ``K_b``
-    the smallest history K run (the static optimization's A, hence x, is taken as the same in
-    both: SO sees the EMG only through the other muscles' bounds). Per movement, muscle and
-    c·K: the share of seeds with p < 0.05 (Wilcoxon of the N_s) and Σ N_s > 0, the share with
-    Σ N_s / Σ D_s within 25 % of c·K, and the truth effect/error scaled from K_b linearly.
-    Checked against the runs at the further K values (``observed`` columns)."""
-    from histact.evaluation.statistics import wilcoxon_p
-
+def paired_subjects(records: list[dict]) -> tuple[float, dict[tuple[str, str], list[tuple]]]:
+    """The smallest history K run, ``K_b``, and per (movement, muscle) every seed's subjects as
+    arrays ``(N_s,plain, N_s,b, D_s)`` (``D_s`` the mean of the two runs'), from the history
+    seeds at ``K_b`` and the plain seeds with the same number (:func:`within_power_curve`)."""
     ks = sorted({r["k_true"] for r in records if r["k_true"]})
     if not ks:
-        return []
+        return math.nan, {}
     base_k = ks[0]
     fits: dict[tuple, dict] = {}
     for r in records:
         for f in r["k_fit"]:
             if f.get("subject_n"):
                 fits[(r["k_true"], r["seed"], f["movement"], f["muscle"])] = f
-    effects = {
-        (r["movement"], r["muscle"]): r["effect_over_error"]
-        for r in aggregate([r for r in records if r["k_true"] == base_k])
-        if r["design"] == WITHIN_DESIGN
-    }
-    observed = {
-        (r["k_true"], r["movement"], r["muscle"]): r
-        for r in aggregate(records)
-        if r["design"] == WITHIN_DESIGN
-    }
     groups: dict[tuple[str, str], list[tuple[np.ndarray, np.ndarray]]] = {}
     for (k, seed, movement, muscle), f in fits.items():
         plain = fits.get((0.0, seed, movement, muscle)) or fits.get((0, seed, movement, muscle))
@@ -796,6 +777,82 @@ def within_power_curve(records: list[dict], curve_k=CURVE_K) -> list[dict]:
             )
         )
         groups.setdefault((movement, muscle), []).append((n0, nb, (d0 + db) / 2))
+    return base_k, groups
+
+
+#: Cohort sizes of :func:`subjects_needed`, the c·K values it asks about (0: its false
+#: positives) and its draws.
+COHORT_SIZES = (7, 14, 28, 56)
+NEEDED_K = (0.0, 10.0, 30.0)
+COHORTS = 400
+
+
+def subjects_needed(records: list[dict], sizes=COHORT_SIZES, ks=NEEDED_K) -> list[dict]:
+    """Power of the within-cycle test with more subjects than a cohort has: cohorts of each
+    size drawn without replacement (:data:`COHORTS` of them) from all the seeds' subjects
+    pooled (each seed's subjects are new draws of the generator's population), each
+    subject's ``N_s(K)`` made from its plain and history twins as in
+    :func:`within_power_curve`. Per movement, muscle, c·K and size: the share of cohorts with
+    p < 0.05 (Wilcoxon of the N_s) and Σ N_s > 0, and with Σ N_s / Σ D_s within 25 % of c·K."""
+    from histact.evaluation.statistics import wilcoxon_p
+
+    base_k, groups = paired_subjects(records)
+    rng = np.random.default_rng(13)
+    out = []
+    for (movement, muscle), pairs in sorted(groups.items()):
+        n0, nb, d = (np.concatenate([p[i] for p in pairs]) for i in range(3))
+        for ck in ks:
+            n_k = n0 + (ck / base_k) * (nb - n0)
+            for size in sizes:
+                if size > n_k.size // 2:
+                    continue  # cohorts that share most of their subjects say little
+                hits = within = 0
+                for _ in range(COHORTS):
+                    pick = rng.choice(n_k.size, size, replace=False)
+                    n, dd = n_k[pick], d[pick]
+                    p = wilcoxon_p(n)
+                    hits += int(_finite(p) and p < ALPHA and n.sum() > 0)
+                    within += int(ck > 0 and abs(n.sum() / dd.sum() - ck) <= K_TOLERANCE * ck)
+                out.append(
+                    {
+                        "movement": movement,
+                        "muscle": muscle,
+                        "c_k": ck,
+                        "subjects": size,
+                        "pool": int(n_k.size),
+                        "power": hits / COHORTS,
+                        "k_within_25pct": within / COHORTS if ck else math.nan,
+                    }
+                )
+    return out
+
+
+def within_power_curve(records: list[dict], curve_k=CURVE_K) -> list[dict]:
+    """Power of the within-cycle test against c·K, from paired seeds. The estimate is linear in
+    the residual ``r = e − A``, and a seed with the history truth differs from the plain seed
+    with the same number (same subjects, motions and EMG noise) by the history term of the EMG,
+    so each subject's ``N_s(K) = N_s,plain + (K/K_b)·(N_s,b − N_s,plain)`` (``N_s = −Σ r̃·x̃``,
+    :func:`histact.evaluation.k_fit.within_cycle_fit`; ``D_s`` the mean of the two) with ``K_b``
+    the smallest history K run (the static optimization's A, hence x, is taken as the same in
+    both: SO sees the EMG only through the other muscles' bounds). Per movement, muscle and
+    c·K: the share of seeds with p < 0.05 (Wilcoxon of the N_s) and Σ N_s > 0, the share with
+    Σ N_s / Σ D_s within 25 % of c·K, and the truth effect/error scaled from K_b linearly.
+    Checked against the runs at the further K values (``observed`` columns)."""
+    from histact.evaluation.statistics import wilcoxon_p
+
+    base_k, groups = paired_subjects(records)
+    if not groups:
+        return []
+    effects = {
+        (r["movement"], r["muscle"]): r["effect_over_error"]
+        for r in aggregate([r for r in records if r["k_true"] == base_k])
+        if r["design"] == WITHIN_DESIGN
+    }
+    observed = {
+        (r["k_true"], r["movement"], r["muscle"]): r
+        for r in aggregate(records)
+        if r["design"] == WITHIN_DESIGN
+    }
     curve = []
     for (movement, muscle), pairs in sorted(groups.items()):
         for ck in curve_k:
@@ -1018,6 +1075,33 @@ def write_outputs(out: Path, records: list[dict]) -> None:
                 + " |"
             )
         lines += ["", "![within power curve](within_power_curve.png)"]
+    needed = subjects_needed(records)
+    if needed:
+        _write_csv(out / "within_subjects_needed.csv", list(needed[0]), needed)
+        sizes = sorted({c["subjects"] for c in needed})
+        lines += [
+            "",
+            "Within-cycle test with more subjects (`within_subjects_needed.csv`): cohorts of n "
+            f"drawn from the {needed[0]['pool']} subjects of all seeds, {COHORTS} each; power "
+            "(p < 0.05 and c·K̂ > 0; at c·K = 0 the false positives) / share with c·K̂ "
+            "within 25 % of c·K:",
+            "",
+            "| movement | muscle | c·K | " + " | ".join(f"n = {n}" for n in sizes) + " |",
+            "|---|---|---|" + "---|" * len(sizes),
+        ]
+        for movement, muscle, ck in dict.fromkeys(
+            (c["movement"], c["muscle"], c["c_k"]) for c in needed
+        ):
+            cells = {
+                c["subjects"]: f"{c['power']:.2f} / {c['k_within_25pct']:.2f}"
+                for c in needed
+                if (c["movement"], c["muscle"], c["c_k"]) == (movement, muscle, ck)
+            }
+            lines.append(
+                f"| {movement} | {muscle} | {ck:g} | "
+                + " | ".join(cells.get(n, "") for n in sizes)
+                + " |"
+            )
     for name, title in (
         ("power.png", "power"),
         ("paper_design.png", "paper design"),
