@@ -166,8 +166,10 @@ STILL_DISTANCE = 0.03
 # STILL_STRIDE-th frame from the first frame's solution, then the others from the nearest
 # solved frame's (starts about 5e-7 rad from the solution; 2e-5 to 4e-5 from the first
 # frame's alone); each solve from a predicted start begins with the damping PREDICTED_DAMPING
-# (1e-3 elsewhere: the start is already near).
-STILL_STRIDE = 4
+# (1e-3 elsewhere: the start is already near). Every 8th (not 4th): on S01's static trial the
+# same 204 iterations and angles within 3.6e-8 rad of a 1e-11-tolerance solve (3.8e-8), 3 %
+# less time (fewer frames in the first pass, whose evaluations are smaller batches).
+STILL_STRIDE = 8
 PREDICTED_DAMPING = 1e-4
 # The predicted starts go on from the Gauss-Newton step towards the minimum of the residual's
 # quadratic model (:func:`_predicted_starts`) by this many chord steps; its second derivatives
@@ -596,22 +598,28 @@ def _levenberg_marquardt(
             model_hessian[secant] += second_order[active[secant]]
 
         parts = (model_hessian, diagonal, floor, g, held, z)
-        trial = _trial_point(problem, *parts, lam, max_step)
         # Done: a step below the tolerance. The last step is the undamped one (λ = 1e-9: with
         # the damping a fraction λ of the way to the minimum would be left), taken where the
         # quadratic model says it lowers the objective, without evaluating the problem there
         # (one kinematics call fewer per solve; so near the optimum the model is exact to
         # far below the tolerance). Where λ has grown so that the undamped step is not small,
         # the frame stops with the damped one (no step of the model lowers the objective).
-        length = np.abs(trial - z).max(axis=1)
-        small = length < step_tolerance
         curved = np.zeros(active.size, dtype=bool)
-        if curvature is not None:
+        undamped = None
+        if curvature is None:
+            trial = _trial_point(problem, *parts, lam, max_step)
+        else:
             # With the residual's second derivatives, a frame whose undamped step is short
             # is done where the residual's quadratic model says that the step after it is
             # below the tolerance too: its last step goes to the model's next point
-            # (:func:`_curved_end`), a confirmation evaluation fewer.
-            near = np.flatnonzero(length < CURVED_STEPS * step_tolerance)
+            # (:func:`_curved_end`), a confirmation evaluation fewer. The undamped steps
+            # come first, so that the frames ending so need no damped step (each frame's
+            # steps are its own: the same as when the damped step was taken first and only
+            # the frames it left short were tried, as a frame ends only where its undamped
+            # step is below CURVED_STEPS tolerances).
+            undamped = _trial_point(problem, *parts, np.full(active.size, 1e-9), max_step)
+            near = np.flatnonzero(np.abs(undamped - z).max(axis=1) < CURVED_STEPS * step_tolerance)
+            trial = undamped.copy()
             if near.size:
                 ends, point = _curved_end(
                     problem,
@@ -622,15 +630,24 @@ def _levenberg_marquardt(
                     [a[near] for a in parts],
                     step_tolerance,
                     max_step,
+                    undamped=undamped[near],
                 )
                 near = near[ends]
-                curved[near], trial[near], small[near] = True, point[ends], True
+                curved[near], trial[near] = True, point[ends]
+            rest = np.flatnonzero(~curved)
+            if rest.size:
+                trial[rest] = _trial_point(problem, *(a[rest] for a in parts), lam[rest], max_step)
+        length = np.abs(trial - z).max(axis=1)
+        small = (length < step_tolerance) | curved
         if small.any():
             rows = np.flatnonzero(small & ~curved)
-            part = (a[rows] for a in parts)
-            undamped = _trial_point(problem, *part, np.full(rows.size, 1e-9), max_step)
-            short = np.abs(undamped - z[rows]).max(axis=1) < UNDAMPED_STEPS * step_tolerance
-            trial[rows[short]] = undamped[short]
+            if undamped is None:
+                part = (a[rows] for a in parts)
+                undamped_rows = _trial_point(problem, *part, np.full(rows.size, 1e-9), max_step)
+            else:
+                undamped_rows = undamped[rows]
+            short = np.abs(undamped_rows - z[rows]).max(axis=1) < UNDAMPED_STEPS * step_tolerance
+            trial[rows[short]] = undamped_rows[short]
             s_small = trial[small] - z[small]
             predicted = cost[active[small]] + _dot(g[small], s_small)
             predicted += 0.5 * _dot(s_small, _times(model_hessian[small], s_small))
@@ -735,8 +752,8 @@ def _predicted_starts(
     r_f(z + d) ≈ r + J·d + ½·∇²r[d, d] (:func:`_curved_step`). Two frames of a static trial
     differ by about 1e-3 rad (marker noise moving the weakly determined coordinates), so the
     linear model's start is off by its second-order term: on S01's static trial the first step
-    from it was 1e-5 rad (median; 4e-5 at the 90th percentile, from the nearest of every 4th
-    frame), two evaluations to the 1e-6 tolerance; from the quadratic model's, 5e-7 (2e-6,
+    from it was 1e-5 rad (median; 4e-5 at the 90th percentile; measured from the nearest of
+    every 4th frame), two evaluations to the 1e-6 tolerance; from the quadratic model's, 5e-7 (2e-6,
     at most 5e-6): one evaluation (:func:`_curved_end`). Each step is :func:`_trial_point`'s
     undamped one (λ = 1e-9: rotations at most ``max_step``, held at and clipped into the
     bounds)."""
@@ -794,20 +811,38 @@ def _model(curvature, rows, residual, jacobian, d):
     Jacobian ``jacobian`` (k × R × n), at displacements ``d`` (k × n): r + J·d + ½·∇²r[d, d],
     and the model's gradient J(d)ᵀ·r(d) with J(d) = J + ∇²r·d (∇²r the ``curvature``'s, each
     frame's rows scaled by ``rows``: :meth:`_Curvature.rows`). Both through products with
-    ∇²r laid out as (free², R) and (R, free²), no k × R × n array formed, each frame's its own
-    (a stacked product: one product of all frames at once would be large enough for the BLAS
-    to split it between threads, which on a busy machine waits for a core, milliseconds)."""
+    ∇²r laid out as (free², R) and (R, free²), no k × R × n array formed, in row blocks
+    (:func:`_blocked_product`)."""
     k, n = d.shape
     first, second = curvature.first, curvature.second
-    pairs = (d[:, first] * d[:, second])[:, None, :]
-    bend = np.matmul(pairs, curvature.pairs)[:, 0]  # ∇²r[d, d] of the reference frame
+    bend = _blocked_product(d[:, first] * d[:, second], curvature.pairs)  # ∇²r[d, d]
     model_residual = residual + _times(jacobian, d) + 0.5 * rows * bend
-    weighted = np.matmul((rows * model_residual)[:, None, :], curvature.stacked)[:, 0]
+    weighted = _blocked_product(rows * model_residual, curvature.stacked)
     total = np.zeros((k, n, n))  # Σ_r r_r ∇²r_r, symmetric
     total[:, first, second] = weighted
     total[:, second, first] = weighted
     gradient = _transpose_times(jacobian, model_residual) + _times(total, d)
     return model_residual, gradient
+
+
+#: The largest m·n·k of one matrix product in :func:`_blocked_product`: OpenBLAS computes a
+#: product up to 65536 × GEMM_MULTITHREAD_THRESHOLD (4 by default) on one thread.
+SINGLE_THREAD_PRODUCT = 1 << 18
+
+
+def _blocked_product(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """``a @ b`` (k × p times p × q) as products of row blocks each small enough for the
+    BLAS to compute on one thread (:data:`SINGLE_THREAD_PRODUCT`): a product of all the
+    frames at once is split between threads, which on a busy machine waits for a core
+    (milliseconds); one product per frame (a stacked product) costs a call each, 4 times
+    as long as the blocks for S01's 163 frames × 150 pairs × 66 rows."""
+    rows = max(1, SINGLE_THREAD_PRODUCT // max(1, b.shape[0] * b.shape[1]))
+    if a.shape[0] <= rows:
+        return a @ b
+    out = np.empty((a.shape[0], b.shape[1]))
+    for start in range(0, a.shape[0], rows):
+        np.matmul(a[start : start + rows], b, out=out[start : start + rows])
+    return out
 
 
 def _curved_step(problem, curvature, rows, residual, jacobian, parts, point, max_step, groups=None):
@@ -827,13 +862,17 @@ def _curved_step(problem, curvature, rows, residual, jacobian, parts, point, max
     )
 
 
-def _curved_end(problem, curvature, rows, residual, jacobian, parts, step_tolerance, max_step):
+def _curved_end(
+    problem, curvature, rows, residual, jacobian, parts, step_tolerance, max_step, undamped=None
+):
     """Which frames (at points ``parts[-1]``, evaluated: ``residual``, ``jacobian``) end with
     their undamped step: those whose undamped Gauss-Newton step is below CURVED_STEPS step
     tolerances and after which the residual's quadratic model (:func:`_curved_step`) steps
-    less than the tolerance. Returns that mask and the model's point after both steps."""
+    less than the tolerance. Returns that mask and the model's point after both steps.
+    ``undamped``: the frames' undamped trial points, where already known."""
     z = parts[-1]
-    undamped = _trial_point(problem, *parts, np.full(z.shape[0], 1e-9), max_step)
+    if undamped is None:
+        undamped = _trial_point(problem, *parts, np.full(z.shape[0], 1e-9), max_step)
     short = np.abs(undamped - z).max(axis=1) < CURVED_STEPS * step_tolerance
     after, _ = _curved_step(problem, curvature, rows, residual, jacobian, parts, undamped, max_step)
     ends = short & (np.abs(after - undamped).max(axis=1) < step_tolerance)
