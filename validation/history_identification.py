@@ -254,6 +254,8 @@ def evaluate_subject_from_truth(
     from histact.tables import TimeSeriesTable
 
     settings = _settings(job)
+    if job.get("cycles"):
+        with_cycles(job["cycles"])
     names = [n for n, spec in TRIALS.items() if not spec.moves and n != "static_01"]
     names += list(job["trials"] or ("heel_raise_01", "squat_01"))
     data = synthesize_subject(index, settings, trials=names)
@@ -319,6 +321,19 @@ def evaluate_subject_from_truth(
     return rows, units, effects
 
 
+def with_cycles(cycles: int) -> None:
+    """``--cycles``: every movement trial of the generator's protocol with ``cycles`` cycles
+    instead of its 3 (the same up, hold, down and rest times; in this process, for the
+    subjects made in memory)."""
+    from dataclasses import replace
+
+    from histact.subjects import synthetic
+
+    for name, spec in synthetic.TRIALS.items():
+        if spec.moves and spec.timing.cycles != cycles:
+            synthetic.TRIALS[name] = replace(spec, timing=replace(spec.timing, cycles=cycles))
+
+
 def save_units(path: Path, units: list) -> None:
     """The seed's K units of the fit design, pooled (``k_units.npz``, the evaluation's format:
     :func:`histact.evaluation.evaluate.units_arrays`), so an estimator can be re-run with
@@ -379,7 +394,8 @@ def one_seed_from_truth(job: dict) -> dict:
         "seed": job["seed"],
         "subjects": job["subjects"],
         "trials": job["trials"] or "heel_raise_01, squat_01",
-        "inputs": f"truth (model, coordinates, generalized forces; every {job['stride']}. frame)",
+        "inputs": f"truth (model, coordinates, generalized forces; every {job['stride']}. frame"
+        + (f"; {job['cycles']} cycles a movement trial)" if job.get("cycles") else ")"),
         "bootstrap": job["bootstrap"],
         "designs": job["designs"],
         "stats": stats,
@@ -1151,11 +1167,19 @@ def main(argv=None) -> int:
     )
     parser.add_argument("--stride", type=int, default=1, help="--inputs truth: every N-th frame")
     parser.add_argument(
+        "--cycles",
+        type=int,
+        default=None,
+        help="--inputs truth: cycles per movement trial (the protocol has 3)",
+    )
+    parser.add_argument(
         "--interleave", action="store_true", help="every condition seed by seed (K10, plain, K30)"
     )
     parser.add_argument("--quick", action="store_true", help="a smoke run (module docstring)")
     parser.add_argument("--report-only", action="store_true", help="pool the seeds done")
     args = parser.parse_args(argv)
+    if args.cycles is not None and (args.inputs != "truth" or args.cycles < 2):
+        parser.error("--cycles needs --inputs truth and at least 2 cycles")
     if args.quick:
         args.seeds, args.subjects, args.k_hist, args.bootstrap = 1, 3, [10.0], 200
         args.trials = args.trials or ["heel_raise_01", "squat_01"]
@@ -1182,6 +1206,7 @@ def main(argv=None) -> int:
                     else [FIT_DESIGN]
                 ),
                 "stride": args.stride,
+                "cycles": args.cycles,
                 "folder": str(args.out / condition_name(k) / f"seed_{seed:03d}"),
             }
         )
