@@ -1264,11 +1264,11 @@ def _process_trial(subject, trial, model_file, config: StudyConfig, work: Path, 
 
 
 def _delay_memo(folder: Path):
-    """The trial's :class:`~histact.evaluation.evaluate.DelayMemo`
-    (``<trial>/evaluation/delays.json``)."""
-    from histact.evaluation.evaluate import DELAYS_FILE, EVALUATION_DIR, DelayMemo
+    """The trial's :class:`~histact.evaluation.evaluate.DelayMemo` (imported only when a
+    comparison needs it)."""
+    from histact.evaluation.evaluate import DelayMemo
 
-    return DelayMemo(folder / EVALUATION_DIR / DELAYS_FILE)
+    return DelayMemo.of_trial(folder)
 
 
 def _evaluate_in_task(subject, trial, movement, compared, model_file, config, work, model, delays):

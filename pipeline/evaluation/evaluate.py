@@ -359,6 +359,11 @@ class DelayMemo(dict):
             self.update({str(k): float(v) for k, v in data.items() if isinstance(v, int | float)})
         self._read = dict(self)
 
+    @classmethod
+    def of_trial(cls, trial_dir: PathLike) -> DelayMemo:
+        """The memo of a study's trial folder: ``<trial>/evaluation/delays.json``."""
+        return cls(Path(trial_dir) / EVALUATION_DIR / DELAYS_FILE)
+
     def get(self, key, default=None):
         if key in self:
             self.used.add(key)

@@ -30,7 +30,6 @@ from histact.evaluation.designs import (
     DesignSettings,
 )
 from histact.evaluation.evaluate import (
-    DELAYS_FILE,
     EVALUATION_DIR,
     RECORD_FILE,
     DelayMemo,
@@ -142,8 +141,7 @@ def evaluate_study_trial(task: dict[str, Any], model=None, delays=None) -> dict[
     kept = _kept(task)
     if kept is not None:
         return kept
-    memo = delays if delays is not None else DelayMemo(Path(task["trial_dir"]) / EVALUATION_DIR
-                                                       / DELAYS_FILE)  # fmt: skip
+    memo = delays if delays is not None else DelayMemo.of_trial(task["trial_dir"])
     try:
         if settings.design == "split" and settings.split == "realisation":
             raise HistactError(None, "split by realisation needs the second EMG (not in a study)")
