@@ -143,12 +143,13 @@ def test_within_cycle_estimate_is_not_fooled_by_a_periodic_estimator_error():
     n = np.array(list(within.subject_n.values()))
     d = np.array(list(within.subject_d.values()))
     assert within.k_within == pytest.approx(n.sum() / d.sum())
-    assert within.p_within == pytest.approx(stats.wilcoxon(n).pvalue)
+    assert within.p_within_wilcoxon == pytest.approx(stats.wilcoxon(n).pvalue)
     assert within.p_within_ttest == pytest.approx(stats.ttest_1samp(n, 0.0).pvalue)
     assert fit.as_dict()["k_within"] == within.k_within
     (row,) = within_stats_rows(within_cycle_groups(data), "leave-one-out")
     assert row.design == "leave-one-out" + WITHIN_SUFFIX
-    assert row.mean_diff == pytest.approx(within.k_within) and row.p_holm == row.p_wilcoxon
+    assert row.mean_diff == pytest.approx(within.k_within) and row.p_holm == row.p_ttest
+    assert row.p_ttest == within.p_within and row.p_wilcoxon == within.p_within_wilcoxon
 
 
 def test_within_cycle_estimate_recovers_a_known_k():
@@ -185,6 +186,34 @@ def test_within_cycle_ci_is_the_jackknife_t_interval_of_the_subjects_ratio():
     low, high = ratio_ci(n, d, confidence=0.5)
     assert estimate - half < low < estimate < high < estimate + half
     assert all(math.isnan(v) for v in ratio_ci(n[:1], d[:1]))
+
+
+def test_within_cycle_p_is_the_test_its_ci_inverts():
+    """p of the jackknife t statistic by hand, and CI ∋ 0 exactly when p ≥ 1 − confidence
+    (the interval and the test never disagree, which the Wilcoxon of the N_s can)."""
+    from scipy import stats
+
+    from histact.evaluation.k_fit import ratio_ci, ratio_p
+
+    n = np.array([3.0, -1.0, 4.0, 1.5, 9.0, 2.0, 0.5])
+    d = np.array([1.0, 0.5, 2.0, 0.7, 3.0, 1.1, 0.4])
+    estimate = n.sum() / d.sum()
+    left_out = np.array([np.delete(n, i).sum() / np.delete(d, i).sum() for i in range(7)])
+    se = np.sqrt(6 / 7 * np.sum((left_out - left_out.mean()) ** 2))
+    assert ratio_p(n, d) == pytest.approx(2 * stats.t.sf(estimate / se, 6), rel=1e-12)
+    rng = np.random.default_rng(3)
+    disagree_wilcoxon = 0
+    for _ in range(300):
+        d = rng.lognormal(0.0, 0.6, 7)
+        n = rng.normal(0.5, 2.0, 7) * np.sqrt(d)
+        p = ratio_p(n, d)
+        for confidence in (0.8, 0.95):
+            low, high = ratio_ci(n, d, confidence)
+            assert (low <= 0.0 <= high) == (p >= 1.0 - confidence)
+        disagree_wilcoxon += (low <= 0.0 <= high) != (stats.wilcoxon(n).pvalue >= 0.05)
+    assert disagree_wilcoxon > 0  # why p_within is this test, not the Wilcoxon beside it
+    assert math.isnan(ratio_p(n[:1], d[:1]))
+    assert ratio_p(np.zeros(3), np.ones(3)) == 1.0
 
 
 def test_within_cycle_ci_covers_the_truth_where_a_percentile_bootstrap_of_7_subjects_does_not():

@@ -490,7 +490,8 @@ def aggregate(records: list[dict]) -> list[dict]:
             )
             e["seeds"] += 1
             e["n"].append(s["n_subjects"])
-            p = s["p_wilcoxon"]
+            # the within-cycle rows' test is the jackknife t its CI inverts (k_fit.ratio_p)
+            p = s["p_ttest"] if s["design"] == WITHIN_DESIGN else s["p_wilcoxon"]
             if _finite(p):
                 e["tested"] += 1
                 e["any"] += int(p < ALPHA)
@@ -809,8 +810,9 @@ def subjects_needed(records: list[dict], sizes=COHORT_SIZES, ks=NEEDED_K) -> lis
     pooled (each seed's subjects are new draws of the generator's population), each
     subject's ``N_s(K)`` made from its plain and history twins as in
     :func:`within_power_curve`. Per movement, muscle, c·K and size: the share of cohorts with
-    p < 0.05 (Wilcoxon of the N_s) and Σ N_s > 0, and with Σ N_s / Σ D_s within 25 % of c·K."""
-    from histact.evaluation.statistics import wilcoxon_p
+    p < 0.05 (the jackknife t test of Σ N_s / Σ D_s, :func:`histact.evaluation.k_fit.ratio_p`)
+    and Σ N_s > 0, and with Σ N_s / Σ D_s within 25 % of c·K."""
+    from histact.evaluation.k_fit import ratio_p
 
     base_k, groups = paired_subjects(records)
     rng = np.random.default_rng(13)
@@ -826,7 +828,7 @@ def subjects_needed(records: list[dict], sizes=COHORT_SIZES, ks=NEEDED_K) -> lis
                 for _ in range(COHORTS):
                     pick = rng.choice(n_k.size, size, replace=False)
                     n, dd = n_k[pick], d[pick]
-                    p = wilcoxon_p(n)
+                    p = ratio_p(n, dd)
                     hits += int(_finite(p) and p < ALPHA and n.sum() > 0)
                     within += int(ck > 0 and abs(n.sum() / dd.sum() - ck) <= K_TOLERANCE * ck)
                 out.append(
@@ -851,10 +853,11 @@ def within_power_curve(records: list[dict], curve_k=CURVE_K) -> list[dict]:
     :func:`histact.evaluation.k_fit.within_cycle_fit`; ``D_s`` the mean of the two) with ``K_b``
     the smallest history K run (the static optimization's A, hence x, is taken as the same in
     both: SO sees the EMG only through the other muscles' bounds). Per movement, muscle and
-    c·K: the share of seeds with p < 0.05 (Wilcoxon of the N_s) and Σ N_s > 0, the share with
+    c·K: the share of seeds with p < 0.05 (the jackknife t test, :func:`histact.evaluation.
+    k_fit.ratio_p`) and Σ N_s > 0, the share with
     Σ N_s / Σ D_s within 25 % of c·K, and the truth effect/error scaled from K_b linearly.
     Checked against the runs at the further K values (``observed`` columns)."""
-    from histact.evaluation.statistics import wilcoxon_p
+    from histact.evaluation.k_fit import ratio_p
 
     base_k, groups = paired_subjects(records)
     if not groups:
@@ -875,7 +878,7 @@ def within_power_curve(records: list[dict], curve_k=CURVE_K) -> list[dict]:
             hits = within = 0
             for n0, nb, d in pairs:
                 n = n0 + (ck / base_k) * (nb - n0)
-                p = wilcoxon_p(n)
+                p = ratio_p(n, d)
                 hits += int(_finite(p) and p < ALPHA and n.sum() > 0)
                 within += int(ck > 0 and abs(n.sum() / d.sum() - ck) <= K_TOLERANCE * ck)
             seen = observed.get((ck, movement, muscle), {})
@@ -1022,7 +1025,8 @@ def write_outputs(out: Path, records: list[dict]) -> None:
         detection_text(rows, WITHIN_DESIGN),
         f"Rows of design {WITHIN_DESIGN}: the within-cycle test of c·K (phase-matched cycle "
         "differencing, histact.evaluation.k_fit.within_cycle_fit): 'p<0.05 & A_mod closer' is "
-        "p < 0.05 with c·K̂ > 0, the mean column is the within-cycle c·K̂ (1/m), K̂ "
+        "p < 0.05 with c·K̂ > 0 (p of the jackknife t test that the CI inverts, so 'CI ∋ 0' "
+        "and 'p ≥ 0.05' agree), the mean column is the within-cycle c·K̂ (1/m), K̂ "
         "columns are the within-cycle c·K̂ and its CI.",
         "",
         "| condition | design | movement | muscle | seeds | n subj | p<0.05 & A_mod closer | "

@@ -33,8 +33,10 @@ here is c·K (c = 1 reads it as K_hist).
   A periodic ε (and any periodic part of the EMG's error) drops out of r̃; what is left is
   ``r̃ ≈ −c·K·x̃ + noise``. Over the subjects: ``c·K̂ = Σ_s N_s / Σ_s D_s`` with
   ``N_s = −Σ r̃·x̃`` and ``D_s = Σ x̃²`` (the subjects' c·K̂_s = N_s/D_s weighted by D_s), a
-  jackknife 95 % CI over subjects with Student's t (:func:`ratio_ci`), the one-sample Wilcoxon
-  signed-rank and t-test of the N_s against 0 (SciPy; N_s has the sign of c·K̂_s);
+  jackknife 95 % CI over subjects with Student's t (:func:`ratio_ci`) and the t test it
+  inverts (:func:`ratio_p`; one test and its interval, so "CI ∋ 0" and "p ≥ 0.05" never
+  disagree), and beside them the one-sample Wilcoxon signed-rank and t-test of the N_s
+  against 0 (SciPy; N_s has the sign of c·K̂_s);
   :func:`within_stats_rows` makes them ``stats.csv`` rows (design ``<design>+within-cycle``,
   Holm over a movement's muscles).
 
@@ -81,6 +83,7 @@ WITHIN_COLUMNS = (
     "k_within_ci_low",
     "k_within_ci_high",
     "p_within",
+    "p_within_wilcoxon",
     "p_within_ttest",
     "within_subjects",
     "within_sets",
@@ -105,8 +108,9 @@ WITHIN_NOTE = (
     "Within-cycle c*K: each cycle's EMG - A and x on a common phase grid minus their mean over "
     "the cycles of the same subject, trial and side (a static-optimization error that repeats "
     "in every cycle drops out); c*K = sum_s N_s / sum_s D_s with N_s = -sum(r*x), D_s = "
-    "sum(x*x) per subject; its 95% CI the subjects' jackknife with Student's t; tests of the "
-    "N_s over subjects against 0. It needs >= 2 cycles "
+    "sum(x*x) per subject; its 95% CI the subjects' jackknife with Student's t, p_within the "
+    "t test that CI inverts (CI contains 0 exactly when p_within >= 0.05); beside it the "
+    "Wilcoxon and t tests of the N_s over subjects against 0. It needs >= 2 cycles "
     "and an x that changes from cycle to cycle (the cumulative "
     "work window); it cannot see a history effect that is the same in every cycle. In "
     "stats.csv its rows (design '<design>+within-cycle') hold c*K (1/m) in mean_diff."
@@ -201,7 +205,8 @@ class WithinFit:
     k_within: float  # Σ_s N_s / Σ_s D_s over the subjects (1/m)
     k_within_ci_low: float
     k_within_ci_high: float
-    p_within: float  # one-sample Wilcoxon signed-rank of the N_s against 0, two-sided
+    p_within: float  # jackknife t test of c·K = 0, two-sided: the CI's own (ratio_p)
+    p_within_wilcoxon: float  # one-sample Wilcoxon signed-rank of the N_s against 0
     p_within_ttest: float  # one-sample t-test of the N_s against 0, two-sided
     within_subjects: int  # subjects with an estimate
     within_sets: int  # cycle sets with at least MIN_CYCLES cycles
@@ -218,11 +223,23 @@ class WithinFit:
         return {c: getattr(self, c) for c in WITHIN_COLUMNS}
 
 
+def _ratio_jackknife(numerators, denominators) -> tuple[float, float, int]:
+    """``(Σ N / Σ D, its jackknife SE, m)`` over the m subjects: SE² = (m − 1)/m ·
+    Σ_i (θ₍ᵢ₎ − θ̄)² over the leave-one-subject-out estimates θ₍ᵢ₎ (Tukey's jackknife, Efron &
+    Tibshirani 1993, §11.2)."""
+    n, d = np.asarray(numerators, dtype=float), np.asarray(denominators, dtype=float)
+    m = n.size
+    if m < 2:
+        return math.nan, math.nan, m
+    left_out = (n.sum() - n) / (d.sum() - d)
+    se = math.sqrt((m - 1) / m * float(np.sum((left_out - left_out.mean()) ** 2)))
+    return float(n.sum() / d.sum()), se, m
+
+
 def ratio_ci(numerators, denominators, confidence: float = CONFIDENCE) -> tuple[float, float]:
     """Jackknife interval of ``Σ N / Σ D`` over the subjects (pairs of N and D): the estimate
-    ± t(m − 1)·SE, SE² = (m − 1)/m · Σ_i (θ₍ᵢ₎ − θ̄)² over the m leave-one-subject-out estimates
-    θ₍ᵢ₎ (Tukey's jackknife, Efron & Tibshirani 1993, §11.2), t Student's quantile with m − 1
-    degrees of freedom. NaN for fewer than 2 subjects.
+    ± t(m − 1)·SE (:func:`_ratio_jackknife`), t Student's quantile with m − 1 degrees of
+    freedom. NaN for fewer than 2 subjects.
 
     Not a percentile bootstrap: on the synthetic cohorts of 7 subjects (validation run 3, 20
     seeds each of c·K = 0, 10 and 30, 9 groups: 540 intervals; `validation/README.md`) the
@@ -232,15 +249,26 @@ def ratio_ci(numerators, denominators, confidence: float = CONFIDENCE) -> tuple[
     quantile widens the interval for the few subjects."""
     from scipy import stats
 
-    n, d = np.asarray(numerators, dtype=float), np.asarray(denominators, dtype=float)
-    m = n.size
+    estimate, se, m = _ratio_jackknife(numerators, denominators)
     if m < 2:
         return math.nan, math.nan
-    estimate = n.sum() / d.sum()
-    left_out = (n.sum() - n) / (d.sum() - d)
-    se = math.sqrt((m - 1) / m * float(np.sum((left_out - left_out.mean()) ** 2)))
     half = float(stats.t.ppf(0.5 + confidence / 2, m - 1)) * se
-    return float(estimate - half), float(estimate + half)
+    return estimate - half, estimate + half
+
+
+def ratio_p(numerators, denominators) -> float:
+    """Two-sided p of ``Σ N / Σ D = 0`` by the jackknife t statistic ``estimate / SE`` with
+    m − 1 degrees of freedom: the test :func:`ratio_ci` inverts, so the interval at confidence
+    1 − α contains 0 exactly when p ≥ α. NaN for fewer than 2 subjects; 1 or 0 when SE = 0
+    (the estimate 0 or not)."""
+    from scipy import stats
+
+    estimate, se, m = _ratio_jackknife(numerators, denominators)
+    if m < 2:
+        return math.nan
+    if se == 0.0:
+        return 1.0 if estimate == 0.0 else 0.0
+    return float(2.0 * stats.t.sf(abs(estimate) / se, m - 1))
 
 
 def within_cycle_fit(
@@ -251,8 +279,10 @@ def within_cycle_fit(
     ``c·K̂_s = N_s / D_s``); the group's ``c·K̂ = Σ N_s / Σ D_s`` (the subjects' estimates
     weighted by their cross-cycle variation of x, which on the synthetic cohorts gave 1.0–2.6
     times smaller seed-to-seed spread than their plain mean in the heel raise, about the same
-    in the squats), its jackknife CI over subjects (:func:`ratio_ci`), and the one-sample
-    Wilcoxon and t-test of the N_s against 0 (under K = 0 each N_s is centred on 0)."""
+    in the squats), its jackknife CI over subjects (:func:`ratio_ci`) and the test that CI
+    inverts (:func:`ratio_p`, ``p_within``: the CI contains 0 exactly when p ≥ 1 −
+    ``confidence``), and the one-sample Wilcoxon and t-test of the N_s against 0 (under K = 0
+    each N_s is centred on 0) beside it."""
     from histact.evaluation.statistics import ttest_p, wilcoxon_p
 
     sums: dict[str, list[float]] = {}
@@ -283,7 +313,8 @@ def within_cycle_fit(
         k_within=float(n.sum() / d.sum()) if n.size else math.nan,
         k_within_ci_low=low,
         k_within_ci_high=high,
-        p_within=wilcoxon_p(n),
+        p_within=ratio_p(n, d),
+        p_within_wilcoxon=wilcoxon_p(n),
         p_within_ttest=ttest_p(n, np.zeros_like(n)),
         within_subjects=int(n.size),
         within_sets=used,
@@ -449,10 +480,11 @@ def within_stats_rows(
     test, one per movement and muscle (``pooled`` left out unless ``pooled``; its ``p_holm``
     is its own p, outside the family), design ``design`` +
     :data:`WITHIN_SUFFIX`: ``mean_diff``, ``ci_low`` and ``ci_high`` are the within-cycle c·K̂
-    and its CI (1/m, > 0: the history direction), ``p_wilcoxon`` and ``p_ttest`` the
-    one-sample tests of the subjects' N_s against 0, ``p_holm`` Holm over the movement's
-    muscles, no sign agreement (NaN). A group without any estimate has no row
-    (``k_fit.csv`` says why)."""
+    and its CI (1/m, > 0: the history direction), ``p_ttest`` the jackknife t test of
+    c·K = 0 that the CI inverts (``p_within``), ``p_wilcoxon`` the one-sample Wilcoxon of the
+    subjects' N_s against 0, ``p_holm`` Holm of ``p_ttest`` over the movement's muscles, no
+    sign agreement (NaN). A group without any estimate has no row (``k_fit.csv`` says why;
+    it also holds the t-test of the N_s, ``p_within_ttest``)."""
     from histact.evaluation.statistics import StatsRow, holm
 
     keys = [k for k in within if (k[1] != POOLED or pooled) and within[k].within_subjects]
@@ -469,8 +501,8 @@ def within_stats_rows(
             mean_diff=within[(movement, muscle)].k_within,
             ci_low=within[(movement, muscle)].k_within_ci_low,
             ci_high=within[(movement, muscle)].k_within_ci_high,
-            p_wilcoxon=within[(movement, muscle)].p_within,
-            p_ttest=within[(movement, muscle)].p_within_ttest,
+            p_wilcoxon=within[(movement, muscle)].p_within_wilcoxon,
+            p_ttest=within[(movement, muscle)].p_within,
             p_holm=adjusted[(movement, muscle)],
             sign_agreement=math.nan,
         )

@@ -321,7 +321,7 @@ def write_study_evaluation(
             WITHIN_NOTE,
             "",
             "| movement | muscle | c·K̂ (1/m) | 95% CI | regression c·K | units | "
-            "within-cycle c·K | 95% CI | p Wilcoxon | p t-test |",
+            "within-cycle c·K | 95% CI | p (its t test) | p Wilcoxon |",
             "|---|---|---|---|---|---|---|---|---|---|",
         ]
         for f in fits:
@@ -332,7 +332,7 @@ def write_study_evaluation(
                 f"| {f.movement} | {f.muscle} | {f.k_hat:.3g}{edge} | [{f.ci_low:.3g}, "
                 f"{f.ci_high:.3g}] | {f.k_regression:.3g} | {f.n} | {w['k_within']:.3g}{note} | "
                 f"[{w['k_within_ci_low']:.3g}, {w['k_within_ci_high']:.3g}] | "
-                f"{w['p_within']:.3g} | {w['p_within_ttest']:.3g} |"
+                f"{w['p_within']:.3g} | {w['p_within_wilcoxon']:.3g} |"
             )
         lines += ["", "![RMSE vs K](figures/k_fit.png)"]
     if warnings:
