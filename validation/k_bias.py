@@ -10,11 +10,22 @@ coordinates and generalized forces (``--inputs truth`` of history_identification
 
     .venv/bin/python validation/k_bias.py [--seed 1] [--subjects 2] [--trial squat_01] \\
         [--stride 4] [--k 0] [--within]
+    .venv/bin/python validation/k_bias.py --scale --k 10 --subjects 7 --scale-seeds 1 2 3 \\
+        --trials heel_raise_01 squat_01 squat_fast_loaded_01 [--cycles 10]
 
 ``--within``: the same split of the within-cycle estimate
 (:func:`histact.evaluation.k_fit.within_cycle_fit`: each cycle on the phase grid minus the
 across-cycle phase mean), one line per subject, muscle and side, with the share of Σ x² that
 varies across cycles and each cycle's mean x.
+
+``--scale`` (a history truth, ``--k`` > 0; ``--cycles N`` as history_identification.py): what
+the within-cycle c·K̂ estimates. The truth's own regressor is
+``x_true = (A_no_history − A)/(c·K)`` (Eq. 7 with the truth's compliant-tendon fibres, F_lv
+and cos α); the estimator's x comes from SO's rigid-tendon fibres. With ``r̃ = −c·K·x̃_true +
+error``, the estimate reads ``λ·c·K`` with ``λ = Σ x̃_true·x̃ / Σ x̃²`` (the tilde: the
+across-cycle phase mean removed). Printed per trial and muscle, the subjects pooled: λ, the
+correlation of x̃_true with x̃, and c·K̂ split into the EMG's error (e − A_true), the history
+effect (λ·c·K) and SO's error against the truth without history (A_no_history − A_SO).
 """
 
 from __future__ import annotations
@@ -65,6 +76,65 @@ def within_split(data, trial, evaluation, time, cycles, stride: int) -> None:
         )
 
 
+def scale_terms(data, trial, evaluation, time, cycles, stride: int, k: float) -> list[dict]:
+    """Per cycle set of one trial: ``Σ x̃²``, ``Σ x̃_true·x̃``, ``Σ x̃_true²`` and the numerators
+    ``−Σ r̃·x̃`` of the residual, its EMG part and its SO part (``--scale``, module docstring)."""
+    from histact.evaluation.k_fit import MIN_CYCLES, cycle_sets, phase_resample
+
+    out = []
+    for (subject, _, side, muscle), units in cycle_sets(evaluation.units).items():
+        if len(units) < MIN_CYCLES:
+            continue
+        j = data.model.muscle_names.index(muscle)
+        series: dict[str, list] = {n: [] for n in ("r", "emg", "so", "x", "x_true")}
+        # r = (e − A_true) + (A_true − A_no_history) + (A_no_history − A_SO), the middle term
+        # −c·K·x_true (Eq. 7): the EMG's error, the history effect, SO's error
+        for u in units:
+            t0, t1 = cycles[u.cycle - 1]
+            frames = (time >= t0 - 1e-9) & (time <= t1 + 1e-9)
+            a_true = trial.muscles.activation[::stride, j][frames]
+            a_plain = trial.muscles.activation_no_history[::stride, j][frames]
+            for name, values in (
+                ("r", u.emg - u.activation),
+                ("emg", u.emg - a_true),
+                ("so", a_plain - u.activation),
+                ("x", u.x),
+                ("x_true", (a_plain - a_true) / k),  # Eq. 7 solved for W·A/(F_lv·cos α)
+            ):
+                series[name].append(phase_resample(values))
+        t = {n: np.array(v) - np.array(v).mean(axis=0) for n, v in series.items()}
+        record = {"trial": trial.name, "muscle": units[0].paper, "subject": subject, "side": side}
+        record |= {f"N_{n}": -float(np.sum(t[n] * t["x"])) for n in ("r", "emg", "so")}
+        record |= {
+            "xx": float(np.sum(t["x"] ** 2)),
+            "tx": float(np.sum(t["x_true"] * t["x"])),
+            "tt": float(np.sum(t["x_true"] ** 2)),
+        }
+        out.append(record)
+    return out
+
+
+def print_scale(records: list[dict]) -> None:
+    """λ, corr(x̃_true, x̃) and c·K̂ = EMG error + λ·c·K + SO error per trial and muscle (the
+    subjects pooled)."""
+    groups: dict[tuple[str, str], dict[str, float]] = {}
+    for r in records:
+        g = groups.setdefault((r["trial"], r["muscle"]), dict.fromkeys(("xx", "tx", "tt"), 0.0))
+        for key in ("xx", "tx", "tt", "N_r", "N_emg", "N_so"):
+            g[key] = g.get(key, 0.0) + r[key]
+    print(
+        "trial muscle | lambda = sum(xt*x)/sum(x*x) | corr(xt, x) | c*K^ = EMG error + "
+        "lambda*c*K + SO error (A_no_history - A_SO)"
+    )
+    for (trial, muscle), g in sorted(groups.items()):
+        lam, corr = g["tx"] / g["xx"], g["tx"] / np.sqrt(g["xx"] * g["tt"])
+        k, k_emg, k_so = (g[n] / g["xx"] for n in ("N_r", "N_emg", "N_so"))
+        print(
+            f"{trial} {muscle} | {lam:.2f} | {corr:.2f} | {k:+.1f} = {k_emg:+.1f} + "
+            f"{k - k_emg - k_so:+.1f} + {k_so:+.1f}"
+        )
+
+
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--seed", type=int, default=1)
@@ -73,16 +143,43 @@ def main(argv=None) -> int:
     parser.add_argument("--stride", type=int, default=4)
     parser.add_argument("--k", type=float, default=0.0, help="truth K_hist (0: plain)")
     parser.add_argument("--within", action="store_true", help="split the within-cycle estimate")
+    parser.add_argument(
+        "--scale", action="store_true", help="what the within-cycle c·K̂ estimates (--k > 0)"
+    )
+    parser.add_argument("--cycles", type=int, default=None, help="cycles per movement trial")
+    parser.add_argument("--trials", nargs="+", default=None, help="instead of --trial")
+    parser.add_argument(
+        "--scale-seeds", type=int, nargs="+", default=None, help="--scale: seeds pooled"
+    )
     args = parser.parse_args(argv)
+    if args.scale and args.k <= 0:
+        parser.error("--scale needs a history truth (--k > 0)")
+    if args.cycles is not None and args.cycles < 2:
+        parser.error("--cycles needs at least 2 cycles")
     job = {
         "k": args.k,
         "c": 1.0,
         "seed": args.seed,
         "subjects": args.subjects,
-        "trials": [args.trial],
+        "trials": args.trials or [args.trial],
+        "cycles": args.cycles,
         "stride": args.stride,
         "designs": [hi.FIT_DESIGN],
     }
+    if args.scale:
+        records = []
+        for seed in args.scale_seeds or [args.seed]:
+            for index in range(1, args.subjects + 1):
+                collected = []
+                hi.evaluate_subject_from_truth(index, job | {"seed": seed}, collect=collected)
+                for data, trial, _, evaluation in collected:
+                    time = trial.point_time[:: args.stride]
+                    cycles = evaluation.record["windows"]["cycles_s"]
+                    records += scale_terms(
+                        data, trial, evaluation, time, cycles, args.stride, args.k
+                    )
+        print_scale(records)
+        return 0
     print(
         "subject muscle side " + ("" if args.within else "cycle ") + "| K(e-A_SO) = K(e-A_true) "
         "+ K(A_true-A_SO) | "
