@@ -46,6 +46,13 @@ def slope(x: np.ndarray, r: np.ndarray) -> float:
     return -float(np.dot(xc, r - r.mean()) / np.dot(xc, xc))
 
 
+def cycle_truth(trial, unit, j: int, time, cycles, stride: int, series: str = "activation"):
+    """The truth's ``trial.muscles.<series>`` of muscle ``j`` at ``unit``'s cycle frames."""
+    t0, t1 = cycles[unit.cycle - 1]
+    frames = (time >= t0 - 1e-9) & (time <= t1 + 1e-9)
+    return getattr(trial.muscles, series)[::stride, j][frames]
+
+
 def within_split(data, trial, evaluation, time, cycles, stride: int) -> None:
     """Print the within-cycle estimate of each cycle set split into the EMG's part and static
     optimization's part (module docstring)."""
@@ -55,9 +62,7 @@ def within_split(data, trial, evaluation, time, cycles, stride: int) -> None:
         j = data.model.muscle_names.index(muscle)
         parts = {"e-A_SO": [], "e-A_true": [], "A_true-A_SO": [], "x": []}
         for u in units:
-            t0, t1 = cycles[u.cycle - 1]
-            frames = (time >= t0 - 1e-9) & (time <= t1 + 1e-9)
-            a_true = trial.muscles.activation[::stride, j][frames]
+            a_true = cycle_truth(trial, u, j, time, cycles, stride)
             for name, values in (
                 ("e-A_SO", u.emg - u.activation),
                 ("e-A_true", u.emg - a_true),
@@ -90,10 +95,8 @@ def scale_terms(data, trial, evaluation, time, cycles, stride: int, k: float) ->
         # r = (e − A_true) + (A_true − A_no_history) + (A_no_history − A_SO), the middle term
         # −c·K·x_true (Eq. 7): the EMG's error, the history effect, SO's error
         for u in units:
-            t0, t1 = cycles[u.cycle - 1]
-            frames = (time >= t0 - 1e-9) & (time <= t1 + 1e-9)
-            a_true = trial.muscles.activation[::stride, j][frames]
-            a_plain = trial.muscles.activation_no_history[::stride, j][frames]
+            a_true = cycle_truth(trial, u, j, time, cycles, stride)
+            a_plain = cycle_truth(trial, u, j, time, cycles, stride, "activation_no_history")
             for name, values in (
                 ("r", u.emg - u.activation),
                 ("emg", u.emg - a_true),
@@ -201,9 +204,7 @@ def main(argv=None) -> int:
                 continue
             for u in evaluation.units:
                 j = data.model.muscle_names.index(u.muscle)
-                t0, t1 = cycles[u.cycle - 1]
-                frames = (time >= t0 - 1e-9) & (time <= t1 + 1e-9)
-                a_true = trial.muscles.activation[:: args.stride, j][frames]
+                a_true = cycle_truth(trial, u, j, time, cycles, args.stride)
                 if a_true.size != u.activation.size:
                     raise SystemExit(f"frames of {u.muscle} cycle {u.cycle} do not match")
                 print(
