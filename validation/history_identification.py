@@ -763,6 +763,8 @@ def detection_text(rows: list[dict], design: str = FIT_DESIGN) -> str:
 
 #: c·K values (1/m) of the within-cycle test's interpolated power curve.
 CURVE_K = (0.0, 5.0, 10.0, 20.0, 30.0, 50.0, 75.0, 100.0, 150.0, 200.0, 300.0)
+#: The c·K columns of the power-curve table in ``identification.md``.
+TABLE_K = (5.0, 10.0, 20.0, 30.0, 50.0, 100.0)
 
 
 def paired_subjects(records: list[dict]) -> tuple[float, dict[tuple[str, str], list[tuple]]]:
@@ -800,7 +802,7 @@ def paired_subjects(records: list[dict]) -> tuple[float, dict[tuple[str, str], l
 #: Cohort sizes of :func:`subjects_needed`, the c·K values it asks about (0: its false
 #: positives) and its draws.
 COHORT_SIZES = (7, 14, 28, 56)
-NEEDED_K = (0.0, 10.0, 30.0)
+NEEDED_K = (0.0, 10.0, 30.0, 100.0)
 COHORTS = 400
 
 
@@ -1074,16 +1076,16 @@ def write_outputs(out: Path, records: list[dict]) -> None:
             "at K where there are any:",
             "",
             "| movement | muscle | seeds | c·K at 80 % power | effect/error at 80 % power | "
-            + " | ".join(f"power K={k:g}" for k in CURVE_K[1:6])
+            + " | ".join(f"power K={k:g}" for k in TABLE_K)
             + " |",
-            "|---|---|---|---|---|" + "---|" * 5,
+            "|---|---|---|---|---|" + "---|" * len(TABLE_K),
         ]
         for movement, muscle in names:
             points = {
                 c["c_k"]: c for c in curve if (c["movement"], c["muscle"]) == (movement, muscle)
             }
             cells = []
-            for k in CURVE_K[1:6]:
+            for k in TABLE_K:
                 c = points[k]
                 seen = c["observed_power"]
                 cells.append(f"{c['power']:.2f}" + (f" (run {seen:.2f})" if _finite(seen) else ""))
