@@ -1606,7 +1606,8 @@ METHOD = (
 EVALUATION_TITLES = {
     "stats.csv": (
         "Statistics over subjects (paired tests of RMSE(EMG − A) − RMSE(EMG − A_mod); "
-        "'+within-cycle' rows: the within-cycle test of c·K, mean_diff in 1/m)"
+        "'+within-cycle' rows: the within-cycle test of c·K, mean_diff in 1/m, p_ttest the "
+        "jackknife t test its CI inverts, p_holm from it)"
     ),
     "k_fit.csv": "K_hist identified from the EMG (only c·K_hist is identifiable)",
     "evaluation.csv": "Every evaluated row, with its diagnostics",
