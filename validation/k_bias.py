@@ -25,7 +25,10 @@ and cos α); the estimator's x comes from SO's rigid-tendon fibres. With ``r̃ =
 error``, the estimate reads ``λ·c·K`` with ``λ = Σ x̃_true·x̃ / Σ x̃²`` (the tilde: the
 across-cycle phase mean removed). Printed per trial and muscle, the subjects pooled: λ, the
 correlation of x̃_true with x̃, and c·K̂ split into the EMG's error (e − A_true), the history
-effect (λ·c·K) and SO's error against the truth without history (A_no_history − A_SO).
+effect (λ·c·K) and SO's error against the truth without history (A_no_history − A_SO); then,
+over the seeds (``--scale-seeds``), the share of seeds whose test finds the effect and whose
+c·K̂ lies within 25 % of c·K, for the library's estimate and for an oracle that has the
+truth's x_true in place of x (what the method gives where its work model is right).
 """
 
 from __future__ import annotations
@@ -108,6 +111,7 @@ def scale_terms(data, trial, evaluation, time, cycles, stride: int, k: float) ->
         t = {n: np.array(v) - np.array(v).mean(axis=0) for n, v in series.items()}
         record = {"trial": trial.name, "muscle": units[0].paper, "subject": subject, "side": side}
         record |= {f"N_{n}": -float(np.sum(t[n] * t["x"])) for n in ("r", "emg", "so")}
+        record["N_oracle"] = -float(np.sum(t["r"] * t["x_true"]))  # the estimate on x_true
         record |= {
             "xx": float(np.sum(t["x"] ** 2)),
             "tx": float(np.sum(t["x_true"] * t["x"])),
@@ -115,6 +119,45 @@ def scale_terms(data, trial, evaluation, time, cycles, stride: int, k: float) ->
         }
         out.append(record)
     return out
+
+
+def print_seed_rates(records: list[dict], k: float) -> None:
+    """Per trial and group (muscle, ``pooled``), over the seeds: the share with p < 0.05 and
+    c·K̂ > 0 (the jackknife t test, :func:`histact.evaluation.k_fit.ratio_p`) and the share
+    within 25 % of c·K, of the library's estimate (x from SO) and of the oracle one (the same
+    residual on the truth's own x_true, ``−Σ r̃·x̃_true / Σ x̃_true²``)."""
+    from histact.evaluation.k_fit import ratio_p
+
+    sums: dict[tuple, dict[str, list[float]]] = {}
+    for r in records:
+        for group in (r["muscle"], "pooled"):
+            per = sums.setdefault((r["trial"], group, r["seed"]), {})
+            total = per.setdefault(r["subject"], [0.0, 0.0, 0.0, 0.0])
+            for i, key in enumerate(("N_r", "xx", "N_oracle", "tt")):
+                total[i] += r[key]
+    rates: dict[tuple[str, str], list[tuple[float, ...]]] = {}
+    for (trial, group, _), per in sums.items():
+        n, d, n_oracle, d_oracle = np.array(list(per.values())).T
+        row = []
+        for num, den in ((n, d), (n_oracle, d_oracle)):
+            estimate = num.sum() / den.sum()
+            row += [
+                estimate,
+                float(ratio_p(num, den) < 0.05 and estimate > 0),
+                float(abs(estimate - k) <= 0.25 * k),
+            ]
+        rates.setdefault((trial, group), []).append(tuple(row))
+    print(
+        "trial group seeds | estimate: mean c*K^, p<0.05 & K^>0, within 25 % | "
+        "oracle (x_true): the same"
+    )
+    for (trial, group), rows in sorted(rates.items()):
+        a = np.array(rows)
+        print(
+            f"{trial} {group} {len(a)} | {a[:, 0].mean():+.1f}, {a[:, 1].mean():.2f}, "
+            f"{a[:, 2].mean():.2f} | {a[:, 3].mean():+.1f}, {a[:, 4].mean():.2f}, "
+            f"{a[:, 5].mean():.2f}"
+        )
 
 
 def print_scale(records: list[dict]) -> None:
@@ -178,10 +221,10 @@ def main(argv=None) -> int:
                 for data, trial, _, evaluation in collected:
                     time = trial.point_time[:: args.stride]
                     cycles = evaluation.record["windows"]["cycles_s"]
-                    records += scale_terms(
-                        data, trial, evaluation, time, cycles, args.stride, args.k
-                    )
+                    terms = scale_terms(data, trial, evaluation, time, cycles, args.stride, args.k)
+                    records += [t | {"seed": seed} for t in terms]
         print_scale(records)
+        print_seed_rates(records, args.k)
         return 0
     print(
         "subject muscle side " + ("" if args.within else "cycle ") + "| K(e-A_SO) = K(e-A_true) "
