@@ -94,6 +94,7 @@ def test_every_trial_is_evaluated_once_and_pooled(study):
     ]
     text = (study / "report" / "evaluation.md").read_text()
     assert "Only c*K_hist is identifiable" in text
+    assert "rigid-tendon fibres" in text  # what K's work is (k_fit.WORK_MODEL_NOTE)
     # One cycle only: the split design cannot be built, and says why.
     split = evaluate_study(study, DesignSettings(design="split"))
     assert {r["status"] for r in split} == {"failed"}
@@ -104,6 +105,7 @@ def test_fit_k_and_compare_study_commands(study, tmp_path, capsys):
     assert main(["fit-k", str(study), "--also", "paper", "--bootstrap", "50"]) == 0
     out = capsys.readouterr().out
     assert "only c*K_hist is identifiable" in out
+    assert "rigid-tendon fibre work" in out
     text = (study / "report" / "evaluation.md").read_text()
     assert "design 'paper' is circular" in text
     assert (

@@ -118,6 +118,7 @@ def run(args: argparse.Namespace) -> int:
             f"[{fit['ci_low']:.3g}, {fit['ci_high']:.3g}], regression {fit['k_regression']:.3g}"
         )
     print("only c*K_hist is identifiable from activations")
+    print("K is that of the rigid-tendon fibre work of static optimization (evaluation.md)")
     if args.out is None:
         from histact.cli.report import refresh_after_evaluation
 

@@ -119,6 +119,12 @@ IDENTIFIABILITY = (
     "Only c*K_hist is identifiable from activations (A_mod = A - c*K_hist*W*A/(F_lv*cos "
     "alpha)): every K here is c*K_hist, read as K_hist only under the paper's c = 1."
 )
+WORK_MODEL_NOTE = (
+    "W (so x, and every K here) is the work of static optimization's rigid-tendon fibres, as "
+    "in the reference study: K is the c*K_hist of that work model, not necessarily the "
+    "muscle's. On synthetic subjects whose truth has compliant tendons the within-cycle K read "
+    "0.3-2.5 times the truth's c*K_hist, by muscle and protocol (validation/README.md)."
+)
 
 
 def sse_curve(unit: KUnit, grid=K_GRID) -> np.ndarray:
