@@ -799,6 +799,18 @@ def paired_subjects(records: list[dict]) -> tuple[float, dict[tuple[str, str], l
     return base_k, groups
 
 
+def cohort_outcome(n: np.ndarray, d: np.ndarray, ck: float) -> tuple[int, int]:
+    """Of one cohort's subjects ``N_s``, ``D_s`` at the truth's c·K: (found: p < 0.05 by the
+    jackknife t test, :func:`histact.evaluation.k_fit.ratio_p`, and Σ N_s > 0; Σ N_s / Σ D_s
+    within 25 % of c·K, 0 at c·K = 0)."""
+    from histact.evaluation.k_fit import ratio_p
+
+    p = ratio_p(n, d)
+    found = _finite(p) and p < ALPHA and n.sum() > 0
+    near = ck > 0 and abs(n.sum() / d.sum() - ck) <= K_TOLERANCE * ck
+    return int(found), int(near)
+
+
 #: Cohort sizes of :func:`subjects_needed`, the c·K values it asks about (0: its false
 #: positives) and its draws.
 COHORT_SIZES = (7, 14, 28, 56)
@@ -814,8 +826,6 @@ def subjects_needed(records: list[dict], sizes=COHORT_SIZES, ks=NEEDED_K) -> lis
     :func:`within_power_curve`. Per movement, muscle, c·K and size: the share of cohorts with
     p < 0.05 (the jackknife t test of Σ N_s / Σ D_s, :func:`histact.evaluation.k_fit.ratio_p`)
     and Σ N_s > 0, and with Σ N_s / Σ D_s within 25 % of c·K."""
-    from histact.evaluation.k_fit import ratio_p
-
     base_k, groups = paired_subjects(records)
     rng = np.random.default_rng(13)
     out = []
@@ -829,10 +839,8 @@ def subjects_needed(records: list[dict], sizes=COHORT_SIZES, ks=NEEDED_K) -> lis
                 hits = within = 0
                 for _ in range(COHORTS):
                     pick = rng.choice(n_k.size, size, replace=False)
-                    n, dd = n_k[pick], d[pick]
-                    p = ratio_p(n, dd)
-                    hits += int(_finite(p) and p < ALPHA and n.sum() > 0)
-                    within += int(ck > 0 and abs(n.sum() / dd.sum() - ck) <= K_TOLERANCE * ck)
+                    hit, near = cohort_outcome(n_k[pick], d[pick], ck)
+                    hits, within = hits + hit, within + near
                 out.append(
                     {
                         "movement": movement,
@@ -859,8 +867,6 @@ def within_power_curve(records: list[dict], curve_k=CURVE_K) -> list[dict]:
     k_fit.ratio_p`) and Σ N_s > 0, the share with
     Σ N_s / Σ D_s within 25 % of c·K, and the truth effect/error scaled from K_b linearly.
     Checked against the runs at the further K values (``observed`` columns)."""
-    from histact.evaluation.k_fit import ratio_p
-
     base_k, groups = paired_subjects(records)
     if not groups:
         return []
@@ -879,10 +885,8 @@ def within_power_curve(records: list[dict], curve_k=CURVE_K) -> list[dict]:
         for ck in curve_k:
             hits = within = 0
             for n0, nb, d in pairs:
-                n = n0 + (ck / base_k) * (nb - n0)
-                p = ratio_p(n, d)
-                hits += int(_finite(p) and p < ALPHA and n.sum() > 0)
-                within += int(ck > 0 and abs(n.sum() / d.sum() - ck) <= K_TOLERANCE * ck)
+                hit, near = cohort_outcome(n0 + (ck / base_k) * (nb - n0), d, ck)
+                hits, within = hits + hit, within + near
             seen = observed.get((ck, movement, muscle), {})
             curve.append(
                 {

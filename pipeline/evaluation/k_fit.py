@@ -123,7 +123,8 @@ WORK_MODEL_NOTE = (
     "W (so x, and every K here) is the work of static optimization's rigid-tendon fibres, as "
     "in the reference study: K is the c*K_hist of that work model, not necessarily the "
     "muscle's. On synthetic subjects whose truth has compliant tendons the within-cycle K read "
-    "0.3-2.5 times the truth's c*K_hist, by muscle and protocol (validation/README.md)."
+    "from about 0 to 2.5 times the truth's c*K_hist, by muscle, protocol and size of the "
+    "effect (validation/README.md)."
 )
 
 
