@@ -32,7 +32,10 @@ time column (one row per frame, strictly increasing, seconds):
     missing ``<muscle>:<quantity>`` for any muscle of ``activation.sto`` is an error.
 
 So ``force ≈ (activation·f_lv + passive_force)·cos_alpha`` holds for histact's own static
-optimization; the plug-ins use only the product ``cos_alpha·f_lv`` (the force one unit of
+optimization with its default rigid-tendon fibre states (``[so] fiber_kinematics =
+"elastic_tendon"`` records the fibre behind each tendon stretched by ``force`` instead, and
+says so in the header of ``muscle_states.sto``; the activation stays the rigid-tendon one);
+the plug-ins use only the product ``cos_alpha·f_lv`` (the force one unit of
 activation adds along the tendon) to turn a force change into an activation change.
 
 The readers of whole output directories (histact's, and OpenSim's StaticOptimization plus

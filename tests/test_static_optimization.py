@@ -1079,3 +1079,45 @@ def test_a_trial_solved_in_chunks_of_frames_equals_it_solved_at_once(squat):
     assert chunked.report["flagged_frames"] == whole.report["flagged_frames"]
     assert chunked.report["frames"] == whole.report["frames"] == len(time)
     assert chunked.report["time_range"] == whole.report["time_range"]
+
+
+def test_elastic_tendon_fiber_kinematics_change_only_the_fibre_states(squat, tmp_path):
+    """``[so] fiber_kinematics = "elastic_tendon"``: the same activations and forces as the
+    rigid tendon; the fibre states those of each tendon stretched by its force (the default
+    model's Thelen tendons, :mod:`histact.algorithms.elastic_tendon`), solved whole or in
+    chunks alike (the tendon's rate is a spline over the whole trial), recorded in the report
+    and in muscle_states.sto, read back by the history stage; a wrong value is refused."""
+    from histact.algorithms.elastic_tendon import elastic_tendon_forces
+
+    rigid, _ = run_squat(squat)
+    elastic, _ = run_squat(squat, fiber_kinematics="elastic_tendon")
+    chunked, _ = run_squat(squat, fiber_kinematics="elastic_tendon", chunk_frames=9)
+    for name in ("activation", "force", "mt_length", "mt_velocity"):
+        np.testing.assert_array_equal(getattr(elastic.table, name), getattr(rigid.table, name))
+    expected = elastic_tendon_forces(
+        squat["model"].muscles, rigid.time, rigid.table.mt_length, rigid.table.mt_velocity,
+        rigid.table.force,
+    )  # fmt: skip
+    for name in ("fiber_length", "fiber_velocity", "f_lv", "cos_alpha"):
+        np.testing.assert_allclose(getattr(elastic.table, name), getattr(expected, name))
+        np.testing.assert_allclose(
+            getattr(chunked.table, name), getattr(elastic.table, name), rtol=0, atol=1e-12
+        )
+    loaded = rigid.table.force > 0.2 * np.array(
+        [m.max_isometric_force for m in squat["model"].muscles]
+    )
+    assert loaded.any()
+    assert np.all(elastic.table.fiber_length[loaded] < rigid.table.fiber_length[loaded])
+    assert elastic.report["parameters"]["fiber_kinematics"] == "elastic_tendon"
+    assert rigid.report["parameters"]["fiber_kinematics"] == "rigid_tendon"
+
+    out = tmp_path / "so"
+    argv = ["--model", DEFAULT_MODEL, "--coordinates", squat["ik"], "--grf", squat["grf"],
+            "--loads", squat["loads"], "--out", out,
+            "--fiber-kinematics", "elastic_tendon"]  # fmt: skip
+    assert so_command(argv) == 0
+    assert read_sto(out / "muscle_states.sto").header["fiber_kinematics"] == "elastic_tendon"
+    table = read_histact_so(out).table
+    np.testing.assert_allclose(table.fiber_velocity, elastic.table.fiber_velocity, atol=1e-9)
+    with pytest.raises(HistactError, match="fiber_kinematics must be one of"):
+        run_squat(squat, fiber_kinematics="compliant")

@@ -169,6 +169,9 @@ def one_seed(job: dict) -> dict:
     started = time.perf_counter()
     if not (raw / "subjects.json").is_file():
         generate(raw, job)
+        if job.get("fiber_kinematics", "rigid_tendon") != "rigid_tendon":
+            with open(raw / "study.toml", "a", encoding="utf-8") as handle:
+                handle.write(f'\n[so]\nfiber_kinematics = "{job["fiber_kinematics"]}"\n')
     seconds["generate"] = time.perf_counter() - started
     if not (study / "study.json").is_file():
         run(
@@ -290,7 +293,8 @@ def evaluate_subject_from_truth(
                 settings=DesignSettings(design=design),
                 plugin=HISTORY[0],
                 params=HISTORY[1],
-                so_options=SO_OPTIONS,
+                so_options=SO_OPTIONS
+                | {"fiber_kinematics": job.get("fiber_kinematics", "rigid_tendon")},
                 subject=data.subject.id,
                 trial=trial.name,
                 movement=movement,
@@ -394,6 +398,7 @@ def one_seed_from_truth(job: dict) -> dict:
         "seed": job["seed"],
         "subjects": job["subjects"],
         "trials": job["trials"] or "heel_raise_01, squat_01",
+        "fiber_kinematics": job.get("fiber_kinematics", "rigid_tendon"),
         "inputs": f"truth (model, coordinates, generalized forces; every {job['stride']}. frame"
         + (f"; {job['cycles']} cycles a movement trial)" if job.get("cycles") else ")"),
         "bootstrap": job["bootstrap"],
@@ -1183,6 +1188,14 @@ def main(argv=None) -> int:
         help="--inputs truth: cycles per movement trial (the protocol has 3)",
     )
     parser.add_argument(
+        "--fiber-kinematics",
+        choices=("rigid_tendon", "elastic_tendon"),
+        default="rigid_tendon",
+        help="the estimator's work model ([so] fiber_kinematics): the rigid-tendon fibres of "
+        "static optimization (the reference study's) or the fibres behind the stretched "
+        "tendons",
+    )
+    parser.add_argument(
         "--interleave", action="store_true", help="every condition seed by seed (K10, plain, K30)"
     )
     parser.add_argument("--quick", action="store_true", help="a smoke run (module docstring)")
@@ -1217,6 +1230,7 @@ def main(argv=None) -> int:
                 ),
                 "stride": args.stride,
                 "cycles": args.cycles,
+                "fiber_kinematics": args.fiber_kinematics,
                 "folder": str(args.out / condition_name(k) / f"seed_{seed:03d}"),
             }
         )

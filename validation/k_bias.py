@@ -29,6 +29,14 @@ effect (λ·c·K) and SO's error against the truth without history (A_no_history
 over the seeds (``--scale-seeds``), the share of seeds whose test finds the effect and whose
 c·K̂ lies within 25 % of c·K, for the library's estimate and for an oracle that has the
 truth's x_true in place of x (what the method gives where its work model is right).
+
+``--ingredients`` (with ``--scale``): which of the estimator's ingredients makes λ ≠ 1. x is
+``W·A/(F_lv·cos α)`` with ``W = Σ F·l̇·Δt``, every part from the compared muscle's own
+static-optimization solve (design ``leave-one-out``); λ is printed for x rebuilt with one or
+more parts replaced by the truth's (its force F, activation A, work W) or with the fibres
+behind the stretched tendons (``elastic``, :mod:`histact.algorithms.elastic_tendon`). The
+column ``library`` is the evaluation's own x; ``truth W, A`` differs from x_true only in
+F_lv·cos α.
 """
 
 from __future__ import annotations
@@ -121,6 +129,112 @@ def scale_terms(data, trial, evaluation, time, cycles, stride: int, k: float) ->
     return out
 
 
+INGREDIENTS = (
+    "library",
+    "truth F in W",
+    "truth A",
+    "truth W",
+    "truth W, A",
+    "elastic fibres",
+    "elastic, truth F, A",
+)
+
+
+def capture_solutions() -> list:
+    """Make the evaluation keep every design solution it solves (appended to the list)."""
+    import histact.evaluation.evaluate as evaluate
+
+    kept: list = []
+    solve = evaluate.solve_design
+
+    def keeping(*args, **kwargs):
+        kept.append(solve(*args, **kwargs))
+        return kept[-1]
+
+    evaluate.solve_design = keeping
+    return kept
+
+
+def ingredient_terms(data, trial, evaluation, solution, time, cycles, stride: int, k: float):
+    """Per cycle set: ``Σ x̃_true·x̃_v`` and ``Σ x̃_v²`` of every x variant of
+    :data:`INGREDIENTS` (``--ingredients``, module docstring)."""
+    from histact.algorithms.elastic_tendon import elastic_tendon_forces
+    from histact.evaluation.k_fit import MIN_CYCLES, cycle_sets, phase_resample
+    from histact.muscle.parts import KosterinaWorkHistory
+
+    work = KosterinaWorkHistory().work  # Eq. 6, the plug-in's default rectangle rule
+    truth = trial.muscles
+    out = []
+    for (subject, _, _side, muscle), units in cycle_sets(evaluation.units).items():
+        if len(units) < MIN_CYCLES:
+            continue
+        j = data.model.muscle_names.index(muscle)
+        table = solution.tables[solution.bounds.solve_of[solution.bounds.compared.index(muscle)]]
+        i = table.muscles.index(muscle)
+        t = table.time
+        force, a, v = table.force[:, i], table.activation[:, i], table.fiber_velocity[:, i]
+        cap = table.f_lv[:, i] * table.cos_alpha[:, i]
+        f_true = truth.force[::stride, j][: t.size]
+        a_true = truth.activation[::stride, j][: t.size]
+        w_true = truth.work[::stride, j][: t.size]
+        muscle_model = [data.model.muscles[j]]
+        el = elastic_tendon_forces(
+            muscle_model, t, table.mt_length[:, [i]], table.mt_velocity[:, [i]], force[:, None]
+        )
+        el_true = elastic_tendon_forces(
+            muscle_model, t, table.mt_length[:, [i]], table.mt_velocity[:, [i]], f_true[:, None]
+        )
+        cap_el, cap_el_true = (s.f_lv[:, 0] * s.cos_alpha[:, 0] for s in (el, el_true))
+
+        def x(w, act, capacity):
+            return np.where(capacity > 0, w * act / np.where(capacity > 0, capacity, 1.0), 0.0)
+
+        variants = {
+            "truth F in W": x(work(t, f_true, v), a, cap),
+            "truth A": x(work(t, force, v), a_true, cap),
+            "truth W": x(w_true, a, cap),
+            "truth W, A": x(w_true, a_true, cap),
+            "elastic fibres": x(work(t, force, el.fiber_velocity[:, 0]), a, cap_el),
+            "elastic, truth F, A": x(
+                work(t, f_true, el_true.fiber_velocity[:, 0]), a_true, cap_el_true
+            ),
+        }
+        series: dict[str, list] = {n: [] for n in ("x_true", *INGREDIENTS)}
+        rebuilt = x(work(t, force, v), a, cap)  # the library's x, as a check of the parts
+        for u in units:
+            t0, t1 = cycles[u.cycle - 1]
+            frames = (t >= t0 - 1e-9) & (t <= t1 + 1e-9)
+            if not np.allclose(rebuilt[frames], u.x, rtol=1e-9, atol=1e-12):
+                raise SystemExit(f"{subject} {muscle} cycle {u.cycle}: x rebuilt is not x")
+            a_cycle = cycle_truth(trial, u, j, time, cycles, stride)
+            a_plain = cycle_truth(trial, u, j, time, cycles, stride, "activation_no_history")
+            series["x_true"].append(phase_resample((a_plain - a_cycle) / k))
+            series["library"].append(phase_resample(u.x))
+            for name, values in variants.items():
+                series[name].append(phase_resample(values[frames]))
+        tilde = {n: np.array(v) - np.array(v).mean(axis=0) for n, v in series.items()}
+        record = {"trial": trial.name, "muscle": units[0].paper}
+        for name in INGREDIENTS:
+            record[f"tx {name}"] = float(np.sum(tilde["x_true"] * tilde[name]))
+            record[f"xx {name}"] = float(np.sum(tilde[name] ** 2))
+        out.append(record)
+    return out
+
+
+def print_ingredients(records: list[dict]) -> None:
+    """λ of every x variant per trial and muscle, the subjects and seeds pooled."""
+    groups: dict[tuple[str, str], dict[str, float]] = {}
+    for r in records:
+        g = groups.setdefault((r["trial"], r["muscle"]), {})
+        for key, value in r.items():
+            if key[:3] in ("tx ", "xx "):
+                g[key] = g.get(key, 0.0) + value
+    print("trial muscle | lambda of x with: " + " | ".join(INGREDIENTS))
+    for (trial, muscle), g in sorted(groups.items()):
+        values = " | ".join(f"{g[f'tx {n}'] / g[f'xx {n}']:.2f}" for n in INGREDIENTS)
+        print(f"{trial} {muscle} | {values}")
+
+
 def print_seed_rates(records: list[dict], k: float) -> None:
     """Per trial and group (muscle, ``pooled``), over the seeds: the share with p < 0.05 and
     c·K̂ > 0 (the jackknife t test, :func:`histact.evaluation.k_fit.ratio_p`) and the share
@@ -197,7 +311,20 @@ def main(argv=None) -> int:
     parser.add_argument(
         "--scale-seeds", type=int, nargs="+", default=None, help="--scale: seeds pooled"
     )
+    parser.add_argument(
+        "--fiber-kinematics",
+        choices=("rigid_tendon", "elastic_tendon"),
+        default="rigid_tendon",
+        help="the estimator's work model ([so] fiber_kinematics)",
+    )
+    parser.add_argument(
+        "--ingredients",
+        action="store_true",
+        help="--scale: lambda of x rebuilt with the truth's force, activation or work",
+    )
     args = parser.parse_args(argv)
+    if args.ingredients and not args.scale:
+        parser.error("--ingredients needs --scale")
     if args.scale and args.k <= 0:
         parser.error("--scale needs a history truth (--k > 0)")
     if args.cycles is not None and args.cycles < 2:
@@ -211,20 +338,30 @@ def main(argv=None) -> int:
         "cycles": args.cycles,
         "stride": args.stride,
         "designs": [hi.FIT_DESIGN],
+        "fiber_kinematics": args.fiber_kinematics,
     }
     if args.scale:
-        records = []
+        records, ingredients = [], []
+        solutions = capture_solutions() if args.ingredients else []
         for seed in args.scale_seeds or [args.seed]:
             for index in range(1, args.subjects + 1):
                 collected = []
+                solutions.clear()
                 hi.evaluate_subject_from_truth(index, job | {"seed": seed}, collect=collected)
-                for data, trial, _, evaluation in collected:
+                for n, (data, trial, _, evaluation) in enumerate(collected):
                     time = trial.point_time[:: args.stride]
                     cycles = evaluation.record["windows"]["cycles_s"]
                     terms = scale_terms(data, trial, evaluation, time, cycles, args.stride, args.k)
                     records += [t | {"seed": seed} for t in terms]
+                    if args.ingredients:
+                        ingredients += ingredient_terms(
+                            data, trial, evaluation, solutions[n], time, cycles, args.stride,
+                            args.k,
+                        )  # fmt: skip
         print_scale(records)
         print_seed_rates(records, args.k)
+        if args.ingredients:
+            print_ingredients(ingredients)
         return 0
     print(
         "subject muscle side " + ("" if args.within else "cycle ") + "| K(e-A_SO) = K(e-A_true) "

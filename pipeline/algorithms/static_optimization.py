@@ -43,6 +43,14 @@ muscle table then records ``passive_force = 0`` so that the contract of
 ``passive="include"`` subtracts the rigid-tendon passive force's generalized forces from τ
 first and records it in ``passive_force`` (expressed so that the same identity holds).
 
+Fibre kinematics of the muscle table (``fiber_kinematics``): the capacity, so the activations,
+are always the rigid tendon's (OpenSim's). What the table records as the fibre's length,
+velocity, ``f_lv`` and ``cos_alpha``, which the history plug-ins' work integrates, is either
+the same rigid-tendon fibre (``rigid_tendon``, default, what OpenSim's MuscleAnalysis of a
+rigid-tendon SO reports) or the fibre behind each tendon stretched by its solved force
+(``elastic_tendon``, :mod:`histact.algorithms.elastic_tendon`: the compliant tendon takes up
+part of the path's motion, so the fibre's work is not the path's).
+
 Solver. All frames are solved together by a dual (semismooth) Newton method vectorised over
 frames: for multipliers λ (one per free coordinate) each actuator's minimiser of the
 Lagrangian is closed-form, ``u = clip(sign(y)·(|y|/(p·w))^(1/(p−1)), lo, hi)`` with
@@ -1043,6 +1051,7 @@ def static_optimization(
     *,
     emg: EmgBounds | None = None,
     chunk_frames: int = CHUNK_FRAMES,
+    fiber_kinematics: str = "rigid_tendon",
     **options,
 ) -> StaticOptimizationResult:
     """Activations of ``model``'s muscles along a motion (see the module docstring).
@@ -1054,7 +1063,60 @@ def static_optimization(
     ...). The frames are solved ``chunk_frames`` at a time (:data:`CHUNK_FRAMES`), and the
     chunks joined; were they to split the problem differently (a coordinate crossed by a
     muscle in one chunk's frames and not in another's), the trial is solved at once.
+
+    ``fiber_kinematics`` (:data:`FIBER_KINEMATICS`): which fibre states the muscle table
+    records (the history plug-ins' work integrates them): ``rigid_tendon`` those the capacity
+    uses, as OpenSim; ``elastic_tendon`` those of each tendon stretched by the solved force
+    (:func:`with_fiber_kinematics`). The activations and forces are the same either way.
     """
+    if fiber_kinematics not in FIBER_KINEMATICS:
+        raise HistactError(
+            options.get("source"),
+            f"fiber_kinematics must be one of {', '.join(FIBER_KINEMATICS)}, "
+            f"not {fiber_kinematics!r}",
+        )
+    result = _solved_in_chunks(model, time, q, qdot, generalized_forces, emg, chunk_frames, options)
+    return with_fiber_kinematics(result, model, fiber_kinematics)
+
+
+FIBER_KINEMATICS = ("rigid_tendon", "elastic_tendon")
+
+
+def with_fiber_kinematics(
+    result: StaticOptimizationResult, model: Model, fiber_kinematics: str
+) -> StaticOptimizationResult:
+    """``result`` with the fibre states of ``fiber_kinematics`` in its muscle table.
+
+    ``elastic_tendon``: every tendon carries the table's force F* (its own force-length curve,
+    :func:`histact.algorithms.elastic_tendon.elastic_tendon_forces`), the fibre is the rest
+    of the path; ``fiber_length``, ``fiber_velocity``, ``f_lv`` and ``cos_alpha`` (and
+    ``passive_force`` under ``passive="include"``) are those of that fibre, so
+    ``force = (A·f_lv + passive_force)·cos_alpha`` no longer holds: A is still the activation
+    of the rigid-tendon capacity. Recorded in the report (``parameters.fiber_kinematics``)."""
+    result.report["parameters"]["fiber_kinematics"] = fiber_kinematics
+    if fiber_kinematics == "rigid_tendon":
+        return result
+    from histact.algorithms.elastic_tendon import elastic_tendon_forces
+
+    table = result.table
+    states = elastic_tendon_forces(
+        model.muscles, table.time, table.mt_length, table.mt_velocity, table.force,
+        source=table.source or None,
+    )  # fmt: skip
+    included = result.report["parameters"]["passive"] == "include"
+    new_table = dataclasses.replace(
+        table,
+        fiber_length=states.fiber_length,
+        fiber_velocity=states.fiber_velocity,
+        f_lv=states.f_lv,
+        cos_alpha=states.cos_alpha,
+        passive_force=states.passive_force if included else table.passive_force,
+    )
+    return dataclasses.replace(result, table=new_table)
+
+
+def _solved_in_chunks(model, time, q, qdot, generalized_forces, emg, chunk_frames, options):
+    """:func:`static_optimization`'s solve (its docstring), before the fibre kinematics."""
     time = np.asarray(time, dtype=float)
     if chunk_frames < 1:
         raise ValueError(f"chunk_frames must be at least 1, not {chunk_frames}")
@@ -1208,7 +1270,11 @@ def output_tables(result: StaticOptimizationResult) -> dict[str, TimeSeriesTable
         labels=states.labels + extra_labels,
         data=np.hstack([states.data, result.passive_fiber_force]),
         name=states.name,
-        header={**states.header, "passive": result.report["parameters"]["passive"]},
+        header={
+            **states.header,
+            "passive": result.report["parameters"]["passive"],
+            "fiber_kinematics": result.report["parameters"].get("fiber_kinematics", "rigid_tendon"),
+        },
     )
     force_header = {
         "units": "N",
@@ -1232,6 +1298,7 @@ def output_tables(result: StaticOptimizationResult) -> dict[str, TimeSeriesTable
 
 
 __all__ = [
+    "FIBER_KINEMATICS",
     "RESERVE_TYPES",
     "PointActuator",
     "QPSolution",
@@ -1248,4 +1315,5 @@ __all__ = [
     "solve_batched_qp",
     "static_optimization",
     "static_optimization_for_trial",
+    "with_fiber_kinematics",
 ]

@@ -118,7 +118,8 @@ def run(args: argparse.Namespace) -> int:
             f"[{fit['ci_low']:.3g}, {fit['ci_high']:.3g}], regression {fit['k_regression']:.3g}"
         )
     print("only c*K_hist is identifiable from activations")
-    print("K is that of the rigid-tendon fibre work of static optimization (evaluation.md)")
+    tendon = "elastic" if summary.get("fiber_kinematics") == "elastic_tendon" else "rigid"
+    print(f"K is that of the {tendon}-tendon fibre work of static optimization (evaluation.md)")
     if args.out is None:
         from histact.cli.report import refresh_after_evaluation
 

@@ -124,8 +124,21 @@ WORK_MODEL_NOTE = (
     "in the reference study: K is the c*K_hist of that work model, not necessarily the "
     "muscle's. On synthetic subjects whose truth has compliant tendons the within-cycle K read "
     "from about 0 to 2.5 times the truth's c*K_hist, by muscle, protocol and size of the "
-    "effect (validation/README.md)."
+    'effect (validation/README.md); [so] fiber_kinematics = "elastic_tendon" integrates '
+    "the fibres behind the stretched tendons instead."
 )
+ELASTIC_WORK_MODEL_NOTE = (
+    "W (so x, and every K here) is the work of the fibres behind tendons stretched by static "
+    "optimization's forces ([so] fiber_kinematics = \"elastic_tendon\": each tendon's own "
+    "force-length curve), not of the rigid-tendon fibres of the reference study: K is the "
+    "c*K_hist of that work model, and with rigid-tendon fibres it would read differently "
+    "(validation/README.md)."
+)
+
+
+def work_model_note(fiber_kinematics: str = "rigid_tendon") -> str:
+    """What W, and so K, is under static optimization's ``fiber_kinematics``."""
+    return ELASTIC_WORK_MODEL_NOTE if fiber_kinematics == "elastic_tendon" else WORK_MODEL_NOTE
 
 
 def sse_curve(unit: KUnit, grid=K_GRID) -> np.ndarray:

@@ -39,6 +39,7 @@ from histact.evaluation.evaluate import (
     read_units,
     write_trial_evaluation,
 )
+from histact.stages.so import SOSettings
 
 PathLike = str | os.PathLike[str]
 STUDY_FILE = "study.json"
@@ -90,6 +91,7 @@ def trial_task(
             "exponent": so.get("exponent", 2.0),
             "passive": so.get("passive", "exclude"),
             "specific_tension": so.get("specific_tension", 0.25e6),
+            "fiber_kinematics": so.get("fiber_kinematics", SOSettings().fiber_kinematics),
         },
         "plugin": config.get("history", {}).get("plugin", "kosterina2013"),
         "params": dict(config.get("history", {}).get("params", {})),
@@ -257,10 +259,10 @@ def write_study_evaluation(
         BOOTSTRAP_SAMPLES,
         IDENTIFIABILITY,
         WITHIN_NOTE,
-        WORK_MODEL_NOTE,
         fit_groups,
         k_fit_figure,
         within_stats_rows,
+        work_model_note,
         write_k_fit_csv,
     )
     from histact.evaluation.report import _write_csv, write_k_curves_csv
@@ -291,6 +293,9 @@ def write_study_evaluation(
     records = [r.as_dict() for r in all_rows]
     write_together({out / "evaluation.csv": lambda p: _write_csv(p, list(records[0]), records)})
     summary: dict[str, Any] = {"stats": [s.as_dict() for s in stats], "designs": list(by_design)}
+    so_config = read_study(study_dir)["config"].get("so", {})
+    fiber_kinematics = so_config.get("fiber_kinematics", SOSettings().fiber_kinematics)
+    summary["fiber_kinematics"] = fiber_kinematics
     lines = ["# Comparison designs and K_hist", ""]
     if "paper" in by_design:
         lines += [f"**Warning**: {PAPER_WARNING}.", ""]
@@ -319,7 +324,7 @@ def write_study_evaluation(
             "",
             IDENTIFIABILITY,
             "",
-            WORK_MODEL_NOTE,
+            work_model_note(fiber_kinematics),
             "",
             WITHIN_NOTE,
             "",

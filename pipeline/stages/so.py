@@ -79,6 +79,14 @@ class SOSettings(Settings):
         unit="Pa",
         above=0.0,
     )
+    fiber_kinematics: str = setting(
+        "rigid_tendon",
+        "fibre states in muscle_states.sto, whose velocity the history work integrates: "
+        "'rigid_tendon' (the fibre moves with the path, as OpenSim's static optimization) or "
+        "'elastic_tendon' (each tendon stretched by the solved force along its own "
+        "force-length curve, the fibre the rest of the path); the activations are the same",
+        choices=("rigid_tendon", "elastic_tendon"),
+    )
     emg_band: float = setting(
         0.10,
         "half-width of the EMG band: with EMG, each mapped muscle's activation stays within "
@@ -218,6 +226,12 @@ class SOResult:
             differs.append(
                 "passive fiber forces in the moment balance (OpenSim's StaticOptimization "
                 "leaves them out)"
+            )
+        if self.settings.fiber_kinematics == "elastic_tendon":
+            differs.append(
+                "fibre states behind tendons stretched by the solved forces in "
+                "muscle_states.sto (OpenSim's MuscleAnalysis of a static optimization reports "
+                "the rigid-tendon ones; the activations are the same)"
             )
         if any(status != "optimal" for status in self.solution.status):
             differs.append(
@@ -406,6 +420,7 @@ def run(
         exponent=settings.exponent,
         passive=settings.passive,
         specific_tension=settings.specific_tension,
+        fiber_kinematics=settings.fiber_kinematics,
     )
     records = loads_records(model, model_path, coordinates, coordinates_path, grf, grf_path)
     records["loads"] = AUTO if loads == AUTO else input_record(loads, loads_path)
