@@ -23,7 +23,11 @@ CHANNELS = ("R_TA", "L_TA", "R_Soleus", "L_Soleus", "RF_R", "RF_L", "R_MG", "L_M
 @pytest.fixture(scope="module")
 def study(tmp_path_factory):
     """Two 'subjects' doing the default model's own squat (21 frames), EMG made up."""
-    root = tmp_path_factory.mktemp("study")
+    return make_study(tmp_path_factory.mktemp("study"))
+
+
+def make_study(root, so=None):
+    """:func:`study`'s folder in ``root``, its config's ``[so]`` updated by ``so``."""
     model = load_model(DEFAULT_MODEL)
     trials, subjects = [], {}
     for k, subject in enumerate(("S01", "S02")):
@@ -52,7 +56,7 @@ def study(tmp_path_factory):
         "config": {
             "emg": {"band": 0.1},
             "id": {"lowpass_hz": 6.0},
-            "so": {"cost": "volume"},
+            "so": {"cost": "volume", **(so or {})},
             "history": {"plugin": "kosterina2013", "params": {"K_hist": 10.0}},
             "compare": {"pairs": {"squat": ["TibAnt", "RecFem"]}, "sides": ["r", "l"]},
             "model": {"muscle_map": "default"},
@@ -159,3 +163,24 @@ def test_the_inverse_dynamics_is_read_back_under_its_key(study):
     shutil.rmtree(folder / "evaluation")  # nothing kept: computed
     evaluate_study(study, DesignSettings(design="unbounded"))
     assert (design / "rows.csv").read_bytes() == rows
+
+
+def test_an_elastic_tendon_study_says_what_its_k_is(study, tmp_path, capsys):
+    """``[so] fiber_kinematics = "elastic_tendon"``: the same activations, another x (the
+    fibres behind the stretched tendons), and evaluation.md and fit-k say so."""
+    elastic = make_study(tmp_path / "elastic", so={"fiber_kinematics": "elastic_tendon"})
+    evaluate_study(study, DesignSettings())
+    evaluate_study(elastic, DesignSettings())
+    folder = ("S01", "squat_01", "evaluation", "leave-one-out")
+    rows = [
+        list(csv.DictReader(s.joinpath(*folder, "rows.csv").read_text().splitlines()))
+        for s in (study, elastic)
+    ]
+    assert [r["rmse_A"] for r in rows[0]] == [r["rmse_A"] for r in rows[1]]  # same activations
+    assert [r["rmse_Amod"] for r in rows[0]] != [r["rmse_Amod"] for r in rows[1]]
+    summary = write_study_evaluation(elastic, ["leave-one-out"], bootstrap=50)
+    assert summary["fiber_kinematics"] == "elastic_tendon"
+    text = (elastic / "report" / "evaluation.md").read_text()
+    assert "fibres behind tendons stretched" in text and "rigid-tendon fibres" not in text
+    assert main(["fit-k", str(elastic), "--bootstrap", "50"]) == 0
+    assert "elastic-tendon fibre work" in capsys.readouterr().out

@@ -120,18 +120,22 @@ IDENTIFIABILITY = (
     "alpha)): every K here is c*K_hist, read as K_hist only under the paper's c = 1."
 )
 WORK_MODEL_NOTE = (
-    "W (so x, and every K here) is the work of static optimization's rigid-tendon fibres, as "
-    "in the reference study: K is the c*K_hist of that work model, not necessarily the "
-    "muscle's. On synthetic subjects whose truth has compliant tendons the within-cycle K read "
-    "from about 0 to 2.5 times the truth's c*K_hist, by muscle, protocol and size of the "
-    'effect (validation/README.md); [so] fiber_kinematics = "elastic_tendon" integrates '
-    "the fibres behind the stretched tendons instead."
+    "W (so x = W*A/(F_lv*cos alpha), and every K here) is built from static optimization's "
+    "force, activation and rigid-tendon fibres, as in the reference study: K is the c*K_hist "
+    "of that estimate, not necessarily the muscle's. On synthetic subjects the within-cycle K "
+    "read from about 0 to 3 times the truth's c*K_hist, by muscle, protocol and size of the "
+    "effect, because static optimization shares the force between synergists otherwise than "
+    "the truth; with the truth's force and activation it read 0.95-1.08 times, and the "
+    'tendon model ([so] fiber_kinematics = "elastic_tendon") changed it by at most 16 % '
+    "(validation/README.md)."
 )
 ELASTIC_WORK_MODEL_NOTE = (
-    "W (so x, and every K here) is the work of the fibres behind tendons stretched by static "
-    "optimization's forces ([so] fiber_kinematics = \"elastic_tendon\": each tendon's own "
-    "force-length curve), not of the rigid-tendon fibres of the reference study: K is the "
-    "c*K_hist of that work model, and with rigid-tendon fibres it would read differently "
+    "W (so x = W*A/(F_lv*cos alpha), and every K here) is built from static optimization's "
+    "force and activation and from the fibres behind tendons stretched by that force ([so] "
+    'fiber_kinematics = "elastic_tendon": each tendon\'s own force-length curve): K is the '
+    "c*K_hist of that estimate, not necessarily the muscle's. On synthetic subjects the "
+    "within-cycle K read from about 0 to 3 times the truth's c*K_hist, because static "
+    "optimization shares the force between synergists otherwise than the truth "
     "(validation/README.md)."
 )
 
