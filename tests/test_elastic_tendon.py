@@ -138,3 +138,8 @@ def test_fibre_velocity_is_the_path_s_minus_the_tendon_s(tmp_path):
 
     rigid_muscle = [dataclasses.replace(m, ignore_tendon_compliance=True) for m in muscles]
     assert np.all(tendon_lengths(rigid_muscle, force) == properties["tendon_slack_length"])
+
+
+def test_a_partly_given_millard_tendon_curve_is_refused():
+    with pytest.raises(ValueError, match="all be set or all be empty"):
+        tendon_force_length_curve(TendonForceLengthCurve(0.05, 30.0, None, None))

@@ -58,11 +58,17 @@ DEGROOTE_TENDON = (0.200, 1.0, 0.200)
 def tendon_force_length_parameters(curve: TendonForceLengthCurve) -> tuple[float, float, float]:
     """(stiffness at one normalized force, normalized force at the toe's end, curviness) in
     use: ``TendonForceLengthCurve::ensureCurveUpToDate`` takes the three optional properties
-    when all are given, else 1.375/ε_0, 2/3 and 0.5."""
+    when all are given, 1.375/ε_0, 2/3 and 0.5 when none is (some but not all: refused, as
+    OpenSim refuses them)."""
     optional = (curve.stiffness_at_one_norm_force, curve.norm_force_at_toe_end, curve.curviness)
     if all(v is not None for v in optional):
         return float(optional[0]), float(optional[1]), float(optional[2])
-    return 1.375 / curve.strain_at_one_norm_force, 2.0 / 3.0, 0.5
+    if all(v is None for v in optional):
+        return 1.375 / curve.strain_at_one_norm_force, 2.0 / 3.0, 0.5
+    raise ValueError(
+        "TendonForceLengthCurve: stiffness_at_one_norm_force, norm_force_at_toe_end and "
+        "curviness must all be set or all be empty (as OpenSim requires)"
+    )
 
 
 def _tendon_pieces(curve: TendonForceLengthCurve):
