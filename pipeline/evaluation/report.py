@@ -1609,7 +1609,11 @@ EVALUATION_TITLES = {
         "'+within-cycle' rows: the within-cycle test of c·K, mean_diff in 1/m, p_ttest the "
         "jackknife t test its CI inverts, p_holm from it)"
     ),
-    "k_fit.csv": "K_hist identified from the EMG (only c·K_hist is identifiable)",
+    "k_fit.csv": (
+        "K_hist identified from the EMG (only c·K_hist is identifiable; K is that of static "
+        "optimization's force, activation and fibres, not necessarily the muscle's: "
+        "evaluation.md says which fibres)"
+    ),
     "evaluation.csv": "Every evaluated row, with its diagnostics",
 }
 
