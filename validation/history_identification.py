@@ -677,10 +677,15 @@ def _figures(out: Path, rows: list[dict], records: list[dict]) -> float:
     return limits[FIT_DESIGN]
 
 
+COLOUR_NAMES = ("blue", "orange", "green", "red", "purple")  # matplotlib's C0, C1, ...
+
+
 def _k_per_seed(path: Path, records: list[dict], column: str, design: str) -> None:
     import matplotlib.pyplot as plt
 
     figure, axes = plt.subplots(1, 2, figsize=(11, 4))
+    ks = sorted({r["k_true"] for r in records if r["k_true"]})
+    colours = {k: f"C{j}" for j, k in enumerate(ks)}
     for axis, history in zip(axes, (True, False), strict=True):
         chosen = [r for r in records if bool(r["k_true"]) == history]
         names = sorted({(f["movement"], f["muscle"]) for r in chosen for f in r["k_fit"]})
@@ -693,9 +698,9 @@ def _k_per_seed(path: Path, records: list[dict], column: str, design: str) -> No
                     if not _finite(f.get(column)):
                         continue
                     value = f[column] / ck if history else f[column]
-                    colour = "C0" if r["k_true"] in (0, 10) else "C1"
+                    colour = colours.get(r["k_true"], "C0")
                     axis.plot(
-                        i + (0.15 if colour == "C1" else 0),
+                        i + (0.15 * ks.index(r["k_true"]) if history else 0),
                         value,
                         "o",
                         color=colour,
@@ -704,7 +709,8 @@ def _k_per_seed(path: Path, records: list[dict], column: str, design: str) -> No
                     )
         if history:
             axis.axhspan(1 - K_TOLERANCE, 1 + K_TOLERANCE, color="g", alpha=0.15)
-            axis.set(ylabel="K̂ / (c·K) (blue K = 10, orange K = 30)", yscale="symlog")
+            key = ", ".join(f"{n} K = {k:g}" for n, k in zip(COLOUR_NAMES, ks, strict=False))
+            axis.set(ylabel=f"K̂ / (c·K) ({key})", yscale="symlog")
             axis.set_title(f"{design}\ntruth history: K̂ per seed (band: within 25 %)", fontsize=9)
         else:
             axis.axhline(0, color="g")
