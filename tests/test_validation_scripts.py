@@ -44,3 +44,11 @@ def test_k_bias_scale_needs_a_history_truth(scripts, capsys):
         k_bias.main(["--scale", "--k", "0"])
     assert stop.value.code == 2
     assert "--scale needs a history truth" in capsys.readouterr().err
+
+
+def test_k_bias_ingredients_need_scale(scripts, capsys):
+    _, k_bias = scripts
+    with pytest.raises(SystemExit) as stop:
+        k_bias.main(["--ingredients", "--k", "30"])
+    assert stop.value.code == 2
+    assert "--ingredients needs --scale" in capsys.readouterr().err

@@ -1263,6 +1263,7 @@ def output_tables(result: StaticOptimizationResult) -> dict[str, TimeSeriesTable
     passive fiber force whether or not it was part of the balance (readers ignore it).
     """
     table = result.table
+    fiber_kinematics = result.report["parameters"].get("fiber_kinematics", "rigid_tendon")
     states = muscle_states_table(table)
     extra_labels = tuple(f"{m}:passive_fiber_force" for m in table.muscles)
     states = TimeSeriesTable(
@@ -1273,12 +1274,17 @@ def output_tables(result: StaticOptimizationResult) -> dict[str, TimeSeriesTable
         header={
             **states.header,
             "passive": result.report["parameters"]["passive"],
-            "fiber_kinematics": result.report["parameters"].get("fiber_kinematics", "rigid_tendon"),
+            "fiber_kinematics": fiber_kinematics,
         },
     )
     force_header = {
         "units": "N",
-        "force": "(activation*f_lv + passive_force)*cos_alpha along the tendon",
+        "force": "(activation*f_lv + passive_force)*cos_alpha along the tendon"
+        + (
+            " of the rigid-tendon fibres (muscle_states.sto: those behind the stretched tendons)"
+            if fiber_kinematics == "elastic_tendon"
+            else ""
+        ),
         "passive": result.report["parameters"]["passive"],
     }
     return {
