@@ -38,17 +38,17 @@ def test_history_identification_refuses_cycles_it_cannot_run(scripts, tmp_path, 
     assert not out.exists()
 
 
-def test_k_bias_scale_needs_a_history_truth(scripts, capsys):
+@pytest.mark.parametrize(
+    ("options", "message"),
+    [
+        (["--scale", "--k", "0"], "--scale needs a history truth"),
+        (["--ingredients", "--k", "30"], "--ingredients needs --scale"),
+    ],
+    ids=["scale-without-history", "ingredients-without-scale"],
+)
+def test_k_bias_refuses_options_it_cannot_run(scripts, capsys, options, message):
     _, k_bias = scripts
     with pytest.raises(SystemExit) as stop:
-        k_bias.main(["--scale", "--k", "0"])
+        k_bias.main(options)
     assert stop.value.code == 2
-    assert "--scale needs a history truth" in capsys.readouterr().err
-
-
-def test_k_bias_ingredients_need_scale(scripts, capsys):
-    _, k_bias = scripts
-    with pytest.raises(SystemExit) as stop:
-        k_bias.main(["--ingredients", "--k", "30"])
-    assert stop.value.code == 2
-    assert "--ingredients needs --scale" in capsys.readouterr().err
+    assert message in capsys.readouterr().err
