@@ -275,7 +275,8 @@ def static_optimization(
         Settings of the inverse dynamics inside (default: the defaults).
     **overrides
         Fields of :class:`~histact.stages.so.SOSettings` (``cost``, ``exponent``,
-        ``reserves``, ``passive``, ``specific_tension``, ``emg_band``, ``emg_bounds``);
+        ``reserves``, ``passive``, ``specific_tension``, ``fiber_kinematics``, ``emg_band``,
+        ``emg_bounds``);
         ``lowpass_hz`` and ``time_range`` go to the inverse dynamics.
 
     Returns
