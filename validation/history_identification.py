@@ -212,6 +212,7 @@ def one_seed(job: dict) -> dict:
         "seed": job["seed"],
         "subjects": job["subjects"],
         "trials": job["trials"] or "protocol",
+        "fiber_kinematics": job.get("fiber_kinematics", "rigid_tendon"),
         "bootstrap": job["bootstrap"],
         "designs": designs,
         "stats": summary["stats"],
@@ -1034,7 +1035,8 @@ def write_outputs(out: Path, records: list[dict]) -> None:
         )
         + f". Subjects per cohort: {records[0]['subjects']}; trials: {records[0]['trials']}; "
         f"bootstrap resamples of the K fit: {records[0]['bootstrap']}; inputs: "
-        f"{records[0].get('inputs', 'pipeline (histact study)')}."
+        f"{records[0].get('inputs', 'pipeline (histact study)')}; fibre kinematics of the "
+        f"estimator's work: {records[0].get('fiber_kinematics', 'rigid_tendon')}."
         + (f" Mean wall time per seed: {np.mean(seconds):.0f} s." if seconds else ""),
         "",
         "Only c·K_hist is identifiable from activations (c = 1 in the truth here).",
