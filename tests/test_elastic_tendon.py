@@ -8,6 +8,7 @@ fibre length; :func:`elastic_tendon_forces` given that force must give that fibr
 from __future__ import annotations
 
 import dataclasses
+import zlib
 
 import numpy as np
 import opensim as osim
@@ -73,7 +74,7 @@ EQUILIBRIUM_CASES = [
 
 @pytest.mark.parametrize(("kind", "extra"), EQUILIBRIUM_CASES, ids=lambda v: str(v))
 def test_fiber_length_at_the_tendon_force_equals_opensim_equilibrium(kind, extra, tmp_path):
-    rng = np.random.default_rng(abs(hash((kind, tuple(extra)))) % 2**32)
+    rng = np.random.default_rng(zlib.crc32(repr((kind, extra)).encode()))  # per case, every run
     properties = {**random_properties(rng, pennated=True), **extra}
     properties["tendon_slack_length"] = properties["optimal_fiber_length"] * rng.uniform(1.5, 4)
     model, state, coordinate = one_muscle_model(kind, properties)

@@ -8,6 +8,7 @@ muscle-tendon length and its speed the lengthening speed.
 from __future__ import annotations
 
 import math
+import zlib
 
 import numpy as np
 import opensim as osim
@@ -105,7 +106,7 @@ CASES = [
 @pytest.mark.parametrize(("kind", "extra"), CASES, ids=lambda v: str(v))
 def test_capacity_equals_opensim_calcInextensibleTendonActiveFiberForce(kind, extra, tmp_path):
     """The static-optimization coefficient, pennated and unpennated muscles, 1e-9 relative."""
-    rng = np.random.default_rng(abs(hash((kind, tuple(extra)))) % 2**32)
+    rng = np.random.default_rng(zlib.crc32(repr((kind, extra)).encode()))  # per case, every run
     for pennated in (False, True):
         properties = {**random_properties(rng, pennated), **extra}
         model, state, coordinate = one_muscle_model(kind, properties)
