@@ -24,6 +24,7 @@ from histact.algorithms.elastic_tendon import (
     tendon_lengths,
 )
 from histact.algorithms.muscle_force import rigid_tendon_forces
+from histact.errors import HistactError
 from histact.model import load_model
 from histact.model.model import TendonForceLengthCurve
 
@@ -141,6 +142,17 @@ def test_fibre_velocity_is_the_path_s_minus_the_tendon_s(tmp_path):
     assert np.all(tendon_lengths(rigid_muscle, force) == properties["tendon_slack_length"])
 
 
-def test_a_partly_given_millard_tendon_curve_is_refused():
+def test_a_partly_given_millard_tendon_curve_is_refused(tmp_path):
     with pytest.raises(ValueError, match="all be set or all be empty"):
         tendon_force_length_curve(TendonForceLengthCurve(0.05, 30.0, None, None))
+    model, _, _ = one_muscle_model("Millard2012EquilibriumMuscle", {"fiber_damping": 0.1})
+    model.printToXML(str(tmp_path / "one.osim"))
+    (muscle,) = load_model(tmp_path / "one.osim").muscles
+    curve = TendonForceLengthCurve(0.05, 30.0, None, None)
+    muscle = dataclasses.replace(
+        muscle,
+        parameters=dataclasses.replace(muscle.parameters, tendon_force_length_curve=curve),
+    )
+    with pytest.raises(HistactError, match="m: TendonForceLengthCurve") as error:
+        tendon_lengths([muscle], np.ones((3, 1)), source="one.osim")
+    assert error.value.source == "one.osim"

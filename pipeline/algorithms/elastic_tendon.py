@@ -49,6 +49,7 @@ from histact.algorithms.muscle_force import (
     rigid_tendon_forces,
     scale_curviness,
 )
+from histact.errors import HistactError
 from histact.model.model import Muscle, TendonForceLengthCurve
 
 #: ``DeGrooteFregly2016Muscle``'s tendon constants (DeGrooteFregly2016Muscle.h).
@@ -121,10 +122,11 @@ def degroote_tendon_length(norm_force, strain_at_one_norm_force: float):
     return np.log((np.maximum(np.asarray(norm_force, dtype=float), 0.0) + c3) / c1) / k + c2
 
 
-def tendon_lengths(muscles: Sequence[Muscle], force) -> np.ndarray:
+def tendon_lengths(muscles: Sequence[Muscle], force, source=None) -> np.ndarray:
     """Each muscle's tendon length (m) carrying ``force`` (frames × muscles, N along the
     tendon), by its class's tendon curve (module docstring); the slack length for a muscle
-    that ignores tendon compliance."""
+    that ignores tendon compliance. A curve OpenSim would refuse raises
+    :class:`~histact.errors.HistactError` naming ``source`` and the muscle."""
     from histact.muscle.parts import ThelenTendonForceLength
 
     force = np.asarray(force, dtype=float)
@@ -141,7 +143,10 @@ def tendon_lengths(muscles: Sequence[Muscle], force) -> np.ndarray:
         elif muscle.kind == "Millard2012EquilibriumMuscle":
             curve = muscle.parameters.tendon_force_length_curve
             if curve not in millard_inverses:
-                millard_inverses[curve] = tendon_length_curve(curve)
+                try:
+                    millard_inverses[curve] = tendon_length_curve(curve)
+                except ValueError as error:
+                    raise HistactError(source, f"{muscle.name}: {error}") from None
             out[:, i] = slack * millard_inverses[curve](norm)
         elif muscle.kind == "DeGrooteFregly2016Muscle":
             strain = muscle.parameters.tendon_strain_at_one_norm_force
@@ -168,7 +173,8 @@ def elastic_tendon_forces(
     muscles = tuple(muscles)
     time = np.asarray(time, dtype=float)
     length = np.asarray(length, dtype=float)
-    stretch = tendon_lengths(muscles, force) - np.array([m.tendon_slack_length for m in muscles])
+    slack = np.array([m.tendon_slack_length for m in muscles])
+    stretch = tendon_lengths(muscles, force, source) - slack
     if time.size >= 2:
         stretch_rate = CubicSpline(time, stretch, axis=0)(time, 1)
     else:

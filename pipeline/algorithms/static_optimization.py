@@ -1101,7 +1101,7 @@ def with_fiber_kinematics(
     table = result.table
     states = elastic_tendon_forces(
         model.muscles, table.time, table.mt_length, table.mt_velocity, table.force,
-        source=table.source or None,
+        source=model.source or table.source or None,  # a tendon curve is the model's
     )  # fmt: skip
     included = result.report["parameters"]["passive"] == "include"
     new_table = dataclasses.replace(
