@@ -98,7 +98,7 @@ def test_every_trial_is_evaluated_once_and_pooled(study):
     ]
     text = (study / "report" / "evaluation.md").read_text()
     assert "Only c*K_hist is identifiable" in text
-    assert "rigid-tendon fibres" in text  # what K's work is (k_fit.WORK_MODEL_NOTE)
+    assert "rigid-tendon fibres" in text  # what K's work is (k_fit.work_model_note)
     # One cycle only: the split design cannot be built, and says why.
     split = evaluate_study(study, DesignSettings(design="split"))
     assert {r["status"] for r in split} == {"failed"}

@@ -20,7 +20,8 @@ Usage::
 
     .venv/bin/python validation/history_identification.py --out /work/validation_output/run \\
         [--seeds 10] [--subjects 7] [--k-hist 10 30] [--parallel 1] [--bootstrap 500] \\
-        [--trials heel_raise_01 squat_01 squat_fast_01 squat_fast_loaded_01] [--quick]
+        [--trials heel_raise_01 squat_01 squat_fast_01 squat_fast_loaded_01] [--quick] \\
+        [--inputs truth [--stride 4] [--cycles 10]] [--fiber-kinematics elastic_tendon]
 
 Resumable per seed: a seed whose ``done.json`` exists is not run again (and the generation and
 the study of a seed are kept when they finished); ``--parallel`` seeds run at once, each serial

@@ -11,7 +11,8 @@ coordinates and generalized forces (``--inputs truth`` of history_identification
     .venv/bin/python validation/k_bias.py [--seed 1] [--subjects 2] [--trial squat_01] \\
         [--stride 4] [--k 0] [--within]
     .venv/bin/python validation/k_bias.py --scale --k 10 --subjects 7 --scale-seeds 1 2 3 \\
-        --trials heel_raise_01 squat_01 squat_fast_loaded_01 [--cycles 10]
+        --trials heel_raise_01 squat_01 squat_fast_loaded_01 [--cycles 10] [--ingredients] \\
+        [--fiber-kinematics elastic_tendon]
 
 ``--within``: the same split of the within-cycle estimate
 (:func:`histact.evaluation.k_fit.within_cycle_fit`: each cycle on the phase grid minus the
@@ -172,6 +173,8 @@ def ingredient_terms(data, trial, evaluation, solution, time, cycles, stride: in
         table = solution.tables[solution.bounds.solve_of[solution.bounds.compared.index(muscle)]]
         i = table.muscles.index(muscle)
         t = table.time
+        if not np.array_equal(t, time[: t.size]):  # the truth's frames below are time's
+            raise SystemExit(f"{trial.name}: the solve's frames are not the trial's")
         force, a, v = table.force[:, i], table.activation[:, i], table.fiber_velocity[:, i]
         cap = table.f_lv[:, i] * table.cos_alpha[:, i]
         f_true = truth.force[::stride, j][: t.size]
@@ -213,7 +216,7 @@ def ingredient_terms(data, trial, evaluation, solution, time, cycles, stride: in
             for name, values in variants.items():
                 series[name].append(phase_resample(values[frames]))
         tilde = {n: np.array(v) - np.array(v).mean(axis=0) for n, v in series.items()}
-        record = {"trial": trial.name, "muscle": units[0].paper}
+        record = {"trial": trial.name, "muscle": units[0].paper, "subject": subject}
         for name in INGREDIENTS:
             record[f"tx {name}"] = float(np.sum(tilde["x_true"] * tilde[name]))
             record[f"xx {name}"] = float(np.sum(tilde[name] ** 2))
@@ -222,17 +225,28 @@ def ingredient_terms(data, trial, evaluation, solution, time, cycles, stride: in
 
 
 def print_ingredients(records: list[dict]) -> None:
-    """λ of every x variant per trial and muscle, the subjects and seeds pooled."""
-    groups: dict[tuple[str, str], dict[str, float]] = {}
+    """λ of every x variant per trial and muscle, the subjects and seeds pooled, ± its
+    jackknife standard error over the subjects (each seed's subjects are others)."""
+    from histact.evaluation.k_fit import _ratio_jackknife
+
+    groups: dict[tuple[str, str], dict[tuple, dict[str, float]]] = {}
     for r in records:
-        g = groups.setdefault((r["trial"], r["muscle"]), {})
+        per = groups.setdefault((r["trial"], r["muscle"]), {})
+        g = per.setdefault((r.get("seed"), r["subject"]), {})
         for key, value in r.items():
             if key[:3] in ("tx ", "xx "):
                 g[key] = g.get(key, 0.0) + value
-    print("trial muscle | lambda of x with: " + " | ".join(INGREDIENTS))
-    for (trial, muscle), g in sorted(groups.items()):
-        values = " | ".join(f"{g[f'tx {n}'] / g[f'xx {n}']:.2f}" for n in INGREDIENTS)
-        print(f"{trial} {muscle} | {values}")
+    print(
+        "trial muscle | lambda (± jackknife SE over subjects) of x with: " + " | ".join(INGREDIENTS)
+    )
+    for (trial, muscle), per in sorted(groups.items()):
+        cells = []
+        for n in INGREDIENTS:
+            tx = np.array([g[f"tx {n}"] for g in per.values()])
+            xx = np.array([g[f"xx {n}"] for g in per.values()])
+            lam, se, _ = _ratio_jackknife(tx, xx)
+            cells.append(f"{lam:.2f} ± {se:.2f}")
+        print(f"{trial} {muscle} | " + " | ".join(cells))
 
 
 def print_seed_rates(records: list[dict], k: float) -> None:
@@ -354,10 +368,13 @@ def main(argv=None) -> int:
                     terms = scale_terms(data, trial, evaluation, time, cycles, args.stride, args.k)
                     records += [t | {"seed": seed} for t in terms]
                     if args.ingredients:
-                        ingredients += ingredient_terms(
-                            data, trial, evaluation, solutions[n], time, cycles, args.stride,
-                            args.k,
-                        )  # fmt: skip
+                        ingredients += [
+                            t | {"seed": seed}
+                            for t in ingredient_terms(
+                                data, trial, evaluation, solutions[n], time, cycles,
+                                args.stride, args.k,
+                            )
+                        ]  # fmt: skip
         print_scale(records)
         print_seed_rates(records, args.k)
         if args.ingredients:

@@ -119,30 +119,29 @@ IDENTIFIABILITY = (
     "Only c*K_hist is identifiable from activations (A_mod = A - c*K_hist*W*A/(F_lv*cos "
     "alpha)): every K here is c*K_hist, read as K_hist only under the paper's c = 1."
 )
-WORK_MODEL_NOTE = (
-    "W (so x = W*A/(F_lv*cos alpha), and every K here) is built from static optimization's "
-    "force, activation and rigid-tendon fibres, as in the reference study: K is the c*K_hist "
-    "of that estimate, not necessarily the muscle's. On synthetic subjects the within-cycle K "
-    "read from about 0 to 3 times the truth's c*K_hist, by muscle, protocol and size of the "
-    "effect, because static optimization shares the force between synergists otherwise than "
-    "the truth; with the truth's force and activation it read 0.95-1.08 times, and the "
-    'tendon model ([so] fiber_kinematics = "elastic_tendon") changed it by at most 16 % '
-    "(validation/README.md)."
-)
-ELASTIC_WORK_MODEL_NOTE = (
-    "W (so x = W*A/(F_lv*cos alpha), and every K here) is built from static optimization's "
-    "force and activation and from the fibres behind tendons stretched by that force ([so] "
-    'fiber_kinematics = "elastic_tendon": each tendon\'s own force-length curve): K is the '
-    "c*K_hist of that estimate, not necessarily the muscle's. On synthetic subjects the "
-    "within-cycle K read from about 0 to 3 times the truth's c*K_hist, because static "
-    "optimization shares the force between synergists otherwise than the truth "
-    "(validation/README.md)."
-)
+#: The fibres whose work W is, by static optimization's ``fiber_kinematics``.
+WORK_FIBRES = {
+    "rigid_tendon": "rigid-tendon fibres, as in the reference study",
+    "elastic_tendon": (
+        "the fibres behind tendons stretched by that force ([so] fiber_kinematics = "
+        '"elastic_tendon": each tendon\'s own force-length curve)'
+    ),
+}
 
 
 def work_model_note(fiber_kinematics: str = "rigid_tendon") -> str:
-    """What W, and so K, is under static optimization's ``fiber_kinematics``."""
-    return ELASTIC_WORK_MODEL_NOTE if fiber_kinematics == "elastic_tendon" else WORK_MODEL_NOTE
+    """What W, and so K, is under static optimization's ``fiber_kinematics``
+    (:data:`WORK_FIBRES`), with what the synthetic truths showed of it."""
+    return (
+        "W (so x = W*A/(F_lv*cos alpha), and every K here) is built from static "
+        f"optimization's force and activation and its {WORK_FIBRES[fiber_kinematics]}: K is "
+        "the c*K_hist of that estimate, not necessarily the muscle's. On synthetic subjects "
+        "the within-cycle K read from about 0 to 3 times the truth's c*K_hist, by muscle, "
+        "protocol and size of the effect, because static optimization shares the force "
+        "between synergists otherwise than the truth; with the truth's force and activation "
+        "it read 0.95-1.08 times, and the choice of fibres changed it by at most 16 % "
+        "(validation/README.md)."
+    )
 
 
 def sse_curve(unit: KUnit, grid=K_GRID) -> np.ndarray:
