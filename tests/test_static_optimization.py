@@ -311,9 +311,10 @@ def test_emg_bounds_hold_every_mapped_activation_inside_its_band(squat, tmp_path
 TWO_MUSCLES = (3000.0, 1000.0)  # F_max (N); same fiber and tendon lengths
 
 
-def two_muscle_model(tmp_path):
+def two_muscle_model(tmp_path, optimal_fiber_lengths=(0.1, 0.1)):
     """A slider pulled back by two Thelen muscles along its axis: moment arm −1 m/m for both,
-    fibers at optimal length (q = l_opt + l_s), so each capacity is exactly F_max."""
+    tendon slack 0.2 m; with the default optimal fibre lengths the fibers are at optimal
+    length at q = 0.3 m (q = l_opt + l_s), so each capacity is exactly F_max."""
     model = osim.Model()
     body = osim.Body("block", 1.0, osim.Vec3(0), osim.Inertia(1))
     model.addBody(body)
@@ -321,8 +322,10 @@ def two_muscle_model(tmp_path):
         "slide", model.getGround(), osim.Vec3(0), osim.Vec3(0), body, osim.Vec3(0), osim.Vec3(0)
     )
     model.addJoint(joint)
-    for name, force in zip(("big", "small"), TWO_MUSCLES, strict=True):
-        muscle = osim.Thelen2003Muscle(name, force, 0.1, 0.2, 0.0)
+    for name, force, l_opt in zip(
+        ("big", "small"), TWO_MUSCLES, optimal_fiber_lengths, strict=True
+    ):
+        muscle = osim.Thelen2003Muscle(name, force, l_opt, 0.2, 0.0)
         muscle.addNewPathPoint("origin", model.getGround(), osim.Vec3(0))
         muscle.addNewPathPoint("insertion", body, osim.Vec3(0))
         model.addForce(muscle)
@@ -352,6 +355,70 @@ def test_volume_cost_gives_larger_muscles_relatively_less_activation(tmp_path):
     ratio_volume = found["volume"][0, 0] / found["volume"][0, 1]
     assert ratio_uniform == pytest.approx(3.0, rel=1e-5)
     assert ratio_volume == pytest.approx(1.0, rel=1e-5)
+
+
+def test_stress_cost_minimises_the_active_stresses(tmp_path):
+    """cost = "stress" (w_i = (C_i/F_i)², so w_i·a_i² = (a_i·C_i/F_i)²): with the small
+    muscle's fibre at 1.25 l_opt its capacity is below F_max, and the closed form of the
+    uniform case with these weights, a_i = τ·(r·C_i/w_i) / Σ_j (r·C_j)²/w_j, holds to 1e-9.
+    Its stresses s_i = a_i·C_i/F_i come out in the ratio of the maximal forces (minimising
+    Σ s² subject to Σ r·F_i·s_i = τ gives s_i ∝ F_i, whatever the capacities), where the
+    uniform cost's do not (a_i ∝ C_i, so s_i ∝ C_i²/F_i)."""
+    model = two_muscle_model(tmp_path, optimal_fiber_lengths=(0.1, 0.08))
+    q = np.full((3, 1), 0.3)
+    tau = np.full((3, 1), -500.0)
+    found = {}
+    for cost in ("uniform", "stress"):
+        found[cost] = static_optimization(
+            model, np.arange(3.0), q, np.zeros_like(q), tau, reserves=(), cost=cost
+        )
+    table = found["stress"].table
+    capacity = table.f_lv * table.cos_alpha  # C_i (N): force = a·f_lv·cos α, passive excluded
+    f_max = np.array(TWO_MUSCLES)
+    assert capacity[0, 1] / f_max[1] < 0.95  # the small muscle is off its optimal length
+    weights = (capacity / f_max) ** 2
+    r = -1.0
+    expected = (
+        tau * (r * capacity / weights) / np.sum((r * capacity) ** 2 / weights, axis=1)[:, None]
+    )
+    np.testing.assert_allclose(table.activation, expected, rtol=1e-9)
+    stress = {cost: found[cost].activation * capacity / f_max for cost in found}
+    ratio = TWO_MUSCLES[0] / TWO_MUSCLES[1]
+    np.testing.assert_allclose(stress["stress"][:, 0] / stress["stress"][:, 1], ratio, rtol=1e-9)
+    assert abs(stress["uniform"][0, 0] / stress["uniform"][0, 1] / ratio - 1.0) > 0.1
+    assert found["stress"].report["parameters"]["cost"] == "stress"
+    check_moment_balance(found["stress"])
+
+
+def test_the_so_stage_offers_every_cost_the_solver_has():
+    from histact.algorithms import static_optimization as solver
+    from histact.stages import so as stage
+
+    assert stage.COSTS == solver.COSTS
+    assert stage.SOSettings(cost="stress").cost == "stress"
+
+
+def test_stress_cost_on_the_squat_is_the_least_stress_of_the_three_costs(squat):
+    """On the default model's squat (54 muscles, reserves): the moments are met and the sum of
+    squared active stresses of the stress solution is below that of the uniform and the
+    volume solutions on every frame (each meets the same constraints, so each is feasible
+    for the stress problem)."""
+    found = {cost: run_squat(squat, cost=cost)[0] for cost in ("uniform", "volume", "stress")}
+    assert set(found["stress"].status) == {"optimal"}
+    check_moment_balance(found["stress"])
+    f_max = np.array([m.max_isometric_force for m in squat["model"].muscles])
+    table = found["stress"].table
+    capacity = table.f_lv * table.cos_alpha
+
+    def cost_of(result):
+        stress = np.sum((result.activation * capacity / f_max) ** 2, axis=1)
+        optimal = np.array([r.optimal_force for r in result.reserves])
+        return stress + np.sum((result.reserve_forces / optimal) ** 2, axis=1)
+
+    least = cost_of(found["stress"])
+    for other in ("uniform", "volume"):
+        assert np.all(least <= cost_of(found[other]) * (1 + 1e-9)), other
+        assert np.mean(least < cost_of(found[other]) * (1 - 1e-6)) > 0.9, other
 
 
 def test_exponent_three_meets_the_moments_and_spreads_activation(tmp_path):

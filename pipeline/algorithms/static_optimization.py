@@ -1,6 +1,6 @@
 """Static optimization: muscle activations that produce the inverse-dynamics generalized
 forces, whole trials at once (OpenSim 4.6's ``StaticOptimization`` analysis, plus EMG bounds
-and a volume-weighted cost).
+and volume- and stress-weighted costs).
 
 Per frame the problem is OpenSim's (``StaticOptimizationTarget``)::
 
@@ -127,7 +127,10 @@ RESERVE_FLAG = 1.0
 #: Constraint tolerance of the solver, relative to max(|τ| of the frame, 1).
 TOLERANCE = 1e-10
 MAX_ITERATIONS = 100
-COSTS = ("uniform", "volume")
+COSTS = ("uniform", "volume", "stress")
+#: ``cost="stress"``: the smallest ``C/F0`` a muscle's weight uses, so that a muscle with no
+#: active capacity (beyond its force-length curve) is not free to activate.
+STRESS_FLOOR = 1e-3
 
 
 # =============================================================================================
@@ -755,8 +758,10 @@ def _static_optimization_frames(
     PointActuators and TorqueActuators (:func:`read_reserves`; the model's own
     CoordinateActuators are always included, as in OpenSim). ``cost``: ``uniform`` (w = 1)
     or ``volume`` (w = muscle volume / mean muscle volume: the volume weighting, scaled so
-    that reserves are priced as under ``uniform``). ``emg``: bounds replacing [min_control,
-    max_control] for the muscles it maps.
+    that reserves are priced as under ``uniform``) or ``stress`` (w = (C/F0)^p per frame, so
+    that each muscle's term is its active stress ``(a·C/F0)^p``, Crowninshield & Brand 1981;
+    C/F0 floored at :data:`STRESS_FLOOR`; not an OpenSim option). ``emg``: bounds replacing
+    [min_control, max_control] for the muscles it maps.
     """
     started = clock.perf_counter()
     if cost not in COSTS:
@@ -825,6 +830,13 @@ def _static_optimization_frames(
     volumes = muscle_volumes(model, specific_tension)
     if cost == "volume":
         muscle_weights = volumes / volumes.mean()
+    # Per-frame weights (frames × muscles): w_i = 1 or V_i/mean V, or for "stress"
+    # (C_i/F0_i)^p, so that w_i·a_i^p = (a_i·C_i/F0_i)^p, the active stress (Crowninshield &
+    # Brand 1981's criterion on the active fibre force along the tendon over F0 = σ0·PCSA).
+    frame_weights = np.broadcast_to(muscle_weights, forces.capacity.shape)
+    if cost == "stress":
+        f0 = np.array([m.max_isometric_force for m in model.muscles], dtype=float)
+        frame_weights = np.maximum(forces.capacity / f0, STRESS_FLOOR) ** exponent
     lower_m, upper_m = _bounds(model, n_frames, emg)
     reserve_lower = np.array([a.min_control for a in all_reserves], dtype=float)
     reserve_upper = np.array([a.max_control for a in all_reserves], dtype=float)
@@ -859,7 +871,7 @@ def _static_optimization_frames(
     capacity = forces.capacity
     A_muscles = (arms[:, :, rows] * capacity[:, :, None]).transpose(0, 2, 1)
     A = np.concatenate([A_muscles, reserve_columns[:, rows][:, :, chosen]], axis=2)
-    weights = np.concatenate([muscle_weights, np.ones(chosen.size)])
+    weights = np.hstack([frame_weights, np.ones((n_frames, chosen.size))])
     lower = np.hstack([lower_m, np.tile(reserve_lower[chosen], (n_frames, 1))])
     upper = np.hstack([upper_m, np.tile(reserve_upper[chosen], (n_frames, 1))])
     solution = solve_batched_qp(A, target[:, rows], weights, lower, upper, exponent=exponent)
@@ -873,7 +885,7 @@ def _static_optimization_frames(
         retry = solve_batched_qp(
             A_fb,
             target[failed][:, rows],
-            np.concatenate([weights, np.ones(len(rows))]),
+            np.hstack([weights[failed], np.ones((int(failed.sum()), len(rows)))]),
             np.hstack([lower[failed], np.full((int(failed.sum()), len(rows)), -np.inf)]),
             np.hstack([upper[failed], np.full((int(failed.sum()), len(rows)), np.inf)]),
             exponent=exponent,
@@ -980,7 +992,11 @@ def _static_optimization_frames(
         "coordinates": list(coordinates),
         "coordinates_without_muscles": [c for k, c in enumerate(coordinates) if not crossed[k]],
         "muscles": list(model.muscle_names),
-        "muscle_weights": dict(zip(model.muscle_names, muscle_weights.tolist(), strict=True)),
+        "muscle_weights": (
+            "per frame: (C/F0)^p, the active stress criterion"
+            if cost == "stress"
+            else dict(zip(model.muscle_names, muscle_weights.tolist(), strict=True))
+        ),
         "muscle_volumes_m3": dict(zip(model.muscle_names, volumes.tolist(), strict=True)),
         "emg_bounded_muscles": [] if emg is None else list(emg.muscles),
         "emg_channels": {} if emg is None else dict(zip(emg.muscles, emg.channels, strict=True)),

@@ -39,7 +39,7 @@ from histact.stages.id import (
 from histact.stages.id import read_loads as _read_loads
 
 PathLike = str | os.PathLike[str]
-COSTS = ("uniform", "volume")
+COSTS = ("uniform", "volume", "stress")  # histact.algorithms.static_optimization.COSTS
 RESERVE_WORDS = ("auto", "none")
 REPORT_FILE = "so_report.json"
 SETUP_FILE = "so_setup.xml"
@@ -54,8 +54,10 @@ class SOSettings(Settings):
 
     cost: str = setting(
         "uniform",
-        "muscle weights w of the cost sum w*a^p: 'uniform' (w = 1, OpenSim's) or 'volume' "
-        "(w = F_max*l_opt/sigma divided by its mean, Kosterina et al. 2013)",
+        "muscle weights w of the cost sum w*a^p: 'uniform' (w = 1, OpenSim's), 'volume' "
+        "(w = F_max*l_opt/sigma divided by its mean, Kosterina et al. 2013) or 'stress' "
+        "(w = (C/F_max)^p per frame, C the active capacity: the sum of active stresses "
+        "(a*C/F_max)^p, Crowninshield & Brand 1981; not an OpenSim option)",
         choices=COSTS,
     )
     exponent: float = setting(2.0, "cost exponent p", above=1.0)
