@@ -1294,7 +1294,7 @@ def _evaluate_in_task(subject, trial, movement, compared, model_file, config, wo
 
 #: Settings of the history and compare sections that only the study's evaluation reads (its
 #: stage's key has them): not in the keys of the trials' history and compare stages.
-EVALUATION_ONLY = frozenset({"fit", "design", "window", "split", "delay_bounds_s"})
+EVALUATION_ONLY = frozenset({"fit", "fit_costs", "design", "window", "split", "delay_bounds_s"})
 
 
 def _keyed(settings: Settings, leave_out: frozenset[str]) -> dict[str, Any]:
@@ -1910,7 +1910,7 @@ def _log_to(path: Path, append: bool = False) -> logging.Handler:
 
 #: What the evaluation writes into the report's folder (beside the trials' evaluation folders).
 EVALUATION_FILES = ("stats.csv", "evaluation.csv", "evaluation.md", "k_fit.csv",
-                    "figures/k_fit.png")  # fmt: skip
+                    "k_sensitivity.csv", "figures/k_fit.png")  # fmt: skip
 
 #: The rows of the time table (study.json and the report), in the order of the pipeline.
 TIME_ROWS = ("process start-up", *STAGES)
@@ -2374,14 +2374,32 @@ class _StudyRun:
             with self.stages("evaluate"):
                 evaluated = [r for r in ordered if r["status"] == OK]
                 folders = [Path(r["outputs"]) / EVALUATION_DIR / design for r in evaluated]
+                # The K fit's sensitivity to the sharing criterion: the design under each of
+                # these static-optimization costs too, in <design>+so-<cost>/.
+                costs = config.history.fit_costs if config.history.fit else ()
+                costs = tuple(c for c in dict.fromkeys(costs) if c != config.so.cost)
+                variants = [
+                    Path(r["outputs"]) / EVALUATION_DIR / f"{design}+so-{cost}"
+                    for cost in costs
+                    for r in evaluated
+                ]
                 if "evaluate" in self.forced:  # but not what the trials' tasks evaluated now
                     for record, folder in zip(evaluated, folders, strict=True):
                         if "evaluate" not in (record.get("timings_s") or {}):
                             shutil.rmtree(folder, ignore_errors=True)
+                    for folder in variants:
+                        shutil.rmtree(folder, ignore_errors=True)
+                folders += variants
                 workers = config.run.workers or os.cpu_count() or 1
                 try:
                     done = evaluate_study(out, config.compare.design_settings(), workers=workers)
-                    summary = write_study_evaluation(out, [design], fit=config.history.fit)
+                    for cost in costs:
+                        evaluate_study(
+                            out, config.compare.design_settings(), workers=workers, so_cost=cost
+                        )
+                    summary = write_study_evaluation(
+                        out, [design], fit=config.history.fit, sensitivity_costs=costs
+                    )
                 except HistactError as error:
                     self.say(f"evaluation under design {design} failed: {error.message}")
                     return {"design": design, "error": f"{error.source or ''}: {error.message}"}

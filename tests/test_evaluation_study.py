@@ -26,17 +26,20 @@ def study(tmp_path_factory):
     return make_study(tmp_path_factory.mktemp("study"))
 
 
-def make_study(root, so=None):
-    """:func:`study`'s folder in ``root``, its config's ``[so]`` updated by ``so``."""
+def make_study(root, so=None, cycles=1):
+    """:func:`study`'s folder in ``root``, its config's ``[so]`` updated by ``so``, with
+    ``cycles`` squats of 2 s (20 frames each) a trial."""
     model = load_model(DEFAULT_MODEL)
     trials, subjects = [], {}
     for k, subject in enumerate(("S01", "S02")):
         folder = root / subject / "squat_01"
         folder.mkdir(parents=True)
-        ik, grf, _ = squat_files(model, folder, np.linspace(0.0, 2.0, 21), period=2.0)
+        ik, grf, _ = squat_files(
+            model, folder, np.linspace(0.0, 2.0 * cycles, 20 * cycles + 1), period=2.0
+        )
         (folder / "ik.mot").write_bytes(ik.read_bytes())
         (folder / "grf.mot").write_bytes(grf.read_bytes())
-        time = np.arange(-0.1, 2.1, 0.001)
+        time = np.arange(-0.1, 2.0 * cycles + 0.1, 0.001)
         rng = np.random.default_rng(k)
         values = (
             0.3 + 0.2 * np.sin(np.pi * time[:, None]) ** 2 + rng.normal(0, 0.01, (time.size, 8))
@@ -184,3 +187,96 @@ def test_an_elastic_tendon_study_says_what_its_k_is(study, tmp_path, capsys):
     assert "fibres behind tendons stretched" in text and "rigid-tendon fibres" not in text
     assert main(["fit-k", str(elastic), "--bootstrap", "50"]) == 0
     assert "elastic-tendon fibre work" in capsys.readouterr().out
+
+
+def test_k_is_fitted_again_under_other_sharing_criteria(tmp_path, capsys):
+    """``fit-k --costs`` / ``[history] fit_costs``: the design solved again under each cost in
+    its own folder (resumable, recording the cost), ``k_sensitivity.csv`` with every group
+    under each cost, the study's first, and the ratio of within-cycle c·K to the study's."""
+    from histact.evaluation.k_fit import K_SENSITIVITY_COLUMNS
+
+    root = make_study(tmp_path / "costs", cycles=2)
+    evaluate_study(root, DesignSettings())
+    for cost in ("uniform", "stress"):
+        results = evaluate_study(root, DesignSettings(), so_cost=cost)
+        assert [r["status"] for r in results] == ["ok", "ok"]
+        assert [r["status"] for r in evaluate_study(root, DesignSettings(), so_cost=cost)] == [
+            "kept",
+            "kept",
+        ]
+    # The study's own cost is its own folder, not a variant.
+    assert [r["status"] for r in evaluate_study(root, DesignSettings(), so_cost="volume")] == [
+        "kept",
+        "kept",
+    ]
+    base = root / "S01" / "squat_01" / "evaluation"
+    assert sorted(p.name for p in base.iterdir() if p.is_dir()) == [
+        "leave-one-out",
+        "leave-one-out+so-stress",
+        "leave-one-out+so-uniform",
+    ]
+    records = {
+        name: json.loads((base / name / "evaluation.json").read_text())
+        for name in ("leave-one-out", "leave-one-out+so-uniform")
+    }
+    assert records["leave-one-out"]["so_options"]["cost"] == "volume"
+    assert records["leave-one-out+so-uniform"]["so_options"]["cost"] == "uniform"
+    rows = {
+        name: list(csv.DictReader((base / name / "rows.csv").read_text().splitlines()))
+        for name in records
+    }
+    assert [r["rmse_A"] for r in rows["leave-one-out"]] != [
+        r["rmse_A"] for r in rows["leave-one-out+so-uniform"]
+    ]  # another sharing, other activations
+    summary = write_study_evaluation(
+        root, ["leave-one-out"], bootstrap=50, sensitivity_costs=("uniform", "stress", "volume")
+    )
+    table = list(csv.DictReader((root / "report" / "k_sensitivity.csv").read_text().splitlines()))
+    assert tuple(table[0]) == K_SENSITIVITY_COLUMNS
+    groups = [(f["movement"], f["muscle"]) for f in summary["k_fit"]]
+    assert [(r["movement"], r["muscle"]) for r in table] == [g for g in groups for _ in range(3)]
+    assert [r["so_cost"] for r in table[:3]] == ["volume", "uniform", "stress"]
+    for row in table:
+        if row["so_cost"] == "volume":
+            assert float(row["k_within_ratio"]) == pytest.approx(1.0)
+        else:
+            reference = next(
+                float(r["k_within"])
+                for r in table
+                if r["so_cost"] == "volume" and r["muscle"] == row["muscle"]
+            )
+            assert float(row["k_within_ratio"]) == pytest.approx(float(row["k_within"]) / reference)
+    assert {r["so_cost"]: r["k_hat"] for r in table if r["muscle"] == "RecFem"}["uniform"] != {
+        r["so_cost"]: r["k_hat"] for r in table if r["muscle"] == "RecFem"
+    }["volume"]
+    text = (root / "report" / "evaluation.md").read_text()
+    assert "sharing criterion" in text and "| squat | RecFem | stress |" in text
+    # Without costs the table of an earlier run goes.
+    write_study_evaluation(root, ["leave-one-out"], bootstrap=50)
+    assert not (root / "report" / "k_sensitivity.csv").exists()
+    assert main(["fit-k", str(root), "--bootstrap", "50", "--costs", "uniform"]) == 0
+    out = capsys.readouterr().out
+    assert "under cost uniform: within-cycle c*K" in out
+    assert (root / "report" / "k_sensitivity.csv").is_file()
+    with pytest.raises(SystemExit) as refused:  # argparse: one line naming the choices
+        main(["fit-k", str(root), "--costs", "none"])
+    assert refused.value.code == 2
+    assert "invalid choice: 'none'" in capsys.readouterr().err
+
+
+def test_fit_costs_must_be_costs():
+    from histact.settings import SettingError
+    from histact.stages.history import HistorySettings
+
+    with pytest.raises(SettingError, match=r"history.fit_costs: 'bogus' is not a cost"):
+        HistorySettings(fit_costs=("stress", "bogus"))
+
+
+def test_an_evaluation_under_another_so_cost_is_not_kept(tmp_path):
+    """A study whose [so] cost changed evaluates its trials again (the record's so_options)."""
+    root = make_study(tmp_path / "changed")
+    evaluate_study(root, DesignSettings())
+    record = json.loads((root / "study.json").read_text())
+    record["config"]["so"]["cost"] = "uniform"
+    (root / "study.json").write_text(json.dumps(record))
+    assert [r["status"] for r in evaluate_study(root, DesignSettings())] == ["ok", "ok"]

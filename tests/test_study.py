@@ -726,6 +726,31 @@ def test_a_rerun_with_nothing_changed_runs_no_stage(resumed, tmp_path):
     assert "Statistics over subjects" in page  # rebuilt after the (reused) evaluation
 
 
+def test_a_k_fit_under_other_costs_reruns_the_evaluation_only(resumed, session, tmp_path):
+    """``[history] fit = true, fit_costs = ["uniform"]``: only the evaluation runs again; it
+    solves the design once more under the uniform cost per trial (its own folder), and the
+    report carries k_fit.csv and k_sensitivity.csv and shows them."""
+    out = _copy(resumed[0], tmp_path / "out")
+    config = _config_file(tmp_path / "c.toml", session, list(TRIALS), "serial", design=LOO)
+    changed = read_config(config).replace("history", fit=True, fit_costs=("uniform", "volume"))
+    result = run_study(changed, out)
+    assert _stages_run(result.record) == {"report": 1, "evaluate": 1}
+    for name in TRIALS:
+        variant = out / "S01" / name / "evaluation" / f"{LOO}+so-uniform"
+        record = json.loads((variant / "evaluation.json").read_text(encoding="utf-8"))
+        assert record["so_options"]["cost"] == "uniform"
+        assert not (out / "S01" / name / "evaluation" / f"{LOO}+so-volume").exists()  # [so]'s
+    table = _read_csv(out / "report" / "k_sensitivity.csv")
+    assert {r["so_cost"] for r in table} == {"volume", "uniform"}
+    assert {r["study_cost"] for r in table} == {"volume"}
+    files = set(result.record["report"]["files"])
+    assert {"k_fit.csv", "k_sensitivity.csv"} <= files
+    page = (out / "report" / "report.html").read_text(encoding="utf-8")
+    assert "other static-optimization costs" in page
+    entry = json.loads((out / "stages.json").read_text(encoding="utf-8"))["stages"]["evaluate"]
+    assert any(f"{LOO}+so-uniform" in rel for rel in entry["outputs"])
+
+
 def test_changing_k_hist_reruns_history_compare_and_the_report_only(resumed, session, tmp_path):
     out = _copy(resumed[0], tmp_path / "out")
     before = {n: _hashes(out / "S01" / n / "history") for n in TRIALS}

@@ -22,6 +22,7 @@ Usage::
         [--seeds 10] [--subjects 7] [--k-hist 10 30] [--parallel 1] [--bootstrap 500] \\
         [--trials heel_raise_01 squat_01 squat_fast_01 squat_fast_loaded_01] [--quick] \\
         [--inputs truth [--stride 4] [--cycles 10]] [--fiber-kinematics elastic_tendon]
+        [--so-cost uniform|volume|stress]
 
 Resumable per seed: a seed whose ``done.json`` exists is not run again (and the generation and
 the study of a seed are kept when they finished); ``--parallel`` seeds run at once, each serial
@@ -170,9 +171,14 @@ def one_seed(job: dict) -> dict:
     started = time.perf_counter()
     if not (raw / "subjects.json").is_file():
         generate(raw, job)
+        so_lines = []
         if job.get("fiber_kinematics", "rigid_tendon") != "rigid_tendon":
+            so_lines.append(f'fiber_kinematics = "{job["fiber_kinematics"]}"')
+        if job.get("so_cost", SO_OPTIONS["cost"]) != SO_OPTIONS["cost"]:
+            so_lines.append(f'cost = "{job["so_cost"]}"')
+        if so_lines:
             with open(raw / "study.toml", "a", encoding="utf-8") as handle:
-                handle.write(f'\n[so]\nfiber_kinematics = "{job["fiber_kinematics"]}"\n')
+                handle.write("\n[so]\n" + "\n".join(so_lines) + "\n")
     seconds["generate"] = time.perf_counter() - started
     if not (study / "study.json").is_file():
         run(
@@ -214,6 +220,7 @@ def one_seed(job: dict) -> dict:
         "subjects": job["subjects"],
         "trials": job["trials"] or "protocol",
         "fiber_kinematics": job.get("fiber_kinematics", "rigid_tendon"),
+        "so_cost": job.get("so_cost", SO_OPTIONS["cost"]),
         "bootstrap": job["bootstrap"],
         "designs": designs,
         "stats": summary["stats"],
@@ -296,7 +303,10 @@ def evaluate_subject_from_truth(
                 plugin=HISTORY[0],
                 params=HISTORY[1],
                 so_options=SO_OPTIONS
-                | {"fiber_kinematics": job.get("fiber_kinematics", "rigid_tendon")},
+                | {
+                    "cost": job.get("so_cost", SO_OPTIONS["cost"]),
+                    "fiber_kinematics": job.get("fiber_kinematics", "rigid_tendon"),
+                },
                 subject=data.subject.id,
                 trial=trial.name,
                 movement=movement,
@@ -401,6 +411,7 @@ def one_seed_from_truth(job: dict) -> dict:
         "subjects": job["subjects"],
         "trials": job["trials"] or "heel_raise_01, squat_01",
         "fiber_kinematics": job.get("fiber_kinematics", "rigid_tendon"),
+        "so_cost": job.get("so_cost", SO_OPTIONS["cost"]),
         "inputs": f"truth (model, coordinates, generalized forces; every {job['stride']}. frame"
         + (f"; {job['cycles']} cycles a movement trial)" if job.get("cycles") else ")"),
         "bootstrap": job["bootstrap"],
@@ -1037,7 +1048,8 @@ def write_outputs(out: Path, records: list[dict]) -> None:
         + f". Subjects per cohort: {records[0]['subjects']}; trials: {records[0]['trials']}; "
         f"bootstrap resamples of the K fit: {records[0]['bootstrap']}; inputs: "
         f"{records[0].get('inputs', 'pipeline (histact study)')}; fibre kinematics of the "
-        f"estimator's work: {records[0].get('fiber_kinematics', 'rigid_tendon')}."
+        f"estimator's work: {records[0].get('fiber_kinematics', 'rigid_tendon')}; static "
+        f"optimization's cost: {records[0].get('so_cost', SO_OPTIONS['cost'])}."
         + (f" Mean wall time per seed: {np.mean(seconds):.0f} s." if seconds else ""),
         "",
         "Only c·K_hist is identifiable from activations (c = 1 in the truth here).",
@@ -1205,6 +1217,13 @@ def main(argv=None) -> int:
         "tendons",
     )
     parser.add_argument(
+        "--so-cost",
+        choices=("uniform", "volume", "stress"),
+        default=SO_OPTIONS["cost"],
+        help="the estimator's sharing criterion ([so] cost; the study's default config: "
+        f"{SO_OPTIONS['cost']}); the truth shares by squared stress without EMG bounds",
+    )
+    parser.add_argument(
         "--interleave", action="store_true", help="every condition seed by seed (K10, plain, K30)"
     )
     parser.add_argument("--quick", action="store_true", help="a smoke run (module docstring)")
@@ -1240,6 +1259,7 @@ def main(argv=None) -> int:
                 "stride": args.stride,
                 "cycles": args.cycles,
                 "fiber_kinematics": args.fiber_kinematics,
+                "so_cost": args.so_cost,
                 "folder": str(args.out / condition_name(k) / f"seed_{seed:03d}"),
             }
         )

@@ -4,12 +4,16 @@ and K_hist identified from the EMG (:mod:`histact.evaluation.study_evaluation`).
 ::
 
     histact fit-k STUDY_DIR [--design leave-one-out] [--also paper unbounded]
-                  [--workers N] [--bootstrap N] [--truth-k K] [--out DIR]
+                  [--costs uniform stress] [--workers N] [--bootstrap N] [--truth-k K]
+                  [--out DIR]
 
 Evaluates every trial of ``STUDY_DIR/study.json`` that succeeded (resumable: a trial already
 evaluated with the same settings is kept), then writes ``stats.csv``, ``evaluation.csv``,
 ``k_fit.csv``, ``figures/k_fit.png`` and ``evaluation.md`` to ``STUDY_DIR/report`` (or
 ``--out``). Only c·K_hist is identifiable from activations; the report says so.
+``--costs``: c·K fitted again with static optimization under these costs (the design solved
+once more per cost, in ``<trial>/evaluation/<design>+so-<cost>/``): ``k_sensitivity.csv``
+and a table in ``evaluation.md``, how much K depends on the sharing criterion.
 """
 
 from __future__ import annotations
@@ -19,6 +23,7 @@ from pathlib import Path
 
 from histact.evaluation.designs import DEFAULT_DESIGN, DESIGNS, SPLIT_SOURCES, DesignSettings
 from histact.evaluation.k_fit import BOOTSTRAP_SAMPLES
+from histact.stages.so import COSTS
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -39,8 +44,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
             "sign_agreement; design '<design>+within-cycle' rows: the within-cycle test of "
             "c*K, mean_diff in 1/m), evaluation.csv, k_fit.csv (movement, muscle, k_hat, "
             "ci_low, ci_high, k_regression, n, ..., k_within, k_within_ci_low, "
-            "k_within_ci_high, p_within, ...), figures/k_fit.png, evaluation.md; per trial "
-            "<trial>/evaluation/<design>/. Only c*K_hist is identifiable from activations."
+            "k_within_ci_high, p_within, ...), figures/k_fit.png, evaluation.md, with --costs "
+            "k_sensitivity.csv (movement, muscle, so_cost, k_hat, ..., k_within, ..., "
+            "k_within_ratio); per trial <trial>/evaluation/<design>/ (and <design>+so-<cost>/). "
+            "Only c*K_hist is identifiable from activations."
         ),
     )
     parser.add_argument("study", type=Path, metavar="STUDY_DIR", help="holds study.json")
@@ -64,6 +71,15 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         default=DesignSettings.split,
         help="design split: bounds from one half of the cycles, or from an independent EMG "
         f"realisation (default: {DesignSettings.split})",
+    )
+    parser.add_argument(
+        "--costs",
+        nargs="+",
+        choices=COSTS,
+        default=[],
+        metavar="COST",
+        help="fit c*K again with static optimization under these costs (uniform, volume, "
+        "stress) beside the study's [so] cost: k_sensitivity.csv (default: none)",
     )
     parser.add_argument(
         "--workers", type=int, default=1, metavar="N", help="parallel trials (default: 1)"
@@ -104,6 +120,16 @@ def run(args: argparse.Namespace) -> int:
         for r in results:
             if r["status"] == "failed":
                 print(f"warning: {r['subject']} {r['trial']} ({design}): {r['error']}")
+    for cost in args.costs:
+        settings = DesignSettings(design=args.design, split=args.split)
+        results = evaluate_study(
+            args.study, settings, workers=args.workers, progress=print, so_cost=cost
+        )
+        failed += sum(r["status"] == "failed" for r in results)
+        for r in results:
+            if r["status"] == "failed":
+                print(f"warning: {r['subject']} {r['trial']} ({args.design}, cost {cost}): "
+                      f"{r['error']}")  # fmt: skip
     summary = write_study_evaluation(
         args.study,
         designs,
@@ -111,12 +137,20 @@ def run(args: argparse.Namespace) -> int:
         out=args.out,
         bootstrap=args.bootstrap,
         truth_k=args.truth_k,
+        sensitivity_costs=args.costs,
     )
     for fit in summary.get("k_fit", []):
         print(
             f"  {fit['movement']} {fit['muscle']}: c*K = {fit['k_hat']:.3g} 1/m "
             f"[{fit['ci_low']:.3g}, {fit['ci_high']:.3g}], regression {fit['k_regression']:.3g}"
         )
+    for row in summary.get("k_sensitivity", []):
+        if row["so_cost"] != row["study_cost"]:
+            print(
+                f"  {row['movement']} {row['muscle']} under cost {row['so_cost']}: within-cycle "
+                f"c*K = {row['k_within']:.3g} 1/m, {row['k_within_ratio']:.3g} x that under "
+                f"{row['study_cost']}"
+            )
     print("only c*K_hist is identifiable from activations")
     tendon = "elastic" if summary.get("fiber_kinematics") == "elastic_tendon" else "rigid"
     print(f"K is that of the {tendon}-tendon fibre work of static optimization (evaluation.md)")

@@ -244,6 +244,7 @@ def evaluate_trial(
         "settings": settings.record(),
         "plugin": plugin,
         "params": dict(params or {}),
+        "so_options": dict(so_options or {}),
         "windows": None if windows is None else windows.record(),
         "solves": len(chosen.solves),
         "solves_reused": bool(reused),

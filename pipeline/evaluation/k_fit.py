@@ -55,7 +55,7 @@ from __future__ import annotations
 
 import math
 import os
-from collections.abc import Iterable, Sequence
+from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -540,6 +540,84 @@ def write_k_fit_csv(path: PathLike, fits: Sequence[KFit]) -> None:
 
     records = [f.as_dict() for f in fits]
     write_together({path: lambda p: _write_csv(p, K_FIT_COLUMNS, records)})
+
+
+#: Columns of ``k_sensitivity.csv`` (:func:`sensitivity_rows`).
+K_SENSITIVITY_COLUMNS = (
+    "movement",
+    "muscle",
+    "so_cost",
+    "study_cost",
+    "k_hat",
+    "ci_low",
+    "ci_high",
+    "k_within",
+    "k_within_ci_low",
+    "k_within_ci_high",
+    "p_within",
+    "within_subjects",
+    "k_within_ratio",
+)
+SENSITIVITY_NOTE = (
+    "c*K fitted again with static optimization under other sharing criteria ([history] "
+    "fit_costs; [so] cost: uniform w = 1, volume w = V/mean V, stress w = (C/F_max)^p), the "
+    "design, EMG, windows and plug-in unchanged. Every K here is that of the solve's force and "
+    "activation (W = sum F*v*dt, x = W*A/(F_lv*cos alpha)), so a K that changes with the "
+    "criterion is the criterion's as much as the muscle's: k_within_ratio is each criterion's "
+    "within-cycle c*K over the study's. On synthetic subjects whose truth shares by squared "
+    "stress the within-cycle K read 0.16-2.4 times the truth's across these three criteria "
+    "(validation/README.md)."
+)
+
+
+def sensitivity_rows(fits_by_cost: Mapping[str, Sequence[KFit]], study_cost: str) -> list[dict]:
+    """One row per group and cost (:data:`K_SENSITIVITY_COLUMNS`), the study's own cost
+    first; ``k_within_ratio`` = the group's within-cycle c·K under that cost over the one
+    under ``study_cost`` (NaN where either is missing or the latter is 0)."""
+    base = {
+        (f.movement, f.muscle): f.as_dict()["k_within"] for f in fits_by_cost.get(study_cost, ())
+    }
+    order = [study_cost, *(c for c in fits_by_cost if c != study_cost)]
+    by_group: dict[tuple[str, str], list[tuple[str, KFit]]] = {}
+    for cost in order:  # the groups in the fits' order, each group's costs in ``order``
+        for fit in fits_by_cost.get(cost, ()):
+            by_group.setdefault((fit.movement, fit.muscle), []).append((cost, fit))
+    rows = []
+    for group, entries in by_group.items():
+        reference = base.get(group, math.nan)
+        for cost, fit in entries:
+            record = fit.as_dict()
+            ratio = (
+                record["k_within"] / reference
+                if math.isfinite(reference) and reference != 0
+                else math.nan
+            )
+            rows.append(
+                {
+                    "movement": fit.movement,
+                    "muscle": fit.muscle,
+                    "so_cost": cost,
+                    "study_cost": study_cost,
+                    "k_hat": fit.k_hat,
+                    "ci_low": fit.ci_low,
+                    "ci_high": fit.ci_high,
+                    "k_within": record["k_within"],
+                    "k_within_ci_low": record["k_within_ci_low"],
+                    "k_within_ci_high": record["k_within_ci_high"],
+                    "p_within": record["p_within"],
+                    "within_subjects": record["within_subjects"],
+                    "k_within_ratio": ratio,
+                }
+            )
+    return rows
+
+
+def write_k_sensitivity_csv(path: PathLike, rows: Sequence[dict]) -> None:
+    """``k_sensitivity.csv`` (columns :data:`K_SENSITIVITY_COLUMNS`)."""
+    from histact.evaluation.report import _write_csv
+    from histact.io.atomic import write_together
+
+    write_together({path: lambda p: _write_csv(p, K_SENSITIVITY_COLUMNS, list(rows))})
 
 
 def k_fit_figure(path: PathLike, fits: Sequence[KFit], truth: float | None = None) -> None:

@@ -95,7 +95,8 @@ FIGURES_DIR = "figures"
 FAILED_COLUMNS = ("subject", "trial", "stage", "error")
 SUBJECT_COLUMNS = ("movement", "muscle", "subject", "n", "rmse_A", "rmse_Amod", "delta")
 #: Files of the evaluation (histact.evaluation.study_evaluation) a rebuilt report keeps.
-EVALUATION_FILES = ("stats.csv", "evaluation.csv", "k_fit.csv", "k_curves.csv", "evaluation.md")
+EVALUATION_FILES = ("stats.csv", "evaluation.csv", "k_fit.csv", "k_curves.csv",
+                    "k_sensitivity.csv", "evaluation.md")  # fmt: skip
 K_CURVE_COLUMNS = ("movement", "muscle", "K_per_m", "rmse", "band_low", "band_high")
 PNG_DPI = 300
 #: zlib level of the PNGs (save_figure): 1 encodes a 300 dpi figure in 0.2-0.5 s where the
@@ -1614,6 +1615,11 @@ EVALUATION_TITLES = {
         "optimization's force, activation and fibres, not necessarily the muscle's: "
         "evaluation.md says which fibres)"
     ),
+    "k_sensitivity.csv": (
+        "c·K fitted again under other static-optimization costs ([history] fit_costs): a K "
+        "that moves with the sharing criterion is the criterion's as much as the muscle's "
+        "(k_within_ratio: over the study's cost)"
+    ),
     "evaluation.csv": "Every evaluated row, with its diagnostics",
 }
 
@@ -1912,7 +1918,7 @@ def write_report(
             for name in EVALUATION_FILES:
                 if (Path(keep) / name).is_file():
                     shutil.copy2(Path(keep) / name, staging / name)
-            for name in ("stats.csv", "k_fit.csv", "evaluation.csv"):
+            for name in ("stats.csv", "k_fit.csv", "k_sensitivity.csv", "evaluation.csv"):
                 table = _csv_table(staging / name)
                 if table:
                     evaluation[name] = table

@@ -64,11 +64,14 @@ def trial_task(
     trial: Mapping[str, Any],
     model: PathLike,
     settings: DesignSettings,
+    so_cost: str | None = None,
 ) -> dict[str, Any]:
     """What :func:`evaluate_study_trial` needs of one trial (paths and the study's settings,
     all plain data): ``config`` the study's recorded config (``study.json``'s ``config``),
     ``trial`` its record (subject, trial, movement, outputs, and compared_muscles and
-    compared_sides where recorded), ``model`` the subject's scaled model."""
+    compared_sides where recorded), ``model`` the subject's scaled model; ``so_cost``:
+    static optimization's cost instead of the study's (the K fit's sensitivity to the sharing
+    criterion, written to its own folder, :func:`evaluation_dir`)."""
     lowpass = config.get("id", {}).get("lowpass_hz", 6.0)
     so = config.get("so", {})
     muscle_map = config.get("model", {}).get("muscle_map", "default")
@@ -86,8 +89,9 @@ def trial_task(
         "band": so.get("emg_band", 0.10),  # [so] emg_band (there is no [emg] band)
         "lowpass_hz": lowpass if lowpass and lowpass > 0 else None,
         "muscle_map": None if muscle_map == "default" else muscle_map,
+        "variant": cost_variant(so_cost, config),
         "so_options": {
-            "cost": so.get("cost", "volume"),
+            "cost": so_cost or so.get("cost", SOSettings().cost),
             "exponent": so.get("exponent", 2.0),
             "passive": so.get("passive", "exclude"),
             "specific_tension": so.get("specific_tension", 0.25e6),
@@ -99,11 +103,27 @@ def trial_task(
     }
 
 
-def trial_tasks(study_dir: PathLike, settings: DesignSettings) -> list[dict[str, Any]]:
+def cost_variant(so_cost: str | None, config: Mapping[str, Any]) -> str | None:
+    """The folder suffix of an evaluation under another static-optimization cost than the
+    study's (None for the study's own)."""
+    if so_cost is None or so_cost == config.get("so", {}).get("cost", SOSettings().cost):
+        return None
+    return f"so-{so_cost}"
+
+
+def trial_tasks(
+    study_dir: PathLike, settings: DesignSettings, so_cost: str | None = None
+) -> list[dict[str, Any]]:
     """One task (:func:`trial_task`) per trial that succeeded."""
     study = read_study(study_dir)
     tasks = [
-        trial_task(study["config"], trial, study["subjects"][trial["subject"]]["model"], settings)
+        trial_task(
+            study["config"],
+            trial,
+            study["subjects"][trial["subject"]]["model"],
+            settings,
+            so_cost,
+        )
         for trial in study.get("trials", [])
         if trial.get("status") == "ok"
     ]
@@ -112,21 +132,28 @@ def trial_tasks(study_dir: PathLike, settings: DesignSettings) -> list[dict[str,
     return tasks
 
 
-def evaluation_dir(trial_dir: PathLike, design: str) -> Path:
-    return Path(trial_dir) / EVALUATION_DIR / design
+def evaluation_dir(trial_dir: PathLike, design: str, variant: str | None = None) -> Path:
+    """``<trial>/evaluation/<design>``, or ``<design>+<variant>`` (e.g. ``leave-one-out+so-
+    uniform``: the design solved under another static-optimization cost)."""
+    return Path(trial_dir) / EVALUATION_DIR / (design if not variant else f"{design}+{variant}")
 
 
 def _kept(task: dict[str, Any]) -> dict[str, Any] | None:
     """The status record of a trial task whose folder already holds its evaluation under the
     same design settings and history parameters (else None)."""
     settings: DesignSettings = task["settings"]
-    record_path = evaluation_dir(task["trial_dir"], settings.design) / RECORD_FILE
+    folder = evaluation_dir(task["trial_dir"], settings.design, task.get("variant"))
+    record_path = folder / RECORD_FILE
     if record_path.is_file():
         try:
             done = json.loads(record_path.read_text(encoding="utf-8"))
         except ValueError:  # cut short: evaluated again
             return None
-        if done.get("settings") == settings.record() and done.get("params") == task["params"]:
+        if (
+            done.get("settings") == settings.record()
+            and done.get("params") == task["params"]
+            and done.get("so_options") == task["so_options"]
+        ):
             return {"trial": task["trial"], "subject": task["subject"], "status": "kept"}
     return None
 
@@ -139,7 +166,7 @@ def evaluate_study_trial(task: dict[str, Any], model=None, delays=None) -> dict[
     from histact.incremental import Hashes
 
     settings: DesignSettings = task["settings"]
-    out = evaluation_dir(task["trial_dir"], settings.design)
+    out = evaluation_dir(task["trial_dir"], settings.design, task.get("variant"))
     kept = _kept(task)
     if kept is not None:
         return kept
@@ -197,10 +224,12 @@ def evaluate_study(
     *,
     workers: int = 1,
     progress: Callable[[str], None] | None = None,
+    so_cost: str | None = None,
 ) -> list[dict[str, Any]]:
-    """Every trial of a study under ``settings`` (see the module docstring)."""
+    """Every trial of a study under ``settings`` (see the module docstring); ``so_cost``:
+    static optimization's cost instead of the study's ([history] fit_costs)."""
     settings.check()
-    every = trial_tasks(study_dir, settings)
+    every = trial_tasks(study_dir, settings, so_cost)
     # Trials evaluated already (a study's trial tasks evaluate their trials) need no process.
     results: list[dict[str, Any] | None] = [_kept(task) for task in every]
     todo = [i for i, kept in enumerate(results) if kept is None]
@@ -228,12 +257,12 @@ def evaluate_study(
     return results
 
 
-def collect(study_dir: PathLike, design: str, units: bool = True):
+def collect(study_dir: PathLike, design: str, units: bool = True, so_cost: str | None = None):
     """Rows, K units (none read unless ``units``) and records of every evaluated trial of
-    ``design``."""
+    ``design`` (under static optimization's ``so_cost`` instead of the study's)."""
     rows, read, records = [], [], []
-    for task in trial_tasks(study_dir, DesignSettings(design=design)):
-        folder = evaluation_dir(task["trial_dir"], design)
+    for task in trial_tasks(study_dir, DesignSettings(design=design), so_cost):
+        folder = evaluation_dir(task["trial_dir"], design, task.get("variant"))
         if not (folder / RECORD_FILE).is_file():
             continue
         rows.extend(read_rows(folder))
@@ -252,18 +281,24 @@ def write_study_evaluation(
     bootstrap: int | None = None,
     truth_k: float | None = None,
     fit: bool = True,
+    sensitivity_costs: Sequence[str] = (),
 ) -> dict[str, Any]:
     """Pool the evaluated trials of ``designs`` into ``out`` (default ``DIR/report``); with
-    ``fit``, identify c·K on ``fit_design`` (default: the first design)."""
+    ``fit``, identify c·K on ``fit_design`` (default: the first design) and, for each of
+    ``sensitivity_costs`` evaluated (:func:`evaluate_study` with ``so_cost``), again under
+    that static-optimization cost (``k_sensitivity.csv``)."""
     from histact.evaluation.k_fit import (
         BOOTSTRAP_SAMPLES,
         IDENTIFIABILITY,
+        SENSITIVITY_NOTE,
         WITHIN_NOTE,
         fit_groups,
         k_fit_figure,
+        sensitivity_rows,
         within_stats_rows,
         work_model_note,
         write_k_fit_csv,
+        write_k_sensitivity_csv,
     )
     from histact.evaluation.report import _write_csv, write_k_curves_csv
     from histact.evaluation.statistics import subject_statistics, write_stats_csv
@@ -343,6 +378,39 @@ def write_study_evaluation(
                 f"{w['p_within']:.3g} | {w['p_within_wilcoxon']:.3g} |"
             )
         lines += ["", "![RMSE vs K](figures/k_fit.png)"]
+        study_cost = so_config.get("cost", SOSettings().cost)
+        by_cost = {study_cost: fits}
+        for cost in dict.fromkeys(sensitivity_costs):
+            if cost == study_cost:
+                continue
+            _, cost_units, _ = collect(study_dir, fit_design, units=True, so_cost=cost)
+            if not cost_units:
+                notes.append(f"\nNo trial was evaluated under static-optimization cost {cost}.")
+                continue
+            by_cost[cost] = fit_groups(cost_units, samples=bootstrap or BOOTSTRAP_SAMPLES)
+        if len(by_cost) == 1:
+            (out / "k_sensitivity.csv").unlink(missing_ok=True)  # of an earlier run's costs
+        else:
+            sensitivity = sensitivity_rows(by_cost, study_cost)
+            write_k_sensitivity_csv(out / "k_sensitivity.csv", sensitivity)
+            summary["k_sensitivity"] = sensitivity
+            lines += [
+                "",
+                "## c·K and static optimization's sharing criterion",
+                "",
+                SENSITIVITY_NOTE,
+                "",
+                "| movement | muscle | cost | c·K̂ (1/m) | within-cycle c·K | 95% CI | p | "
+                f"ratio to {study_cost} |",
+                "|---|---|---|---|---|---|---|---|",
+            ]
+            for r in sensitivity:
+                lines.append(
+                    f"| {r['movement']} | {r['muscle']} | {r['so_cost']} | {r['k_hat']:.3g} | "
+                    f"{r['k_within']:.3g} | [{r['k_within_ci_low']:.3g}, "
+                    f"{r['k_within_ci_high']:.3g}] | {r['p_within']:.3g} | "
+                    f"{r['k_within_ratio']:.3g} |"
+                )
     if warnings:
         lines += ["", "## History plug-in warnings", ""] + [f"- {w}" for w in sorted(warnings)]
     lines += notes

@@ -15,7 +15,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from histact.settings import Settings, setting
+from histact.settings import SettingError, Settings, setting
 from histact.stages.base import json_writer, table_writer, write_files
 
 PathLike = str | os.PathLike[str]
@@ -41,6 +41,23 @@ class HistorySettings(Settings):
         "(histact.evaluation.k_fit; report/k_fit.csv)",
         option="",
     )
+    fit_costs: tuple[str, ...] = setting(
+        (),
+        "in a study with fit: static-optimization costs (uniform, volume, stress) under which "
+        "c*K_hist is fitted again beside [so] cost, each solving the design once more for "
+        "every trial: how much K depends on the sharing criterion (report/k_sensitivity.csv)",
+        option="",
+    )
+
+    def check(self) -> None:
+        from histact.stages.so import COSTS
+
+        unknown = [c for c in self.fit_costs if c not in COSTS]
+        if unknown:
+            raise SettingError(
+                self.key("fit_costs"),
+                f"{', '.join(map(repr, unknown))} is not a cost (one of {', '.join(COSTS)})",
+            )
 
 
 @dataclass(frozen=True)
