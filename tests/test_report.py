@@ -114,6 +114,13 @@ def report_arguments(tmp_path_factory) -> dict:
         "False\n",
         encoding="utf-8",
     )
+    (evaluation / "k_sensitivity.csv").write_text(
+        "movement,muscle,so_cost,study_cost,k_hat,ci_low,ci_high,k_within,k_within_ci_low,"
+        "k_within_ci_high,p_within,within_subjects,k_within_ratio\nheel_raise,MedGas,volume,"
+        "volume,9.8,7.1,13.0,11.0,4.0,18.0,0.01,3,1.0\nheel_raise,MedGas,uniform,volume,6.5,"
+        "3.0,9.0,7.7,1.0,14.0,0.04,3,0.7\n",
+        encoding="utf-8",
+    )
     write_k_curves_csv(
         evaluation / "k_curves.csv",
         [_Fit("heel_raise", "MedGas", 10.0), _Fit("heel_raise", "Sol", 20.0)],
@@ -233,6 +240,7 @@ def test_html_holds_the_tables_truth_failures_and_nothing_internal(report):
     assert "no marker LASI" in text and "squat_02" in text  # the failure and its reason
     assert "Kosterina et al. 2013 Eqs. 4-7; K_hist = 10 1/m" in text  # the truth, cited
     assert "leave-one-out" in text and "9.8" in text  # stats.csv and k_fit.csv
+    assert "other static-optimization costs" in text and "uniform" in text  # k_sensitivity
     assert "Kosterina et al. 2013" in text
     for word in ("seed 00", "section 2.", "issue "):
         assert word not in text

@@ -305,6 +305,7 @@ def evaluate_subject_from_truth(
                 so_options=SO_OPTIONS
                 | {
                     "cost": job.get("so_cost", SO_OPTIONS["cost"]),
+                    "passive": job.get("passive", SO_OPTIONS["passive"]),
                     "fiber_kinematics": job.get("fiber_kinematics", "rigid_tendon"),
                 },
                 subject=data.subject.id,

@@ -12,7 +12,8 @@ coordinates and generalized forces (``--inputs truth`` of history_identification
         [--stride 4] [--k 0] [--within]
     .venv/bin/python validation/k_bias.py --scale --k 10 --subjects 7 --scale-seeds 1 2 3 \\
         --trials heel_raise_01 squat_01 squat_fast_loaded_01 [--cycles 10] [--ingredients] \\
-        [--fiber-kinematics elastic_tendon]
+        [--fiber-kinematics elastic_tendon] [--so-cost stress] [--passive include] \\
+        [--design unbounded]
 
 ``--within``: the same split of the within-cycle estimate
 (:func:`histact.evaluation.k_fit.within_cycle_fit`: each cycle on the phase grid minus the
@@ -33,11 +34,17 @@ truth's x_true in place of x (what the method gives where its work model is righ
 
 ``--ingredients`` (with ``--scale``): which of the estimator's ingredients makes λ ≠ 1. x is
 ``W·A/(F_lv·cos α)`` with ``W = Σ F·l̇·Δt``, every part from the compared muscle's own
-static-optimization solve (design ``leave-one-out``); λ is printed for x rebuilt with one or
-more parts replaced by the truth's (its force F, activation A, work W) or with the fibres
-behind the stretched tendons (``elastic``, :mod:`histact.algorithms.elastic_tendon`). The
-column ``library`` is the evaluation's own x; ``truth W, A`` differs from x_true only in
-F_lv·cos α.
+static-optimization solve (design ``leave-one-out`` unless ``--design``); λ is printed for x
+rebuilt with one or more parts replaced by the truth's (its force F, activation A, work W)
+or with the fibres behind the stretched tendons (``elastic``,
+:mod:`histact.algorithms.elastic_tendon`). The column ``library`` is the evaluation's own
+x; ``truth W, A`` differs from x_true only in F_lv·cos α.
+
+``--so-cost``, ``--passive``, ``--design``: the estimator's static optimization set up
+otherwise than the study's default (volume cost, passive force excluded, ``leave-one-out``),
+to see which of its differences from the truth's sharing (squared stress, passive force in
+the balance, no EMG bounds) moves λ. With all three as the truth's (``--so-cost stress
+--passive include --design unbounded``) what is left is the tendon and the activation floor.
 """
 
 from __future__ import annotations
@@ -332,6 +339,25 @@ def main(argv=None) -> int:
         help="the estimator's work model ([so] fiber_kinematics)",
     )
     parser.add_argument(
+        "--so-cost",
+        choices=("uniform", "volume", "stress"),
+        default=hi.SO_OPTIONS["cost"],
+        help="the estimator's sharing criterion ([so] cost; the truth's is squared stress)",
+    )
+    parser.add_argument(
+        "--passive",
+        choices=("exclude", "include"),
+        default=hi.SO_OPTIONS["passive"],
+        help="passive fibre force in static optimization's balance ([so] passive; the truth "
+        "includes it)",
+    )
+    parser.add_argument(
+        "--design",
+        choices=("leave-one-out", "unbounded"),
+        default=hi.FIT_DESIGN,
+        help="the comparison design the K units come from (the truth has no EMG bounds)",
+    )
+    parser.add_argument(
         "--ingredients",
         action="store_true",
         help="--scale: lambda of x rebuilt with the truth's force, activation or work",
@@ -351,8 +377,10 @@ def main(argv=None) -> int:
         "trials": args.trials or [args.trial],
         "cycles": args.cycles,
         "stride": args.stride,
-        "designs": [hi.FIT_DESIGN],
+        "designs": [args.design],
         "fiber_kinematics": args.fiber_kinematics,
+        "so_cost": args.so_cost,
+        "passive": args.passive,
     }
     if args.scale:
         records, ingredients = [], []

@@ -138,9 +138,10 @@ def work_model_note(fiber_kinematics: str = "rigid_tendon") -> str:
         "the c*K_hist of that estimate, not necessarily the muscle's. On synthetic subjects "
         "the within-cycle K read from about 0 to 3 times the truth's c*K_hist, by muscle, "
         "protocol and size of the effect, because static optimization shares the force "
-        "between synergists otherwise than the truth; with the truth's force and activation "
-        "it read 0.95-1.08 times, and the choice of fibres changed it by at most 16 % "
-        "(validation/README.md)."
+        "between synergists otherwise than the truth (its cost, the EMG bounds on the other "
+        "muscles, the passive force); with the truth's force and activation it read "
+        "0.95-1.08 times, with the truth's sharing rule 0.97-1.53 times, and the choice of "
+        "fibres changed it by at most 16 % (validation/README.md)."
     )
 
 
