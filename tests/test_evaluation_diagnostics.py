@@ -147,12 +147,15 @@ def test_a_cut_short_delays_file_or_evaluation_record_is_redone(tmp_path):
     assert list(DelayMemo(path).values()) == [pytest.approx(0.047)]
 
     settings = DesignSettings(design="leave-one-out")
+    so = {"cost": "volume", "exponent": 2.0}
     task = {"trial_dir": str(tmp_path), "settings": settings, "params": {"K_hist": 10.0},
-            "trial": "t", "subject": "S"}  # fmt: skip
+            "trial": "t", "subject": "S", "so_options": so}  # fmt: skip
     record = evaluation_dir(tmp_path, "leave-one-out") / "evaluation.json"
     record.parent.mkdir(parents=True)
-    whole = json.dumps({"settings": settings.record(), "params": {"K_hist": 10.0}})
+    whole = json.dumps({"settings": settings.record(), "params": {"K_hist": 10.0},
+                        "so_options": so})  # fmt: skip
     record.write_text(whole, encoding="utf-8")
     assert _kept(task) == {"trial": "t", "subject": "S", "status": "kept"}
+    assert _kept(task | {"so_options": so | {"cost": "uniform"}}) is None  # another SO
     record.write_text(whole[:-5], encoding="utf-8")
     assert _kept(task) is None

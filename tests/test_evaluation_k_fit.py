@@ -171,6 +171,42 @@ def test_within_cycle_estimate_refuses_one_cycle_or_an_x_that_does_not_vary():
     assert "the same in every cycle" in same.within_note
 
 
+def test_a_cycle_unlike_the_others_is_left_out_of_the_within_cycle_estimate():
+    """A spurious 4th "cycle" per set (30 frames of the pause after the last repetition, where
+    x stays at its end value and the EMG is noise): phase matching it against real cycles
+    wrecks the estimate; left out (its length is 27 % of the median), c·K = 10 is found."""
+    from dataclasses import replace
+
+    from histact.evaluation.k_fit import (
+        cycle_sets,
+        like_cycles,
+        within_cycle_fit,
+        within_cycle_terms,
+    )
+
+    rng = np.random.default_rng(5)
+    data = cycled_units(10.0, rng)
+    tails = []
+    for cycles in cycle_sets(data).values():
+        last = cycles[-1]
+        flat = np.full(30, last.x.max())
+        tails.append(
+            replace(last, cycle=last.cycle + 1, emg=0.3 + rng.normal(0, 0.05, 30),
+                    activation=np.full(30, 0.3), x=flat)
+        )  # fmt: skip
+    fit = within_cycle_fit(data + tails)
+    assert fit.k_within == pytest.approx(within_cycle_fit(data).k_within, rel=1e-12)
+    assert fit.k_within == pytest.approx(10.0, rel=0.25)
+    assert "14 cycle(s) left out" in fit.within_note
+    sets = cycle_sets(data + tails)
+    assert all(len(like_cycles(c)) == 3 for c in sets.values())
+    n = d = 0.0
+    for cycles in sets.values():  # what the estimate would be with the tails in
+        t = within_cycle_terms(cycles)
+        n, d = n - t[0], d + t[1]
+    assert abs(n / d - 10.0) > 2.5
+
+
 def test_within_cycle_ci_is_the_jackknife_t_interval_of_the_subjects_ratio():
     from scipy import stats
 

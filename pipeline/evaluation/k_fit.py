@@ -40,8 +40,10 @@ here is c·K (c = 1 reads it as K_hist).
   :func:`within_stats_rows` makes them ``stats.csv`` rows (design ``<design>+within-cycle``,
   Holm over a movement's muscles).
 
-  What it needs: at least :data:`MIN_CYCLES` cycles per set, and a work window under which x
-  varies across cycles (under ``work_window = active`` with a reset in every cycle of
+  What it needs: at least :data:`MIN_CYCLES` cycles per set of like length (a cycle more
+  than :data:`CYCLE_LENGTH_TOLERANCE` from its set's median length is left out and counted in
+  ``note``: a pause or fidget taken for a cycle cannot be phase-matched), and a work window
+  under which x varies across cycles (under ``work_window = active`` with a reset in every cycle of
   identical cycles x̃ = 0 and there is no estimate: NaN with the reason in ``note``). What it
   cannot see: a history effect identical in every cycle (it is removed with ε), and an
   estimator error that changes from cycle to cycle the way W does (a drift, fatigue, a
@@ -76,6 +78,10 @@ PHASE_POINTS = 101
 MIN_CYCLES = 2
 #: Below this share of Σ x² left after removing the phase mean, x does not vary across cycles.
 VARIATION_FLOOR = 1e-6
+#: A cycle whose frame count differs from its set's median by more than this share is not a
+#: repetition of the same movement (a pause or a fidget taken for a cycle, a trial cut short):
+#: the within-cycle estimate leaves it out, as phase matching needs like cycles.
+CYCLE_LENGTH_TOLERANCE = 0.25
 #: Appended to the design's name in the ``stats.csv`` rows of the within-cycle test.
 WITHIN_SUFFIX = "+within-cycle"
 WITHIN_COLUMNS = (
@@ -209,6 +215,17 @@ def cycle_sets(units: Sequence[KUnit]) -> dict[tuple[str, str, str, str], list[K
     return {key: sorted(members, key=lambda u: u.cycle) for key, members in sets.items()}
 
 
+def like_cycles(cycles: Sequence[KUnit]) -> list[KUnit]:
+    """The cycles of one set whose frame count is within :data:`CYCLE_LENGTH_TOLERANCE` of
+    the set's median (the frames are equally spaced, so this is their duration)."""
+    if not cycles:
+        return []
+    lengths = np.array([u.emg.size for u in cycles], dtype=float)
+    median = float(np.median(lengths))
+    keep = np.abs(lengths / median - 1.0) <= CYCLE_LENGTH_TOLERANCE + 1e-12
+    return [u for u, k in zip(cycles, keep, strict=True) if k]
+
+
 def within_cycle_terms(
     cycles: Sequence[KUnit], points: int = PHASE_POINTS
 ) -> tuple[float, float, float]:
@@ -310,8 +327,11 @@ def within_cycle_fit(
     from histact.evaluation.statistics import ttest_p, wilcoxon_p
 
     sums: dict[str, list[float]] = {}
-    used = 0
+    used = unlike = 0
     for (subject, *_), cycles in cycle_sets(units).items():
+        like = like_cycles(cycles)
+        unlike += len(cycles) - len(like)
+        cycles = like
         if len(cycles) < MIN_CYCLES:
             continue
         used += 1
@@ -330,6 +350,12 @@ def within_cycle_fit(
         )
     elif len(kept) < 2:
         note = "one subject: no test over subjects"
+    if unlike:
+        left_out = (
+            f"{unlike} cycle(s) left out: their length differs from their set's median by more "
+            f"than {CYCLE_LENGTH_TOLERANCE:.0%}"
+        )
+        note = f"{note}; {left_out}" if note else left_out
     n = np.array([-t[0] for t in kept.values()])
     d = np.array([t[1] for t in kept.values()])
     low, high = ratio_ci(n, d, confidence)

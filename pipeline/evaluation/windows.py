@@ -5,15 +5,28 @@ attempt"; a synthetic or lab trial also holds quiet standing before and after th
 where EMG and activations both sit near their floor and dilute any difference. Windows are
 found from the joint angles alone (never from the EMG or activations being compared):
 
-1. the *deviation* ``d(t) = ‖q(t) − q_rest‖`` (rad) over the rotational coordinates given,
-   ``q_rest`` the median pose over the first :attr:`WindowSettings.rest_s` seconds (the trial
-   starts at rest, as the study protocol does);
+1. the *deviation* ``d(t)`` (rad) of the rotational coordinates given from ``q_rest``, the
+   median pose over the first :attr:`WindowSettings.rest_s` seconds (the trial starts at
+   rest, as the study protocol does): with ``signal = "principal"`` (default) the size of
+   ``q(t) − q_rest`` along the trial's main direction of movement, ``|v·(q(t) − q_rest)|``
+   with ``v`` the first right singular vector of the frames × coordinates deviations; with
+   ``signal = "norm"`` its norm ``‖q(t) − q_rest‖``. The norm adds up every coordinate's
+   noise: on IK of soft-tissue-marked trials the quiet standing of a heel raise sat at
+   10–25 % of the peak (about 1° of noise on each of 20 angles), above the low threshold,
+   and the cycles ran from pause to pause with a spurious one at the end. Along ``v`` the
+   noise of the coordinates that do not carry the movement drops out; where every
+   coordinate moves in proportion (one pattern of movement) the two are the same;
 2. with ``p = max d``, a *cycle* is a run of frames with ``d > low·p`` that reaches
    ``d > high·p`` somewhere (hysteresis: the high threshold finds the movement, the low one
    places its onset and end); runs closer than :attr:`WindowSettings.merge_gap_s` are merged
-   and runs shorter than :attr:`WindowSettings.min_cycle_s` dropped;
+   and runs shorter than :attr:`WindowSettings.min_cycle_s` dropped. The low threshold is
+   raised to four times the median of ``d`` over the frames below ``split·p`` (the pauses: the
+   noise of the kinematics at rest) where that is higher, at most to ``high·p/2``, so that
+   noise in a pause is not taken for movement (on the noise-free synthetic truth it stays
+   ``low·p``);
 3. a run holding several repetitions without a pause is split at the deepest frame of each
    interior valley where ``d < split·p`` (three squats in a row dip back towards standing);
+   a piece that does not itself reach ``high·p`` is not a repetition and is dropped;
 4. the *movement window* runs from the first cycle's onset to the last cycle's end.
 
 A heel raise held on the toes stays far from the rest pose during the hold, so the hold is
@@ -39,12 +52,15 @@ class WindowSettings:
     rest_s: float = 0.2
     min_cycle_s: float = 0.2
     merge_gap_s: float = 0.05
+    signal: str = "principal"  # or "norm" (module docstring, step 1)
 
 
 #: The one default of every detection threshold.
 DEFAULT_WINDOW_SETTINGS = WindowSettings()
 #: Window names a comparison can be taken over.
 WINDOWS = ("movement", "trial")
+#: The deviation signals of step 1 (module docstring).
+SIGNALS = ("principal", "norm")
 
 
 @dataclass(frozen=True, eq=False)
@@ -89,8 +105,14 @@ class TrialWindows:
                 "rest_s": self.settings.rest_s,
                 "min_cycle_s": self.settings.min_cycle_s,
                 "merge_gap_s": self.settings.merge_gap_s,
+                "signal": self.settings.signal,
             },
-            "signal": "norm of the rotational coordinates' deviation from the rest pose (rad)",
+            "signal": (
+                "the rotational coordinates' deviation from the rest pose along the trial's "
+                "first principal direction (rad)"
+                if self.settings.signal == "principal"
+                else "norm of the rotational coordinates' deviation from the rest pose (rad)"
+            ),
         }
 
 
@@ -117,21 +139,39 @@ def _split_run(deviation: np.ndarray, first: int, last: int, level: float) -> li
     return pieces
 
 
+def deviation_signal(deviations: np.ndarray, signal: str = "principal") -> np.ndarray:
+    """Step 1 of the module docstring on frames × coordinates ``deviations`` from the rest
+    pose: their size along the first right singular vector (``principal``), or their norm."""
+    deviations = np.asarray(deviations, dtype=float)
+    one_way = signal == "norm" or deviations.shape[1] == 1 or not np.any(deviations)
+    if one_way or not np.all(np.isfinite(deviations)):  # NaN: the norm's NaN is refused
+        return np.linalg.norm(deviations, axis=1)
+    _, _, vt = np.linalg.svd(deviations, full_matrices=False)
+    return np.abs(deviations @ vt[0])
+
+
 def detect_windows(
     time, q, settings: WindowSettings = DEFAULT_WINDOW_SETTINGS, source=None
 ) -> TrialWindows:
     """Movement and cycle windows of a trial from its rotational coordinates ``q`` (frames ×
     coordinates, rad; see the module docstring). Raises :class:`HistactError` naming
     ``source`` when nothing moves."""
+    if settings.signal not in SIGNALS:
+        raise HistactError(
+            source, f"window signal must be one of {', '.join(SIGNALS)}, not {settings.signal!r}"
+        )
     time = np.asarray(time, dtype=float)
     q = np.asarray(q, dtype=float).reshape(time.size, -1)
     rest = q[time <= time[0] + settings.rest_s]
-    deviation = np.linalg.norm(q - np.median(rest, axis=0), axis=1)
+    deviation = deviation_signal(q - np.median(rest, axis=0), settings.signal)
     peak = float(deviation.max()) if deviation.size else 0.0
     if not peak > 0 or not np.isfinite(peak):
         raise HistactError(source, "the coordinates do not move: no movement window")
     step = float(np.median(np.diff(time))) if time.size > 1 else 1.0
-    runs = [r for r in _runs(deviation > settings.low * peak)]
+    paused = deviation[deviation < settings.split * peak]
+    noise = float(np.median(paused)) if paused.size else 0.0
+    low = min(max(settings.low * peak, 4.0 * noise), 0.5 * settings.high * peak)
+    runs = [r for r in _runs(deviation > low)]
     merged: list[tuple[int, int]] = []
     for first, last in runs:
         if merged and time[first] - time[merged[-1][1]] <= settings.merge_gap_s + 1e-9:
@@ -143,7 +183,8 @@ def detect_windows(
         if deviation[first : last + 1].max() <= settings.high * peak:
             continue
         for a, b in _split_run(deviation, first, last, settings.split * peak):
-            if (b - a) * step >= settings.min_cycle_s - 1e-9:
+            long_enough = (b - a) * step >= settings.min_cycle_s - 1e-9
+            if long_enough and deviation[a : b + 1].max() > settings.high * peak:
                 cycles.append((int(a), int(b)))
     if not cycles:
         raise HistactError(source, "no movement window found in the coordinates")
