@@ -45,6 +45,7 @@ PathLike = str | os.PathLike[str]
 STUDY_FILE = "study.json"
 REPORT_DIR = "report"
 DEFAULT_PAIRS = {"heel_raise": ("MedGas", "Sol"), "squat": ("TibAnt", "RecFem")}
+SO_DEFAULTS = SOSettings()
 
 
 def read_study(study_dir: PathLike) -> dict[str, Any]:
@@ -90,12 +91,12 @@ def trial_task(
         "lowpass_hz": lowpass if lowpass and lowpass > 0 else None,
         "muscle_map": None if muscle_map == "default" else muscle_map,
         "variant": cost_variant(so_cost, config),
-        "so_options": {
-            "cost": so_cost or so.get("cost", SOSettings().cost),
-            "exponent": so.get("exponent", 2.0),
-            "passive": so.get("passive", "exclude"),
-            "specific_tension": so.get("specific_tension", 0.25e6),
-            "fiber_kinematics": so.get("fiber_kinematics", SOSettings().fiber_kinematics),
+        "so_options": {  # the study's [so], SOSettings' defaults where a record lacks one
+            "cost": so_cost or so.get("cost", SO_DEFAULTS.cost),
+            "exponent": so.get("exponent", SO_DEFAULTS.exponent),
+            "passive": so.get("passive", SO_DEFAULTS.passive),
+            "specific_tension": so.get("specific_tension", SO_DEFAULTS.specific_tension),
+            "fiber_kinematics": so.get("fiber_kinematics", SO_DEFAULTS.fiber_kinematics),
         },
         "plugin": config.get("history", {}).get("plugin", "kosterina2013"),
         "params": dict(config.get("history", {}).get("params", {})),
@@ -106,7 +107,7 @@ def trial_task(
 def cost_variant(so_cost: str | None, config: Mapping[str, Any]) -> str | None:
     """The folder suffix of an evaluation under another static-optimization cost than the
     study's (None for the study's own)."""
-    if so_cost is None or so_cost == config.get("so", {}).get("cost", SOSettings().cost):
+    if so_cost is None or so_cost == config.get("so", {}).get("cost", SO_DEFAULTS.cost):
         return None
     return f"so-{so_cost}"
 
@@ -329,7 +330,7 @@ def write_study_evaluation(
     write_together({out / "evaluation.csv": lambda p: _write_csv(p, list(records[0]), records)})
     summary: dict[str, Any] = {"stats": [s.as_dict() for s in stats], "designs": list(by_design)}
     so_config = read_study(study_dir)["config"].get("so", {})
-    fiber_kinematics = so_config.get("fiber_kinematics", SOSettings().fiber_kinematics)
+    fiber_kinematics = so_config.get("fiber_kinematics", SO_DEFAULTS.fiber_kinematics)
     summary["fiber_kinematics"] = fiber_kinematics
     lines = ["# Comparison designs and K_hist", ""]
     if "paper" in by_design:
@@ -378,7 +379,7 @@ def write_study_evaluation(
                 f"{w['p_within']:.3g} | {w['p_within_wilcoxon']:.3g} |"
             )
         lines += ["", "![RMSE vs K](figures/k_fit.png)"]
-        study_cost = so_config.get("cost", SOSettings().cost)
+        study_cost = so_config.get("cost", SO_DEFAULTS.cost)
         by_cost = {study_cost: fits}
         for cost in dict.fromkeys(sensitivity_costs):
             if cost == study_cost:
