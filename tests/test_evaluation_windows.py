@@ -70,6 +70,9 @@ def test_a_held_pose_stays_inside_its_cycle():
     a, b = frames(time, *windows.cycles[0])
     assert a == pytest.approx(1.0 + 0.05 * 0.5, abs=0.011)
     assert b == pytest.approx(5.0 - 0.05 * 0.5, abs=0.011)
+    # A low threshold set above high/2 is the user's (the noise rule only raises it).
+    higher = detect_windows(time, angle[:, None], WindowSettings(low=0.15))
+    assert frames(time, *higher.cycles[0])[0] == pytest.approx(1.0 + 0.15 * 0.5, abs=0.011)
 
 
 def test_short_blips_are_not_cycles_and_still_trials_are_refused():

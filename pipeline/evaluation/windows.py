@@ -20,10 +20,10 @@ found from the joint angles alone (never from the EMG or activations being compa
    ``d > high·p`` somewhere (hysteresis: the high threshold finds the movement, the low one
    places its onset and end); runs closer than :attr:`WindowSettings.merge_gap_s` are merged
    and runs shorter than :attr:`WindowSettings.min_cycle_s` dropped. The low threshold is
-   raised to four times the median of ``d`` over the frames below ``split·p`` (the pauses: the
-   noise of the kinematics at rest) where that is higher, at most to ``high·p/2``, so that
-   noise in a pause is not taken for movement (on the noise-free synthetic truth it stays
-   ``low·p``);
+   raised to four times the median of ``d`` over the frames below ``split·p`` (the pauses:
+   the noise of the kinematics at rest) where that is higher, the noise taking it at most
+   to ``high·p/2``, so that noise in a pause is not taken for movement (on the noise-free
+   synthetic truth it stays ``low·p``);
 3. a run holding several repetitions without a pause is split at the deepest frame of each
    interior valley where ``d < split·p`` (three squats in a row dip back towards standing);
    a piece that does not itself reach ``high·p`` is not a repetition and is dropped;
@@ -170,7 +170,7 @@ def detect_windows(
     step = float(np.median(np.diff(time))) if time.size > 1 else 1.0
     paused = deviation[deviation < settings.split * peak]
     noise = float(np.median(paused)) if paused.size else 0.0
-    low = min(max(settings.low * peak, 4.0 * noise), 0.5 * settings.high * peak)
+    low = max(settings.low * peak, min(4.0 * noise, 0.5 * settings.high * peak))
     runs = [r for r in _runs(deviation > low)]
     merged: list[tuple[int, int]] = []
     for first, last in runs:
