@@ -52,3 +52,17 @@ def test_k_bias_refuses_options_it_cannot_run(scripts, capsys, options, message)
         k_bias.main(options)
     assert stop.value.code == 2
     assert message in capsys.readouterr().err
+
+
+def test_chain_split_refuses_a_missing_run_and_reads_an_empty_one(tmp_path, capsys):
+    sys.path.insert(0, str(VALIDATION))
+    try:
+        import chain_split
+    finally:
+        sys.path.remove(str(VALIDATION))
+    with pytest.raises(SystemExit) as stop:
+        chain_split.main([str(tmp_path / "nothing")])
+    assert stop.value.code == 2
+    assert "no such run folder" in capsys.readouterr().err
+    assert chain_split.main([str(tmp_path)]) == 0  # no seeds: nothing printed
+    assert capsys.readouterr().out == ""
