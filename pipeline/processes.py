@@ -131,9 +131,23 @@ def start_rerun_fork_server() -> bool:
     )
 
 
-def fork_server_pool(workers: int) -> ProcessPoolExecutor:
-    """A process pool of ``workers`` processes from :func:`fork_server_context`."""
-    return ProcessPoolExecutor(workers, mp_context=fork_server_context())
+def fork_server_pool(workers: int, modules: tuple[str, ...] = ()) -> ProcessPoolExecutor:
+    """A process pool of ``workers`` processes from :func:`fork_server_context`; each process
+    imports ``modules`` as it starts (its initializer), before its first task."""
+    if not modules:
+        return ProcessPoolExecutor(workers, mp_context=fork_server_context())
+    return ProcessPoolExecutor(
+        workers, mp_context=fork_server_context(), initializer=_warm_up, initargs=tuple(modules)
+    )
+
+
+def _warm_up(*names: str) -> None:
+    """A worker's initializer: :func:`import_modules`, never breaking the pool (a module that
+    does not import is imported, and fails, where a task needs it)."""
+    try:
+        import_modules(*names)
+    except Exception:  # a warm-up only
+        pass
 
 
 def import_modules(*names: str) -> None:
@@ -143,12 +157,15 @@ def import_modules(*names: str) -> None:
 
 
 def start_warm_pool(workers: int, modules: tuple[str, ...]) -> None:
-    """Start a pool of ``workers`` processes now, each importing ``modules`` (a task each),
+    """Start a pool of ``workers`` processes now, each importing ``modules`` as it starts,
     for the next :func:`warm_pool` of this process to take: so that the processes start and
-    import while something else finishes (the study's last trials), not after it."""
-    pool = fork_server_pool(workers)
+    import while something else finishes (the study's last trials), not after it. The
+    imports are each process's initializer, not tasks: a task each could be taken twice by
+    the first process up, leaving the second cold. The no-op tasks start the processes now
+    (the pool spawns them on demand)."""
+    pool = fork_server_pool(workers, tuple(modules))
     for _ in range(workers):
-        pool.submit(import_modules, *modules)
+        pool.submit(import_modules)
     _WARM.append((workers, pool))
 
 
