@@ -280,3 +280,11 @@ def test_an_evaluation_under_another_so_cost_is_not_kept(tmp_path):
     record["config"]["so"]["cost"] = "uniform"
     (root / "study.json").write_text(json.dumps(record))
     assert [r["status"] for r in evaluate_study(root, DesignSettings())] == ["ok", "ok"]
+    # A cost asked for but never evaluated: said in evaluation.md, no sensitivity table.
+    summary = write_study_evaluation(
+        root, ["leave-one-out"], bootstrap=20, sensitivity_costs=("stress",)
+    )
+    assert "k_sensitivity" not in summary
+    assert not (root / "report" / "k_sensitivity.csv").exists()
+    text = (root / "report" / "evaluation.md").read_text()
+    assert "No trial was evaluated under static-optimization cost stress." in text

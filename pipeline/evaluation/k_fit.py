@@ -592,8 +592,8 @@ SENSITIVITY_NOTE = (
     "activation (W = sum F*v*dt, x = W*A/(F_lv*cos alpha)), so a K that changes with the "
     "criterion is the criterion's as much as the muscle's: k_within_ratio is each criterion's "
     "within-cycle c*K over the study's. On synthetic subjects whose truth shares by squared "
-    "stress the within-cycle K read 0.16-2.4 times the truth's across these three criteria "
-    "(validation/README.md)."
+    "stress the median within-cycle K read 0.1-2.8 times the truth's across these three "
+    "criteria (validation/README.md, runs 7, 10 and 11)."
 )
 
 
@@ -620,22 +620,11 @@ def sensitivity_rows(fits_by_cost: Mapping[str, Sequence[KFit]], study_cost: str
                 else math.nan
             )
             rows.append(
-                {
-                    "movement": fit.movement,
-                    "muscle": fit.muscle,
-                    "so_cost": cost,
-                    "study_cost": study_cost,
-                    "k_hat": fit.k_hat,
-                    "ci_low": fit.ci_low,
-                    "ci_high": fit.ci_high,
-                    "k_within": record["k_within"],
-                    "k_within_ci_low": record["k_within_ci_low"],
-                    "k_within_ci_high": record["k_within_ci_high"],
-                    "p_within": record["p_within"],
-                    "within_subjects": record["within_subjects"],
-                    "k_within_ratio": ratio,
-                }
-            )
+                {"movement": fit.movement, "muscle": fit.muscle, "so_cost": cost,
+                 "study_cost": study_cost}
+                | {c: record[c] for c in K_SENSITIVITY_COLUMNS[4:-1]}  # the fit's own columns
+                | {"k_within_ratio": ratio}
+            )  # fmt: skip
     return rows
 
 
