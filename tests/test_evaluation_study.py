@@ -10,7 +10,11 @@ import pytest
 from histact.cli import main
 from histact.evaluation.designs import DesignSettings
 from histact.evaluation.report import read_k_curves
-from histact.evaluation.study_evaluation import evaluate_study, write_study_evaluation
+from histact.evaluation.study_evaluation import (
+    K_FIT_OUTPUTS,
+    evaluate_study,
+    write_study_evaluation,
+)
 from histact.io.sto import write_sto
 from histact.model.osim import load_model
 from histact.resources import DEFAULT_MODEL
@@ -115,6 +119,7 @@ def test_fit_k_and_compare_study_commands(study, tmp_path, capsys):
     assert "rigid-tendon fibre work" in out
     text = (study / "report" / "evaluation.md").read_text()
     assert "design 'paper' is circular" in text
+    assert (study / "report" / "k_fit.csv").is_file() and "not fitted" not in text
     assert (
         main(
             [
@@ -132,6 +137,11 @@ def test_fit_k_and_compare_study_commands(study, tmp_path, capsys):
     with open(tmp_path / "rows.csv", newline="") as handle:
         rows = list(csv.DictReader(handle))
     assert len(rows) == 8 and {r["design"] for r in rows} == {"unbounded"}
+    # The report is this run's: fit-k's K files would belong to other stats.
+    report = study / "report"
+    assert not any((report / name).exists() for name in K_FIT_OUTPUTS)
+    assert "K_hist was not fitted in this run" in (report / "evaluation.md").read_text()
+    assert {r["design"] for r in csv.DictReader((report / "stats.csv").open())} == {"unbounded"}
     assert main(["compare", "--design", "paper", "--out", str(tmp_path / "x.csv")]) == 2
 
 

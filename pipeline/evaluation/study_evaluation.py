@@ -273,6 +273,14 @@ def collect(study_dir: PathLike, design: str, units: bool = True, so_cost: str |
     return rows, read, records
 
 
+#: What a fit writes into the report (removed by a run that does not fit).
+K_FIT_OUTPUTS = ("k_fit.csv", "k_curves.csv", "k_sensitivity.csv", "figures/k_fit.png")
+NOT_FITTED = (
+    "K_hist was not fitted in this run (`histact fit-k STUDY_DIR` or `[history] fit = true` "
+    "fits it); the K files of an earlier fit were removed, as they belong to other stats."
+)
+
+
 def write_study_evaluation(
     study_dir: PathLike,
     designs: Sequence[str],
@@ -412,6 +420,10 @@ def write_study_evaluation(
                     f"{r['k_within_ci_high']:.3g}] | {r['p_within']:.3g} | "
                     f"{r['k_within_ratio']:.3g} |"
                 )
+    else:  # a report is one run's: no K files of an earlier fit beside these stats
+        for stale in K_FIT_OUTPUTS:
+            (out / stale).unlink(missing_ok=True)
+        lines += ["", NOT_FITTED]
     if warnings:
         lines += ["", "## History plug-in warnings", ""] + [f"- {w}" for w in sorted(warnings)]
     lines += notes
