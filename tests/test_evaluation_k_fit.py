@@ -129,7 +129,12 @@ def cycled_units(k_true, rng, *, subjects=7, drift=0.3, cycles=3, bias=0.03, noi
 def test_within_cycle_estimate_is_not_fooled_by_a_periodic_estimator_error():
     from scipy import stats
 
-    from histact.evaluation.k_fit import WITHIN_SUFFIX, within_cycle_groups, within_stats_rows
+    from histact.evaluation.k_fit import (
+        WITHIN_SUFFIX,
+        ratio_detectable,
+        within_cycle_groups,
+        within_stats_rows,
+    )
 
     data = cycled_units(0.0, np.random.default_rng(4))
     # The pooled regression and the RMSE minimiser read the periodic error as history.
@@ -146,6 +151,8 @@ def test_within_cycle_estimate_is_not_fooled_by_a_periodic_estimator_error():
     assert within.p_within_wilcoxon == pytest.approx(stats.wilcoxon(n).pvalue)
     assert within.p_within_ttest == pytest.approx(stats.ttest_1samp(n, 0.0).pvalue)
     assert fit.as_dict()["k_within"] == within.k_within
+    assert within.k_within_detectable == pytest.approx(ratio_detectable(n, d), rel=1e-12)
+    assert fit.as_dict()["k_within_detectable"] > within.k_within_ci_high - within.k_within
     (row,) = within_stats_rows(within_cycle_groups(data), "leave-one-out")
     assert row.design == "leave-one-out" + WITHIN_SUFFIX
     assert row.mean_diff == pytest.approx(within.k_within) and row.p_holm == row.p_ttest
@@ -250,6 +257,37 @@ def test_within_cycle_p_is_the_test_its_ci_inverts():
     assert disagree_wilcoxon > 0  # why p_within is this test, not the Wilcoxon beside it
     assert math.isnan(ratio_p(n[:1], d[:1]))
     assert ratio_p(np.zeros(3), np.ones(3)) == 1.0
+
+
+def test_detectable_ck_is_the_effect_the_test_finds_four_times_in_five():
+    """ratio_detectable = (t_0.975 + t_0.80)·SE by hand; and for cohorts of 12 subjects with
+    equal D_s (the jackknife SE is then the mean's), the test of ratio_p finds an effect of
+    that size, at the spread's true SE, in 80 % of 4000 cohorts (binomial SD 0.6 %), and one
+    of half that size in clearly fewer."""
+    from scipy import stats
+
+    from histact.evaluation.k_fit import _ratio_jackknife, ratio_detectable, ratio_p
+
+    n = np.array([3.0, -1.0, 4.0, 1.5, 9.0, 2.0, 0.5])
+    d = np.array([1.0, 0.5, 2.0, 0.7, 3.0, 1.1, 0.4])
+    _, se, _ = _ratio_jackknife(n, d)
+    expected = (stats.t.ppf(0.975, 6) + stats.t.ppf(0.80, 6)) * se
+    assert ratio_detectable(n, d) == pytest.approx(expected, rel=1e-12)
+    assert ratio_detectable(n, d, power=0.5) < expected
+    assert math.isnan(ratio_detectable(n[:1], d[:1]))
+    m, sigma = 12, 3.0
+    effect = (stats.t.ppf(0.975, m - 1) + stats.t.ppf(0.80, m - 1)) * sigma / np.sqrt(m)
+    rng = np.random.default_rng(11)
+    found = {1.0: 0, 0.5: 0}
+    for _ in range(4000):
+        noise = rng.normal(0.0, sigma, m)
+        for share in found:
+            found[share] += ratio_p(share * effect + noise, np.ones(m)) < 0.05
+    assert found[1.0] / 4000 == pytest.approx(0.80, abs=0.025)
+    assert found[0.5] / 4000 < 0.40
+    # And the cohorts' own estimate of it is centred near that effect (SE estimated).
+    estimates = [ratio_detectable(rng.normal(0.0, sigma, m), np.ones(m)) for _ in range(2000)]
+    assert np.median(estimates) == pytest.approx(effect, rel=0.08)
 
 
 def test_within_cycle_ci_covers_the_truth_where_a_percentile_bootstrap_of_7_subjects_does_not():

@@ -3,6 +3,7 @@ histact fit-k, histact compare --study)."""
 
 import csv
 import json
+import math
 
 import numpy as np
 import pytest
@@ -117,6 +118,7 @@ def test_fit_k_and_compare_study_commands(study, tmp_path, capsys):
     out = capsys.readouterr().out
     assert "only c*K_hist is identifiable" in out
     assert "rigid-tendon fibre work" in out
+    assert "within-cycle: fewer than 2 cycles" in out  # why there is no within-cycle estimate
     text = (study / "report" / "evaluation.md").read_text()
     assert "design 'paper' is circular" in text
     assert (study / "report" / "k_fit.csv").is_file() and "not fitted" not in text
@@ -143,6 +145,18 @@ def test_fit_k_and_compare_study_commands(study, tmp_path, capsys):
     assert "K_hist was not fitted in this run" in (report / "evaluation.md").read_text()
     assert {r["design"] for r in csv.DictReader((report / "stats.csv").open())} == {"unbounded"}
     assert main(["compare", "--design", "paper", "--out", str(tmp_path / "x.csv")]) == 2
+
+
+def test_fit_k_prints_the_within_cycle_estimate_and_what_it_could_detect():
+    from histact.cli.fit_k import within_line
+
+    row = {"k_within": 12.0, "k_within_ci_low": 2.5, "k_within_ci_high": 21.5,
+           "p_within": 0.021, "k_within_detectable": 14.2, "within_note": ""}  # fmt: skip
+    assert within_line(row) == (
+        "; within-cycle 12 [2.5, 21.5], p = 0.021, 80% power from c*K = 14.2"
+    )
+    none = row | {"k_within": math.nan, "within_note": "one subject: no test over subjects"}
+    assert within_line(none) == "; within-cycle: one subject: no test over subjects"
 
 
 def test_the_inverse_dynamics_is_read_back_under_its_key(study):

@@ -66,3 +66,24 @@ def test_chain_split_refuses_a_missing_run_and_reads_an_empty_one(tmp_path, caps
     assert "no such run folder" in capsys.readouterr().err
     assert chain_split.main([str(tmp_path)]) == 0  # no seeds: nothing printed
     assert capsys.readouterr().out == ""
+
+
+def test_an_older_seeds_detectable_ck_is_derived_from_its_ci(scripts):
+    """history_identification.detectable_ck: the k_fit column where a seed has it, else the
+    same (t₀.₉₇₅ + t₀.₈₀)·SE from the jackknife CI's half-width (the library's formula)."""
+    import math
+
+    import numpy as np
+
+    from histact.evaluation.k_fit import ratio_ci, ratio_detectable
+
+    history_identification, _ = scripts
+    n = np.array([3.0, -1.0, 4.0, 1.5, 9.0, 2.0, 0.5])
+    d = np.array([1.0, 0.5, 2.0, 0.7, 3.0, 1.1, 0.4])
+    low, high = ratio_ci(n, d)
+    older = {"within_subjects": 7, "k_within_ci_low": low, "k_within_ci_high": high}
+    assert history_identification.detectable_ck(older) == pytest.approx(
+        ratio_detectable(n, d), rel=1e-12
+    )
+    assert history_identification.detectable_ck(older | {"k_within_detectable": 5.0}) == 5.0
+    assert math.isnan(history_identification.detectable_ck(older | {"within_subjects": 1}))

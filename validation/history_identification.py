@@ -470,9 +470,30 @@ def refit_within(record: dict, folder: Path) -> dict:
     return record | {"stats": stats, "k_fit": k_fit}
 
 
+def _nanmedian(values) -> float:
+    finite = [v for v in values if _finite(v)]
+    return float(np.median(finite)) if finite else math.nan
+
+
 def _nanmean(values) -> float:
     finite = [v for v in values if _finite(v)]
     return float(np.mean(finite)) if finite else math.nan
+
+
+def detectable_ck(fit: dict) -> float:
+    """A seed's smallest c·K that its within-cycle test finds with 80 % power
+    (``k_within_detectable``, :func:`histact.evaluation.k_fit.ratio_detectable`); for seeds
+    run before that column, the same from the CI's half-width and the subjects' number."""
+    from scipy import stats
+
+    if "k_within_detectable" in fit:
+        return float(fit["k_within_detectable"])
+    m = fit.get("within_subjects") or 0
+    low, high = fit.get("k_within_ci_low", math.nan), fit.get("k_within_ci_high", math.nan)
+    if m < 2 or not (_finite(low) and _finite(high)):
+        return math.nan
+    t1 = float(stats.t.ppf(1 - ALPHA / 2, m - 1))
+    return (t1 + float(stats.t.ppf(POWER_TARGET, m - 1))) * (high - low) / (2 * t1)
 
 
 def _finite(x) -> bool:
@@ -505,6 +526,7 @@ def aggregate(records: list[dict]) -> list[dict]:
                     "diff": [],
                     "n": [],
                     "truth": [],
+                    "detectable": [],
                 },
             )
             e["seeds"] += 1
@@ -529,6 +551,8 @@ def aggregate(records: list[dict]) -> list[dict]:
                     e["k_within"] += 1
                 if low <= 0.0 <= high:
                     e["ci0"] += 1
+                if s["design"] == WITHIN_DESIGN:
+                    e["detectable"].append(detectable_ck(fit))
     rows = []
     for (condition, k, design, movement, muscle), e in table.items():
         truths = [t for t in e["truth"] if t]
@@ -554,6 +578,7 @@ def aggregate(records: list[dict]) -> list[dict]:
                 "k_hat_sd": float(np.std(e["k_hat"], ddof=1)) if len(e["k_hat"]) > 1 else math.nan,
                 "k_within_25pct": e["k_within"] / fits if fits and k else math.nan,
                 "ci_contains_0": e["ci0"] / fits if fits else math.nan,
+                "k_detectable_median": _nanmedian(e["detectable"]),
                 "truth_rms_dA": rms,
                 "emg_error": error,
                 "effect_over_error": rms / error if error > 0 else math.nan,
@@ -1060,12 +1085,14 @@ def write_outputs(out: Path, records: list[dict]) -> None:
         "differencing, histact.evaluation.k_fit.within_cycle_fit): 'p<0.05 & A_mod closer' is "
         "p < 0.05 with c·K̂ > 0 (p of the jackknife t test that the CI inverts, so 'CI ∋ 0' "
         "and 'p ≥ 0.05' agree), the mean column is the within-cycle c·K̂ (1/m), K̂ "
-        "columns are the within-cycle c·K̂ and its CI.",
+        "columns are the within-cycle c·K̂ and its CI, 'detectable' the median over seeds of "
+        "each cohort's smallest c·K̂ found with 80 % power (k_fit.csv's k_within_detectable).",
         "",
         "| condition | design | movement | muscle | seeds | n subj | p<0.05 & A_mod closer | "
         "p<0.05 either | mean RMSE(A)−RMSE(A_mod) | sign agr. | A on a bound | median K̂ | "
-        "K̂ ±25 % | CI ∋ 0 | truth RMS dA | RMS(EMG−A) | effect/error |",
-        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
+        "K̂ ±25 % | CI ∋ 0 | detectable c·K̂ (median) | truth RMS dA | RMS(EMG−A) | "
+        "effect/error |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in sorted(rows, key=lambda r: (r["k_true"], r["design"], r["movement"], r["muscle"])):
         lines.append(
@@ -1073,7 +1100,7 @@ def write_outputs(out: Path, records: list[dict]) -> None:
             f"{r['seeds']} | {r['n_subjects']} | {r['rate_p05_Amod_closer']:.2f} | "
             f"{r['rate_p05_either']:.2f} | {r['mean_diff']:.2e} | {r['sign_agreement']:.2f} | "
             f"{r['on_bound']:.2f} | {r['k_hat_median']:.3g} | {r['k_within_25pct']:.2f} | "
-            f"{r['ci_contains_0']:.2f} | "
+            f"{r['ci_contains_0']:.2f} | {r['k_detectable_median']:.3g} | "
             f"{r['truth_rms_dA']:.2e} | {r['emg_error']:.3f} | {r['effect_over_error']:.3g} |"
         )
     for column, name in (("k_hat", "k_paired.csv"), ("k_within", "k_within_paired.csv")):

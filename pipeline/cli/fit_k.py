@@ -19,6 +19,7 @@ and a table in ``evaluation.md``, how much K depends on the sharing criterion.
 from __future__ import annotations
 
 import argparse
+import math
 from pathlib import Path
 
 from histact.evaluation.designs import DEFAULT_DESIGN, DESIGNS, SPLIT_SOURCES, DesignSettings
@@ -143,6 +144,7 @@ def run(args: argparse.Namespace) -> int:
         print(
             f"  {fit['movement']} {fit['muscle']}: c*K = {fit['k_hat']:.3g} 1/m "
             f"[{fit['ci_low']:.3g}, {fit['ci_high']:.3g}], regression {fit['k_regression']:.3g}"
+            + within_line(fit)
         )
     for row in summary.get("k_sensitivity", []):
         if row["so_cost"] != row["study_cost"]:
@@ -159,3 +161,15 @@ def run(args: argparse.Namespace) -> int:
 
         refresh_after_evaluation(args.study)
     return 0
+
+
+def within_line(fit: dict) -> str:
+    """The within-cycle estimate of one ``k_fit`` row, for the console: its value, CI, p and
+    the smallest c·K it would find with 80 % power; or why there is none."""
+    if not math.isfinite(fit["k_within"]):
+        return f"; within-cycle: {fit['within_note'] or 'none'}"
+    return (
+        f"; within-cycle {fit['k_within']:.3g} [{fit['k_within_ci_low']:.3g}, "
+        f"{fit['k_within_ci_high']:.3g}], p = {fit['p_within']:.3g}, 80% power from "
+        f"c*K = {fit['k_within_detectable']:.3g}"
+    )

@@ -36,7 +36,8 @@ here is c·K (c = 1 reads it as K_hist).
   jackknife 95 % CI over subjects with Student's t (:func:`ratio_ci`) and the t test it
   inverts (:func:`ratio_p`; one test and its interval, so "CI ∋ 0" and "p ≥ 0.05" never
   disagree), and beside them the one-sample Wilcoxon signed-rank and t-test of the N_s
-  against 0 (SciPy; N_s has the sign of c·K̂_s);
+  against 0 (SciPy; N_s has the sign of c·K̂_s), and the smallest c·K the test finds with
+  80 % power at the subjects' spread (:func:`ratio_detectable`, ``k_within_detectable``);
   :func:`within_stats_rows` makes them ``stats.csv`` rows (design ``<design>+within-cycle``,
   Holm over a movement's muscles).
 
@@ -82,6 +83,8 @@ VARIATION_FLOOR = 1e-6
 #: repetition of the same movement (a pause or a fidget taken for a cycle, a trial cut short):
 #: the within-cycle estimate leaves it out, as phase matching needs like cycles.
 CYCLE_LENGTH_TOLERANCE = 0.25
+#: The power at which :func:`ratio_detectable` states the smallest detectable c·K.
+DETECTION_POWER = 0.80
 #: Appended to the design's name in the ``stats.csv`` rows of the within-cycle test.
 WITHIN_SUFFIX = "+within-cycle"
 WITHIN_COLUMNS = (
@@ -93,6 +96,7 @@ WITHIN_COLUMNS = (
     "p_within_ttest",
     "within_subjects",
     "within_sets",
+    "k_within_detectable",
     "within_note",
 )
 K_FIT_COLUMNS = (
@@ -116,7 +120,12 @@ WITHIN_NOTE = (
     "in every cycle drops out); c*K = sum_s N_s / sum_s D_s with N_s = -sum(r*x), D_s = "
     "sum(x*x) per subject; its 95% CI the subjects' jackknife with Student's t, p_within the "
     "t test that CI inverts (CI contains 0 exactly when p_within >= 0.05); beside it the "
-    "Wilcoxon and t tests of the N_s over subjects against 0. It needs >= 2 cycles "
+    "Wilcoxon and t tests of the N_s over subjects against 0. k_within_detectable is the "
+    "smallest c*K this test finds with 80% power at the subjects' spread ((t_0.975 + t_0.80)"
+    "*SE, m - 1 degrees of freedom): an effect below it is not shown absent by p >= 0.05. It "
+    "is in the estimate's units: on synthetic subjects the truth's c*K needed for 80% power "
+    "was 1.2-3 times it for most muscles (TibAnt, whose estimate reads high: 0.5-1.7). It "
+    "needs >= 2 cycles "
     "and an x that changes from cycle to cycle (the cumulative "
     "work window); it cannot see a history effect that is the same in every cycle. In "
     "stats.csv its rows (design '<design>+within-cycle') hold c*K (1/m) in mean_diff."
@@ -251,6 +260,7 @@ class WithinFit:
     p_within_ttest: float  # one-sample t-test of the N_s against 0, two-sided
     within_subjects: int  # subjects with an estimate
     within_sets: int  # cycle sets with at least MIN_CYCLES cycles
+    k_within_detectable: float  # smallest c·K found at DETECTION_POWER (ratio_detectable)
     within_note: str
     subject_n: dict[str, float]  # N_s = −Σ r̃·x̃ per subject
     subject_d: dict[str, float]  # D_s = Σ x̃² per subject
@@ -312,6 +322,29 @@ def ratio_p(numerators, denominators) -> float:
     return float(2.0 * stats.t.sf(abs(estimate) / se, m - 1))
 
 
+def ratio_detectable(
+    numerators, denominators, confidence: float = CONFIDENCE, power: float = DETECTION_POWER
+) -> float:
+    """The smallest c·K that the test of :func:`ratio_p` at level 1 − ``confidence`` finds
+    with probability ``power``, at this group's spread: ``(t₁ + t₂)·SE`` with t₁ the
+    two-sided critical quantile and t₂ the ``power`` quantile of Student's t (m − 1 degrees of
+    freedom) and SE the jackknife's (:func:`_ratio_jackknife`); the usual minimum detectable
+    effect of a t test, with the SE of the data at hand standing in for the SE under the
+    effect. In the units of the estimate (c·K of static optimization's x, λ·c·K of the
+    muscle's): on the synthetic cohorts (validation/README.md, runs 7 and 9, plain seeds) the
+    truth's c·K found at 80 % power was 1.2–3.0 times the cohorts' median of this figure for
+    MedGas, RecFem and the pooled groups (λ < 1 and a negative plain offset); for TibAnt
+    (λ ≈ 1.7) 1.7 times with 10 cycles, 0.5–0.6 times with 3. NaN for fewer than 2
+    subjects."""
+    from scipy import stats
+
+    _, se, m = _ratio_jackknife(numerators, denominators)
+    if m < 2:
+        return math.nan
+    t1 = float(stats.t.ppf(0.5 + confidence / 2, m - 1))
+    return (t1 + float(stats.t.ppf(power, m - 1))) * se
+
+
 def within_cycle_fit(
     units: Sequence[KUnit], *, points: int = PHASE_POINTS, confidence: float = CONFIDENCE
 ) -> WithinFit:
@@ -368,6 +401,7 @@ def within_cycle_fit(
         p_within_ttest=ttest_p(n, np.zeros_like(n)),
         within_subjects=int(n.size),
         within_sets=used,
+        k_within_detectable=ratio_detectable(n, d, confidence),
         within_note=note,
         subject_n=dict(zip(kept, n.tolist(), strict=True)),
         subject_d=dict(zip(kept, d.tolist(), strict=True)),

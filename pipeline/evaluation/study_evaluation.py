@@ -373,8 +373,9 @@ def write_study_evaluation(
             WITHIN_NOTE,
             "",
             "| movement | muscle | c·K̂ (1/m) | 95% CI | regression c·K | units | "
-            "within-cycle c·K | 95% CI | p (its t test) | p Wilcoxon |",
-            "|---|---|---|---|---|---|---|---|---|---|",
+            "within-cycle c·K | 95% CI | p (its t test) | p Wilcoxon | detectable c·K "
+            "(80% power) |",
+            "|---|---|---|---|---|---|---|---|---|---|---|",
         ]
         for f in fits:
             edge = " (grid end: not identified)" if f.at_grid_end else ""
@@ -384,7 +385,8 @@ def write_study_evaluation(
                 f"| {f.movement} | {f.muscle} | {f.k_hat:.3g}{edge} | [{f.ci_low:.3g}, "
                 f"{f.ci_high:.3g}] | {f.k_regression:.3g} | {f.n} | {w['k_within']:.3g}{note} | "
                 f"[{w['k_within_ci_low']:.3g}, {w['k_within_ci_high']:.3g}] | "
-                f"{w['p_within']:.3g} | {w['p_within_wilcoxon']:.3g} |"
+                f"{w['p_within']:.3g} | {w['p_within_wilcoxon']:.3g} | "
+                f"{w['k_within_detectable']:.3g} |"
             )
         lines += ["", "![RMSE vs K](figures/k_fit.png)"]
         study_cost = so_config.get("cost", SO_DEFAULTS.cost)
