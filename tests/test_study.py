@@ -198,7 +198,10 @@ def test_study_runs_end_to_end_and_records_the_corrupted_trial(study):
             figure = report / "figures" / f"{kind}_{movement}.svg"
             assert b"<svg" in figure.read_bytes()[:1000]
             assert f'data-figure="{kind}_{movement}"' in page
-    assert not list((report / "figures").glob("*.png"))  # [report] png = false: SVG only
+    # [report] png = false: the report's figures are SVG only; the one PNG is the K fit's
+    # own figure, which evaluation.md shows ([history] fit = true by default).
+    assert [p.name for p in (report / "figures").glob("*.png")] == ["k_fit.png"]
+    assert (report / "k_fit.csv").is_file() and (report / "figures" / "k_curves.svg").is_file()
     assert "heel_raise_02" in page and "S01" in page
     # The evaluation after the trials (compare.design) is in the report rebuilt after it.
     assert "error" not in record["evaluation"], record["evaluation"]
@@ -872,13 +875,18 @@ def test_figures_drawn_while_the_evaluation_runs_are_those_the_report_draws(
     figures = out / "report" / "figures"
     names = sorted(p.name for p in figures.glob("*.svg"))
     assert len(names) >= 4
+    # Every figure but the RMSE-vs-K curves ([history] fit), which need the evaluation.
+    ahead = [n for n in names if n != "k_curves.svg"]
+    assert len(ahead) == len(names) - 1
     log = (out / "study.log").read_text(encoding="utf-8")
-    assert f"report: {len(names)} figure(s) drawn while the evaluation ran" in log
+    assert f"report: {len(ahead)} figure(s) drawn while the evaluation ran" in log
     assert not list(figures.glob(".ahead-*"))  # the staging folder is gone
     alone = _copy(out, tmp_path / "alone")
     shutil.rmtree(alone / "report" / "figures")
     refresh_report(alone)  # the study's title, from study.json, as the study's own rebuild
     for path in sorted(figures.iterdir()):
+        if path.name == "k_fit.png":  # the K fit's own figure: the evaluation's, not the report's
+            continue
         assert path.read_bytes() == (alone / "report" / "figures" / path.name).read_bytes(), path
     shown = re.findall(r"<figure.*?</figure>", (out / "report" / "report.html").read_text(
         encoding="utf-8"), flags=re.S)  # fmt: skip

@@ -36,8 +36,9 @@ class HistorySettings(Settings):
         option="",
     )
     fit: bool = setting(
-        False,
-        "in a study: identify c*K_hist from the EMG under compare.design "
+        True,
+        "in a study: identify c*K_hist from the EMG under compare.design, over the K grid "
+        "and within-cycle, with the smallest c*K the cohort could detect "
         "(histact.evaluation.k_fit; report/k_fit.csv)",
         option="",
     )
