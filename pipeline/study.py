@@ -2298,6 +2298,8 @@ class _StudyRun:
             phase = clock.perf_counter()
             try:
                 record["evaluation"] = self._evaluate(ordered)
+                if ahead is not None:  # its curves on the pool, not in this process
+                    ahead.add_k_curves(out / REPORT_DIR / "k_curves.csv")
             finally:
                 self._phase("evaluate", phase)
                 if ahead is not None:
@@ -2397,9 +2399,10 @@ class _StudyRun:
                         evaluate_study(
                             out, config.compare.design_settings(), workers=workers, so_cost=cost
                         )
-                    summary = write_study_evaluation(
-                        out, [design], fit=config.history.fit, sensitivity_costs=costs
-                    )
+                    summary = write_study_evaluation(  # the report draws the K curves
+                        out, [design], fit=config.history.fit, sensitivity_costs=costs,
+                        k_figure=False,
+                    )  # fmt: skip
                 except HistactError as error:
                     self.say(f"evaluation under design {design} failed: {error.message}")
                     return {"design": design, "error": f"{error.source or ''}: {error.message}"}

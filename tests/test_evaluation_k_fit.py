@@ -310,3 +310,65 @@ def test_within_cycle_ci_covers_the_truth_where_a_percentile_bootstrap_of_7_subj
         percentile_covered += p_low <= k <= p_high
     assert 0.90 <= covered / cohorts <= 0.99
     assert percentile_covered / cohorts < covered / cohorts - 0.04
+
+
+def test_two_stage_bootstrap_weights_have_the_moments_of_their_definition():
+    """Subjects drawn with replacement (m of m), each drawn subject's n units drawn again: a
+    unit's weight has mean 1, variance (1 − 1/n) + (1 − 1/m), covariance −1/n + (1 − 1/m)
+    with a unit of its own subject and −1/m with another subject's (the multinomial form of
+    the draws, checked on 20000 resamples)."""
+    from histact.evaluation.k_fit import _bootstrap_weights
+
+    sizes = [6, 6, 4, 6, 8, 2, 6]
+    m = len(sizes)
+    subjects = np.repeat(np.array([f"S{i}" for i in range(m)]), sizes)
+    weights = _bootstrap_weights(subjects, 20000, np.random.default_rng(1))
+    assert weights.shape == (20000, subjects.size)
+    assert np.all(weights == np.round(weights)) and weights.min() >= 0
+    first = np.r_[0, np.cumsum(sizes)[:-1]]
+    # each resample holds m subject draws, n unit draws each
+    totals = [weights[:, a : a + n].sum(axis=1) for a, n in zip(first, sizes, strict=True)]
+    totals = np.stack(totals, axis=1)
+    assert np.all(totals % np.array(sizes) == 0)
+    assert np.all((totals / np.array(sizes)).sum(axis=1) == m)
+    assert np.allclose(weights.mean(axis=0), 1.0, atol=0.04)
+    for s, (start, n) in enumerate(zip(first, sizes, strict=True)):
+        variance = (1 - 1 / n) + (1 - 1 / m)
+        assert weights[:, start].var() == pytest.approx(variance, rel=0.06)
+        if n > 1:
+            own = np.cov(weights[:, start], weights[:, start + 1])[0, 1]
+            assert own == pytest.approx(-1 / n + (1 - 1 / m), abs=0.05)
+        other = first[(s + 1) % m]
+        assert np.cov(weights[:, start], weights[:, other])[0, 1] == pytest.approx(-1 / m, abs=0.04)
+
+
+def test_k_units_come_back_from_their_arrays_as_written():
+    """evaluate.units_arrays → units_from_arrays: every unit with its identity, frames and
+    flag, in order; one whose frames are not adjacent is joined in the order first seen; a
+    unit without frames has no row and does not come back."""
+    from histact.evaluation.evaluate import KUnit, units_arrays, units_from_arrays
+
+    units = cycled_units(10.0, np.random.default_rng(9))[:12]
+    back = units_from_arrays(units_arrays(units))
+    assert len(back) == len(units)
+    for a, b in zip(units, back, strict=True):
+        assert (a.subject, a.trial, a.movement, a.paper, a.side, a.muscle, a.cycle) == (
+            b.subject, b.trial, b.movement, b.paper, b.side, b.muscle, b.cycle
+        )  # fmt: skip
+        assert isinstance(b.cycle, int) and b.aligned is a.aligned
+        for key in ("emg", "activation", "x"):
+            assert np.array_equal(getattr(a, key), getattr(b, key))
+    first, other = units[0], units[1]
+    split = [
+        KUnit(**{**first.__dict__, "emg": first.emg[:5], "activation": first.activation[:5],
+                 "x": first.x[:5]}),
+        other,
+        KUnit(**{**first.__dict__, "emg": first.emg[5:], "activation": first.activation[5:],
+                 "x": first.x[5:]}),
+        KUnit(**{**other.__dict__, "cycle": 99, "emg": np.zeros(0), "activation": np.zeros(0),
+                 "x": np.zeros(0)}),
+    ]  # fmt: skip
+    joined = units_from_arrays(units_arrays(split))
+    assert [u.cycle for u in joined] == [first.cycle, other.cycle]
+    assert np.array_equal(joined[0].x, first.x) and np.array_equal(joined[1].x, other.x)
+    assert units_from_arrays(units_arrays([])) == []

@@ -122,6 +122,9 @@ def test_fit_k_and_compare_study_commands(study, tmp_path, capsys):
     text = (study / "report" / "evaluation.md").read_text()
     assert "design 'paper' is circular" in text
     assert (study / "report" / "k_fit.csv").is_file() and "not fitted" not in text
+    # No report.html here, so none is rebuilt: the K curves are drawn beside evaluation.md.
+    assert (study / "report" / "figures" / "k_fit.png").read_bytes()[:4] == b"\x89PNG"
+    assert "![RMSE vs K](figures/k_fit.png)" in text
     assert (
         main(
             [
@@ -155,8 +158,13 @@ def test_fit_k_prints_the_within_cycle_estimate_and_what_it_could_detect():
     assert within_line(row) == (
         "; within-cycle 12 [2.5, 21.5], p = 0.021, 80% power from c*K = 14.2"
     )
-    none = row | {"k_within": math.nan, "within_note": "one subject: no test over subjects"}
-    assert within_line(none) == "; within-cycle: one subject: no test over subjects"
+    none = row | {"k_within": math.nan, "within_note": "fewer than 2 cycles in every trial"}
+    assert within_line(none) == "; within-cycle: fewer than 2 cycles in every trial"
+    one = row | {"k_within_ci_low": math.nan, "k_within_ci_high": math.nan,
+                 "within_note": "one subject: no test over subjects"}  # fmt: skip
+    assert within_line(one) == "; within-cycle 12 (one subject: no test over subjects)"
+    left_out = row | {"within_note": "1 cycle(s) left out"}
+    assert within_line(left_out).endswith("c*K = 14.2 (1 cycle(s) left out)")
 
 
 def test_the_inverse_dynamics_is_read_back_under_its_key(study):

@@ -198,10 +198,11 @@ def test_study_runs_end_to_end_and_records_the_corrupted_trial(study):
             figure = report / "figures" / f"{kind}_{movement}.svg"
             assert b"<svg" in figure.read_bytes()[:1000]
             assert f'data-figure="{kind}_{movement}"' in page
-    # [report] png = false: the report's figures are SVG only; the one PNG is the K fit's
-    # own figure, which evaluation.md shows ([history] fit = true by default).
-    assert [p.name for p in (report / "figures").glob("*.png")] == ["k_fit.png"]
+    assert not list((report / "figures").glob("*.png"))  # [report] png = false: SVG only
+    # [history] fit = true by default: the K fit, its curves drawn by the report, linked from
+    # evaluation.md.
     assert (report / "k_fit.csv").is_file() and (report / "figures" / "k_curves.svg").is_file()
+    assert "![RMSE vs K](figures/k_curves.svg)" in (report / "evaluation.md").read_text()
     assert "heel_raise_02" in page and "S01" in page
     # The evaluation after the trials (compare.design) is in the report rebuilt after it.
     assert "error" not in record["evaluation"], record["evaluation"]
@@ -859,6 +860,22 @@ def test_a_rerun_from_history_preloads_neither_ik_id_nor_so():
     assert done.stdout.strip() == "[]"
 
 
+def test_fit_k_on_a_study_with_a_report_lets_the_report_draw_the_k_curves(
+    resumed, tmp_path, capsys
+):
+    """``histact fit-k DIR`` on a finished study: the report rebuilt after the fit draws the
+    RMSE-vs-K curves (``figures/k_curves.svg``, shown in report.html and linked from
+    evaluation.md); no matplotlib PNG of them beside it."""
+    out = _copy(resumed[0], tmp_path / "out")
+    assert main(["fit-k", str(out), "--bootstrap", "50"]) == 0
+    assert "within-cycle: fewer than 2 cycles" in capsys.readouterr().out  # a short session
+    report = out / "report"
+    assert (report / "figures" / "k_curves.svg").is_file()
+    assert not (report / "figures" / "k_fit.png").exists()
+    assert "![RMSE vs K](figures/k_curves.svg)" in (report / "evaluation.md").read_text()
+    assert 'data-figure="k_curves"' in (report / "report.html").read_text(encoding="utf-8")
+
+
 def test_figures_drawn_while_the_evaluation_runs_are_those_the_report_draws(
     resumed, session, tmp_path
 ):
@@ -871,22 +888,20 @@ def test_figures_drawn_while_the_evaluation_runs_are_those_the_report_draws(
     out = _copy(resumed[0], tmp_path / "out")
     config = _config_file(tmp_path / "c.toml", session, list(TRIALS), "process", workers=2,
                           design=LOO, figures=True)  # fmt: skip
+    # The RMSE-vs-K curves do not depend on K_hist; without their file they are drawn again,
+    # by the same pool once the evaluation wrote them (FiguresAhead.add_k_curves).
+    (out / "report" / "figures" / "k_curves.svg").unlink()
     run_study(read_config(config).replace("history", params={"K_hist": 20.0}), out)
     figures = out / "report" / "figures"
     names = sorted(p.name for p in figures.glob("*.svg"))
-    assert len(names) >= 4
-    # Every figure but the RMSE-vs-K curves ([history] fit), which need the evaluation.
-    ahead = [n for n in names if n != "k_curves.svg"]
-    assert len(ahead) == len(names) - 1
+    assert len(names) >= 4 and "k_curves.svg" in names  # [history] fit = true by default
     log = (out / "study.log").read_text(encoding="utf-8")
-    assert f"report: {len(ahead)} figure(s) drawn while the evaluation ran" in log
+    assert f"report: {len(names)} figure(s) drawn while the evaluation ran" in log
     assert not list(figures.glob(".ahead-*"))  # the staging folder is gone
     alone = _copy(out, tmp_path / "alone")
     shutil.rmtree(alone / "report" / "figures")
     refresh_report(alone)  # the study's title, from study.json, as the study's own rebuild
     for path in sorted(figures.iterdir()):
-        if path.name == "k_fit.png":  # the K fit's own figure: the evaluation's, not the report's
-            continue
         assert path.read_bytes() == (alone / "report" / "figures" / path.name).read_bytes(), path
     shown = re.findall(r"<figure.*?</figure>", (out / "report" / "report.html").read_text(
         encoding="utf-8"), flags=re.S)  # fmt: skip

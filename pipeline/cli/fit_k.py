@@ -9,8 +9,11 @@ and K_hist identified from the EMG (:mod:`histact.evaluation.study_evaluation`).
 
 Evaluates every trial of ``STUDY_DIR/study.json`` that succeeded (resumable: a trial already
 evaluated with the same settings is kept), then writes ``stats.csv``, ``evaluation.csv``,
-``k_fit.csv``, ``figures/k_fit.png`` and ``evaluation.md`` to ``STUDY_DIR/report`` (or
-``--out``). Only c·K_hist is identifiable from activations; the report says so.
+``k_fit.csv``, ``k_curves.csv`` and ``evaluation.md`` to ``STUDY_DIR/report`` and rebuilds
+the study's report, which draws the RMSE-vs-K curves (``figures/k_curves.svg``); with
+``--out DIR``, or for a study without a report.html, no report is rebuilt and the curves are
+drawn as ``figures/k_fit.png`` beside ``evaluation.md``. Only c·K_hist is identifiable from
+activations; the report says so.
 ``--costs``: c·K fitted again with static optimization under these costs (the design solved
 once more per cost, in ``<trial>/evaluation/<design>+so-<cost>/``): ``k_sensitivity.csv``
 and a table in ``evaluation.md``, how much K depends on the sharing criterion.
@@ -45,7 +48,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
             "sign_agreement; design '<design>+within-cycle' rows: the within-cycle test of "
             "c*K, mean_diff in 1/m), evaluation.csv, k_fit.csv (movement, muscle, k_hat, "
             "ci_low, ci_high, k_regression, n, ..., k_within, k_within_ci_low, "
-            "k_within_ci_high, p_within, ...), figures/k_fit.png, evaluation.md, with --costs "
+            "k_within_ci_high, p_within, k_within_detectable, ...), k_curves.csv (drawn as the "
+            "report's figures/k_curves.svg; with --out or no report.html as figures/k_fit.png), "
+            "evaluation.md, "
+            "with --costs "
             "k_sensitivity.csv (movement, muscle, so_cost, k_hat, ..., k_within, ..., "
             "k_within_ratio); per trial <trial>/evaluation/<design>/ (and <design>+so-<cost>/). "
             "Only c*K_hist is identifiable from activations."
@@ -131,6 +137,7 @@ def run(args: argparse.Namespace) -> int:
             if r["status"] == "failed":
                 print(f"warning: {r['subject']} {r['trial']} ({args.design}, cost {cost}): "
                       f"{r['error']}")  # fmt: skip
+    rebuilt = args.out is None and (Path(args.study) / "report" / "report.html").is_file()
     summary = write_study_evaluation(
         args.study,
         designs,
@@ -139,6 +146,7 @@ def run(args: argparse.Namespace) -> int:
         bootstrap=args.bootstrap,
         truth_k=args.truth_k,
         sensitivity_costs=args.costs,
+        k_figure=not rebuilt,  # else the report rebuilt below draws the curves
     )
     for fit in summary.get("k_fit", []):
         print(
@@ -166,10 +174,13 @@ def run(args: argparse.Namespace) -> int:
 def within_line(fit: dict) -> str:
     """The within-cycle estimate of one ``k_fit`` row, for the console: its value, CI, p and
     the smallest c·K it would find with 80 % power; or why there is none."""
+    note = fit["within_note"]
     if not math.isfinite(fit["k_within"]):
-        return f"; within-cycle: {fit['within_note'] or 'none'}"
+        return f"; within-cycle: {note or 'none'}"
+    if not math.isfinite(fit["k_within_ci_low"]):  # one subject: an estimate, no test
+        return f"; within-cycle {fit['k_within']:.3g} ({note or 'no test'})"
     return (
         f"; within-cycle {fit['k_within']:.3g} [{fit['k_within_ci_low']:.3g}, "
         f"{fit['k_within_ci_high']:.3g}], p = {fit['p_within']:.3g}, 80% power from "
-        f"c*K = {fit['k_within_detectable']:.3g}"
+        f"c*K = {fit['k_within_detectable']:.3g}" + (f" ({note})" if note else "")
     )

@@ -478,25 +478,36 @@ def units_arrays(units: Sequence[KUnit]) -> dict[str, np.ndarray]:
 def units_from_arrays(arrays: Mapping[str, np.ndarray]) -> list[KUnit]:
     """Inverse of :func:`units_arrays`."""
     keys = ("subject", "trial", "movement", "paper", "side", "muscle", "cycle")
-    identity = np.array(
-        ["\x1f".join(str(arrays[k][i]) for k in keys) for i in range(len(arrays["x"]))]
-    )
-    units = []
-    _, first = np.unique(identity, return_index=True)
-    for start in np.sort(first):
-        rows = np.flatnonzero(identity == identity[start])
-        i = rows[0]
-        units.append(
-            KUnit(
-                *(str(arrays[k][i]) for k in keys[:-1]),
-                cycle=int(arrays["cycle"][i]),
-                emg=np.asarray(arrays["emg"][rows], dtype=float),
-                activation=np.asarray(arrays["activation"][rows], dtype=float),
-                x=np.asarray(arrays["x"][rows], dtype=float),
-                aligned=bool(arrays["aligned"][i]),
-            )
+    frames = len(arrays["x"])
+    if not frames:
+        return []
+    # A unit's frames are one run of rows with the same identity (units_arrays writes them
+    # so); runs of one identity that are not adjacent are joined, in the order first seen.
+    starts_run = np.zeros(frames, dtype=bool)
+    starts_run[0] = True
+    for key in keys:
+        column = np.asarray(arrays[key])
+        starts_run[1:] |= column[1:] != column[:-1]
+    starts = np.flatnonzero(starts_run)
+    runs: dict[tuple, list[slice]] = {}
+    for start, end in zip(starts, np.r_[starts[1:], frames], strict=True):
+        identity = tuple(arrays[k][start].item() for k in keys)
+        runs.setdefault(identity, []).append(slice(int(start), int(end)))
+
+    def joined(key: str, slices: list[slice]) -> np.ndarray:
+        return np.concatenate([np.asarray(arrays[key][s], dtype=float) for s in slices])
+
+    return [
+        KUnit(
+            *(str(v) for v in identity[:-1]),
+            cycle=int(identity[-1]),
+            emg=joined("emg", slices),
+            activation=joined("activation", slices),
+            x=joined("x", slices),
+            aligned=bool(arrays["aligned"][slices[0].start]),
         )
-    return units
+        for identity, slices in runs.items()
+    ]
 
 
 def write_trial_evaluation(directory: PathLike, evaluation: TrialEvaluation) -> Path:

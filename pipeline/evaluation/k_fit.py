@@ -448,13 +448,16 @@ class KFit:
 def _bootstrap_weights(subjects: np.ndarray, samples: int, rng) -> np.ndarray:
     """Samples × units multiplicities of the two-stage (subjects, then their units) bootstrap."""
     names, index = np.unique(subjects, return_inverse=True)
-    members = [np.flatnonzero(index == s) for s in range(names.size)]
     weights = np.zeros((samples, subjects.size))
     drawn = rng.integers(0, names.size, size=(samples, names.size))
-    for b in range(samples):
-        for s in drawn[b]:
-            units = members[s]
-            np.add.at(weights[b], units[rng.integers(0, units.size, units.size)], 1.0)
+    times = np.stack([np.count_nonzero(drawn == s, axis=1) for s in range(names.size)], axis=1)
+    for s in range(names.size):
+        units = np.flatnonzero(index == s)
+        # drawn c times, each time its n units drawn again: together c·n draws of its units,
+        # a multinomial of c·n over n equal chances (one call for every resample)
+        weights[:, units] = rng.multinomial(
+            times[:, s] * units.size, np.full(units.size, 1.0 / units.size)
+        )
     return weights
 
 

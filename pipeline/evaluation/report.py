@@ -2063,9 +2063,32 @@ class FiguresAhead:
     into a staging folder inside ``report/figures``; :meth:`finish` waits for them and puts
     them in place with their keys, so that the report rebuilt next links them in."""
 
-    def __init__(self, folder: Path, staging: Path, todo, pool, futures, png: bool) -> None:
+    def __init__(
+        self, folder: Path, staging: Path, todo, pool, futures, png: bool, truth=None
+    ) -> None:
         self.folder, self.staging, self.todo = folder, staging, todo
-        self.pool, self.futures, self.png = pool, futures, png
+        self.pool, self.futures, self.png, self.truth = pool, futures, png, truth
+
+    def add_k_curves(self, curves_file: Path) -> bool:
+        """After the evaluation: its RMSE-vs-K curves (``k_curves.csv``) drawn by the same
+        pool, whose processes have matplotlib imported, not by this process when the report is
+        rebuilt; the same job, key and bytes as :func:`figure_jobs` gives the rebuild. False
+        when there are no curves or their figure is unchanged."""
+        if not Path(curves_file).is_file():
+            return False
+        curves = read_k_curves(curves_file)
+        jobs = figure_jobs([], {}, {}, {}, curves, self.truth)
+        if not jobs:
+            return False
+        ((function, args, name, caption),) = jobs
+        key = figure_key(function, args, name, caption)
+        if _unchanged(self.folder, name, key, _figure_keys(self.folder).get(name), self.png):
+            return False
+        self.todo.append((function, args, name, caption, key))
+        self.futures.append(
+            self.pool.submit(_draw, (function, args, self.staging, name, caption, self.png))
+        )
+        return True
 
     def finish(self) -> int:
         """Wait for the figures; the number put in place (a figure that failed is left to the
@@ -2101,7 +2124,8 @@ def draw_figures_ahead(
     """Start drawing, on ``workers`` processes, the figures of ``DIR/report`` (with ``png``,
     their PNGs too) whose content
     key changed and that do not depend on the study's evaluation (every figure but the
-    RMSE-vs-K curves), from ``study.json`` and the report's tables as they are now: the
+    RMSE-vs-K curves, which :meth:`FiguresAhead.add_k_curves` gives the same pool once the
+    evaluation wrote them), from ``study.json`` and the report's tables as they are now: the
     study's evaluation runs meanwhile, and :func:`refresh_report` after it finds them drawn
     (the same figures, keys and bytes it would draw itself). None when there is nothing to
     draw or no pool (``workers`` < 2)."""
@@ -2129,7 +2153,7 @@ def draw_figures_ahead(
     todo = _costly_first(todo)
     futures = [pool.submit(_draw, (function, args, staging, name, caption, png))
                for function, args, name, caption, _ in todo]  # fmt: skip
-    return FiguresAhead(folder, staging, todo, pool, futures, png)
+    return FiguresAhead(folder, staging, todo, pool, futures, png, truth)
 
 
 __all__ = [

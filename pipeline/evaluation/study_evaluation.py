@@ -8,9 +8,10 @@ trials run on a process pool. :func:`write_study_evaluation` pools the trials in
 ``DIR/report/``: ``stats.csv`` (:mod:`histact.evaluation.statistics`, and the rows of the
 within-cycle test of c·K, design ``<fit design>+within-cycle``,
 :func:`histact.evaluation.k_fit.within_stats_rows`), ``evaluation.csv``
-(every row), ``k_fit.csv`` and ``figures/k_fit.png`` (:mod:`histact.evaluation.k_fit`) and
-``evaluation.md``, which states the design, the paper design's circularity where it was run,
-that only c·K is identifiable, and the plug-in's warnings.
+(every row), ``k_fit.csv`` and ``k_curves.csv`` (:mod:`histact.evaluation.k_fit`; the
+report draws the curves as ``figures/k_curves.svg``, or, for a folder no report is rebuilt in,
+``figures/k_fit.png`` here) and ``evaluation.md``, which states the design, the paper design's
+circularity where it was run, that only c·K is identifiable, and the plug-in's warnings.
 """
 
 from __future__ import annotations
@@ -291,11 +292,15 @@ def write_study_evaluation(
     truth_k: float | None = None,
     fit: bool = True,
     sensitivity_costs: Sequence[str] = (),
+    k_figure: bool = True,
 ) -> dict[str, Any]:
     """Pool the evaluated trials of ``designs`` into ``out`` (default ``DIR/report``); with
     ``fit``, identify c·K on ``fit_design`` (default: the first design) and, for each of
     ``sensitivity_costs`` evaluated (:func:`evaluate_study` with ``so_cost``), again under
-    that static-optimization cost (``k_sensitivity.csv``)."""
+    that static-optimization cost (``k_sensitivity.csv``). ``k_figure``: draw the RMSE-vs-K
+    curves as ``figures/k_fit.png`` here (matplotlib in this process); without it
+    ``evaluation.md`` shows the report's ``figures/k_curves.svg``, which the report rebuilt
+    after this draws from ``k_curves.csv`` in its own figure processes (the study's way)."""
     from histact.evaluation.k_fit import (
         BOOTSTRAP_SAMPLES,
         IDENTIFIABILITY,
@@ -360,7 +365,10 @@ def write_study_evaluation(
         write_k_fit_csv(out / "k_fit.csv", fits)
         write_k_curves_csv(out / "k_curves.csv", fits)  # the report's RMSE-vs-K figure
         (out / "figures").mkdir(parents=True, exist_ok=True)
-        k_fit_figure(out / "figures" / "k_fit.png", fits, truth=truth_k)
+        if k_figure:
+            k_fit_figure(out / "figures" / "k_fit.png", fits, truth=truth_k)
+        else:  # an earlier run's would show other curves
+            (out / "figures" / "k_fit.png").unlink(missing_ok=True)
         summary["k_fit"] = [f.as_dict() for f in fits]
         lines += [
             "",
@@ -388,7 +396,8 @@ def write_study_evaluation(
                 f"{w['p_within']:.3g} | {w['p_within_wilcoxon']:.3g} | "
                 f"{w['k_within_detectable']:.3g} |"
             )
-        lines += ["", "![RMSE vs K](figures/k_fit.png)"]
+        shown = "figures/k_fit.png" if k_figure else "figures/k_curves.svg"
+        lines += ["", f"![RMSE vs K]({shown})"]
         study_cost = so_config.get("cost", SO_DEFAULTS.cost)
         by_cost = {study_cost: fits}
         for cost in dict.fromkeys(sensitivity_costs):
