@@ -2401,7 +2401,7 @@ class _StudyRun:
                         )
                     summary = write_study_evaluation(  # the report draws the K curves
                         out, [design], fit=config.history.fit, sensitivity_costs=costs,
-                        k_figure=False,
+                        k_figure="report" if config.report.figures else "none",
                     )  # fmt: skip
                 except HistactError as error:
                     self.say(f"evaluation under design {design} failed: {error.message}")

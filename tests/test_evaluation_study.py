@@ -296,6 +296,11 @@ def test_k_is_fitted_again_under_other_sharing_criteria(tmp_path, capsys):
     assert "invalid choice: 'none'" in capsys.readouterr().err
 
 
+def test_the_k_figure_is_one_of_its_places(study):
+    with pytest.raises(ValueError, match="k_figure must be one of png, report, none"):
+        write_study_evaluation(study, ["leave-one-out"], k_figure="svg")
+
+
 def test_fit_costs_must_be_costs():
     from histact.settings import SettingError
     from histact.stages.history import HistorySettings

@@ -753,6 +753,9 @@ def test_a_k_fit_under_other_costs_reruns_the_evaluation_only(resumed, session, 
     assert "other static-optimization costs" in page
     entry = json.loads((out / "stages.json").read_text(encoding="utf-8"))["stages"]["evaluate"]
     assert any(f"{LOO}+so-uniform" in rel for rel in entry["outputs"])
+    # [report] figures = false: no K figure drawn, and evaluation.md links none.
+    assert not list((out / "report" / "figures").glob("k_*"))
+    assert "![RMSE vs K]" not in (out / "report" / "evaluation.md").read_text()
 
 
 def test_changing_k_hist_reruns_history_compare_and_the_report_only(resumed, session, tmp_path):

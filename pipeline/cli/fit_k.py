@@ -146,7 +146,7 @@ def run(args: argparse.Namespace) -> int:
         bootstrap=args.bootstrap,
         truth_k=args.truth_k,
         sensitivity_costs=args.costs,
-        k_figure=not rebuilt,  # else the report rebuilt below draws the curves
+        k_figure="report" if rebuilt else "png",  # the report rebuilt below draws them
     )
     for fit in summary.get("k_fit", []):
         print(

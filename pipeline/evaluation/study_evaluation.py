@@ -274,6 +274,8 @@ def collect(study_dir: PathLike, design: str, units: bool = True, so_cost: str |
     return rows, read, records
 
 
+#: Where the RMSE-vs-K curves of a fit are drawn (:func:`write_study_evaluation`).
+K_FIGURES = ("png", "report", "none")
 #: What a fit writes into the report (removed by a run that does not fit).
 K_FIT_OUTPUTS = ("k_fit.csv", "k_curves.csv", "k_sensitivity.csv", "figures/k_fit.png")
 NOT_FITTED = (
@@ -292,15 +294,19 @@ def write_study_evaluation(
     truth_k: float | None = None,
     fit: bool = True,
     sensitivity_costs: Sequence[str] = (),
-    k_figure: bool = True,
+    k_figure: str = "png",
 ) -> dict[str, Any]:
     """Pool the evaluated trials of ``designs`` into ``out`` (default ``DIR/report``); with
     ``fit``, identify c·K on ``fit_design`` (default: the first design) and, for each of
     ``sensitivity_costs`` evaluated (:func:`evaluate_study` with ``so_cost``), again under
-    that static-optimization cost (``k_sensitivity.csv``). ``k_figure``: draw the RMSE-vs-K
-    curves as ``figures/k_fit.png`` here (matplotlib in this process); without it
-    ``evaluation.md`` shows the report's ``figures/k_curves.svg``, which the report rebuilt
-    after this draws from ``k_curves.csv`` in its own figure processes (the study's way)."""
+    that static-optimization cost (``k_sensitivity.csv``). ``k_figure`` (:data:`K_FIGURES`):
+    ``png`` draws the RMSE-vs-K curves as ``figures/k_fit.png`` here (matplotlib in this
+    process) and ``evaluation.md`` shows it; ``report`` shows the report's
+    ``figures/k_curves.svg`` instead, which the report rebuilt after this draws from
+    ``k_curves.csv`` in its figure processes (the study's way); ``none`` draws and shows none
+    (a study without figures)."""
+    if k_figure not in K_FIGURES:
+        raise ValueError(f"k_figure must be one of {', '.join(K_FIGURES)}, not {k_figure!r}")
     from histact.evaluation.k_fit import (
         BOOTSTRAP_SAMPLES,
         IDENTIFIABILITY,
@@ -365,7 +371,7 @@ def write_study_evaluation(
         write_k_fit_csv(out / "k_fit.csv", fits)
         write_k_curves_csv(out / "k_curves.csv", fits)  # the report's RMSE-vs-K figure
         (out / "figures").mkdir(parents=True, exist_ok=True)
-        if k_figure:
+        if k_figure == "png":
             k_fit_figure(out / "figures" / "k_fit.png", fits, truth=truth_k)
         else:  # an earlier run's would show other curves
             (out / "figures" / "k_fit.png").unlink(missing_ok=True)
@@ -396,8 +402,9 @@ def write_study_evaluation(
                 f"{w['p_within']:.3g} | {w['p_within_wilcoxon']:.3g} | "
                 f"{w['k_within_detectable']:.3g} |"
             )
-        shown = "figures/k_fit.png" if k_figure else "figures/k_curves.svg"
-        lines += ["", f"![RMSE vs K]({shown})"]
+        shown = {"png": "figures/k_fit.png", "report": "figures/k_curves.svg"}.get(k_figure)
+        if shown:
+            lines += ["", f"![RMSE vs K]({shown})"]
         study_cost = so_config.get("cost", SO_DEFAULTS.cost)
         by_cost = {study_cost: fits}
         for cost in dict.fromkeys(sensitivity_costs):
