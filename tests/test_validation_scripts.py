@@ -25,8 +25,8 @@ def scripts():
 
 @pytest.mark.parametrize(
     "options",
-    [["--cycles", "10"], ["--inputs", "truth", "--cycles", "1"]],
-    ids=["cycles-without-truth-inputs", "one-cycle"],
+    [["--cycles", "1"], ["--inputs", "truth", "--cycles", "1"]],
+    ids=["one-cycle-pipeline", "one-cycle-truth"],
 )
 def test_history_identification_refuses_cycles_it_cannot_run(scripts, tmp_path, capsys, options):
     history_identification, _ = scripts
@@ -34,7 +34,7 @@ def test_history_identification_refuses_cycles_it_cannot_run(scripts, tmp_path, 
     with pytest.raises(SystemExit) as stop:
         history_identification.main(["--out", str(out), *options])
     assert stop.value.code == 2
-    assert "--cycles needs --inputs truth and at least 2 cycles" in capsys.readouterr().err
+    assert "--cycles needs at least 2 cycles" in capsys.readouterr().err
     assert not out.exists()
 
 
@@ -87,3 +87,42 @@ def test_an_older_seeds_detectable_ck_is_derived_from_its_ci(scripts):
     )
     assert history_identification.detectable_ck(older | {"k_within_detectable": 5.0}) == 5.0
     assert math.isnan(history_identification.detectable_ck(older | {"within_subjects": 1}))
+
+
+def test_prune_keeps_what_the_report_and_the_split_read(scripts, tmp_path):
+    """history_identification.prune_seed: a finished seed keeps its records, its trials'
+    evaluation and SO activation and the truth's activation; C3D files, the other OpenSim
+    files and the cached solves go, with the folders they leave empty; an unfinished seed
+    (no done.json) is left whole, to be resumed."""
+    history_identification, _ = scripts
+    kept = [
+        "done.json",
+        "raw/subjects.json",
+        "raw/S01/truth/squat_01/activation.sto",
+        "study/study.json",
+        "study/report/stats.csv",
+        "study/S01/squat_01/so/activation.sto",
+        "study/S01/squat_01/evaluation/leave-one-out/k_units.npz",
+        "study/S01/squat_01/evaluation/leave-one-out/evaluation.json",
+        "study/S01/squat_01/evaluation/leave-one-out/rows.csv",
+    ]
+    gone = [
+        "raw/S01/squat_01.c3d",
+        "raw/S01/truth/squat_01/force.sto",
+        "study/S01/squat_01/ik.mot",
+        "study/S01/squat_01/so/force.sto",
+        "study/S01/squat_01/evaluation/leave-one-out/solves.npz",
+        "study/S01/squat_01/history/activation_mod.sto",
+    ]
+    for seed, names in (("done", kept + gone), ("running", gone)):
+        for name in names:
+            path = tmp_path / seed / name
+            path.parent.mkdir(parents=True, exist_ok=True)
+            path.write_bytes(b"x" * 10)
+    removed = history_identification.prune_seed(tmp_path / "done")
+    assert removed == 10 * len(gone)
+    assert all((tmp_path / "done" / name).is_file() for name in kept)
+    assert not any((tmp_path / "done" / name).exists() for name in gone)
+    assert not (tmp_path / "done" / "study" / "S01" / "squat_01" / "history").exists()
+    assert history_identification.prune_seed(tmp_path / "running") == 0
+    assert all((tmp_path / "running" / name).is_file() for name in gone)

@@ -21,7 +21,7 @@ Usage::
     .venv/bin/python validation/history_identification.py --out /work/validation_output/run \\
         [--seeds 10] [--subjects 7] [--k-hist 10 30] [--parallel 1] [--bootstrap 500] \\
         [--trials heel_raise_01 squat_01 squat_fast_01 squat_fast_loaded_01] [--quick] \\
-        [--inputs truth [--stride 4] [--cycles 10]] [--fiber-kinematics elastic_tendon]
+        [--inputs truth [--stride 4]] [--cycles 10] [--fiber-kinematics elastic_tendon]
         [--so-cost uniform|volume|stress]
 
 Resumable per seed: a seed whose ``done.json`` exists is not run again (and the generation and
@@ -32,7 +32,11 @@ seeds for the first K and plain. ``--trials``: the movement
 trials every subject does (default: the generator's protocol, where only the pilot subject S01
 does the four pilot squats, so those have one subject and no subject-level test). ``--quick``:
 1 seed, 3 subjects, K = 10 and plain, the protocol's heel raise and squat, 200 resamples.
-``--report-only``: pool the seeds done so far without running any.
+``--report-only``: pool the seeds done so far without running any. ``--cycles N``: every
+movement trial with N cycles (the generator's; with ``--inputs pipeline`` the C3D files hold
+them). ``--prune`` (``--inputs pipeline``): a finished seed keeps only what ``--report-only``
+and ``chain_split.py`` read (:data:`PRUNE_KEEP`), some 50 MB of a seed's 1.8 GB (7 subjects,
+3 cycles) or 4 GB (10 cycles).
 """
 
 from __future__ import annotations
@@ -152,6 +156,8 @@ def generate(raw: Path, job: dict) -> None:
     settings = SubjectsSettings(
         subjects=job["subjects"], seed=job["seed"], c=job["c"], workers=1, **truth
     )
+    if job.get("cycles"):  # this process's generator, before it writes the C3D files
+        with_cycles(job["cycles"])
     trials = None
     if job["trials"]:  # the static and MVIC trials, then the movements asked for
         trials = [name for name, spec in TRIALS.items() if not spec.moves] + list(job["trials"])
@@ -219,6 +225,8 @@ def one_seed(job: dict) -> dict:
         "seed": job["seed"],
         "subjects": job["subjects"],
         "trials": job["trials"] or "protocol",
+        "inputs": "pipeline (histact study"
+        + (f"; {job['cycles']} cycles a movement trial)" if job.get("cycles") else ")"),
         "fiber_kinematics": job.get("fiber_kinematics", "rigid_tendon"),
         "so_cost": job.get("so_cost", SO_OPTIONS["cost"]),
         "bootstrap": job["bootstrap"],
@@ -230,6 +238,8 @@ def one_seed(job: dict) -> dict:
         "seconds": {k: round(v, 1) for k, v in seconds.items()},
     }
     done.write_text(json.dumps(record, indent=1, default=float) + "\n", encoding="utf-8")
+    if job.get("prune"):  # in this worker, before the next seed fills the disk
+        prune_seed(folder)
     return record
 
 
@@ -436,6 +446,47 @@ def on_bound_shares(rows) -> dict[tuple[str, str, str], float]:
         if not math.isnan(r.on_bound):
             shares.setdefault((r.design, r.movement, r.paper), []).append(r.on_bound)
     return {key: float(np.mean(values)) for key, values in shares.items()}
+
+
+#: What ``--prune`` keeps of a finished ``--inputs pipeline`` seed (paths relative to its
+#: folder, fnmatch patterns): its record, the study's record and report, each trial's
+#: evaluation (the K units ``--report-only`` refits) and SO activation, and the truth's
+#: activation (what ``chain_split.py`` splits against). The rest (C3D files, the trials' other
+#: OpenSim files, the evaluation's cached solves: about 4 GB a seed of 7 subjects with 10
+#: cycles) goes.
+PRUNE_KEEP = (
+    "done.json",
+    "log.txt",
+    "raw/subjects.json",
+    "raw/*/truth/*/activation.sto",
+    "study/study.json",
+    "study/report/*",
+    "study/*/*/so/activation.sto",
+    "study/*/*/evaluation/*/rows.csv",
+    "study/*/*/evaluation/*/cycles.csv",
+    "study/*/*/evaluation/*/evaluation.json",
+    "study/*/*/evaluation/*/k_units.npz",
+)
+
+
+def prune_seed(folder: Path) -> int:
+    """Remove what :data:`PRUNE_KEEP` does not keep from a seed folder with a ``done.json``
+    (a seed not finished is left whole, to be resumed); the bytes removed."""
+    import fnmatch
+
+    if not (folder / "done.json").is_file():
+        return 0
+    removed = 0
+    for path in sorted(folder.rglob("*")):
+        if path.is_file():
+            relative = path.relative_to(folder).as_posix()
+            if not any(fnmatch.fnmatchcase(relative, pattern) for pattern in PRUNE_KEEP):
+                removed += path.stat().st_size
+                path.unlink()
+    for directory in sorted((p for p in folder.rglob("*") if p.is_dir()), reverse=True):
+        if not any(directory.iterdir()):
+            directory.rmdir()
+    return removed
 
 
 def seed_units(folder: Path) -> list:
@@ -1234,7 +1285,8 @@ def main(argv=None) -> int:
         "--cycles",
         type=int,
         default=None,
-        help="--inputs truth: cycles per movement trial (the protocol has 3)",
+        help="cycles per movement trial (the protocol has 3): the generator's, so with "
+        "--inputs pipeline the C3D files hold them",
     )
     parser.add_argument(
         "--fiber-kinematics",
@@ -1256,9 +1308,16 @@ def main(argv=None) -> int:
     )
     parser.add_argument("--quick", action="store_true", help="a smoke run (module docstring)")
     parser.add_argument("--report-only", action="store_true", help="pool the seeds done")
+    parser.add_argument(
+        "--prune",
+        action="store_true",
+        help="--inputs pipeline: once a seed is done, keep only what --report-only and "
+        "chain_split.py read (PRUNE_KEEP; about 4 GB a seed of 7 subjects with 10 cycles "
+        "otherwise); seeds already done in --out are pruned first",
+    )
     args = parser.parse_args(argv)
-    if args.cycles is not None and (args.inputs != "truth" or args.cycles < 2):
-        parser.error("--cycles needs --inputs truth and at least 2 cycles")
+    if args.cycles is not None and args.cycles < 2:
+        parser.error("--cycles needs at least 2 cycles")
     if args.quick:
         args.seeds, args.subjects, args.k_hist, args.bootstrap = 1, 3, [10.0], 200
         args.trials = args.trials or ["heel_raise_01", "squat_01"]
@@ -1288,10 +1347,14 @@ def main(argv=None) -> int:
                 "cycles": args.cycles,
                 "fiber_kinematics": args.fiber_kinematics,
                 "so_cost": args.so_cost,
+                "prune": args.prune,
                 "folder": str(args.out / condition_name(k) / f"seed_{seed:03d}"),
             }
         )
     args.out.mkdir(parents=True, exist_ok=True)
+    if args.prune:
+        for done in sorted(args.out.glob("*/seed_*/done.json")):
+            prune_seed(done.parent)
     records, failures = [], []
     if args.report_only:
         records = [
