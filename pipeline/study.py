@@ -2299,7 +2299,10 @@ class _StudyRun:
             try:
                 record["evaluation"] = self._evaluate(ordered)
                 if ahead is not None:  # its curves on the pool, not in this process
-                    ahead.add_k_curves(out / REPORT_DIR / "k_curves.csv")
+                    try:
+                        ahead.add_k_curves(out / REPORT_DIR / "k_curves.csv")
+                    except Exception as error:  # the report rebuilt next draws them instead
+                        log.warning("report: K curves not drawn ahead: %s", error)
             finally:
                 self._phase("evaluate", phase)
                 if ahead is not None:

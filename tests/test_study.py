@@ -879,6 +879,28 @@ def test_fit_k_on_a_study_with_a_report_lets_the_report_draw_the_k_curves(
     assert 'data-figure="k_curves"' in (report / "report.html").read_text(encoding="utf-8")
 
 
+def test_k_curves_that_cannot_be_drawn_ahead_are_drawn_by_the_rebuilt_report(
+    resumed, session, tmp_path, monkeypatch
+):
+    """FiguresAhead.add_k_curves failing (here made to) costs the study nothing: a warning,
+    and the report rebuilt after the evaluation draws the curves itself."""
+    from histact.evaluation import report
+
+    def broken(self, curves_file):
+        raise RuntimeError("no pool for it")
+
+    monkeypatch.setattr(report.FiguresAhead, "add_k_curves", broken)
+    out = _copy(resumed[0], tmp_path / "out")
+    (out / "report" / "figures" / "k_curves.svg").unlink()
+    config = _config_file(tmp_path / "c.toml", session, list(TRIALS), "process", workers=2,
+                          design=LOO, figures=True)  # fmt: skip
+    result = run_study(read_config(config).replace("history", params={"K_hist": 20.0}), out)
+    assert result.exit_code == 0
+    log = (out / "study.log").read_text(encoding="utf-8")
+    assert "K curves not drawn ahead: no pool for it" in log
+    assert (out / "report" / "figures" / "k_curves.svg").is_file()
+
+
 def test_figures_drawn_while_the_evaluation_runs_are_those_the_report_draws(
     resumed, session, tmp_path
 ):
