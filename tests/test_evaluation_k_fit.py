@@ -152,7 +152,7 @@ def test_within_cycle_estimate_is_not_fooled_by_a_periodic_estimator_error():
     assert within.p_within_ttest == pytest.approx(stats.ttest_1samp(n, 0.0).pvalue)
     assert fit.as_dict()["k_within"] == within.k_within
     assert within.k_within_detectable == pytest.approx(ratio_detectable(n, d), rel=1e-12)
-    assert fit.as_dict()["k_within_detectable"] > within.k_within_ci_high - within.k_within
+    assert fit.as_dict()["k_within_detectable"] == within.k_within_detectable  # in k_fit.csv
     (row,) = within_stats_rows(within_cycle_groups(data), "leave-one-out")
     assert row.design == "leave-one-out" + WITHIN_SUFFIX
     assert row.mean_diff == pytest.approx(within.k_within) and row.p_holm == row.p_ttest
