@@ -779,8 +779,27 @@ def _k_hist(settings: SubjectsSettings) -> dict[str, float]:
     return settings.k_hist_per_muscle(_generic_model().muscle_names)
 
 
+#: The reference study's method where it is not a stage's default (as configs/
+#: study_default.toml gives it; a test checks that the two resolve alike): without these a
+#: study of the generated folder ran OpenSim's defaults, the uniform cost and unfiltered ID.
+METHOD_LINES = [
+    "",
+    "# The reference study's method, as configs/study_default.toml (the stages' own defaults",
+    "# are OpenSim's: coordinates not low-passed in ID, static optimization's uniform cost).",
+    "[id]",
+    "lowpass_hz = 6.0",
+    "",
+    "[so]",
+    'cost = "volume"   # section 2.3: minimise sum_i V_i * A_i^2',
+    "",
+    "[history.params]",
+    "K_hist = 10.0     # the estimator's (seed 001's); the truth's is in the header",
+]
+
+
 def study_config_text(settings: SubjectsSettings, trials: Sequence[str]) -> str:
-    """``study.toml``: ``histact study`` on this folder (every other key at its default)."""
+    """``study.toml``: ``histact study`` on this folder with the reference study's method
+    (:data:`METHOD_LINES`; every other key at its default)."""
     movements = [t for t in (*MOVEMENT_TRIALS, *PILOT_TRIALS) if t in trials]
     optional = [t for t in PILOT_TRIALS if t in trials]
     pairs = {TRIALS[t].name.rsplit("_", 1)[0]: COMPARED[TRIALS[t].movement] for t in movements}
@@ -803,7 +822,7 @@ def study_config_text(settings: SubjectsSettings, trials: Sequence[str]) -> str:
         "[compare.pairs]",
     ]
     lines += [f"{movement} = {json.dumps(list(papers))}" for movement, papers in pairs.items()]
-    return "\n".join(lines) + "\n"
+    return "\n".join(lines + METHOD_LINES) + "\n"
 
 
 # ---------------------------------------------------------------------------------------------

@@ -133,6 +133,25 @@ def test_files_manifest_and_study_config(generated):
     assert config.compare.pairs["squat_fast_loaded"] == ("TibAnt", "RecFem")
 
 
+def test_the_generated_study_runs_the_reference_method_as_the_default_config(generated):
+    """The study.toml written beside the subjects resolves every method section (EMG, scale,
+    IK, ID, SO, history, comparison design, report, run) as configs/study_default.toml: a
+    study of the generated folder is the demo's method (not the stages' OpenSim defaults:
+    the uniform cost and an unfiltered ID, which it ran before), only its subjects, trials
+    and pairs differ."""
+    from histact.resources import DEFAULT_STUDY_CONFIG
+    from histact.study import read_config
+
+    ours = read_config(generated / "study.toml")
+    default = read_config(DEFAULT_STUDY_CONFIG)
+    assert ours.so.cost == "volume" and ours.id.lowpass_hz == 6.0
+    for section in ("model", "import_", "emg", "scale", "ik", "id", "so", "history", "report"):
+        assert getattr(ours, section) == getattr(default, section), section
+    assert dataclasses.replace(ours.compare, pairs={}) == dataclasses.replace(
+        default.compare, pairs={}
+    )
+
+
 def test_static_plates_carry_the_body_weight_and_the_loaded_squat_the_load(generated):
     """ezc3d's own type-2 plate computation (as OpenSim's C3DFileAdapter uses): the static
     trial's two plates sum to the body weight within 1 % at every sample, each foot about

@@ -126,3 +126,25 @@ def test_prune_keeps_what_the_report_and_the_split_read(scripts, tmp_path):
     assert not (tmp_path / "done" / "study" / "S01" / "squat_01" / "history").exists()
     assert history_identification.prune_seed(tmp_path / "running") == 0
     assert all((tmp_path / "running" / name).is_file() for name in gone)
+
+
+def test_so_options_are_set_in_the_generated_configs_so_table(scripts, tmp_path):
+    """history_identification.set_so_options: the generated study.toml's [so] cost is
+    replaced (not a second [so] table, which TOML refuses), a key [so] lacks is added, and
+    the other tables are untouched; the result resolves to the asked options."""
+    from histact.study import read_config
+    from histact.subjects.settings import SubjectsSettings
+    from histact.subjects.synthetic import study_config_text
+
+    history_identification, _ = scripts
+    config = tmp_path / "study.toml"
+    config.write_text(study_config_text(SubjectsSettings(), ["squat_01"]), encoding="utf-8")
+    history_identification.set_so_options(
+        config, {"cost": "stress", "fiber_kinematics": "elastic_tendon"}
+    )
+    resolved = read_config(config)
+    assert resolved.so.cost == "stress" and resolved.so.fiber_kinematics == "elastic_tendon"
+    assert resolved.id.lowpass_hz == 6.0 and resolved.history.params["K_hist"] == 10.0
+    assert config.read_text(encoding="utf-8").count("[so]") == 1
+    history_identification.set_so_options(config, {})  # nothing asked: nothing changed
+    assert read_config(config).so.cost == "stress"

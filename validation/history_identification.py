@@ -45,6 +45,7 @@ import argparse
 import json
 import math
 import os
+import re
 import subprocess
 import sys
 import time
@@ -164,6 +165,28 @@ def generate(raw: Path, job: dict) -> None:
     generate_subjects(raw, settings, trials=trials)
 
 
+def set_so_options(config: Path, options: dict[str, str]) -> None:
+    """Set string ``options`` in the ``[so]`` table of the generated ``config`` (which states
+    the study's cost, :data:`histact.subjects.synthetic.METHOD_LINES`): a key's line there is
+    replaced, else the key is added under the table's header."""
+    if not options:
+        return
+    text = config.read_text(encoding="utf-8")
+    head = text.find("\n[so]\n")
+    if head < 0:
+        raise SystemExit(f"{config}: no [so] table to set {sorted(options)} in")
+    body_start = head + len("\n[so]\n")
+    following = re.search(r"^\[", text[body_start:], flags=re.MULTILINE)
+    body_end = body_start + following.start() if following else len(text)
+    body = text[body_start:body_end]
+    for key, value in options.items():
+        line = f"{key} = {json.dumps(value)}"
+        body, found = re.subn(rf"^{re.escape(key)}\s*=.*$", line, body, flags=re.MULTILINE)
+        if not found:
+            body = f"{line}\n{body}"
+    config.write_text(text[:body_start] + body + text[body_end:], encoding="utf-8")
+
+
 def one_seed(job: dict) -> dict:
     """Generate, study and evaluate one seed of one condition; writes ``done.json``."""
     folder = Path(job["folder"])
@@ -177,14 +200,12 @@ def one_seed(job: dict) -> dict:
     started = time.perf_counter()
     if not (raw / "subjects.json").is_file():
         generate(raw, job)
-        so_lines = []
+        so_options = {}
         if job.get("fiber_kinematics", "rigid_tendon") != "rigid_tendon":
-            so_lines.append(f'fiber_kinematics = "{job["fiber_kinematics"]}"')
+            so_options["fiber_kinematics"] = job["fiber_kinematics"]
         if job.get("so_cost", SO_OPTIONS["cost"]) != SO_OPTIONS["cost"]:
-            so_lines.append(f'cost = "{job["so_cost"]}"')
-        if so_lines:
-            with open(raw / "study.toml", "a", encoding="utf-8") as handle:
-                handle.write("\n[so]\n" + "\n".join(so_lines) + "\n")
+            so_options["cost"] = job["so_cost"]
+        set_so_options(raw / "study.toml", so_options)
     seconds["generate"] = time.perf_counter() - started
     if not (study / "study.json").is_file():
         run(

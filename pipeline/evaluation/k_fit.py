@@ -144,17 +144,21 @@ WORK_FIBRES = {
 }
 
 
-def work_model_note(fiber_kinematics: str = "rigid_tendon") -> str:
+def work_model_note(fiber_kinematics: str = "rigid_tendon", cost: str = "volume") -> str:
     """What W, and so K, is under static optimization's ``fiber_kinematics``
-    (:data:`WORK_FIBRES`), with what the synthetic truths showed of it."""
+    (:data:`WORK_FIBRES`) and sharing ``cost`` ([so] cost), with what the synthetic truths
+    showed of it."""
     return (
         "W (so x = W*A/(F_lv*cos alpha), and every K here) is built from static "
-        f"optimization's force and activation and its {WORK_FIBRES[fiber_kinematics]}: K is "
+        f"optimization's force and activation under its '{cost}' cost ([so] cost) and its "
+        f"{WORK_FIBRES[fiber_kinematics]}: K is "
         "the c*K_hist of that estimate, not necessarily the muscle's. On synthetic subjects "
         "the within-cycle K read from about 0 to 3 times the truth's c*K_hist, by muscle, "
         "protocol and size of the effect, because static optimization shares the force "
         "between synergists otherwise than the truth (its cost, the EMG bounds on the other "
-        "muscles, the passive force); with the truth's force and activation it read "
+        "muscles, the passive force); the cost alone moved the median rectus femoris K of "
+        "the same data (truth 30 1/m) from 9.7 (uniform, OpenSim's) to 21.4 (volume) and "
+        "29.9 (stress, the truth's). With the truth's force and activation it read "
         "0.95-1.08 times, with the truth's sharing rule 0.97-1.53 times, and the choice of "
         "fibres changed it by at most 16 % (validation/README.md)."
     )

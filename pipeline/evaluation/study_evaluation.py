@@ -382,7 +382,7 @@ def write_study_evaluation(
             "",
             IDENTIFIABILITY,
             "",
-            work_model_note(fiber_kinematics),
+            work_model_note(fiber_kinematics, so_config.get("cost", SO_DEFAULTS.cost)),
             "",
             WITHIN_NOTE,
             "",
