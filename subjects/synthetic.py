@@ -793,7 +793,7 @@ METHOD_LINES = [
     'cost = "volume"   # section 2.3: minimise sum_i V_i * A_i^2',
     "",
     "[history.params]",
-    "K_hist = 10.0     # the estimator's (seed 001's); the truth's is in the header",
+    "K_hist = 10.0     # the estimator's (Kosterina et al. 2013's); the truth's is in the header",
 ]
 
 

@@ -134,18 +134,19 @@ def test_files_manifest_and_study_config(generated):
 
 
 def test_the_generated_study_runs_the_reference_method_as_the_default_config(generated):
-    """The study.toml written beside the subjects resolves every method section (EMG, scale,
-    IK, ID, SO, history, comparison design, report, run) as configs/study_default.toml: a
-    study of the generated folder is the demo's method (not the stages' OpenSim defaults:
-    the uniform cost and an unfiltered ID, which it ran before), only its subjects, trials
-    and pairs differ."""
+    """The study.toml written beside the subjects resolves every method section (model,
+    import, EMG, scale, IK, ID, SO, history, report, run, and the comparison but for its
+    pairs) as configs/study_default.toml: a study of the generated folder is the demo's
+    method (not the stages' OpenSim defaults: the uniform cost and an unfiltered ID, which it
+    ran before); only its subjects, trials and pairs differ."""
     from histact.resources import DEFAULT_STUDY_CONFIG
     from histact.study import read_config
 
     ours = read_config(generated / "study.toml")
     default = read_config(DEFAULT_STUDY_CONFIG)
     assert ours.so.cost == "volume" and ours.id.lowpass_hz == 6.0
-    for section in ("model", "import_", "emg", "scale", "ik", "id", "so", "history", "report"):
+    sections = ("model", "import_", "emg", "scale", "ik", "id", "so", "history", "report", "run")
+    for section in sections:
         assert getattr(ours, section) == getattr(default, section), section
     assert dataclasses.replace(ours.compare, pairs={}) == dataclasses.replace(
         default.compare, pairs={}

@@ -144,7 +144,7 @@ WORK_FIBRES = {
 }
 
 
-def work_model_note(fiber_kinematics: str = "rigid_tendon", cost: str = "volume") -> str:
+def work_model_note(fiber_kinematics: str, cost: str) -> str:
     """What W, and so K, is under static optimization's ``fiber_kinematics``
     (:data:`WORK_FIBRES`) and sharing ``cost`` ([so] cost), with what the synthetic truths
     showed of it."""
