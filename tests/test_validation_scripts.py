@@ -148,3 +148,43 @@ def test_so_options_are_set_in_the_generated_configs_so_table(scripts, tmp_path)
     assert config.read_text(encoding="utf-8").count("[so]") == 1
     history_identification.set_so_options(config, {})  # nothing asked: nothing changed
     assert read_config(config).so.cost == "stress"
+
+
+def _seed(folder: Path, condition: str, seed: int, k: float, p: float, c: float = 1.0) -> None:
+    import json
+
+    done = folder / condition / f"seed_{seed:03d}" / "done.json"
+    done.parent.mkdir(parents=True)
+    fit = {"movement": "squat", "muscle": "RecFem", "k_within": k, "p_within": p}
+    done.write_text(json.dumps({"c": c, "k_fit": [fit]}), encoding="utf-8")
+
+
+def test_chain_vs_truth_pairs_the_seeds_and_refuses_what_it_cannot_read(tmp_path, capsys):
+    """validation/chain_vs_truth.py: plain rejections (p < 0.05), found (p < 0.05 and K̂ > 0),
+    within 25 % of c·K and the per-seed chain/twin ratio from two runs' done.json; a missing
+    folder or one without plain seeds is one line and exit 2."""
+    sys.path.insert(0, str(VALIDATION))
+    try:
+        import chain_vs_truth
+    finally:
+        sys.path.remove(str(VALIDATION))
+    chain, twin = tmp_path / "chain", tmp_path / "twin"
+    for seed, (k_chain, k_twin) in enumerate([(20.0, 25.0), (30.0, 30.0)], start=1):
+        _seed(chain, "plain", seed, 1.0, 0.01 if seed == 1 else 0.5)
+        _seed(twin, "plain", seed, -1.0, 0.5)
+        _seed(chain, "history_K30", seed, k_chain, 0.01)
+        _seed(twin, "history_K30", seed, k_twin, 0.2)
+    assert chain_vs_truth.main(["--chain", str(chain), "--truth", str(twin)]) == 0
+    row = capsys.readouterr().out.splitlines()[-1].split(" | ")
+    assert row[0] == "| squat RecFem"
+    assert row[1] == "1/2 / 0/2"  # plain rejections: chain / truth
+    assert row[3] == "1.00 / 0.00"  # found at c·K = 30: p < 0.05 and K̂ > 0
+    assert row[5] == "0.50 / 1.00"  # within 25 % of 30: 20 is not, 25 and 30 are
+    assert row[6] == "0.90 (0.82–0.98) |"  # ratios 0.8 and 1.0
+    for options, message in (
+        (["--chain", str(tmp_path / "nowhere"), "--truth", str(twin)], "no such run folder"),
+        (["--chain", str(tmp_path), "--truth", str(twin)], "no finished plain seeds"),
+    ):
+        with pytest.raises(SystemExit) as stop:
+            chain_vs_truth.main(options)
+        assert stop.value.code == 2 and message in capsys.readouterr().err
