@@ -181,6 +181,12 @@ def test_chain_vs_truth_pairs_the_seeds_and_refuses_what_it_cannot_read(tmp_path
     assert row[3] == "1.00 / 0.00"  # found at c·K = 30: p < 0.05 and K̂ > 0
     assert row[5] == "0.50 / 1.00"  # within 25 % of 30: 20 is not, 25 and 30 are
     assert row[6] == "0.90 (0.82–0.98) |"  # ratios 0.8 and 1.0
+    half = tmp_path / "half"  # c = 0.5: the truth's c·K is 15, so 20 and 30 are not within 25 %
+    for seed, k in ((1, 16.0), (2, 30.0)):
+        _seed(half, "plain", seed, 0.0, 0.5)
+        _seed(half, "history_K30", seed, k, 0.01, c=0.5)
+    assert chain_vs_truth.main(["--chain", str(half), "--truth", str(half)]) == 0
+    assert capsys.readouterr().out.splitlines()[-1].split(" | ")[5] == "0.50 / 0.50"
     for options, message in (
         (["--chain", str(tmp_path / "nowhere"), "--truth", str(twin)], "no such run folder"),
         (["--chain", str(tmp_path), "--truth", str(twin)], "no finished plain seeds"),
@@ -188,3 +194,30 @@ def test_chain_vs_truth_pairs_the_seeds_and_refuses_what_it_cannot_read(tmp_path
         with pytest.raises(SystemExit) as stop:
             chain_vs_truth.main(options)
         assert stop.value.code == 2 and message in capsys.readouterr().err
+
+
+def test_prune_is_refused_for_truth_inputs_whose_units_it_would_remove(scripts, tmp_path, capsys):
+    history_identification, _ = scripts
+    out = tmp_path / "run"
+    with pytest.raises(SystemExit) as stop:
+        history_identification.main(["--out", str(out), "--inputs", "truth", "--prune"])
+    assert stop.value.code == 2
+    assert "--prune needs --inputs pipeline" in capsys.readouterr().err
+    assert not out.exists()
+
+
+def test_a_seed_records_the_method_its_study_ran(scripts, tmp_path):
+    """history_identification.study_method: the SO cost and ID low-pass from the study's own
+    study.json (what one_seed checks against what it asked for, and records), so a study
+    that ran the stages' OpenSim defaults is not recorded as the volume cost."""
+    import json
+
+    history_identification, _ = scripts
+    (tmp_path / "study.json").write_text(
+        json.dumps({"config": {"so": {"cost": "uniform"}, "id": {"lowpass_hz": None}}}),
+        encoding="utf-8",
+    )
+    assert history_identification.study_method(tmp_path) == {
+        "cost": "uniform",
+        "lowpass_hz": None,
+    }

@@ -23,10 +23,9 @@ import sys
 from pathlib import Path
 
 import numpy as np
+from history_identification import ALPHA, K_TOLERANCE, condition_name
 
-PLAIN = "plain"
-WITHIN = 0.25  # issue 13's "K̂ within 25 % of the truth"
-ALPHA = 0.05
+PLAIN = condition_name(0.0)
 
 
 def read_run(folder: Path) -> tuple[dict[str, dict[str, dict[tuple[str, str], dict]]], float]:
@@ -50,7 +49,9 @@ def history_condition(run: dict, c: float = 1.0) -> tuple[str, float]:
     folder name times the seeds' recorded c, 1 in the runs reported)."""
     names = sorted(name for name in run if name.startswith("history_K"))
     if len(names) != 1:
-        raise SystemExit(f"expected one history condition, found {names or 'none'}")
+        raise SystemExit(
+            f"the chain run has history conditions {names or 'none'}: this compares one"
+        )
     k = float(names[0].removeprefix("history_K"))
     return names[0], k * c
 
@@ -70,7 +71,7 @@ def group_summary(run: dict, condition: str, truth_ck: float, group) -> dict | N
         ),
         "median": float(np.median(k)),
         "sd": float(np.std(k, ddof=1)) if k.size > 1 else float("nan"),
-        "within": float(np.mean(np.abs(k - truth_ck) <= WITHIN * truth_ck)),
+        "within": float(np.mean(np.abs(k - truth_ck) <= K_TOLERANCE * truth_ck)),
         "per_seed": {seed: f["k_within"] for seed, f in history.items()},
     }
 

@@ -187,6 +187,13 @@ def set_so_options(config: Path, options: dict[str, str]) -> None:
     config.write_text(text[:body_start] + body + text[body_end:], encoding="utf-8")
 
 
+def study_method(study: Path) -> dict:
+    """The SO cost and ID low-pass a finished study ran, from its ``study.json`` (the config
+    with every default filled in)."""
+    config = json.loads((study / "study.json").read_text(encoding="utf-8"))["config"]
+    return {"cost": config["so"]["cost"], "lowpass_hz": config["id"]["lowpass_hz"]}
+
+
 def one_seed(job: dict) -> dict:
     """Generate, study and evaluate one seed of one condition; writes ``done.json``."""
     folder = Path(job["folder"])
@@ -224,6 +231,10 @@ def one_seed(job: dict) -> dict:
             log,
         )
     seconds["study"] = time.perf_counter() - started - sum(seconds.values())
+    ran = study_method(study)
+    asked = {"cost": job.get("so_cost", SO_OPTIONS["cost"]), "lowpass_hz": 6.0}
+    if ran != asked:  # runs 12-14 ran OpenSim's defaults while recording the volume cost
+        raise RuntimeError(f"{study}: the study ran {ran}, not the {asked} asked for")
     from histact.evaluation.designs import DesignSettings
     from histact.evaluation.study_evaluation import evaluate_study, write_study_evaluation
 
@@ -249,7 +260,8 @@ def one_seed(job: dict) -> dict:
         "inputs": "pipeline (histact study"
         + (f"; {job['cycles']} cycles a movement trial)" if job.get("cycles") else ")"),
         "fiber_kinematics": job.get("fiber_kinematics", "rigid_tendon"),
-        "so_cost": job.get("so_cost", SO_OPTIONS["cost"]),
+        "so_cost": ran["cost"],  # as the study recorded it
+        "id_lowpass_hz": ran["lowpass_hz"],
         "bootstrap": job["bootstrap"],
         "designs": designs,
         "stats": summary["stats"],
@@ -1339,6 +1351,8 @@ def main(argv=None) -> int:
     args = parser.parse_args(argv)
     if args.cycles is not None and args.cycles < 2:
         parser.error("--cycles needs at least 2 cycles")
+    if args.prune and args.inputs != "pipeline":  # a truth seed's K units are not in PRUNE_KEEP
+        parser.error("--prune needs --inputs pipeline")
     if args.quick:
         args.seeds, args.subjects, args.k_hist, args.bootstrap = 1, 3, [10.0], 200
         args.trials = args.trials or ["heel_raise_01", "squat_01"]

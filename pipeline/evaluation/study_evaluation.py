@@ -350,6 +350,7 @@ def write_study_evaluation(
     summary: dict[str, Any] = {"stats": [s.as_dict() for s in stats], "designs": list(by_design)}
     so_config = read_study(study_dir)["config"].get("so", {})
     fiber_kinematics = so_config.get("fiber_kinematics", SO_DEFAULTS.fiber_kinematics)
+    study_cost = so_config.get("cost", SO_DEFAULTS.cost)
     summary["fiber_kinematics"] = fiber_kinematics
     lines = ["# Comparison designs and K_hist", ""]
     if "paper" in by_design:
@@ -382,7 +383,7 @@ def write_study_evaluation(
             "",
             IDENTIFIABILITY,
             "",
-            work_model_note(fiber_kinematics, so_config.get("cost", SO_DEFAULTS.cost)),
+            work_model_note(fiber_kinematics, study_cost),
             "",
             WITHIN_NOTE,
             "",
@@ -405,7 +406,6 @@ def write_study_evaluation(
         shown = {"png": "figures/k_fit.png", "report": "figures/k_curves.svg"}.get(k_figure)
         if shown:
             lines += ["", f"![RMSE vs K]({shown})"]
-        study_cost = so_config.get("cost", SO_DEFAULTS.cost)
         by_cost = {study_cost: fits}
         for cost in dict.fromkeys(sensitivity_costs):
             if cost == study_cost:
