@@ -107,6 +107,7 @@ def test_every_trial_is_evaluated_once_and_pooled(study):
     text = (study / "report" / "evaluation.md").read_text()
     assert "Only c*K_hist is identifiable" in text
     assert "rigid-tendon fibres" in text  # what K's work is (k_fit.work_model_note)
+    assert "K is read on the normalized EMG's scale" in text  # k_fit.NORMALIZATION_NOTE
     cost = json.loads((study / "study.json").read_text())["config"]["so"]["cost"]
     assert f"under its '{cost}' cost ([so] cost)" in text  # the sharing K is conditional on
     # One cycle only: the split design cannot be built, and says why.

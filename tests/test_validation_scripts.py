@@ -43,8 +43,19 @@ def test_history_identification_refuses_cycles_it_cannot_run(scripts, tmp_path, 
     [
         (["--scale", "--k", "0"], "--scale needs a history truth"),
         (["--ingredients", "--k", "30"], "--ingredients needs --scale"),
+        (["--within-seeds", "1"], "--within-seeds needs --within"),
+        (["--within", "--subject-set", "height_m=1.7"], "is not NAME=VALUE with NAME one of"),
+        (["--within", "--truth-set", "crosstalk=none"], "'crosstalk=none' needs a number"),
+        (["--within", "--truth-set", "k_hist_file=a.toml"], "is not NAME=VALUE"),
     ],
-    ids=["scale-without-history", "ingredients-without-scale"],
+    ids=[
+        "scale-without-history",
+        "ingredients-without-scale",
+        "within-seeds-without-within",
+        "subject-field-not-offered",
+        "truth-value-not-a-number",
+        "truth-setting-not-a-number-field",
+    ],
 )
 def test_k_bias_refuses_options_it_cannot_run(scripts, capsys, options, message):
     _, k_bias = scripts
@@ -221,3 +232,25 @@ def test_a_seed_records_the_method_its_study_ran(scripts, tmp_path):
         "cost": "uniform",
         "lowpass_hz": None,
     }
+
+
+def test_truth_overrides_reach_the_settings_and_every_drawn_subject(scripts, monkeypatch):
+    """``--truth-set`` goes into the generator's settings, ``--subject-set`` into every subject
+    it draws (``mvic_share`` for every channel), the rest of the subject as drawn."""
+    history_identification, k_bias = scripts
+    import histact.subjects.synthetic as synthetic
+    from histact.subjects.cohort import EMG_CHANNELS, make_subject
+
+    truth_set, subject_set = k_bias.truth_overrides(
+        ["crosstalk=0", "emg_noise=0.02"], ["mvic_share=1", "sway_amplitude_m=0"]
+    )
+    job = {"k": 0.0, "seed": 3, "subjects": 2, "c": 1.0, "truth_settings": truth_set}
+    settings = history_identification._settings(job)
+    assert (settings.crosstalk, settings.emg_noise, settings.seed) == (0.0, 0.02, 3)
+    monkeypatch.setattr(synthetic, "make_subject", synthetic.make_subject)  # restored after
+    k_bias.use_subject_overrides(subject_set)
+    drawn, original = synthetic.make_subject(2, 3), make_subject(2, 3)
+    assert drawn.mvic_share == dict.fromkeys(EMG_CHANNELS, 1.0)
+    assert min(original.mvic_share.values()) < 1.0
+    assert drawn.sway_amplitude_m == 0.0 < original.sway_amplitude_m
+    assert (drawn.height_m, drawn.emg_gain_volts) == (original.height_m, original.emg_gain_volts)

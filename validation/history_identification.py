@@ -285,8 +285,9 @@ def _settings(job: dict):
 
     truth = {"truth": "plain"} if job["k"] == 0 else {"truth": "history", "k_hist": job["k"]}
     return SubjectsSettings(
-        subjects=job["subjects"], seed=job["seed"], c=job["c"], workers=1, **truth
-    )
+        subjects=job["subjects"], seed=job["seed"], c=job["c"], workers=1, **truth,
+        **job.get("truth_settings", {}),
+    )  # fmt: skip
 
 
 def evaluate_subject_from_truth(

@@ -40,6 +40,21 @@ or with the fibres behind the stretched tendons (``elastic``,
 :mod:`histact.algorithms.elastic_tendon`). The column ``library`` is the evaluation's own
 x; ``truth W, A`` differs from x_true only in F_lv·cos α.
 
+``--within-seeds S ...`` (with ``--within``): the same split pooled over seeds, a line per trial
+and group (muscle, ``pooled``): the mean over seeds of c·K̂ (its standard error over the
+seeds) as the EMG's part plus SO's part, and how many seeds reject at p < 0.05 (the jackknife
+t test, :func:`histact.evaluation.k_fit.ratio_p`). With ``--truth-set NAME=VALUE`` (a field of
+:class:`histact.subjects.settings.SubjectsSettings`: ``crosstalk``, ``emg_noise``,
+``emd_ms``, ...) and ``--subject-set NAME=VALUE`` (a field of a drawn
+:class:`histact.subjects.cohort.Subject`: ``sway_amplitude_m``, ``mvic_share`` for every
+channel) the truth is made with one of its error sources removed, the rest of each subject
+(its motions, its EMG's noise draws) unchanged, so that a difference from the default is
+that source's part (paired by seed)::
+
+    .venv/bin/python validation/k_bias.py --within --within-seeds 1 2 3 4 5 6 7 8 9 10 \
+        --subjects 7 --trial heel_raise_01 [--subject-set mvic_share=1] \
+        [--subject-set sway_amplitude_m=0] [--truth-set crosstalk=0]
+
 ``--so-cost``, ``--passive``, ``--design``: the estimator's static optimization set up
 otherwise than the study's default (volume cost, passive force excluded, ``leave-one-out``),
 to see which of its differences from the truth's sharing (squared stress, passive force in
@@ -51,6 +66,7 @@ from __future__ import annotations
 
 import argparse
 import sys
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 
 import numpy as np
@@ -72,31 +88,40 @@ def cycle_truth(trial, unit, j: int, time, cycles, stride: int, series: str = "a
     return getattr(trial.muscles, series)[::stride, j][frames]
 
 
+def within_series(trial, units, j: int, time, cycles, stride: int) -> dict[str, np.ndarray]:
+    """One cycle set's cycles × phases: the residual ``r`` = e − A_SO, its EMG part ``emg`` =
+    e − A_true and its SO part ``so`` = A_true − A_SO, and ``x`` (each cycle on the phase
+    grid of :func:`histact.evaluation.k_fit.phase_resample`)."""
+    from histact.evaluation.k_fit import phase_resample
+
+    series: dict[str, list] = {n: [] for n in ("r", "emg", "so", "x")}
+    for u in units:
+        a_true = cycle_truth(trial, u, j, time, cycles, stride)
+        for name, values in (
+            ("r", u.emg - u.activation),
+            ("emg", u.emg - a_true),
+            ("so", a_true - u.activation),
+            ("x", u.x),
+        ):
+            series[name].append(phase_resample(values))
+    return {name: np.array(values) for name, values in series.items()}
+
+
 def within_split(data, trial, evaluation, time, cycles, stride: int) -> None:
     """Print the within-cycle estimate of each cycle set split into the EMG's part and static
     optimization's part (module docstring)."""
-    from histact.evaluation.k_fit import cycle_sets, phase_resample
+    from histact.evaluation.k_fit import cycle_sets
 
     for (subject, _, side, muscle), units in cycle_sets(evaluation.units).items():
         j = data.model.muscle_names.index(muscle)
-        parts = {"e-A_SO": [], "e-A_true": [], "A_true-A_SO": [], "x": []}
-        for u in units:
-            a_true = cycle_truth(trial, u, j, time, cycles, stride)
-            for name, values in (
-                ("e-A_SO", u.emg - u.activation),
-                ("e-A_true", u.emg - a_true),
-                ("A_true-A_SO", a_true - u.activation),
-                ("x", u.x),
-            ):
-                parts[name].append(phase_resample(values))
-        arrays = {name: np.array(v) for name, v in parts.items()}
+        arrays = within_series(trial, units, j, time, cycles, stride)
         tilde = {name: a - a.mean(axis=0) for name, a in arrays.items()}
         xx = float(np.sum(tilde["x"] ** 2))
-        k = {name: -float(np.sum(tilde[name] * tilde["x"])) / xx for name in parts if name != "x"}
+        k = {name: -float(np.sum(tilde[name] * tilde["x"])) / xx for name in ("r", "emg", "so")}
         means = " ".join(f"{m:.3g}" for m in arrays["x"].mean(axis=1))
         print(
-            f"{subject} {units[0].paper} {side} | {k['e-A_SO']:8.1f} = {k['e-A_true']:8.1f} + "
-            f"{k['A_true-A_SO']:8.1f} | {xx / float(np.sum(arrays['x'] ** 2)):.4f} | {means}"
+            f"{subject} {units[0].paper} {side} | {k['r']:8.1f} = {k['emg']:8.1f} + "
+            f"{k['so']:8.1f} | {xx / float(np.sum(arrays['x'] ** 2)):.4f} | {means}"
         )
 
 
@@ -256,6 +281,19 @@ def print_ingredients(records: list[dict]) -> None:
         print(f"{trial} {muscle} | " + " | ".join(cells))
 
 
+def subject_sums(records: list[dict], keys: Sequence[str]) -> dict[tuple, dict[str, list]]:
+    """``keys`` of the records summed per (trial, group, seed) and subject, the groups being
+    each muscle and ``pooled`` (the sides, and in ``pooled`` the muscles, added)."""
+    sums: dict[tuple, dict[str, list[float]]] = {}
+    for r in records:
+        for group in (r["muscle"], "pooled"):
+            per = sums.setdefault((r["trial"], group, r["seed"]), {})
+            total = per.setdefault(r["subject"], [0.0] * len(keys))
+            for i, key in enumerate(keys):
+                total[i] += r[key]
+    return sums
+
+
 def print_seed_rates(records: list[dict], k: float) -> None:
     """Per trial and group (muscle, ``pooled``), over the seeds: the share with p < 0.05 and
     c·K̂ > 0 (the jackknife t test, :func:`histact.evaluation.k_fit.ratio_p`) and the share
@@ -263,13 +301,7 @@ def print_seed_rates(records: list[dict], k: float) -> None:
     residual on the truth's own x_true, ``−Σ r̃·x̃_true / Σ x̃_true²``)."""
     from histact.evaluation.k_fit import ratio_p
 
-    sums: dict[tuple, dict[str, list[float]]] = {}
-    for r in records:
-        for group in (r["muscle"], "pooled"):
-            per = sums.setdefault((r["trial"], group, r["seed"]), {})
-            total = per.setdefault(r["subject"], [0.0, 0.0, 0.0, 0.0])
-            for i, key in enumerate(("N_r", "xx", "N_oracle", "tt")):
-                total[i] += r[key]
+    sums = subject_sums(records, ("N_r", "xx", "N_oracle", "tt"))
     rates: dict[tuple[str, str], list[tuple[float, ...]]] = {}
     for (trial, group, _), per in sums.items():
         n, d, n_oracle, d_oracle = np.array(list(per.values())).T
@@ -314,6 +346,109 @@ def print_scale(records: list[dict]) -> None:
             f"{trial} {muscle} | {lam:.2f} | {corr:.2f} | {k:+.1f} = {k_emg:+.1f} + "
             f"{k - k_emg - k_so:+.1f} + {k_so:+.1f}"
         )
+
+
+def within_terms(data, trial, evaluation, time, cycles, stride: int) -> list[dict]:
+    """Per cycle set of one trial: the within-cycle numerators ``−Σ r̃·x̃`` of the residual,
+    of its EMG part (e − A_true) and of its SO part (A_true − A_SO), and ``Σ x̃²``."""
+    from histact.evaluation.k_fit import MIN_CYCLES, cycle_sets
+
+    out = []
+    for (subject, _, side, muscle), units in cycle_sets(evaluation.units).items():
+        if len(units) < MIN_CYCLES:
+            continue
+        j = data.model.muscle_names.index(muscle)
+        arrays = within_series(trial, units, j, time, cycles, stride)
+        t = {n: a - a.mean(axis=0) for n, a in arrays.items()}
+        record = {"trial": trial.name, "muscle": units[0].paper, "subject": subject, "side": side}
+        record |= {f"N_{n}": -float(np.sum(t[n] * t["x"])) for n in ("r", "emg", "so")}
+        record["xx"] = float(np.sum(t["x"] ** 2))
+        out.append(record)
+    return out
+
+
+def print_within_seeds(records: list[dict]) -> None:
+    """Per trial and group, over the seeds: the mean c·K̂ (SE over seeds) = the EMG's part +
+    SO's part (each seed's subjects pooled as the within-cycle estimate pools them), the
+    seeds rejecting at p < 0.05, and every seed's c·K̂ (``--within-seeds``)."""
+    from histact.evaluation.k_fit import ratio_p
+
+    sums = subject_sums(records, ("N_r", "N_emg", "N_so", "xx"))
+    table: dict[tuple[str, str], list[tuple[float, ...]]] = {}
+    for (trial, group, _), per in sorted(sums.items()):
+        n, n_emg, n_so, d = np.array(list(per.values())).T
+        row = (n.sum() / d.sum(), n_emg.sum() / d.sum(), n_so.sum() / d.sum(), ratio_p(n, d))
+        table.setdefault((trial, group), []).append(row)
+    print(
+        "trial group seeds | mean c*K^ (SE over seeds) = EMG part + SO part | seeds with "
+        "p < 0.05 | c*K^ per seed"
+    )
+    for (trial, group), rows in sorted(table.items()):
+        a = np.array(rows)
+        se = a[:, 0].std(ddof=1) / np.sqrt(len(a)) if len(a) > 1 else float("nan")
+        print(
+            f"{trial} {group} {len(a)} | {a[:, 0].mean():+.1f} ({se:.1f}) = "
+            f"{a[:, 1].mean():+.1f} + {a[:, 2].mean():+.1f} | {int((a[:, 3] < 0.05).sum())} | "
+            + " ".join(f"{k:.0f}" for k in a[:, 0])
+        )
+
+
+def parse_overrides(items: Sequence[str], fields: Mapping[str, object], what: str) -> dict:
+    """``NAME=VALUE`` pairs for fields of ``fields`` (name → default), each value a float
+    (``mvic_share``, a per-channel table, takes one share for every channel)."""
+    from histact.subjects.cohort import EMG_CHANNELS
+
+    out: dict = {}
+    for item in items:
+        name, equals, text = item.partition("=")
+        if not equals or name not in fields:
+            raise ValueError(f"{what}: {item!r} is not NAME=VALUE with NAME one of "
+                             f"{', '.join(sorted(fields))}")  # fmt: skip
+        try:
+            value = float(text)
+        except ValueError:
+            raise ValueError(f"{what}: {item!r} needs a number") from None
+        out[name] = dict.fromkeys(EMG_CHANNELS, value) if name == "mvic_share" else value
+    return out
+
+
+#: Fields of a drawn subject that ``--subject-set`` may replace (numbers, or one share for
+#: every channel's MVIC).
+SUBJECT_FIELDS = ("sway_amplitude_m", "sway_frequency_hz", "free_moment_nm", "mvic_share")
+
+
+def truth_overrides(truth_set: Sequence[str], subject_set: Sequence[str]) -> tuple[dict, dict]:
+    """The ``--truth-set`` and ``--subject-set`` overrides, checked."""
+    import dataclasses
+
+    from histact.subjects.settings import SubjectsSettings
+
+    settings_fields = {
+        f.name: f.default
+        for f in dataclasses.fields(SubjectsSettings)
+        if isinstance(f.default, float) and f.name != "c"
+    }
+    return (
+        parse_overrides(truth_set, settings_fields, "--truth-set"),
+        parse_overrides(subject_set, dict.fromkeys(SUBJECT_FIELDS), "--subject-set"),
+    )
+
+
+def use_subject_overrides(overrides: Mapping[str, object]) -> None:
+    """Every subject the generator draws in this process gets ``overrides`` (fields of
+    :class:`histact.subjects.cohort.Subject`), the rest of its draws unchanged."""
+    import dataclasses
+
+    import histact.subjects.synthetic as synthetic
+
+    if not overrides:
+        return
+    draw = synthetic.make_subject
+
+    def drawn(index: int, seed: int = 0):
+        return dataclasses.replace(draw(index, seed), **overrides)
+
+    synthetic.make_subject = drawn
 
 
 def main(argv=None) -> int:
@@ -362,7 +497,34 @@ def main(argv=None) -> int:
         action="store_true",
         help="--scale: lambda of x rebuilt with the truth's force, activation or work",
     )
+    parser.add_argument(
+        "--within-seeds",
+        type=int,
+        nargs="+",
+        default=None,
+        help="--within: the split pooled over these seeds (module docstring)",
+    )
+    parser.add_argument(
+        "--truth-set",
+        action="append",
+        default=[],
+        metavar="NAME=VALUE",
+        help="a synthetic-subject setting of the truth (e.g. crosstalk=0)",
+    )
+    parser.add_argument(
+        "--subject-set",
+        action="append",
+        default=[],
+        metavar="NAME=VALUE",
+        help="a field of every drawn subject (sway_amplitude_m=0, mvic_share=1)",
+    )
     args = parser.parse_args(argv)
+    if args.within_seeds and not args.within:
+        parser.error("--within-seeds needs --within")
+    try:
+        truth_set, subject_set = truth_overrides(args.truth_set, args.subject_set)
+    except ValueError as error:
+        parser.error(str(error))
     if args.ingredients and not args.scale:
         parser.error("--ingredients needs --scale")
     if args.scale and args.k <= 0:
@@ -381,7 +543,22 @@ def main(argv=None) -> int:
         "fiber_kinematics": args.fiber_kinematics,
         "so_cost": args.so_cost,
         "passive": args.passive,
+        "truth_settings": truth_set,
     }
+    use_subject_overrides(subject_set)
+    if args.within_seeds:
+        records = []
+        for seed in args.within_seeds:
+            for index in range(1, args.subjects + 1):
+                collected = []
+                hi.evaluate_subject_from_truth(index, job | {"seed": seed}, collect=collected)
+                for data, trial, _, evaluation in collected:
+                    time = trial.point_time[:: args.stride]
+                    cycles = evaluation.record["windows"]["cycles_s"]
+                    terms = within_terms(data, trial, evaluation, time, cycles, args.stride)
+                    records += [t | {"seed": seed} for t in terms]
+        print_within_seeds(records)
+        return 0
     if args.scale:
         records, ingredients = [], []
         solutions = capture_solutions() if args.ingredients else []

@@ -134,6 +134,15 @@ IDENTIFIABILITY = (
     "Only c*K_hist is identifiable from activations (A_mod = A - c*K_hist*W*A/(F_lv*cos "
     "alpha)): every K here is c*K_hist, read as K_hist only under the paper's c = 1."
 )
+NORMALIZATION_NOTE = (
+    "K is read on the normalized EMG's scale: where a muscle's MVIC reached less than full "
+    "activation, its normalized EMG reads high by the same factor, and so does K (the "
+    "residual EMG - A carries the excess). On synthetic subjects whose MVICs reached 80-100 "
+    "% of full activation, the within-cycle K of MedGas and TibAnt read 1.25-1.27 times what "
+    "full MVICs gave (truth 30 1/m, 10 cycles; RecFem unchanged). With 3 cycles it raised "
+    "MedGas by 15 and TibAnt by 27 1/m where there was no effect, as the cycles' loads "
+    "differed (postural sway) (validation/README.md)."
+)
 #: The fibres whose work W is, by static optimization's ``fiber_kinematics``.
 WORK_FIBRES = {
     "rigid_tendon": "rigid-tendon fibres, as in the reference study",

@@ -310,6 +310,7 @@ def write_study_evaluation(
     from histact.evaluation.k_fit import (
         BOOTSTRAP_SAMPLES,
         IDENTIFIABILITY,
+        NORMALIZATION_NOTE,
         SENSITIVITY_NOTE,
         WITHIN_NOTE,
         fit_groups,
@@ -384,6 +385,8 @@ def write_study_evaluation(
             IDENTIFIABILITY,
             "",
             work_model_note(fiber_kinematics, study_cost),
+            "",
+            NORMALIZATION_NOTE,
             "",
             WITHIN_NOTE,
             "",
