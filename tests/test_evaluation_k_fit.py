@@ -178,6 +178,20 @@ def test_within_cycle_estimate_refuses_one_cycle_or_an_x_that_does_not_vary():
     assert "the same in every cycle" in same.within_note
 
 
+def test_a_within_cycle_estimate_from_few_cycles_says_what_its_false_positives_were(
+    monkeypatch,
+):
+    import histact.evaluation.k_fit as k_fit
+
+    data = cycled_units(10.0, np.random.default_rng(5))  # 3 cycles a set
+    fit = k_fit.within_cycle_fit(data)
+    assert fit.within_note.startswith("3 cycles a set: with 3, this test's false positives")
+    assert "3-13 % (5 % expected), with 10, 3-5 %" in fit.within_note
+    monkeypatch.setattr(k_fit, "WITHIN_FEW_CYCLES", 3)  # 3 is no longer few: no note
+    again = k_fit.within_cycle_fit(data)
+    assert again.within_note == "" and again.k_within == fit.k_within
+
+
 def test_a_cycle_unlike_the_others_is_left_out_of_the_within_cycle_estimate():
     """A spurious 4th "cycle" per set (30 frames of the pause after the last repetition, where
     x stays at its end value and the EMG is noise): phase matching it against real cycles

@@ -237,20 +237,43 @@ def test_a_seed_records_the_method_its_study_ran(scripts, tmp_path):
 def test_truth_overrides_reach_the_settings_and_every_drawn_subject(scripts, monkeypatch):
     """``--truth-set`` goes into the generator's settings, ``--subject-set`` into every subject
     it draws (``mvic_share`` for every channel), the rest of the subject as drawn."""
-    history_identification, k_bias = scripts
+    history_identification, _ = scripts
     import histact.subjects.synthetic as synthetic
     from histact.subjects.cohort import EMG_CHANNELS, make_subject
 
-    truth_set, subject_set = k_bias.truth_overrides(
+    truth_set, subject_set = history_identification.truth_overrides(
         ["crosstalk=0", "emg_noise=0.02"], ["mvic_share=1", "sway_amplitude_m=0"]
     )
     job = {"k": 0.0, "seed": 3, "subjects": 2, "c": 1.0, "truth_settings": truth_set}
     settings = history_identification._settings(job)
     assert (settings.crosstalk, settings.emg_noise, settings.seed) == (0.0, 0.02, 3)
     monkeypatch.setattr(synthetic, "make_subject", synthetic.make_subject)  # restored after
-    k_bias.use_subject_overrides(subject_set)
+    history_identification.use_subject_overrides(subject_set)
+    history_identification.use_subject_overrides(subject_set)  # replaces, does not stack
     drawn, original = synthetic.make_subject(2, 3), make_subject(2, 3)
     assert drawn.mvic_share == dict.fromkeys(EMG_CHANNELS, 1.0)
     assert min(original.mvic_share.values()) < 1.0
     assert drawn.sway_amplitude_m == 0.0 < original.sway_amplitude_m
     assert (drawn.height_m, drawn.emg_gain_volts) == (original.height_m, original.emg_gain_volts)
+    history_identification.use_subject_overrides({})  # the generator's own draws again
+    assert synthetic.make_subject(2, 3) == original
+
+
+def test_history_identification_refuses_a_truth_setting_it_cannot_use(scripts, tmp_path, capsys):
+    history_identification, _ = scripts
+    out = tmp_path / "run"
+    with pytest.raises(SystemExit) as stop:
+        history_identification.main(["--out", str(out), "--subject-set", "mvic_share=full"])
+    assert stop.value.code == 2
+    assert "--subject-set: 'mvic_share=full' needs a number" in capsys.readouterr().err
+    assert not out.exists()
+
+
+def test_the_truths_changes_are_named_in_the_run_header(scripts):
+    history_identification, _ = scripts
+    plain = {"seed": 1}
+    changed = {"seed": 2, "truth_settings": {"marker_noise_mm": 0.0}}
+    assert history_identification.truth_changes_text([plain, plain]) == ""
+    text = history_identification.truth_changes_text([changed])
+    assert text == ' Truth changed from the generator\'s: {"marker_noise_mm": 0.0}.'
+    assert "{}" in history_identification.truth_changes_text([plain, changed])  # a mixed folder

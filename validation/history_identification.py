@@ -49,6 +49,7 @@ import re
 import subprocess
 import sys
 import time
+from collections.abc import Mapping, Sequence
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
@@ -150,13 +151,10 @@ def truth_summary(values: dict) -> dict[str, dict[str, dict[str, float]]]:
 
 
 def generate(raw: Path, job: dict) -> None:
-    from histact.subjects.settings import SubjectsSettings
     from histact.subjects.synthetic import TRIALS, generate_subjects
 
-    truth = {"truth": "plain"} if job["k"] == 0 else {"truth": "history", "k_hist": job["k"]}
-    settings = SubjectsSettings(
-        subjects=job["subjects"], seed=job["seed"], c=job["c"], workers=1, **truth
-    )
+    settings = _settings(job)
+    use_subject_overrides(job.get("subject_settings", {}))
     if job.get("cycles"):  # this process's generator, before it writes the C3D files
         with_cycles(job["cycles"])
     trials = None
@@ -260,6 +258,8 @@ def one_seed(job: dict) -> dict:
         "inputs": "pipeline (histact study"
         + (f"; {job['cycles']} cycles a movement trial)" if job.get("cycles") else ")"),
         "fiber_kinematics": job.get("fiber_kinematics", "rigid_tendon"),
+        "truth_settings": job.get("truth_settings", {}),
+        "subject_settings": job.get("subject_settings", {}),
         "so_cost": ran["cost"],  # as the study recorded it
         "id_lowpass_hz": ran["lowpass_hz"],
         "bootstrap": job["bootstrap"],
@@ -278,6 +278,80 @@ def one_seed(job: dict) -> dict:
 
 SO_OPTIONS = {"cost": "volume", "exponent": 2.0, "passive": "exclude", "specific_tension": 0.25e6}
 HISTORY = ("kosterina2013", {"K_hist": 10.0})  # the study's plug-in and its default parameters
+
+
+def parse_overrides(items: Sequence[str], fields: Mapping[str, object], what: str) -> dict:
+    """``NAME=VALUE`` pairs for fields of ``fields`` (name → default), each value a float
+    (``mvic_share``, a per-channel table, takes one share for every channel)."""
+    from histact.subjects.cohort import EMG_CHANNELS
+
+    out: dict = {}
+    for item in items:
+        name, equals, text = item.partition("=")
+        if not equals or name not in fields:
+            raise ValueError(f"{what}: {item!r} is not NAME=VALUE with NAME one of "
+                             f"{', '.join(sorted(fields))}")  # fmt: skip
+        try:
+            value = float(text)
+        except ValueError:
+            raise ValueError(f"{what}: {item!r} needs a number") from None
+        out[name] = dict.fromkeys(EMG_CHANNELS, value) if name == "mvic_share" else value
+    return out
+
+
+#: Fields of a drawn subject that ``--subject-set`` may replace (numbers, or one share for
+#: every channel's MVIC).
+SUBJECT_FIELDS = ("sway_amplitude_m", "sway_frequency_hz", "free_moment_nm", "mvic_share")
+
+
+def truth_overrides(truth_set: Sequence[str], subject_set: Sequence[str]) -> tuple[dict, dict]:
+    """The ``--truth-set`` and ``--subject-set`` overrides, checked."""
+    import dataclasses
+
+    from histact.subjects.settings import SubjectsSettings
+
+    settings_fields = {
+        f.name: f.default
+        for f in dataclasses.fields(SubjectsSettings)
+        if isinstance(f.default, float) and f.name != "c"
+    }
+    return (
+        parse_overrides(truth_set, settings_fields, "--truth-set"),
+        parse_overrides(subject_set, dict.fromkeys(SUBJECT_FIELDS), "--subject-set"),
+    )
+
+
+def use_subject_overrides(overrides: Mapping[str, object]) -> None:
+    """Every subject the generator draws in this process from now on gets ``overrides``
+    (fields of :class:`histact.subjects.cohort.Subject`), the rest of its draws unchanged;
+    none: the generator's own draws again."""
+    import dataclasses
+
+    import histact.subjects.synthetic as synthetic
+    from histact.subjects.cohort import make_subject
+
+    if not overrides:
+        synthetic.make_subject = make_subject
+        return
+
+    def drawn(index: int, seed: int = 0):
+        return dataclasses.replace(make_subject(index, seed), **overrides)
+
+    synthetic.make_subject = drawn
+
+
+def truth_changes_text(records: list[dict]) -> str:
+    """The ``--truth-set``/``--subject-set`` changes the seeds' truths were made with (one
+    sentence, empty when none; every distinct set named, should a folder mix them)."""
+    changes = sorted(
+        {
+            json.dumps(r.get("truth_settings", {}) | r.get("subject_settings", {}), sort_keys=True)
+            for r in records
+        }
+    )
+    if changes == ["{}"]:
+        return ""
+    return " Truth changed from the generator's: " + "; ".join(changes) + "."
 
 
 def _settings(job: dict):
@@ -310,6 +384,7 @@ def evaluate_subject_from_truth(
     from histact.tables import TimeSeriesTable
 
     settings = _settings(job)
+    use_subject_overrides(job.get("subject_settings", {}))
     if job.get("cycles"):
         with_cycles(job["cycles"])
     names = [n for n, spec in TRIALS.items() if not spec.moves and n != "static_01"]
@@ -1161,6 +1236,7 @@ def write_outputs(out: Path, records: list[dict]) -> None:
         f"{records[0].get('inputs', 'pipeline (histact study)')}; fibre kinematics of the "
         f"estimator's work: {records[0].get('fiber_kinematics', 'rigid_tendon')}; static "
         f"optimization's cost: {records[0].get('so_cost', SO_OPTIONS['cost'])}."
+        + truth_changes_text(records)
         + (f" Mean wall time per seed: {np.mean(seconds):.0f} s." if seconds else ""),
         "",
         "Only c·K_hist is identifiable from activations (c = 1 in the truth here).",
@@ -1340,6 +1416,20 @@ def main(argv=None) -> int:
     parser.add_argument(
         "--interleave", action="store_true", help="every condition seed by seed (K10, plain, K30)"
     )
+    parser.add_argument(
+        "--truth-set",
+        action="append",
+        default=[],
+        metavar="NAME=VALUE",
+        help="a synthetic-subject setting of the truth (e.g. marker_noise_mm=0; k_bias.py)",
+    )
+    parser.add_argument(
+        "--subject-set",
+        action="append",
+        default=[],
+        metavar="NAME=VALUE",
+        help="a field of every drawn subject (sway_amplitude_m=0, mvic_share=1; k_bias.py)",
+    )
     parser.add_argument("--quick", action="store_true", help="a smoke run (module docstring)")
     parser.add_argument("--report-only", action="store_true", help="pool the seeds done")
     parser.add_argument(
@@ -1354,6 +1444,10 @@ def main(argv=None) -> int:
         parser.error("--cycles needs at least 2 cycles")
     if args.prune and args.inputs != "pipeline":  # a truth seed's K units are not in PRUNE_KEEP
         parser.error("--prune needs --inputs pipeline")
+    try:
+        truth_set, subject_set = truth_overrides(args.truth_set, args.subject_set)
+    except ValueError as error:
+        parser.error(str(error))
     if args.quick:
         args.seeds, args.subjects, args.k_hist, args.bootstrap = 1, 3, [10.0], 200
         args.trials = args.trials or ["heel_raise_01", "squat_01"]
@@ -1364,6 +1458,7 @@ def main(argv=None) -> int:
     else:  # seed by seed the first K and plain, then the further K values seed by seed
         order = [(k, seed) for seed in seeds for k in (args.k_hist[0], 0.0)]
         order += [(k, seed) for k in args.k_hist[1:] for seed in seeds]
+    order = list(dict.fromkeys(order))  # --k-hist 0: the plain seeds once
     for k, seed in order:
         jobs.append(
             {
@@ -1383,6 +1478,8 @@ def main(argv=None) -> int:
                 "cycles": args.cycles,
                 "fiber_kinematics": args.fiber_kinematics,
                 "so_cost": args.so_cost,
+                "truth_settings": truth_set,
+                "subject_settings": subject_set,
                 "prune": args.prune,
                 "folder": str(args.out / condition_name(k) / f"seed_{seed:03d}"),
             }

@@ -66,7 +66,7 @@ from __future__ import annotations
 
 import argparse
 import sys
-from collections.abc import Mapping, Sequence
+from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
@@ -393,64 +393,6 @@ def print_within_seeds(records: list[dict]) -> None:
         )
 
 
-def parse_overrides(items: Sequence[str], fields: Mapping[str, object], what: str) -> dict:
-    """``NAME=VALUE`` pairs for fields of ``fields`` (name → default), each value a float
-    (``mvic_share``, a per-channel table, takes one share for every channel)."""
-    from histact.subjects.cohort import EMG_CHANNELS
-
-    out: dict = {}
-    for item in items:
-        name, equals, text = item.partition("=")
-        if not equals or name not in fields:
-            raise ValueError(f"{what}: {item!r} is not NAME=VALUE with NAME one of "
-                             f"{', '.join(sorted(fields))}")  # fmt: skip
-        try:
-            value = float(text)
-        except ValueError:
-            raise ValueError(f"{what}: {item!r} needs a number") from None
-        out[name] = dict.fromkeys(EMG_CHANNELS, value) if name == "mvic_share" else value
-    return out
-
-
-#: Fields of a drawn subject that ``--subject-set`` may replace (numbers, or one share for
-#: every channel's MVIC).
-SUBJECT_FIELDS = ("sway_amplitude_m", "sway_frequency_hz", "free_moment_nm", "mvic_share")
-
-
-def truth_overrides(truth_set: Sequence[str], subject_set: Sequence[str]) -> tuple[dict, dict]:
-    """The ``--truth-set`` and ``--subject-set`` overrides, checked."""
-    import dataclasses
-
-    from histact.subjects.settings import SubjectsSettings
-
-    settings_fields = {
-        f.name: f.default
-        for f in dataclasses.fields(SubjectsSettings)
-        if isinstance(f.default, float) and f.name != "c"
-    }
-    return (
-        parse_overrides(truth_set, settings_fields, "--truth-set"),
-        parse_overrides(subject_set, dict.fromkeys(SUBJECT_FIELDS), "--subject-set"),
-    )
-
-
-def use_subject_overrides(overrides: Mapping[str, object]) -> None:
-    """Every subject the generator draws in this process gets ``overrides`` (fields of
-    :class:`histact.subjects.cohort.Subject`), the rest of its draws unchanged."""
-    import dataclasses
-
-    import histact.subjects.synthetic as synthetic
-
-    if not overrides:
-        return
-    draw = synthetic.make_subject
-
-    def drawn(index: int, seed: int = 0):
-        return dataclasses.replace(draw(index, seed), **overrides)
-
-    synthetic.make_subject = drawn
-
-
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--seed", type=int, default=1)
@@ -522,7 +464,7 @@ def main(argv=None) -> int:
     if args.within_seeds and not args.within:
         parser.error("--within-seeds needs --within")
     try:
-        truth_set, subject_set = truth_overrides(args.truth_set, args.subject_set)
+        truth_set, subject_set = hi.truth_overrides(args.truth_set, args.subject_set)
     except ValueError as error:
         parser.error(str(error))
     if args.ingredients and not args.scale:
@@ -544,8 +486,8 @@ def main(argv=None) -> int:
         "so_cost": args.so_cost,
         "passive": args.passive,
         "truth_settings": truth_set,
+        "subject_settings": subject_set,
     }
-    use_subject_overrides(subject_set)
     if args.within_seeds:
         records = []
         for seed in args.within_seeds:

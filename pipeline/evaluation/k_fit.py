@@ -51,7 +51,11 @@ here is c·K (c = 1 reads it as K_hist).
   movement that grows or shrinks over the cycles). Identification rests on the cycle-to-cycle
   change of W only (with three identical cycles of net work ΔW each, x̃ = (k − 2)·ΔW·A/(F_lv·
   cos α)), so it has less data than the pooled fit. The clip of A_mod to [0, 1] is ignored
-  (linear in K).
+  (linear in K). With few cycles (a median under :data:`WITHIN_FEW_CYCLES` like cycles a
+  set) x̃ is mostly the cycles' activation changes, and any activation error that changes
+  with them (the markers' noise through IK and ID, an MVIC gain with changing loads) reads as
+  history: the note then gives the false positives found on synthetic cohorts
+  (:data:`FEW_CYCLES_NOTE`).
 """
 
 from __future__ import annotations
@@ -83,6 +87,14 @@ VARIATION_FLOOR = 1e-6
 #: repetition of the same movement (a pause or a fidget taken for a cycle, a trial cut short):
 #: the within-cycle estimate leaves it out, as phase matching needs like cycles.
 CYCLE_LENGTH_TOLERANCE = 0.25
+#: Below this median of like cycles per set, the within-cycle test's note says what its false
+#: positives were on synthetic cohorts with few cycles (validation/README.md: 3 cycles,
+#: 3.3-13 % of group-seeds rejecting under no effect; 10 cycles, 3.3-5 %).
+WITHIN_FEW_CYCLES = 10
+FEW_CYCLES_NOTE = (
+    "{cycles:g} cycles a set: with 3, this test's false positives on synthetic cohorts were "
+    "3-13 % (5 % expected), with 10, 3-5 %"
+)
 #: The power at which :func:`ratio_detectable` states the smallest detectable c·K.
 DETECTION_POWER = 0.80
 #: Appended to the design's name in the ``stats.csv`` rows of the within-cycle test.
@@ -374,6 +386,7 @@ def within_cycle_fit(
 
     sums: dict[str, list[float]] = {}
     used = unlike = 0
+    counts = []
     for (subject, *_), cycles in cycle_sets(units).items():
         like = like_cycles(cycles)
         unlike += len(cycles) - len(like)
@@ -381,6 +394,7 @@ def within_cycle_fit(
         if len(cycles) < MIN_CYCLES:
             continue
         used += 1
+        counts.append(len(cycles))
         terms = within_cycle_terms(cycles, points)
         total = sums.setdefault(subject, [0.0, 0.0, 0.0])
         for i, value in enumerate(terms):
@@ -396,6 +410,8 @@ def within_cycle_fit(
         )
     elif len(kept) < 2:
         note = "one subject: no test over subjects"
+    elif float(np.median(counts)) < WITHIN_FEW_CYCLES:
+        note = FEW_CYCLES_NOTE.format(cycles=float(np.median(counts)))
     if unlike:
         left_out = (
             f"{unlike} cycle(s) left out: their length differs from their set's median by more "
