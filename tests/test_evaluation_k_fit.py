@@ -186,7 +186,7 @@ def test_a_within_cycle_estimate_from_few_cycles_says_what_its_false_positives_w
     data = cycled_units(10.0, np.random.default_rng(5))  # 3 cycles a set
     fit = k_fit.within_cycle_fit(data)
     assert fit.within_note.startswith("3 cycles a set: with 3, this test's false positives")
-    assert "3-13 % (5 % expected), with 10, 3-5 %" in fit.within_note
+    assert "3-13 % (5 % expected), with 10, 0-8 %" in fit.within_note
     monkeypatch.setattr(k_fit, "WITHIN_FEW_CYCLES", 3)  # 3 is no longer few: no note
     again = k_fit.within_cycle_fit(data)
     assert again.within_note == "" and again.k_within == fit.k_within

@@ -88,12 +88,12 @@ VARIATION_FLOOR = 1e-6
 #: the within-cycle estimate leaves it out, as phase matching needs like cycles.
 CYCLE_LENGTH_TOLERANCE = 0.25
 #: Below this median of like cycles per set, the within-cycle test's note says what its false
-#: positives were on synthetic cohorts with few cycles (validation/README.md: 3 cycles,
-#: 3.3-13 % of group-seeds rejecting under no effect; 10 cycles, 3.3-5 %).
+#: positives were on synthetic cohorts (validation/README.md, runs under the volume cost: 3
+#: cycles, 3.3-13.3 % of group-seeds rejecting under no effect; 10 cycles, 0-8.3 %).
 WITHIN_FEW_CYCLES = 10
 FEW_CYCLES_NOTE = (
     "{cycles:g} cycles a set: with 3, this test's false positives on synthetic cohorts were "
-    "3-13 % (5 % expected), with 10, 3-5 %"
+    "3-13 % (5 % expected), with 10, 0-8 %"
 )
 #: The power at which :func:`ratio_detectable` states the smallest detectable c·K.
 DETECTION_POWER = 0.80
