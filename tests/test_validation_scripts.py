@@ -47,6 +47,7 @@ def test_history_identification_refuses_cycles_it_cannot_run(scripts, tmp_path, 
         (["--within", "--subject-set", "height_m=1.7"], "is not NAME=VALUE with NAME one of"),
         (["--within", "--truth-set", "crosstalk=none"], "'crosstalk=none' needs a number"),
         (["--within", "--truth-set", "k_hist_file=a.toml"], "is not NAME=VALUE"),
+        (["--within", "--truth-set", "k_hist=30"], "is not NAME=VALUE"),
     ],
     ids=[
         "scale-without-history",
@@ -55,6 +56,7 @@ def test_history_identification_refuses_cycles_it_cannot_run(scripts, tmp_path, 
         "subject-field-not-offered",
         "truth-value-not-a-number",
         "truth-setting-not-a-number-field",
+        "truth-k-set-by-its-own-option",
     ],
 )
 def test_k_bias_refuses_options_it_cannot_run(scripts, capsys, options, message):

@@ -313,7 +313,7 @@ def truth_overrides(truth_set: Sequence[str], subject_set: Sequence[str]) -> tup
     settings_fields = {
         f.name: f.default
         for f in dataclasses.fields(SubjectsSettings)
-        if isinstance(f.default, float) and f.name != "c"
+        if isinstance(f.default, float) and f.name not in ("c", "k_hist")  # --c, --k-hist
     }
     return (
         parse_overrides(truth_set, settings_fields, "--truth-set"),
