@@ -279,3 +279,33 @@ def test_the_truths_changes_are_named_in_the_run_header(scripts):
     text = history_identification.truth_changes_text([changed])
     assert text == ' Truth changed from the generator\'s: {"marker_noise_mm": 0.0}.'
     assert "{}" in history_identification.truth_changes_text([plain, changed])  # a mixed folder
+
+
+def test_the_within_split_adds_up_to_the_librarys_within_cycle_estimate(scripts):
+    """k_bias.py --within-seeds: per group, the residual's terms pooled over the subjects are
+    the library's within-cycle c·K̂ (histact.evaluation.k_fit.within_cycle_fit), and the
+    EMG's part plus SO's part is the residual's (2 plain subjects, the heel raise)."""
+    history_identification, k_bias = scripts
+    from histact.evaluation.k_fit import within_cycle_fit
+
+    job = {"k": 0.0, "c": 1.0, "seed": 1, "subjects": 2, "trials": ["heel_raise_01"],
+           "cycles": None, "stride": 8, "designs": [history_identification.FIT_DESIGN]}  # fmt: skip
+    records, units = [], []
+    for index in (1, 2):
+        collected = []
+        history_identification.evaluate_subject_from_truth(index, job, collect=collected)
+        for data, trial, _, evaluation in collected:
+            time, cycles = trial.point_time[::8], evaluation.record["windows"]["cycles_s"]
+            terms = k_bias.within_terms(data, trial, evaluation, time, cycles, 8)
+            records += [t | {"seed": 1} for t in terms]
+            units += evaluation.units
+    assert {r["muscle"] for r in records} == {"MedGas", "Sol"}
+    for r in records:
+        assert r["N_emg"] + r["N_so"] == pytest.approx(r["N_r"], rel=1e-9, abs=1e-12)
+    sums = k_bias.subject_sums(records, ("N_r", "xx"))
+    for (_, group, _), per in sums.items():
+        if group == "pooled":
+            continue
+        n, d = (sum(v[i] for v in per.values()) for i in (0, 1))
+        library = within_cycle_fit([u for u in units if u.paper == group])
+        assert n / d == pytest.approx(library.k_within, rel=1e-9)

@@ -350,11 +350,15 @@ def print_scale(records: list[dict]) -> None:
 
 def within_terms(data, trial, evaluation, time, cycles, stride: int) -> list[dict]:
     """Per cycle set of one trial: the within-cycle numerators ``−Σ r̃·x̃`` of the residual,
-    of its EMG part (e − A_true) and of its SO part (A_true − A_SO), and ``Σ x̃²``."""
-    from histact.evaluation.k_fit import MIN_CYCLES, cycle_sets
+    of its EMG part (e − A_true) and of its SO part (A_true − A_SO), and ``Σ x̃²``, over the
+    set's like cycles as :func:`histact.evaluation.k_fit.within_cycle_fit` takes them (so the
+    residual's terms pooled are the library's estimate). Under a history truth A_true holds
+    the effect, so SO's part does too."""
+    from histact.evaluation.k_fit import MIN_CYCLES, cycle_sets, like_cycles
 
     out = []
-    for (subject, _, side, muscle), units in cycle_sets(evaluation.units).items():
+    for (subject, _, side, muscle), members in cycle_sets(evaluation.units).items():
+        units = like_cycles(members)
         if len(units) < MIN_CYCLES:
             continue
         j = data.model.muscle_names.index(muscle)

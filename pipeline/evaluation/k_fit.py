@@ -151,7 +151,8 @@ NORMALIZATION_NOTE = (
     "activation, its normalized EMG reads high, and K reads high with it (the residual EMG - "
     "A carries the excess). On synthetic subjects whose MVICs reached 80-100 "
     "% of full activation, the within-cycle K of MedGas and TibAnt read 1.25-1.27 times what "
-    "full MVICs gave (truth 30 1/m, 10 cycles; RecFem unchanged). With 3 cycles it raised "
+    "full MVICs gave (truth 30 1/m, 10 cycles, 10 seeds of 7 subjects; RecFem unchanged). "
+    "With 3 cycles it raised "
     "MedGas by 15 and TibAnt by 27 1/m where there was no effect, as the cycles' loads "
     "differed (postural sway) (validation/README.md)."
 )
