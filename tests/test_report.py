@@ -431,12 +431,11 @@ def test_a_figure_is_drawn_again_only_when_its_data_or_files_changed(
 @pytest.mark.parametrize("kind", ["rmse", "activation", "k_curves"])
 def test_the_figures_are_those_matplotlib_draws(report_arguments, tmp_path, kind):
     """save_figure computes each axis's ticks once per state, checks the report's grid layout
-    (nothing to widen here: drawn once), computes the constrained layout of a figure that has
-    one once (not again in the SVG's second draw), and draws the PNG with no layout engine
-    (no extra dry draw), packed at zlib level 1 as RGB: the same SVG as matplotlib's own
-    savefig (with its constrained engine for the K curves), and the same pixels as with its
-    placeholder engine and its default compression (a figure of two panels, one of four
-    sharing x, and the K curves)."""
+    (nothing to widen here: drawn once), and draws the PNG with no layout engine (no extra
+    dry draw), packed at zlib level 1 as RGB: the same SVG as matplotlib's own savefig, and
+    the same pixels as with its placeholder engine and its default compression (a figure of
+    two panels, one of four sharing x, and the K curves: one panel per movement, ticks at 0
+    and the decades)."""
     import io
 
     import matplotlib
@@ -457,8 +456,6 @@ def test_the_figures_are_those_matplotlib_draws(report_arguments, tmp_path, kind
     with module._style():
         module.save_figure(make(), tmp_path, kind, "caption")
         figure = make()
-        if kind == "k_curves":  # matplotlib's own: the layout on every draw
-            figure.set_layout_engine("constrained")
         svg = io.StringIO()
         with matplotlib.rc_context({"svg.hashsalt": kind, "svg.fonttype": "none"}):
             figure.savefig(svg, format="svg", metadata={"Date": None})

@@ -484,14 +484,11 @@ def _style():
         yield
 
 
-def _figure(width: float, height: float, layout: bool = True):
-    """A figure of ``width`` × ``height`` inches: with ``layout``, matplotlib's constrained
-    layout (computed once: :func:`_constrained_once`); without, for axes placed on a
-    :class:`_Grid`."""
+def _figure(width: float, height: float):
+    """A figure of ``width`` × ``height`` inches, for axes placed on a :class:`_Grid`."""
     from matplotlib.figure import Figure
 
-    engine = _constrained_once() if layout else None
-    return Figure(figsize=(width, height), dpi=100, layout=engine)
+    return Figure(figsize=(width, height), dpi=100, layout=None)
 
 
 #: The report's figure margins (inches) around a :class:`_Grid`: y tick labels (7 pt, up to six
@@ -644,26 +641,6 @@ def _grid_texts(figure) -> list[tuple[Any, Any]]:
     return found
 
 
-def _constrained_once():
-    """matplotlib's constrained layout, computed on the first draw only. ``savefig`` draws a
-    figure twice, once without rendering (where the layout is computed) and then for the file
-    (where matplotlib computes the same layout again from the same state: about a third of a
-    figure's drawing time); this engine keeps the first one (the same bytes,
-    tests/test_report.py)."""
-    from matplotlib.layout_engine import ConstrainedLayoutEngine
-
-    class ConstrainedOnce(ConstrainedLayoutEngine):
-        done = False
-
-        def execute(self, fig):
-            if not self.done:
-                self.done = True
-                return super().execute(fig)
-            return None
-
-    return ConstrainedOnce()
-
-
 @dataclass(frozen=True)
 class Figure:
     """A figure of the report: its name (file stem), caption and inline SVG."""
@@ -689,10 +666,9 @@ def save_figure(figure, directory: Path, name: str, caption: str, png: bool = Tr
 
     A figure on a :class:`_Grid` (the report's) is checked after the SVG's draw, with that
     draw's text metrics, and widened and drawn again where a text needs room (at most
-    :data:`_WIDEN_PASSES` times). A figure with the constrained layout has it computed once,
-    in the SVG's draw. The PNG is then drawn with no layout engine at all: with matplotlib's
-    placeholder engine (``set_layout_engine("none")``) ``savefig`` first draws the whole
-    figure once more without rendering, for nothing (about 0.4 s of a figure's 3 s); the
+    :data:`_WIDEN_PASSES` times). The PNG is then drawn with no layout engine at all: with
+    matplotlib's placeholder engine (``set_layout_engine("none")``) ``savefig`` first draws
+    the whole figure once more without rendering, for nothing (about 0.4 s of a figure's 3 s); the
     pixels are the same (tests/test_report.py). The PNG is compressed at zlib level
     :data:`PNG_COMPRESSION` (lossless: the same pixels as level 6, the default, in a file
     about a fifth larger, encoded in half the time). Each axis's ticks are computed once per
@@ -857,7 +833,7 @@ def activation_figure(series: TrialSeries, movement: str):
     change of 1e-3 is visible)."""
     papers = list(dict.fromkeys(pair.paper for pair in series.pairs))
     sides = list(dict.fromkeys(pair.side for pair in series.pairs))
-    figure = _figure(3.6 * len(sides) + 0.4, 2.5 * len(papers) + 0.5, layout=False)
+    figure = _figure(3.6 * len(sides) + 0.4, 2.5 * len(papers) + 0.5)
     grid = _Grid(figure, [2.2, 1] * len(papers), _panel_gaps(len(papers)), len(sides), COLUMN_GAP)
     first = None
     for j, pair in enumerate(series.pairs):
@@ -915,7 +891,7 @@ def rmse_figure(means: Sequence[SubjectMean], movement: str):
     RMSE(EMG − A_mod) with its mean (right: positive where A_mod is closer to the EMG)."""
     rows = [m for m in means if m.movement == movement]
     muscles = list(dict.fromkeys(m.muscle for m in rows))
-    figure = _figure(max(7.0, 2.0 + 1.8 * len(muscles)), 3.2, layout=False)
+    figure = _figure(max(7.0, 2.0 + 1.8 * len(muscles)), 3.2)
     # no x label; above, the right panel's title over its axis's offset text (1e-2)
     grid = _Grid(figure, [1.0], [], 2, COLUMN_GAP, bottom=0.3, top=0.58)
     left, right = grid.add(0, 0), grid.add(0, 1)
@@ -986,7 +962,7 @@ def force_figure(forces: TrialForces, movement: str):
     n = len(forces.muscles)
     columns = min(2, n)
     rows = -(-n // columns)
-    figure = _figure(3.6 * columns + 0.4, 3.0 * rows + 0.5, layout=False)
+    figure = _figure(3.6 * columns + 0.4, 3.0 * rows + 0.5)
     grid = _Grid(figure, [2, 1] * rows, _panel_gaps(rows), columns, COLUMN_GAP)
     first = None
     for j in range(n):
@@ -1025,7 +1001,7 @@ def conditions_figure(series: Mapping[str, TrialSeries]):
     first = series[conditions[0]]
     side = first.pairs[0].side
     papers = [p.paper for p in first.pairs if p.side == side]
-    figure = _figure(2.6 * len(conditions) + 0.4, 2.0 * len(papers) + 0.6, layout=False)
+    figure = _figure(2.6 * len(conditions) + 0.4, 2.0 * len(papers) + 0.6)
     grid = _Grid(figure, [1.0] * len(papers), [LABELLED_GAP] * (len(papers) - 1),
                  len(conditions), SHARED_COLUMN_GAP)  # fmt: skip
     axes = np.empty((len(papers), len(conditions)), dtype=object)
@@ -1070,9 +1046,15 @@ def conditions_figure(series: Mapping[str, TrialSeries]):
 def k_curves_figure(curves: Sequence[KCurve], truth: float | None = None):
     """RMSE(EMG − A_mod(K)) − RMSE at K = 0 over c·K per group (bootstrap band where known);
     the minimum marks K̂."""
+    from matplotlib.ticker import NullLocator
+
     movements = list(dict.fromkeys(c.movement for c in curves))
+    # drawn after the evaluation, last in a rerun that changed the history's parameters:
+    # the grid (no text measured to place the axes) and plain tick labels keep it cheap
     figure = _figure(3.8 * len(movements) + 0.4, 3.0)
-    axes = figure.subplots(1, len(movements), squeeze=False)[0]
+    # above: the suptitle, each panel's title, its axis's offset text (1e-2)
+    grid = _Grid(figure, [1.0], [], len(movements), COLUMN_GAP, top=0.58)
+    axes = [grid.add(0, c) for c in range(len(movements))]
     for axis, movement in zip(axes, movements, strict=True):
         for curve in (c for c in curves if c.movement == movement):
             change = curve.rmse - curve.rmse[0]
@@ -1092,7 +1074,13 @@ def k_curves_figure(curves: Sequence[KCurve], truth: float | None = None):
             axis.axvline(truth, color="k", linewidth=0.8, linestyle="--", label=f"truth {truth:g}")
         axis.axhline(0.0, color="0.7", linewidth=0.6)
         axis.set_xscale("symlog", linthresh=0.1)
-        axis.set_xlim(0.0, max(float(np.max(c.k)) for c in curves if c.movement == movement))
+        k_max = max(float(np.max(c.k)) for c in curves if c.movement == movement)
+        axis.set_xlim(0.0, k_max)
+        # ticks at 0 and the decades, as plain text (symlog's own are mathtext, with minor
+        # ticks between: most of this figure's drawing time)
+        decades = [0.0, *(10.0**p for p in range(-1, 4) if 10.0**p <= k_max)]
+        axis.set_xticks(decades, [f"{d:g}" for d in decades])
+        axis.xaxis.set_minor_locator(NullLocator())
         axis.set_xlabel("c·K_hist (1/m)")
         axis.set_ylabel("RMSE(K) − RMSE(0) (1)")
         axis.ticklabel_format(axis="y", style="sci", scilimits=(-2, 2))
