@@ -26,6 +26,7 @@ from __future__ import annotations
 import importlib
 import importlib.metadata
 import math
+import re
 from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from types import MappingProxyType
@@ -491,6 +492,27 @@ def correct_activation(table: MuscleTable, dF_mod: np.ndarray, c: float) -> Acti
 #: and force depression reaches up to 30% of maximum isometric force (Lee and Herzog, 2003;
 #: Ruiter et al., 1998)" (seed 001, section 2.4).
 PHYSIOLOGICAL_MODIFICATION = 0.30
+
+
+#: What :func:`modification_warnings` writes, read back by :func:`parse_modification_warning`.
+_MODIFICATION_WARNING = re.compile(
+    r"^(?P<muscle>.+?): \|dF_mod\|/F reaches (?P<peak>[0-9.]+) \(on (?P<share>[0-9]+)% of "
+    r"frames\), beyond the (?P<limit>[0-9]+)% of maximum isometric force"
+)
+
+
+def parse_modification_warning(text: str) -> dict[str, Any] | None:
+    """A warning of :func:`modification_warnings` as ``{"muscle", "peak", "share", "limit"}``
+    (peak and limit as ratios, share the fraction of frames), or None for any other text."""
+    found = _MODIFICATION_WARNING.match(text)
+    if found is None:
+        return None
+    return {
+        "muscle": found["muscle"],
+        "peak": float(found["peak"]),
+        "share": int(found["share"]) / 100.0,
+        "limit": int(found["limit"]) / 100.0,
+    }
 
 
 def modification_warnings(

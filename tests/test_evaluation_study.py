@@ -110,6 +110,11 @@ def test_every_trial_is_evaluated_once_and_pooled(study):
     assert "K is read on the normalized EMG's scale" in text  # k_fit.NORMALIZATION_NOTE
     cost = json.loads((study / "study.json").read_text())["config"]["so"]["cost"]
     assert f"under its '{cost}' cost ([so] cost)" in text  # the sharing K is conditional on
+    # the within-cycle note once, under the table, each row pointing at it
+    k_table = text[text.index("| movement | muscle | c·K̂") :].split("\n\n")[0].splitlines()
+    assert len(k_table) == 2 + 3 and all(" [1] |" in line for line in k_table[2:])
+    assert text.count("fewer than 2 cycles") == 1
+    assert "\n[1] fewer than 2 cycles in every trial and side: no within-cycle estimate.\n" in text
     # One cycle only: the split design cannot be built, and says why.
     split = evaluate_study(study, DesignSettings(design="split"))
     assert {r["status"] for r in split} == {"failed"}
@@ -328,3 +333,37 @@ def test_an_evaluation_under_another_so_cost_is_not_kept(tmp_path):
     assert not (root / "report" / "k_sensitivity.csv").exists()
     text = (root / "report" / "evaluation.md").read_text()
     assert "No trial was evaluated under static-optimization cost stress." in text
+
+
+def test_the_plug_in_warnings_are_one_line_per_muscle_with_its_trials():
+    """A muscle's |dF_mod|/F warnings from several trials (and from several solves of one
+    trial, as leave-one-out makes) become one line: its highest peak, and each trial once with
+    its own highest peak, the highest first; other warnings stay as they are, with trials."""
+    from histact.evaluation.study_evaluation import warning_lines
+    from histact.muscle_table import MuscleTable
+    from histact.plugins.base import modification_warnings, parse_modification_warning
+
+    ones = np.ones((4, 2))
+    table = MuscleTable(
+        time=np.arange(4) * 0.01, muscles=("vas_int_l", "soleus_r"), activation=0.5 * ones,
+        force=100.0 * ones, fiber_length=0.1 * ones, fiber_velocity=0 * ones,
+        mt_length=0.4 * ones, mt_velocity=0 * ones, f_lv=200.0 * ones, cos_alpha=ones,
+        passive_force=0 * ones,
+    )  # fmt: skip
+    low = modification_warnings(table, np.array([[20.0, 0], [35, 0], [0, 0], [0, 0]]))
+    high = modification_warnings(table, np.array([[45.0, 0], [50, 0], [60, 0], [0, 10]]))
+    assert parse_modification_warning(low[0]) == {
+        "muscle": "vas_int_l", "peak": 0.35, "share": 0.25, "limit": 0.30
+    }  # fmt: skip
+    assert parse_modification_warning("solver: 3 frames failed") is None
+    warnings = {
+        low[0]: {"S01 squat_01", "S02 squat_01"},  # S01 squat_01 also below, higher
+        high[0]: {"S01 squat_01"},
+        "solver: 3 frames failed": {"S03 squat_01"},
+    }
+    lines = warning_lines(warnings)
+    assert lines[0].startswith("`|dF_mod|/F` passed 30% of maximum isometric force")
+    assert lines[2:] == [
+        "- vas_int_l: up to 0.60 in 2 trial(s): S01 squat_01 0.60 (75%); S02 squat_01 0.35 (25%)",
+        "- solver: 3 frames failed (S03 squat_01)",
+    ]

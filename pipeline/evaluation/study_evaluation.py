@@ -284,6 +284,57 @@ NOT_FITTED = (
 )
 
 
+#: Trials named per muscle in a warning line before the rest are counted.
+WARNING_TRIALS_SHOWN = 6
+
+
+def warning_lines(warnings: Mapping[str, set[str]]) -> list[str]:
+    """The history plug-in's warnings (each with the trials, "S01 squat_01", that gave it) as
+    markdown: the ``|dF_mod|/F`` ones (:func:`histact.plugins.base.modification_warnings`) a
+    line per muscle, its trials by peak, the highest first; any other warning as it is, with
+    its trials."""
+    from histact.plugins.base import parse_modification_warning
+
+    # a trial's solves (one per compared muscle under leave-one-out) each warn of a muscle:
+    # the highest peak of each muscle and trial is shown
+    peaks: dict[str, dict[str, tuple[float, float]]] = {}
+    limits, other = set(), []
+    for text, trials in warnings.items():
+        parsed = parse_modification_warning(text)
+        if parsed is None:
+            other.append(f"- {text} ({', '.join(sorted(trials))})")
+            continue
+        limits.add(parsed["limit"])
+        per_trial = peaks.setdefault(parsed["muscle"], {})
+        for trial in trials:
+            per_trial[trial] = max(
+                per_trial.get(trial, (0.0, 0.0)), (parsed["peak"], parsed["share"])
+            )
+    by_muscle = {
+        muscle: [(peak, share, trial) for trial, (peak, share) in per_trial.items()]
+        for muscle, per_trial in peaks.items()
+    }
+    lines = []
+    if by_muscle:
+        limit = ", ".join(f"{x:.0%}" for x in sorted(limits))
+        lines += [
+            f"`|dF_mod|/F` passed {limit} of maximum isometric force, the reference study's "
+            "physiological range of force enhancement/depression, in these muscles (each "
+            "trial with its peak `|dF_mod|/F` and the share of its frames above the limit):",
+            "",
+        ]
+        for muscle, found in sorted(by_muscle.items(), key=lambda m: -max(m[1])[0]):
+            found.sort(key=lambda f: (-f[0], f[2]))
+            shown = [f"{t} {peak:.2f} ({share:.0%})" for peak, share, t in found]
+            more = len(shown) - WARNING_TRIALS_SHOWN
+            if more > 0:
+                shown = [*shown[:WARNING_TRIALS_SHOWN], f"{more} more"]
+            lines.append(
+                f"- {muscle}: up to {found[0][0]:.2f} in {len(found)} trial(s): {'; '.join(shown)}"
+            )
+    return lines + sorted(other)
+
+
 def write_study_evaluation(
     study_dir: PathLike,
     designs: Sequence[str],
@@ -326,7 +377,7 @@ def write_study_evaluation(
     from histact.io.atomic import write_together
 
     out = Path(out) if out is not None else Path(study_dir) / REPORT_DIR
-    all_rows, warnings, notes = [], set(), []
+    all_rows, warnings, notes = [], {}, []
     by_design = {}
     for design in designs:
         rows, units, records = collect(study_dir, design, units=fit)
@@ -335,7 +386,9 @@ def write_study_evaluation(
         all_rows.extend(rows)
         by_design[design] = (rows, units)
         for record in records:
-            warnings.update(record.get("history_warnings", []))
+            for warning in record.get("history_warnings", []):
+                where = f"{record.get('subject', '')} {record.get('trial', '')}".strip()
+                warnings.setdefault(warning, set()).add(where)
     if not all_rows:
         raise HistactError(study_dir, f"no evaluated trial for design(s) {', '.join(designs)}")
     fit_design = fit_design or (designs[0] if designs else None)
@@ -395,10 +448,15 @@ def write_study_evaluation(
             "(80% power) |",
             "|---|---|---|---|---|---|---|---|---|---|---|",
         ]
+        footnotes: list[str] = []  # each within-cycle note once, under the table
         for f in fits:
             edge = " (grid end: not identified)" if f.at_grid_end else ""
             w = f.as_dict()
-            note = f" ({w['within_note']})" if w["within_note"] else ""
+            note = ""
+            if w["within_note"]:
+                if w["within_note"] not in footnotes:
+                    footnotes.append(w["within_note"])
+                note = f" [{footnotes.index(w['within_note']) + 1}]"
             lines.append(
                 f"| {f.movement} | {f.muscle} | {f.k_hat:.3g}{edge} | [{f.ci_low:.3g}, "
                 f"{f.ci_high:.3g}] | {f.k_regression:.3g} | {f.n} | {w['k_within']:.3g}{note} | "
@@ -406,6 +464,8 @@ def write_study_evaluation(
                 f"{w['p_within']:.3g} | {w['p_within_wilcoxon']:.3g} | "
                 f"{w['k_within_detectable']:.3g} |"
             )
+        if footnotes:
+            lines += [""] + [f"[{i}] {text}." for i, text in enumerate(footnotes, start=1)]
         shown = {"png": "figures/k_fit.png", "report": "figures/k_curves.svg"}.get(k_figure)
         if shown:
             lines += ["", f"![RMSE vs K]({shown})"]
@@ -446,7 +506,7 @@ def write_study_evaluation(
             (out / stale).unlink(missing_ok=True)
         lines += ["", NOT_FITTED]
     if warnings:
-        lines += ["", "## History plug-in warnings", ""] + [f"- {w}" for w in sorted(warnings)]
+        lines += ["", "## History plug-in warnings", "", *warning_lines(warnings)]
     lines += notes
     text = "\n".join(lines) + "\n"
     write_together({out / "evaluation.md": lambda p: p.write_text(text, encoding="utf-8")})

@@ -361,11 +361,11 @@ def _substeps(model, y, lmt, drv, depression, k1, dt, max_substeps):
     """How many RK4 sub-steps keep |λ h| <= _STIFF_STEP for the fibre-length eigenvalue λ."""
     if max_substeps <= 1:
         return 1
-    delta = 1e-7 * model.optimal_fiber_length
+    delta = 1e-7 * np.asarray(model.optimal_fiber_length, dtype=float)  # per muscle of a stack
     nudged = y.copy()
     nudged[0] = nudged[0] + delta
     rates, _ = _rates(model, nudged, lmt, drv, depression)
-    stiffness = float(np.max(np.abs(rates[0] - k1[0]))) / delta
+    stiffness = float(np.max(np.abs(rates[0] - k1[0]) / delta))
     if not np.isfinite(stiffness):
         return max_substeps
     return int(min(max_substeps, max(1, np.ceil(stiffness * dt / _STIFF_STEP))))
