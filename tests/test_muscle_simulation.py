@@ -306,3 +306,24 @@ def test_inverse_activation_with_kosterina_history_meets_the_demanded_force():
     np.testing.assert_allclose(partial.force, force + 0.6 * partial.history_force, rtol=1e-12)
     plain = inverse_activation(stack.with_history(None), time, length, force)
     np.testing.assert_array_equal(plain.activation, result.activation_no_history)
+
+
+def test_stiff_step_substeps_on_a_stack_of_muscles():
+    """RK4's sub-steps for a stiff unit on a stack of muscles (one parameter entry each): the
+    fibre-length stiffness is taken per muscle and the largest sets the sub-steps, so each
+    column agrees with its own muscle's unit simulated alone (whose sub-steps its own
+    stiffness sets) to the integration's accuracy."""
+    from histact.muscle.variants import thelen2003_from_osim
+
+    stack, muscles = _gait2354_stack()
+    time, length, _ = _cyclic_unit_inputs(muscles)
+    excitation = 0.3 + 0.2 * np.sin(2 * np.pi * time)[:, None] * np.ones((1, len(muscles)))
+    coarse = time[::4]  # 40 ms steps: plain RK4 is not stable on these tendons
+    together = simulate(stack, coarse, length[::4], excitation[::4], max_substeps=64)
+    for k, muscle in enumerate(muscles):
+        alone = simulate(
+            thelen2003_from_osim(muscle), coarse, length[::4, k], excitation[::4, k],
+            max_substeps=64,
+        )  # fmt: skip
+        assert np.all(np.isfinite(together.mtu_force[:, k]))
+        np.testing.assert_allclose(together.mtu_force[:, k], alone.mtu_force, rtol=1e-4)
