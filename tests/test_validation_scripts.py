@@ -48,6 +48,7 @@ def test_history_identification_refuses_cycles_it_cannot_run(scripts, tmp_path, 
         (["--within", "--truth-set", "crosstalk=none"], "'crosstalk=none' needs a number"),
         (["--within", "--truth-set", "k_hist_file=a.toml"], "is not NAME=VALUE"),
         (["--within", "--truth-set", "k_hist=30"], "is not NAME=VALUE"),
+        (["--scale", "--k", "30", "--emg-forward"], "--emg-forward needs --ingredients"),
     ],
     ids=[
         "scale-without-history",
@@ -57,6 +58,7 @@ def test_history_identification_refuses_cycles_it_cannot_run(scripts, tmp_path, 
         "truth-value-not-a-number",
         "truth-setting-not-a-number-field",
         "truth-k-set-by-its-own-option",
+        "emg-forward-without-ingredients",
     ],
 )
 def test_k_bias_refuses_options_it_cannot_run(scripts, capsys, options, message):
@@ -309,3 +311,34 @@ def test_the_within_split_adds_up_to_the_librarys_within_cycle_estimate(scripts)
         n, d = (sum(v[i] for v in per.values()) for i in (0, 1))
         library = within_cycle_fit([u for u in units if u.paper == group])
         assert n / d == pytest.approx(library.k_within, rel=1e-9)
+
+
+def test_the_forward_unit_gives_back_the_work_of_the_inverse_it_is_driven_from(scripts):
+    """k_bias.forward_unit (--emg-forward): the model's Thelen unit driven forward by the
+    excitation that histact.muscle.simulation.inverse_activation finds for a demanded force
+    gives that force's activation and work back (2 s of a length and force cycle), once the
+    first 0.1 s are past: the forward run starts from isometric equilibrium, the inverse's fibre
+    is already moving there (about 0.47 J of this cycle's 29 J of positive and negative work)."""
+    import numpy as np
+
+    from histact.model.osim import load_model
+    from histact.muscle.simulation import inverse_activation
+    from histact.muscle.variants import thelen2003_stack
+    from histact.resources import DEFAULT_MODEL
+
+    _, k_bias = scripts
+    muscle = next(m for m in load_model(DEFAULT_MODEL).muscles if m.name == "med_gas_r")
+    time = np.arange(401) / 200.0
+    length = muscle.tendon_slack_length + muscle.optimal_fiber_length + 0.01 * np.sin(np.pi * time)
+    force = muscle.max_isometric_force * (0.3 + 0.1 * np.sin(2 * np.pi * time))
+    inverse = inverse_activation(thelen2003_stack([muscle]), time, length[:, None], force[:, None])
+    power = force[1:] * inverse.fiber_velocity[1:, 0]
+    work = np.concatenate([[0.0], np.cumsum(power / 200.0)])
+    w, a, capacity = k_bias.forward_unit(muscle, time, length, inverse.excitation[:, 0])
+    gross = np.sum(np.abs(power)) / 200.0
+    assert 25.0 < gross < 35.0  # J
+    settled = slice(20, None)  # after 0.1 s
+    drift = (w[settled] - w[20]) - (work[settled] - work[20])
+    assert np.max(np.abs(drift)) < 0.005 * gross
+    np.testing.assert_allclose(a[settled], inverse.activation[settled, 0], atol=1e-3)
+    assert np.all(capacity > 0)

@@ -12,8 +12,8 @@ coordinates and generalized forces (``--inputs truth`` of history_identification
         [--stride 4] [--k 0] [--within]
     .venv/bin/python validation/k_bias.py --scale --k 10 --subjects 7 --scale-seeds 1 2 3 \\
         --trials heel_raise_01 squat_01 squat_fast_loaded_01 [--cycles 10] [--ingredients] \\
-        [--fiber-kinematics elastic_tendon] [--so-cost stress] [--passive include] \\
-        [--design unbounded]
+        [--emg-forward] [--fiber-kinematics elastic_tendon] [--so-cost stress] \\
+        [--passive include] [--design unbounded]
 
 ``--within``: the same split of the within-cycle estimate
 (:func:`histact.evaluation.k_fit.within_cycle_fit`: each cycle on the phase grid minus the
@@ -39,6 +39,14 @@ rebuilt with one or more parts replaced by the truth's (its force F, activation 
 or with the fibres behind the stretched tendons (``elastic``,
 :mod:`histact.algorithms.elastic_tendon`). The column ``library`` is the evaluation's own
 x; ``truth W, A`` differs from x_true only in F_lv·cos α.
+
+``--emg-forward`` (with ``--ingredients``, about 2 min per subject and trial): x from an
+EMG-driven forward model, the model's own ``Thelen2003Muscle`` with its compliant tendon
+(:func:`forward_unit`) driven along SO's muscle-tendon length by an excitation: the truth's
+(noise-free EMG), the normalised EMG moved back by the truth's electromechanical delay (the
+best timing an EMG can have), or moved back by the delay the evaluation estimated. Beside λ,
+the work W at each trial's end of the truth, SO, the forward runs, and the truth's
+lengthening part of W (W is what is left of it and the shortening part).
 
 ``--within-seeds S ...`` (with ``--within``): the same split pooled over seeds, a line per trial
 and group (muscle, ``pooled``): the mean over seeds of c·K̂ (its standard error over the
@@ -173,6 +181,40 @@ INGREDIENTS = (
 )
 
 
+#: ``--emg-forward``: x from the model's own compliant unit driven forward (module docstring).
+FORWARD_INGREDIENTS = (
+    "forward, truth's u",
+    "forward, EMG at the truth's EMD",
+    "forward, EMG at its delay",
+)
+#: The forward integration's step (s) and its RK4 sub-steps at most (stiff tendons).
+FORWARD_STEP_S, FORWARD_SUBSTEPS = 0.002, 50
+
+
+def forward_unit(muscle, t, mt_length, excitation):
+    """``muscle`` (a ``Thelen2003Muscle`` of the model) forward-simulated along ``mt_length``
+    with ``excitation`` (both at ``t``): its work ``W = Σ F·l̇_fibre·Δt``, activation and
+    capacity ``F0·f_l·f_v·cos α`` at ``t`` (:func:`histact.muscle.simulation.simulate`, RK4
+    on a :data:`FORWARD_STEP_S` grid, the length a cubic spline, the excitation linear)."""
+    from scipy.interpolate import CubicSpline
+
+    from histact.muscle.parts import KosterinaWorkHistory
+    from histact.muscle.simulation import simulate
+    from histact.muscle.variants import thelen2003_stack
+
+    fine = np.arange(t[0], t[-1] + 1e-12, FORWARD_STEP_S)
+    length = CubicSpline(t, mt_length)(fine)[:, None]
+    drive = np.clip(np.interp(fine, t, excitation), 0.01, 1.0)[:, None]
+    run = simulate(thelen2003_stack([muscle]), fine, length, drive, max_substeps=FORWARD_SUBSTEPS)
+    force, fiber = run.mtu_force[:, 0], run.fiber_force[:, 0]
+    cos = np.where(fiber > 0, force / np.where(fiber > 0, fiber, 1.0), 1.0)
+    capacity = (
+        muscle.max_isometric_force * run.active_force_length[:, 0] * run.force_velocity[:, 0] * cos
+    )
+    w = KosterinaWorkHistory().work(fine, force, run.fiber_velocity[:, 0])
+    return tuple(np.interp(t, fine, y) for y in (w, run.activation[:, 0], capacity))
+
+
 def capture_solutions() -> list:
     """Make the evaluation keep every design solution it solves (appended to the list)."""
     import histact.evaluation.evaluate as evaluate
@@ -188,9 +230,14 @@ def capture_solutions() -> list:
     return kept
 
 
-def ingredient_terms(data, trial, evaluation, solution, time, cycles, stride: int, k: float):
+def ingredient_terms(
+    data, trial, evaluation, solution, time, cycles, stride: int, k: float,
+    forward_emd_s: float | None = None,
+):  # fmt: skip
     """Per cycle set: ``Σ x̃_true·x̃_v`` and ``Σ x̃_v²`` of every x variant of
-    :data:`INGREDIENTS` (``--ingredients``, module docstring)."""
+    :data:`INGREDIENTS` (and with ``forward_emd_s``, the truth's electromechanical delay, of
+    :data:`FORWARD_INGREDIENTS`, with each one's and the truth's and SO's work at the trial's
+    end; ``--ingredients``, module docstring)."""
     from histact.algorithms.elastic_tendon import elastic_tendon_forces
     from histact.evaluation.k_fit import MIN_CYCLES, cycle_sets, phase_resample
     from histact.muscle.parts import KosterinaWorkHistory
@@ -234,7 +281,29 @@ def ingredient_terms(data, trial, evaluation, solution, time, cycles, stride: in
                 work(t, f_true, el_true.fiber_velocity[:, 0]), a_true, cap_el_true
             ),
         }
-        series: dict[str, list] = {n: [] for n in ("x_true", *INGREDIENTS)}
+        names = INGREDIENTS + (FORWARD_INGREDIENTS if forward_emd_s is not None else ())
+        ends = {}
+        if forward_emd_s is not None:
+            pair = next(n for n, p in enumerate(evaluation.series.pairs) if p.muscle == muscle)
+            emg = evaluation.series.emg[:, pair]
+            delay = next(r.delay_s for r in evaluation.rows if r.muscle == muscle)
+            drives = {
+                "forward, truth's u": truth.excitation[::stride, j][: t.size],
+                # the EMG leads the excitation that drives the force (subjects.emg): moved back
+                "forward, EMG at the truth's EMD": np.interp(
+                    t - forward_emd_s, evaluation.series.time, emg
+                ),
+                "forward, EMG at its delay": np.interp(t - delay, evaluation.series.time, emg),
+            }
+            for name, drive in drives.items():
+                w_f, a_f, cap_f = forward_unit(muscle_model[0], t, table.mt_length[:, i], drive)
+                variants[name] = x(w_f, a_f, cap_f)
+                ends[f"W {name}"] = float(w_f[-1])
+            ends["W truth"] = float(w_true[-1])
+            ends["W SO"] = float(work(t, force, v)[-1])
+            lengthening = np.maximum(truth.fiber_velocity[::stride, j][: t.size], 0.0)
+            ends["W truth, lengthening part"] = float(work(t, f_true, lengthening)[-1])
+        series: dict[str, list] = {n: [] for n in ("x_true", *names)}
         rebuilt = x(work(t, force, v), a, cap)  # the library's x, as a check of the parts
         for u in units:
             t0, t1 = cycles[u.cycle - 1]
@@ -248,8 +317,8 @@ def ingredient_terms(data, trial, evaluation, solution, time, cycles, stride: in
             for name, values in variants.items():
                 series[name].append(phase_resample(values[frames]))
         tilde = {n: np.array(v) - np.array(v).mean(axis=0) for n, v in series.items()}
-        record = {"trial": trial.name, "muscle": units[0].paper, "subject": subject}
-        for name in INGREDIENTS:
+        record = {"trial": trial.name, "muscle": units[0].paper, "subject": subject, **ends}
+        for name in names:
             record[f"tx {name}"] = float(np.sum(tilde["x_true"] * tilde[name]))
             record[f"xx {name}"] = float(np.sum(tilde[name] ** 2))
         out.append(record)
@@ -261,24 +330,33 @@ def print_ingredients(records: list[dict]) -> None:
     jackknife standard error over the subjects (each seed's subjects are others)."""
     from histact.evaluation.k_fit import _ratio_jackknife
 
+    names = [n for n in (*INGREDIENTS, *FORWARD_INGREDIENTS) if f"tx {n}" in records[0]]
     groups: dict[tuple[str, str], dict[tuple, dict[str, float]]] = {}
+    ends: dict[tuple[str, str], dict[str, list[float]]] = {}
     for r in records:
         per = groups.setdefault((r["trial"], r["muscle"]), {})
         g = per.setdefault((r.get("seed"), r["subject"]), {})
         for key, value in r.items():
             if key[:3] in ("tx ", "xx "):
                 g[key] = g.get(key, 0.0) + value
-    print(
-        "trial muscle | lambda (± jackknife SE over subjects) of x with: " + " | ".join(INGREDIENTS)
-    )
+            elif key[:2] == "W ":
+                ends.setdefault((r["trial"], r["muscle"]), {}).setdefault(key, []).append(value)
+    print("trial muscle | lambda (± jackknife SE over subjects) of x with: " + " | ".join(names))
     for (trial, muscle), per in sorted(groups.items()):
         cells = []
-        for n in INGREDIENTS:
+        for n in names:
             tx = np.array([g[f"tx {n}"] for g in per.values()])
             xx = np.array([g[f"xx {n}"] for g in per.values()])
             lam, se, _ = _ratio_jackknife(tx, xx)
             cells.append(f"{lam:.2f} ± {se:.2f}")
         print(f"{trial} {muscle} | " + " | ".join(cells))
+    if ends:
+        keys = list(next(iter(ends.values())))
+        print("\ntrial muscle | the work W at the trial's end (J), mean (min, max) over subjects "
+              "and sides: " + " | ".join(k[2:] for k in keys))  # fmt: skip
+        for (trial, muscle), values in sorted(ends.items()):
+            cells = [f"{np.mean(v):.2f} ({min(v):.2f}, {max(v):.2f})" for v in values.values()]
+            print(f"{trial} {muscle} | " + " | ".join(cells))
 
 
 def subject_sums(records: list[dict], keys: Sequence[str]) -> dict[tuple, dict[str, list]]:
@@ -444,6 +522,11 @@ def main(argv=None) -> int:
         help="--scale: lambda of x rebuilt with the truth's force, activation or work",
     )
     parser.add_argument(
+        "--emg-forward",
+        action="store_true",
+        help="--ingredients: x from the model's compliant unit driven by the EMG (slow)",
+    )
+    parser.add_argument(
         "--within-seeds",
         type=int,
         nargs="+",
@@ -473,6 +556,8 @@ def main(argv=None) -> int:
         parser.error(str(error))
     if args.ingredients and not args.scale:
         parser.error("--ingredients needs --scale")
+    if args.emg_forward and not args.ingredients:
+        parser.error("--emg-forward needs --ingredients")
     if args.scale and args.k <= 0:
         parser.error("--scale needs a history truth (--k > 0)")
     if args.cycles is not None and args.cycles < 2:
@@ -506,6 +591,7 @@ def main(argv=None) -> int:
         print_within_seeds(records)
         return 0
     if args.scale:
+        forward_emd = hi._settings(job).emd_ms / 1000.0 if args.emg_forward else None
         records, ingredients = [], []
         solutions = capture_solutions() if args.ingredients else []
         for seed in args.scale_seeds or [args.seed]:
@@ -523,7 +609,7 @@ def main(argv=None) -> int:
                             t | {"seed": seed}
                             for t in ingredient_terms(
                                 data, trial, evaluation, solutions[n], time, cycles,
-                                args.stride, args.k,
+                                args.stride, args.k, forward_emd,
                             )
                         ]  # fmt: skip
         print_scale(records)
