@@ -462,6 +462,13 @@ def test_the_figures_are_those_matplotlib_draws(report_arguments, tmp_path, kind
         figure.set_layout_engine("none")
         figure.savefig(tmp_path / "old.png", dpi=300, metadata={"Software": None})
     assert len(figure.axes) == {"rmse": 2, "activation": 4, "k_curves": 1}[kind]
+    if kind == "k_curves":  # plain ticks at 0 and the decades up to the grid's end, no minor
+        axis = figure.axes[0].xaxis
+        k_max = max(float(c.k.max()) for c in curves)
+        decades = [0.0] + [10.0**p for p in range(-1, int(np.log10(k_max)) + 1)]
+        np.testing.assert_allclose(axis.get_ticklocs(), decades)
+        assert [t.get_text() for t in axis.get_ticklabels()] == [f"{d:g}" for d in decades]
+        assert len(axis.get_minorticklocs()) == 0
     assert (tmp_path / f"{kind}.svg").read_text(encoding="utf-8") == svg.getvalue()
     from PIL import Image
 

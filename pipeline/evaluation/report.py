@@ -1078,7 +1078,8 @@ def k_curves_figure(curves: Sequence[KCurve], truth: float | None = None):
         axis.set_xlim(0.0, k_max)
         # ticks at 0 and the decades, as plain text (symlog's own are mathtext, with minor
         # ticks between: most of this figure's drawing time)
-        decades = [0.0, *(10.0**p for p in range(-1, 4) if 10.0**p <= k_max)]
+        top = int(np.floor(np.log10(k_max))) if k_max >= 0.1 else -2  # symlog's linthresh
+        decades = [0.0, *(10.0**p for p in range(-1, top + 1))]
         axis.set_xticks(decades, [f"{d:g}" for d in decades])
         axis.xaxis.set_minor_locator(NullLocator())
         axis.set_xlabel("c·K_hist (1/m)")
