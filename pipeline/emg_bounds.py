@@ -5,8 +5,10 @@ filtered normalized EMG signal ±10% of its maximum value" — with EMG normaliz
 (section 2.2) that is ``[e − 0.10, e + 0.10]``, here intersected with ``[0, 1]``.
 
 Which muscle an EMG channel belongs to comes from a muscle map (``configs/muscle_map.toml``):
-``[paper]`` maps the paper's names with a side suffix (``TibAnt_r``) to model muscles,
-``[channel_aliases]`` lists the channel names of each paper muscle, and ``[sides]`` the side
+``[paper]`` maps the paper's names with a side suffix (``TibAnt_r``) to model muscles (a
+name, or a list of the names the muscle has in different models, ``["med_gas_r", "gasmed_r"]``:
+:meth:`MuscleMap.for_model` takes the first one a model has), ``[channel_aliases]`` lists
+the channel names of each paper muscle, and ``[sides]`` the side
 words and the model's side suffixes. A channel label is folded to lower case with spaces,
 ``_``, ``-`` and ``.`` deleted, and (:meth:`MuscleMap.muscle_for_channel`)
 
@@ -28,7 +30,8 @@ from __future__ import annotations
 
 import functools
 import os
-from dataclasses import dataclass, replace
+import re
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -66,6 +69,52 @@ class MuscleMap:
     sides: dict[str, tuple[tuple[str, ...], str]]
     source: str = ""
     side: str | None = None  # the side of channels without a side word (a key of ``sides``)
+    #: {paper name with side: the model muscle names it may have, in order}; ``muscles`` holds
+    #: the one chosen (the first, or the first a model has: :meth:`for_model`).
+    candidates: dict[str, tuple[str, ...]] = field(default_factory=dict)
+
+    def for_model(self, model_muscles) -> MuscleMap:
+        """This map for a model with muscles ``model_muscles``: each paper muscle the first of
+        its candidate names the model has (the first candidate where it has none, for
+        :func:`emg_activation_bounds` to report). The map itself where nothing changes."""
+        names = set(model_muscles)
+        chosen = {
+            paper: next((m for m in self.candidates.get(paper, ()) if m in names), muscle)
+            for paper, muscle in self.muscles.items()
+        }
+        return self if chosen == self.muscles else replace(self, muscles=chosen)
+
+    def absent_from(self, model_muscles) -> list[str]:
+        """The paper muscles none of whose candidate names is a muscle of ``model_muscles``,
+        each as ``"med_gas_r/gasmed_r (MedGas_r)"``, with the model's muscles that look like
+        it where it has some (:meth:`look_alikes`)."""
+        names = tuple(model_muscles)
+        known = set(names)
+        absent = []
+        for paper, muscle in self.muscles.items():
+            options = self.candidates.get(paper) or (muscle,)
+            if any(m in known for m in options):
+                continue
+            alike = self.look_alikes(paper, names)
+            hint = f"; the model has {', '.join(alike)}" if alike else ""
+            absent.append(f"{'/'.join(options)} ({paper}{hint})")
+        return absent
+
+    def look_alikes(self, paper: str, model_muscles) -> tuple[str, ...]:
+        """The muscles of ``model_muscles`` on ``paper``'s side (its model suffix) whose folded
+        names hold the first three letters of each word of the paper name (``MedGas_r``:
+        "med" and "gas", as in ``gastrocnemius_med_r``), at most three."""
+        base, suffix = paper, ""
+        for _, side_suffix in self.sides.values():
+            if side_suffix and paper.endswith(side_suffix):
+                base, suffix = paper[: -len(side_suffix)], side_suffix
+                break
+        words = re.findall(r"[A-Z][a-z]*|[a-z]+", base) or [base]
+        stems = [w[:3].lower() for w in words if w]
+        return tuple(
+            m for m in model_muscles
+            if m.endswith(suffix) and all(stem in fold(m) for stem in stems)
+        )[:3]  # fmt: skip
 
     def side_named(self, side: str) -> str:
         """The key of ``sides`` a user's side means: the key itself, one of its words, its
@@ -127,7 +176,16 @@ def load_muscle_map(path: PathLike = DEFAULT_MUSCLE_MAP) -> MuscleMap:
     for table in ("paper", "channel_aliases", "sides"):
         if not isinstance(data.get(table), dict) or not data[table]:
             raise HistactError(path, f"has no [{table}] table")
-    muscles = {str(k): str(v) for k, v in data["paper"].items()}
+    candidates = {}
+    for paper, names in data["paper"].items():
+        if isinstance(names, str):
+            names = [names]
+        if not isinstance(names, list) or not names or not all(isinstance(n, str) for n in names):
+            raise HistactError(
+                path, f"[paper] {paper} must be a model muscle's name or a list of names"
+            )
+        candidates[str(paper)] = tuple(dict.fromkeys(str(n) for n in names))
+    muscles = {paper: names[0] for paper, names in candidates.items()}
     aliases = {}
     for paper, names in data["channel_aliases"].items():
         if isinstance(names, str):
@@ -149,7 +207,8 @@ def load_muscle_map(path: PathLike = DEFAULT_MUSCLE_MAP) -> MuscleMap:
         words = entry.get("words", known[0] if known else ())
         suffix = entry.get("model_suffix", known[1] if known else "")
         sides[str(side)] = (tuple(str(w) for w in words), str(suffix))
-    muscle_map = MuscleMap(muscles=muscles, aliases=aliases, sides=sides, source=os.fspath(path))
+    muscle_map = MuscleMap(muscles=muscles, aliases=aliases, sides=sides, source=os.fspath(path),
+                           candidates=candidates)  # fmt: skip
     side = data.get("side")
     if side is not None:
         if not isinstance(side, str):
@@ -190,6 +249,20 @@ def left_out_channels(emg: TimeSeriesTable) -> tuple[str, ...]:
     return tuple(label for label, gone in zip(emg.labels, empty, strict=True) if gone)
 
 
+def check_map_for_model(muscle_map: MuscleMap, model_muscles, model_name: str = "") -> None:
+    """HistactError naming the map file when a paper muscle of ``muscle_map`` has none of its
+    candidate names among ``model_muscles`` (the map is for another model): which ones, and
+    the model's closest muscle names."""
+    absent = muscle_map.absent_from(model_muscles)
+    if absent:
+        where = f" {model_name!r}" if model_name else ""
+        raise HistactError(
+            muscle_map.source or None,
+            f"muscle(s) {'; '.join(absent)} named in the map are not muscles of the "
+            f"model{where} (give [paper] the model's names: a name or a list of names)",
+        )
+
+
 def emg_activation_bounds(
     emg: TimeSeriesTable,
     time,
@@ -215,17 +288,8 @@ def emg_activation_bounds(
     if not np.isfinite(band) or band < 0:
         raise HistactError(None, f"the EMG band must be a non-negative number, not {band!r}")
     model_muscles = tuple(model_muscles)
-    absent = [
-        f"{muscle} ({paper})"
-        for paper, muscle in muscle_map.muscles.items()
-        if muscle not in model_muscles
-    ]
-    if absent:
-        where = f" {model_name!r}" if model_name else ""
-        raise HistactError(
-            muscle_map.source or None,
-            f"muscle(s) {', '.join(absent)} named in the map are not muscles of the model{where}",
-        )
+    check_map_for_model(muscle_map, model_muscles, model_name)
+    muscle_map = muscle_map.for_model(model_muscles)
     channels: dict[str, str] = {}
     unmapped = []
     left_out = left_out_channels(emg)

@@ -807,6 +807,7 @@ def shown_muscles(config: StudyConfig, kind: str, muscles: Sequence[str]) -> tup
 
     path = config.resolve(config.model.muscle_map)
     muscle_map = load_muscle_map(DEFAULT_MUSCLE_MAP if path == "default" else path)
+    muscle_map = muscle_map.for_model(muscles)
     papers = config.compare.pairs.get(kind)
     sides = resolve_sides(muscle_map, config.compare.sides)
     if papers:

@@ -896,9 +896,16 @@ def _prepare_subject(spec: SubjectSpec, config: StudyConfig, subject_dir: Path, 
         files = {n: subject_dir / n / "analog.sto" for n in imported if n in analysed}
         inputs = {f"analog:{n}": path for n, path in files.items()}
         inputs["muscle_map"] = _muscle_map_file(config)
+        from histact.resources import model_argument
+
+        model_path = model_argument(config.resolve(config.model.path))
+        inputs["model"] = model_path  # whose names of the map's muscles the record gives
         if stages.needed("emg", inputs, config.emg, {"trials": list(files)}):
             with stages("emg"):
-                processed = emg.run(emg.EmgInputs(files, _muscle_map(config)), config.emg)
+                muscles = tuple(_load_model(model_path).muscle_names)
+                processed = emg.run(
+                    emg.EmgInputs(files, _muscle_map(config), model_muscles=muscles), config.emg
+                )
                 stages.wrote(processed.write(subject_dir))
     except _NoEmg:
         notes.append(
@@ -1334,7 +1341,12 @@ def _compare(
 
     kind = config.trials.kinds.get(trial) or movement_of(trial)
     labels = sto_labels(folder / "emg.sto")
-    muscle_map = load_muscle_map(_muscle_map_file(config))
+    muscles = (  # the model's muscles (SO's columns), whose names the map takes
+        corrected.solution.muscles
+        if corrected is not None
+        else sto_labels(folder / "so" / "activation.sto")
+    )
+    muscle_map = load_muscle_map(_muscle_map_file(config)).for_model(muscles)
     papers, sides = compared_muscles(labels, muscle_map, config.compare, kind)
     return compare.run(
         compare.CompareInputs(
@@ -1832,8 +1844,14 @@ def run_study(
     map_path = DEFAULT_MUSCLE_MAP if map_path == "default" else map_path
     checks = _checks_key(out, model_path, map_path)
     if forced or checks is None or _recorded_key(out, "checks") != checks.key:
-        load_model(model_path)
-        load_muscle_map(map_path)
+        model = load_model(model_path)
+        absent = load_muscle_map(map_path).absent_from(model.muscle_names)
+        if absent:  # a study without EMG of them needs none: said, not refused
+            log.warning(
+                f"{map_path}: {'; '.join(absent)} not muscles of the model {model.name!r}: "
+                "trials with EMG of them fail at static optimization (give [model] muscle_map "
+                "the model's names)"
+            )
     plugin = get_plugin(config.history.plugin)
     resolved_params = plugin.resolve(dict(config.history.params))
     if config.subjects.source == "folder":  # a session.toml or a missing session folder:

@@ -427,13 +427,20 @@ def _fold(label: str) -> str:
     return "".join(c for c in label.lower() if c not in " _-.")
 
 
+def _names(value) -> list[str]:
+    """A [paper] entry's model muscle names (a name or a list of them, the default model's
+    first)."""
+    return [value] if isinstance(value, str) else list(value)
+
+
 def _channel_labels(muscle_map: dict) -> dict[str, str]:
-    """Every folded channel label the documented rule accepts -> model muscle."""
+    """Every folded channel label the documented rule accepts -> model muscle (the default
+    model's name)."""
     labels: dict[str, set[str]] = {}
     for paper, aliases in muscle_map["channel_aliases"].items():
         for alias in aliases:
             for side in muscle_map["sides"].values():
-                muscle = muscle_map["paper"][paper + side["model_suffix"]]
+                muscle = _names(muscle_map["paper"][paper + side["model_suffix"]])[0]
                 for word in side["words"]:
                     for label in (word + _fold(alias), _fold(alias) + word):
                         labels.setdefault(label, set()).add(muscle)
@@ -449,10 +456,12 @@ def test_muscle_map_names_muscles_of_the_default_model(default_model):
     muscle_map = tomllib.loads(MUSCLE_MAP.read_text(encoding="utf-8"))
     expected = {f"{paper}_{side}" for paper in PAPER_MUSCLES for side in "rl"}
     assert set(muscle_map["paper"]) == expected
-    for paper, muscle in muscle_map["paper"].items():
-        assert muscle in names, paper
-        assert muscle.endswith(paper[-2:])  # same side
-    assert muscle_map["paper"]["MedGas_r"] == "med_gas_r"
+    for paper, value in muscle_map["paper"].items():
+        first, *others = _names(value)
+        assert first in names, paper  # the default model's name comes first
+        assert all(m not in names for m in others), paper  # the others: other models'
+        assert all(m.endswith(paper[-2:]) for m in (first, *others))  # same side
+    assert _names(muscle_map["paper"]["MedGas_r"])[0] == "med_gas_r"
     channels = _channel_labels(muscle_map)
     assert set(channels.values()) <= names
     bare_aliases = {_fold(a) for aliases in muscle_map["channel_aliases"].values() for a in aliases}

@@ -107,3 +107,137 @@ def test_bounds_and_processing_use_identity_and_the_side(tmp_path):
         emg_channels(_emg(["TA", "Soleus"]), muscle_map)
     processed = process_trials({"squat": emg}, muscle_map, EmgSettings(side="left"))
     assert processed.normalization.channels == ("TA", "Soleus")
+
+
+# ------------------------------------------- one map for the model families: names per model
+
+#: The compared muscles' names in Rajagopal 2016 (and Lai-Arnold 2017) and in the planar
+#: gait10dof18musc, besides others of theirs.
+RAJAGOPAL_MUSCLES = ("gasmed_r", "gasmed_l", "gaslat_r", "soleus_r", "soleus_l", "tibant_r",
+                     "tibant_l", "recfem_r", "recfem_l", "vasint_r")  # fmt: skip
+PLANAR_MUSCLES = ("gastroc_r", "gastroc_l", "soleus_r", "soleus_l", "tib_ant_r", "tib_ant_l",
+                  "rect_fem_r", "rect_fem_l", "vasti_r")  # fmt: skip
+
+LISTED_MAP = """
+schema = 1
+[paper]
+TibAnt_r = ["tib_ant_r", "tibant_r"]
+Sol_r = "soleus_r"
+[channel_aliases]
+TibAnt = ["TA"]
+Sol = ["Soleus"]
+[sides.right]
+[sides.left]
+"""
+
+
+def test_a_paper_muscle_may_list_its_names_in_several_models(tmp_path):
+    path = tmp_path / "map.toml"
+    path.write_text(LISTED_MAP, encoding="utf-8")
+    muscle_map = load_muscle_map(path)
+    assert muscle_map.muscles == {"TibAnt_r": "tib_ant_r", "Sol_r": "soleus_r"}  # the first
+    assert muscle_map.candidates["TibAnt_r"] == ("tib_ant_r", "tibant_r")
+    rajagopal = muscle_map.for_model(RAJAGOPAL_MUSCLES)
+    assert rajagopal.muscles == {"TibAnt_r": "tibant_r", "Sol_r": "soleus_r"}
+    assert rajagopal.muscle_for_channel("R_TA") == "tibant_r"
+    assert rajagopal.muscle_for_channel("tibant_r") == "tibant_r"  # identity, the model's name
+    assert muscle_map.for_model(MODEL_MUSCLES) is muscle_map  # nothing to change
+    # a model with none of the names: the first stays, for the bounds to report
+    assert muscle_map.for_model(("soleus_r",)).muscles["TibAnt_r"] == "tib_ant_r"
+
+
+@pytest.mark.parametrize("value", ["[]", "3", '["tib_ant_r", 4]'])
+def test_a_paper_entry_must_be_a_name_or_a_list_of_names(tmp_path, value):
+    path = tmp_path / "map.toml"
+    path.write_text(LISTED_MAP.replace('Sol_r = "soleus_r"', f"Sol_r = {value}"), "utf-8")
+    with pytest.raises(HistactError, match=r"map.toml: \[paper\] Sol_r must be a model"):
+        load_muscle_map(path)
+
+
+#: The channels of the next test, and the muscle each bounds in each model family.
+FAMILY_CHANNELS = ("R_MG", "R_Sol", "R_TA", "R_RF", "L_MG")
+FAMILY_NAMES = {
+    "rajagopal": ("gasmed_r", "soleus_r", "tibant_r", "recfem_r", "gasmed_l"),
+    "planar": ("gastroc_r", "soleus_r", "tib_ant_r", "rect_fem_r", "gastroc_l"),
+    "delp": ("med_gas_r", "soleus_r", "tib_ant_r", "rect_fem_r", "med_gas_l"),
+}
+
+
+@pytest.mark.parametrize(
+    ("model_muscles", "family"),
+    [(RAJAGOPAL_MUSCLES, "rajagopal"), (PLANAR_MUSCLES, "planar"), (MODEL_MUSCLES, "delp")],
+)
+def test_the_default_map_bounds_each_model_familys_own_muscles(model_muscles, family):
+    """The default map on Rajagopal's names, the planar model's and the default model's: the
+    same channels bound each model's own muscles (before, the first two refused the map)."""
+    expected = dict(zip(FAMILY_NAMES[family], FAMILY_CHANNELS, strict=True))
+    emg = _emg([*FAMILY_CHANNELS, "Trigger"])
+    muscle_map = load_muscle_map(DEFAULT_MUSCLE_MAP)
+    bounds = emg_activation_bounds(emg, emg.time[5:-5], muscle_map, model_muscles)
+    assert dict(zip(bounds.muscles, bounds.channels, strict=True)) == {
+        m: expected[m] for m in model_muscles if m in expected
+    }
+    assert bounds.unmapped == ("Trigger",)
+
+
+def test_a_model_without_the_maps_muscles_is_named_with_its_closest_names():
+    emg = _emg(["R_TA", "R_Sol"])
+    other = ("tibialis_anterior_r", "soleus_r", "gastrocnemius_med_r", "rectus_fem_r")
+    with pytest.raises(HistactError) as error:
+        emg_activation_bounds(emg, emg.time, load_muscle_map(DEFAULT_MUSCLE_MAP), other,
+                              model_name="lab")  # fmt: skip
+    text = str(error.value)
+    assert "muscle_map.toml" in text and "not muscles of the model 'lab'" in text
+    assert "tib_ant_r/tibant_r (TibAnt_r; the model has tibialis_anterior_r)" in text
+    assert "med_gas_r/gasmed_r/gastroc_r (MedGas_r; the model has gastrocnemius_med_r)" in text
+    assert "rect_fem_r/recfem_r (RecFem_r; the model has rectus_fem_r)" in text
+    assert "(RecFem_l)" in text  # no left-side look-alike: none named
+    assert "(Sol_r" not in text  # the model has soleus_r
+
+
+def test_the_reference_models_take_the_default_map(reference_dir):
+    """Rajagopal2016, gait10dof18musc and gait2354 as published: every muscle of the default
+    map resolves to a muscle of each."""
+    from histact.model import load_model
+
+    muscle_map = load_muscle_map(DEFAULT_MUSCLE_MAP)
+    chosen = {}
+    for name in ("Rajagopal2016", "gait10dof18musc", "gait2354"):
+        model = load_model(reference_dir / "models" / f"{name}.osim")
+        assert muscle_map.absent_from(model.muscle_names) == [], name
+        resolved = muscle_map.for_model(model.muscle_names)
+        assert set(resolved.muscles.values()) <= set(model.muscle_names)
+        chosen[name] = resolved.muscles["MedGas_r"], resolved.muscles["RecFem_l"]
+    assert chosen == {
+        "Rajagopal2016": ("gasmed_r", "recfem_l"),
+        "gait10dof18musc": ("gastroc_r", "rect_fem_l"),
+        "gait2354": ("med_gas_r", "rect_fem_l"),
+    }
+
+
+def test_compare_and_the_emg_record_use_the_models_names(tmp_path):
+    """The compare stage on activations of Rajagopal's muscles and the EMG stage given them:
+    the default map's channels are compared with, and recorded as, the model's names."""
+    from histact.stages import compare
+    from histact.stages import emg as emg_stage
+
+    rng = np.random.default_rng(3)
+    time = np.linspace(0.0, 1.0, 101)
+    emg = TimeSeriesTable(time=time, labels=("R_TA", "R_Sol"), data=rng.random((101, 2)))
+    activation = TimeSeriesTable(time=time, labels=RAJAGOPAL_MUSCLES, data=rng.random((101, 10)))
+    modified = TimeSeriesTable(time=time, labels=RAJAGOPAL_MUSCLES, data=rng.random((101, 10)))
+    result = compare.run(
+        compare.CompareInputs(emg=emg, activation=activation, activation_mod=modified,
+                              movement="squat", muscles=("TibAnt", "Sol"), trial="squat_01"),
+        compare.CompareSettings(sides=("right",)),
+    )  # fmt: skip
+    assert sorted(row.muscle for row in result.rows) == ["soleus_r", "tibant_r"]
+
+    samples = 3000
+    t = np.arange(samples) / 1000.0
+    analog = TimeSeriesTable(time=t, labels=("R_TA", "R_Sol"), data=rng.normal(size=(samples, 2)))
+    processed = emg_stage.run(emg_stage.EmgInputs({"squat_01": analog},
+                                                  model_muscles=RAJAGOPAL_MUSCLES))  # fmt: skip
+    assert processed.record()["results"]["channels"] == {"R_TA": "tibant_r", "R_Sol": "soleus_r"}
+    default = emg_stage.run(emg_stage.EmgInputs({"squat_01": analog}))
+    assert default.record()["results"]["channels"] == {"R_TA": "tib_ant_r", "R_Sol": "soleus_r"}

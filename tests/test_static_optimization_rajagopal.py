@@ -227,3 +227,40 @@ def test_defaults_block_is_written_out_as_opensim_reads_it(reference_dir, tmp_pa
     for actuator in ours.actuators:
         theirs = osim.CoordinateActuator.safeDownCast(forces.get(actuator.name))
         assert actuator.optimal_force == theirs.getOptimalForce()
+
+
+def test_rajagopal_takes_the_default_muscle_maps_emg_bounds(reference_dir, tmp_path):
+    """A lab's EMG (channels R_MG, R_Sol, R_TA, R_RF) on Rajagopal2016 through the default
+    muscle map, whose [paper] entries list Rajagopal's names (gasmed_r, tibant_r, recfem_r)
+    after Delp's: the SO stage bounds those four muscles by their EMG ± 0.10 (before, it
+    refused the map: med_gas_r is not a muscle of the model). histact only: no OpenSim run."""
+    from histact.stages import so
+    from histact.stages.id import IDSettings
+
+    trial = reference_dir / "gait10dof18musc"
+    model_path = defaults_written_out(
+        reference_dir / "models" / "Rajagopal2016.osim", tmp_path / "rajagopal.osim"
+    )
+    model = load_model(model_path)
+    motion = tmp_path / "walk.mot"
+    write_sto(motion, walking_motion(model, read_sto(trial / "walk_ik.mot")))
+    loads = dataclasses.replace(
+        read_external_loads(trial / "walk_grf.xml"), datafile=str(trial / "walk_grf.mot")
+    )
+    write_external_loads(tmp_path / "loads.xml", loads)
+    time = np.arange(0.0, 0.25, 0.001)
+    levels = {"R_MG": 0.30, "R_Sol": 0.45, "R_TA": 0.20, "R_RF": 0.15}
+    emg = TimeSeriesTable(time, tuple(levels), np.tile(list(levels.values()), (time.size, 1)))
+    result = so.run(
+        so.SOInputs(model=model_path, coordinates=motion, grf=trial / "walk_grf.mot",
+                    loads=tmp_path / "loads.xml", emg=emg),
+        so.SOSettings(reserves=str(write_reserves(tmp_path / "reserves.xml", model))),
+        IDSettings(lowpass_hz=6.0, time_range=SOLVED),
+    )  # fmt: skip
+    solution = result.solution
+    for channel, muscle in {"R_MG": "gasmed_r", "R_Sol": "soleus_r", "R_TA": "tibant_r",
+                            "R_RF": "recfem_r"}.items():  # fmt: skip
+        a = solution.activation[:, model.muscle_names.index(muscle)]
+        assert np.all(a >= levels[channel] - 0.10 - 1e-6), muscle
+        assert np.all(a <= levels[channel] + 0.10 + 1e-6), muscle
+    assert result.inputs["muscle_map"]["path"].endswith("muscle_map.toml")

@@ -1060,3 +1060,22 @@ def test_a_batch_of_20_trials_with_3_corrupted_files_finishes_the_other_17(
         assert row["stage"] == "import" and f"{trial}.c3d" in row["error"], row
     page = (out / "report" / "report.html").read_text(encoding="utf-8")
     assert all(trial in page for trial in corrupted)
+
+
+def test_a_model_without_the_maps_muscles_is_named_before_the_study_runs(
+    session, tmp_path, capsys, reference_dir
+):
+    """arm26 has none of the default map's muscles: one warning line before the study starts
+    names the map, what it lacks and the model (a study without EMG needs no map, so it is
+    not refused); the trials then fail, recorded, as any model that does not fit the session."""
+    config = _config_file(tmp_path / "study.toml", session, ["heel_raise_01"], executor="serial")
+    model = reference_dir / "models" / "arm26.osim"
+    config.write_text(
+        config.read_text(encoding="utf-8") + f'[model]\npath = "{model}"\n', encoding="utf-8"
+    )
+    code = main(["study", str(config), "--out", str(tmp_path / "out")])
+    err = capsys.readouterr().err
+    (line,) = [x for x in err.splitlines() if "not muscles of the model" in x]
+    assert "muscle_map.toml" in line and "'arm26'" in line
+    assert "med_gas_r/gasmed_r/gastroc_r (MedGas_r)" in line
+    assert code != 0 and (tmp_path / "out" / "study.json").is_file()

@@ -302,6 +302,7 @@ def load_trial(
     trial_dir = Path(trial_dir)
     model = load_model(model_file) if model is None else model
     the_map = load_muscle_map(DEFAULT_MUSCLE_MAP if muscle_map is None else muscle_map)
+    the_map = the_map.for_model(model.muscle_names)  # the model's names of the map's muscles
     emg_path = trial_dir / "emg.sto"
     emg = read_sto(emg_path)
     time, q, qdot, forces = trial_dynamics(

@@ -190,6 +190,7 @@ def run(inputs: CompareInputs, settings: CompareSettings = CompareSettings()) ->
         inputs.activation_mod, "activation_mod.sto", "solution"
     )
     check_same_times(m_path, mod_time, a_path, time)
+    muscle_map = muscle_map.for_model(muscles)  # the model's names: its activations' columns
     movement = inputs.movement or movement_of(inputs.trial)
     papers = inputs.muscles or settings.pairs.get(movement)
     if not papers:

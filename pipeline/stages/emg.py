@@ -59,10 +59,13 @@ class EmgSettings(Settings):
 class EmgInputs:
     """``trials``: {trial name: analog .sto path or table} of one subject (MVIC and movement
     trials, normalized together); ``muscle_map``: a .toml path, a MuscleMap or None (the
-    default map)."""
+    default map); ``model_muscles``: the muscles of the model the EMG is for, whose names the
+    map's muscles take in the record (:meth:`~histact.emg_bounds.MuscleMap.for_model`; none
+    given: each muscle's first name in the map)."""
 
     trials: dict[str, Any]
     muscle_map: Any = None
+    model_muscles: tuple[str, ...] = ()
 
 
 @dataclass(frozen=True)
@@ -119,6 +122,8 @@ def run(inputs: EmgInputs, settings: EmgSettings = EmgSettings()) -> EmgResult:
         inputs.muscle_map if inputs.muscle_map is not None else DEFAULT_MUSCLE_MAP,
         load_muscle_map,
     )
+    if inputs.model_muscles:
+        muscle_map = muscle_map.for_model(inputs.model_muscles)
     analog, sources = {}, {}
     for name, value in inputs.trials.items():
         analog[name], sources[name] = load_input(value, read_sto)
