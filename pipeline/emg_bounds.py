@@ -18,7 +18,10 @@ words and the model's side suffixes. A channel label is folded to lower case wit
    ``L.Soleus``, ``TibAnt_r``), as the map file describes;
 3. without a side word (``TA``, ``Soleus``), matches an alias on the side the map states
    (top-level ``side = "right"``) or the caller passes (``side=``); without one it maps to
-   nothing.
+   nothing;
+4. matching none of these, is tried again as the channel's name without a device before
+   its first ``.`` or a channel number after a ``:`` (:func:`channel_name_parts`:
+   ``Voltage.R_TA``, ``R TIBIALIS ANTERIOR: EMG 1``).
 
 Sides are named ``r``/``l`` or ``right``/``left`` (any case): a ``[sides.<name>]`` table may
 omit ``words`` and ``model_suffix`` for those names (``["r", "right"]`` and ``_r``, ``["l",
@@ -57,6 +60,22 @@ def fold(label: str) -> str:
     """Lower case, with spaces, ``_``, ``-`` and ``.`` deleted (the map's matching rule);
     remembered (a trial's channels are matched against every muscle of the map and model)."""
     return "".join(c for c in label.lower() if c not in " _-.")
+
+
+def channel_name_parts(label: str) -> tuple[str, ...]:
+    """``label``, then the channel's name without a device before the first ``.`` (Vicon
+    Nexus writes ``<device output>.<channel>``: ``Voltage.R_TA``) and without a channel
+    number after the last ``:`` (Delsys: ``R TIBIALIS ANTERIOR: EMG 1``), where they have
+    one: the names a muscle map is tried with, in order."""
+    parts = [label]
+    head, colon, _ = label.rpartition(":")
+    if colon and head.strip():
+        parts.append(head.strip())
+    for name in list(parts):
+        device, dot, channel = name.partition(".")
+        if dot and device.strip() and channel.strip():
+            parts.append(channel.strip())
+    return tuple(dict.fromkeys(parts))
 
 
 @dataclass(frozen=True)
@@ -136,8 +155,21 @@ class MuscleMap:
         module docstring: identity with the map's muscles and ``model_muscles``, an alias with
         a side word, an alias alone on ``side`` or the map's own side).
 
+        A label that matches nothing is tried again without what acquisition systems put
+        around a channel's name (:func:`channel_name_parts`): a device before the first ``.``
+        (Vicon Nexus: ``Voltage.R_TA``) or a channel number after a ``:`` (Delsys: ``R
+        TIBIALIS ANTERIOR: EMG 1``).
+
         Raises :class:`HistactError` when the label matches two muscles, or ``side`` is not a
         side of the map."""
+        for part in channel_name_parts(label):
+            muscle = self._muscle_for_label(part, model_muscles, side)
+            if muscle is not None:
+                return muscle
+        return None
+
+    def _muscle_for_label(self, label: str, model_muscles, side: str | None) -> str | None:
+        """:meth:`muscle_for_channel` of the label as it is."""
         folded = fold(label)
         found: set[tuple[str, str]] = set()
         for muscle in (*self.muscles.values(), *model_muscles):

@@ -241,3 +241,39 @@ def test_compare_and_the_emg_record_use_the_models_names(tmp_path):
     assert processed.record()["results"]["channels"] == {"R_TA": "tibant_r", "R_Sol": "soleus_r"}
     default = emg_stage.run(emg_stage.EmgInputs({"squat_01": analog}))
     assert default.record()["results"]["channels"] == {"R_TA": "tib_ant_r", "R_Sol": "soleus_r"}
+
+
+@pytest.mark.parametrize(
+    ("label", "muscle"),
+    [
+        ("Voltage.R_TA", "tib_ant_r"),  # Vicon Nexus: <device output>.<channel>
+        ("EMG.L.Soleus", "soleus_l"),
+        ("Noraxon Ultium.RT TIB.ANT.", "tib_ant_r"),  # Noraxon's names, behind a device
+        ("RT MED. GASTRO", "med_gas_r"),
+        ("LT RECTUS FEM.", "rect_fem_l"),
+        ("LT SOLEUS", "soleus_l"),
+        ("R TIBIALIS ANTERIOR: EMG 1", "tib_ant_r"),  # Delsys: <muscle>: <channel number>
+        ("Trigno.L MedGas: EMG 4", "med_gas_l"),
+        ("Force.Fx1", None),
+        ("Voltage.EMG1", None),
+        ("Delsys: EMG 3", None),
+    ],
+)
+def test_acquisition_systems_labels_are_read_as_their_channel_names(label, muscle):
+    muscle_map = load_muscle_map(DEFAULT_MUSCLE_MAP)
+    assert muscle_map.muscle_for_channel(label) == muscle
+    # and a model's own name behind a device, on a model of another family
+    assert muscle_map.for_model(RAJAGOPAL_MUSCLES).muscle_for_channel("Voltage.gasmed_l") == (
+        "gasmed_l"
+    )
+
+
+def test_channel_name_parts():
+    from histact.emg_bounds import channel_name_parts
+
+    assert channel_name_parts("R_TA") == ("R_TA",)
+    assert channel_name_parts("Voltage.R_TA") == ("Voltage.R_TA", "R_TA")
+    assert channel_name_parts("Trigno.L MedGas: EMG 4") == (
+        "Trigno.L MedGas: EMG 4", "Trigno.L MedGas", "L MedGas: EMG 4", "L MedGas",
+    )  # fmt: skip
+    assert channel_name_parts(".R_TA") == (".R_TA",)  # nothing before the dot: no device
