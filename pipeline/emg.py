@@ -6,6 +6,9 @@ from zero to one based on the minimum and maximum values for that muscle during 
 performed movements". The steps here, per channel:
 
 1. remove the channel's mean over the trial (the amplifier offset; optional, recorded);
+   optionally (not the paper's) high-pass the raw EMG (``highpass_hz``: movement artefacts,
+   baseline drift) and notch out mains hum (``notch_hz``: 50 or 60 Hz and harmonics), each
+   forward and backward (zero phase);
 2. full-wave rectify, ``|x|``;
 3. low-pass with a second-order Butterworth filter run forward and backward
    (``scipy.signal.sosfiltfilt``: zero phase; the forward-backward pass squares the magnitude
@@ -34,7 +37,7 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy.signal import butter, sosfiltfilt
+from scipy.signal import butter, filtfilt, iirnotch, sosfiltfilt
 
 from histact.emg_bounds import MuscleMap
 from histact.errors import HistactError
@@ -42,6 +45,10 @@ from histact.stages.emg import EmgSettings
 from histact.tables import TimeSeriesTable
 
 PathLike = str | os.PathLike[str]
+
+#: The quality factor of the mains notch (``EmgSettings.notch_hz``): its -3 dB width is the
+#: frequency over 30 (1.7 Hz at 50 Hz).
+NOTCH_QUALITY = 30.0
 
 #: Below this range (max − min) a channel cannot be normalized: it carries no signal.
 MIN_RANGE = 1e-12
@@ -101,12 +108,16 @@ def envelope(
     """Steps 1–3 for ``channels`` of ``table``: samples × channels, in the channels' units."""
     rate = sampling_rate(table, source)
     nyquist = rate / 2.0
-    if settings.cutoff_hz >= nyquist:
-        raise HistactError(
-            source,
-            f"the cutoff {settings.cutoff_hz:g} Hz is not below the Nyquist frequency "
-            f"{nyquist:g} Hz",
-        )
+    named = [("cutoff", settings.cutoff_hz)]
+    if settings.highpass_hz is not None:
+        named.append(("high-pass cut-off", settings.highpass_hz))
+    named += [("notch", f) for f in settings.notch_hz]
+    for what, frequency in named:
+        if frequency >= nyquist:
+            raise HistactError(
+                source,
+                f"the {what} {frequency:g} Hz is not below the Nyquist frequency {nyquist:g} Hz",
+            )
     missing = [c for c in channels if c not in table.labels]
     if missing:
         raise HistactError(source, f"has no channel(s) {', '.join(missing)}")
@@ -121,6 +132,12 @@ def envelope(
         raise HistactError(source, f"has {raw.shape[0]} samples; the filter needs more than {pad}")
     if settings.remove_offset:
         raw = raw - raw.mean(axis=0)
+    if settings.highpass_hz is not None:
+        high = butter(int(settings.order), settings.highpass_hz, "highpass", fs=rate, output="sos")
+        raw = sosfiltfilt(high, raw, axis=0)
+    for frequency in settings.notch_hz:  # iirnotch: the standard 2nd-order notch, Q = f0 / width
+        b, a = iirnotch(frequency, NOTCH_QUALITY, fs=rate)
+        raw = filtfilt(b, a, raw, axis=0)
     rectified = np.abs(raw)
     return sosfiltfilt(sos, rectified, axis=0)
 

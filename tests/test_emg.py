@@ -177,3 +177,78 @@ def test_cli_bad_trial_exits_2_and_writes_nothing(tmp_path, capsys):
     assert code == 2
     assert "absent" in capsys.readouterr().err
     assert not out.exists()
+
+
+def _surface_emg(time, rng):
+    """Band-limited noise (20-450 Hz) under a slow activation profile: what an electrode
+    records, in volts."""
+    from scipy.signal import butter as design
+    from scipy.signal import sosfiltfilt as zero_phase
+
+    band = design(4, [20.0, 450.0], "bandpass", fs=RATE, output="sos")
+    carrier = zero_phase(band, rng.normal(size=time.size))
+    profile = 0.2 + 0.8 * np.sin(np.pi * time / time[-1]) ** 2
+    return 1e-3 * profile * carrier / carrier.std()
+
+
+def test_a_notch_removes_mains_hum_before_rectifying():
+    """Hum of 50 Hz and its third harmonic, as strong as the EMG: rectified, it raises the
+    envelope everywhere (by 27 % of its mean, measured); notched out at 50 and 150 Hz first,
+    the envelope is the clean one's within 3 % on average and 7 % at worst (the notches also
+    take the EMG's own power at those frequencies)."""
+    time = np.arange(6_000) / RATE
+    clean = _surface_emg(time, np.random.default_rng(5))
+    hum = clean.std() * (np.sin(2 * np.pi * 50 * time) + 0.3 * np.sin(2 * np.pi * 150 * time))
+    reference = envelope(table(clean), ["R_TA"])[:, 0]
+    middle = slice(500, -500)
+
+    def errors(settings):
+        out = envelope(table(clean + hum), ["R_TA"], settings)[:, 0]
+        difference = np.abs(out - reference)[middle]
+        return difference.mean() / reference[middle].mean(), difference.max() / reference.max()
+
+    mean, worst = errors(EmgSettings())  # the paper's processing keeps the hum's level
+    assert mean > 0.2 and worst > 0.25
+    mean, worst = errors(EmgSettings(notch_hz=(50.0, 150.0)))
+    assert mean < 0.03 and worst < 0.07
+
+
+def test_a_high_pass_removes_movement_artefacts_before_rectifying():
+    """A 2 Hz movement artefact as large as the EMG itself: without a high-pass the envelope
+    follows the artefact's rectified swing; with 20 Hz it is the clean envelope within 5 % of
+    its peak (the high-pass also takes the EMG's own power just above 20 Hz)."""
+    time = np.arange(6_000) / RATE
+    clean = _surface_emg(time, np.random.default_rng(6))
+    artefact = 2.0 * clean.std() * np.sin(2 * np.pi * 2.0 * time)
+    reference = envelope(table(clean), ["R_TA"], EmgSettings(highpass_hz=20.0))[:, 0]
+    middle = slice(500, -500)
+
+    def error(settings):
+        out = envelope(table(clean + artefact), ["R_TA"], settings)[:, 0]
+        return np.abs(out - reference)[middle].max() / reference.max()
+
+    assert error(EmgSettings()) > 0.5
+    assert error(EmgSettings(highpass_hz=20.0)) < 0.05
+    # the steps are SciPy's own, in order: offset, high-pass, notch, rectify, low-pass
+    from scipy.signal import butter as design
+    from scipy.signal import filtfilt, iirnotch, sosfiltfilt
+
+    settings = EmgSettings(highpass_hz=20.0, notch_hz=(50.0,))
+    x = clean + artefact
+    x = sosfiltfilt(design(2, 20.0, "highpass", fs=RATE, output="sos"), x - x.mean())
+    x = filtfilt(*iirnotch(50.0, 30.0, fs=RATE), x)
+    expected = sosfiltfilt(design(2, 3.0, "lowpass", fs=RATE, output="sos"), np.abs(x))
+    out = envelope(table(clean + artefact), ["R_TA"], settings)[:, 0]
+    np.testing.assert_allclose(out, expected, rtol=0, atol=1e-15)
+
+
+@pytest.mark.parametrize(
+    ("settings", "message"),
+    [
+        (EmgSettings(highpass_hz=600.0), "high-pass cut-off 600 Hz is not below the Nyquist"),
+        (EmgSettings(notch_hz=(50.0, 500.0)), "notch 500 Hz is not below the Nyquist"),
+    ],
+)
+def test_filter_frequencies_above_nyquist_are_refused(settings, message):
+    with pytest.raises(HistactError, match=message):
+        envelope(table(np.ones(4_000)), ["R_TA"], settings)

@@ -33,6 +33,27 @@ class EmgSettings(Settings):
     )
     order: int = setting(2, "Butterworth order of each pass (forward, backward)", minimum=1)
     remove_offset: bool = setting(True, "subtract each channel's mean before rectifying")
+    highpass_hz: float | None = setting(
+        None,
+        "high-pass cut-off of the raw EMG before rectifying (Butterworth of the low-pass's "
+        "order, forward and backward): removes movement artefacts and baseline drift; 10-20 Hz "
+        "is common; not in the reference paper's processing",
+        unit="Hz",
+        above=0.0,
+        option="--highpass",
+        metavar="HZ",
+        none="no high-pass (the paper's)",
+    )
+    notch_hz: tuple[float, ...] = setting(
+        (),
+        "mains frequencies removed from the raw EMG before rectifying (a notch of quality "
+        "factor 30 at each, forward and backward): e.g. 50 100 150 for 50 Hz hum and its "
+        "harmonics; none: no notch (the paper's)",
+        unit="Hz",
+        above=0.0,
+        option="--notch",
+        metavar="HZ",
+    )
     channels: tuple[str, ...] = setting(
         (),
         "EMG channel labels (none given: the channels the muscle map recognises)",
