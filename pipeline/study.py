@@ -1359,6 +1359,10 @@ def _compare(
             trial=trial,
             muscle_map=_muscle_map(config),
             delays=delays,
+            # SO bounded every mapped muscle by its EMG (the reference study's way): this
+            # comparison is design "paper", circular; the evaluation's designs are the test
+            design="paper" if config.so.emg_bounds else "unbounded",
+            band=config.so.emg_band if config.so.emg_bounds else None,
         ),
         dataclasses.replace(config.compare, sides=sides),
     )

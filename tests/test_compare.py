@@ -161,3 +161,44 @@ def test_summarize_per_side_and_pooled():
     assert pooled.rmse_A_std == pytest.approx(math.sqrt(5.0 / 3.0), rel=1e-12)
     assert pooled.n_improved == 2
     assert [s.side for s in summarize(rows, pool_sides=False)] == ["r", "l", "r"]
+
+
+def test_a_band_gives_the_on_bound_share_and_results_csv_keeps_every_column(tmp_path):
+    """compare.run with the band A was bounded by: ``on_bound`` is the share of frames A sits
+    on EMG ± band (clipped to [0, 1]), the rows carry the design; written to results.csv and
+    read back (as a study's report rebuild does), every column is the same, and the summary
+    averages the diagnostics."""
+    from histact.evaluation.report import _results_columns, _write_csv, read_results
+    from histact.stages import compare
+    from histact.tables import TimeSeriesTable
+
+    time = np.linspace(0.0, 1.0, 101)
+    e = 0.3 + 0.2 * np.sin(2 * np.pi * time)
+    a = np.where(time < 0.4, e - 0.10, e - 0.05)  # on the lower bound for 40 of 101 frames
+    a[-1] = min(e[-1] + 0.10, 1.0)  # and on the upper one at the end
+    a_mod = a + 0.01
+    emg = TimeSeriesTable(time=time, labels=("R_TA",), data=e[:, None])
+    result = compare.run(
+        compare.CompareInputs(
+            emg=emg,
+            activation=TimeSeriesTable(time=time, labels=("tib_ant_r",), data=a[:, None]),
+            activation_mod=TimeSeriesTable(time=time, labels=("tib_ant_r",), data=a_mod[:, None]),
+            muscles=("TibAnt",), trial="squat_01", design="paper", band=0.10,
+        ),
+        compare.CompareSettings(sides=("r",)),
+    )  # fmt: skip
+    (row,) = result.rows
+    assert row.design == "paper"
+    assert row.on_bound == pytest.approx(41 / 101, abs=1e-15)
+    assert row.sign_agreement == pytest.approx(100 / 101, abs=1e-15)  # up, towards the EMG
+    path = tmp_path / "results.csv"
+    _write_csv(path, _results_columns(), [row.as_dict()])
+    (back,) = read_results(path)
+    written, read = row.as_dict(), back.as_dict()
+    assert read.keys() == written.keys()
+    for key, value in written.items():  # the CSV holds repr-exact numbers: equal, NaN as NaN
+        same = read[key] == value or (value != value and read[key] != read[key])
+        assert same, (key, value, read[key])
+    (summary, *_) = summarize([row, back])
+    assert summary.design == "paper"
+    assert summary.on_bound_mean == pytest.approx(41 / 101)

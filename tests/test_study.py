@@ -1079,3 +1079,42 @@ def test_a_model_without_the_maps_muscles_is_named_before_the_study_runs(
     assert "muscle_map.toml" in line and "'arm26'" in line
     assert "med_gas_r/gasmed_r/gastroc_r (MedGas_r)" in line
     assert code != 0 and (tmp_path / "out" / "study.json").is_file()
+
+
+def test_the_reports_summary_says_it_is_design_paper_and_shows_its_diagnostics(study):
+    """The study's own comparison bounds each compared A by the EMG it is compared with: its
+    rows are design 'paper', with the sign agreement and the share of frames on the EMG bound
+    (recomputed here from the trial's files), kept through the report's rebuild after the
+    evaluation (results.csv used to come back without them), and the Summary says so, naming
+    the evaluation's statistics as the test."""
+    from histact.io.sto import read_sto
+
+    _, out = study
+    report = out / "report"
+    rows = _read_csv(report / "results.csv")
+    assert rows and {r["design"] for r in rows} == {"paper"}
+    row = next(r for r in rows if r["trial"] == "squat_01" and r["model_muscle"] == "tib_ant_r")
+    trial = out / "S01" / "squat_01"
+    a_table = read_sto(trial / "so" / "activation.sto")
+    m_table = read_sto(trial / "history" / "activation_mod.sto")
+    emg = read_sto(trial / "emg.sto")
+    a = a_table.column("tib_ant_r")
+    a_mod = m_table.column("tib_ant_r")
+    e = np.interp(a_table.time, emg.time, emg.column(row["emg_channel"]))
+    lower, upper = np.clip(e - 0.10, 0, 1), np.clip(e + 0.10, 0, 1)
+    on_bound = np.mean((a <= lower + 1e-6) | (a >= upper - 1e-6))
+    assert float(row["on_bound"]) == pytest.approx(on_bound, abs=1e-12)
+    moved = np.abs(a_mod - a) > 1e-12
+    use = moved & (e != a)
+    agreement = np.mean(np.sign(e - a)[use] == np.sign(a_mod - a)[use])
+    assert float(row["sign_agreement"]) == pytest.approx(agreement, abs=1e-12)
+    assert np.isfinite(float(row["delay_s"]))
+    summary = _read_csv(report / "summary.csv")
+    assert {s["design"] for s in summary} == {"paper"}
+    assert all(np.isfinite(float(s["sign_agreement_mean"])) for s in summary)
+    text = (report / "report.md").read_text(encoding="utf-8")
+    note = text.split("## Summary", 1)[1].split("|", 1)[0]
+    assert "Design 'paper'" in note and "circular" in note
+    assert "The statistics below are the test" in note
+    assert "| sign agreement | A on a bound |" in text
+    assert 'class="warn">Design &#x27;paper&#x27;' in (report / "report.html").read_text("utf-8")

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import argparse
 import logging
+import math
 from pathlib import Path
 
 from histact.errors import HistactError
@@ -187,12 +188,22 @@ def _run(args: argparse.Namespace) -> int:
         f"study {config.name}: {len(ok)} of {len(result.trials)} trial(s) succeeded; report in "
         f"{args.out / 'report'} ({len(result.report_files)} files), record {args.out}/study.json"
     )
-    for row in result.summary:
-        if row.side == "both":
-            log.info(
-                f"  {row.movement} {row.paper}: RMSE A {row.rmse_A_mean:.4f}, A_mod "
-                f"{row.rmse_Amod_mean:.4f} (n = {row.n}, A_mod closer in {row.n_improved})"
-            )
+    pooled = [row for row in result.summary if row.side == "both"]
+    if any(row.design == "paper" for row in pooled):
+        log.info(
+            "  design paper, the reference study's (circular: each A bounded by the EMG it is "
+            "compared with; sign agreement near 1 = fixed in advance; the test is in "
+            "report/stats.csv and evaluation.md):"
+        )
+    for row in pooled:
+        signs = (
+            "" if math.isnan(row.sign_agreement_mean)
+            else f", sign agreement {row.sign_agreement_mean:.2f}"
+        )  # fmt: skip
+        log.info(
+            f"  {row.movement} {row.paper}: RMSE A {row.rmse_A_mean:.4f}, A_mod "
+            f"{row.rmse_Amod_mean:.4f} (n = {row.n}, A_mod closer in {row.n_improved}{signs})"
+        )
     if failed and ok:
         log.warning(
             f"{len(failed)} trial(s) failed (see {args.out}/report/failed.csv): "

@@ -376,6 +376,7 @@ def compare_trial(
     lower=None,
     upper=None,
     design: str = "",
+    band: float | None = None,
     delay_bounds: tuple[float, float] = DELAY_BOUNDS_S,
     delay_memo: MutableMapping[str, float] | None = None,
 ) -> tuple[list[ComparisonRow], TrialSeries]:
@@ -387,8 +388,10 @@ def compare_trial(
     ``emg_time`` (normalized 0..1), interpolated linearly onto ``time``. ``windows``: the
     trial's windows (the RMSE over ``window`` of them, ``movement`` or ``trial``; without
     windows, the whole trial). ``lower``/``upper``: frames × pairs, the bounds the compared A
-    had (for ``on_bound``; without them it is NaN). ``delay_memo``: delays estimated before
-    (:func:`estimate_delay`). See the module docstring.
+    had (for ``on_bound``; without them it is NaN), or ``band``: A was bounded by its EMG ±
+    ``band`` within [0, 1] (Kosterina et al. 2013's bounds: ``lower``/``upper`` from the EMG on
+    the grid). ``delay_memo``: delays estimated before (:func:`estimate_delay`). See the
+    module docstring.
     """
     time = np.asarray(time, dtype=float)
     activation = np.asarray(activation, dtype=float)
@@ -410,6 +413,9 @@ def compare_trial(
     emg_on_grid = resample(emg_time, emg[:, columns], time, emg_source).reshape(
         time.size, len(pairs)
     )
+    if band is not None and lower is None and upper is None:  # EMG ± band, as SO's bounds
+        lower = np.clip(emg_on_grid - band, 0.0, 1.0)
+        upper = np.clip(emg_on_grid + band, 0.0, 1.0)
     if list(muscles) == [pair.muscle for pair in pairs]:
         index = list(range(len(pairs)))
     else:
@@ -495,6 +501,10 @@ class SummaryRow:
     delta_mean: float
     delta_std: float
     n_improved: int  # trials where A_mod is closer to the EMG than A
+    # the trials' mean diagnostics (NaN where none has them): see the module docstring
+    sign_agreement_mean: float = math.nan
+    on_bound_mean: float = math.nan
+    design: str = ""  # the trials' design where they share one
 
     def as_dict(self) -> dict:
         return {
@@ -509,7 +519,16 @@ class SummaryRow:
             "delta_mean": self.delta_mean,
             "delta_std": self.delta_std,
             "n_improved": self.n_improved,
+            "design": self.design,
+            "sign_agreement_mean": self.sign_agreement_mean,
+            "on_bound_mean": self.on_bound_mean,
         }
+
+
+def _mean_of(values: Sequence[float]) -> float:
+    """The mean of the finite ``values``; NaN when there is none."""
+    finite = [v for v in values if not math.isnan(v)]
+    return float(np.mean(finite)) if finite else math.nan
 
 
 def summarize(rows: Iterable[ComparisonRow], pool_sides: bool = True) -> list[SummaryRow]:
@@ -525,6 +544,7 @@ def summarize(rows: Iterable[ComparisonRow], pool_sides: bool = True) -> list[Su
         a_mean, a_std = mean_std([r.rmse_A for r in members])
         m_mean, m_std = mean_std([r.rmse_Amod for r in members])
         d_mean, d_std = mean_std([r.delta for r in members])
+        designs = {r.design for r in members}
         summary.append(
             SummaryRow(
                 movement=movement,
@@ -538,6 +558,9 @@ def summarize(rows: Iterable[ComparisonRow], pool_sides: bool = True) -> list[Su
                 delta_mean=d_mean,
                 delta_std=d_std,
                 n_improved=sum(1 for r in members if r.delta > 0),
+                sign_agreement_mean=_mean_of([r.sign_agreement for r in members]),
+                on_bound_mean=_mean_of([r.on_bound for r in members]),
+                design=designs.pop() if len(designs) == 1 else "",
             )
         )
     # First-seen order of movements, of muscles within them, then sides with "both" last.

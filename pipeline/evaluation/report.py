@@ -153,23 +153,37 @@ def _float(text: Any) -> float:
         return math.nan
 
 
+#: The columns of ``results.csv`` read back into a :class:`ComparisonRow` beyond its first
+#: ten: its design, window and diagnostics (the per-cycle RMSEs are in ``cycles.csv``).
+_RESULT_TEXTS = ("design", "window")
+_RESULT_NUMBERS = ("window_start_s", "window_end_s", "rmse_A_trial", "rmse_Amod_trial",
+                   "sign_agreement", "on_bound", "delay_s", "rmse_A_aligned",
+                   "rmse_Amod_aligned")  # fmt: skip
+
+
 def read_results(path: PathLike) -> list[ComparisonRow]:
-    """The comparison rows of a ``results.csv``."""
-    return [
-        ComparisonRow(
-            r["subject"],
-            r["trial"],
-            r["movement"],
-            r["muscle"],
-            r["side"],
-            r["model_muscle"],
-            r["emg_channel"],
-            int(r["frames"]),
-            _float(r["rmse_A"]),
-            _float(r["rmse_Amod"]),
+    """The comparison rows of a ``results.csv``: every column it has (one written before a
+    column existed takes the row's default there)."""
+    rows = []
+    for r in _read_csv(Path(path)):
+        extra = {k: r[k] for k in _RESULT_TEXTS if k in r}
+        extra.update({k: _float(r[k]) for k in _RESULT_NUMBERS if k in r})
+        rows.append(
+            ComparisonRow(
+                r["subject"],
+                r["trial"],
+                r["movement"],
+                r["muscle"],
+                r["side"],
+                r["model_muscle"],
+                r["emg_channel"],
+                int(r["frames"]),
+                _float(r["rmse_A"]),
+                _float(r["rmse_Amod"]),
+                **extra,
+            )
         )
-        for r in _read_csv(Path(path))
-    ]
+    return rows
 
 
 @dataclass(frozen=True)
@@ -1387,6 +1401,11 @@ def _small(value: Any) -> str:
     return "–" if math.isnan(value) else f"{value:.2e}"
 
 
+def _share(value: float) -> str:
+    """A share of frames (0..1) with two decimals; "–" where there is none."""
+    return "–" if math.isnan(value) else f"{value:.2f}"
+
+
 def _summary_table(summary: Sequence[SummaryRow]) -> tuple[tuple[str, ...], list[tuple]]:
     columns = (
         "movement",
@@ -1397,6 +1416,8 @@ def _summary_table(summary: Sequence[SummaryRow]) -> tuple[tuple[str, ...], list
         "RMSE(EMG − A_mod)",
         "difference (A − A_mod)",
         "A_mod closer",
+        "sign agreement",
+        "A on a bound",
     )
     rows = [
         (
@@ -1408,6 +1429,8 @@ def _summary_table(summary: Sequence[SummaryRow]) -> tuple[tuple[str, ...], list
             f"{_number(s.rmse_Amod_mean)} ± {_number(s.rmse_Amod_std)}",
             f"{_small(s.delta_mean)} ± {_small(s.delta_std)}",
             f"{s.n_improved}/{s.n}",
+            _share(s.sign_agreement_mean),
+            _share(s.on_bound_mean),
         )
         for s in summary
     ]
@@ -1586,12 +1609,39 @@ class _Content:
             f"{len(self.failures)} trial(s) failed."
         )
 
+    def design_note(self) -> str:
+        """:data:`PAPER_SUMMARY_NOTE` where a summary row is of design ``paper`` (with what
+        tests it instead), else ""."""
+        if not any(row.design == "paper" for row in self.summary):
+            return ""
+        tested = any(name == "stats.csv" for name in self.evaluation)
+        return PAPER_SUMMARY_NOTE + (PAPER_TEST_NOTE if tested else PAPER_NO_TEST_NOTE)
+
 
 METHOD = (
     "RMSE of normalized EMG − activation A (static optimization) and of EMG − A_mod "
     "(history-corrected), on the static-optimization time grid (EMG interpolated linearly); "
     f"mean ± sample sd (n − 1) over trials, as {CITATION}. The difference is RMSE(EMG − A) − "
     "RMSE(EMG − A_mod): positive where A_mod is closer to the EMG."
+)
+#: Under the Summary where its trials' A was bounded by the EMG it is compared with (the
+#: study's own comparison: static optimization bounded every mapped muscle, as the reference
+#: study did).
+PAPER_SUMMARY_NOTE = (
+    "Design 'paper', the reference study's: static optimization bounded each compared A by the "
+    "EMG it is compared with (EMG ± 0.10 by default), so this comparison is circular: A is "
+    "held near that EMG, and the sign of the correction can decide which of A and A_mod is "
+    "closer. 'sign agreement' is the share of frames on which A_mod − A points from A towards "
+    "the EMG (near 1: the outcome was fixed in advance), 'A on a bound' the share on which A "
+    "sits on its EMG bound."
+)
+PAPER_TEST_NOTE = (
+    " The statistics below are the test: the evaluation's design bounds no compared muscle "
+    "by its own EMG (leave-one-out by default)."
+)
+PAPER_NO_TEST_NOTE = (
+    " No evaluation ran here: `histact fit-k DIR` tests the correction under design "
+    "leave-one-out (no compared muscle bounded by its own EMG)."
 )
 EVALUATION_TITLES = {
     "stats.csv": (
@@ -1652,6 +1702,8 @@ def _html(content: _Content) -> str:
         + "</ol></nav>"
     )
     parts.append(f'<h2 id="summary">{names["summary"]}</h2>')
+    if content.design_note():
+        parts.append(f'<p class="warn">{e(content.design_note())}</p>')
     parts.append(
         _html_table(*_summary_table(content.summary))
         if content.summary
@@ -1746,6 +1798,8 @@ def _html(content: _Content) -> str:
 
 def _markdown(content: _Content) -> str:
     lines = [f"# {content.title}", "", content.lead(), "", METHOD, "", "## Summary", ""]
+    if content.design_note():
+        lines += [f"**{content.design_note()}**", ""]
     lines += _md_table(*_summary_table(content.summary))
     if content.figures:
         lines += ["", "## Figures", ""]

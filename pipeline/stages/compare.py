@@ -105,7 +105,10 @@ class CompareInputs:
     directory, an activation_mod .sto, a table or a HistoryResult); ``movement`` (selects the
     muscles), ``muscles`` (paper names, overriding the movement's), ``subject`` and ``trial``
     (labels of the rows; the movement defaults to the trial name without its ``_NN``),
-    ``muscle_map`` (.toml path, MuscleMap or None for the default map)."""
+    ``muscle_map`` (.toml path, MuscleMap or None for the default map); ``design``: how A
+    was bounded, a label of the rows (a study's own comparison: ``paper``, A bounded by the
+    EMG it is compared with); ``band``: where A was bounded by EMG ± band, that band (the
+    rows' ``on_bound``: the share of frames A sits on it)."""
 
     emg: Any
     activation: Any
@@ -115,6 +118,8 @@ class CompareInputs:
     subject: str = ""
     trial: str = ""
     muscle_map: Any = None
+    design: str = ""
+    band: float | None = None
     #: delays estimated before, by content key (a mutable mapping: a study's cache,
     #: :func:`histact.evaluation.compare.estimate_delay`'s memo), or None
     delays: Any = None
@@ -222,6 +227,8 @@ def run(inputs: CompareInputs, settings: CompareSettings = CompareSettings()) ->
         trial=inputs.trial,
         movement=movement,
         emg_source=emg_path,
+        design=inputs.design,
+        band=inputs.band,
         delay_memo=inputs.delays,
     )
     return CompareResult(tuple(rows), series, settings, movement)
