@@ -94,25 +94,39 @@ class MuscleMap:
 
     def for_model(self, model_muscles) -> MuscleMap:
         """This map for a model with muscles ``model_muscles``: each paper muscle the first of
-        its candidate names the model has (the first candidate where it has none, for
-        :func:`emg_activation_bounds` to report). The map itself where nothing changes."""
-        names = set(model_muscles)
+        its candidate names the model has, or else the one model muscle whose name is a
+        candidate's but for case, ``_``, ``-``, ``.`` and spaces (:func:`fold`: ``MED_GAS_R``,
+        ``med-gas-r``); the first candidate where it has none, for
+        :func:`emg_activation_bounds` to report. The map itself where nothing changes."""
         chosen = {
-            paper: next((m for m in self.candidates.get(paper, ()) if m in names), muscle)
+            paper: self._model_name(paper, model_muscles) or muscle
             for paper, muscle in self.muscles.items()
         }
         return self if chosen == self.muscles else replace(self, muscles=chosen)
+
+    def _model_name(self, paper: str, model_muscles) -> str | None:
+        """The model's name of ``paper`` (:meth:`for_model`), or None."""
+        names = tuple(model_muscles)
+        options = self.candidates.get(paper) or (self.muscles[paper],)
+        known = set(names)
+        for option in options:
+            if option in known:
+                return option
+        for option in options:
+            alike = [m for m in names if fold(m) == fold(option)]
+            if len(alike) == 1:
+                return alike[0]
+        return None
 
     def absent_from(self, model_muscles) -> list[str]:
         """The paper muscles none of whose candidate names is a muscle of ``model_muscles``,
         each as ``"med_gas_r/gasmed_r (MedGas_r)"``, with the model's muscles that look like
         it where it has some (:meth:`look_alikes`)."""
         names = tuple(model_muscles)
-        known = set(names)
         absent = []
         for paper, muscle in self.muscles.items():
             options = self.candidates.get(paper) or (muscle,)
-            if any(m in known for m in options):
+            if self._model_name(paper, names) is not None:
                 continue
             alike = self.look_alikes(paper, names)
             hint = f"; the model has {', '.join(alike)}" if alike else ""

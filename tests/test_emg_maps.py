@@ -144,6 +144,11 @@ def test_a_paper_muscle_may_list_its_names_in_several_models(tmp_path):
     assert muscle_map.for_model(MODEL_MUSCLES) is muscle_map  # nothing to change
     # a model with none of the names: the first stays, for the bounds to report
     assert muscle_map.for_model(("soleus_r",)).muscles["TibAnt_r"] == "tib_ant_r"
+    # a model that writes them otherwise (case, separators): its own spelling
+    shouting = muscle_map.for_model(("TIB_ANT_R", "Soleus-R"))
+    assert shouting.muscles == {"TibAnt_r": "TIB_ANT_R", "Sol_r": "Soleus-R"}
+    assert shouting.absent_from(("TIB_ANT_R", "Soleus-R")) == []
+    assert muscle_map.for_model(("TIB_ANT_R", "tib-ant-r")).muscles["TibAnt_r"] == "tib_ant_r"
 
 
 @pytest.mark.parametrize("value", ["[]", "3", '["tib_ant_r", 4]'])
