@@ -187,3 +187,24 @@ def test_help_mentions_inspect(argv, capsys):
         main(argv)
     assert stop.value.code == 0
     assert "inspect" in capsys.readouterr().out
+
+
+def test_c3d_summary_says_which_analog_channels_are_emg_of_which_muscle(tmp_path, capsys):
+    """A lab's analog channels as acquisition systems label them (Vicon Nexus's device prefix,
+    Noraxon's names, Delsys's channel numbers) beside a trigger: inspect names the paper and
+    model muscle of each EMG channel through the default muscle map, and the rest."""
+    from c3d_builder import SUBFRAMES, write_c3d
+
+    labels = ["Voltage.R_TA", "LT MED. GASTRO", "R SOLEUS: EMG 3", "Trigger", "EMG 8"]
+    frames = 20
+    path = write_c3d(
+        tmp_path / "lab.c3d", [], frames=frames, extra_labels=labels, extra_units=["V"] * 5,
+        extra_values=np.zeros((frames * SUBFRAMES, 5)),
+    )  # fmt: skip
+    assert main(["inspect", str(path)]) == 0
+    out = capsys.readouterr().out
+    assert (
+        "EMG channels (default muscle map):  Voltage.R_TA = TibAnt_r (tib_ant_r), "
+        "LT MED. GASTRO = MedGas_l (med_gas_l), R SOLEUS: EMG 3 = Sol_r (soleus_r)\n"
+    ) in out
+    assert "other analog channels:  Trigger, EMG 8\n" in out

@@ -162,6 +162,8 @@ def inspect_c3d(path: Path) -> Inspection:
         )
     plates = ", ".join(f"{plate.number} (type {plate.type})" for plate in trial.plates)
     notes = {"frame": "lab (as stored in the file)", "force plates": plates or "none"}
+    plate_channels = {c for plate in trial.plates for c in plate.channels}
+    notes.update(emg_notes([c for c in trial.analog.labels if c not in plate_channels]))
     notes.update({f"warning {n}": text for n, text in enumerate(trial.warnings, start=1)})
     return Inspection(
         kind="C3D motion capture",
@@ -169,6 +171,33 @@ def inspect_c3d(path: Path) -> Inspection:
         csv_table=markers_as_columns(trial.markers),
         notes=notes,
     )
+
+
+def emg_notes(labels) -> dict[str, str]:
+    """Which of the analog channels ``labels`` (force plates' left out) the default muscle
+    map reads as EMG, of which paper muscle and the default model's muscle, and which it
+    does not (a study leaves those out: ``[emg] rename`` or ``channels`` names them)."""
+    from histact.emg_bounds import load_muscle_map
+
+    if not labels:
+        return {}
+    muscle_map = load_muscle_map()
+    paper_of = {muscle: paper for paper, muscle in muscle_map.muscles.items()}
+    mapped, other = [], []
+    for label in labels:
+        try:
+            muscle = muscle_map.muscle_for_channel(label)
+        except HistactError as error:  # a label that reads as two muscles
+            other.append(f"{label} ({error.message})")
+            continue
+        if muscle is None:
+            other.append(label)
+        else:
+            mapped.append(f"{label} = {paper_of.get(muscle, muscle)} ({muscle})")
+    notes = {"EMG channels (default muscle map)": ", ".join(mapped) or "none"}
+    if other:
+        notes["other analog channels"] = ", ".join(other)
+    return notes
 
 
 def inspect_external_loads(path: Path) -> Inspection:
