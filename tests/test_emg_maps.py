@@ -282,3 +282,23 @@ def test_channel_name_parts():
         "Trigno.L MedGas: EMG 4", "Trigno.L MedGas", "L MedGas: EMG 4", "L MedGas",
     )  # fmt: skip
     assert channel_name_parts(".R_TA") == (".R_TA",)  # nothing before the dot: no device
+
+
+def test_the_emg_command_records_the_given_models_names(reference_dir, tmp_path):
+    import json
+
+    from histact.cli import main
+    from histact.io.sto import write_sto
+
+    rng = np.random.default_rng(4)
+    t = np.arange(3000) / 1000.0
+    analog = TimeSeriesTable(time=t, labels=("R_TA", "L_MG"), data=rng.normal(size=(3000, 2)))
+    write_sto(tmp_path / "squat_01.sto", analog)
+    model = reference_dir / "models" / "Rajagopal2016.osim"
+    args = ["emg", str(tmp_path / "squat_01.sto"), "--out"]
+    assert main([*args, str(tmp_path / "raj"), "--model", str(model)]) == 0
+    assert main([*args, str(tmp_path / "plain")]) == 0
+    record = json.loads((tmp_path / "raj" / "emg.json").read_text(encoding="utf-8"))
+    assert record["results"]["channels"] == {"R_TA": "tibant_r", "L_MG": "gasmed_l"}
+    plain = json.loads((tmp_path / "plain" / "emg.json").read_text(encoding="utf-8"))
+    assert plain["results"]["channels"] == {"R_TA": "tib_ant_r", "L_MG": "med_gas_l"}

@@ -13,7 +13,7 @@ import argparse
 import logging
 from pathlib import Path
 
-from histact.cli.common import muscle_map_option, out_directory
+from histact.cli.common import model_option, muscle_map_option, out_directory
 from histact.errors import HistactError
 from histact.settings import add_arguments, from_arguments
 from histact.stages.emg import EmgSettings
@@ -44,6 +44,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     )
     out_directory(parser)
     muscle_map_option(parser)
+    model_option(parser, required=False)
+    parser.set_defaults(model=None)
     add_arguments(parser, EmgSettings)
     parser.set_defaults(handler=run)
 
@@ -69,7 +71,15 @@ def run(args: argparse.Namespace) -> int:
         if name in files:
             raise HistactError(trial, f"two trials are named {name!r}; give each trial once")
         files[name] = analog_file(trial)
-    result = emg.run(emg.EmgInputs(files, args.muscle_map), from_arguments(args, EmgSettings))
+    muscles: tuple[str, ...] = ()
+    if args.model is not None:  # the model's names of the map's muscles in emg.json
+        from histact.model.osim import load_model
+
+        muscles = tuple(load_model(args.model).muscle_names)
+    result = emg.run(
+        emg.EmgInputs(files, args.muscle_map, model_muscles=muscles),
+        from_arguments(args, EmgSettings),
+    )
     result.write(args.out)
     channels = ", ".join(result.processed.normalization.channels)
     log.info(f"wrote {len(result.trials)} trial(s) of EMG ({channels}) under {args.out}")
