@@ -1620,9 +1620,10 @@ class _Content:
 
 METHOD = (
     "RMSE of normalized EMG − activation A (static optimization) and of EMG − A_mod "
-    "(history-corrected), on the static-optimization time grid (EMG interpolated linearly); "
-    f"mean ± sample sd (n − 1) over trials, as {CITATION}. The difference is RMSE(EMG − A) − "
-    "RMSE(EMG − A_mod): positive where A_mod is closer to the EMG."
+    "(history-corrected), on the static-optimization time grid (EMG interpolated linearly) "
+    "over the whole trial (the evaluation's statistics: over the movement, "
+    f"[compare] window); mean ± sample sd (n − 1) over trials, as {CITATION}. The difference "
+    "is RMSE(EMG − A) − RMSE(EMG − A_mod): positive where A_mod is closer to the EMG."
 )
 #: Under the Summary where its trials' A was bounded by the EMG it is compared with (the
 #: study's own comparison: static optimization bounded every mapped muscle, as the reference
