@@ -1118,3 +1118,59 @@ def test_the_reports_summary_says_it_is_design_paper_and_shows_its_diagnostics(s
     assert "The statistics below are the test" in note
     assert "| sign agreement | A on a bound |" in text
     assert 'class="warn">Design &#x27;paper&#x27;' in (report / "report.html").read_text("utf-8")
+
+
+#: The synthetic EMG labels and a lab's for the same channels: Noraxon's names, a Vicon Nexus
+#: device prefix, Delsys channel numbers, as acquisition systems write them into a C3D.
+LAB_LABELS = {
+    "R_MedGas": "RT MED. GASTRO",
+    "L_MedGas": "Voltage.L_MG",
+    "R_Sol": "R SOLEUS: EMG 3",
+    "L_Sol": "LT SOLEUS",
+    "R_TibAnt": "RT TIB.ANT.",
+    "L_TibAnt": "Voltage.L TA",
+    "R_RecFem": "RT RECTUS FEM.",
+    "L_RecFem": "L RECTUS FEMORIS: EMG 8",
+}
+
+
+def test_a_session_labelled_as_labs_label_emg_runs_as_the_synthetic_one(session, tmp_path):
+    """The session's C3D files with their EMG channels relabelled as Noraxon, Vicon Nexus and
+    Delsys label them: the study maps every channel to the same muscle and gets the same
+    RMSEs as with the synthetic labels (the channel names aside)."""
+    import ezc3d
+
+    lab = tmp_path / "lab"
+    (lab / "S01").mkdir(parents=True)
+    for source in (session / "S01").glob("*.c3d"):
+        if source.name == "heel_raise_02.c3d":  # the corrupted copy
+            continue
+        c3d = ezc3d.c3d(str(source))
+        labels = c3d["parameters"]["ANALOG"]["LABELS"]["value"]
+        c3d["parameters"]["ANALOG"]["LABELS"]["value"] = [LAB_LABELS.get(x, x) for x in labels]
+        c3d.write(str(lab / "S01" / source.name))
+    (lab / "subjects.json").write_bytes((session / "subjects.json").read_bytes())  # masses
+    runs = {}
+    for name, folder in (("synthetic", session), ("lab", lab)):
+        config = _config_file(tmp_path / f"{name}.toml", folder, ["heel_raise_01"], "serial")
+        result = run_study(read_config(config), tmp_path / f"out_{name}")
+        assert [t["status"] for t in result.trials] == ["ok"], result.trials
+        runs[name] = {(r.paper, r.side): r for r in result.rows}
+    assert (
+        runs["lab"].keys()
+        == runs["synthetic"].keys()
+        == {("MedGas", "r"), ("MedGas", "l"), ("Sol", "r"), ("Sol", "l")}
+    )
+    for key, row in runs["lab"].items():
+        synthetic = runs["synthetic"][key]
+        assert row.channel == LAB_LABELS[synthetic.channel]
+        assert row.muscle == synthetic.muscle
+        assert row.rmse_A == synthetic.rmse_A and row.rmse_Amod == synthetic.rmse_Amod
+    # emg.sto holds the labels with their spaces (version 3, as analog.sto), and OpenSim
+    # 4.6 reads them whole (a version-1 file could not be written: Storage splits at spaces)
+    import opensim as osim
+
+    emg = tmp_path / "out_lab" / "S01" / "heel_raise_01" / "emg.sto"
+    assert "version=3" in emg.read_text(encoding="utf-8").split("endheader")[0]
+    labels = list(osim.TimeSeriesTable(str(emg)).getColumnLabels())
+    assert set(LAB_LABELS.values()) <= set(labels)

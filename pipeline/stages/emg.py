@@ -126,9 +126,25 @@ class EmgResult:
     def write(self, directory: PathLike, trials: tuple[str, ...] | None = None) -> list[Path]:
         """``<trial>/emg.sto`` for each trial (or those named) and ``emg.json``, all or none."""
         names = self.processed.trials if trials is None else trials
-        files = {f"{name}/{EMG_FILE}": table_writer(self.processed.trials[name]) for name in names}
+        files = {
+            f"{name}/{EMG_FILE}": table_writer(
+                self.processed.trials[name], version=sto_version(self.processed.trials[name])
+            )
+            for name in names
+        }
         files[RECORD_FILE] = json_writer(self.record())
         return write_files(directory, files)
+
+
+def sto_version(table) -> int:
+    """The .sto version ``emg.sto`` is written in: 1 (OpenSim's ``Storage`` layout), or 3
+    where a channel's label holds whitespace (a lab's ``RT TIB.ANT.``, which version 1 splits
+    at) or a channel left out is NaN (``Storage`` stops reading a version-1 file at its first
+    NaN): what OpenSim reads back whole, as ``analog.sto``."""
+    import numpy as np
+
+    spaced = any(any(c.isspace() for c in label) for label in table.labels)
+    return 3 if spaced or bool(np.isnan(table.data).any()) else 1
 
 
 def run(inputs: EmgInputs, settings: EmgSettings = EmgSettings()) -> EmgResult:
