@@ -57,3 +57,38 @@ def test_absent_or_unset_measurements_are_none(tmp_path):
 def test_walking5_states_no_subject_data(reference_dir):
     subject = read_subject_data(reference_dir / "c3d" / "walking5.c3d")
     assert subject.mass_kg is None and subject.height_m is None
+
+
+def _relabelled(path, labels):
+    """``path`` with its POINT:LABELS replaced (ezc3d, in place)."""
+    import ezc3d
+
+    c3d = ezc3d.c3d(str(path))
+    c3d["parameters"]["POINT"]["LABELS"]["value"] = list(labels)
+    c3d.write(str(path))
+    return path
+
+
+def test_vicon_subject_prefixes_are_removed_from_marker_labels(tmp_path):
+    """Vicon Nexus writes 'Subject01:HEEL': read as HEEL, with a note saying so; the import's
+    markers.trc holds the same marker, values unchanged."""
+    plain = _trial(tmp_path, {}, "plain.c3d")
+    prefixed = _relabelled(_trial(tmp_path, {}, "prefixed.c3d"), ["Subject01:HEEL"])
+    a, b = read_c3d(plain), read_c3d(prefixed)
+    assert b.markers.labels == a.markers.labels == ("HEEL",)
+    np.testing.assert_array_equal(b.markers.positions, a.markers.positions)
+    (note,) = [w for w in b.warnings if "prefix" in w]
+    assert "'Subject01:' removed" in note
+    assert not [w for w in a.warnings if "prefix" in w]
+    assert main(["import", str(prefixed), "--out", str(tmp_path / "out")]) == 0
+    trc = (tmp_path / "out" / "markers.trc").read_text(encoding="utf-8")
+    assert "HEEL" in trc and "Subject01" not in trc
+
+
+def test_two_subjects_prefixes_are_kept():
+    from histact.io.c3d import without_subject_prefix
+
+    assert without_subject_prefix(["A:LASI", "B:LASI"]) == (("A:LASI", "B:LASI"), "")
+    assert without_subject_prefix(["A:LASI", "LASI"]) == (("A:LASI", "LASI"), "")  # collide
+    assert without_subject_prefix(["A:LASI", "*12"]) == (("LASI", "*12"), "A:")
+    assert without_subject_prefix(["LASI", "RASI"]) == (("LASI", "RASI"), "")

@@ -42,6 +42,7 @@ ezc3d accepts a file cut short in its data section and silently returns the fram
 
 from __future__ import annotations
 
+import dataclasses
 import os
 import struct
 from dataclasses import dataclass, field
@@ -250,6 +251,13 @@ def read_c3d(
     _length_factor(source, marker_unit, "POINT:UNITS")  # known unit, or a clear error
 
     markers, non_markers = _markers(c3d, point_rate, marker_unit, used_rotation)
+    labels, prefix = without_subject_prefix(markers.labels)
+    if prefix:
+        markers = dataclasses.replace(markers, labels=labels)
+        notes.append(
+            f"marker labels' subject prefix {prefix!r} removed (Vicon Nexus writes "
+            f"'<subject>:<marker>'; the model's markers have no prefix): {markers.labels[0]}, ..."
+        )
     analog, analog_units = _analog(c3d, analog_rate)
 
     plate_numbers = _supported_plates(source, parameters)
@@ -774,6 +782,24 @@ def _markers(
         source_units=unit,
     )
     return table, left_out
+
+
+def without_subject_prefix(labels) -> tuple[tuple[str, ...], str]:
+    """``labels`` without the subject prefix Vicon Nexus puts before each marker's name
+    (``Subject01:LASI``; SUBJECTS:USES_PREFIXES), and the prefix removed (``"Subject01:"``),
+    where the labels that have a prefix all have the same one and no two labels are then the
+    same (labels without one, an unlabelled ``*12``, stay as they are); else the labels as
+    they are and ``""`` (no prefix, several subjects' prefixes, or names that would
+    collide)."""
+    labels = tuple(labels)
+    prefixes = {label.split(":", 1)[0] for label in labels if ":" in label}
+    if len(prefixes) != 1:
+        return labels, ""
+    prefix = prefixes.pop() + ":"
+    names = tuple(label.removeprefix(prefix) for label in labels)
+    if any(not name for name in names) or len(set(names)) != len(names):
+        return labels, ""
+    return names, prefix
 
 
 def _analog(c3d, analog_rate: float) -> tuple[TimeSeriesTable, tuple[str, ...]]:
