@@ -20,8 +20,9 @@ words and the model's side suffixes. A channel label is folded to lower case wit
    (top-level ``side = "right"``) or the caller passes (``side=``); without one it maps to
    nothing;
 4. matching none of these, is tried again as the channel's name without a device before
-   its first ``.`` or a channel number after a ``:`` (:func:`channel_name_parts`:
-   ``Voltage.R_TA``, ``R TIBIALIS ANTERIOR: EMG 1``).
+   its first ``.``, a channel number after a ``:`` or an ``EMG`` word before or after it
+   (:func:`channel_name_parts`: ``Voltage.R_TA``, ``R TIBIALIS ANTERIOR: EMG 1``,
+   ``EMG_R_TA``).
 
 Sides are named ``r``/``l`` or ``right``/``left`` (any case): a ``[sides.<name>]`` table may
 omit ``words`` and ``model_suffix`` for those names (``["r", "right"]`` and ``_r``, ``["l",
@@ -62,11 +63,16 @@ def fold(label: str) -> str:
     return "".join(c for c in label.lower() if c not in " _-.")
 
 
+#: A word labs put before or after an EMG channel's muscle (``EMG_R_TA``, ``R TA EMG``).
+_EMG_WORD = re.compile(r"^emg[\s_\-.]+|[\s_\-.]+emg$", re.IGNORECASE)
+
+
 def channel_name_parts(label: str) -> tuple[str, ...]:
     """``label``, then the channel's name without a device before the first ``.`` (Vicon
-    Nexus writes ``<device output>.<channel>``: ``Voltage.R_TA``) and without a channel
-    number after the last ``:`` (Delsys: ``R TIBIALIS ANTERIOR: EMG 1``), where they have
-    one: the names a muscle map is tried with, in order."""
+    Nexus writes ``<device output>.<channel>``: ``Voltage.R_TA``), without a channel number
+    after the last ``:`` (Delsys: ``R TIBIALIS ANTERIOR: EMG 1``) and without an ``EMG`` word
+    before or after it (``EMG_R_TA``), where they have one: the names a muscle map is tried
+    with, in order."""
     parts = [label]
     head, colon, _ = label.rpartition(":")
     if colon and head.strip():
@@ -75,6 +81,10 @@ def channel_name_parts(label: str) -> tuple[str, ...]:
         device, dot, channel = name.partition(".")
         if dot and device.strip() and channel.strip():
             parts.append(channel.strip())
+    for name in list(parts):
+        bare = _EMG_WORD.sub("", name).strip()
+        if bare and bare != name:
+            parts.append(bare)
     return tuple(dict.fromkeys(parts))
 
 

@@ -259,6 +259,9 @@ def test_compare_and_the_emg_record_use_the_models_names(tmp_path):
         ("LT SOLEUS", "soleus_l"),
         ("R TIBIALIS ANTERIOR: EMG 1", "tib_ant_r"),  # Delsys: <muscle>: <channel number>
         ("Trigno.L MedGas: EMG 4", "med_gas_l"),
+        ("EMG_R_TA", "tib_ant_r"),  # an EMG word before or after the muscle
+        ("L Soleus EMG", "soleus_l"),
+        ("Voltage.EMG-RT RECTUS FEM.", "rect_fem_r"),
         ("Force.Fx1", None),
         ("Voltage.EMG1", None),
         ("Delsys: EMG 3", None),
@@ -282,6 +285,9 @@ def test_channel_name_parts():
         "Trigno.L MedGas: EMG 4", "Trigno.L MedGas", "L MedGas: EMG 4", "L MedGas",
     )  # fmt: skip
     assert channel_name_parts(".R_TA") == (".R_TA",)  # nothing before the dot: no device
+    assert channel_name_parts("EMG_R_TA") == ("EMG_R_TA", "R_TA")
+    assert channel_name_parts("EMG") == ("EMG",)  # nothing left: not tried
+    assert channel_name_parts("Voltage.EMG1") == ("Voltage.EMG1", "EMG1")  # a number: kept
 
 
 def test_the_emg_command_records_the_given_models_names(reference_dir, tmp_path):
