@@ -386,3 +386,58 @@ def test_k_units_come_back_from_their_arrays_as_written():
     assert [u.cycle for u in joined] == [first.cycle, other.cycle]
     assert np.array_equal(joined[0].x, first.x) and np.array_equal(joined[1].x, other.x)
     assert units_from_arrays(units_arrays([])) == []
+
+
+def _same_fit(a, b) -> bool:
+    """Two KFit lists equal field by field, arrays and NaN included, to the bit."""
+    if len(a) != len(b):
+        return False
+    for x, y in zip(a, b, strict=True):
+        for name in ("grid", "rmse", "rmse_band"):
+            if not np.array_equal(getattr(x, name), getattr(y, name), equal_nan=True):
+                return False
+        left, right = x.as_dict(), y.as_dict()
+        for key, value in left.items():
+            other = right[key]
+            if not (value == other or (value != value and other != other)):
+                return False
+        if (x.within is None) != (y.within is None):
+            return False
+        if x.within is not None and (
+            x.within.subject_n != y.within.subject_n or x.within.subject_d != y.within.subject_d
+        ):
+            return False
+    return True
+
+
+def test_a_remembered_fit_is_the_fit_and_is_made_again_when_its_units_change(tmp_path, monkeypatch):
+    """fit_groups_remembered: the first call fits and writes the memo, the second reads it
+    (the same numbers to the bit, the within-cycle subjects' N and D included); other units,
+    another bootstrap size or a spoiled memo fit again."""
+    from histact.evaluation import k_fit
+
+    rng = np.random.default_rng(8)
+    first = units(30.0, 0.005, rng) + cycled_units(30.0, rng)
+    memo = tmp_path / "k_fit_memo.json"
+    direct = fit_groups(first, samples=200)
+    computed = k_fit.fit_groups_remembered(first, memo, samples=200)
+    assert memo.is_file() and _same_fit(computed, direct)
+    calls = []
+
+    def counted(*args, **kwargs):
+        calls.append(1)
+        return fit_groups(*args, **kwargs)
+
+    monkeypatch.setattr(k_fit, "fit_groups", counted)
+    read = k_fit.fit_groups_remembered(first, memo, samples=200)
+    assert not calls and _same_fit(read, direct)
+    assert any(f.within is not None for f in read)
+    changed = [KUnit(**{**first[0].__dict__, "emg": first[0].emg + 1e-12}), *first[1:]]
+    assert k_fit.units_digest(changed) != k_fit.units_digest(first)
+    k_fit.fit_groups_remembered(changed, memo, samples=200)
+    assert len(calls) == 1  # other units: fitted again
+    k_fit.fit_groups_remembered(changed, memo, samples=300)
+    assert len(calls) == 2  # another bootstrap: fitted again
+    memo.write_text("{not json", encoding="utf-8")
+    again = k_fit.fit_groups_remembered(first, memo, samples=200)
+    assert len(calls) == 3 and _same_fit(again, direct)

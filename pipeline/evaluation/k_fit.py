@@ -60,6 +60,7 @@ here is c·K (c = 1 reads it as K_hist).
 
 from __future__ import annotations
 
+import contextlib
 import math
 import os
 from collections.abc import Iterable, Mapping, Sequence
@@ -535,6 +536,83 @@ def fit_group(
         rmse_band=band,
         within=within_cycle_fit(units, confidence=confidence),
     )
+
+
+def units_digest(units: Sequence[KUnit]) -> str:
+    """A content key of K units: every label and every number exactly (a rerun whose units
+    are the same, as after a change of the plug-in's K_hist only, has the same key)."""
+    import hashlib
+
+    digest = hashlib.sha256()
+    for unit in units:
+        labels = (unit.subject, unit.trial, unit.movement, unit.paper, unit.side, unit.muscle)
+        digest.update(repr((labels, unit.cycle, unit.aligned)).encode())
+        for values in (unit.emg, unit.activation, unit.x):
+            array = np.ascontiguousarray(values, dtype=float)
+            digest.update(repr(array.shape).encode())
+            digest.update(array.tobytes())
+    return digest.hexdigest()
+
+
+def _fit_record(fit: KFit) -> dict:
+    """A :class:`KFit` as JSON-able values (floats written exactly: JSON's repr)."""
+    within = None
+    if fit.within is not None:
+        within = {name: getattr(fit.within, name) for name in WithinFit.__dataclass_fields__}
+    return {
+        "movement": fit.movement, "muscle": fit.muscle, "k_hat": fit.k_hat,
+        "ci_low": fit.ci_low, "ci_high": fit.ci_high, "k_regression": fit.k_regression,
+        "n": fit.n, "n_subjects": fit.n_subjects, "frames": fit.frames,
+        "grid": fit.grid.tolist(), "rmse": fit.rmse.tolist(),
+        "rmse_band": fit.rmse_band.tolist(), "within": within,
+    }  # fmt: skip
+
+
+def _fit_from_record(record: Mapping) -> KFit:
+    values = dict(record)
+    for name in ("grid", "rmse", "rmse_band"):
+        values[name] = np.asarray(values[name], dtype=float)
+    within = values.pop("within")
+    return KFit(**values, within=None if within is None else WithinFit(**within))
+
+
+def fit_groups_remembered(
+    units: Sequence[KUnit],
+    memo: os.PathLike | str,
+    *,
+    samples: int = BOOTSTRAP_SAMPLES,
+) -> list[KFit]:
+    """:func:`fit_groups` of ``units``, read from the file ``memo`` where it holds the fit of
+    the same units, bootstrap and code (:func:`units_digest`, the grid, ``samples``, this
+    module's source and histact's version), else computed and written there (a study's
+    rerun after a change of K_hist only, whose units are the same, fits nothing: the same
+    numbers, to the bit, as fitting them again)."""
+    import hashlib
+    import json
+    from pathlib import Path
+
+    from histact import __version__
+    from histact.io.atomic import atomic_write
+
+    units = list(units)
+    source = Path(__file__).read_bytes()
+    key = hashlib.sha256(
+        repr((units_digest(units), K_GRID.tolist(), samples, CONFIDENCE, BOOTSTRAP_SEED,
+              __version__)).encode() + source
+    ).hexdigest()  # fmt: skip
+    memo = Path(memo)
+    try:
+        stored = json.loads(memo.read_text(encoding="utf-8"))
+        if stored.get("key") == key:
+            return [_fit_from_record(record) for record in stored["fits"]]
+    except (OSError, ValueError, KeyError, TypeError):
+        pass  # none, another fit's, or unreadable: fitted again
+    fits = fit_groups(units, samples=samples)
+    text = json.dumps({"key": key, "fits": [_fit_record(f) for f in fits]})
+    with contextlib.suppress(OSError):  # a memo only: a folder that cannot hold it is no error
+        with atomic_write(memo, "w", encoding="utf-8") as handle:
+            handle.write(text)
+    return fits
 
 
 def fit_groups(

@@ -45,6 +45,9 @@ from histact.stages.so import SOSettings
 PathLike = str | os.PathLike[str]
 STUDY_FILE = "study.json"
 REPORT_DIR = "report"
+#: The study folder's memo of its K fit (:func:`histact.evaluation.k_fit.fit_groups_remembered`):
+#: a rerun whose K units are the same (a change of K_hist only) reads the fit from it.
+K_FIT_MEMO = "k_fit_memo.json"
 DEFAULT_PAIRS = {"heel_raise": ("MedGas", "Sol"), "squat": ("TibAnt", "RecFem")}
 SO_DEFAULTS = SOSettings()
 
@@ -365,6 +368,7 @@ def write_study_evaluation(
         SENSITIVITY_NOTE,
         WITHIN_NOTE,
         fit_groups,
+        fit_groups_remembered,
         k_fit_figure,
         sensitivity_rows,
         within_stats_rows,
@@ -394,7 +398,11 @@ def write_study_evaluation(
     fit_design = fit_design or (designs[0] if designs else None)
     fits = []
     if fit and fit_design in by_design and by_design[fit_design][1]:
-        fits = fit_groups(by_design[fit_design][1], samples=bootstrap or BOOTSTRAP_SAMPLES)
+        fits = fit_groups_remembered(
+            by_design[fit_design][1],
+            Path(study_dir) / K_FIT_MEMO,
+            samples=bootstrap or BOOTSTRAP_SAMPLES,
+        )
     within = {(f.movement, f.muscle): f.within for f in fits if f.within is not None}
     compared = subject_statistics(all_rows)
     stats = compared + within_stats_rows(within, fit_design or "")
