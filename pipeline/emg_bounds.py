@@ -181,8 +181,8 @@ class MuscleMap:
 
         A label that matches nothing is tried again without what acquisition systems put
         around a channel's name (:func:`channel_name_parts`): a device before the first ``.``
-        (Vicon Nexus: ``Voltage.R_TA``) or a channel number after a ``:`` (Delsys: ``R
-        TIBIALIS ANTERIOR: EMG 1``).
+        (Vicon Nexus: ``Voltage.R_TA``), a channel number after a ``:`` (Delsys: ``R
+        TIBIALIS ANTERIOR: EMG 1``) or an ``EMG`` word before or after it (``EMG_R_TA``).
 
         Raises :class:`HistactError` when the label matches two muscles, or ``side`` is not a
         side of the map."""

@@ -515,3 +515,35 @@ def test_a_figure_pool_draws_the_costly_figures_first():
              (module.force_figure, "c"), (module.rmse_figure, "d"),
              (module.conditions_figure, "e")]  # fmt: skip
     assert [t[1] for t in module._costly_first(tasks)] == ["a", "c", "e", "b", "d"]
+
+
+@pytest.mark.parametrize(
+    ("summary_design", "stats_designs", "expected"),
+    [
+        ("paper", ["leave-one-out", "leave-one-out+within-cycle"], "The statistics below"),
+        ("paper", ["paper", "paper+within-cycle"], "No evaluation under another design"),
+        ("paper", None, "No evaluation under another design"),
+        ("", ["leave-one-out"], None),
+    ],
+)
+def test_the_summary_names_its_design_and_what_tests_it(summary_design, stats_designs, expected):
+    """The Summary's note: there where its rows are design 'paper', naming the statistics as
+    the test only where they hold a design other than 'paper'."""
+    import math
+
+    from histact.evaluation.compare import SummaryRow
+    from histact.evaluation.report import PAPER_SUMMARY_NOTE, _Content
+
+    nan = math.nan
+    summary = [SummaryRow("squat", "TibAnt", "both", 2, nan, nan, nan, nan, nan, nan, 1,
+                          design=summary_design)]  # fmt: skip
+    evaluation = {}
+    if stats_designs is not None:
+        columns = ("movement", "muscle", "design")
+        evaluation["stats.csv"] = (columns, [("squat", "TibAnt", d) for d in stats_designs])
+    content = _Content("t", [], summary, [], {}, [], {}, None, [], [], evaluation)
+    note = content.design_note()
+    if expected is None:
+        assert note == ""
+    else:
+        assert note.startswith(PAPER_SUMMARY_NOTE) and expected in note

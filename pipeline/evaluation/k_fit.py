@@ -608,7 +608,13 @@ def fit_groups_remembered(
     except (OSError, ValueError, KeyError, TypeError):
         pass  # none, another fit's, or unreadable: fitted again
     fits = fit_groups(units, samples=samples)
-    text = json.dumps({"key": key, "fits": [_fit_record(f) for f in fits]})
+    try:  # NumPy's scalars as Python's (np.int64 is no int to json)
+        text = json.dumps(
+            {"key": key, "fits": [_fit_record(f) for f in fits]},
+            default=lambda value: value.item() if isinstance(value, np.generic) else str(value),
+        )
+    except (TypeError, ValueError):
+        return fits  # not written: fitted again next time
     with contextlib.suppress(OSError):  # a memo only: a folder that cannot hold it is no error
         with atomic_write(memo, "w", encoding="utf-8") as handle:
             handle.write(text)

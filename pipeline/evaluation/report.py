@@ -1614,8 +1614,19 @@ class _Content:
         tests it instead), else ""."""
         if not any(row.design == "paper" for row in self.summary):
             return ""
-        tested = any(name == "stats.csv" for name in self.evaluation)
-        return PAPER_SUMMARY_NOTE + (PAPER_TEST_NOTE if tested else PAPER_NO_TEST_NOTE)
+        return PAPER_SUMMARY_NOTE + (
+            PAPER_TEST_NOTE if self.tested_without_paper() else PAPER_NO_TEST_NOTE
+        )
+
+    def tested_without_paper(self) -> bool:
+        """Whether the evaluation's statistics hold a design that bounds no compared muscle
+        by its own EMG (any but ``paper``)."""
+        table = self.evaluation.get("stats.csv")
+        if not table or "design" not in table[0]:
+            return False
+        column = list(table[0]).index("design")
+        designs = {str(row[column]).split("+", 1)[0] for row in table[1]}
+        return bool(designs - {"paper"})
 
 
 METHOD = (
@@ -1637,12 +1648,12 @@ PAPER_SUMMARY_NOTE = (
     "sits on its EMG bound."
 )
 PAPER_TEST_NOTE = (
-    " The statistics below are the test: the evaluation's design bounds no compared muscle "
-    "by its own EMG (leave-one-out by default)."
+    " The statistics below are the test: their design (leave-one-out by default) bounds no "
+    "compared muscle by its own EMG."
 )
 PAPER_NO_TEST_NOTE = (
-    " No evaluation ran here: `histact fit-k DIR` tests the correction under design "
-    "leave-one-out (no compared muscle bounded by its own EMG)."
+    " No evaluation under another design ran here: `histact fit-k DIR --design "
+    "leave-one-out` tests the correction with no compared muscle bounded by its own EMG."
 )
 EVALUATION_TITLES = {
     "stats.csv": (
