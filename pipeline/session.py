@@ -480,6 +480,17 @@ def _renamed(labels: Sequence[str], names: Mapping[str, str]) -> tuple[str, ...]
     return tuple(names.get(label, label) for label in labels)
 
 
+def _unprefixed(renames: Mapping[str, str]) -> dict[str, str]:
+    """Marker renames, each also under its C3D label without Vicon's subject prefix
+    (``"Subject01:LKNE" = "RKNE"`` renames the ``LKNE`` the import reads:
+    :func:`histact.io.c3d.without_subject_prefix`)."""
+    out = dict(renames)
+    for label, name in renames.items():
+        if ":" in label:
+            out.setdefault(label.split(":", 1)[1], name)
+    return out
+
+
 def adjust_import(result, spec: SubjectSpec):
     """An import result with the spec's marker and analog-channel renames applied (the files
     the later stages read then carry the names the model and the muscle map know)."""
@@ -487,7 +498,7 @@ def adjust_import(result, spec: SubjectSpec):
         return result
     imported = result.imported
     markers = dataclasses.replace(
-        imported.markers, labels=_renamed(imported.markers.labels, spec.markers)
+        imported.markers, labels=_renamed(imported.markers.labels, _unprefixed(spec.markers))
     )
     analog = dataclasses.replace(
         imported.analog, labels=_renamed(imported.analog.labels, spec.channels)

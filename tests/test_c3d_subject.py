@@ -92,3 +92,13 @@ def test_two_subjects_prefixes_are_kept():
     assert without_subject_prefix(["A:LASI", "LASI"]) == (("A:LASI", "LASI"), "")  # collide
     assert without_subject_prefix(["A:LASI", "*12"]) == (("LASI", "*12"), "A:")
     assert without_subject_prefix(["LASI", "RASI"]) == (("LASI", "RASI"), "")
+
+
+def test_a_sessions_marker_renames_of_prefixed_labels_still_apply():
+    """A session written for the prefixed labels ('Subject01:LKNE' = 'RKNE') renames the
+    marker the import now reads without the prefix; a rename of the bare label wins."""
+    from histact.session import _renamed, _unprefixed
+
+    renames = _unprefixed({"Subject01:LKNE": "RKNE", "Subject01:HEEL": "X", "HEEL": "RHEE"})
+    assert _renamed(("LKNE", "HEEL", "LASI"), renames) == ("RKNE", "RHEE", "LASI")
+    assert _renamed(("Subject01:LKNE",), renames) == ("RKNE",)
