@@ -252,3 +252,43 @@ def test_a_high_pass_removes_movement_artefacts_before_rectifying():
 def test_filter_frequencies_above_nyquist_are_refused(settings, message):
     with pytest.raises(HistactError, match=message):
         envelope(table(np.ones(4_000)), ["R_TA"], settings)
+
+
+def _same_table(a, b) -> None:
+    assert a.labels == b.labels and a.name == b.name and a.in_degrees == b.in_degrees
+    assert a.header == b.header
+    np.testing.assert_array_equal(a.time, b.time)
+    np.testing.assert_array_equal(a.data, b.data)  # NaN where NaN
+
+
+@pytest.mark.parametrize(
+    "labels", [("R_TA", "L_Sol"), ("RT TIB.ANT.", "LT SOLEUS")], ids=["v1", "spaced-v3"]
+)
+def test_emg_sto_is_read_from_its_binary_copy_while_the_two_agree(tmp_path, labels):
+    """The EMG stage writes emg.npz beside each emg.sto: read_emg gives read_sto's table to
+    the bit from it (a left-out NaN channel included), and parses the text once the file is
+    not the one the copy was made of."""
+    from histact.io.sto import read_sto
+    from histact.stages import emg as emg_stage
+
+    rng = np.random.default_rng(9)
+    t = np.arange(4000) / RATE
+    raw = TimeSeriesTable(time=t, labels=labels, data=rng.normal(size=(4000, 2)))
+    one_flat = np.column_stack([raw.data[:, 0], np.zeros(4000)])
+    flat = TimeSeriesTable(time=t, labels=labels, data=one_flat)
+    for name, analog in (("moving", raw), ("flat_channel", flat)):
+        result = emg_stage.run(emg_stage.EmgInputs({"squat_01": analog}))
+        result.write(tmp_path / name)
+        sto = tmp_path / name / "squat_01" / "emg.sto"
+        assert (sto.parent / "emg.npz").is_file()
+        parsed = read_sto(sto)
+        _same_table(emg_stage.read_emg(sto), parsed)
+        if name == "flat_channel":
+            assert np.isnan(parsed.data[:, 1]).all()  # left out: NaN, written as version 3
+    sto = tmp_path / "moving" / "squat_01" / "emg.sto"
+    before = read_sto(sto)
+    text = sto.read_text(encoding="utf-8")
+    sto.write_text(text.replace("\t0.", "\t1.", 1), encoding="utf-8")  # edited by hand
+    edited = emg_stage.read_emg(sto)
+    _same_table(edited, read_sto(sto))  # the text, not the copy
+    assert not np.array_equal(edited.data, before.data)

@@ -657,8 +657,8 @@ def test_a_killed_study_resumes_to_the_results_of_an_uninterrupted_run(resumed, 
     and squat_01 redone, ending with the IK/ID/SO files of the uninterrupted (threaded) study."""
     out, finished, killed = resumed
     assert killed["state"] == "running" and killed["staging"]
-    assert killed["squat_01"] == sorted(["analog.sto", "emg.sto", "grf.mot", "markers.trc",
-                                         "trial.json"])  # fmt: skip
+    assert killed["squat_01"] == sorted(["analog.sto", "emg.npz", "emg.sto", "grf.mot",
+                                         "markers.trc", "trial.json"])  # fmt: skip
     assert killed["heel_raise_01"] == finished and "stages.json" in finished
     # The trial's task evaluated it before the kill (its evaluation is part of the finished
     # folder); the resume kept every file.

@@ -296,15 +296,15 @@ def load_trial(
         load_muscle_map,
     )
     from histact.evaluation.compare import muscle_pairs
-    from histact.io.sto import read_sto
     from histact.model.osim import load_model
+    from histact.stages.emg import read_emg
 
     trial_dir = Path(trial_dir)
     model = load_model(model_file) if model is None else model
     the_map = load_muscle_map(DEFAULT_MUSCLE_MAP if muscle_map is None else muscle_map)
     the_map = the_map.for_model(model.muscle_names)  # the model's names of the map's muscles
     emg_path = trial_dir / "emg.sto"
-    emg = read_sto(emg_path)
+    emg = read_emg(emg_path)
     time, q, qdot, forces = trial_dynamics(
         model, trial_dir, model_file, lowpass_hz, cache=trial_dir / EVALUATION_DIR / DYNAMICS_FILE
     )

@@ -323,6 +323,13 @@ def _read_back(table: TimeSeriesTable) -> TimeSeriesTable | None:
     )  # fmt: skip
 
 
+def read_back(table: TimeSeriesTable) -> TimeSeriesTable | None:
+    """What :func:`read_sto` reads from the text :func:`sto_text` writes of ``table``, where
+    that is ``table``'s own content (numbers written exactly; a name, labels and header items
+    the reader keeps as they are), else None: for a binary copy of a written file."""
+    return _read_back(table)
+
+
 def _copy(table: TimeSeriesTable) -> TimeSeriesTable:
     return dataclasses.replace(
         table, time=table.time.copy(), data=table.data.copy(), header=dict(table.header)

@@ -181,15 +181,15 @@ def run(inputs: CompareInputs, settings: CompareSettings = CompareSettings()) ->
     from histact.emg_bounds import left_out_channels, load_muscle_map, resolve_sides
     from histact.errors import HistactError
     from histact.evaluation.compare import compare_trial, movement_of, muscle_pairs
-    from histact.io.sto import read_sto
     from histact.muscle_table import check_same_times
     from histact.resources import DEFAULT_MUSCLE_MAP
+    from histact.stages.emg import read_emg
 
     muscle_map, _ = load_input(
         inputs.muscle_map if inputs.muscle_map is not None else DEFAULT_MUSCLE_MAP,
         load_muscle_map,
     )
-    emg, emg_path = load_input(inputs.emg, read_sto)
+    emg, emg_path = load_input(inputs.emg, read_emg)
     time, muscles, activation, a_path = _activations(inputs.activation, "activation.sto", "table")
     mod_time, mod_muscles, modified, m_path = _activations(
         inputs.activation_mod, "activation_mod.sto", "solution"

@@ -14,11 +14,15 @@ from pathlib import Path
 from typing import Any
 
 from histact.settings import Settings, setting
-from histact.stages.base import json_writer, load_input, table_writer, write_files
+from histact.stages.base import json_writer, load_input, write_files
 
 PathLike = str | os.PathLike[str]
 RECORD_FILE = "emg.json"
 EMG_FILE = "emg.sto"
+#: Beside each ``emg.sto``: its table as arrays and the SHA-256 of the text (:func:`read_emg`
+#: reads it instead of parsing the text while the two agree; a study's rerun after a
+#: ``[history]`` change parses no EMG).
+EMG_SIDECAR = "emg.npz"
 
 
 @dataclass(frozen=True)
@@ -126,14 +130,83 @@ class EmgResult:
     def write(self, directory: PathLike, trials: tuple[str, ...] | None = None) -> list[Path]:
         """``<trial>/emg.sto`` for each trial (or those named) and ``emg.json``, all or none."""
         names = self.processed.trials if trials is None else trials
-        files = {
-            f"{name}/{EMG_FILE}": table_writer(
-                self.processed.trials[name], version=sto_version(self.processed.trials[name])
-            )
-            for name in names
-        }
+        files = {}
+        for name in names:
+            table = self.processed.trials[name]
+            sto, sidecar = emg_writers(Path(directory) / name / EMG_FILE, table)
+            files[f"{name}/{EMG_FILE}"] = sto
+            if sidecar is not None:
+                files[f"{name}/{EMG_SIDECAR}"] = sidecar
         files[RECORD_FILE] = json_writer(self.record())
         return write_files(directory, files)
+
+
+def emg_writers(path: Path, table):
+    """Writers of ``emg.sto`` (version :func:`sto_version`) and of its :data:`EMG_SIDECAR`
+    (None where the text would not read back to ``table`` exactly)."""
+    import hashlib
+
+    import numpy as np
+
+    from histact.io.sto import read_back, remember_written, sto_text
+
+    text = sto_text(path, table, version=sto_version(table))
+
+    def write_sto(target: Path) -> None:
+        with open(target, "w", encoding="utf-8", newline="\n") as handle:
+            handle.write(text)
+        remember_written(target, table)
+
+    back = read_back(table)
+    if back is None:
+        return write_sto, None
+    arrays = {
+        "digest": np.array(hashlib.sha256(text.encode("utf-8")).hexdigest()),
+        "time": back.time,
+        "data": back.data,
+        "labels": np.array(back.labels, dtype=str),
+        "name": np.array(back.name),
+        "in_degrees": np.array(back.in_degrees),
+        "header_keys": np.array(list(back.header), dtype=str),
+        "header_values": np.array(list(back.header.values()), dtype=str),
+    }
+
+    def write_sidecar(target: Path) -> None:
+        with open(target, "wb") as handle:
+            np.savez(handle, **arrays)
+
+    return write_sto, write_sidecar
+
+
+def read_emg(path):
+    """An ``emg.sto`` as :func:`histact.io.sto.read_sto` reads it: from its
+    :data:`EMG_SIDECAR` where that holds the SHA-256 of the file as it is now (the same
+    table, to the bit), else parsed."""
+    import numpy as np
+
+    from histact.incremental import file_sha256
+    from histact.io.sto import read_sto
+    from histact.tables import TimeSeriesTable
+
+    path = Path(path)
+    sidecar = path.with_name(EMG_SIDECAR)
+    if path.name == EMG_FILE and sidecar.is_file() and path.is_file():
+        try:
+            with np.load(sidecar, allow_pickle=False) as data:
+                if str(data["digest"]) == file_sha256(path):
+                    keys = [str(k) for k in data["header_keys"]]
+                    return TimeSeriesTable(
+                        time=data["time"],
+                        labels=tuple(str(label) for label in data["labels"]),
+                        data=data["data"],
+                        name=str(data["name"]),
+                        in_degrees=bool(data["in_degrees"]),
+                        header=dict(zip(keys, (str(v) for v in data["header_values"]),
+                                        strict=True)),
+                    )  # fmt: skip
+        except (OSError, ValueError, KeyError):
+            pass  # unreadable or out of date: parsed
+    return read_sto(path)
 
 
 def sto_version(table) -> int:

@@ -371,11 +371,11 @@ def run(
     from histact.algorithms.static_optimization import static_optimization_for_trial
     from histact.emg_bounds import emg_activation_bounds, load_muscle_map
     from histact.errors import HistactError
-    from histact.io.sto import read_sto
     from histact.model.osim import load_model
     from histact.provenance import input_record
     from histact.resources import DEFAULT_MUSCLE_MAP
     from histact.stages.base import setup_record
+    from histact.stages.emg import read_emg
 
     if inputs.model is None:
         raise HistactError(inputs.setup or "--model", "no model file given")
@@ -386,7 +386,7 @@ def run(
         IDInputs(model, coordinates, inputs.grf, inputs.loads)
     )
     reserves = resolve_reserves(settings.reserves, model)
-    emg, emg_path = load_input(inputs.emg, read_sto)
+    emg, emg_path = load_input(inputs.emg, read_emg)
     muscle_map = map_path = None
     bounds = None
     if emg is not None and settings.emg_bounds:
