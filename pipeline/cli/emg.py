@@ -4,7 +4,7 @@
 Each TRIAL is a trial directory written by ``histact import`` (its ``analog.sto``) or an analog
 .sto file. The trials are normalized together (seed 001, section 2.2: min and max per muscle
 over the MVIC and movement trials), so give all of one subject's trials in one call. Writes
-``DIR/<trial>/emg.sto`` and ``DIR/emg.json``.
+``DIR/<trial>/emg.sto`` (and ``emg.npz``, its binary copy) and ``DIR/emg.json``.
 """
 
 from __future__ import annotations
@@ -34,7 +34,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         ),
         epilog=(
             "Example: histact emg S01/mvic_* S01/heel_raise_01 S01/squat_01 --out S01_emg. "
-            "Writes DIR/<trial>/emg.sto per trial and DIR/emg.json. Everything is computed "
+            "Writes DIR/<trial>/emg.sto (and emg.npz, its binary copy) per trial and "
+            "DIR/emg.json. Everything is computed "
             "before anything is written, and the files are written all or none; on bad input "
             "nothing is written (exit code 2)."
         ),

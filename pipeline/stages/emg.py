@@ -1,7 +1,8 @@
 """EMG processing: one subject's raw analog EMG to normalized envelopes (Kosterina et al. 2013,
 section 2.2; :mod:`histact.emg`).
 
-Writes ``<trial>/emg.sto`` per trial (a column per EMG channel, 0..1, at the analog rate) and
+Writes ``<trial>/emg.sto`` per trial (a column per EMG channel, 0..1, at the analog rate; beside
+it ``emg.npz``, its binary copy: :func:`read_emg`) and
 ``emg.json`` (the provenance record: settings, channels and their muscles, the minimum and
 maximum of each channel and the trial each came from).
 """
