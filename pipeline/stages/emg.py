@@ -129,7 +129,8 @@ class EmgResult:
         )
 
     def write(self, directory: PathLike, trials: tuple[str, ...] | None = None) -> list[Path]:
-        """``<trial>/emg.sto`` for each trial (or those named) and ``emg.json``, all or none."""
+        """``<trial>/emg.sto`` (and its ``emg.npz``) for each trial (or those named) and
+        ``emg.json``, all or none."""
         names = self.processed.trials if trials is None else trials
         files = {}
         for name in names:
