@@ -168,12 +168,23 @@ class Normalization:
         }
 
 
+def _column_extreme(envelope: np.ndarray, pick, empty: float) -> np.ndarray:
+    """``pick`` (np.min, np.max) of each column, ``empty`` for a column that is NaN (the
+    trial has no such channel; a present channel's envelope is finite throughout)."""
+    present = ~np.isnan(envelope).all(axis=0)
+    out = np.full(envelope.shape[1], empty)
+    if present.any():
+        out[present] = pick(envelope[:, present], axis=0)
+    return out
+
+
 def normalization(envelopes: Mapping[str, np.ndarray], channels: Sequence[str]) -> Normalization:
     """Min and max per channel over every trial's envelope (step 4); ``envelopes`` {trial name:
     samples × channels}. A channel whose range is zero cannot be normalized: an error."""
     names = list(envelopes)
-    lows = np.array([envelopes[name].min(axis=0) for name in names])
-    highs = np.array([envelopes[name].max(axis=0) for name in names])
+    # a trial without a channel (its column NaN) is no candidate for its minimum or maximum
+    lows = np.array([_column_extreme(envelopes[name], np.min, np.inf) for name in names])
+    highs = np.array([_column_extreme(envelopes[name], np.max, -np.inf) for name in names])
     low_at, high_at = lows.argmin(axis=0), highs.argmax(axis=0)
     columns = np.arange(len(channels))
     minimum, maximum = lows[low_at, columns], highs[high_at, columns]
@@ -212,23 +223,41 @@ def process_trials(
 ) -> ProcessedEmg:
     """Steps 1–4 for one subject's trials ({trial name: analog table}), normalized together.
 
-    The EMG channels are ``settings.channels`` or, when that is empty, those of the first trial
+    The EMG channels are ``settings.channels`` or, when that is empty, those of the trials
     that map to a muscle (names of ``model_muscles`` included; side-less ones on
-    ``settings.side``); every trial must have all of them."""
+    ``settings.side``), in the order the trials first hold them. A trial without one of them
+    (a sensor off for that trial) has it as NaN, left out there (no bounds, no comparison),
+    with a warning; it is normalized over the trials that have it."""
     if not analog:
         raise HistactError(None, "no analog trials given")
     sources = dict(sources or {})
     names = list(analog)
-    channels = settings.channels or emg_channels(
-        analog[names[0]],
-        muscle_map,
-        sources.get(names[0]),
-        model_muscles=model_muscles,
-        side=settings.side,
+    channels = tuple(settings.channels) or _mapped_channels(
+        analog, muscle_map, sources, model_muscles, settings.side
     )
-    envelopes = {
-        name: envelope(analog[name], channels, settings, sources.get(name)) for name in names
-    }
+    absent = [c for c in channels if not any(c in analog[n].labels for n in names)]
+    if absent:
+        raise HistactError(
+            sources.get(names[0]),
+            f"no trial has the EMG channel(s) {', '.join(absent)} "
+            f"(columns: {', '.join(analog[names[0]].labels) or 'none'})",
+        )
+    envelopes = {}
+    for name in names:
+        present = [c for c in channels if c in analog[name].labels]
+        missing = [c for c in channels if c not in present]
+        if missing:
+            log.warning(
+                f"EMG channel(s) {', '.join(missing)} not in trial {name}: left out there "
+                "(no bounds, no comparison), normalized over the trials that have them"
+            )
+        full = np.full((len(analog[name].time), len(channels)), np.nan)
+        if present:
+            columns = [channels.index(c) for c in present]
+            full[:, columns] = envelope(analog[name], present, settings, sources.get(name))
+        else:  # the rate and span checks all the same
+            sampling_rate(analog[name], sources.get(name))
+        envelopes[name] = full
     left_out = unusable_channels(analog, envelopes, channels, settings.saturated_fraction)
     if len(left_out) == len(channels):
         raise HistactError(
@@ -249,30 +278,52 @@ def process_trials(
     return ProcessedEmg(trials=trials, normalization=norm, settings=settings, left_out=left_out)
 
 
+def _mapped_channels(analog, muscle_map, sources, model_muscles, side) -> tuple[str, ...]:
+    """The channels of every trial that map to a muscle (:func:`emg_channels`), in the order
+    the trials first hold them; the first trial's error where none does."""
+    found: dict[str, None] = {}
+    for name, table in analog.items():
+        try:
+            found.update(
+                dict.fromkeys(
+                    emg_channels(
+                        table, muscle_map, sources.get(name), model_muscles=model_muscles, side=side
+                    )
+                )
+            )
+        except HistactError:
+            continue  # a trial with no EMG channel: the others may have them
+    if not found:
+        first = next(iter(analog))
+        emg_channels(
+            analog[first], muscle_map, sources.get(first), model_muscles=model_muscles, side=side
+        )  # raises
+    return tuple(found)  # fmt: skip
+
+
 def unusable_channels(
     analog: Mapping[str, TimeSeriesTable],
     envelopes: Mapping[str, np.ndarray],
     channels: Sequence[str],
     saturated_fraction: float,
 ) -> dict[str, str]:
-    """{channel: why} of the channels that are flat or saturated over the trials (see the
-    module docstring)."""
-    raw = np.concatenate(
-        [np.column_stack([analog[n].column(c) for c in channels]) for n in envelopes]
-    )
-    low, high = raw.min(axis=0), raw.max(axis=0)
-    tolerance = 1e-6 * (high - low)
-    at_rail_count = ((raw <= low + tolerance) | (raw >= high - tolerance)).sum(axis=0)
-    at_rail = at_rail_count / raw.shape[0]
-    lows = np.min([e.min(axis=0) for e in envelopes.values()], axis=0)
-    highs = np.max([e.max(axis=0) for e in envelopes.values()], axis=0)
+    """{channel: why} of the channels that are flat or saturated over the trials that have
+    them (see the module docstring)."""
     why = {}
     for j, channel in enumerate(channels):
-        if not highs[j] - lows[j] > MIN_RANGE:
-            why[channel] = f"flat (raw values {low[j]:g} to {high[j]:g} over every trial)"
-        elif at_rail[j] > saturated_fraction and at_rail_count[j] >= MIN_RAIL_SAMPLES:
+        having = [n for n in envelopes if channel in analog[n].labels]
+        raw = np.concatenate([np.asarray(analog[n].column(channel), dtype=float) for n in having])
+        low, high = raw.min(), raw.max()
+        tolerance = 1e-6 * (high - low)
+        at_rail_count = int(((raw <= low + tolerance) | (raw >= high - tolerance)).sum())
+        at_rail = at_rail_count / raw.size
+        lows = min(float(envelopes[n][:, j].min()) for n in having)
+        highs = max(float(envelopes[n][:, j].max()) for n in having)
+        if not highs - lows > MIN_RANGE:
+            why[channel] = f"flat (raw values {low:g} to {high:g} over every trial)"
+        elif at_rail > saturated_fraction and at_rail_count >= MIN_RAIL_SAMPLES:
             why[channel] = (
-                f"saturated ({100 * at_rail[j]:.1f}% of its samples at its extremes "
-                f"{low[j]:g} or {high[j]:g}; more than {100 * saturated_fraction:g}%)"
+                f"saturated ({100 * at_rail:.1f}% of its samples at its extremes "
+                f"{low:g} or {high:g}; more than {100 * saturated_fraction:g}%)"
             )
     return why

@@ -292,3 +292,47 @@ def test_emg_sto_is_read_from_its_binary_copy_while_the_two_agree(tmp_path, labe
     edited = emg_stage.read_emg(sto)
     _same_table(edited, read_sto(sto))  # the text, not the copy
     assert not np.array_equal(edited.data, before.data)
+
+
+def test_a_trial_without_a_channel_has_it_as_nan_and_the_others_are_normalized_without_it(
+    caplog,
+):
+    """A sensor off for one trial: that trial's column is NaN (left out there, with a
+    warning), the channel is normalized over the trials that have it, exactly as if the
+    trial had not been given for it, and the other channels are as with every trial whole.
+    A channel only the second trial holds is an EMG channel too."""
+    import logging
+
+    rng = np.random.default_rng(12)
+    t = np.arange(3000) / RATE
+
+    def trial(labels, scale=1.0):
+        return TimeSeriesTable(
+            time=t, labels=labels, data=scale * rng.normal(size=(3000, len(labels)))
+        )
+
+    mvic = trial(("R_TA", "R_Sol"), 3.0)
+    squat = trial(("R_TA", "R_Sol", "L_TA"))
+    squat_without_sol = TimeSeriesTable(time=t, labels=("R_TA", "L_TA"),
+                                        data=squat.data[:, [0, 2]])  # fmt: skip
+    muscle_map = load_muscle_map()
+    with caplog.at_level(logging.WARNING, logger="histact.emg"):
+        processed = process_trials({"mvic": mvic, "squat": squat_without_sol}, muscle_map)
+    assert processed.normalization.channels == ("R_TA", "R_Sol", "L_TA")
+    assert any("R_Sol not in trial squat" in r.message for r in caplog.records)
+    assert any("L_TA not in trial mvic" in r.message for r in caplog.records)
+    sol = processed.trials["squat"].labels.index("R_Sol")
+    assert np.isnan(processed.trials["squat"].data[:, sol]).all()
+    sol_only = TimeSeriesTable(time=t, labels=("R_Sol",), data=mvic.data[:, [1]])
+    alone = process_trials({"mvic": sol_only}, muscle_map)
+    np.testing.assert_allclose(  # the filter on fewer columns: the last bits may differ
+        processed.trials["mvic"].column("R_Sol"), alone.trials["mvic"].column("R_Sol"),
+        rtol=1e-12, atol=1e-12,
+    )  # fmt: skip
+    whole = process_trials({"mvic": mvic, "squat": squat}, muscle_map)
+    for name in ("mvic", "squat"):
+        np.testing.assert_array_equal(
+            processed.trials[name].column("R_TA"), whole.trials[name].column("R_TA")
+        )
+    assert np.isnan(processed.trials["mvic"].column("L_TA")).all()
+    np.testing.assert_allclose(np.nanmax(processed.trials["squat"].column("L_TA")), 1.0)

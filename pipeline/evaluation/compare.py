@@ -169,7 +169,7 @@ def muscle_pairs(
         pairs = [p for p in pairs if p.channel not in left_out]
         log.warning(
             f"not compared: {', '.join(f'{p.muscle} ({p.channel})' for p in skipped)}, whose "
-            "EMG channel was left out (flat or saturated)"
+            "EMG channel was left out (flat, saturated, or not recorded in this trial)"
         )
         if not pairs:
             raise HistactError(source, "every compared EMG channel was left out (NaN)")
