@@ -1174,3 +1174,38 @@ def test_a_session_labelled_as_labs_label_emg_runs_as_the_synthetic_one(session,
     assert "version=3" in emg.read_text(encoding="utf-8").split("endheader")[0]
     labels = list(osim.TimeSeriesTable(str(emg)).getColumnLabels())
     assert set(LAB_LABELS.values()) <= set(labels)
+
+
+def test_a_trial_without_an_emg_channel_leaves_it_out_there_not_the_subjects_emg(session, tmp_path):
+    """The soleus sensor off in the plantarflexion MVIC (its channel relabelled, as a lab's
+    spare channel): the study still runs, the heel raise compares Sol with the EMG normalized
+    over the trials that have it, and emg.json says the MVIC was not one of them."""
+    import ezc3d
+
+    lab = tmp_path / "lab"
+    (lab / "S01").mkdir(parents=True)
+    for source in (session / "S01").glob("*.c3d"):
+        if source.name == "heel_raise_02.c3d":
+            continue
+        c3d = ezc3d.c3d(str(source))
+        if source.name == "mvic_plantarflexion.c3d":
+            labels = c3d["parameters"]["ANALOG"]["LABELS"]["value"]
+            c3d["parameters"]["ANALOG"]["LABELS"]["value"] = [
+                "Spare" if x == "R_Sol" else x for x in labels
+            ]
+        c3d.write(str(lab / "S01" / source.name))
+    (lab / "subjects.json").write_bytes((session / "subjects.json").read_bytes())
+    config = _config_file(tmp_path / "lab.toml", lab, ["heel_raise_01"], "serial")
+    result = run_study(read_config(config), tmp_path / "out")
+    assert [t["status"] for t in result.trials] == ["ok"], result.trials
+    assert {(r.paper, r.side) for r in result.rows} == {
+        ("MedGas", "r"),
+        ("MedGas", "l"),
+        ("Sol", "r"),
+        ("Sol", "l"),
+    }
+    record = json.loads((tmp_path / "out" / "S01" / "emg.json").read_text(encoding="utf-8"))
+    normalization = record["results"]["normalization"]["R_Sol"]
+    assert "mvic_plantarflexion" not in (normalization["min_trial"], normalization["max_trial"])
+    assert normalization["max_trial"] in ("mvic_dorsiflexion", "mvic_knee_extension",
+                                          "heel_raise_01")  # fmt: skip
