@@ -298,7 +298,7 @@ def _mapped_channels(analog, muscle_map, sources, model_muscles, side) -> tuple[
         emg_channels(
             analog[first], muscle_map, sources.get(first), model_muscles=model_muscles, side=side
         )  # raises
-    return tuple(found)  # fmt: skip
+    return tuple(found)
 
 
 def unusable_channels(
