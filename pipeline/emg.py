@@ -280,24 +280,19 @@ def process_trials(
 
 def _mapped_channels(analog, muscle_map, sources, model_muscles, side) -> tuple[str, ...]:
     """The channels of every trial that map to a muscle (:func:`emg_channels`), in the order
-    the trials first hold them; the first trial's error where none does."""
-    found: dict[str, None] = {}
-    for name, table in analog.items():
-        try:
-            found.update(
-                dict.fromkeys(
-                    emg_channels(
-                        table, muscle_map, sources.get(name), model_muscles=model_muscles, side=side
-                    )
-                )
-            )
-        except HistactError:
-            continue  # a trial with no EMG channel: the others may have them
+    the trials first hold them; :func:`emg_channels`'s error for the first trial where none
+    does."""
+    found = dict.fromkeys(
+        label
+        for table in analog.values()
+        for label in table.labels
+        if muscle_map.muscle_for_channel(label, model_muscles=model_muscles, side=side)
+    )
     if not found:
         first = next(iter(analog))
         emg_channels(
             analog[first], muscle_map, sources.get(first), model_muscles=model_muscles, side=side
-        )  # raises
+        )  # raises its error
     return tuple(found)
 
 

@@ -336,3 +336,16 @@ def test_a_trial_without_a_channel_has_it_as_nan_and_the_others_are_normalized_w
         )
     assert np.isnan(processed.trials["mvic"].column("L_TA")).all()
     np.testing.assert_allclose(np.nanmax(processed.trials["squat"].column("L_TA")), 1.0)
+
+
+def test_a_channel_named_in_the_settings_that_no_trial_has_is_refused():
+    t = np.arange(3000) / RATE
+    trial = TimeSeriesTable(time=t, labels=("R_TA",), data=np.random.default_rng(1).normal(
+        size=(3000, 1)))  # fmt: skip
+    with pytest.raises(
+        HistactError, match=r"no trial has the EMG channel\(s\) R_Sol \(columns: R_TA\)"
+    ):
+        process_trials({"squat": trial}, load_muscle_map(), EmgSettings(channels=("R_TA", "R_Sol")))
+    with pytest.raises(HistactError, match="no analog channel is an EMG channel"):
+        process_trials({"squat": TimeSeriesTable(time=t, labels=("Trigger",), data=trial.data)},
+                       load_muscle_map())  # fmt: skip

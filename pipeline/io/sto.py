@@ -288,7 +288,7 @@ def remember_written(
     tables = _PARSED.tables
     if tables is None or significant_digits is not None:
         return
-    back = _read_back(table)
+    back = read_back(table)
     if back is not None:
         stat = os.stat(path)
         tables[(stat.st_dev, stat.st_ino, stat.st_size, stat.st_mtime_ns)] = back
@@ -298,9 +298,10 @@ def remember_written(
 _READER_KEYWORDS = ("datacolumns", "datarows", "range", "name")
 
 
-def _read_back(table: TimeSeriesTable) -> TimeSeriesTable | None:
+def read_back(table: TimeSeriesTable) -> TimeSeriesTable | None:
     """What :func:`read_sto` reads from ``sto_text(table)``, where that is ``table``'s own
-    content (see :func:`remember_written`), else None."""
+    content (see :func:`remember_written`), else None: for a binary copy of a written file
+    (``stages.emg.emg_writers``) or the table a task remembers."""
 
     def plain(text: str) -> bool:
         first = text.replace("\t", " ").split(" ", 1)[0]  # as the reader splits the line
@@ -321,13 +322,6 @@ def _read_back(table: TimeSeriesTable) -> TimeSeriesTable | None:
         time.copy(), tuple(table.labels), data.copy(), table.name, bool(table.in_degrees),
         dict(table.header),
     )  # fmt: skip
-
-
-def read_back(table: TimeSeriesTable) -> TimeSeriesTable | None:
-    """What :func:`read_sto` reads from the text :func:`sto_text` writes of ``table``, where
-    that is ``table``'s own content (numbers written exactly; a name, labels and header items
-    the reader keeps as they are), else None: for a binary copy of a written file."""
-    return _read_back(table)
 
 
 def _copy(table: TimeSeriesTable) -> TimeSeriesTable:
