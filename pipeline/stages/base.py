@@ -42,15 +42,16 @@ def text_writer(text: str) -> Writer:
     return lambda path: path.write_text(text, encoding="utf-8")
 
 
-def table_writer(table, **options) -> Writer:
+def table_writer(table, text: str | None = None, **options) -> Writer:
     """A writer of a :class:`~histact.tables.TimeSeriesTable` as .sto/.mot, for
     :func:`write_files` (which writes a temporary file and renames it: the text goes straight
-    into it, not through a second temporary file of :func:`~histact.io.sto.write_sto`)."""
+    into it, not through a second temporary file of :func:`~histact.io.sto.write_sto`);
+    ``text``: its :func:`~histact.io.sto.sto_text`, where the caller made it already."""
     from histact.io.sto import remember_written, sto_text
 
     def write(path: Path) -> None:
         with open(path, "w", encoding="utf-8", newline="\n") as handle:
-            handle.write(sto_text(path, table, **options))
+            handle.write(sto_text(path, table, **options) if text is None else text)
         remember_written(path, table, options.get("significant_digits"))  # (renamed: same file)
 
     return write

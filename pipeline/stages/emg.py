@@ -15,7 +15,7 @@ from pathlib import Path
 from typing import Any
 
 from histact.settings import Settings, setting
-from histact.stages.base import json_writer, load_input, write_files
+from histact.stages.base import json_writer, load_input, table_writer, write_files
 
 PathLike = str | os.PathLike[str]
 RECORD_FILE = "emg.json"
@@ -150,15 +150,10 @@ def emg_writers(path: Path, table):
 
     import numpy as np
 
-    from histact.io.sto import read_back, remember_written, sto_text
+    from histact.io.sto import read_back, sto_text
 
     text = sto_text(path, table, version=sto_version(table))
-
-    def write_sto(target: Path) -> None:
-        with open(target, "w", encoding="utf-8", newline="\n") as handle:
-            handle.write(text)
-        remember_written(target, table)
-
+    write_sto = table_writer(table, text=text)
     back = read_back(table)
     if back is None:
         return write_sto, None
